@@ -1,0 +1,47 @@
+//! `physcelld`, the cell daemon. For now it loads and validates the cell, reports it, and
+//! runs until SIGINT or SIGTERM, then exits cleanly.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Parser;
+
+/// The physcell cell daemon.
+#[derive(Debug, Parser)]
+#[command(name = "physcelld", version, about)]
+struct Args {
+    /// Cell description.
+    #[arg(long, default_value = "sim/cell.toml")]
+    config: PathBuf,
+    /// Load and validate the cell, then exit (exit status 0 if valid).
+    #[arg(long)]
+    check: bool,
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt().with_writer(std::io::stderr).init();
+    let args = Args::parse();
+    let cell = physcell::cell::Cell::load(&args.config).with_context(|| format!("loading cell {}", args.config.display()))?;
+    for w in &cell.urdf.warnings {
+        tracing::warn!("{w}");
+    }
+    tracing::info!(cell = %cell.config.name, views = cell.views.len(), "cell loaded and validated");
+    if args.check {
+        return Ok(());
+    }
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let signal = runtime.block_on(wait_for_shutdown())?;
+    tracing::info!("received {signal}, shutting down");
+    Ok(())
+}
+
+/// Resolves on the first SIGINT or SIGTERM and names it.
+async fn wait_for_shutdown() -> anyhow::Result<&'static str> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut term = signal(SignalKind::terminate())?;
+    let mut int = signal(SignalKind::interrupt())?;
+    Ok(tokio::select! {
+        _ = term.recv() => "SIGTERM",
+        _ = int.recv() => "SIGINT",
+    })
+}

@@ -1,0 +1,233 @@
+//! A loaded, checked cell: its configuration, the robot, the collision world and the joint
+//! configurations that reach each named camera viewpoint.
+//!
+//! Loading fails (with file, field and reason) if the robot cannot reach a viewpoint without
+//! collision, so that a cell that loads is a cell the arm can work in.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use nalgebra::Isometry3;
+
+use crate::config::{CellConfig, ConfigError, load_cell_config};
+use crate::robot::{
+    CollisionChecker, CollisionModel, IkOptions, IkSolver, LinkId, MotionLimits, MotionPlanner,
+    Obstacle, PlanOptions, RobotModel, SimArm, SimArmOptions, SimGripper, TrajectoryGenerator,
+    UrdfError, ValidatedUrdf, load_urdf,
+};
+
+/// What went wrong loading a cell.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CellError {
+    /// A configuration or calibration file is wrong.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The robot description is wrong.
+    #[error(transparent)]
+    Urdf(#[from] UrdfError),
+    /// A viewpoint cannot be reached without collision.
+    #[error("{}: viewpoints[{index}] ({name:?}): {reason}", path.display())]
+    UnreachableView {
+        /// The cell file.
+        path: PathBuf,
+        /// Index in the file.
+        index: usize,
+        /// Viewpoint name.
+        name: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// A viewpoint with the arm configuration that reaches it.
+#[derive(Debug, Clone)]
+pub struct SolvedView {
+    /// Name from the cell file.
+    pub name: String,
+    /// `T_world_camera` (optical frame).
+    pub camera_pose: Isometry3<f64>,
+    /// Arm joints (rad) that place the camera there, collision-free.
+    pub joints: Vec<f64>,
+}
+
+/// The cell, ready to plan in.
+pub struct Cell {
+    /// The configuration as loaded.
+    pub config: CellConfig,
+    /// The robot description (with its warnings).
+    pub urdf: ValidatedUrdf,
+    /// Kinematic model.
+    pub robot: Arc<RobotModel>,
+    /// Robot shapes and static obstacles (surface slab + configured boxes).
+    pub collision: Arc<CollisionModel>,
+    /// The arm's variables (those moving the flange), root first.
+    pub arm_variables: Vec<usize>,
+    /// The flange link.
+    pub flange: LinkId,
+    /// The tool centre point link.
+    pub tool: LinkId,
+    /// The gripper's finger variable.
+    pub gripper_variable: usize,
+    /// Planning limits of the arm joints.
+    pub limits: MotionLimits,
+    /// Home configuration (arm joints).
+    pub home: Vec<f64>,
+    /// Viewpoints with their joint solutions, in file order.
+    pub views: Vec<SolvedView>,
+}
+
+impl Cell {
+    /// Loads and checks a cell file (e.g. `sim/cell.toml`).
+    pub fn load(path: &Path) -> Result<Cell, CellError> {
+        let config = load_cell_config(path)?;
+        let urdf = load_urdf(&config.robot.urdf)?;
+        let robot = RobotModel::from_urdf(&urdf);
+        let cfg_path = config.path.clone();
+        let no_link = |field: &str, name: &str| {
+            ConfigError::invalid(&cfg_path, field, name, format!("no such link in {}", config.robot.urdf.display()))
+        };
+        let flange = robot.link_id(&config.robot.flange_link).ok_or_else(|| no_link("robot.flange_link", &config.robot.flange_link))?;
+        let tool = robot.link_id(&config.robot.tool_link).ok_or_else(|| no_link("robot.tool_link", &config.robot.tool_link))?;
+        let gripper_variable = robot.variable_index(&config.robot.gripper_joint).ok_or_else(|| {
+            ConfigError::invalid(&cfg_path, "robot.gripper_joint", &config.robot.gripper_joint, "no such movable, non-mimic joint in the URDF")
+        })?;
+        let arm_variables = robot.variables_to(flange);
+        let n = arm_variables.len();
+        let expand = |field: &str, v: &crate::config::PerJoint| {
+            v.expand(n).ok_or_else(|| ConfigError::invalid(&cfg_path, field, format!("{v:?}"), format!("needs one value or {n} values (one per arm joint)")))
+        };
+        let acc = expand("motion.max_acceleration", &config.motion.max_acceleration)?;
+        let jerk = expand("motion.max_jerk", &config.motion.max_jerk)?;
+        let limits = MotionLimits::for_variables(&robot, &arm_variables, config.motion.velocity_scale, &acc, &jerk);
+
+        let home = config.robot.home.clone();
+        if home.len() != n {
+            return Err(ConfigError::invalid(&cfg_path, "robot.home", format!("{home:?}"), format!("needs {n} values (one per arm joint)")).into());
+        }
+        for (i, (&q, &v)) in home.iter().zip(&arm_variables).enumerate() {
+            let var = &robot.variables[v];
+            if q < var.lower || q > var.upper {
+                return Err(ConfigError::invalid(&cfg_path, format!("robot.home[{i}]"), q, format!("outside the limits of joint {:?} [{}, {}]", var.name, var.lower, var.upper)).into());
+            }
+        }
+
+        let (slab_pose, slab_size) = config.surface_obstacle();
+        let mut obstacles = vec![Obstacle::cuboid("surface", slab_pose, slab_size)];
+        obstacles.extend(config.obstacles.iter().map(|o| Obstacle::cuboid(o.name.clone(), o.pose(), o.size)));
+        let collision = Arc::new(CollisionModel::new(&robot, &urdf, obstacles));
+        let robot = Arc::new(robot);
+
+        let mut cell = Cell {
+            config,
+            urdf,
+            robot,
+            collision,
+            arm_variables,
+            flange,
+            tool,
+            gripper_variable,
+            limits,
+            home,
+            views: Vec::new(),
+        };
+        let mut checker = cell.collision_checker();
+        if let Some(c) = checker.check(&cell.full_configuration(&cell.home)) {
+            return Err(ConfigError::invalid(&cfg_path, "robot.home", format!("{:?}", cell.home), format!("in collision: {c}")).into());
+        }
+        cell.views = cell.solve_views(&mut checker)?;
+        Ok(cell)
+    }
+
+    fn solve_views(&self, checker: &mut CollisionChecker) -> Result<Vec<SolvedView>, CellError> {
+        let ik = IkSolver::new(&self.robot, self.flange);
+        let seed = self.full_configuration(&self.home);
+        let hand_eye_inv = self.config.hand_eye.inverse();
+        let mut out = Vec::new();
+        for (index, (view, camera_pose)) in self.config.viewpoints.iter().zip(&self.config.viewpoint_poses).enumerate() {
+            let flange_target = camera_pose * hand_eye_inv;
+            let options = IkOptions::default().with_seed(index as u64);
+            let sol = ik.solve(&self.robot, &flange_target, &seed, &options, |q| checker.check(q).is_none());
+            if !sol.success {
+                return Err(CellError::UnreachableView {
+                    path: self.config.path.clone(),
+                    index,
+                    name: view.name.clone(),
+                    reason: format!(
+                        "camera pose is not reachable without collision (best IK error {:.4} m, {:.4} rad)",
+                        sol.position_error, sol.rotation_error
+                    ),
+                });
+            }
+            out.push(SolvedView {
+                name: view.name.clone(),
+                camera_pose: *camera_pose,
+                joints: self.arm_joints(&sol.q),
+            });
+        }
+        Ok(out)
+    }
+
+    /// A full configuration from arm joints, with the gripper open.
+    pub fn full_configuration(&self, arm_q: &[f64]) -> Vec<f64> {
+        let mut q = self.robot.neutral_configuration();
+        q[self.gripper_variable] = self.robot.variables[self.gripper_variable].upper;
+        for (&v, &x) in self.arm_variables.iter().zip(arm_q) {
+            q[v] = x;
+        }
+        q
+    }
+
+    /// The arm joints of a full configuration.
+    pub fn arm_joints(&self, q: &[f64]) -> Vec<f64> {
+        self.arm_variables.iter().map(|&v| q[v]).collect()
+    }
+
+    /// `T_world_camera` for arm joints `arm_q`: FK of the flange · hand-eye calibration.
+    pub fn camera_pose(&self, arm_q: &[f64]) -> Isometry3<f64> {
+        self.robot.link_pose(&self.full_configuration(arm_q), self.flange) * self.config.hand_eye
+    }
+
+    /// A collision checker over this cell.
+    pub fn collision_checker(&self) -> CollisionChecker {
+        CollisionChecker::new(self.robot.clone(), self.collision.clone())
+    }
+
+    /// The view named `name`.
+    pub fn view(&self, name: &str) -> Option<&SolvedView> {
+        self.views.iter().find(|v| v.name == name)
+    }
+
+    /// Control period of the arm, s.
+    pub fn control_dt(&self) -> f64 {
+        1.0 / self.config.motion.control_rate_hz
+    }
+
+    /// A motion planner for the arm (trajectories sampled at the control rate).
+    pub fn planner(&self) -> MotionPlanner {
+        MotionPlanner::new(
+            self.robot.clone(),
+            self.arm_variables.clone(),
+            self.full_configuration(&self.home),
+            TrajectoryGenerator::new(self.limits.clone(), self.control_dt()),
+            self.collision_checker(),
+            PlanOptions::default(),
+        )
+    }
+
+    /// Starts the simulated arm at home.
+    pub fn spawn_sim_arm(&self) -> Result<SimArm, crate::robot::ArmError> {
+        let options = SimArmOptions {
+            rate_hz: self.config.motion.control_rate_hz,
+            watchdog_timeout: std::time::Duration::from_secs_f64(self.config.motion.watchdog_timeout_s),
+            ..SimArmOptions::default()
+        };
+        SimArm::spawn(self.limits.clone(), &self.home, options)
+    }
+
+    /// The simulated gripper (stroke and speed from the URDF finger joint; two fingers).
+    pub fn sim_gripper(&self) -> SimGripper {
+        let v = &self.robot.variables[self.gripper_variable];
+        SimGripper::new(2.0 * v.upper, 2.0 * v.max_velocity)
+    }
+}

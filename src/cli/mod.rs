@@ -1,0 +1,50 @@
+//! The `physcell` command line. Each subcommand is a thin layer over the library.
+
+mod args;
+mod bench;
+mod demo;
+mod robot;
+
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+
+/// physcell — robot cell controller: finds the 6-DoF poses of known objects in clutter.
+#[derive(Debug, Parser)]
+#[command(name = "physcell", version, about)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the main job on a cell (default: the built-in simulated cell).
+    Demo {
+        /// Cell description.
+        #[arg(long, default_value = "sim/cell.toml")]
+        cell: PathBuf,
+        /// Print a JSON summary instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Robot description, kinematics and planning.
+    Robot {
+        #[command(subcommand)]
+        command: robot::RobotCommand,
+    },
+    /// Measure a component and print the figures.
+    Bench {
+        #[command(subcommand)]
+        command: bench::BenchCommand,
+    },
+}
+
+/// Runs the parsed command line; returns the process exit code.
+pub fn run(cli: Cli) -> anyhow::Result<i32> {
+    match cli.command {
+        Command::Demo { cell, json } => demo::run(&cell, json),
+        Command::Robot { command } => robot::run(command),
+        Command::Bench { command } => bench::run(command),
+    }
+}

@@ -1,0 +1,115 @@
+//! Calibration results: camera intrinsics and rigid transforms (hand-eye, resting surface).
+
+use std::path::Path;
+
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+use super::error::{Checker, ConfigError, read_toml};
+use crate::geometry::isometry_from_xyz_quat;
+
+/// Lens distortion, OpenCV "plumb bob" order `[k1, k2, p1, p2, k3]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct Distortion {
+    /// Radial and tangential coefficients `[k1, k2, p1, p2, k3]`.
+    pub coefficients: [f64; 5],
+}
+
+/// Pinhole camera intrinsics and depth encoding, as in `calib/<cell>/camera.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraIntrinsics {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Focal length along x, pixels.
+    pub fx: f64,
+    /// Focal length along y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+    /// Depth encoding, BOP convention: depth in mm = stored value × `depth_scale`.
+    pub depth_scale: f64,
+    /// Lens distortion (plumb bob).
+    #[serde(default)]
+    pub distortion: Distortion,
+}
+
+impl CameraIntrinsics {
+    /// Checks every value, naming the first bad one.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let c = Checker { path };
+        if self.width == 0 || self.width > 16384 {
+            return Err(ConfigError::invalid(path, "width", self.width, "must be in 1..=16384"));
+        }
+        if self.height == 0 || self.height > 16384 {
+            return Err(ConfigError::invalid(path, "height", self.height, "must be in 1..=16384"));
+        }
+        c.positive("fx", self.fx)?;
+        c.positive("fy", self.fy)?;
+        c.finite("cx", self.cx)?;
+        c.finite("cy", self.cy)?;
+        if !(0.0..=self.width as f64).contains(&self.cx) {
+            return Err(ConfigError::invalid(path, "cx", self.cx, "must lie inside the image (0..=width)"));
+        }
+        if !(0.0..=self.height as f64).contains(&self.cy) {
+            return Err(ConfigError::invalid(path, "cy", self.cy, "must lie inside the image (0..=height)"));
+        }
+        c.positive("depth_scale", self.depth_scale)?;
+        c.finite_all("distortion.coefficients", &self.distortion.coefficients)?;
+        Ok(())
+    }
+
+    /// The 3×3 camera matrix K, row-major.
+    pub fn k_matrix(&self) -> [f64; 9] {
+        [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0]
+    }
+}
+
+/// Reads and validates `camera.toml`.
+pub fn load_camera(path: &Path) -> Result<CameraIntrinsics, ConfigError> {
+    let cam: CameraIntrinsics = read_toml(path)?;
+    cam.validate(path)?;
+    Ok(cam)
+}
+
+/// A rigid transform stored as translation (m) + unit quaternion `[w, x, y, z]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseFile {
+    /// Translation in metres.
+    pub translation: [f64; 3],
+    /// Rotation as a quaternion `[w, x, y, z]`; must have unit norm (±1e-3).
+    pub rotation_wxyz: [f64; 4],
+}
+
+impl PoseFile {
+    /// Converts to an isometry after validating.
+    pub fn to_isometry(&self, path: &Path) -> Result<Isometry3<f64>, ConfigError> {
+        let c = Checker { path };
+        c.finite_all("translation", &self.translation)?;
+        c.finite_all("rotation_wxyz", &self.rotation_wxyz)?;
+        let norm = self.rotation_wxyz.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if (norm - 1.0).abs() > 1e-3 {
+            return Err(ConfigError::invalid(
+                path,
+                "rotation_wxyz",
+                format!("{:?}", self.rotation_wxyz),
+                format!("must be a unit quaternion (norm is {norm:.6})"),
+            ));
+        }
+        isometry_from_xyz_quat(self.translation, self.rotation_wxyz).ok_or_else(|| {
+            ConfigError::invalid(path, "rotation_wxyz", format!("{:?}", self.rotation_wxyz), "not a rotation")
+        })
+    }
+}
+
+/// Reads a pose file (`hand_eye.toml`, `surface.toml`) and returns the transform.
+pub fn load_pose_file(path: &Path) -> Result<Isometry3<f64>, ConfigError> {
+    let pose: PoseFile = read_toml(path)?;
+    pose.to_isometry(path)
+}

@@ -1,0 +1,306 @@
+//! `sim/cell.toml`: what the cell is made of.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Vector3};
+use serde::Deserialize;
+
+use super::calib::{CameraIntrinsics, load_camera, load_pose_file};
+use super::error::{Checker, ConfigError, read_toml};
+use super::paths::{normalize_lexically, resolve_beside};
+use crate::geometry::{isometry_from_xyz_rpy, look_at};
+
+/// A limit given once for all joints or once per joint.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum PerJoint {
+    /// The same value for every joint.
+    All(f64),
+    /// One value per joint, in the order of the arm's joints.
+    Each(Vec<f64>),
+}
+
+impl PerJoint {
+    /// The value for joint `i` of `n`; `None` if a per-joint list has the wrong length.
+    pub fn expand(&self, n: usize) -> Option<Vec<f64>> {
+        match self {
+            PerJoint::All(v) => Some(vec![*v; n]),
+            PerJoint::Each(v) if v.len() == n => Some(v.clone()),
+            PerJoint::Each(_) => None,
+        }
+    }
+
+    fn values(&self) -> Vec<f64> {
+        match self {
+            PerJoint::All(v) => vec![*v],
+            PerJoint::Each(v) => v.clone(),
+        }
+    }
+}
+
+/// `[robot]`: the arm and its named links.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// URDF file, relative to the cell file.
+    pub urdf: PathBuf,
+    /// The tool flange link (camera and gripper hang off it).
+    pub flange_link: String,
+    /// The gripper's tool centre point link.
+    pub tool_link: String,
+    /// The gripper's driving finger joint.
+    pub gripper_joint: String,
+    /// The arm's home configuration (rad), one value per arm joint.
+    pub home: Vec<f64>,
+}
+
+/// `[motion]`: limits for trajectory generation and the control loop.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MotionConfig {
+    /// Fraction of the URDF velocity limits used for planning, in (0, 1].
+    #[serde(default = "default_velocity_scale")]
+    pub velocity_scale: f64,
+    /// Acceleration limit, rad/s², for all joints or per joint.
+    pub max_acceleration: PerJoint,
+    /// Jerk limit, rad/s³, for all joints or per joint.
+    pub max_jerk: PerJoint,
+    /// Control loop rate of the (simulated) arm, Hz.
+    #[serde(default = "default_control_rate")]
+    pub control_rate_hz: f64,
+    /// A streamed command older than this stops the arm, s.
+    #[serde(default = "default_watchdog")]
+    pub watchdog_timeout_s: f64,
+}
+
+fn default_velocity_scale() -> f64 {
+    0.5
+}
+fn default_control_rate() -> f64 {
+    500.0
+}
+fn default_watchdog() -> f64 {
+    0.1
+}
+
+/// Kind of resting surface.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SurfaceKind {
+    /// A flat table top.
+    Table,
+}
+
+/// `[surface]`: where objects rest. Its pose is a calibration result (`surface.toml`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SurfaceConfig {
+    /// The surface's kind.
+    pub kind: SurfaceKind,
+    /// Usable extent along the surface frame's x and y, metres (objects are placed inside).
+    pub extent: [f64; 2],
+    /// Thickness of the slab below the top face, metres (for collision).
+    pub thickness: f64,
+}
+
+/// `[[obstacles]]`: static boxes the arm must avoid.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleConfig {
+    /// Name used in collision reports.
+    pub name: String,
+    /// Full box size x, y, z in metres.
+    pub size: [f64; 3],
+    /// Box centre in the world frame, metres.
+    pub position: [f64; 3],
+    /// Box orientation, roll-pitch-yaw in radians.
+    #[serde(default)]
+    pub rpy: [f64; 3],
+}
+
+/// `[[viewpoints]]`: a named camera pose the arm must reach.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViewpointConfig {
+    /// Name (`top`, `left`, ...), unique in the cell.
+    pub name: String,
+    /// Camera optical centre in the world frame, metres.
+    pub position: [f64; 3],
+    /// World point the optical axis passes through.
+    pub look_at: [f64; 3],
+    /// Direction the image's up (−y) should point to, as far as possible. Default world +z.
+    #[serde(default = "default_up")]
+    pub up: [f64; 3],
+}
+
+fn default_up() -> [f64; 3] {
+    [0.0, 0.0, 1.0]
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CellFile {
+    name: String,
+    calibration: PathBuf,
+    objects: PathBuf,
+    robot: RobotConfig,
+    motion: MotionConfig,
+    surface: SurfaceConfig,
+    #[serde(default)]
+    obstacles: Vec<ObstacleConfig>,
+    viewpoints: Vec<ViewpointConfig>,
+}
+
+/// A parsed and validated cell description with its calibration.
+///
+/// Paths are resolved (relative to the cell file) and lexically normalised.
+#[derive(Debug, Clone)]
+pub struct CellConfig {
+    /// The cell file this came from.
+    pub path: PathBuf,
+    /// Cell name; names the shared-memory services (`physcell/<name>/...`).
+    pub name: String,
+    /// The robot section, with `urdf` resolved.
+    pub robot: RobotConfig,
+    /// Motion limits.
+    pub motion: MotionConfig,
+    /// Resting surface.
+    pub surface: SurfaceConfig,
+    /// `T_world_surface`, from `calibration/surface.toml`.
+    pub surface_pose: Isometry3<f64>,
+    /// Static obstacles.
+    pub obstacles: Vec<ObstacleConfig>,
+    /// Viewpoints as configured.
+    pub viewpoints: Vec<ViewpointConfig>,
+    /// `T_world_camera` for each viewpoint, same order as `viewpoints`.
+    pub viewpoint_poses: Vec<Isometry3<f64>>,
+    /// Calibration folder.
+    pub calibration_dir: PathBuf,
+    /// Camera intrinsics from `calibration/camera.toml`.
+    pub camera: CameraIntrinsics,
+    /// `T_flange_camera` (optical frame), from `calibration/hand_eye.toml`.
+    pub hand_eye: Isometry3<f64>,
+    /// Object library folder.
+    pub objects_dir: PathBuf,
+}
+
+/// Loads `cell.toml` and the calibration it names, validating every value.
+pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
+    let path = normalize_lexically(path);
+    let file: CellFile = read_toml(&path)?;
+    let c = Checker { path: &path };
+
+    if !valid_cell_name(&file.name) {
+        return Err(ConfigError::invalid(
+            &path,
+            "name",
+            &file.name,
+            "must be 1-64 characters of a-z, 0-9, '-' or '_' (it names IPC services)",
+        ));
+    }
+    validate_motion(&c, &file.motion)?;
+    c.finite_all("robot.home", &file.robot.home)?;
+    for (i, v) in file.surface.extent.iter().enumerate() {
+        c.positive(&format!("surface.extent[{i}]"), *v)?;
+    }
+    c.positive("surface.thickness", file.surface.thickness)?;
+    for (i, o) in file.obstacles.iter().enumerate() {
+        for (k, v) in o.size.iter().enumerate() {
+            c.positive(&format!("obstacles[{i}].size[{k}]"), *v)?;
+        }
+        c.finite_all(&format!("obstacles[{i}].position"), &o.position)?;
+        c.finite_all(&format!("obstacles[{i}].rpy"), &o.rpy)?;
+    }
+    let viewpoint_poses = validate_viewpoints(&path, &file.viewpoints)?;
+
+    let calibration_dir = resolve_beside(&path, &file.calibration);
+    let camera = load_camera(&calibration_dir.join("camera.toml"))?;
+    let hand_eye = load_pose_file(&calibration_dir.join("hand_eye.toml"))?;
+    let surface_pose = load_pose_file(&calibration_dir.join("surface.toml"))?;
+
+    let mut robot = file.robot;
+    robot.urdf = resolve_beside(&path, &robot.urdf);
+    Ok(CellConfig {
+        objects_dir: resolve_beside(&path, &file.objects),
+        path,
+        name: file.name,
+        robot,
+        motion: file.motion,
+        surface: file.surface,
+        surface_pose,
+        obstacles: file.obstacles,
+        viewpoints: file.viewpoints,
+        viewpoint_poses,
+        calibration_dir,
+        camera,
+        hand_eye,
+    })
+}
+
+fn valid_cell_name(name: &str) -> bool {
+    (1..=64).contains(&name.len())
+        && name
+            .chars()
+            .all(|ch| ch.is_ascii_lowercase() || ch.is_ascii_digit() || ch == '-' || ch == '_')
+}
+
+fn validate_motion(c: &Checker, m: &MotionConfig) -> Result<(), ConfigError> {
+    let scale = c.finite("motion.velocity_scale", m.velocity_scale)?;
+    if !(scale > 0.0 && scale <= 1.0) {
+        return Err(ConfigError::invalid(c.path, "motion.velocity_scale", scale, "must be in (0, 1]"));
+    }
+    for (name, limit) in [("motion.max_acceleration", &m.max_acceleration), ("motion.max_jerk", &m.max_jerk)] {
+        for (i, v) in limit.values().iter().enumerate() {
+            c.positive(&format!("{name}[{i}]"), *v)?;
+        }
+    }
+    let rate = c.positive("motion.control_rate_hz", m.control_rate_hz)?;
+    if !(10.0..=10_000.0).contains(&rate) {
+        return Err(ConfigError::invalid(c.path, "motion.control_rate_hz", rate, "must be in 10..=10000"));
+    }
+    c.positive("motion.watchdog_timeout_s", m.watchdog_timeout_s)?;
+    Ok(())
+}
+
+fn validate_viewpoints(path: &Path, views: &[ViewpointConfig]) -> Result<Vec<Isometry3<f64>>, ConfigError> {
+    let c = Checker { path };
+    if views.is_empty() {
+        return Err(ConfigError::invalid(path, "viewpoints", "[]", "at least one viewpoint is needed"));
+    }
+    let mut poses = Vec::with_capacity(views.len());
+    for (i, v) in views.iter().enumerate() {
+        if views[..i].iter().any(|w| w.name == v.name) {
+            return Err(ConfigError::invalid(path, format!("viewpoints[{i}].name"), &v.name, "duplicate viewpoint name"));
+        }
+        c.finite_all(&format!("viewpoints[{i}].position"), &v.position)?;
+        c.finite_all(&format!("viewpoints[{i}].look_at"), &v.look_at)?;
+        c.finite_all(&format!("viewpoints[{i}].up"), &v.up)?;
+        let pose = look_at(Vector3::from(v.position), Vector3::from(v.look_at), Vector3::from(v.up))
+            .ok_or_else(|| {
+                ConfigError::invalid(
+                    path,
+                    format!("viewpoints[{i}].look_at"),
+                    format!("{:?}", v.look_at),
+                    "must differ from position",
+                )
+            })?;
+        poses.push(pose);
+    }
+    Ok(poses)
+}
+
+impl ObstacleConfig {
+    /// The box centre pose in the world frame.
+    pub fn pose(&self) -> Isometry3<f64> {
+        isometry_from_xyz_rpy(self.position, self.rpy)
+    }
+}
+
+impl CellConfig {
+    /// The surface slab as an obstacle: top face at the surface frame's z = 0.
+    pub fn surface_obstacle(&self) -> (Isometry3<f64>, [f64; 3]) {
+        let t = self.surface.thickness;
+        let centre = self.surface_pose * Isometry3::translation(0.0, 0.0, -t / 2.0);
+        (centre, [self.surface.extent[0], self.surface.extent[1], t])
+    }
+}

@@ -1,0 +1,19 @@
+//! The cell description: `sim/cell.toml` and its calibration folder.
+//!
+//! Loading is typed and validated: unknown keys are rejected, and every value that is out of
+//! range is reported with the file, the field and the reason, e.g.
+//! `calib/sim-cell/camera.toml: fx = -600: must be > 0`. Relative paths inside a file are
+//! resolved against that file's folder.
+
+mod calib;
+mod cell;
+mod error;
+mod paths;
+
+pub use calib::{CameraIntrinsics, Distortion, PoseFile, load_camera, load_pose_file};
+pub use cell::{
+    CellConfig, MotionConfig, ObstacleConfig, PerJoint, RobotConfig, SurfaceConfig,
+    SurfaceKind, ViewpointConfig, load_cell_config,
+};
+pub use error::ConfigError;
+pub use paths::normalize_lexically;

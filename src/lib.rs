@@ -1,0 +1,15 @@
+//! physcell — a robot cell controller that finds the 6-DoF poses of known objects in clutter.
+//!
+//! The crate is organised one module per stage; each is usable and testable alone:
+//! - [`geometry`]: poses, rotations and the conversions every other module shares.
+//! - [`config`]: the cell description (`sim/cell.toml`) and its calibration folder, with typed,
+//!   validated loading.
+//! - [`robot`]: URDF loading, kinematics (FK, IK), collision checking, jerk-limited motion and
+//!   the `Arm`/`Gripper` backends with their simulated implementation.
+//! - [`cell`]: a loaded, checked cell: configuration + robot + collision world + solved views.
+#![warn(missing_docs)]
+
+pub mod cell;
+pub mod config;
+pub mod geometry;
+pub mod robot;

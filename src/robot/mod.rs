@@ -1,0 +1,22 @@
+//! The arm: URDF loading, kinematics, collision, motion and the backends that move it.
+
+pub mod backend;
+pub mod collision;
+pub mod conformance;
+pub mod ik;
+pub mod model;
+pub mod motion;
+pub mod plan;
+pub mod sim_arm;
+pub mod sim_gripper;
+pub mod urdf;
+
+pub use backend::{Arm, ArmError, ArmState, ArmStatus, Gripper, GripperStatus, StopReason};
+pub use collision::{Collision, CollisionChecker, CollisionModel, Obstacle};
+pub use ik::{IkOptions, IkSolution, IkSolver};
+pub use model::{LinkId, RobotModel};
+pub use motion::{JointTrajectory, MotionError, MotionLimits, TrajectoryGenerator};
+pub use plan::{MotionPlanner, PlanError, PlanOptions};
+pub use sim_arm::{LoopStats, SimArm, SimArmOptions};
+pub use sim_gripper::SimGripper;
+pub use urdf::{UrdfError, UrdfWarning, ValidatedUrdf, load_urdf, parse_urdf};
