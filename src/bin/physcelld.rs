@@ -21,27 +21,35 @@ struct Args {
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt().with_writer(std::io::stderr).init();
     let args = Args::parse();
-    let cell = physcell::cell::Cell::load(&args.config).with_context(|| format!("loading cell {}", args.config.display()))?;
-    for w in &cell.urdf.warnings {
-        tracing::warn!("{w}");
-    }
-    tracing::info!(cell = %cell.config.name, views = cell.views.len(), "cell loaded and validated");
-    if args.check {
-        return Ok(());
-    }
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
-    let signal = runtime.block_on(wait_for_shutdown())?;
-    tracing::info!("received {signal}, shutting down");
-    Ok(())
+    runtime.block_on(async {
+        // Signals first, so that a SIGTERM during start-up is a clean shutdown too.
+        let shutdown = shutdown_signal()?;
+        let cell = physcell::cell::Cell::load(&args.config)
+            .with_context(|| format!("loading cell {}", args.config.display()))?;
+        for w in &cell.urdf.warnings {
+            tracing::warn!("{w}");
+        }
+        tracing::info!(cell = %cell.config.name, views = cell.views.len(), "cell loaded and validated");
+        if args.check {
+            return Ok(());
+        }
+        tracing::info!("ready");
+        let signal = shutdown.await;
+        tracing::info!("received {signal}, shutting down");
+        Ok(())
+    })
 }
 
-/// Resolves on the first SIGINT or SIGTERM and names it.
-async fn wait_for_shutdown() -> anyhow::Result<&'static str> {
+/// Registers SIGINT and SIGTERM handlers; the future resolves on the first and names it.
+fn shutdown_signal() -> anyhow::Result<impl std::future::Future<Output = &'static str>> {
     use tokio::signal::unix::{SignalKind, signal};
     let mut term = signal(SignalKind::terminate())?;
     let mut int = signal(SignalKind::interrupt())?;
-    Ok(tokio::select! {
-        _ = term.recv() => "SIGTERM",
-        _ = int.recv() => "SIGINT",
+    Ok(async move {
+        tokio::select! {
+            _ = term.recv() => "SIGTERM",
+            _ = int.recv() => "SIGINT",
+        }
     })
 }
