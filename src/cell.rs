@@ -85,36 +85,85 @@ impl Cell {
         let robot = RobotModel::from_urdf(&urdf);
         let cfg_path = config.path.clone();
         let no_link = |field: &str, name: &str| {
-            ConfigError::invalid(&cfg_path, field, name, format!("no such link in {}", config.robot.urdf.display()))
+            ConfigError::invalid(
+                &cfg_path,
+                field,
+                name,
+                format!("no such link in {}", config.robot.urdf.display()),
+            )
         };
-        let flange = robot.link_id(&config.robot.flange_link).ok_or_else(|| no_link("robot.flange_link", &config.robot.flange_link))?;
-        let tool = robot.link_id(&config.robot.tool_link).ok_or_else(|| no_link("robot.tool_link", &config.robot.tool_link))?;
-        let gripper_variable = robot.variable_index(&config.robot.gripper_joint).ok_or_else(|| {
-            ConfigError::invalid(&cfg_path, "robot.gripper_joint", &config.robot.gripper_joint, "no such movable, non-mimic joint in the URDF")
-        })?;
+        let flange = robot
+            .link_id(&config.robot.flange_link)
+            .ok_or_else(|| no_link("robot.flange_link", &config.robot.flange_link))?;
+        let tool = robot
+            .link_id(&config.robot.tool_link)
+            .ok_or_else(|| no_link("robot.tool_link", &config.robot.tool_link))?;
+        let gripper_variable = robot
+            .variable_index(&config.robot.gripper_joint)
+            .ok_or_else(|| {
+                ConfigError::invalid(
+                    &cfg_path,
+                    "robot.gripper_joint",
+                    &config.robot.gripper_joint,
+                    "no such movable, non-mimic joint in the URDF",
+                )
+            })?;
         let arm_variables = robot.variables_to(flange);
         let n = arm_variables.len();
         let expand = |field: &str, v: &crate::config::PerJoint| {
-            v.expand(n).ok_or_else(|| ConfigError::invalid(&cfg_path, field, format!("{v:?}"), format!("needs one value or {n} values (one per arm joint)")))
+            v.expand(n).ok_or_else(|| {
+                ConfigError::invalid(
+                    &cfg_path,
+                    field,
+                    format!("{v:?}"),
+                    format!("needs one value or {n} values (one per arm joint)"),
+                )
+            })
         };
         let acc = expand("motion.max_acceleration", &config.motion.max_acceleration)?;
         let jerk = expand("motion.max_jerk", &config.motion.max_jerk)?;
-        let limits = MotionLimits::for_variables(&robot, &arm_variables, config.motion.velocity_scale, &acc, &jerk);
+        let limits = MotionLimits::for_variables(
+            &robot,
+            &arm_variables,
+            config.motion.velocity_scale,
+            &acc,
+            &jerk,
+        );
 
         let home = config.robot.home.clone();
         if home.len() != n {
-            return Err(ConfigError::invalid(&cfg_path, "robot.home", format!("{home:?}"), format!("needs {n} values (one per arm joint)")).into());
+            return Err(ConfigError::invalid(
+                &cfg_path,
+                "robot.home",
+                format!("{home:?}"),
+                format!("needs {n} values (one per arm joint)"),
+            )
+            .into());
         }
         for (i, (&q, &v)) in home.iter().zip(&arm_variables).enumerate() {
             let var = &robot.variables[v];
             if q < var.lower || q > var.upper {
-                return Err(ConfigError::invalid(&cfg_path, format!("robot.home[{i}]"), q, format!("outside the limits of joint {:?} [{}, {}]", var.name, var.lower, var.upper)).into());
+                return Err(ConfigError::invalid(
+                    &cfg_path,
+                    format!("robot.home[{i}]"),
+                    q,
+                    format!(
+                        "outside the limits of joint {:?} [{}, {}]",
+                        var.name, var.lower, var.upper
+                    ),
+                )
+                .into());
             }
         }
 
         let (slab_pose, slab_size) = config.surface_obstacle();
         let mut obstacles = vec![Obstacle::cuboid("surface", slab_pose, slab_size)];
-        obstacles.extend(config.obstacles.iter().map(|o| Obstacle::cuboid(o.name.clone(), o.pose(), o.size)));
+        obstacles.extend(
+            config
+                .obstacles
+                .iter()
+                .map(|o| Obstacle::cuboid(o.name.clone(), o.pose(), o.size)),
+        );
         let collision = Arc::new(CollisionModel::new(&robot, &urdf, obstacles));
         let robot = Arc::new(robot);
 
@@ -133,7 +182,13 @@ impl Cell {
         };
         let mut checker = cell.collision_checker();
         if let Some(c) = checker.check(&cell.full_configuration(&cell.home)) {
-            return Err(ConfigError::invalid(&cfg_path, "robot.home", format!("{:?}", cell.home), format!("in collision: {c}")).into());
+            return Err(ConfigError::invalid(
+                &cfg_path,
+                "robot.home",
+                format!("{:?}", cell.home),
+                format!("in collision: {c}"),
+            )
+            .into());
         }
         cell.views = cell.solve_views(&mut checker)?;
         Ok(cell)
@@ -144,10 +199,18 @@ impl Cell {
         let seed = self.full_configuration(&self.home);
         let hand_eye_inv = self.config.hand_eye.inverse();
         let mut out = Vec::new();
-        for (index, (view, camera_pose)) in self.config.viewpoints.iter().zip(&self.config.viewpoint_poses).enumerate() {
+        for (index, (view, camera_pose)) in self
+            .config
+            .viewpoints
+            .iter()
+            .zip(&self.config.viewpoint_poses)
+            .enumerate()
+        {
             let flange_target = camera_pose * hand_eye_inv;
             let options = IkOptions::default().with_seed(index as u64);
-            let sol = ik.solve(&self.robot, &flange_target, &seed, &options, |q| checker.check(q).is_none());
+            let sol = ik.solve(&self.robot, &flange_target, &seed, &options, |q| {
+                checker.check(q).is_none()
+            });
             if !sol.success {
                 return Err(CellError::UnreachableView {
                     path: self.config.path.clone(),
@@ -185,7 +248,9 @@ impl Cell {
 
     /// `T_world_camera` for arm joints `arm_q`: FK of the flange · hand-eye calibration.
     pub fn camera_pose(&self, arm_q: &[f64]) -> Isometry3<f64> {
-        self.robot.link_pose(&self.full_configuration(arm_q), self.flange) * self.config.hand_eye
+        self.robot
+            .link_pose(&self.full_configuration(arm_q), self.flange)
+            * self.config.hand_eye
     }
 
     /// A collision checker over this cell.
@@ -219,7 +284,9 @@ impl Cell {
     pub fn spawn_sim_arm(&self) -> Result<SimArm, crate::robot::ArmError> {
         let options = SimArmOptions {
             rate_hz: self.config.motion.control_rate_hz,
-            watchdog_timeout: std::time::Duration::from_secs_f64(self.config.motion.watchdog_timeout_s),
+            watchdog_timeout: std::time::Duration::from_secs_f64(
+                self.config.motion.watchdog_timeout_s,
+            ),
             ..SimArmOptions::default()
         };
         SimArm::spawn(self.limits.clone(), &self.home, options)

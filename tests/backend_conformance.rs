@@ -39,7 +39,10 @@ fn sim_arm_stops_on_request() {
 fn sim_arm_watchdog_stops_a_silent_stream() {
     let (cell, _) = setup();
     let arm = cell.spawn_sim_arm().unwrap();
-    conformance::arm_watchdog_stops_silent_stream(&arm, Duration::from_secs_f64(cell.config.motion.watchdog_timeout_s));
+    conformance::arm_watchdog_stops_silent_stream(
+        &arm,
+        Duration::from_secs_f64(cell.config.motion.watchdog_timeout_s),
+    );
 }
 
 #[test]

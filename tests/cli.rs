@@ -9,8 +9,16 @@ use common::*;
 use serde_json::Value;
 
 fn physcell(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_physcell")).args(args).current_dir(repo()).output().unwrap();
-    (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    let out = Command::new(env!("CARGO_BIN_EXE_physcell"))
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 fn json(stdout: &str) -> Value {
@@ -19,11 +27,24 @@ fn json(stdout: &str) -> Value {
 
 #[test]
 fn fk_json_prints_link_and_row_major_matrix() {
-    let (code, out, err) = physcell(&["robot", "fk", "--urdf", "robots/ur5e/ur5e.urdf", "--joints", "0,0,0,0,0,0", "--json"]);
+    let (code, out, err) = physcell(&[
+        "robot",
+        "fk",
+        "--urdf",
+        "robots/ur5e/ur5e.urdf",
+        "--joints",
+        "0,0,0,0,0,0",
+        "--json",
+    ]);
     assert_eq!(code, 0, "{err}");
     let v = json(&out);
     assert_eq!(v["link"], "flange");
-    let m: Vec<f64> = v["matrix"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let m: Vec<f64> = v["matrix"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
     assert_eq!(m.len(), 16);
     // At zero the UR5e is stretched along −x: x = a2 + a3, y = −(d4 + d6), z = d1 − d5.
     assert!((m[3] - (-0.425 - 0.3922)).abs() < 1e-9);
@@ -36,13 +57,27 @@ fn fk_json_prints_link_and_row_major_matrix() {
 fn ik_json_round_trips_fk_on_a_corpus_robot() {
     let urdf = shared_data().join("urdf/kuka_iiwa14.urdf");
     let urdf = urdf.to_str().unwrap();
-    let (_, out, _) = physcell(&["robot", "fk", "--urdf", urdf, "--joints", "0.3,-0.5,0.2,1.1,-0.4,0.6,0.1", "--json"]);
-    let m: Vec<f64> = json(&out)["matrix"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let (_, out, _) = physcell(&[
+        "robot",
+        "fk",
+        "--urdf",
+        urdf,
+        "--joints",
+        "0.3,-0.5,0.2,1.1,-0.4,0.6,0.1",
+        "--json",
+    ]);
+    let m: Vec<f64> = json(&out)["matrix"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
     let pose = physcell::geometry::isometry_from_matrix_row_major(&m.try_into().unwrap());
     let [w, x, y, z] = physcell::geometry::quat_wxyz(&pose);
     let t = pose.translation.vector;
     let target = format!("{},{},{},{w},{x},{y},{z}", t.x, t.y, t.z);
-    let (code, out, err) = physcell(&["robot", "ik", "--urdf", urdf, "--target", &target, "--json"]);
+    let (code, out, err) =
+        physcell(&["robot", "ik", "--urdf", urdf, "--target", &target, "--json"]);
     assert_eq!(code, 0, "{err}");
     let v = json(&out);
     assert_eq!(v["success"], true);
@@ -53,19 +88,51 @@ fn ik_json_round_trips_fk_on_a_corpus_robot() {
 
 #[test]
 fn ik_failure_is_reported_with_exit_status_1() {
-    let (code, out, _) = physcell(&["robot", "ik", "--urdf", "robots/ur5e/ur5e.urdf", "--target", "3,0,0,1,0,0,0", "--json"]);
+    let (code, out, _) = physcell(&[
+        "robot",
+        "ik",
+        "--urdf",
+        "robots/ur5e/ur5e.urdf",
+        "--target",
+        "3,0,0,1,0,0,0",
+        "--json",
+    ]);
     assert_eq!(code, 1);
     assert_eq!(json(&out)["success"], false);
 }
 
 #[test]
 fn bad_arguments_are_clear_errors() {
-    let (code, _, err) = physcell(&["robot", "fk", "--urdf", "robots/ur5e/ur5e.urdf", "--joints", "0,0,x"]);
+    let (code, _, err) = physcell(&[
+        "robot",
+        "fk",
+        "--urdf",
+        "robots/ur5e/ur5e.urdf",
+        "--joints",
+        "0,0,x",
+    ]);
     assert_eq!(code, 2);
-    assert!(err.contains("--joints: value 3 (\"x\") is not a number"), "{err}");
-    let (_, _, err) = physcell(&["robot", "fk", "--urdf", "robots/ur5e/ur5e.urdf", "--joints", "0,0,0"]);
+    assert!(
+        err.contains("--joints: value 3 (\"x\") is not a number"),
+        "{err}"
+    );
+    let (_, _, err) = physcell(&[
+        "robot",
+        "fk",
+        "--urdf",
+        "robots/ur5e/ur5e.urdf",
+        "--joints",
+        "0,0,0",
+    ]);
     assert!(err.contains("expected 6 (joints to \"flange\""), "{err}");
-    let (_, _, err) = physcell(&["robot", "ik", "--urdf", "robots/ur5e/ur5e.urdf", "--target", "0,0,0,0,0,0,0"]);
+    let (_, _, err) = physcell(&[
+        "robot",
+        "ik",
+        "--urdf",
+        "robots/ur5e/ur5e.urdf",
+        "--target",
+        "0,0,0,0,0,0,0",
+    ]);
     assert!(err.contains("--target: the quaternion is zero"), "{err}");
     let (_, _, err) = physcell(&["robot", "info", "--urdf", "robots/nope.urdf"]);
     assert!(err.contains("robots/nope.urdf: cannot read"), "{err}");
@@ -77,7 +144,10 @@ fn info_lists_joints_and_warnings() {
     let (code, out, _) = physcell(&["robot", "info", "--urdf", urdf.to_str().unwrap(), "--json"]);
     assert_eq!(code, 0);
     let v = json(&out);
-    assert_eq!(v["dof"], 8, "7 arm joints + 1 finger (the second finger mimics it)");
+    assert_eq!(
+        v["dof"], 8,
+        "7 arm joints + 1 finger (the second finger mimics it)"
+    );
     assert!(!v["warnings"].as_array().unwrap().is_empty());
 }
 
@@ -101,25 +171,48 @@ fn demo_visits_every_view_and_reaches_each_camera_pose() {
     assert_eq!(views.len(), 6, "5 views and home");
     for view in views {
         assert!(view["position_error_m"].as_f64().unwrap() < 1e-3, "{view}");
-        assert!(view["rotation_error_rad"].as_f64().unwrap() < 1e-3, "{view}");
+        assert!(
+            view["rotation_error_rad"].as_f64().unwrap() < 1e-3,
+            "{view}"
+        );
     }
 }
 
 #[test]
 fn daemon_validates_the_cell_and_exits_on_sigterm() {
     let exe = env!("CARGO_BIN_EXE_physcelld");
-    let check = Command::new(exe).args(["--config", "sim/cell.toml", "--check"]).current_dir(repo()).output().unwrap();
-    assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));
-    let bad = Command::new(exe).args(["--config", "sim/missing.toml", "--check"]).current_dir(repo()).output().unwrap();
+    let check = Command::new(exe)
+        .args(["--config", "sim/cell.toml", "--check"])
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
+    let bad = Command::new(exe)
+        .args(["--config", "sim/missing.toml", "--check"])
+        .current_dir(repo())
+        .output()
+        .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("sim/missing.toml"));
 
-    let mut child = Command::new(exe).args(["--config", "sim/cell.toml"]).current_dir(repo()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    let mut child = Command::new(exe)
+        .args(["--config", "sim/cell.toml"])
+        .current_dir(repo())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
     let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
     let mut line = String::new();
     while !line.contains("ready") {
         line.clear();
-        assert!(std::io::BufRead::read_line(&mut stderr, &mut line).unwrap() > 0, "daemon ended before ready");
+        assert!(
+            std::io::BufRead::read_line(&mut stderr, &mut line).unwrap() > 0,
+            "daemon ended before ready"
+        );
     }
     // SAFETY: plain libc call on a child we own.
     unsafe { libc_kill(child.id() as i32, 15) };

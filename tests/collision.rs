@@ -36,25 +36,45 @@ fn plan_through_the_table_is_rejected_and_around_it_accepted() {
     let mut planner = cell.planner();
     let (a, b) = (LOW_A.to_vec(), LOW_B.to_vec());
     for q in [&a, &b] {
-        assert!(planner.checker_mut().check(&cell.full_configuration(q)).is_none());
+        assert!(
+            planner
+                .checker_mut()
+                .check(&cell.full_configuration(q))
+                .is_none()
+        );
         assert!(lowest_fingertip(&cell, q) > 0.0);
     }
     // Direct: rejected, and FK confirms the fingers go below the table top.
     match planner.plan(&[a.clone(), b.clone()]) {
         Err(PlanError::Collision { collision, time_s }) => {
-            assert!(matches!(collision.collision, Collision::Environment { ref obstacle, .. } if obstacle == "surface" || obstacle == "table"), "{collision:?}");
+            assert!(
+                matches!(collision.collision, Collision::Environment { ref obstacle, .. } if obstacle == "surface" || obstacle == "table"),
+                "{collision:?}"
+            );
             assert!(time_s > 0.0);
         }
         other => panic!("direct plan through the table accepted: {other:?}"),
     }
-    let mut generator = physcell::robot::TrajectoryGenerator::new(cell.limits.clone(), cell.control_dt());
+    let mut generator =
+        physcell::robot::TrajectoryGenerator::new(cell.limits.clone(), cell.control_dt());
     let straight = generator.point_to_point(&a, &b).unwrap();
-    let dip = straight.position_samples().map(|q| lowest_fingertip(&cell, q)).fold(f64::INFINITY, f64::min);
-    assert!(dip < 0.0, "the direct motion should dip below the table (lowest fingertip {dip})");
+    let dip = straight
+        .position_samples()
+        .map(|q| lowest_fingertip(&cell, q))
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        dip < 0.0,
+        "the direct motion should dip below the table (lowest fingertip {dip})"
+    );
 
     // Around: through home, accepted; fingers stay above the table throughout.
-    let around = planner.plan(&[a.clone(), cell.home.clone(), b.clone()]).expect("plan around the table");
-    let lowest = around.position_samples().map(|q| lowest_fingertip(&cell, q)).fold(f64::INFINITY, f64::min);
+    let around = planner
+        .plan(&[a.clone(), cell.home.clone(), b.clone()])
+        .expect("plan around the table");
+    let lowest = around
+        .position_samples()
+        .map(|q| lowest_fingertip(&cell, q))
+        .fold(f64::INFINITY, f64::min);
     assert!(lowest > 0.0);
     assert_eq!(around.last_position(), &b[..]);
 }
@@ -67,7 +87,11 @@ fn displacement_bound_holds_for_every_shape() {
     let mut rng = rng(30);
     for _ in 0..300 {
         let a = random_configuration(&cell.robot, &mut rng);
-        let b: Vec<f64> = a.iter().zip(&cell.robot.variables).map(|(q, v)| v.clamp(q + rng.random_range(-0.05..0.05))).collect();
+        let b: Vec<f64> = a
+            .iter()
+            .zip(&cell.robot.variables)
+            .map(|(q, v)| v.clamp(q + rng.random_range(-0.05..0.05)))
+            .collect();
         let bound = world.max_displacement(&a, &b);
         let (pa, pb) = (cell.robot.link_poses(&a), cell.robot.link_poses(&b));
         for s in world.shapes() {
@@ -81,7 +105,10 @@ fn displacement_bound_holds_for_every_shape() {
                 ) * (s.radius / 3f64.sqrt());
                 let p = Point3::from(d);
                 let moved = ((pa[l] * s.origin) * p - (pb[l] * s.origin) * p).norm();
-                assert!(moved <= bound + 1e-12, "point moved {moved} > bound {bound}");
+                assert!(
+                    moved <= bound + 1e-12,
+                    "point moved {moved} > bound {bound}"
+                );
             }
         }
     }
@@ -92,11 +119,25 @@ fn self_collision_is_detected_and_adjacent_links_are_ignored() {
     let cell = sim_cell();
     let mut checker = cell.collision_checker();
     // Home: adjacent links overlap at their joints, yet nothing is reported.
-    assert!(checker.check(&cell.full_configuration(&cell.home)).is_none());
+    assert!(
+        checker
+            .check(&cell.full_configuration(&cell.home))
+            .is_none()
+    );
     // Upper arm straight up, elbow folded fully back: the wrist comes down onto the upper
     // arm and shoulder, far above the table.
-    let folded = vec![std::f64::consts::PI, -std::f64::consts::FRAC_PI_2, 3.0, 0.0, -1.5708, 0.0];
+    let folded = vec![
+        std::f64::consts::PI,
+        -std::f64::consts::FRAC_PI_2,
+        3.0,
+        0.0,
+        -std::f64::consts::FRAC_PI_2,
+        0.0,
+    ];
     let hit = checker.check(&cell.full_configuration(&folded));
-    assert!(matches!(hit, Some(Collision::SelfCollision { .. })), "{hit:?}");
+    assert!(
+        matches!(hit, Some(Collision::SelfCollision { .. })),
+        "{hit:?}"
+    );
     assert!(cell.collision.self_pair_count() > 10);
 }

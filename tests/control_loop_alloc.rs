@@ -66,11 +66,18 @@ fn control_loop_does_not_allocate_after_start() {
         std::thread::sleep(Duration::from_millis(300));
     });
     // `execute` frees the superseded trajectory on this thread (a free, not an allocation).
-    assert_eq!(swapping, 0, "allocations while swapping trajectories and stopping");
+    assert_eq!(
+        swapping, 0,
+        "allocations while swapping trajectories and stopping"
+    );
 
     arm.wait_until_at_rest(Duration::from_secs(10)).unwrap();
     let here = arm.state().positions().to_vec();
-    let target: Vec<f64> = here.iter().zip(&servo_target).map(|(h, _)| h + 0.02).collect();
+    let target: Vec<f64> = here
+        .iter()
+        .zip(&servo_target)
+        .map(|(h, _)| h + 0.02)
+        .collect();
     let servoing = allocations_during(|| {
         for _ in 0..20 {
             arm.servo(&target).unwrap();
@@ -78,7 +85,10 @@ fn control_loop_does_not_allocate_after_start() {
         }
         std::thread::sleep(Duration::from_millis(400)); // watchdog fires and the arm stops
     });
-    assert_eq!(servoing, 0, "allocations while servoing and on watchdog stop");
+    assert_eq!(
+        servoing, 0,
+        "allocations while servoing and on watchdog stop"
+    );
     assert!(arm.state().status.is_at_rest());
     assert!(arm.loop_stats().ticks > 500);
 }

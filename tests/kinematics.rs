@@ -14,10 +14,22 @@ fn dh_transform(theta: f64, d: f64, a: f64, alpha: f64) -> Matrix4<f64> {
     let (st, ct) = theta.sin_cos();
     let (sa, ca) = alpha.sin_cos();
     Matrix4::new(
-        ct, -st * ca, st * sa, a * ct, //
-        st, ct * ca, -ct * sa, a * st, //
-        0.0, sa, ca, d, //
-        0.0, 0.0, 0.0, 1.0,
+        ct,
+        -st * ca,
+        st * sa,
+        a * ct, //
+        st,
+        ct * ca,
+        -ct * sa,
+        a * st, //
+        0.0,
+        sa,
+        ca,
+        d, //
+        0.0,
+        0.0,
+        0.0,
+        1.0,
     )
 }
 
@@ -25,7 +37,9 @@ fn ur5e_dh(q: &[f64]) -> Matrix4<f64> {
     const D: [f64; 6] = [0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996];
     const A: [f64; 6] = [0.0, -0.425, -0.3922, 0.0, 0.0, 0.0];
     const ALPHA: [f64; 6] = [FRAC_PI_2, 0.0, 0.0, FRAC_PI_2, -FRAC_PI_2, 0.0];
-    (0..6).fold(Matrix4::identity(), |t, i| t * dh_transform(q[i], D[i], A[i], ALPHA[i]))
+    (0..6).fold(Matrix4::identity(), |t, i| {
+        t * dh_transform(q[i], D[i], A[i], ALPHA[i])
+    })
 }
 
 #[test]
@@ -45,7 +59,11 @@ fn ur5e_flange_matches_published_dh_parameters() {
     }
 }
 
-fn k_link_poses(chain: &k::Chain<f64>, model: &physcell::robot::RobotModel, q: &[f64]) -> Vec<(String, [f64; 16])> {
+fn k_link_poses(
+    chain: &k::Chain<f64>,
+    model: &physcell::robot::RobotModel,
+    q: &[f64],
+) -> Vec<(String, [f64; 16])> {
     for (v, var) in model.variables.iter().enumerate() {
         let node = chain.find(&var.name).expect("k has the joint");
         node.set_joint_position(q[v]).expect("within limits");
@@ -83,8 +101,16 @@ fn every_link_of_every_corpus_robot_matches_k() {
             for (name, m) in theirs {
                 let id = model.link_id(&name).unwrap();
                 let mine = matrix_row_major(&ours[id.0 as usize]);
-                let err = mine.iter().zip(&m).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-                assert!(err < 1e-9, "{}: link {name}: FK differs from k by {err:e}", path.display());
+                let err = mine
+                    .iter()
+                    .zip(&m)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                assert!(
+                    err < 1e-9,
+                    "{}: link {name}: FK differs from k by {err:e}",
+                    path.display()
+                );
             }
         }
     }
@@ -110,7 +136,13 @@ fn mimic_finger_follows_its_master() {
     let right = model.link_id("right_finger").unwrap();
     let mut q = model.neutral_configuration();
     q[finger] = 0.03;
-    let gap = |q: &[f64]| (model.link_pose(q, left).translation.vector - model.link_pose(q, right).translation.vector).norm();
+    let gap = |q: &[f64]| {
+        (model.link_pose(q, left).translation.vector - model.link_pose(q, right).translation.vector)
+            .norm()
+    };
     let closed = gap(&model.neutral_configuration());
-    assert!((gap(&q) - closed - 0.06).abs() < 1e-12, "both fingers move 3 cm apart");
+    assert!(
+        (gap(&q) - closed - 0.06).abs() < 1e-12,
+        "both fingers move 3 cm apart"
+    );
 }

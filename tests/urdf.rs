@@ -15,7 +15,9 @@ fn corpus_loads_with_mesh_warnings_and_working_kinematics() {
         let (urdf, model) = load(&path);
         assert!(model.dof() >= 6, "{}: {} dof", path.display(), model.dof());
         assert!(
-            urdf.warnings.iter().any(|w| w.message.contains("package://") || w.message.contains("not found")),
+            urdf.warnings
+                .iter()
+                .any(|w| w.message.contains("package://") || w.message.contains("not found")),
             "{}: meshes are absent, expected warnings, got {:?}",
             path.display(),
             urdf.warnings
@@ -24,13 +26,26 @@ fn corpus_loads_with_mesh_warnings_and_working_kinematics() {
         let tip = model.default_tip();
         let pose = model.link_pose(&q, tip);
         assert!(pose.translation.vector.iter().all(|v| v.is_finite()));
-        assert!(pose.translation.vector.norm() > 0.1, "{}: tip {:?} at {:?}", path.display(), model.link_name(tip), pose.translation);
+        assert!(
+            pose.translation.vector.norm() > 0.1,
+            "{}: tip {:?} at {:?}",
+            path.display(),
+            model.link_name(tip),
+            pose.translation
+        );
     }
 }
 
 #[test]
 fn default_tips_are_the_arm_ends() {
-    let expect = [("ur5e.urdf", "flange"), ("motoman_sia20d.urdf", "tool0"), ("kuka_iiwa14.urdf", "tool0"), ("pybullet_panda.urdf", "panda_link7"), ("pybullet_kuka_iiwa.urdf", "lbr_iiwa_link_7"), ("pybullet_xarm6.urdf", "link6")];
+    let expect = [
+        ("ur5e.urdf", "flange"),
+        ("motoman_sia20d.urdf", "tool0"),
+        ("kuka_iiwa14.urdf", "tool0"),
+        ("pybullet_panda.urdf", "panda_link7"),
+        ("pybullet_kuka_iiwa.urdf", "lbr_iiwa_link_7"),
+        ("pybullet_xarm6.urdf", "link6"),
+    ];
     for (file, tip) in expect {
         let (_, model) = load(&shared_data().join("urdf").join(file));
         assert_eq!(model.link_name(model.default_tip()), tip, "{file}");
@@ -41,8 +56,19 @@ fn default_tips_are_the_arm_ends() {
 fn our_ur5e_has_arm_gripper_and_camera() {
     let (urdf, model) = load(&ur5e_path());
     assert!(urdf.warnings.is_empty(), "{:?}", urdf.warnings);
-    assert_eq!(model.dof(), 7, "six arm joints and one finger joint (the other finger mimics it)");
-    for link in ["flange", "tcp", "camera_link", "camera_optical_frame", "left_finger", "right_finger"] {
+    assert_eq!(
+        model.dof(),
+        7,
+        "six arm joints and one finger joint (the other finger mimics it)"
+    );
+    for link in [
+        "flange",
+        "tcp",
+        "camera_link",
+        "camera_optical_frame",
+        "left_finger",
+        "right_finger",
+    ] {
         assert!(model.link_id(link).is_some(), "missing {link}");
     }
     let collision = CollisionModel::new(&model, &urdf, vec![]);
@@ -50,7 +76,10 @@ fn our_ur5e_has_arm_gripper_and_camera() {
 }
 
 fn err(text: &str) -> String {
-    parse_urdf(text, Path::new("test.urdf")).map(|_| ()).unwrap_err().to_string()
+    parse_urdf(text, Path::new("test.urdf"))
+        .map(|_| ())
+        .unwrap_err()
+        .to_string()
 }
 
 const TWO_LINKS: &str = r#"<robot name="r"><link name="a"/><link name="b"/>
@@ -60,14 +89,38 @@ const TWO_LINKS: &str = r#"<robot name="r"><link name="a"/><link name="b"/>
 fn malformed_descriptions_name_the_element() {
     assert!(parse_urdf(TWO_LINKS, Path::new("t.urdf")).is_ok());
     let cases = [
-        (TWO_LINKS.replace("<parent link=\"a\"/>", "<parent link=\"nope\"/>"), "test.urdf: joint \"j\": parent link \"nope\" does not exist"),
-        (TWO_LINKS.replace("xyz=\"0 0 1\" rpy", "xyz=\"0 nan 1\" rpy"), "test.urdf: joint \"j\": origin xyz [0.0, NaN, 1.0] is not finite"),
-        (TWO_LINKS.replace("<axis xyz=\"0 0 1\"/>", "<axis xyz=\"0 0 0\"/>"), "test.urdf: joint \"j\": axis is zero"),
-        (TWO_LINKS.replace("lower=\"-1\" upper=\"1\"", "lower=\"1\" upper=\"-1\""), "test.urdf: joint \"j\": limit lower 1 > upper -1"),
-        (TWO_LINKS.replace("<link name=\"b\"/>", "<link name=\"b\"/><link name=\"c\"/>"), "test.urdf: robot: has 2 root links (a, c); a URDF must be one tree"),
-        (TWO_LINKS.replace("<link name=\"b\"/>", "<link name=\"a\"/>"), "test.urdf: link \"a\": is defined twice"),
-        (TWO_LINKS.replace("type=\"revolute\"", "type=\"floating\""), "test.urdf: joint \"j\": joint type Floating is not supported (use revolute, continuous, prismatic or fixed)"),
-        (TWO_LINKS.replace("</joint>", "<mimic joint=\"ghost\"/></joint>"), "test.urdf: joint \"j\": mimics joint \"ghost\", which does not exist"),
+        (
+            TWO_LINKS.replace("<parent link=\"a\"/>", "<parent link=\"nope\"/>"),
+            "test.urdf: joint \"j\": parent link \"nope\" does not exist",
+        ),
+        (
+            TWO_LINKS.replace("xyz=\"0 0 1\" rpy", "xyz=\"0 nan 1\" rpy"),
+            "test.urdf: joint \"j\": origin xyz [0.0, NaN, 1.0] is not finite",
+        ),
+        (
+            TWO_LINKS.replace("<axis xyz=\"0 0 1\"/>", "<axis xyz=\"0 0 0\"/>"),
+            "test.urdf: joint \"j\": axis is zero",
+        ),
+        (
+            TWO_LINKS.replace("lower=\"-1\" upper=\"1\"", "lower=\"1\" upper=\"-1\""),
+            "test.urdf: joint \"j\": limit lower 1 > upper -1",
+        ),
+        (
+            TWO_LINKS.replace("<link name=\"b\"/>", "<link name=\"b\"/><link name=\"c\"/>"),
+            "test.urdf: robot: has 2 root links (a, c); a URDF must be one tree",
+        ),
+        (
+            TWO_LINKS.replace("<link name=\"b\"/>", "<link name=\"a\"/>"),
+            "test.urdf: link \"a\": is defined twice",
+        ),
+        (
+            TWO_LINKS.replace("type=\"revolute\"", "type=\"floating\""),
+            "test.urdf: joint \"j\": joint type Floating is not supported (use revolute, continuous, prismatic or fixed)",
+        ),
+        (
+            TWO_LINKS.replace("</joint>", "<mimic joint=\"ghost\"/></joint>"),
+            "test.urdf: joint \"j\": mimics joint \"ghost\", which does not exist",
+        ),
     ];
     for (text, message) in cases {
         assert_eq!(err(&text), message);
@@ -77,12 +130,18 @@ fn malformed_descriptions_name_the_element() {
       <joint name="j2" type="fixed"><parent link="b"/><child link="a"/></joint></robot>"#;
     assert!(err(cycle).contains("no root link"), "{}", err(cycle));
     let truncated = &TWO_LINKS[..TWO_LINKS.len() / 2];
-    assert!(err(truncated).starts_with("test.urdf: not a valid URDF:"), "{}", err(truncated));
+    assert!(
+        err(truncated).starts_with("test.urdf: not a valid URDF:"),
+        "{}",
+        err(truncated)
+    );
 }
 
 #[test]
 fn missing_file_is_named() {
-    let e = physcell::robot::load_urdf(Path::new("/nonexistent/robot.urdf")).unwrap_err().to_string();
+    let e = physcell::robot::load_urdf(Path::new("/nonexistent/robot.urdf"))
+        .unwrap_err()
+        .to_string();
     assert!(e.starts_with("/nonexistent/robot.urdf: cannot read"), "{e}");
 }
 

@@ -8,7 +8,9 @@ pub fn numbers(arg: &str, text: &str) -> anyhow::Result<Vec<f64>> {
         .map(|s| s.trim())
         .enumerate()
         .map(|(i, s)| {
-            let v: f64 = s.parse().with_context(|| format!("{arg}: value {} ({s:?}) is not a number", i + 1))?;
+            let v: f64 = s
+                .parse()
+                .with_context(|| format!("{arg}: value {} ({s:?}) is not a number", i + 1))?;
             if !v.is_finite() {
                 bail!("{arg}: value {} ({s}) is not finite", i + 1);
             }

@@ -27,7 +27,11 @@ pub enum BenchCommand {
 
 pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
     match command {
-        BenchCommand::Control { cell, seconds, json } => control(&cell, seconds, json),
+        BenchCommand::Control {
+            cell,
+            seconds,
+            json,
+        } => control(&cell, seconds, json),
     }
 }
 
@@ -37,7 +41,12 @@ fn control(cell_path: &std::path::Path, seconds: f64, json_out: bool) -> anyhow:
     let mut planner = cell.planner();
     let start = Instant::now();
     let mut moves = 0;
-    let targets: Vec<&Vec<f64>> = cell.views.iter().map(|v| &v.joints).chain(std::iter::once(&cell.home)).collect();
+    let targets: Vec<&Vec<f64>> = cell
+        .views
+        .iter()
+        .map(|v| &v.joints)
+        .chain(std::iter::once(&cell.home))
+        .collect();
     while start.elapsed().as_secs_f64() < seconds {
         let here = arm.state().positions().to_vec();
         let goal = targets[moves % targets.len()];
@@ -52,9 +61,19 @@ fn control(cell_path: &std::path::Path, seconds: f64, json_out: bool) -> anyhow:
     }
     let stats = arm.loop_stats();
     if json_out {
-        println!("{}", json!({"rate_hz": cell.config.motion.control_rate_hz, "seconds": seconds, "moves": moves, "ticks": stats.ticks, "jitter_p50_us": stats.jitter_p50_us, "jitter_p99_us": stats.jitter_p99_us, "jitter_max_us": stats.jitter_max_us}));
+        println!(
+            "{}",
+            json!({"rate_hz": cell.config.motion.control_rate_hz, "seconds": seconds, "moves": moves, "ticks": stats.ticks, "jitter_p50_us": stats.jitter_p50_us, "jitter_p99_us": stats.jitter_p99_us, "jitter_max_us": stats.jitter_max_us})
+        );
     } else {
-        println!("{} ticks at {} Hz over {seconds} s ({moves} moves): jitter p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs", stats.ticks, cell.config.motion.control_rate_hz, stats.jitter_p50_us, stats.jitter_p99_us, stats.jitter_max_us);
+        println!(
+            "{} ticks at {} Hz over {seconds} s ({moves} moves): jitter p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs",
+            stats.ticks,
+            cell.config.motion.control_rate_hz,
+            stats.jitter_p50_us,
+            stats.jitter_p99_us,
+            stats.jitter_max_us
+        );
     }
     Ok(0)
 }

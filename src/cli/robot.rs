@@ -81,11 +81,34 @@ pub enum RobotCommand {
 pub fn run(command: RobotCommand) -> anyhow::Result<i32> {
     match command {
         RobotCommand::Info { urdf, json } => info(&urdf, json),
-        RobotCommand::Fk { urdf, joints, link, json } => fk(&urdf, &joints, link.as_deref(), json),
-        RobotCommand::Ik { urdf, target, link, seed_joints, seed, json } => {
-            ik(&urdf, &target, link.as_deref(), seed_joints.as_deref(), seed, json)
-        }
-        RobotCommand::Plan { cell, from, to, via, json } => plan(&cell, from.as_deref(), &to, &via, json),
+        RobotCommand::Fk {
+            urdf,
+            joints,
+            link,
+            json,
+        } => fk(&urdf, &joints, link.as_deref(), json),
+        RobotCommand::Ik {
+            urdf,
+            target,
+            link,
+            seed_joints,
+            seed,
+            json,
+        } => ik(
+            &urdf,
+            &target,
+            link.as_deref(),
+            seed_joints.as_deref(),
+            seed,
+            json,
+        ),
+        RobotCommand::Plan {
+            cell,
+            from,
+            to,
+            via,
+            json,
+        } => plan(&cell, from.as_deref(), &to, &via, json),
     }
 }
 
@@ -108,7 +131,12 @@ fn resolve_link(model: &RobotModel, link: Option<&str>) -> anyhow::Result<LinkId
 }
 
 /// A full configuration from either all variables or the variables on the path to `link`.
-fn configuration(model: &RobotModel, link: LinkId, arg: &str, text: &str) -> anyhow::Result<Vec<f64>> {
+fn configuration(
+    model: &RobotModel,
+    link: LinkId,
+    arg: &str,
+    text: &str,
+) -> anyhow::Result<Vec<f64>> {
     let values = numbers(arg, text)?;
     let path = model.variables_to(link);
     let mut q = model.neutral_configuration();
@@ -119,7 +147,10 @@ fn configuration(model: &RobotModel, link: LinkId, arg: &str, text: &str) -> any
             q[v] = x;
         }
     } else {
-        let names: Vec<&str> = path.iter().map(|&v| model.variables[v].name.as_str()).collect();
+        let names: Vec<&str> = path
+            .iter()
+            .map(|&v| model.variables[v].name.as_str())
+            .collect();
         bail!(
             "{arg}: got {} values; expected {} (joints to {:?}: {}) or {} (all movable joints)",
             values.len(),
@@ -147,9 +178,23 @@ fn info(path: &Path, json: bool) -> anyhow::Result<i32> {
         let out = json!({"name": model.name, "root": urdf.root_link, "default_link": model.link_name(tip), "dof": model.dof(), "joints": joints, "links": links, "warnings": warnings});
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        println!("robot {:?}: {} links, {} movable joints, root {:?}, default link {:?}", model.name, links.len(), model.dof(), urdf.root_link, model.link_name(tip));
+        println!(
+            "robot {:?}: {} links, {} movable joints, root {:?}, default link {:?}",
+            model.name,
+            links.len(),
+            model.dof(),
+            urdf.root_link,
+            model.link_name(tip)
+        );
         for v in &model.variables {
-            println!("  {:<28} {:<10} [{:>9.4}, {:>9.4}]  vmax {:.3}", v.name, format!("{:?}", v.kind).to_lowercase(), v.lower, v.upper, v.max_velocity);
+            println!(
+                "  {:<28} {:<10} [{:>9.4}, {:>9.4}]  vmax {:.3}",
+                v.name,
+                format!("{:?}", v.kind).to_lowercase(),
+                v.lower,
+                v.upper,
+                v.max_velocity
+            );
         }
         for w in &warnings {
             println!("  warning: {w}");
@@ -159,7 +204,11 @@ fn info(path: &Path, json: bool) -> anyhow::Result<i32> {
 }
 
 fn finite_or_null(v: f64) -> serde_json::Value {
-    if v.is_finite() { json!(v) } else { serde_json::Value::Null }
+    if v.is_finite() {
+        json!(v)
+    } else {
+        serde_json::Value::Null
+    }
 }
 
 fn fk(path: &Path, joints: &str, link: Option<&str>, json: bool) -> anyhow::Result<i32> {
@@ -169,19 +218,41 @@ fn fk(path: &Path, joints: &str, link: Option<&str>, json: bool) -> anyhow::Resu
     let pose = model.link_pose(&q, link);
     let m = matrix_row_major(&pose);
     if json {
-        println!("{}", json!({"link": model.link_name(link), "matrix": m.to_vec()}));
+        println!(
+            "{}",
+            json!({"link": model.link_name(link), "matrix": m.to_vec()})
+        );
     } else {
         let t = pose.translation.vector;
         let [w, x, y, z] = quat_wxyz(&pose);
-        println!("{}: xyz = [{:.6}, {:.6}, {:.6}] m, quat wxyz = [{w:.6}, {x:.6}, {y:.6}, {z:.6}]", model.link_name(link), t.x, t.y, t.z);
+        println!(
+            "{}: xyz = [{:.6}, {:.6}, {:.6}] m, quat wxyz = [{w:.6}, {x:.6}, {y:.6}, {z:.6}]",
+            model.link_name(link),
+            t.x,
+            t.y,
+            t.z
+        );
         for r in 0..4 {
-            println!("  [{:>10.6} {:>10.6} {:>10.6} {:>10.6}]", m[r * 4], m[r * 4 + 1], m[r * 4 + 2], m[r * 4 + 3]);
+            println!(
+                "  [{:>10.6} {:>10.6} {:>10.6} {:>10.6}]",
+                m[r * 4],
+                m[r * 4 + 1],
+                m[r * 4 + 2],
+                m[r * 4 + 3]
+            );
         }
     }
     Ok(0)
 }
 
-fn ik(path: &Path, target: &str, link: Option<&str>, seed_joints: Option<&str>, seed: u64, json: bool) -> anyhow::Result<i32> {
+fn ik(
+    path: &Path,
+    target: &str,
+    link: Option<&str>,
+    seed_joints: Option<&str>,
+    seed: u64,
+    json: bool,
+) -> anyhow::Result<i32> {
     let model = load_model(path)?;
     let link = resolve_link(&model, link)?;
     let t = numbers_n("--target", target, 7, "x,y,z,qw,qx,qy,qz")?;
@@ -192,21 +263,43 @@ fn ik(path: &Path, target: &str, link: Option<&str>, seed_joints: Option<&str>, 
         None => model.neutral_configuration(),
     };
     let solver = IkSolver::new(&model, link);
-    let sol = solver.solve(&model, &target, &start, &IkOptions::default().with_seed(seed), |_| true);
+    let sol = solver.solve(
+        &model,
+        &target,
+        &start,
+        &IkOptions::default().with_seed(seed),
+        |_| true,
+    );
     let joints: Vec<f64> = solver.variables().iter().map(|&v| sol.q[v]).collect();
     // Report the error of what is returned, recomputed independently of the solver.
     let (pe, re) = pose_error(&model.link_pose(&sol.q, link), &target);
     if json {
-        println!("{}", json!({"success": sol.success, "joints": joints, "position_error_m": pe, "rotation_error_rad": re}));
+        println!(
+            "{}",
+            json!({"success": sol.success, "joints": joints, "position_error_m": pe, "rotation_error_rad": re})
+        );
     } else if sol.success {
-        println!("solved for {:?}: joints = {joints:?} (error {pe:.2e} m, {re:.2e} rad)", model.link_name(link));
+        println!(
+            "solved for {:?}: joints = {joints:?} (error {pe:.2e} m, {re:.2e} rad)",
+            model.link_name(link)
+        );
     } else {
-        println!("no solution for {:?}: best error {pe:.4} m, {re:.4} rad after {} attempts", model.link_name(link), sol.attempts);
+        println!(
+            "no solution for {:?}: best error {pe:.4} m, {re:.4} rad after {} attempts",
+            model.link_name(link),
+            sol.attempts
+        );
     }
     Ok(if sol.success { 0 } else { 1 })
 }
 
-fn plan(cell_path: &Path, from: Option<&str>, to: &str, via: &[String], json: bool) -> anyhow::Result<i32> {
+fn plan(
+    cell_path: &Path,
+    from: Option<&str>,
+    to: &str,
+    via: &[String],
+    json: bool,
+) -> anyhow::Result<i32> {
     let cell = Cell::load(cell_path)?;
     let resolve = |arg: &str, text: &str| -> anyhow::Result<Vec<f64>> {
         if let Some(view) = cell.view(text) {
@@ -214,9 +307,17 @@ fn plan(cell_path: &Path, from: Option<&str>, to: &str, via: &[String], json: bo
         }
         if text.chars().next().is_some_and(|c| c.is_ascii_alphabetic()) {
             let names: Vec<&str> = cell.views.iter().map(|v| v.name.as_str()).collect();
-            bail!("{arg}: no viewpoint {text:?}; viewpoints are: {}", names.join(", "));
+            bail!(
+                "{arg}: no viewpoint {text:?}; viewpoints are: {}",
+                names.join(", ")
+            );
         }
-        numbers_n(arg, text, cell.arm_variables.len(), "one value per arm joint")
+        numbers_n(
+            arg,
+            text,
+            cell.arm_variables.len(),
+            "one value per arm joint",
+        )
     };
     let mut waypoints = vec![match from {
         Some(f) => resolve("--from", f)?,
@@ -229,8 +330,17 @@ fn plan(cell_path: &Path, from: Option<&str>, to: &str, via: &[String], json: bo
     let mut planner = cell.planner();
     let result = planner.plan(&waypoints);
     match (&result, json) {
-        (Ok(t), true) => println!("{}", json!({"success": true, "duration_s": t.duration(), "samples": t.len(), "segments": waypoints.len() - 1, "final_joints": t.last_position()})),
-        (Ok(t), false) => println!("plan: {} segment(s), {:.3} s, {} samples at {} Hz, collision-free", waypoints.len() - 1, t.duration(), t.len(), cell.config.motion.control_rate_hz),
+        (Ok(t), true) => println!(
+            "{}",
+            json!({"success": true, "duration_s": t.duration(), "samples": t.len(), "segments": waypoints.len() - 1, "final_joints": t.last_position()})
+        ),
+        (Ok(t), false) => println!(
+            "plan: {} segment(s), {:.3} s, {} samples at {} Hz, collision-free",
+            waypoints.len() - 1,
+            t.duration(),
+            t.len(),
+            cell.config.motion.control_rate_hz
+        ),
         (Err(e), true) => println!("{}", json!({"success": false, "error": e.to_string()})),
         (Err(e), false) => println!("plan rejected: {e}"),
     }

@@ -44,20 +44,40 @@ impl CameraIntrinsics {
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let c = Checker { path };
         if self.width == 0 || self.width > 16384 {
-            return Err(ConfigError::invalid(path, "width", self.width, "must be in 1..=16384"));
+            return Err(ConfigError::invalid(
+                path,
+                "width",
+                self.width,
+                "must be in 1..=16384",
+            ));
         }
         if self.height == 0 || self.height > 16384 {
-            return Err(ConfigError::invalid(path, "height", self.height, "must be in 1..=16384"));
+            return Err(ConfigError::invalid(
+                path,
+                "height",
+                self.height,
+                "must be in 1..=16384",
+            ));
         }
         c.positive("fx", self.fx)?;
         c.positive("fy", self.fy)?;
         c.finite("cx", self.cx)?;
         c.finite("cy", self.cy)?;
         if !(0.0..=self.width as f64).contains(&self.cx) {
-            return Err(ConfigError::invalid(path, "cx", self.cx, "must lie inside the image (0..=width)"));
+            return Err(ConfigError::invalid(
+                path,
+                "cx",
+                self.cx,
+                "must lie inside the image (0..=width)",
+            ));
         }
         if !(0.0..=self.height as f64).contains(&self.cy) {
-            return Err(ConfigError::invalid(path, "cy", self.cy, "must lie inside the image (0..=height)"));
+            return Err(ConfigError::invalid(
+                path,
+                "cy",
+                self.cy,
+                "must lie inside the image (0..=height)",
+            ));
         }
         c.positive("depth_scale", self.depth_scale)?;
         c.finite_all("distortion.coefficients", &self.distortion.coefficients)?;
@@ -103,7 +123,12 @@ impl PoseFile {
             ));
         }
         isometry_from_xyz_quat(self.translation, self.rotation_wxyz).ok_or_else(|| {
-            ConfigError::invalid(path, "rotation_wxyz", format!("{:?}", self.rotation_wxyz), "not a rotation")
+            ConfigError::invalid(
+                path,
+                "rotation_wxyz",
+                format!("{:?}", self.rotation_wxyz),
+                "not a rotation",
+            )
         })
     }
 }

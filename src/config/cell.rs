@@ -247,43 +247,73 @@ fn valid_cell_name(name: &str) -> bool {
 fn validate_motion(c: &Checker, m: &MotionConfig) -> Result<(), ConfigError> {
     let scale = c.finite("motion.velocity_scale", m.velocity_scale)?;
     if !(scale > 0.0 && scale <= 1.0) {
-        return Err(ConfigError::invalid(c.path, "motion.velocity_scale", scale, "must be in (0, 1]"));
+        return Err(ConfigError::invalid(
+            c.path,
+            "motion.velocity_scale",
+            scale,
+            "must be in (0, 1]",
+        ));
     }
-    for (name, limit) in [("motion.max_acceleration", &m.max_acceleration), ("motion.max_jerk", &m.max_jerk)] {
+    for (name, limit) in [
+        ("motion.max_acceleration", &m.max_acceleration),
+        ("motion.max_jerk", &m.max_jerk),
+    ] {
         for (i, v) in limit.values().iter().enumerate() {
             c.positive(&format!("{name}[{i}]"), *v)?;
         }
     }
     let rate = c.positive("motion.control_rate_hz", m.control_rate_hz)?;
     if !(10.0..=10_000.0).contains(&rate) {
-        return Err(ConfigError::invalid(c.path, "motion.control_rate_hz", rate, "must be in 10..=10000"));
+        return Err(ConfigError::invalid(
+            c.path,
+            "motion.control_rate_hz",
+            rate,
+            "must be in 10..=10000",
+        ));
     }
     c.positive("motion.watchdog_timeout_s", m.watchdog_timeout_s)?;
     Ok(())
 }
 
-fn validate_viewpoints(path: &Path, views: &[ViewpointConfig]) -> Result<Vec<Isometry3<f64>>, ConfigError> {
+fn validate_viewpoints(
+    path: &Path,
+    views: &[ViewpointConfig],
+) -> Result<Vec<Isometry3<f64>>, ConfigError> {
     let c = Checker { path };
     if views.is_empty() {
-        return Err(ConfigError::invalid(path, "viewpoints", "[]", "at least one viewpoint is needed"));
+        return Err(ConfigError::invalid(
+            path,
+            "viewpoints",
+            "[]",
+            "at least one viewpoint is needed",
+        ));
     }
     let mut poses = Vec::with_capacity(views.len());
     for (i, v) in views.iter().enumerate() {
         if views[..i].iter().any(|w| w.name == v.name) {
-            return Err(ConfigError::invalid(path, format!("viewpoints[{i}].name"), &v.name, "duplicate viewpoint name"));
+            return Err(ConfigError::invalid(
+                path,
+                format!("viewpoints[{i}].name"),
+                &v.name,
+                "duplicate viewpoint name",
+            ));
         }
         c.finite_all(&format!("viewpoints[{i}].position"), &v.position)?;
         c.finite_all(&format!("viewpoints[{i}].look_at"), &v.look_at)?;
         c.finite_all(&format!("viewpoints[{i}].up"), &v.up)?;
-        let pose = look_at(Vector3::from(v.position), Vector3::from(v.look_at), Vector3::from(v.up))
-            .ok_or_else(|| {
-                ConfigError::invalid(
-                    path,
-                    format!("viewpoints[{i}].look_at"),
-                    format!("{:?}", v.look_at),
-                    "must differ from position",
-                )
-            })?;
+        let pose = look_at(
+            Vector3::from(v.position),
+            Vector3::from(v.look_at),
+            Vector3::from(v.up),
+        )
+        .ok_or_else(|| {
+            ConfigError::invalid(
+                path,
+                format!("viewpoints[{i}].look_at"),
+                format!("{:?}", v.look_at),
+                "must differ from position",
+            )
+        })?;
         poses.push(pose);
     }
     Ok(poses)

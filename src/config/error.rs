@@ -94,7 +94,12 @@ impl Checker<'_> {
         if v.is_finite() {
             Ok(v)
         } else {
-            Err(ConfigError::invalid(self.path, field, v, "must be a finite number"))
+            Err(ConfigError::invalid(
+                self.path,
+                field,
+                v,
+                "must be a finite number",
+            ))
         }
     }
 

@@ -40,7 +40,13 @@ mod tests {
             normalize_lexically(Path::new("sim/../calib/./sim-cell/camera.toml")),
             PathBuf::from("calib/sim-cell/camera.toml")
         );
-        assert_eq!(normalize_lexically(Path::new("../a/b/..")), PathBuf::from("../a"));
-        assert_eq!(normalize_lexically(Path::new("/x/../../y")), PathBuf::from("/y"));
+        assert_eq!(
+            normalize_lexically(Path::new("../a/b/..")),
+            PathBuf::from("../a")
+        );
+        assert_eq!(
+            normalize_lexically(Path::new("/x/../../y")),
+            PathBuf::from("/y")
+        );
     }
 }

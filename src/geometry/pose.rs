@@ -66,10 +66,14 @@ pub fn pose_error(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
 ///
 /// Returns `None` when `eye == target`. When `up` is parallel to the view direction, world +x
 /// is used instead (the case of a camera looking straight down with the default `up` of +z).
-pub fn look_at(eye: Vector3<f64>, target: Vector3<f64>, up: Vector3<f64>) -> Option<Isometry3<f64>> {
+pub fn look_at(
+    eye: Vector3<f64>,
+    target: Vector3<f64>,
+    up: Vector3<f64>,
+) -> Option<Isometry3<f64>> {
     let z = (target - eye).try_normalize(1e-9)?;
     let pick_up = |u: Vector3<f64>| {
-        let x = z.cross(&(-u));
+        let x = z.cross(&u);
         x.try_normalize(1e-6)
     };
     let x = pick_up(up).or_else(|| pick_up(Vector3::x()))?;

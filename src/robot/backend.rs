@@ -59,7 +59,13 @@ impl ArmState {
     pub fn at_rest(q: &[f64]) -> Self {
         let mut positions = [0.0; MAX_DOF];
         positions[..q.len()].copy_from_slice(q);
-        ArmState { dof: q.len(), positions, velocities: [0.0; MAX_DOF], status: ArmStatus::Idle, tick: 0 }
+        ArmState {
+            dof: q.len(),
+            positions,
+            velocities: [0.0; MAX_DOF],
+            status: ArmStatus::Idle,
+            tick: 0,
+        }
     }
 
     /// Joint positions, rad (m for prismatic joints).

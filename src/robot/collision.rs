@@ -109,14 +109,21 @@ impl CollisionModel {
             for c in &link.collision {
                 let origin = isometry_from_xyz_rpy(c.origin.xyz.0, c.origin.rpy.0);
                 if let Some((shape, fix, radius)) = primitive(&c.geometry) {
-                    shapes.push(LinkShape { link: id, origin: origin * fix, shape, radius });
+                    shapes.push(LinkShape {
+                        link: id,
+                        origin: origin * fix,
+                        shape,
+                        radius,
+                    });
                 }
             }
         }
         let group = rigid_groups(model);
         let adjacent = |a: LinkId, b: LinkId| {
             let (ga, gb) = (group[a.0 as usize], group[b.0 as usize]);
-            ga == gb || group_parent(model, &group, ga) == Some(gb) || group_parent(model, &group, gb) == Some(ga)
+            ga == gb
+                || group_parent(model, &group, ga) == Some(gb)
+                || group_parent(model, &group, gb) == Some(ga)
         };
         let mut self_pairs = Vec::new();
         for i in 0..shapes.len() {
@@ -132,7 +139,13 @@ impl CollisionModel {
             .map(|i| i as u16)
             .collect();
         let levers = shapes.iter().map(|s| lever_arms(model, s)).collect();
-        CollisionModel { shapes, self_pairs, env_shapes, obstacles, levers }
+        CollisionModel {
+            shapes,
+            self_pairs,
+            env_shapes,
+            obstacles,
+            levers,
+        }
     }
 
     /// The robot's shapes.
@@ -155,7 +168,11 @@ impl CollisionModel {
     pub fn max_displacement(&self, a: &[f64], b: &[f64]) -> f64 {
         self.levers
             .iter()
-            .map(|l| l.iter().map(|&(v, arm)| arm * (a[v] - b[v]).abs()).sum::<f64>())
+            .map(|l| {
+                l.iter()
+                    .map(|&(v, arm)| arm * (a[v] - b[v]).abs())
+                    .sum::<f64>()
+            })
             .fold(0.0, f64::max)
     }
 }
@@ -244,11 +261,19 @@ impl CollisionChecker {
     /// Checks the straight joint-space motion through `path` (configurations in order) at a
     /// resolution that guarantees no point of the robot moves more than `resolution` metres
     /// between two checked configurations.
-    pub fn check_path(&mut self, path: &[Vec<f64>], resolution: f64) -> Result<(), MotionCollision> {
+    pub fn check_path(
+        &mut self,
+        path: &[Vec<f64>],
+        resolution: f64,
+    ) -> Result<(), MotionCollision> {
         if let Some(first) = path.first()
             && let Some(collision) = self.check(first)
         {
-            return Err(MotionCollision { segment: 0, fraction: 0.0, collision });
+            return Err(MotionCollision {
+                segment: 0,
+                fraction: 0.0,
+                collision,
+            });
         }
         let mut since_check = 0.0;
         for (seg, pair) in path.windows(2).enumerate() {
@@ -262,12 +287,22 @@ impl CollisionChecker {
             // `a` was skipped: check it, then subdivide this segment so that consecutive
             // checked configurations are at most `resolution` apart.
             if since_check > 0.0 {
-                self.check_interpolated(a, b, 0.0).map_err(|c| MotionCollision { segment: seg, fraction: 0.0, collision: c })?;
+                self.check_interpolated(a, b, 0.0)
+                    .map_err(|c| MotionCollision {
+                        segment: seg,
+                        fraction: 0.0,
+                        collision: c,
+                    })?;
             }
             let n = (step / resolution).ceil().max(1.0) as usize;
             for k in 1..=n {
                 let f = k as f64 / n as f64;
-                self.check_interpolated(a, b, f).map_err(|c| MotionCollision { segment: seg, fraction: f, collision: c })?;
+                self.check_interpolated(a, b, f)
+                    .map_err(|c| MotionCollision {
+                        segment: seg,
+                        fraction: f,
+                        collision: c,
+                    })?;
             }
             since_check = 0.0;
         }
@@ -308,16 +343,30 @@ fn primitive(g: &Geometry) -> Option<(SharedShape, Isometry3<f64>, f64)> {
         Geometry::Box { size } => {
             let h = [size[0] / 2.0, size[1] / 2.0, size[2] / 2.0];
             let r = (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt();
-            (SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32), Isometry3::identity(), r)
+            (
+                SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32),
+                Isometry3::identity(),
+                r,
+            )
         }
         Geometry::Cylinder { radius, length } => {
             let r = (radius * radius + length * length / 4.0).sqrt();
-            (SharedShape::cylinder((*length / 2.0) as f32, *radius as f32), z_to_y, r)
+            (
+                SharedShape::cylinder((*length / 2.0) as f32, *radius as f32),
+                z_to_y,
+                r,
+            )
         }
-        Geometry::Capsule { radius, length } => {
-            (SharedShape::capsule_y((*length / 2.0) as f32, *radius as f32), z_to_y, length / 2.0 + radius)
-        }
-        Geometry::Sphere { radius } => (SharedShape::ball(*radius as f32), Isometry3::identity(), *radius),
+        Geometry::Capsule { radius, length } => (
+            SharedShape::capsule_y((*length / 2.0) as f32, *radius as f32),
+            z_to_y,
+            length / 2.0 + radius,
+        ),
+        Geometry::Sphere { radius } => (
+            SharedShape::ball(*radius as f32),
+            Isometry3::identity(),
+            *radius,
+        ),
         Geometry::Mesh { .. } => return None,
     })
 }
@@ -336,7 +385,10 @@ fn rigid_groups(model: &RobotModel) -> Vec<usize> {
 
 /// The group above a group's head link (across its movable joint).
 fn group_parent(model: &RobotModel, group: &[usize], g: usize) -> Option<usize> {
-    model.links[g].joint.as_ref().map(|j| group[j.parent.0 as usize])
+    model.links[g]
+        .joint
+        .as_ref()
+        .map(|j| group[j.parent.0 as usize])
 }
 
 /// For each variable moving `shape`: how far (m) a point of the shape can move per unit of
@@ -355,7 +407,11 @@ fn lever_arms(model: &RobotModel, shape: &LinkShape) -> Vec<(usize, f64)> {
             JointDrive::None => (None, 0.0),
         };
         if let Some(v) = var {
-            let arm = if j.kind == JointKind::Prismatic { 1.0 } else { reach } * gain;
+            let arm = if j.kind == JointKind::Prismatic {
+                1.0
+            } else {
+                reach
+            } * gain;
             match out.iter_mut().find(|(w, _)| *w == v) {
                 Some(e) => e.1 += arm,
                 None => out.push((v, arm)),

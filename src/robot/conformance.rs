@@ -11,20 +11,34 @@ use super::motion::TrajectoryGenerator;
 
 /// Executes a rest-to-rest move of `delta` rad on every joint and back; checks that the arm
 /// reports `Executing`, ends within `tolerance` of each target and at rest.
-pub fn arm_executes_trajectories(arm: &dyn Arm, generator: &mut TrajectoryGenerator, delta: f64, tolerance: f64) {
+pub fn arm_executes_trajectories(
+    arm: &dyn Arm,
+    generator: &mut TrajectoryGenerator,
+    delta: f64,
+    tolerance: f64,
+) {
     let start = arm.state().positions().to_vec();
     let target: Vec<f64> = start.iter().map(|q| q + delta).collect();
     for (from, to) in [(&start, &target), (&target, &start)] {
         let trajectory = generator.point_to_point(from, to).expect("trajectory");
         let timeout = Duration::from_secs_f64(trajectory.duration() * 3.0 + 2.0);
         arm.execute(trajectory).expect("execute accepted");
-        assert!(!arm.state().status.is_at_rest(), "arm reports rest right after execute");
+        assert!(
+            !arm.state().status.is_at_rest(),
+            "arm reports rest right after execute"
+        );
         let end = arm.wait_until_at_rest(timeout).expect("arm comes to rest");
         assert_eq!(end.status, ArmStatus::Idle, "arm ends a trajectory Idle");
         for (i, (a, b)) in end.positions().iter().zip(to.iter()).enumerate() {
-            assert!((a - b).abs() <= tolerance, "joint {i} ended at {a}, target {b}");
+            assert!(
+                (a - b).abs() <= tolerance,
+                "joint {i} ended at {a}, target {b}"
+            );
         }
-        assert!(end.velocities().iter().all(|v| *v == 0.0), "arm at rest has zero velocity");
+        assert!(
+            end.velocities().iter().all(|v| *v == 0.0),
+            "arm at rest has zero velocity"
+        );
     }
 }
 
@@ -33,30 +47,53 @@ pub fn arm_executes_trajectories(arm: &dyn Arm, generator: &mut TrajectoryGenera
 pub fn arm_rejects_bad_commands(arm: &dyn Arm, generator: &mut TrajectoryGenerator) {
     let here = arm.state().positions().to_vec();
     let short = vec![0.0; here.len() - 1];
-    assert!(matches!(arm.servo(&short), Err(ArmError::DofMismatch { .. })));
+    assert!(matches!(
+        arm.servo(&short),
+        Err(ArmError::DofMismatch { .. })
+    ));
     let mut nan = here.clone();
     nan[0] = f64::NAN;
-    assert!(matches!(arm.servo(&nan), Err(ArmError::NonFinite { joint: 0 })));
+    assert!(matches!(
+        arm.servo(&nan),
+        Err(ArmError::NonFinite { joint: 0 })
+    ));
     let elsewhere: Vec<f64> = here.iter().map(|q| q + 0.2).collect();
     let back: Vec<f64> = here.iter().map(|q| q + 0.1).collect();
-    let t = generator.point_to_point(&elsewhere, &back).expect("trajectory");
-    assert!(matches!(arm.execute(t), Err(ArmError::StartMismatch { .. })));
+    let t = generator
+        .point_to_point(&elsewhere, &back)
+        .expect("trajectory");
+    assert!(matches!(
+        arm.execute(t),
+        Err(ArmError::StartMismatch { .. })
+    ));
     std::thread::sleep(Duration::from_millis(20));
-    assert_eq!(arm.state().positions(), &here[..], "a refused command moved the arm");
+    assert_eq!(
+        arm.state().positions(),
+        &here[..],
+        "a refused command moved the arm"
+    );
 }
 
 /// `stop()` during a motion brings the arm to rest early, reporting `Stopped(Requested)`.
 pub fn arm_stops_on_request(arm: &dyn Arm, generator: &mut TrajectoryGenerator, delta: f64) {
     let start = arm.state().positions().to_vec();
     let target: Vec<f64> = start.iter().map(|q| q + delta).collect();
-    let trajectory = generator.point_to_point(&start, &target).expect("trajectory");
+    let trajectory = generator
+        .point_to_point(&start, &target)
+        .expect("trajectory");
     let duration = trajectory.duration();
     arm.execute(trajectory).expect("execute");
     std::thread::sleep(Duration::from_secs_f64(duration * 0.3));
     arm.stop();
-    let end = arm.wait_until_at_rest(Duration::from_secs(5)).expect("stops");
+    let end = arm
+        .wait_until_at_rest(Duration::from_secs(5))
+        .expect("stops");
     assert_eq!(end.status, ArmStatus::Stopped(StopReason::Requested));
-    let short_of_target = end.positions().iter().zip(&target).any(|(a, b)| (a - b).abs() > 1e-3);
+    let short_of_target = end
+        .positions()
+        .iter()
+        .zip(&target)
+        .any(|(a, b)| (a - b).abs() > 1e-3);
     assert!(short_of_target, "stop did not interrupt the motion");
 }
 
@@ -69,10 +106,17 @@ pub fn arm_watchdog_stops_silent_stream(arm: &dyn Arm, watchdog: Duration) {
         arm.servo(&target).expect("servo");
         std::thread::sleep(Duration::from_millis(10));
     }
-    let moved = arm.state().positions().iter().zip(&start).any(|(a, b)| (a - b).abs() > 1e-4);
+    let moved = arm
+        .state()
+        .positions()
+        .iter()
+        .zip(&start)
+        .any(|(a, b)| (a - b).abs() > 1e-4);
     assert!(moved, "servo setpoints did not move the arm");
     let silent_since = Instant::now();
-    let end = arm.wait_until_at_rest(watchdog * 10 + Duration::from_secs(1)).expect("watchdog stops the arm");
+    let end = arm
+        .wait_until_at_rest(watchdog * 10 + Duration::from_secs(1))
+        .expect("watchdog stops the arm");
     assert_eq!(end.status, ArmStatus::Stopped(StopReason::Watchdog));
     assert!(silent_since.elapsed() < watchdog * 10 + Duration::from_millis(500));
 }
@@ -97,6 +141,9 @@ pub fn gripper_opens_and_closes(gripper: &dyn Gripper, timeout: Duration) {
     assert!(gripper.status().moving, "closing gripper reports motion");
     let s = wait(0.0);
     assert!(s.width.abs() < 1e-9 && !s.holding);
-    assert!(gripper.move_to(gripper.max_width() * 2.0).is_err(), "over-range width accepted");
+    assert!(
+        gripper.move_to(gripper.max_width() * 2.0).is_err(),
+        "over-range width accepted"
+    );
     assert!(gripper.move_to(f64::NAN).is_err(), "NaN width accepted");
 }

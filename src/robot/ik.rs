@@ -87,7 +87,12 @@ impl IkSolver {
             column_of[v] = Some(c);
         }
         let path = model.path_to(tip).into_iter().skip(1).collect();
-        IkSolver { tip, path, variables, column_of }
+        IkSolver {
+            tip,
+            path,
+            variables,
+            column_of,
+        }
     }
 
     /// The tip link.
@@ -101,15 +106,22 @@ impl IkSolver {
     }
 
     /// Tip pose and geometric Jacobian (world frame; rows: linear, angular) at `q`.
-    fn pose_and_jacobian(&self, model: &RobotModel, q: &[f64], jac: &mut Vec<Vector6<f64>>) -> Isometry3<f64> {
+    fn pose_and_jacobian(
+        &self,
+        model: &RobotModel,
+        q: &[f64],
+        jac: &mut Vec<Vector6<f64>>,
+    ) -> Isometry3<f64> {
         jac.clear();
         jac.resize(self.variables.len(), Vector6::zeros());
-        let mut axes: [(Vector3<f64>, Vector3<f64>, usize, f64, bool); 32] =
-            [(Vector3::zeros(), Vector3::zeros(), 0, 0.0, false); 32];
+        let mut axes = [JointAxis::default(); MAX_CHAIN];
         let mut n_axes = 0;
         let mut pose = Isometry3::identity();
         for &l in &self.path {
-            let j = model.links[l.0 as usize].joint.as_ref().expect("non-root link has a joint");
+            let j = model.links[l.0 as usize]
+                .joint
+                .as_ref()
+                .expect("non-root link has a joint");
             let frame = pose * j.origin;
             let (col, gain) = match j.drive {
                 JointDrive::Variable(v) => (self.column_of[v], 1.0),
@@ -121,13 +133,26 @@ impl IkSolver {
             {
                 let axis = frame.rotation * j.axis.into_inner();
                 let prismatic = j.kind == JointKind::Prismatic;
-                axes[n_axes] = (axis, frame.translation.vector, c, gain, prismatic);
+                axes[n_axes] = JointAxis {
+                    axis,
+                    origin: frame.translation.vector,
+                    column: c,
+                    gain,
+                    prismatic,
+                };
                 n_axes += 1;
             }
             pose = frame * j.motion(j.position(q));
         }
         let tip = pose.translation.vector;
-        for &(axis, origin, c, gain, prismatic) in &axes[..n_axes] {
+        for &JointAxis {
+            axis,
+            origin,
+            column: c,
+            gain,
+            prismatic,
+        } in &axes[..n_axes]
+        {
             let col = if prismatic {
                 Vector6::new(axis.x, axis.y, axis.z, 0.0, 0.0, 0.0)
             } else {
@@ -177,7 +202,9 @@ impl IkSolver {
                     };
                 }
             }
-            let better = best.as_ref().is_none_or(|b| pe + re < b.position_error + b.rotation_error);
+            let better = best
+                .as_ref()
+                .is_none_or(|b| pe + re < b.position_error + b.rotation_error);
             if better && !converged {
                 best = Some(IkSolution {
                     success: false,
@@ -230,7 +257,11 @@ impl IkSolver {
             // Limit the step so that the descent follows the nearest solution branch
             // instead of jumping across the workspace from a far-off start.
             let largest = jac.iter().map(|c| c.dot(&y).abs()).fold(0.0, f64::max);
-            let scale = if largest > MAX_STEP_RAD { MAX_STEP_RAD / largest } else { 1.0 };
+            let scale = if largest > MAX_STEP_RAD {
+                MAX_STEP_RAD / largest
+            } else {
+                1.0
+            };
             trial.copy_from_slice(q);
             for (c, &v) in jac.iter().zip(&self.variables) {
                 trial[v] = model.variables[v].clamp(q[v] + scale * c.dot(&y));
@@ -263,7 +294,13 @@ impl IkSolver {
             }
             loop {
                 let d = q[v] - seed[v];
-                let shifted = if d > std::f64::consts::PI { q[v] - TAU } else if d < -std::f64::consts::PI { q[v] + TAU } else { break };
+                let shifted = if d > std::f64::consts::PI {
+                    q[v] - TAU
+                } else if d < -std::f64::consts::PI {
+                    q[v] + TAU
+                } else {
+                    break;
+                };
                 if shifted < var.lower || shifted > var.upper {
                     break;
                 }
@@ -271,6 +308,20 @@ impl IkSolver {
             }
         }
     }
+}
+
+/// Longest chain of moving joints on the path to the tip (stack buffer size).
+const MAX_CHAIN: usize = 32;
+
+/// A moving joint on the path, in the world frame, and the Jacobian column it feeds.
+#[derive(Debug, Clone, Copy, Default)]
+struct JointAxis {
+    axis: Vector3<f64>,
+    origin: Vector3<f64>,
+    column: usize,
+    /// 1 for the variable's own joint, the multiplier for a mimic.
+    gain: f64,
+    prismatic: bool,
 }
 
 /// Largest change of any joint in one descent step (rad or m).

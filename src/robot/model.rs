@@ -142,8 +142,16 @@ impl Variable {
 
     /// A finite range to sample from: the limits, or [−π, π] for continuous joints.
     pub fn sampling_range(&self) -> (f64, f64) {
-        let lo = if self.lower.is_finite() { self.lower } else { -std::f64::consts::PI };
-        let hi = if self.upper.is_finite() { self.upper } else { std::f64::consts::PI };
+        let lo = if self.lower.is_finite() {
+            self.lower
+        } else {
+            -std::f64::consts::PI
+        };
+        let hi = if self.upper.is_finite() {
+            self.upper
+        } else {
+            std::f64::consts::PI
+        };
         (lo, hi)
     }
 }
@@ -165,11 +173,17 @@ impl RobotModel {
     /// Builds the tree from a validated URDF.
     pub fn from_urdf(urdf: &ValidatedUrdf) -> Self {
         let robot = &urdf.robot;
-        let joint_of_child: HashMap<&str, &urdf_rs::Joint> =
-            robot.joints.iter().map(|j| (j.child.link.as_str(), j)).collect();
+        let joint_of_child: HashMap<&str, &urdf_rs::Joint> = robot
+            .joints
+            .iter()
+            .map(|j| (j.child.link.as_str(), j))
+            .collect();
         let mut children: HashMap<&str, Vec<&str>> = HashMap::new();
         for j in &robot.joints {
-            children.entry(j.parent.link.as_str()).or_default().push(j.child.link.as_str());
+            children
+                .entry(j.parent.link.as_str())
+                .or_default()
+                .push(j.child.link.as_str());
         }
         // Breadth-first from the root: parents precede children.
         let mut order = vec![urdf.root_link.as_str()];
@@ -199,7 +213,11 @@ impl RobotModel {
             } else {
                 (j.limit.lower, j.limit.upper)
             };
-            let max_velocity = if j.limit.velocity > 0.0 { j.limit.velocity } else { DEFAULT_VELOCITY_LIMIT };
+            let max_velocity = if j.limit.velocity > 0.0 {
+                j.limit.velocity
+            } else {
+                DEFAULT_VELOCITY_LIMIT
+            };
             variable_index.insert(j.name.clone(), variables.len());
             variables.push(Variable {
                 name: j.name.clone(),
@@ -238,7 +256,10 @@ impl RobotModel {
                         drive,
                     }
                 });
-                Link { name: name.to_string(), joint }
+                Link {
+                    name: name.to_string(),
+                    joint,
+                }
             })
             .collect();
         RobotModel {

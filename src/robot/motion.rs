@@ -35,7 +35,10 @@ impl MotionLimits {
     ) -> Self {
         let vars = variables.iter().map(|&v| &model.variables[v]);
         MotionLimits {
-            max_velocity: vars.clone().map(|v| v.max_velocity * velocity_scale).collect(),
+            max_velocity: vars
+                .clone()
+                .map(|v| v.max_velocity * velocity_scale)
+                .collect(),
             max_acceleration: max_acceleration.to_vec(),
             max_jerk: max_jerk.to_vec(),
             lower: vars.clone().map(|v| v.lower).collect(),
@@ -167,7 +170,8 @@ impl JointTrajectory {
         let skip = self.dof;
         self.positions.extend_from_slice(&next.positions[skip..]);
         self.velocities.extend_from_slice(&next.velocities[skip..]);
-        self.accelerations.extend_from_slice(&next.accelerations[skip..]);
+        self.accelerations
+            .extend_from_slice(&next.accelerations[skip..]);
     }
 }
 
@@ -218,11 +222,18 @@ impl TrajectoryGenerator {
         self.validate(to, "target")?;
         self.input.current_position.copy_from_slice(from);
         self.input.target_position.copy_from_slice(to);
-        for v in [&mut self.input.current_velocity, &mut self.input.current_acceleration, &mut self.input.target_velocity, &mut self.input.target_acceleration] {
+        for v in [
+            &mut self.input.current_velocity,
+            &mut self.input.current_acceleration,
+            &mut self.input.target_velocity,
+            &mut self.input.target_acceleration,
+        ] {
             v.iter_mut().for_each(|x| *x = 0.0);
         }
         match self.ruckig.calculate(&mut self.input, &mut self.trajectory) {
-            ruckig::Result::Working | ruckig::Result::Finished => Ok(self.trajectory.get_duration()),
+            ruckig::Result::Working | ruckig::Result::Finished => {
+                Ok(self.trajectory.get_duration())
+            }
             other => Err(MotionError::Ruckig(format!("{other:?}"))),
         }
     }
@@ -256,7 +267,11 @@ impl TrajectoryGenerator {
     }
 
     /// Plans and samples one rest-to-rest segment.
-    pub fn point_to_point(&mut self, from: &[f64], to: &[f64]) -> Result<JointTrajectory, MotionError> {
+    pub fn point_to_point(
+        &mut self,
+        from: &[f64],
+        to: &[f64],
+    ) -> Result<JointTrajectory, MotionError> {
         self.compute(from, to)?;
         Ok(self.sample(to))
     }
@@ -264,7 +279,10 @@ impl TrajectoryGenerator {
     /// Chains rest-to-rest segments through `waypoints` (the first is the start).
     pub fn through(&mut self, waypoints: &[Vec<f64>]) -> Result<JointTrajectory, MotionError> {
         let Some(first) = waypoints.first() else {
-            return Err(MotionError::DofMismatch { expected: self.limits.dof(), got: 0 });
+            return Err(MotionError::DofMismatch {
+                expected: self.limits.dof(),
+                got: 0,
+            });
         };
         self.validate(first, "start")?;
         let mut out = JointTrajectory::hold(first, self.dt);
@@ -278,14 +296,23 @@ impl TrajectoryGenerator {
     fn validate(&self, q: &[f64], what: &'static str) -> Result<(), MotionError> {
         let l = &self.limits;
         if q.len() != l.dof() {
-            return Err(MotionError::DofMismatch { expected: l.dof(), got: q.len() });
+            return Err(MotionError::DofMismatch {
+                expected: l.dof(),
+                got: q.len(),
+            });
         }
         for (joint, &value) in q.iter().enumerate() {
             if !value.is_finite() {
                 return Err(MotionError::NonFinite { what, joint });
             }
             if value < l.lower[joint] || value > l.upper[joint] {
-                return Err(MotionError::OutOfLimits { what, joint, value, lower: l.lower[joint], upper: l.upper[joint] });
+                return Err(MotionError::OutOfLimits {
+                    what,
+                    joint,
+                    value,
+                    lower: l.lower[joint],
+                    upper: l.upper[joint],
+                });
             }
         }
         Ok(())

@@ -90,7 +90,14 @@ impl MotionPlanner {
         checker: CollisionChecker,
         options: PlanOptions,
     ) -> Self {
-        MotionPlanner { robot, arm_variables, rest, generator, checker, options }
+        MotionPlanner {
+            robot,
+            arm_variables,
+            rest,
+            generator,
+            checker,
+            options,
+        }
     }
 
     /// The options in use.
@@ -132,7 +139,10 @@ impl MotionPlanner {
 
     /// Checks the executed motion (the samples, linearly interpolated as the controller does).
     pub fn check_trajectory(&mut self, trajectory: &JointTrajectory) -> Result<(), PlanError> {
-        let path: Vec<Vec<f64>> = trajectory.position_samples().map(|p| self.full_configuration(p)).collect();
+        let path: Vec<Vec<f64>> = trajectory
+            .position_samples()
+            .map(|p| self.full_configuration(p))
+            .collect();
         self.checker
             .check_path(&path, self.options.collision_resolution)
             .map_err(|c| PlanError::Collision {
@@ -157,7 +167,9 @@ impl MotionPlanner {
         let from = self.robot.link_pose(&q0, ik.tip());
         let length = (target.translation.vector - from.translation.vector).norm();
         let angle = from.rotation.angle_to(&target.rotation);
-        let steps = ((length / self.options.cartesian_step).max(angle / 0.05)).ceil().max(1.0) as usize;
+        let steps = ((length / self.options.cartesian_step).max(angle / 0.05))
+            .ceil()
+            .max(1.0) as usize;
         let mut samples = vec![start.to_vec()];
         let mut q = q0;
         let options = IkOptions::default().with_restarts(0);
@@ -166,14 +178,20 @@ impl MotionPlanner {
             let pose = interpolate(&from, target, f);
             let sol = ik.solve(&self.robot, &pose, &q, &options, |_| true);
             if !sol.success {
-                return Err(PlanError::Unreachable { distance_m: f * length });
+                return Err(PlanError::Unreachable {
+                    distance_m: f * length,
+                });
             }
             let arm: Vec<f64> = self.arm_variables.iter().map(|&v| sol.q[v]).collect();
             let prev = samples.last().expect("non-empty");
             for (joint, (a, b)) in prev.iter().zip(&arm).enumerate() {
                 let jump_rad = (a - b).abs();
                 if jump_rad > self.options.max_joint_jump {
-                    return Err(PlanError::Discontinuous { joint, jump_rad, distance_m: f * length });
+                    return Err(PlanError::Discontinuous {
+                        joint,
+                        jump_rad,
+                        distance_m: f * length,
+                    });
                 }
             }
             q = sol.q;
@@ -186,7 +204,10 @@ impl MotionPlanner {
                 .map(|s| samples[s * steps / segments].clone())
                 .collect();
             let trajectory = self.generator.through(&waypoints)?;
-            if segments >= steps || self.max_line_deviation(ik, &trajectory, &from, target) <= self.options.cartesian_tolerance {
+            if segments >= steps
+                || self.max_line_deviation(ik, &trajectory, &from, target)
+                    <= self.options.cartesian_tolerance
+            {
                 self.check_trajectory(&trajectory)?;
                 return Ok(trajectory);
             }
@@ -194,13 +215,23 @@ impl MotionPlanner {
         }
     }
 
-    fn max_line_deviation(&self, ik: &IkSolver, t: &JointTrajectory, a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
+    fn max_line_deviation(
+        &self,
+        ik: &IkSolver,
+        t: &JointTrajectory,
+        a: &Isometry3<f64>,
+        b: &Isometry3<f64>,
+    ) -> f64 {
         let pa = a.translation.vector;
         let d = b.translation.vector - pa;
         let len2 = d.norm_squared().max(1e-18);
         t.position_samples()
             .map(|p| {
-                let x = self.robot.link_pose(&self.full_configuration(p), ik.tip()).translation.vector;
+                let x = self
+                    .robot
+                    .link_pose(&self.full_configuration(p), ik.tip())
+                    .translation
+                    .vector;
                 let s = ((x - pa).dot(&d) / len2).clamp(0.0, 1.0);
                 (x - (pa + d * s)).norm()
             })

@@ -28,7 +28,11 @@ pub struct SimArmOptions {
 
 impl Default for SimArmOptions {
     fn default() -> Self {
-        SimArmOptions { rate_hz: 500.0, watchdog_timeout: Duration::from_millis(100), start_tolerance: 1e-3 }
+        SimArmOptions {
+            rate_hz: 500.0,
+            watchdog_timeout: Duration::from_millis(100),
+            start_tolerance: 1e-3,
+        }
     }
 }
 
@@ -58,7 +62,11 @@ impl JitterHistogram {
     const BINS: usize = 20_000;
 
     fn new() -> Self {
-        JitterHistogram { bins: vec![0; Self::BINS], max_us: 0.0, count: 0 }
+        JitterHistogram {
+            bins: vec![0; Self::BINS],
+            max_us: 0.0,
+            count: 0,
+        }
     }
 
     fn record(&mut self, deviation_us: f64) {
@@ -118,14 +126,24 @@ pub struct SimArm {
 
 impl SimArm {
     /// Starts the control loop at rest at `initial`.
-    pub fn spawn(limits: MotionLimits, initial: &[f64], options: SimArmOptions) -> Result<Self, ArmError> {
+    pub fn spawn(
+        limits: MotionLimits,
+        initial: &[f64],
+        options: SimArmOptions,
+    ) -> Result<Self, ArmError> {
         let dof = limits.dof();
         if dof > MAX_DOF || initial.len() != dof {
-            return Err(ArmError::DofMismatch { expected: dof.min(MAX_DOF), got: initial.len() });
+            return Err(ArmError::DofMismatch {
+                expected: dof.min(MAX_DOF),
+                got: initial.len(),
+            });
         }
         check_configuration(&limits, initial)?;
         let shared = Arc::new(Shared {
-            command: Mutex::new(CommandSlot { seq: 0, command: Command::None }),
+            command: Mutex::new(CommandSlot {
+                seq: 0,
+                command: Command::None,
+            }),
             state: Mutex::new(ArmState::at_rest(initial)),
             jitter: Mutex::new(JitterHistogram::new()),
             shutdown: AtomicBool::new(false),
@@ -135,7 +153,12 @@ impl SimArm {
             .name("physcell-arm".into())
             .spawn(move || controller.run())
             .map_err(|_| ArmError::Disconnected)?;
-        Ok(SimArm { shared, limits, options, thread: Some(thread) })
+        Ok(SimArm {
+            shared,
+            limits,
+            options,
+            thread: Some(thread),
+        })
     }
 
     /// Control-loop timing so far.
@@ -176,7 +199,10 @@ impl Drop for SimArm {
 
 fn check_configuration(limits: &MotionLimits, q: &[f64]) -> Result<(), ArmError> {
     if q.len() != limits.dof() {
-        return Err(ArmError::DofMismatch { expected: limits.dof(), got: q.len() });
+        return Err(ArmError::DofMismatch {
+            expected: limits.dof(),
+            got: q.len(),
+        });
     }
     for (joint, &value) in q.iter().enumerate() {
         if !value.is_finite() {
@@ -184,7 +210,12 @@ fn check_configuration(limits: &MotionLimits, q: &[f64]) -> Result<(), ArmError>
         }
         let (lower, upper) = (limits.lower[joint], limits.upper[joint]);
         if value < lower || value > upper {
-            return Err(ArmError::OutOfLimits { joint, value, lower, upper });
+            return Err(ArmError::OutOfLimits {
+                joint,
+                value,
+                lower,
+                upper,
+            });
         }
     }
     Ok(())
@@ -201,7 +232,10 @@ impl Arm for SimArm {
 
     fn execute(&self, trajectory: JointTrajectory) -> Result<(), ArmError> {
         if trajectory.dof() != self.dof() {
-            return Err(ArmError::DofMismatch { expected: self.dof(), got: trajectory.dof() });
+            return Err(ArmError::DofMismatch {
+                expected: self.dof(),
+                got: trajectory.dof(),
+            });
         }
         for q in trajectory.position_samples() {
             check_configuration(&self.limits, q)?;
@@ -210,9 +244,18 @@ impl Arm for SimArm {
         if !state.status.is_at_rest() {
             return Err(ArmError::Busy(state.status));
         }
-        for (joint, (&start, &actual)) in trajectory.position(0).iter().zip(state.positions()).enumerate() {
+        for (joint, (&start, &actual)) in trajectory
+            .position(0)
+            .iter()
+            .zip(state.positions())
+            .enumerate()
+        {
             if (start - actual).abs() > self.options.start_tolerance {
-                return Err(ArmError::StartMismatch { joint, start, actual });
+                return Err(ArmError::StartMismatch {
+                    joint,
+                    start,
+                    actual,
+                });
             }
         }
         if self.thread.as_ref().is_none_or(|t| t.is_finished()) {
@@ -240,8 +283,13 @@ impl Arm for SimArm {
 
 enum Mode {
     Hold,
-    Execute { tick: u64 },
-    Servo { target: [f64; MAX_DOF], last_command_tick: u64 },
+    Execute {
+        tick: u64,
+    },
+    Servo {
+        target: [f64; MAX_DOF],
+        last_command_tick: u64,
+    },
     Stopping(StopReason),
 }
 
@@ -262,7 +310,12 @@ struct Controller {
 }
 
 impl Controller {
-    fn new(shared: Arc<Shared>, limits: MotionLimits, options: SimArmOptions, initial: &[f64]) -> Self {
+    fn new(
+        shared: Arc<Shared>,
+        limits: MotionLimits,
+        options: SimArmOptions,
+        initial: &[f64],
+    ) -> Self {
         let dt = 1.0 / options.rate_hz;
         let mut position = [0.0; MAX_DOF];
         position[..initial.len()].copy_from_slice(initial);
@@ -324,7 +377,10 @@ impl Controller {
                 self.status = ArmStatus::Executing;
             }
             Command::Servo(target) => {
-                self.mode = Mode::Servo { target: *target, last_command_tick: self.tick };
+                self.mode = Mode::Servo {
+                    target: *target,
+                    last_command_tick: self.tick,
+                };
                 self.status = ArmStatus::Servoing;
             }
             Command::Stop => {
@@ -364,18 +420,25 @@ impl Controller {
                     };
                     lerp(tr.position(k), tr.position(k + 1), &mut self.position[..n]);
                     lerp(tr.velocity(k), tr.velocity(k + 1), &mut self.velocity[..n]);
-                    lerp(tr.acceleration(k), tr.acceleration(k + 1), &mut self.acceleration[..n]);
+                    lerp(
+                        tr.acceleration(k),
+                        tr.acceleration(k + 1),
+                        &mut self.acceleration[..n],
+                    );
                 }
             }
-            Mode::Servo { target, last_command_tick } => {
+            Mode::Servo {
+                target,
+                last_command_tick,
+            } => {
                 if self.tick.saturating_sub(*last_command_tick) > self.watchdog_ticks {
                     self.mode = Mode::Stopping(StopReason::Watchdog);
                     self.status = ArmStatus::Stopping(StopReason::Watchdog);
                     return self.step();
                 }
                 let target = *target;
-                for i in 0..n {
-                    self.track(i, target[i]);
+                for (i, &goal) in target.iter().enumerate().take(n) {
+                    self.track(i, goal);
                 }
             }
             Mode::Stopping(reason) => {
@@ -395,7 +458,11 @@ impl Controller {
 
     /// One tick of acceleration- and jerk-limited tracking of `target` on joint `i`.
     fn track(&mut self, i: usize, target: f64) {
-        let (vmax, amax, jmax) = (self.limits.max_velocity[i], self.limits.max_acceleration[i], self.limits.max_jerk[i]);
+        let (vmax, amax, jmax) = (
+            self.limits.max_velocity[i],
+            self.limits.max_acceleration[i],
+            self.limits.max_jerk[i],
+        );
         let (p, v, a) = (self.position[i], self.velocity[i], self.acceleration[i]);
         let e = target - p;
         if e.abs() < 1e-7 && v.abs() <= amax * self.dt {
@@ -405,8 +472,14 @@ impl Controller {
             return;
         }
         // The fastest speed from which the joint can still stop at the target.
-        let v_des = e.signum() * (2.0 * amax * e.abs()).sqrt().min(vmax).min(e.abs() / self.dt);
-        let a_new = ((v_des - v) / self.dt).clamp(-amax, amax).clamp(a - jmax * self.dt, a + jmax * self.dt);
+        let v_des = e.signum()
+            * (2.0 * amax * e.abs())
+                .sqrt()
+                .min(vmax)
+                .min(e.abs() / self.dt);
+        let a_new = ((v_des - v) / self.dt)
+            .clamp(-amax, amax)
+            .clamp(a - jmax * self.dt, a + jmax * self.dt);
         let v_new = (v + a_new * self.dt).clamp(-vmax, vmax);
         self.acceleration[i] = a_new;
         self.velocity[i] = v_new;
@@ -422,9 +495,15 @@ impl Controller {
             self.acceleration[i] = 0.0;
             return false;
         }
-        let a_new = (-v / self.dt).clamp(-amax, amax).clamp(a - jmax * self.dt, a + jmax * self.dt);
+        let a_new = (-v / self.dt)
+            .clamp(-amax, amax)
+            .clamp(a - jmax * self.dt, a + jmax * self.dt);
         let v_new = v + a_new * self.dt;
-        let v_new = if v_new.signum() != v.signum() { 0.0 } else { v_new };
+        let v_new = if v_new.signum() != v.signum() {
+            0.0
+        } else {
+            v_new
+        };
         self.acceleration[i] = a_new;
         self.velocity[i] = v_new;
         self.position[i] += v_new * self.dt;

@@ -27,13 +27,21 @@ impl SimGripper {
         SimGripper {
             max_width,
             speed,
-            motion: Mutex::new(Motion { from: max_width, target: max_width, started: Instant::now(), obstruction: None }),
+            motion: Mutex::new(Motion {
+                from: max_width,
+                target: max_width,
+                started: Instant::now(),
+                obstruction: None,
+            }),
         }
     }
 
     /// Places (or removes) an object between the fingers: closing stops at `width`.
     pub fn set_obstruction(&self, width: Option<f64>) {
-        self.motion.lock().unwrap_or_else(|e| e.into_inner()).obstruction = width;
+        self.motion
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .obstruction = width;
     }
 
     fn width_of(&self, m: &Motion) -> (f64, bool, bool) {
@@ -48,7 +56,11 @@ impl SimGripper {
             holding = true;
         }
         let dist = stop_at - m.from;
-        let width = if travelled >= dist.abs() { stop_at } else { m.from + dist.signum() * travelled };
+        let width = if travelled >= dist.abs() {
+            stop_at
+        } else {
+            m.from + dist.signum() * travelled
+        };
         let moving = width != stop_at;
         (width, moving, holding && !moving)
     }
@@ -61,23 +73,41 @@ impl Gripper for SimGripper {
 
     fn move_to(&self, width: f64) -> Result<(), GripperError> {
         if !(width.is_finite() && (0.0..=self.max_width).contains(&width)) {
-            return Err(GripperError::OutOfRange { width, max: self.max_width });
+            return Err(GripperError::OutOfRange {
+                width,
+                max: self.max_width,
+            });
         }
         let mut m = self.motion.lock().unwrap_or_else(|e| e.into_inner());
         let (now_width, _, _) = self.width_of(&m);
-        *m = Motion { from: now_width, target: width, started: Instant::now(), obstruction: m.obstruction };
+        *m = Motion {
+            from: now_width,
+            target: width,
+            started: Instant::now(),
+            obstruction: m.obstruction,
+        };
         Ok(())
     }
 
     fn stop(&self) {
         let mut m = self.motion.lock().unwrap_or_else(|e| e.into_inner());
         let (now_width, _, _) = self.width_of(&m);
-        *m = Motion { from: now_width, target: now_width, started: Instant::now(), obstruction: m.obstruction };
+        *m = Motion {
+            from: now_width,
+            target: now_width,
+            started: Instant::now(),
+            obstruction: m.obstruction,
+        };
     }
 
     fn status(&self) -> GripperStatus {
         let m = self.motion.lock().unwrap_or_else(|e| e.into_inner());
         let (width, moving, holding) = self.width_of(&m);
-        GripperStatus { width, target_width: m.target, moving, holding }
+        GripperStatus {
+            width,
+            target_width: m.target,
+            moving,
+            holding,
+        }
     }
 }

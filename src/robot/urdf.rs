@@ -100,7 +100,10 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<ValidatedUrdf, UrdfError> {
             return Err(invalid("link".into(), "has an empty name".into()));
         }
         if !link_names.insert(link.name.as_str()) {
-            return Err(invalid(format!("link {:?}", link.name), "is defined twice".into()));
+            return Err(invalid(
+                format!("link {:?}", link.name),
+                "is defined twice".into(),
+            ));
         }
     }
     let mut joint_names = HashSet::new();
@@ -112,7 +115,10 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<ValidatedUrdf, UrdfError> {
         }
         for (role, link) in [("parent", &joint.parent.link), ("child", &joint.child.link)] {
             if !link_names.contains(link.as_str()) {
-                return Err(invalid(el.clone(), format!("{role} link {link:?} does not exist")));
+                return Err(invalid(
+                    el.clone(),
+                    format!("{role} link {link:?} does not exist"),
+                ));
             }
         }
         if joint.parent.link == joint.child.link {
@@ -121,7 +127,10 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<ValidatedUrdf, UrdfError> {
         if let Some(previous) = parent_of.insert(&joint.child.link, &joint.name) {
             return Err(invalid(
                 el,
-                format!("link {:?} is already the child of joint {previous:?}", joint.child.link),
+                format!(
+                    "link {:?} is already the child of joint {previous:?}",
+                    joint.child.link
+                ),
             ));
         }
         validate_joint_numbers(joint).map_err(|reason| invalid(el.clone(), reason))?;
@@ -134,16 +143,28 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<ValidatedUrdf, UrdfError> {
         .collect();
     let root_link = match roots.as_slice() {
         [root] => root.to_string(),
-        [] => return Err(invalid("robot".into(), "has no root link (the joints form a cycle)".into())),
+        [] => {
+            return Err(invalid(
+                "robot".into(),
+                "has no root link (the joints form a cycle)".into(),
+            ));
+        }
         many => {
             return Err(invalid(
                 "robot".into(),
-                format!("has {} root links ({}); a URDF must be one tree", many.len(), many.join(", ")),
+                format!(
+                    "has {} root links ({}); a URDF must be one tree",
+                    many.len(),
+                    many.join(", ")
+                ),
             ));
         }
     };
     check_reachable(&robot, &root_link).map_err(|link| {
-        invalid(format!("link {link:?}"), "is not connected to the root (cycle)".into())
+        invalid(
+            format!("link {link:?}"),
+            "is not connected to the root (cycle)".into(),
+        )
     })?;
     validate_mimics(&robot).map_err(|(el, reason)| invalid(el, reason))?;
 
@@ -157,7 +178,10 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<ValidatedUrdf, UrdfError> {
                 .and(validate_geometry(&c.geometry))
                 .map_err(|reason| invalid(el.clone(), reason))?;
             if let Some(w) = mesh_warning(&c.geometry, base_dir) {
-                warnings.push(UrdfWarning { element: el, message: w });
+                warnings.push(UrdfWarning {
+                    element: el,
+                    message: w,
+                });
             }
         }
         for (i, v) in link.visual.iter().enumerate() {
@@ -205,7 +229,11 @@ fn validate_joint_numbers(joint: &urdf_rs::Joint) -> Result<(), String> {
     match joint.joint_type {
         JointType::Fixed => return Ok(()),
         JointType::Revolute | JointType::Continuous | JointType::Prismatic => {}
-        ref other => return Err(format!("joint type {other:?} is not supported (use revolute, continuous, prismatic or fixed)")),
+        ref other => {
+            return Err(format!(
+                "joint type {other:?} is not supported (use revolute, continuous, prismatic or fixed)"
+            ));
+        }
     }
     finite(&joint.axis.xyz.0, "axis")?;
     let norm = joint.axis.xyz.0.iter().map(|a| a * a).sum::<f64>().sqrt();
@@ -247,12 +275,17 @@ fn mesh_warning(g: &Geometry, base_dir: &Path) -> Option<String> {
         return None;
     };
     if filename.starts_with("package://") {
-        return Some(format!("mesh {filename:?}: package:// paths are not resolved; geometry skipped"));
+        return Some(format!(
+            "mesh {filename:?}: package:// paths are not resolved; geometry skipped"
+        ));
     }
     let file = filename.strip_prefix("file://").unwrap_or(filename);
     let resolved = base_dir.join(file);
     if !resolved.exists() {
-        return Some(format!("mesh {:?} not found; geometry skipped", resolved.display()));
+        return Some(format!(
+            "mesh {:?} not found; geometry skipped",
+            resolved.display()
+        ));
     }
     Some(format!(
         "mesh {:?}: mesh collision geometry is not used yet; geometry skipped",
@@ -263,7 +296,10 @@ fn mesh_warning(g: &Geometry, base_dir: &Path) -> Option<String> {
 fn check_reachable(robot: &Robot, root: &str) -> Result<(), String> {
     let mut children: HashMap<&str, Vec<&str>> = HashMap::new();
     for j in &robot.joints {
-        children.entry(&j.parent.link).or_default().push(&j.child.link);
+        children
+            .entry(&j.parent.link)
+            .or_default()
+            .push(&j.child.link);
     }
     let mut seen = HashSet::from([root]);
     let mut stack = vec![root];
@@ -287,18 +323,27 @@ fn validate_mimics(robot: &Robot) -> Result<(), (String, String)> {
         let Some(m) = &j.mimic else { continue };
         let el = format!("joint {:?}", j.name);
         let Some(master) = by_name.get(m.joint.as_str()) else {
-            return Err((el, format!("mimics joint {:?}, which does not exist", m.joint)));
+            return Err((
+                el,
+                format!("mimics joint {:?}, which does not exist", m.joint),
+            ));
         };
         if master.joint_type == JointType::Fixed || j.joint_type == JointType::Fixed {
             return Err((el, format!("mimic between {:?} and a fixed joint", m.joint)));
         }
         if master.mimic.is_some() {
-            return Err((el, format!("mimics {:?}, which is itself a mimic joint", m.joint)));
+            return Err((
+                el,
+                format!("mimics {:?}, which is itself a mimic joint", m.joint),
+            ));
         }
         let mult = m.multiplier.unwrap_or(1.0);
         let off = m.offset.unwrap_or(0.0);
         if !(mult.is_finite() && off.is_finite()) {
-            return Err((el, format!("mimic multiplier {mult} / offset {off} not finite")));
+            return Err((
+                el,
+                format!("mimic multiplier {mult} / offset {off} not finite"),
+            ));
         }
     }
     Ok(())

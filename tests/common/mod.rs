@@ -19,10 +19,17 @@ pub fn shared_data() -> PathBuf {
 
 /// The six real URDFs of the test corpus.
 pub fn urdf_corpus() -> Vec<PathBuf> {
-    ["ur5e.urdf", "motoman_sia20d.urdf", "kuka_iiwa14.urdf", "pybullet_panda.urdf", "pybullet_kuka_iiwa.urdf", "pybullet_xarm6.urdf"]
-        .iter()
-        .map(|f| shared_data().join("urdf").join(f))
-        .collect()
+    [
+        "ur5e.urdf",
+        "motoman_sia20d.urdf",
+        "kuka_iiwa14.urdf",
+        "pybullet_panda.urdf",
+        "pybullet_kuka_iiwa.urdf",
+        "pybullet_xarm6.urdf",
+    ]
+    .iter()
+    .map(|f| shared_data().join("urdf").join(f))
+    .collect()
 }
 
 /// Our UR5e.
