@@ -23,6 +23,18 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Per-call IK time over random reachable targets of the cell's arm.
+    Ik {
+        /// Cell description.
+        #[arg(long, default_value = "sim/cell.toml")]
+        cell: PathBuf,
+        /// Number of targets.
+        #[arg(long, default_value_t = 2000)]
+        targets: usize,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
@@ -32,6 +44,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
             seconds,
             json,
         } => control(&cell, seconds, json),
+        BenchCommand::Ik { cell, targets, json } => ik(&cell, targets, json),
     }
 }
 
@@ -63,7 +76,7 @@ fn control(cell_path: &std::path::Path, seconds: f64, json_out: bool) -> anyhow:
     if json_out {
         println!(
             "{}",
-            json!({"rate_hz": cell.config.motion.control_rate_hz, "seconds": seconds, "moves": moves, "ticks": stats.ticks, "jitter_p50_us": stats.jitter_p50_us, "jitter_p99_us": stats.jitter_p99_us, "jitter_max_us": stats.jitter_max_us})
+            json!({"rate_hz": cell.config.motion.control_rate_hz, "seconds": seconds, "moves": moves, "ticks": stats.ticks, "jitter_p50_us": stats.jitter_p50_us, "jitter_p99_us": stats.jitter_p99_us, "jitter_max_us": stats.jitter_max_us, "realtime_priority": stats.realtime_priority})
         );
     } else {
         println!(
@@ -74,6 +87,35 @@ fn control(cell_path: &std::path::Path, seconds: f64, json_out: bool) -> anyhow:
             stats.jitter_p99_us,
             stats.jitter_max_us
         );
+    }
+    Ok(0)
+}
+
+/// Per-call IK timing (criterion reports means of batches; the target is a per-call median).
+fn ik(cell_path: &std::path::Path, n: usize, json_out: bool) -> anyhow::Result<i32> {
+    use physcell::robot::{IkOptions, IkSolver};
+    use rand::{RngExt, SeedableRng};
+    let cell = Cell::load(cell_path)?;
+    let solver = IkSolver::new(&cell.robot, cell.flange);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(42);
+    let seed = cell.full_configuration(&cell.home);
+    let mut times = Vec::with_capacity(n);
+    let mut solved = 0;
+    for i in 0..n {
+        let arm: Vec<f64> = cell.limits.lower.iter().zip(&cell.limits.upper).map(|(lo, hi)| rng.random_range(*lo..=*hi)).collect();
+        let target = cell.robot.link_pose(&cell.full_configuration(&arm), cell.flange);
+        let start = Instant::now();
+        let sol = solver.solve(&cell.robot, &target, &seed, &IkOptions::default().with_seed(i as u64), |_| true);
+        times.push(start.elapsed().as_secs_f64() * 1e6);
+        solved += sol.success as usize;
+    }
+    times.sort_by(f64::total_cmp);
+    let q = |p: f64| times[((times.len() as f64 * p) as usize).min(times.len() - 1)];
+    let (p50, p99, max) = (q(0.5), q(0.99), times[times.len() - 1]);
+    if json_out {
+        println!("{}", json!({"targets": n, "solved": solved, "p50_us": p50, "p99_us": p99, "max_us": max}));
+    } else {
+        println!("IK (UR5e flange, seeded at home) over {n} random reachable targets: {solved} solved, p50 {p50:.1} µs, p99 {p99:.1} µs, max {max:.1} µs");
     }
     Ok(0)
 }

@@ -49,6 +49,8 @@ pub struct LoopStats {
     pub jitter_p99_us: f64,
     /// Largest |period − nominal|, µs.
     pub jitter_max_us: f64,
+    /// Whether the loop got real-time (FIFO) priority from the OS.
+    pub realtime_priority: bool,
 }
 
 /// A histogram of period deviations in 1 µs bins (preallocated; recording never allocates).
@@ -108,6 +110,7 @@ struct Shared {
     state: Mutex<ArmState>,
     jitter: Mutex<JitterHistogram>,
     shutdown: AtomicBool,
+    realtime: AtomicBool,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -147,6 +150,7 @@ impl SimArm {
             state: Mutex::new(ArmState::at_rest(initial)),
             jitter: Mutex::new(JitterHistogram::new()),
             shutdown: AtomicBool::new(false),
+            realtime: AtomicBool::new(false),
         });
         let controller = Controller::new(shared.clone(), limits.clone(), options.clone(), initial);
         let thread = std::thread::Builder::new()
@@ -170,6 +174,7 @@ impl SimArm {
             jitter_p50_us: h.quantile(0.5),
             jitter_p99_us: h.quantile(0.99),
             jitter_max_us: h.max_us,
+            realtime_priority: self.shared.realtime.load(Ordering::Relaxed),
         }
     }
 
@@ -337,6 +342,11 @@ impl Controller {
     }
 
     fn run(mut self) {
+        let realtime = request_realtime_priority();
+        self.shared.realtime.store(realtime, Ordering::Relaxed);
+        if !realtime {
+            tracing::debug!("control loop runs without real-time priority (no permission)");
+        }
         let period = Duration::from_secs_f64(self.dt);
         let mut next = Instant::now() + period;
         let mut last_wake: Option<Instant> = None;
@@ -351,10 +361,7 @@ impl Controller {
             self.step();
             self.publish();
             self.tick += 1;
-            let now = Instant::now();
-            if next > now {
-                std::thread::sleep(next - now);
-            }
+            sleep_until(next);
             next += period;
             if next + period < Instant::now() {
                 next = Instant::now() + period; // overrun: do not try to catch up in a burst
@@ -536,4 +543,21 @@ impl Controller {
         }
         s.tick = self.tick;
     }
+}
+
+fn sleep_until(deadline: Instant) {
+    let now = Instant::now();
+    if deadline > now {
+        std::thread::sleep(deadline - now);
+    }
+}
+
+/// Asks the OS to run the calling thread with real-time (FIFO) priority, as controller
+/// threads of real arms run; without it a loaded machine wakes the loop up to milliseconds
+/// late. Needs root or CAP_SYS_NICE; returns false (and the loop runs at normal priority)
+/// where that is not granted.
+fn request_realtime_priority() -> bool {
+    let param = libc::sched_param { sched_priority: 50 };
+    // SAFETY: plain syscall on the current thread with a valid parameter struct.
+    unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) == 0 }
 }
