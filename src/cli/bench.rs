@@ -44,7 +44,11 @@ pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
             seconds,
             json,
         } => control(&cell, seconds, json),
-        BenchCommand::Ik { cell, targets, json } => ik(&cell, targets, json),
+        BenchCommand::Ik {
+            cell,
+            targets,
+            json,
+        } => ik(&cell, targets, json),
     }
 }
 
@@ -102,10 +106,24 @@ fn ik(cell_path: &std::path::Path, n: usize, json_out: bool) -> anyhow::Result<i
     let mut times = Vec::with_capacity(n);
     let mut solved = 0;
     for i in 0..n {
-        let arm: Vec<f64> = cell.limits.lower.iter().zip(&cell.limits.upper).map(|(lo, hi)| rng.random_range(*lo..=*hi)).collect();
-        let target = cell.robot.link_pose(&cell.full_configuration(&arm), cell.flange);
+        let arm: Vec<f64> = cell
+            .limits
+            .lower
+            .iter()
+            .zip(&cell.limits.upper)
+            .map(|(lo, hi)| rng.random_range(*lo..=*hi))
+            .collect();
+        let target = cell
+            .robot
+            .link_pose(&cell.full_configuration(&arm), cell.flange);
         let start = Instant::now();
-        let sol = solver.solve(&cell.robot, &target, &seed, &IkOptions::default().with_seed(i as u64), |_| true);
+        let sol = solver.solve(
+            &cell.robot,
+            &target,
+            &seed,
+            &IkOptions::default().with_seed(i as u64),
+            |_| true,
+        );
         times.push(start.elapsed().as_secs_f64() * 1e6);
         solved += sol.success as usize;
     }
@@ -113,9 +131,14 @@ fn ik(cell_path: &std::path::Path, n: usize, json_out: bool) -> anyhow::Result<i
     let q = |p: f64| times[((times.len() as f64 * p) as usize).min(times.len() - 1)];
     let (p50, p99, max) = (q(0.5), q(0.99), times[times.len() - 1]);
     if json_out {
-        println!("{}", json!({"targets": n, "solved": solved, "p50_us": p50, "p99_us": p99, "max_us": max}));
+        println!(
+            "{}",
+            json!({"targets": n, "solved": solved, "p50_us": p50, "p99_us": p99, "max_us": max})
+        );
     } else {
-        println!("IK (UR5e flange, seeded at home) over {n} random reachable targets: {solved} solved, p50 {p50:.1} µs, p99 {p99:.1} µs, max {max:.1} µs");
+        println!(
+            "IK (UR5e flange, seeded at home) over {n} random reachable targets: {solved} solved, p50 {p50:.1} µs, p99 {p99:.1} µs, max {max:.1} µs"
+        );
     }
     Ok(0)
 }
