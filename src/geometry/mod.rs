@@ -1,10 +1,12 @@
-//! Poses and rotations shared by every stage.
+//! Poses, rotations and meshes shared by every stage.
 //!
 //! Convention (see DESIGN.md): `T_a_b` maps coordinates in frame `b` into frame `a`; metres and
 //! radians inside the program.
 
+pub mod mesh;
 mod pose;
 
+pub use mesh::{Mesh, Texture};
 pub use pose::{
     isometry_from_matrix_row_major, isometry_from_xyz_quat, isometry_from_xyz_rpy, look_at,
     matrix_row_major, pose_error, quat_wxyz,
