@@ -13,3 +13,4 @@ pub mod cell;
 pub mod config;
 pub mod geometry;
 pub mod robot;
+pub mod world;

@@ -3,9 +3,11 @@
 //! Convention (see DESIGN.md): `T_a_b` maps coordinates in frame `b` into frame `a`; metres and
 //! radians inside the program.
 
+mod glam_convert;
 pub mod mesh;
 mod pose;
 
+pub use glam_convert::{from_glam_pose, to_glam_pose};
 pub use mesh::{Mesh, Texture};
 pub use pose::{
     isometry_from_matrix_row_major, isometry_from_xyz_quat, isometry_from_xyz_rpy, look_at,

@@ -8,14 +8,14 @@
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Vector3};
-use parry3d::math::{Pose, Rotation, Vector};
+use parry3d::math::Pose;
 use parry3d::query;
 use parry3d::shape::SharedShape;
 use urdf_rs::Geometry;
 
 use super::model::{JointDrive, JointKind, LinkId, RobotModel};
 use super::urdf::ValidatedUrdf;
-use crate::geometry::isometry_from_xyz_rpy;
+use crate::geometry::{isometry_from_xyz_rpy, to_glam_pose};
 
 /// A collision shape attached to a link.
 #[derive(Clone)]
@@ -53,7 +53,7 @@ impl Obstacle {
             pose,
             shape: SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32),
             radius: (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt(),
-            parry_pose: to_parry(&pose),
+            parry_pose: to_glam_pose(&pose),
         }
     }
 }
@@ -223,7 +223,7 @@ impl CollisionChecker {
         self.robot.link_poses_into(q, &mut self.link_poses);
         for (s, out) in self.world.shapes.iter().zip(self.shape_poses.iter_mut()) {
             let pose = self.link_poses[s.link.0 as usize] * s.origin;
-            *out = (to_parry(&pose), pose.translation.vector);
+            *out = (to_glam_pose(&pose), pose.translation.vector);
         }
         let shapes = &self.world.shapes;
         for &i in &self.world.env_shapes {
@@ -324,15 +324,6 @@ fn intersects(p1: &Pose, s1: &SharedShape, p2: &Pose, s2: &SharedShape) -> bool 
     // Primitive pairs are all supported by parry's default dispatcher; an unsupported pair
     // would be a programming error in `primitive`, so treat it as a collision (fail safe).
     query::intersection_test(p1, s1.as_ref(), p2, s2.as_ref()).map_or(true, |r| r.intersecting)
-}
-
-fn to_parry(p: &Isometry3<f64>) -> Pose {
-    let t = p.translation.vector;
-    let q = p.rotation.quaternion();
-    Pose::from_parts(
-        Vector::new(t.x as f32, t.y as f32, t.z as f32),
-        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32),
-    )
 }
 
 /// The parry shape for a URDF primitive, the fix-up transform from URDF's to parry's axis
