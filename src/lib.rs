@@ -9,6 +9,7 @@
 //! - [`cell`]: a loaded, checked cell: configuration + robot + collision world + solved views.
 #![warn(missing_docs)]
 
+pub mod camera;
 pub mod cell;
 pub mod config;
 pub mod geometry;

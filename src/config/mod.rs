@@ -7,7 +7,7 @@
 
 mod calib;
 mod cell;
-mod error;
+pub(crate) mod error;
 mod paths;
 
 pub use calib::{CameraIntrinsics, Distortion, PoseFile, load_camera, load_pose_file};

@@ -1,0 +1,8 @@
+//! RGB-D cameras: the frame type, the `Camera` trait, and the sensor domains and model the
+//! simulated camera uses.
+
+pub mod domain;
+pub mod sensor;
+
+pub use domain::Domain;
+pub use sensor::{CleanImages, apply_sensor_model};

@@ -1,0 +1,204 @@
+//! The sensor model: turns a clean render (metric depth, instance ids, RGB) into what the
+//! domain's camera would deliver (noisy, quantised depth with holes; exposed, white-balanced,
+//! noisy colour).
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::domain::Domain;
+use crate::config::CameraIntrinsics;
+
+/// A clean render of a scene, the sensor model's input.
+#[derive(Debug, Clone, Copy)]
+pub struct CleanImages<'a> {
+    /// Metric depth along the optical axis, m; 0 = nothing.
+    pub depth: &'a [f32],
+    /// Instance id per pixel; 0 = background.
+    pub instance: &'a [u16],
+    /// RGB8, row-major.
+    pub rgb: &'a [u8],
+}
+
+/// Applies `domain`'s sensor model to `clean`, writing raw depth (depth_mm = value ×
+/// `camera.depth_scale`, 0 = no return) and RGB into the output buffers. `seed` makes the
+/// noise of one frame; the per-object colour shift depends on the object id only, so that an
+/// object looks the same in every frame.
+pub fn apply_sensor_model(
+    domain: &Domain,
+    camera: &CameraIntrinsics,
+    clean: CleanImages<'_>,
+    seed: u64,
+    depth_out: &mut [u16],
+    rgb_out: &mut [u8],
+) {
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut gauss = Gaussian::default();
+    let d = &domain.depth;
+    let cos_grazing = d.grazing_angle_deg.to_radians().cos();
+    let to_raw = 1000.0 / camera.depth_scale;
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let z = clean.depth[i] as f64;
+            depth_out[i] = 0;
+            if z <= 0.0 || z < d.min_range || z > d.max_range {
+                continue;
+            }
+            if rng.random::<f64>() < d.random_dropout {
+                continue;
+            }
+            if on_far_side_of_edge(
+                clean.depth,
+                w,
+                h,
+                x,
+                y,
+                z as f32,
+                d.discontinuity_threshold as f32,
+            ) && rng.random::<f64>() < d.discontinuity_dropout
+            {
+                continue;
+            }
+            if let Some(cos) = view_cosine(clean.depth, camera, x, y, d.discontinuity_threshold)
+                && cos < cos_grazing
+            {
+                continue;
+            }
+            let sigma = d.noise_a + d.noise_b * z * z;
+            let noisy = z + sigma * gauss.sample(&mut rng);
+            let raw = (noisy * to_raw).round();
+            depth_out[i] = if raw >= 1.0 && raw <= u16::MAX as f64 {
+                raw as u16
+            } else {
+                0
+            };
+        }
+    }
+    let r = &domain.rgb;
+    let exposure = sample_range(&mut rng, r.exposure);
+    let balance = [
+        sample_range(&mut rng, r.white_balance),
+        sample_range(&mut rng, r.white_balance),
+        sample_range(&mut rng, r.white_balance),
+    ];
+    for i in 0..w * h {
+        let shift = object_colour_shift(clean.instance[i], r.texture_shift);
+        for c in 0..3 {
+            let v = clean.rgb[i * 3 + c] as f64 * (1.0 + shift[c]) * exposure * balance[c]
+                + r.noise_sigma * gauss.sample(&mut rng);
+            rgb_out[i * 3 + c] = v.round().clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
+fn sample_range(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
+    if r[1] > r[0] {
+        rng.random_range(r[0]..r[1])
+    } else {
+        r[0]
+    }
+}
+
+/// A fixed per-object colour shift in [−amplitude, amplitude]³ (0 for the background).
+fn object_colour_shift(id: u16, amplitude: f64) -> [f64; 3] {
+    if id == 0 || amplitude == 0.0 {
+        return [0.0; 3];
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_c010_0000 + id as u64);
+    [0, 1, 2].map(|_| rng.random_range(-amplitude..amplitude))
+}
+
+/// True when a 4-neighbour is nearer by more than `threshold`: this pixel lies on the far
+/// side of a depth edge, where structured-light and stereo sensors lose returns.
+fn on_far_side_of_edge(
+    depth: &[f32],
+    w: usize,
+    h: usize,
+    x: usize,
+    y: usize,
+    z: f32,
+    threshold: f32,
+) -> bool {
+    let near = |xx: usize, yy: usize| {
+        let n = depth[yy * w + xx];
+        n > 0.0 && n < z - threshold
+    };
+    (x > 0 && near(x - 1, y))
+        || (x + 1 < w && near(x + 1, y))
+        || (y > 0 && near(x, y - 1))
+        || (y + 1 < h && near(x, y + 1))
+}
+
+/// |cos| of the angle between the surface normal (from neighbouring depths) and the viewing
+/// ray; `None` where a neighbour is missing or across a depth edge (there the slopes on the
+/// two sides disagree; on a plane, however steep, they agree).
+fn view_cosine(
+    depth: &[f32],
+    cam: &CameraIntrinsics,
+    x: usize,
+    y: usize,
+    edge: f64,
+) -> Option<f64> {
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    if x == 0 || y == 0 || x + 1 >= w || y + 1 >= h {
+        return None;
+    }
+    let z_at = |xx: usize, yy: usize| depth[yy * w + xx] as f64;
+    let zc = z_at(x, y);
+    let curvature_x = (z_at(x + 1, y) - zc) - (zc - z_at(x - 1, y));
+    let curvature_y = (z_at(x, y + 1) - zc) - (zc - z_at(x, y - 1));
+    if curvature_x.abs() > edge || curvature_y.abs() > edge {
+        return None;
+    }
+    let point = |xx: usize, yy: usize| -> Option<[f64; 3]> {
+        let z = z_at(xx, yy);
+        (z > 0.0).then(|| {
+            [
+                (xx as f64 + 0.5 - cam.cx) * z / cam.fx,
+                (yy as f64 + 0.5 - cam.cy) * z / cam.fy,
+                z,
+            ]
+        })
+    };
+    let (l, r, u, d, c) = (
+        point(x - 1, y)?,
+        point(x + 1, y)?,
+        point(x, y - 1)?,
+        point(x, y + 1)?,
+        point(x, y)?,
+    );
+    let a = [r[0] - l[0], r[1] - l[1], r[2] - l[2]];
+    let b = [d[0] - u[0], d[1] - u[1], d[2] - u[2]];
+    let n = [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ];
+    let nn = (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+    let cn = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+    if nn < 1e-18 {
+        return None;
+    }
+    Some(((n[0] * c[0] + n[1] * c[1] + n[2] * c[2]) / (nn * cn)).abs())
+}
+
+/// Standard normal samples by the Box–Muller transform (keeps the spare one).
+#[derive(Default)]
+struct Gaussian {
+    spare: Option<f64>,
+}
+
+impl Gaussian {
+    fn sample(&mut self, rng: &mut ChaCha8Rng) -> f64 {
+        if let Some(s) = self.spare.take() {
+            return s;
+        }
+        let u1: f64 = rng.random::<f64>().max(1e-300);
+        let u2: f64 = rng.random();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare = Some(r * s);
+        r * c
+    }
+}
