@@ -9,7 +9,9 @@ use std::sync::Arc;
 
 use nalgebra::Isometry3;
 
+use crate::camera::Domain;
 use crate::config::{CellConfig, ConfigError, load_cell_config};
+use crate::world::{PhysicsOptions, Support};
 use crate::robot::{
     CollisionChecker, CollisionModel, IkOptions, IkSolver, LinkId, MotionLimits, MotionPlanner,
     Obstacle, PlanOptions, RobotModel, SimArm, SimArmOptions, SimGripper, TrajectoryGenerator,
@@ -75,6 +77,8 @@ pub struct Cell {
     pub home: Vec<f64>,
     /// Viewpoints with their joint solutions, in file order.
     pub views: Vec<SolvedView>,
+    /// Sensor domain of the simulated camera.
+    pub camera_domain: Domain,
 }
 
 impl Cell {
@@ -167,6 +171,7 @@ impl Cell {
         let collision = Arc::new(CollisionModel::new(&robot, &urdf, obstacles));
         let robot = Arc::new(robot);
 
+        let camera_domain = Domain::load(&config.sim.camera_domain)?;
         let mut cell = Cell {
             config,
             urdf,
@@ -179,6 +184,7 @@ impl Cell {
             limits,
             home,
             views: Vec::new(),
+            camera_domain,
         };
         let mut checker = cell.collision_checker();
         if let Some(c) = checker.check(&cell.full_configuration(&cell.home)) {
@@ -290,6 +296,27 @@ impl Cell {
             ..SimArmOptions::default()
         };
         SimArm::spawn(self.limits.clone(), &self.home, options)
+    }
+
+    /// Physics parameters from `[sim]`.
+    pub fn physics_options(&self) -> PhysicsOptions {
+        let s = &self.config.sim;
+        PhysicsOptions {
+            gravity: s.gravity,
+            timestep: s.timestep,
+            linear_damping: s.linear_damping,
+            angular_damping: s.angular_damping,
+            ..PhysicsOptions::default()
+        }
+    }
+
+    /// The resting surface as a physics support.
+    pub fn support(&self) -> Support {
+        Support::Table {
+            pose: self.config.surface_pose,
+            extent: self.config.surface.extent,
+            thickness: self.config.surface.thickness,
+        }
     }
 
     /// The simulated gripper (stroke and speed from the URDF finger joint; two fingers).

@@ -2,7 +2,9 @@
 //! simulated camera uses.
 
 pub mod domain;
+pub mod frame;
 pub mod sensor;
 
 pub use domain::Domain;
+pub use frame::{Camera, CameraError, RgbdFrame};
 pub use sensor::{CleanImages, apply_sensor_model};

@@ -137,6 +137,55 @@ fn default_up() -> [f64; 3] {
     [0.0, 0.0, 1.0]
 }
 
+/// `[sim]`: the simulated world's physics and camera.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// Sensor domain of the simulated camera (relative to the cell file).
+    #[serde(default = "default_domain")]
+    pub camera_domain: PathBuf,
+    /// Gravity along world −z, m/s².
+    #[serde(default = "default_gravity")]
+    pub gravity: f64,
+    /// Physics integration step, s.
+    #[serde(default = "default_timestep")]
+    pub timestep: f64,
+    /// Linear damping of objects, 1/s.
+    #[serde(default = "default_linear_damping")]
+    pub linear_damping: f64,
+    /// Angular damping of objects, 1/s.
+    #[serde(default = "default_angular_damping")]
+    pub angular_damping: f64,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        SimConfig {
+            camera_domain: default_domain(),
+            gravity: default_gravity(),
+            timestep: default_timestep(),
+            linear_damping: default_linear_damping(),
+            angular_damping: default_angular_damping(),
+        }
+    }
+}
+
+fn default_domain() -> PathBuf {
+    PathBuf::from("domains/real.toml")
+}
+fn default_gravity() -> f64 {
+    9.81
+}
+fn default_timestep() -> f64 {
+    1.0 / 240.0
+}
+fn default_linear_damping() -> f64 {
+    0.2
+}
+fn default_angular_damping() -> f64 {
+    0.5
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct CellFile {
@@ -149,6 +198,8 @@ struct CellFile {
     #[serde(default)]
     obstacles: Vec<ObstacleConfig>,
     viewpoints: Vec<ViewpointConfig>,
+    #[serde(default)]
+    sim: SimConfig,
 }
 
 /// A parsed and validated cell description with its calibration.
@@ -182,6 +233,8 @@ pub struct CellConfig {
     pub hand_eye: Isometry3<f64>,
     /// Object library folder.
     pub objects_dir: PathBuf,
+    /// Simulated world settings, with `camera_domain` resolved.
+    pub sim: SimConfig,
 }
 
 /// Loads `cell.toml` and the calibration it names, validating every value.
@@ -212,6 +265,26 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
         c.finite_all(&format!("obstacles[{i}].rpy"), &o.rpy)?;
     }
     let viewpoint_poses = validate_viewpoints(&path, &file.viewpoints)?;
+    c.positive("sim.gravity", file.sim.gravity)?;
+    let dt = c.positive("sim.timestep", file.sim.timestep)?;
+    if dt > 0.05 {
+        return Err(ConfigError::invalid(
+            &path,
+            "sim.timestep",
+            dt,
+            "must be <= 0.05 s for stable contacts",
+        ));
+    }
+    for (f, v) in [
+        ("sim.linear_damping", file.sim.linear_damping),
+        ("sim.angular_damping", file.sim.angular_damping),
+    ] {
+        if c.finite(f, v)? < 0.0 {
+            return Err(ConfigError::invalid(&path, f, v, "must be >= 0"));
+        }
+    }
+    let mut sim = file.sim;
+    sim.camera_domain = resolve_beside(&path, &sim.camera_domain);
 
     let calibration_dir = resolve_beside(&path, &file.calibration);
     let camera = load_camera(&calibration_dir.join("camera.toml"))?;
@@ -234,6 +307,7 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
         calibration_dir,
         camera,
         hand_eye,
+        sim,
     })
 }
 
