@@ -11,12 +11,12 @@ use nalgebra::Isometry3;
 
 use crate::camera::Domain;
 use crate::config::{CellConfig, ConfigError, load_cell_config};
-use crate::world::{PhysicsOptions, Support};
 use crate::robot::{
     CollisionChecker, CollisionModel, IkOptions, IkSolver, LinkId, MotionLimits, MotionPlanner,
     Obstacle, PlanOptions, RobotModel, SimArm, SimArmOptions, SimGripper, TrajectoryGenerator,
     UrdfError, ValidatedUrdf, load_urdf,
 };
+use crate::world::{PhysicsOptions, Support};
 
 /// What went wrong loading a cell.
 #[derive(Debug, thiserror::Error)]

@@ -226,3 +226,59 @@ fn convex_decomposition_splits_a_non_convex_object_and_it_rests() {
         out.objects[0].pose.translation
     );
 }
+
+#[test]
+fn convex_decompositions_are_cached_on_disk_and_survive_corruption() {
+    use physcell::geometry::Mesh;
+    use physcell::world::{ConvexCache, DecompositionParams};
+    let (positions, triangles) = l_prism();
+    let mesh = Mesh {
+        normals: vec![[0.0, 0.0, 1.0]; positions.len()],
+        positions,
+        uvs: None,
+        colors: None,
+        triangles,
+        texture: None,
+        base_color: [128; 3],
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let params = DecompositionParams {
+        resolution: 32,
+        max_hulls: 8,
+    };
+    let first = ConvexCache::on_disk(dir.path()).get(&mesh, params).unwrap();
+    let files: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(files.len(), 1, "{files:?}");
+    // A new cache (a new process) reads the file: same parts, same simulation.
+    let second = ConvexCache::on_disk(dir.path()).get(&mesh, params).unwrap();
+    let parts = |s: &rapier3d::prelude::SharedShape| s.as_compound().unwrap().shapes().len();
+    assert_eq!(parts(&first), parts(&second));
+    let drop = |shape| {
+        let body = PhysicsBody {
+            shape,
+            mass: 0.2,
+            friction: 0.6,
+            restitution: 0.0,
+        };
+        let mut world = PhysicsWorld::new(&[table()], PhysicsOptions::default());
+        world
+            .drop_objects(&[(&body, at(0.5, 0.0, 0.1))])
+            .unwrap()
+            .objects[0]
+            .pose
+            .translation
+            .z
+    };
+    assert_eq!(
+        drop(first),
+        drop(second.clone()),
+        "warm and cold cache simulate identically"
+    );
+    // A corrupt entry is recomputed, not trusted.
+    std::fs::write(&files[0], b"PCHULL1\ngarbage").unwrap();
+    let third = ConvexCache::on_disk(dir.path()).get(&mesh, params).unwrap();
+    assert_eq!(parts(&third), parts(&second));
+}
