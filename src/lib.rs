@@ -12,6 +12,7 @@
 pub mod camera;
 pub mod cell;
 pub mod config;
+pub mod dataset;
 pub mod geometry;
 pub mod robot;
 pub mod world;

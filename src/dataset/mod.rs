@@ -1,0 +1,3 @@
+//! Datasets in the BOP format: reading and writing scenes, images and annotations.
+
+pub mod bop;
