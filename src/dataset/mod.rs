@@ -1,3 +1,4 @@
 //! Datasets in the BOP format: reading and writing scenes, images and annotations.
 
 pub mod bop;
+pub mod results;
