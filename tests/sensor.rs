@@ -113,7 +113,7 @@ fn far_side_of_depth_edges_and_grazing_surfaces_lose_returns() {
     // Pixels seeing it beyond real's grazing limit return nothing; well inside it they do.
     let tilt = 80f64.to_radians();
     let normal = [tilt.sin(), 0.0, tilt.cos()];
-    let xn = |x: usize| (x as f64 + 0.5 - cam.cx) / cam.fx;
+    let xn = |x: usize| cam.pixel_ray(x as f64, 0.0).0;
     let plane: Vec<f32> = (0..w * h)
         .map(|i| {
             // Plane n·p = cos t through (0, 0, 1): z = cos t / (cos t + xn sin t).
@@ -138,7 +138,7 @@ fn far_side_of_depth_edges_and_grazing_surfaces_lose_returns() {
         &mut out,
     );
     let row = h / 2;
-    let yn = (row as f64 + 0.5 - cam.cy) / cam.fy;
+    let yn = cam.pixel_ray(0.0, row as f64).1;
     let (mut beyond, mut beyond_returned, mut inside, mut inside_returned) = (0, 0, 0, 0);
     for x in 1..w - 1 {
         let i = row * w + x;

@@ -154,11 +154,8 @@ fn view_cosine(
     let point = |xx: usize, yy: usize| -> Option<[f64; 3]> {
         let z = z_at(xx, yy);
         (z > 0.0).then(|| {
-            [
-                (xx as f64 + 0.5 - cam.cx) * z / cam.fx,
-                (yy as f64 + 0.5 - cam.cy) * z / cam.fy,
-                z,
-            ]
+            let (xn, yn) = cam.pixel_ray(xx as f64, yy as f64);
+            [xn * z, yn * z, z]
         })
     };
     let (l, r, u, d, c) = (

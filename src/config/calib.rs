@@ -84,6 +84,14 @@ impl CameraIntrinsics {
         Ok(())
     }
 
+    /// Normalised image coordinates `(x/z, y/z)` of the ray through pixel `(u, v)`.
+    ///
+    /// Convention (OpenCV, BOP): pixel `(u, v)` has its centre at integer coordinates, so a
+    /// point projects to `u = fx·x/z + cx`, and `cx = (width − 1)/2` is the image centre.
+    pub fn pixel_ray(&self, u: f64, v: f64) -> (f64, f64) {
+        ((u - self.cx) / self.fx, (v - self.cy) / self.fy)
+    }
+
     /// The 3×3 camera matrix K, row-major.
     pub fn k_matrix(&self) -> [f64; 9] {
         [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0]
