@@ -14,5 +14,6 @@ pub mod cell;
 pub mod config;
 pub mod dataset;
 pub mod geometry;
+pub mod render;
 pub mod robot;
 pub mod world;

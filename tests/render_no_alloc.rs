@@ -1,0 +1,86 @@
+//! After warm-up, rendering allocates nothing: the search renders thousands of frames per
+//! scene and the allocator must stay out of its hot loop.
+//!
+//! One test in its own binary, so no other test's allocations reach the counter.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use physcell::render::{Instance, Lighting, PointLight, Renderer, Roi};
+
+#[path = "render/common.rs"]
+mod common;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator unchanged; only counts calls.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn rendering_does_not_allocate_after_warm_up() {
+    let k = common::camera();
+    let meshes = common::scene_meshes();
+    let scene: Vec<Instance<'_>> = meshes
+        .iter()
+        .zip(common::scene_poses())
+        .zip(1..)
+        .map(|((m, p), id)| Instance::new(m, p, id))
+        .collect();
+    let lighting = Lighting {
+        ambient: [0.2; 3],
+        lights: vec![
+            PointLight {
+                position_camera: [0.2, -0.3, 0.0],
+                color: [1.0; 3],
+                intensity: 0.7,
+            },
+            PointLight {
+                position_camera: [-0.3, 0.1, 0.1],
+                color: [1.0, 0.9, 0.8],
+                intensity: 0.4,
+            },
+        ],
+    };
+    let roi = Roi {
+        x0: 150,
+        y0: 180,
+        x1: 270,
+        y1: 300,
+    };
+    let mut r = Renderer::new();
+    let frame = |r: &mut Renderer| {
+        r.render_depth(&k, &scene, None).unwrap();
+        r.render_rgb(&k, &scene, &lighting, None).unwrap();
+        r.render_depth(&k, &scene, Some(roi)).unwrap();
+        r.render_rgb(&k, &scene[..1], &lighting, Some(roi)).unwrap();
+    };
+    frame(&mut r);
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for _ in 0..5 {
+        frame(&mut r);
+    }
+    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed) - before, 0);
+    assert!(r.ids().contains(&1));
+}
