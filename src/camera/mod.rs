@@ -4,7 +4,9 @@
 pub mod domain;
 pub mod frame;
 pub mod sensor;
+pub mod sim;
 
 pub use domain::Domain;
 pub use frame::{Camera, CameraError, RgbdFrame};
 pub use sensor::{CleanImages, apply_sensor_model};
+pub use sim::{PoseSource, SimCamera, render_intrinsics};

@@ -6,6 +6,7 @@
 mod glam_convert;
 pub mod mesh;
 mod pose;
+mod sampling;
 
 pub use glam_convert::{from_glam_pose, to_glam_pose};
 pub use mesh::{Mesh, Texture};
@@ -13,3 +14,4 @@ pub use pose::{
     isometry_from_matrix_row_major, isometry_from_xyz_quat, isometry_from_xyz_rpy, look_at,
     matrix_row_major, pose_error, quat_wxyz,
 };
+pub use sampling::uniform_rotation;

@@ -1,7 +1,9 @@
-//! The simulated world: physics of objects on resting surfaces.
+//! The simulated world: objects on resting surfaces, their physics, and the scene the
+//! simulated camera renders.
 
 pub mod convex_cache;
 pub mod physics;
+pub mod scene;
 
 pub use convex_cache::{ConvexCache, DecompositionError, DecompositionParams};
 pub use physics::{

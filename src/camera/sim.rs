@@ -1,0 +1,134 @@
+//! The simulated RGB-D camera: renders the simulated world from wherever the arm holds the
+//! camera (FK of the simulated arm · hand-eye) and applies the domain's sensor model.
+
+use std::sync::{Arc, RwLock};
+
+use nalgebra::Isometry3;
+
+use super::domain::Domain;
+use super::frame::{Camera, CameraError, RgbdFrame};
+use super::sensor::{CleanImages, apply_sensor_model};
+use crate::config::CameraIntrinsics;
+use crate::render::{Instance, Intrinsics, Renderer};
+use crate::world::scene::{SUPPORT_INSTANCE, SimScene};
+
+/// Where the camera is when a frame is captured.
+pub type PoseSource = Box<dyn FnMut() -> Result<Isometry3<f64>, CameraError> + Send>;
+
+/// The renderer's intrinsics for calibration intrinsics: calibration files use the OpenCV
+/// convention (pixel centres at integer coordinates), the renderer samples pixel `i` at
+/// `i + 0.5`, so the principal point moves by half a pixel.
+pub fn render_intrinsics(c: &CameraIntrinsics) -> Intrinsics {
+    Intrinsics {
+        width: c.width,
+        height: c.height,
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx + 0.5,
+        cy: c.cy + 0.5,
+    }
+}
+
+/// A camera that renders a [`SimScene`].
+pub struct SimCamera {
+    intrinsics: CameraIntrinsics,
+    renderer: Renderer,
+    scene: Arc<RwLock<SimScene>>,
+    pose: PoseSource,
+    domain: Domain,
+    seed: u64,
+    next_frame: u64,
+    frame_period_ns: u64,
+}
+
+impl SimCamera {
+    /// A camera with `intrinsics` and `domain`, seeing `scene` from wherever `pose` says; frame
+    /// `k`'s noise is drawn from `seed` and `k` only. Timestamps advance by `1/fps`.
+    pub fn new(
+        intrinsics: CameraIntrinsics,
+        domain: Domain,
+        scene: Arc<RwLock<SimScene>>,
+        pose: PoseSource,
+        seed: u64,
+        fps: f64,
+    ) -> Self {
+        SimCamera {
+            intrinsics,
+            renderer: Renderer::new(),
+            scene,
+            pose,
+            domain,
+            seed,
+            next_frame: 0,
+            frame_period_ns: (1e9 / fps) as u64,
+        }
+    }
+
+    /// The clean depth (m) and instance ids of the last capture: the simulator's ground truth.
+    pub fn last_clean(&self) -> (&[f32], &[u16]) {
+        (self.renderer.depth(), self.renderer.ids())
+    }
+
+    /// Renders the scene from `camera_pose` without sensor effects (RGB, depth, ids stay in the
+    /// renderer; see [`Self::last_clean`]).
+    pub fn render_clean(&mut self, camera_pose: &Isometry3<f64>) -> Result<(), CameraError> {
+        let scene = self
+            .scene
+            .read()
+            .map_err(|_| CameraError::Capture("scene lock poisoned".into()))?;
+        let to_cam = camera_pose.inverse();
+        let mut instances: Vec<Instance<'_>> =
+            Vec::with_capacity(scene.objects.len() + scene.supports.len());
+        for o in &scene.objects {
+            instances.push(Instance::new(&o.mesh, to_cam * o.pose, o.instance));
+        }
+        for (mesh, pose) in &scene.supports {
+            instances.push(Instance::new(mesh, to_cam * pose, SUPPORT_INSTANCE));
+        }
+        let lighting = scene.lighting.in_camera(camera_pose);
+        self.renderer
+            .render_rgb(
+                &render_intrinsics(&self.intrinsics),
+                &instances,
+                &lighting,
+                None,
+            )
+            .map_err(|e| CameraError::Capture(e.to_string()))
+    }
+}
+
+impl Camera for SimCamera {
+    fn intrinsics(&self) -> &CameraIntrinsics {
+        &self.intrinsics
+    }
+
+    fn capture(&mut self) -> Result<RgbdFrame, CameraError> {
+        let camera_pose = (self.pose)()?;
+        self.render_clean(&camera_pose)?;
+        let n = (self.intrinsics.width * self.intrinsics.height) as usize;
+        let mut frame = RgbdFrame {
+            frame_id: self.next_frame,
+            timestamp_ns: self.next_frame * self.frame_period_ns,
+            intrinsics: self.intrinsics.clone(),
+            camera_pose,
+            rgb: vec![0; n * 3],
+            depth: vec![0; n],
+        };
+        let clean = CleanImages {
+            depth: self.renderer.depth(),
+            instance: self.renderer.ids(),
+            rgb: self.renderer.rgb().expect("render_rgb produced colour"),
+        };
+        let frame_seed = self.seed ^ self.next_frame.wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        apply_sensor_model(
+            &self.domain,
+            &self.intrinsics,
+            clean,
+            frame_seed,
+            &mut frame.depth,
+            &mut frame.rgb,
+        );
+        self.next_frame += 1;
+        Ok(frame)
+    }
+}
