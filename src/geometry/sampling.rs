@@ -22,6 +22,7 @@ mod tests {
     use super::*;
     use nalgebra::Vector3;
     use rand::SeedableRng;
+    use std::f64::consts::{FRAC_PI_2, PI};
 
     /// Kolmogorov–Smirnov statistic of samples against a CDF.
     fn ks(mut samples: Vec<f64>, cdf: impl Fn(f64) -> f64) -> f64 {
@@ -54,9 +55,9 @@ mod tests {
         let euler: Vec<f64> = (0..n)
             .map(|_| {
                 let r = UnitQuaternion::from_euler_angles(
-                    rng.random_range(-3.14..3.14),
-                    rng.random_range(-1.57..1.57),
-                    rng.random_range(-3.14..3.14),
+                    rng.random_range(-PI..PI),
+                    rng.random_range(-FRAC_PI_2..FRAC_PI_2),
+                    rng.random_range(-PI..PI),
                 );
                 (r * Vector3::z()).z
             })
