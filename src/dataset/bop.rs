@@ -10,7 +10,9 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Matrix3, Translation3};
+
+use crate::geometry::nearest_rotation;
 use serde::{Deserialize, Serialize};
 
 /// What is wrong with a BOP file or folder.
@@ -120,7 +122,7 @@ pub fn pose_from_bop(r: &[f64; 9], t_mm: &[f64; 3]) -> Isometry3<f64> {
     let m = Matrix3::new(r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8]);
     Isometry3::from_parts(
         Translation3::new(t_mm[0] / 1000.0, t_mm[1] / 1000.0, t_mm[2] / 1000.0),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&m)),
+        nearest_rotation(&m),
     )
 }
 

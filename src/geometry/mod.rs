@@ -5,13 +5,16 @@
 
 mod glam_convert;
 pub mod mesh;
+pub mod mesh_io;
+pub mod mesh_ops;
 mod pose;
+pub mod primitives;
 mod sampling;
 
 pub use glam_convert::{from_glam_pose, to_glam_pose};
 pub use mesh::{Mesh, Texture};
 pub use pose::{
     isometry_from_matrix_row_major, isometry_from_xyz_quat, isometry_from_xyz_rpy, look_at,
-    matrix_row_major, pose_error, quat_wxyz,
+    matrix_row_major, nearest_rotation, pose_error, quat_wxyz,
 };
 pub use sampling::uniform_rotation;

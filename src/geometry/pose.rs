@@ -48,10 +48,24 @@ pub fn matrix_row_major(pose: &Isometry3<f64>) -> [f64; 16] {
 /// Inverse of [`matrix_row_major`]; the rotation block is re-orthonormalised.
 pub fn isometry_from_matrix_row_major(m: &[f64; 16]) -> Isometry3<f64> {
     let rot = Matrix3::new(m[0], m[1], m[2], m[4], m[5], m[6], m[8], m[9], m[10]);
-    Isometry3::from_parts(
-        Translation3::new(m[3], m[7], m[11]),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&rot)),
-    )
+    Isometry3::from_parts(Translation3::new(m[3], m[7], m[11]), nearest_rotation(&rot))
+}
+
+/// The rotation nearest (Frobenius) to a 3×3 matrix, e.g. a rotation read from a file with
+/// rounded entries: `U·Vᵀ` from the SVD, with the sign fixed so that det = +1.
+///
+/// (nalgebra 0.35's `Rotation3::from_matrix` iterates from the identity and returns wrong
+/// results for exact half turns such as diag(−1, 1, −1); this closed form has no such case.)
+pub fn nearest_rotation(m: &Matrix3<f64>) -> UnitQuaternion<f64> {
+    let svd = m.svd(true, true);
+    let (u, v_t) = (svd.u.expect("requested U"), svd.v_t.expect("requested Vᵀ"));
+    let mut r = u * v_t;
+    if r.determinant() < 0.0 {
+        let mut u = u;
+        u.column_mut(2).neg_mut();
+        r = u * v_t;
+    }
+    UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r))
 }
 
 /// Position error (m) and rotation error (rad, geodesic angle) between two poses.
@@ -110,6 +124,24 @@ mod tests {
         let back = isometry_from_matrix_row_major(&matrix_row_major(&p));
         let (dp, dr) = pose_error(&p, &back);
         assert!(dp < 1e-12 && dr < 1e-9);
+    }
+
+    #[test]
+    fn half_turns_and_rounded_matrices_become_the_right_rotation() {
+        for diag in [[-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0], [1.0, -1.0, -1.0]] {
+            let m = Matrix3::from_diagonal(&Vector3::from(diag));
+            let r = nearest_rotation(&m);
+            assert!(
+                (r.to_rotation_matrix().into_inner() - m).abs().max() < 1e-12,
+                "{diag:?}"
+            );
+        }
+        let exact = UnitQuaternion::from_euler_angles(0.3, -1.1, 2.0)
+            .to_rotation_matrix()
+            .into_inner();
+        let rounded = exact.map(|v: f64| (v * 1e4).round() / 1e4);
+        let r = nearest_rotation(&rounded);
+        assert!(r.angle_to(&UnitQuaternion::from_matrix(&exact)) < 1e-4);
     }
 
     #[test]

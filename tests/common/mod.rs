@@ -1,7 +1,7 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use physcell::robot::{RobotModel, ValidatedUrdf, load_urdf};
 use rand::{RngExt, SeedableRng};
@@ -57,4 +57,94 @@ pub fn random_configuration(model: &RobotModel, rng: &mut ChaCha8Rng) -> Vec<f64
             rng.random_range(lo..=hi)
         })
         .collect()
+}
+/// The 16 APC 2016 object folders, sorted.
+pub fn apc_objects() -> Vec<PathBuf> {
+    sorted_dirs(&shared_data().join("apc2016/obj_models"))
+}
+
+/// The OBJ file of an APC object folder.
+pub fn apc_obj(dir: &Path) -> PathBuf {
+    let name = dir.file_name().unwrap().to_string_lossy().to_string();
+    dir.join(format!("{name}.obj"))
+}
+
+/// The 15 LINEMOD PLY files, sorted.
+pub fn linemod_models() -> Vec<PathBuf> {
+    sorted_dirs(&shared_data().join("linemod/obj_models"))
+        .into_iter()
+        .map(|d| {
+            let name = d.file_name().unwrap().to_string_lossy().to_string();
+            d.join(format!("{name}.ply"))
+        })
+        .collect()
+}
+
+fn sorted_dirs(dir: &Path) -> Vec<PathBuf> {
+    let mut dirs: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.is_dir())
+        .collect();
+    dirs.sort();
+    dirs
+}
+
+/// The closest point to `p` on triangle `abc`, as barycentric coordinates (Ericson, Real-Time
+/// Collision Detection, 5.1.5).
+pub fn closest_barycentric(p: [f64; 3], a: [f64; 3], b: [f64; 3], c: [f64; 3]) -> [f64; 3] {
+    let sub = |x: [f64; 3], y: [f64; 3]| [x[0] - y[0], x[1] - y[1], x[2] - y[2]];
+    let dot = |x: [f64; 3], y: [f64; 3]| x[0] * y[0] + x[1] * y[1] + x[2] * y[2];
+    let (ab, ac, ap) = (sub(b, a), sub(c, a), sub(p, a));
+    let (d1, d2) = (dot(ab, ap), dot(ac, ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return [1.0, 0.0, 0.0];
+    }
+    let bp = sub(p, b);
+    let (d3, d4) = (dot(ab, bp), dot(ac, bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return [0.0, 1.0, 0.0];
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        let v = d1 / (d1 - d3);
+        return [1.0 - v, v, 0.0];
+    }
+    let cp = sub(p, c);
+    let (d5, d6) = (dot(ab, cp), dot(ac, cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return [0.0, 0.0, 1.0];
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        let w = d2 / (d2 - d6);
+        return [1.0 - w, 0.0, w];
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        let w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
+        return [0.0, 1.0 - w, w];
+    }
+    let denom = 1.0 / (va + vb + vc);
+    let (v, w) = (vb * denom, vc * denom);
+    [1.0 - v - w, v, w]
+}
+
+/// The triangle of `mesh` nearest to `p` and the barycentric coordinates of the nearest point
+/// on it (brute force: test meshes are small).
+pub fn locate(mesh: &physcell::geometry::mesh::Mesh, p: [f64; 3]) -> (usize, [f64; 3]) {
+    let corner = |i: u32| mesh.positions[i as usize].map(|v| v as f64);
+    let mut best = (0, [1.0, 0.0, 0.0], f64::INFINITY);
+    for (t, tri) in mesh.triangles.iter().enumerate() {
+        let [a, b, c] = tri.map(corner);
+        let w = closest_barycentric(p, a, b, c);
+        let q: Vec<f64> = (0..3)
+            .map(|k| w[0] * a[k] + w[1] * b[k] + w[2] * c[k])
+            .collect();
+        let d = (0..3).map(|k| (q[k] - p[k]).powi(2)).sum::<f64>();
+        if d < best.2 {
+            best = (t, w, d);
+        }
+    }
+    (best.0, best.1)
 }
