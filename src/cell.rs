@@ -319,6 +319,16 @@ impl Cell {
         }
     }
 
+    /// Everything objects can rest on or hit: the resting surface and the static obstacles.
+    pub fn supports(&self) -> Vec<Support> {
+        std::iter::once(self.support())
+            .chain(self.config.obstacles.iter().map(|o| Support::Block {
+                pose: o.pose(),
+                size: o.size,
+            }))
+            .collect()
+    }
+
     /// The simulated gripper (stroke and speed from the URDF finger joint; two fingers).
     pub fn sim_gripper(&self) -> SimGripper {
         let v = &self.robot.variables[self.gripper_variable];

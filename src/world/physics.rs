@@ -43,8 +43,8 @@ impl Default for PhysicsOptions {
             timestep: 1.0 / 240.0,
             linear_damping: 0.2,
             angular_damping: 0.5,
-            rest_linear_speed: 0.005,
-            rest_angular_speed: 0.05,
+            rest_linear_speed: 0.01,
+            rest_angular_speed: 0.1,
             rest_steps: 10,
             drop_max_steps: 2400,
             settle_max_steps: 120,
@@ -95,6 +95,13 @@ pub enum Support {
         /// Wall and floor thickness, m.
         wall: f64,
     },
+    /// A plain box (the table under the resting area, a wall), centred at `pose`.
+    Block {
+        /// `T_world_box` (centre).
+        pose: Isometry3<f64>,
+        /// Full size, m.
+        size: [f64; 3],
+    },
     /// A shelf compartment: floor at z = 0, back wall at +x, side walls, a top; open at −x.
     Shelf {
         /// `T_world_shelf` (floor centre, z up, opening towards −x).
@@ -122,6 +129,7 @@ impl Support {
                     [extent[0], extent[1], *thickness],
                 )]
             }
+            Support::Block { pose, size } => vec![(*pose, *size)],
             Support::Bin {
                 pose,
                 inner: [x, y, z],

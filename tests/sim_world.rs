@@ -1,0 +1,148 @@
+//! The simulated world end to end: the built-in objects drop onto the cell's table and rest
+//! there, and the simulated camera sees them where geometry says.
+
+mod common;
+
+use std::sync::{Arc, OnceLock, RwLock};
+
+use nalgebra::{Isometry3, Translation3};
+use physcell::camera::{Camera, SimCamera};
+use physcell::cell::Cell;
+use physcell::geometry::mesh_ops::MeshOps;
+use physcell::world::drop::{DropSpec, ObjectSet, Placement, random_drop, sim_scene};
+use physcell::world::objects::ObjectLibrary;
+use physcell::world::scene::WorldLighting;
+use physcell::world::{ConvexCache, PhysicsWorld};
+
+struct Fixture {
+    cell: Cell,
+    library: ObjectLibrary,
+    set: ObjectSet,
+}
+
+/// Loaded once per test binary: decomposing 12 objects is the slow part.
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let cell = Cell::load(&common::repo().join("sim/cell.toml")).unwrap();
+        let library = ObjectLibrary::load(&cell.config.objects_dir).unwrap();
+        let cache = ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
+        let set = ObjectSet::new(&library, &cache).unwrap();
+        Fixture { cell, library, set }
+    })
+}
+
+fn drop_spec(cell: &Cell) -> DropSpec {
+    DropSpec {
+        surface_pose: cell.config.surface_pose,
+        extent: cell.config.surface.extent,
+        drop_height: 0.15,
+    }
+}
+
+#[test]
+fn dropped_objects_rest_on_the_table_and_the_same_seed_repeats() {
+    let f = fixture();
+    let run = |seed| {
+        let mut physics = PhysicsWorld::new(&f.cell.supports(), f.cell.physics_options());
+        random_drop(
+            &f.set,
+            &mut physics,
+            &drop_spec(&f.cell),
+            4,
+            &mut common::rng(seed),
+        )
+        .unwrap()
+    };
+    // Over a few seeds, most dropped objects settle inside the resting area (a few roll off
+    // its edge onto the surrounding table; those are reported as not resting).
+    let all: Vec<Placement> = (0..3).flat_map(run).collect();
+    let resting = all.iter().filter(|p| p.resting).count();
+    assert!(
+        resting * 10 >= all.len() * 6,
+        "{resting}/{} resting: {all:?}",
+        all.len()
+    );
+    for p in all.iter().filter(|p| p.resting) {
+        // Nothing sinks into the table: the lowest vertex is at the table top (±5 mm).
+        let mesh = &f.set.meshes[&p.object_id];
+        let lowest = mesh
+            .positions
+            .iter()
+            .map(|v| (p.pose * nalgebra::Point3::new(v[0] as f64, v[1] as f64, v[2] as f64)).z)
+            .fold(f64::INFINITY, f64::min);
+        assert!(lowest > -0.005, "object {} sinks to {lowest}", p.object_id);
+    }
+    let placements = run(5);
+    assert_eq!(placements, run(5));
+    assert_ne!(placements, run(6));
+}
+
+#[test]
+fn simulated_camera_sees_a_box_at_its_analytic_depth() {
+    let f = fixture();
+    let dove = f.library.by_name("dove_beauty_bar").unwrap();
+    let extents = dove.mesh.bounds().unwrap().extents();
+    // Flat on the table centre, its bounding box centre at half its height.
+    let pose = f.cell.config.surface_pose
+        * Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, extents[2] as f64 / 2.0),
+            Default::default(),
+        );
+    let placements = [Placement {
+        object_id: dove.id,
+        pose,
+        resting: true,
+    }];
+    let scene = Arc::new(RwLock::new(sim_scene(
+        &f.set,
+        &placements,
+        &[f.cell.support()],
+        WorldLighting::constant(&f.cell.config.surface_pose),
+    )));
+    let top = f.cell.view("top").unwrap().camera_pose;
+    let mut camera = SimCamera::new(
+        f.cell.config.camera.clone(),
+        f.cell.camera_domain.clone(),
+        scene,
+        Box::new(move || Ok(top)),
+        1,
+        30.0,
+    );
+    let frame = camera.capture().unwrap();
+    let k = &frame.intrinsics;
+    // The optical axis hits the bar's top face: depth = camera height − bar height.
+    let (cx, cy) = (k.cx.round() as u32, k.cy.round() as u32);
+    let expected_top = top.translation.z - extents[2] as f64;
+    let (clean_depth, ids) = camera.last_clean();
+    let i = (cy * k.width + cx) as usize;
+    assert!(
+        (clean_depth[i] as f64 - expected_top).abs() < 1e-4,
+        "clean {} vs {expected_top}",
+        clean_depth[i]
+    );
+    assert_eq!(ids[i], 1);
+    // With sensor noise: the median over a 9×9 window is within 3σ of the truth.
+    let mut window: Vec<f64> = (0..81)
+        .filter_map(|j| frame.depth_m(cx - 4 + j % 9, cy - 4 + j / 9))
+        .collect();
+    window.sort_by(f64::total_cmp);
+    let sigma = f.cell.camera_domain.depth.noise_a
+        + f.cell.camera_domain.depth.noise_b * expected_top.powi(2);
+    assert!((window[window.len() / 2] - expected_top).abs() < 3.0 * sigma);
+    // A corner of the image sees the table top at the camera's height.
+    let corner = (5 * k.width + 5) as usize;
+    assert!(
+        (clean_depth[corner] as f64 - top.translation.z).abs() < 1e-3,
+        "depth is z, not range"
+    );
+    assert_eq!(ids[corner], physcell::world::scene::SUPPORT_INSTANCE);
+    // The visible bar covers its projected top face (≈ fx·w/z by fx·h/z pixels).
+    let visible = ids.iter().filter(|&&id| id == 1).count() as f64;
+    let projected =
+        (k.fx * extents[0] as f64 / expected_top) * (k.fy * extents[1] as f64 / expected_top);
+    assert!(
+        (visible / projected - 1.0).abs() < 0.15,
+        "{visible} px vs {projected}"
+    );
+}
