@@ -86,7 +86,7 @@ fn simulated_camera_sees_a_box_at_its_analytic_depth() {
     // Flat on the table centre, its bounding box centre at half its height.
     let pose = f.cell.config.surface_pose
         * Isometry3::from_parts(
-            Translation3::new(0.0, 0.0, extents[2] as f64 / 2.0),
+            Translation3::new(0.0, 0.0, extents[2] / 2.0),
             Default::default(),
         );
     let placements = [Placement {
@@ -113,7 +113,7 @@ fn simulated_camera_sees_a_box_at_its_analytic_depth() {
     let k = &frame.intrinsics;
     // The optical axis hits the bar's top face: depth = camera height − bar height.
     let (cx, cy) = (k.cx.round() as u32, k.cy.round() as u32);
-    let expected_top = top.translation.z - extents[2] as f64;
+    let expected_top = top.translation.z - extents[2];
     let (clean_depth, ids) = camera.last_clean();
     let i = (cy * k.width + cx) as usize;
     assert!(
@@ -140,7 +140,7 @@ fn simulated_camera_sees_a_box_at_its_analytic_depth() {
     // The visible bar covers its projected top face (≈ fx·w/z by fx·h/z pixels).
     let visible = ids.iter().filter(|&&id| id == 1).count() as f64;
     let projected =
-        (k.fx * extents[0] as f64 / expected_top) * (k.fy * extents[1] as f64 / expected_top);
+        (k.fx * extents[0] / expected_top) * (k.fy * extents[1] / expected_top);
     assert!(
         (visible / projected - 1.0).abs() < 0.15,
         "{visible} px vs {projected}"
