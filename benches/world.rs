@@ -55,5 +55,63 @@ fn physics(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, physics);
+/// The same with the built-in objects' convex decompositions (what the search and the
+/// dataset generator simulate).
+fn library_physics(c: &mut Criterion) {
+    use physcell::world::drop::ObjectSet;
+    use physcell::world::objects::ObjectLibrary;
+    let lib = ObjectLibrary::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/sim/objects"
+    )))
+    .expect("library");
+    let set = ObjectSet::new(&lib, &physcell::world::ConvexCache::default_location())
+        .expect("decompositions");
+    let body = |name: &str| &set.bodies[&lib.by_name(name).expect("object").id];
+    let mut world = PhysicsWorld::new(&[table()], PhysicsOptions::default());
+    // A tissue box and a coffee can held fixed; a soap bar released just above the box.
+    let fixed = [
+        (
+            body("kleenex_tissue_box"),
+            Isometry3::translation(0.5, 0.0, 0.064),
+        ),
+        (
+            body("folgers_classic_roast_coffee"),
+            Isometry3::translation(0.5, 0.15, 0.07),
+        ),
+    ];
+    let start = Isometry3::from_parts(
+        Translation3::new(0.5, 0.0, 0.1475),
+        UnitQuaternion::from_euler_angles(0.03, -0.02, 0.4),
+    );
+    let soap = body("dove_beauty_bar");
+    c.bench_function("settle_library_object_on_two_fixed", |bch| {
+        bch.iter(|| black_box(world.settle(soap, &start, &fixed).expect("settle")))
+    });
+    let names = [
+        "dove_beauty_bar",
+        "expo_eraser",
+        "folgers_classic_roast_coffee",
+        "scotch_duct_tape",
+        "jane_eyre_dvd",
+    ];
+    let drops: Vec<(&PhysicsBody, Isometry3<f64>)> = names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| {
+            (
+                body(n),
+                Isometry3::from_parts(
+                    Translation3::new(0.35 + 0.07 * i as f64, -0.15 + 0.07 * i as f64, 0.12),
+                    UnitQuaternion::from_euler_angles(0.4 * i as f64, 0.3, 0.0),
+                ),
+            )
+        })
+        .collect();
+    c.bench_function("drop_five_library_objects_to_rest", |bch| {
+        bch.iter(|| black_box(world.drop_objects(&drops).expect("drop")))
+    });
+}
+
+criterion_group!(benches, physics, library_physics);
 criterion_main!(benches);

@@ -227,3 +227,52 @@ unsafe extern "C" {
     #[link_name = "kill"]
     fn libc_kill(pid: i32, sig: i32) -> i32;
 }
+
+#[test]
+fn sim_render_writes_images_labels_and_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("render");
+    let (code, _, err) = physcell(&[
+        "sim",
+        "render",
+        "--view",
+        "top",
+        "--objects",
+        "3",
+        "--seed",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (w, h, depth) = physcell::dataset::bop::read_depth_png(&out.join("depth.png")).unwrap();
+    assert_eq!((w, h), (640, 480));
+    assert!(
+        depth.iter().filter(|&&d| d > 0).count() > 640 * 480 / 2,
+        "most pixels have depth"
+    );
+    let (_, _, ids) = physcell::dataset::bop::read_depth_png(&out.join("instance.png")).unwrap();
+    let scene: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("scene.json")).unwrap()).unwrap();
+    let n = scene["objects"].as_array().unwrap().len() as u16;
+    assert_eq!(n, 3);
+    assert!(
+        ids.iter().all(|&id| id <= n),
+        "instance ids are 0 (background) or an object's"
+    );
+    let camera: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("camera.json")).unwrap()).unwrap();
+    assert_eq!(camera["cam_K"].as_array().unwrap().len(), 9);
+    let (_, _, rgb) = physcell::dataset::bop::read_rgb(&out.join("rgb.png")).unwrap();
+    assert_eq!(rgb.len(), 640 * 480 * 3);
+    let (code, _, err) = physcell(&[
+        "sim",
+        "render",
+        "--view",
+        "nowhere",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("no viewpoint \"nowhere\""), "{err}");
+}

@@ -139,8 +139,7 @@ fn simulated_camera_sees_a_box_at_its_analytic_depth() {
     assert_eq!(ids[corner], physcell::world::scene::SUPPORT_INSTANCE);
     // The visible bar covers its projected top face (≈ fx·w/z by fx·h/z pixels).
     let visible = ids.iter().filter(|&&id| id == 1).count() as f64;
-    let projected =
-        (k.fx * extents[0] / expected_top) * (k.fy * extents[1] / expected_top);
+    let projected = (k.fx * extents[0] / expected_top) * (k.fy * extents[1] / expected_top);
     assert!(
         (visible / projected - 1.0).abs() < 0.15,
         "{visible} px vs {projected}"

@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod demo;
 mod robot;
+mod sim;
 
 use std::path::PathBuf;
 
@@ -33,6 +34,11 @@ enum Command {
         #[command(subcommand)]
         command: robot::RobotCommand,
     },
+    /// The simulated world: drop objects, render the wrist camera.
+    Sim {
+        #[command(subcommand)]
+        command: sim::SimCommand,
+    },
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -45,6 +51,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
         Command::Demo { cell, json } => demo::run(&cell, json),
         Command::Robot { command } => robot::run(command),
+        Command::Sim { command } => sim::run(command),
         Command::Bench { command } => bench::run(command),
     }
 }

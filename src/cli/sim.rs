@@ -1,0 +1,254 @@
+//! `physcell sim render|drop`: the simulated world from the command line.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, RwLock};
+
+use anyhow::{Context, bail};
+use clap::Subcommand;
+use rand::SeedableRng;
+use serde_json::json;
+
+use super::args::numbers_n;
+use physcell::camera::{Camera, Domain, SimCamera};
+use physcell::cell::Cell;
+use physcell::dataset::bop::{encode_png_u8, encode_png_u16, write_atomic, write_json_atomic};
+use physcell::geometry::{matrix_row_major, quat_wxyz};
+use physcell::world::drop::{DropSpec, ObjectSet, Placement, random_drop, sim_scene};
+use physcell::world::objects::ObjectLibrary;
+use physcell::world::scene::{SUPPORT_INSTANCE, WorldLighting};
+use physcell::world::{ConvexCache, PhysicsWorld};
+
+#[derive(Debug, Subcommand)]
+pub enum SimCommand {
+    /// Drop objects on the cell's surface and render what the wrist camera sees.
+    Render {
+        /// Cell description.
+        #[arg(long, default_value = "sim/cell.toml")]
+        cell: PathBuf,
+        /// Arm joints `q1,...` (rad), or `--view`.
+        #[arg(long, allow_hyphen_values = true, conflicts_with = "view")]
+        joints: Option<String>,
+        /// A named viewpoint of the cell (default: the first).
+        #[arg(long)]
+        view: Option<String>,
+        /// Number of objects dropped (a random subset of the library).
+        #[arg(long, default_value_t = 5)]
+        objects: usize,
+        /// Seed of the drop, lighting and sensor noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Sensor domain file (default: the cell's `[sim] camera_domain`).
+        #[arg(long)]
+        domain: Option<PathBuf>,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Drop objects on the cell's surface and write where they came to rest.
+    Drop {
+        /// Cell description.
+        #[arg(long, default_value = "sim/cell.toml")]
+        cell: PathBuf,
+        /// Number of objects dropped.
+        #[arg(long, default_value_t = 5)]
+        objects: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output JSON file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+pub fn run(command: SimCommand) -> anyhow::Result<i32> {
+    match command {
+        SimCommand::Render {
+            cell,
+            joints,
+            view,
+            objects,
+            seed,
+            domain,
+            out,
+        } => render(
+            &cell,
+            joints.as_deref(),
+            view.as_deref(),
+            objects,
+            seed,
+            domain.as_deref(),
+            &out,
+        ),
+        SimCommand::Drop {
+            cell,
+            objects,
+            seed,
+            out,
+        } => drop_command(&cell, objects, seed, &out),
+    }
+}
+
+/// Loads the cell's objects and drops `count` of them.
+fn dropped(
+    cell: &Cell,
+    count: usize,
+    seed: u64,
+) -> anyhow::Result<(ObjectLibrary, ObjectSet, Vec<Placement>)> {
+    let library = ObjectLibrary::load(&cell.config.objects_dir)?;
+    for w in library.warnings() {
+        tracing::warn!("{w}");
+    }
+    let set = ObjectSet::new(&library, &ConvexCache::default_location())?;
+    let mut physics = PhysicsWorld::new(&cell.supports(), cell.physics_options());
+    let spec = DropSpec {
+        surface_pose: cell.config.surface_pose,
+        extent: cell.config.surface.extent,
+        drop_height: 0.15,
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let placements = random_drop(&set, &mut physics, &spec, count, &mut rng)?;
+    Ok((library, set, placements))
+}
+
+fn placements_json(library: &ObjectLibrary, placements: &[Placement]) -> Vec<serde_json::Value> {
+    placements
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let name = library.get(p.object_id).map_or("?", |o| o.name.as_str());
+            let t = p.pose.translation.vector;
+            json!({"instance": i + 1, "obj_id": p.object_id.0, "name": name, "resting": p.resting, "xyz": [t.x, t.y, t.z], "wxyz": quat_wxyz(&p.pose), "T_world_object": matrix_row_major(&p.pose).to_vec()})
+        })
+        .collect()
+}
+
+fn drop_command(cell_path: &Path, count: usize, seed: u64, out: &Path) -> anyhow::Result<i32> {
+    let cell = Cell::load(cell_path)?;
+    let (library, _, placements) = dropped(&cell, count, seed)?;
+    let resting = placements.iter().filter(|p| p.resting).count();
+    write_json_atomic(
+        out,
+        &json!({"cell": cell.config.name, "seed": seed, "objects": placements_json(&library, &placements)}),
+    )?;
+    println!(
+        "dropped {} objects, {resting} at rest on the surface; poses in {}",
+        placements.len(),
+        out.display()
+    );
+    Ok(0)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn render(
+    cell_path: &Path,
+    joints: Option<&str>,
+    view: Option<&str>,
+    count: usize,
+    seed: u64,
+    domain: Option<&Path>,
+    out: &Path,
+) -> anyhow::Result<i32> {
+    let cell = Cell::load(cell_path)?;
+    let arm_q = match (joints, view) {
+        (Some(j), _) => numbers_n(
+            "--joints",
+            j,
+            cell.arm_variables.len(),
+            "one value per arm joint",
+        )?,
+        (None, Some(name)) => match cell.view(name) {
+            Some(v) => v.joints.clone(),
+            None => bail!(
+                "--view: no viewpoint {name:?}; viewpoints are: {}",
+                cell.views
+                    .iter()
+                    .map(|v| v.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        },
+        (None, None) => cell.views[0].joints.clone(),
+    };
+    if let Some(c) = cell
+        .collision_checker()
+        .check(&cell.full_configuration(&arm_q))
+    {
+        bail!("--joints: the arm would be in collision there ({c})");
+    }
+    let domain = match domain {
+        Some(p) => Domain::load(p)?,
+        None => cell.camera_domain.clone(),
+    };
+    let (library, set, placements) = dropped(&cell, count, seed)?;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x11_9417);
+    let lighting = WorldLighting::sample(&domain.lighting, &cell.config.surface_pose, &mut rng);
+    let scene = Arc::new(RwLock::new(sim_scene(
+        &set,
+        &placements,
+        &cell.supports(),
+        lighting,
+    )));
+    let camera_pose = cell.camera_pose(&arm_q);
+    let mut camera = SimCamera::new(
+        cell.config.camera.clone(),
+        domain,
+        scene,
+        Box::new(move || Ok(camera_pose)),
+        seed,
+        30.0,
+    );
+    let frame = camera.capture()?;
+    let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
+    let (_, ids) = camera.last_clean();
+    let instance: Vec<u16> = ids
+        .iter()
+        .map(|&id| if id == SUPPORT_INSTANCE { 0 } else { id })
+        .collect();
+    let colour: Vec<u8> = instance
+        .iter()
+        .flat_map(|&id| instance_colour(id))
+        .collect();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    write_atomic(&out.join("rgb.png"), &encode_png_u8(w, h, 3, &frame.rgb))?;
+    write_atomic(&out.join("depth.png"), &encode_png_u16(w, h, &frame.depth))?;
+    write_atomic(&out.join("instance.png"), &encode_png_u16(w, h, &instance))?;
+    write_atomic(
+        &out.join("instance_color.png"),
+        &encode_png_u8(w, h, 3, &colour),
+    )?;
+    let k = &frame.intrinsics;
+    write_json_atomic(
+        &out.join("camera.json"),
+        &json!({"width": w, "height": h, "cam_K": k.k_matrix().to_vec(), "depth_scale": k.depth_scale, "T_world_camera": matrix_row_major(&frame.camera_pose).to_vec(), "joints": arm_q}),
+    )?;
+    write_json_atomic(
+        &out.join("scene.json"),
+        &json!({"cell": cell.config.name, "seed": seed, "objects": placements_json(&library, &placements)}),
+    )?;
+    println!(
+        "rendered {} objects from {:?}; wrote rgb.png, depth.png (depth_mm = value × {}), instance.png, instance_color.png, camera.json, scene.json to {}",
+        placements.len(),
+        view.unwrap_or(if joints.is_some() {
+            "joints"
+        } else {
+            cell.views[0].name.as_str()
+        }),
+        k.depth_scale,
+        out.display()
+    );
+    Ok(0)
+}
+
+/// A distinct, stable colour per instance id (0 = black).
+fn instance_colour(id: u16) -> [u8; 3] {
+    if id == 0 {
+        return [0; 3];
+    }
+    let h = (id as u32).wrapping_mul(2_654_435_761);
+    [
+        (h >> 24) as u8 | 0x40,
+        (h >> 16) as u8 | 0x40,
+        (h >> 8) as u8 | 0x40,
+    ]
+}
