@@ -9,12 +9,12 @@ use std::sync::Arc;
 
 use nalgebra::Isometry3;
 
-use crate::camera::Domain;
+use crate::camera::{Domain, PoseSource};
 use crate::config::{CellConfig, ConfigError, load_cell_config};
 use crate::robot::{
-    CollisionChecker, CollisionModel, IkOptions, IkSolver, LinkId, MotionLimits, MotionPlanner,
-    Obstacle, PlanOptions, RobotModel, SimArm, SimArmOptions, SimGripper, TrajectoryGenerator,
-    UrdfError, ValidatedUrdf, load_urdf,
+    Arm, CollisionChecker, CollisionModel, IkOptions, IkSolver, LinkId, MotionLimits,
+    MotionPlanner, Obstacle, PlanOptions, RobotModel, SimArm, SimArmOptions, SimGripper,
+    TrajectoryGenerator, UrdfError, ValidatedUrdf, load_urdf,
 };
 use crate::world::{PhysicsOptions, Support};
 
@@ -257,6 +257,22 @@ impl Cell {
         self.robot
             .link_pose(&self.full_configuration(arm_q), self.flange)
             * self.config.hand_eye
+    }
+
+    /// Where the wrist camera is, read live from `arm`: FK of the flange for the arm's
+    /// current joints · the hand-eye calibration. Feeds a [`crate::camera::SimCamera`].
+    pub fn camera_pose_source(&self, arm: Arc<dyn Arm>) -> PoseSource {
+        let robot = self.robot.clone();
+        let (flange, hand_eye) = (self.flange, self.config.hand_eye);
+        let mut q = self.full_configuration(&self.home);
+        let variables = self.arm_variables.clone();
+        Box::new(move || {
+            let state = arm.state();
+            for (&v, &x) in variables.iter().zip(state.positions()) {
+                q[v] = x;
+            }
+            Ok(robot.link_pose(&q, flange) * hand_eye)
+        })
     }
 
     /// A collision checker over this cell.

@@ -145,3 +145,42 @@ fn simulated_camera_sees_a_box_at_its_analytic_depth() {
         "{visible} px vs {projected}"
     );
 }
+
+#[test]
+fn simulated_camera_follows_the_simulated_arm() {
+    use physcell::robot::Arm;
+    let f = fixture();
+    let scene = Arc::new(RwLock::new(sim_scene(
+        &f.set,
+        &[],
+        &[f.cell.support()],
+        WorldLighting::constant(&f.cell.config.surface_pose),
+    )));
+    let arm: Arc<dyn Arm> = Arc::new(f.cell.spawn_sim_arm().unwrap());
+    let mut camera = SimCamera::new(
+        f.cell.config.camera.clone(),
+        f.cell.camera_domain.clone(),
+        scene,
+        f.cell.camera_pose_source(arm.clone()),
+        2,
+        30.0,
+    );
+    let at_home = camera.capture().unwrap();
+    assert!(
+        physcell::geometry::pose_error(&at_home.camera_pose, &f.cell.camera_pose(&f.cell.home)).0
+            < 1e-9
+    );
+    let view = f.cell.view("top").unwrap();
+    let mut planner = f.cell.planner();
+    let t = planner
+        .plan(&[f.cell.home.clone(), view.joints.clone()])
+        .unwrap();
+    let timeout = std::time::Duration::from_secs_f64(t.duration() * 3.0 + 2.0);
+    arm.execute(t).unwrap();
+    arm.wait_until_at_rest(timeout).unwrap();
+    let at_top = camera.capture().unwrap();
+    let (dp, dr) = physcell::geometry::pose_error(&at_top.camera_pose, &view.camera_pose);
+    assert!(dp < 1e-3 && dr < 1e-3, "{dp} m {dr} rad from the top view");
+    assert_eq!((at_home.frame_id, at_top.frame_id), (0, 1));
+    assert!(at_top.timestamp_ns > at_home.timestamp_ns);
+}
