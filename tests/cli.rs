@@ -276,3 +276,24 @@ fn sim_render_writes_images_labels_and_camera() {
     assert_eq!(code, 2);
     assert!(err.contains("no viewpoint \"nowhere\""), "{err}");
 }
+
+#[test]
+fn objects_export_bop_writes_models_and_info() {
+    let dir = tempfile::tempdir().unwrap();
+    let (code, _, err) = physcell(&[
+        "objects",
+        "export-bop",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let info: Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("models/models_info.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(info.as_object().unwrap().len(), 12);
+    assert!(dir.path().join("models/obj_000001.ply").exists());
+    let (code, out, _) = physcell(&["objects", "info", "--json"]);
+    assert_eq!(code, 0);
+    assert_eq!(json(&out)["objects"].as_array().unwrap().len(), 12);
+}

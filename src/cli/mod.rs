@@ -3,6 +3,7 @@
 mod args;
 mod bench;
 mod demo;
+mod objects;
 mod robot;
 mod sim;
 
@@ -34,6 +35,11 @@ enum Command {
         #[command(subcommand)]
         command: robot::RobotCommand,
     },
+    /// Object libraries: list, export to BOP.
+    Objects {
+        #[command(subcommand)]
+        command: objects::ObjectsCommand,
+    },
     /// The simulated world: drop objects, render the wrist camera.
     Sim {
         #[command(subcommand)]
@@ -51,6 +57,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
         Command::Demo { cell, json } => demo::run(&cell, json),
         Command::Robot { command } => robot::run(command),
+        Command::Objects { command } => objects::run(command),
         Command::Sim { command } => sim::run(command),
         Command::Bench { command } => bench::run(command),
     }
