@@ -217,6 +217,10 @@ fn render(
         &out.join("instance_color.png"),
         &encode_png_u8(w, h, 3, &colour),
     )?;
+    write_atomic(
+        &out.join("depth_color.png"),
+        &encode_png_u8(w, h, 1, &depth_grey(&frame.depth)),
+    )?;
     let k = &frame.intrinsics;
     write_json_atomic(
         &out.join("camera.json"),
@@ -227,7 +231,7 @@ fn render(
         &json!({"cell": cell.config.name, "seed": seed, "objects": placements_json(&library, &placements)}),
     )?;
     println!(
-        "rendered {} objects from {:?}; wrote rgb.png, depth.png (depth_mm = value × {}), instance.png, instance_color.png, camera.json, scene.json to {}",
+        "rendered {} objects from {:?}; wrote rgb.png, depth.png (depth_mm = value × {}), instance.png, instance_color.png, depth_color.png, camera.json, scene.json to {}",
         placements.len(),
         view.unwrap_or(if joints.is_some() {
             "joints"
@@ -238,6 +242,30 @@ fn render(
         out.display()
     );
     Ok(0)
+}
+
+/// Depth as an 8-bit image for people: near = bright, far = dark, no return = black, scaled
+/// between the 1st and 99th percentile of the valid depths.
+fn depth_grey(depth: &[u16]) -> Vec<u8> {
+    let mut valid: Vec<u16> = depth.iter().copied().filter(|&d| d > 0).collect();
+    if valid.is_empty() {
+        return vec![0; depth.len()];
+    }
+    valid.sort_unstable();
+    let (lo, hi) = (
+        valid[valid.len() / 100] as f64,
+        valid[valid.len() * 99 / 100].max(valid[0] + 1) as f64,
+    );
+    depth
+        .iter()
+        .map(|&d| {
+            if d == 0 {
+                0
+            } else {
+                (255.0 - 215.0 * ((d as f64 - lo) / (hi - lo)).clamp(0.0, 1.0)) as u8
+            }
+        })
+        .collect()
 }
 
 /// A distinct, stable colour per instance id (0 = black).
