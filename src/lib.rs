@@ -14,6 +14,7 @@ pub mod cell;
 pub mod config;
 pub mod dataset;
 pub mod geometry;
+pub mod pose;
 pub mod render;
 pub mod robot;
 pub mod world;

@@ -1,0 +1,129 @@
+//! The per-object model index: the model's points and outward normals in the model frame with
+//! a k-d tree over them, built once per object and shared by LCP scoring, Super4PCS and ICP.
+
+use nalgebra::{Point3, Vector3};
+use thiserror::Error;
+
+use super::cloud::{PointCloud, first_non_finite};
+use super::kdtree::{PointTree, TreeError};
+
+/// Why a [`ModelIndex`] could not be built.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum ModelError {
+    /// The model cloud is empty.
+    #[error("the model cloud is empty")]
+    Empty,
+    /// The model has no normals; point-to-plane ICP and the matcher's normal tests need them.
+    #[error("the model cloud has no normals (sample them from the mesh)")]
+    MissingNormals,
+    /// Normals and points differ in number.
+    #[error("{normals} normals for {points} model points")]
+    NormalsLength {
+        /// Points.
+        points: usize,
+        /// Normals.
+        normals: usize,
+    },
+    /// A coordinate is NaN or infinite.
+    #[error("model point {index} has a non-finite coordinate")]
+    NonFinite {
+        /// Offending index.
+        index: usize,
+    },
+    /// A normal is not of unit length (within 1e-3) or not finite.
+    #[error("model normal {index} is not a finite unit vector")]
+    BadNormal {
+        /// Offending index.
+        index: usize,
+    },
+    /// The model spans no distance (all points coincide).
+    #[error("all model points coincide")]
+    Degenerate,
+    /// The k-d tree could not be built.
+    #[error(transparent)]
+    Tree(#[from] TreeError),
+}
+
+/// A model prepared for matching and refinement.
+#[derive(Debug)]
+pub struct ModelIndex {
+    points: Vec<Point3<f64>>,
+    normals: Vec<Vector3<f64>>,
+    tree: PointTree,
+    diameter: f64,
+}
+
+impl ModelIndex {
+    /// Indexes `model` (model frame, unit outward normals).
+    ///
+    /// # Errors
+    /// See [`ModelError`].
+    pub fn new(model: &PointCloud) -> Result<Self, ModelError> {
+        if model.points.is_empty() {
+            return Err(ModelError::Empty);
+        }
+        let normals = model.normals.as_ref().ok_or(ModelError::MissingNormals)?;
+        if normals.len() != model.points.len() {
+            return Err(ModelError::NormalsLength {
+                points: model.points.len(),
+                normals: normals.len(),
+            });
+        }
+        if let Some(index) = first_non_finite(&model.points) {
+            return Err(ModelError::NonFinite { index });
+        }
+        if let Some(index) = normals
+            .iter()
+            .position(|n| !(n.iter().all(|c| c.is_finite()) && (n.norm() - 1.0).abs() < 1e-3))
+        {
+            return Err(ModelError::BadNormal { index });
+        }
+        let diameter = diameter(&model.points);
+        if diameter <= 0.0 {
+            return Err(ModelError::Degenerate);
+        }
+        Ok(Self {
+            tree: PointTree::new(&model.points)?,
+            points: model.points.clone(),
+            normals: normals.clone(),
+            diameter,
+        })
+    }
+
+    /// Model points (model frame).
+    pub fn points(&self) -> &[Point3<f64>] {
+        &self.points
+    }
+
+    /// Unit outward normals, one per point.
+    pub fn normals(&self) -> &[Vector3<f64>] {
+        &self.normals
+    }
+
+    /// The k-d tree over [`ModelIndex::points`].
+    pub fn tree(&self) -> &PointTree {
+        &self.tree
+    }
+
+    /// Largest distance between two model points: exact for up to 4096 points, otherwise over
+    /// an evenly strided subset of about 4096 (a lower bound, close to the true value for a
+    /// uniformly sampled model).
+    pub fn diameter(&self) -> f64 {
+        self.diameter
+    }
+}
+
+/// Largest pairwise distance (strided subset above 4096 points to bound the O(n²) cost).
+fn diameter(points: &[Point3<f64>]) -> f64 {
+    const MAX: usize = 4096;
+    let stride = points.len().div_ceil(MAX).max(1);
+    let sub: Vec<&Point3<f64>> = points.iter().step_by(stride).collect();
+    let mut best = 0.0f64;
+    for (i, a) in sub.iter().enumerate() {
+        for b in &sub[i + 1..] {
+            best = best.max((*a - *b).norm_squared());
+        }
+    }
+    best.sqrt()
+}
