@@ -19,7 +19,7 @@
 //!
 //! ```
 //! use nalgebra::{Isometry3, Point3, Vector3};
-//! use pose_scratch::pose::{cloud::PointCloud, icp, lcp, model::ModelIndex};
+//! use physcell::pose::{cloud::PointCloud, icp, lcp, model::ModelIndex};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! // A 10 cm square plate in its own frame, normals +z.
