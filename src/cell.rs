@@ -10,7 +10,7 @@ use std::sync::Arc;
 use nalgebra::Isometry3;
 
 use crate::camera::{Domain, PoseSource};
-use crate::config::{CellConfig, ConfigError, load_cell_config};
+use crate::config::{CellConfig, ConfigError, SurfaceKind, load_cell_config};
 use crate::robot::{
     Arm, CollisionChecker, CollisionModel, IkOptions, IkSolver, LinkId, MotionLimits,
     MotionPlanner, Obstacle, PlanOptions, RobotModel, SimArm, SimArmOptions, SimGripper,
@@ -160,8 +160,11 @@ impl Cell {
             }
         }
 
-        let (slab_pose, slab_size) = config.surface_obstacle();
-        let mut obstacles = vec![Obstacle::cuboid("surface", slab_pose, slab_size)];
+        let mut obstacles: Vec<Obstacle> = support_of(&config)
+            .boxes()
+            .into_iter()
+            .map(|(pose, size)| Obstacle::cuboid("surface", pose, size))
+            .collect();
         obstacles.extend(
             config
                 .obstacles
@@ -326,13 +329,9 @@ impl Cell {
         }
     }
 
-    /// The resting surface as a physics support.
+    /// The resting surface (table, bin or shelf) as a physics support.
     pub fn support(&self) -> Support {
-        Support::Table {
-            pose: self.config.surface_pose,
-            extent: self.config.surface.extent,
-            thickness: self.config.surface.thickness,
-        }
+        support_of(&self.config)
     }
 
     /// Everything objects can rest on or hit: the resting surface and the static obstacles.
@@ -349,5 +348,29 @@ impl Cell {
     pub fn sim_gripper(&self) -> SimGripper {
         let v = &self.robot.variables[self.gripper_variable];
         SimGripper::new(2.0 * v.upper, 2.0 * v.max_velocity)
+    }
+}
+
+/// The configured resting surface as boxes of a support.
+fn support_of(config: &CellConfig) -> Support {
+    let s = &config.surface;
+    let (pose, [x, y], wall) = (config.surface_pose, s.extent, s.thickness);
+    let height = s.wall_height.unwrap_or(0.0);
+    match s.kind {
+        SurfaceKind::Table => Support::Table {
+            pose,
+            extent: s.extent,
+            thickness: wall,
+        },
+        SurfaceKind::Bin => Support::Bin {
+            pose,
+            inner: [x, y, height],
+            wall,
+        },
+        SurfaceKind::Shelf => Support::Shelf {
+            pose,
+            inner: [x, y, height],
+            wall,
+        },
     }
 }

@@ -243,3 +243,38 @@ fn missing_files_are_named() {
         c.error()
     );
 }
+
+#[test]
+fn bin_and_shelf_surfaces_load_and_need_a_wall_height() {
+    let c = CellCopy::new();
+    c.edit(
+        "sim/cell.toml",
+        "kind = \"table\"",
+        "kind = \"bin\"\nwall_height = 0.12",
+    );
+    let cell = Cell::load(&c.cell_path()).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(cell.support().boxes().len(), 5, "floor and four walls");
+    let surface_boxes = cell
+        .collision
+        .obstacles()
+        .iter()
+        .filter(|o| o.name == "surface")
+        .count();
+    assert_eq!(surface_boxes, 5, "the arm avoids the bin walls too");
+    let c = CellCopy::new();
+    c.edit("sim/cell.toml", "kind = \"table\"", "kind = \"shelf\"");
+    assert_ends_with(
+        &c.error(),
+        "sim/cell.toml: surface.wall_height = (missing): a bin or shelf needs its inner height",
+    );
+    let c = CellCopy::new();
+    c.edit(
+        "sim/cell.toml",
+        "kind = \"table\"",
+        "kind = \"table\"\nwall_height = 0.1",
+    );
+    assert_ends_with(
+        &c.error(),
+        "sim/cell.toml: surface.wall_height = 0.1: only bins and shelves have walls",
+    );
+}

@@ -89,6 +89,11 @@ fn default_watchdog() -> f64 {
 pub enum SurfaceKind {
     /// A flat table top.
     Table,
+    /// An open-top bin: the extent is its inner floor, walls of `wall_height` around it.
+    Bin,
+    /// A shelf compartment opening towards the surface frame's −x (back wall at +x, sides, a
+    /// top board `wall_height` above the floor).
+    Shelf,
 }
 
 /// `[surface]`: where objects rest. Its pose is a calibration result (`surface.toml`).
@@ -99,8 +104,11 @@ pub struct SurfaceConfig {
     pub kind: SurfaceKind,
     /// Usable extent along the surface frame's x and y, metres (objects are placed inside).
     pub extent: [f64; 2],
-    /// Thickness of the slab below the top face, metres (for collision).
+    /// Thickness of the slab below the top face (and of bin walls and shelf boards), metres.
     pub thickness: f64,
+    /// Inner height of bin walls or of the shelf compartment, m (bin and shelf only).
+    #[serde(default)]
+    pub wall_height: Option<f64>,
 }
 
 /// `[[obstacles]]`: static boxes the arm must avoid.
@@ -257,6 +265,28 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
         c.positive(&format!("surface.extent[{i}]"), *v)?;
     }
     c.positive("surface.thickness", file.surface.thickness)?;
+    match (file.surface.kind, file.surface.wall_height) {
+        (SurfaceKind::Table, Some(h)) => {
+            return Err(ConfigError::invalid(
+                &path,
+                "surface.wall_height",
+                h,
+                "only bins and shelves have walls",
+            ));
+        }
+        (SurfaceKind::Bin | SurfaceKind::Shelf, None) => {
+            return Err(ConfigError::invalid(
+                &path,
+                "surface.wall_height",
+                "(missing)",
+                "a bin or shelf needs its inner height",
+            ));
+        }
+        (_, Some(h)) => {
+            c.positive("surface.wall_height", h)?;
+        }
+        (SurfaceKind::Table, None) => {}
+    }
     for (i, o) in file.obstacles.iter().enumerate() {
         for (k, v) in o.size.iter().enumerate() {
             c.positive(&format!("obstacles[{i}].size[{k}]"), *v)?;
@@ -397,14 +427,5 @@ impl ObstacleConfig {
     /// The box centre pose in the world frame.
     pub fn pose(&self) -> Isometry3<f64> {
         isometry_from_xyz_rpy(self.position, self.rpy)
-    }
-}
-
-impl CellConfig {
-    /// The surface slab as an obstacle: top face at the surface frame's z = 0.
-    pub fn surface_obstacle(&self) -> (Isometry3<f64>, [f64; 3]) {
-        let t = self.surface.thickness;
-        let centre = self.surface_pose * Isometry3::translation(0.0, 0.0, -t / 2.0);
-        (centre, [self.surface.extent[0], self.surface.extent[1], t])
     }
 }

@@ -13,7 +13,7 @@ use thiserror::Error;
 
 /// Points per leaf. Kiddo's default is 32; on the small trees used here (a few thousand model
 /// points) a nearest-neighbour query is dominated by scanning leaves, and 8 scans fewer points
-/// per query (measured with a standalone probe: 255 → 206 ns, see RESULTS.md).
+/// per query (measured with a standalone probe: 255 → 206 ns).
 const BUCKET: usize = 8;
 
 type Tree = KdTree<f64, u32, Eytzinger, VecOfArenas<f64, u32, 3, BUCKET>, 3, BUCKET>;
