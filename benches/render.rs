@@ -4,7 +4,7 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use physcell::render::{Instance, Lighting, PointLight, Renderer, Roi};
+use physcell::render::{Renderer, Roi};
 
 #[path = "../tests/render/common.rs"]
 mod common;
@@ -12,27 +12,8 @@ mod common;
 fn bench(c: &mut Criterion) {
     let k = common::camera();
     let meshes = common::scene_meshes();
-    let scene: Vec<Instance<'_>> = meshes
-        .iter()
-        .zip(common::scene_poses())
-        .zip(1..)
-        .map(|((m, p), id)| Instance::new(m, p, id))
-        .collect();
-    let lighting = Lighting {
-        ambient: [0.25; 3],
-        lights: vec![
-            PointLight {
-                position_camera: [0.3, -0.4, 0.0],
-                color: [1.0; 3],
-                intensity: 0.7,
-            },
-            PointLight {
-                position_camera: [-0.4, 0.1, 0.1],
-                color: [1.0, 0.9, 0.7],
-                intensity: 0.4,
-            },
-        ],
-    };
+    let scene = common::scene_instances(&meshes);
+    let lighting = common::scene_lighting();
     // 120×120 around the sphere, which the search would be scoring.
     let roi = Roi {
         x0: 120,

@@ -5,7 +5,7 @@
 
 use std::sync::atomic::Ordering;
 
-use physcell::render::{Instance, Lighting, PointLight, Renderer, Roi};
+use physcell::render::{Renderer, Roi};
 
 #[path = "render/common.rs"]
 mod common;
@@ -21,27 +21,8 @@ static GLOBAL: Counting = Counting;
 fn rendering_does_not_allocate_after_warm_up() {
     let k = common::camera();
     let meshes = common::scene_meshes();
-    let scene: Vec<Instance<'_>> = meshes
-        .iter()
-        .zip(common::scene_poses())
-        .zip(1..)
-        .map(|((m, p), id)| Instance::new(m, p, id))
-        .collect();
-    let lighting = Lighting {
-        ambient: [0.2; 3],
-        lights: vec![
-            PointLight {
-                position_camera: [0.2, -0.3, 0.0],
-                color: [1.0; 3],
-                intensity: 0.7,
-            },
-            PointLight {
-                position_camera: [-0.3, 0.1, 0.1],
-                color: [1.0, 0.9, 0.8],
-                intensity: 0.4,
-            },
-        ],
-    };
+    let scene = common::scene_instances(&meshes);
+    let lighting = common::scene_lighting();
     let roi = Roi {
         x0: 150,
         y0: 180,

@@ -5,7 +5,7 @@
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use physcell::geometry::mesh::{Mesh, Texture};
-use physcell::render::Intrinsics;
+use physcell::render::{Instance, Intrinsics, Lighting, PointLight};
 
 /// A 640×480 camera like the wrist RGB-D sensor's colour stream.
 pub fn camera() -> Intrinsics {
@@ -252,6 +252,35 @@ pub fn scene_poses() -> [Isometry3<f64>; 3] {
         Isometry3::new(Vector3::new(0.0, -0.03, 0.48), Vector3::new(1.2, 0.0, 0.3)),
         Isometry3::new(Vector3::new(0.13, 0.04, 0.55), Vector3::new(0.4, -0.5, 0.2)),
     ]
+}
+
+/// The benchmark scene's meshes as renderer instances (ids 1, 2, 3).
+pub fn scene_instances(meshes: &[Mesh; 3]) -> Vec<Instance<'_>> {
+    meshes
+        .iter()
+        .zip(scene_poses())
+        .zip(1..)
+        .map(|((m, p), id)| Instance::new(m, p, id))
+        .collect()
+}
+
+/// The benchmark scene's lights: soft ambient, a white key light and a warm fill light.
+pub fn scene_lighting() -> Lighting {
+    Lighting {
+        ambient: [0.25; 3],
+        lights: vec![
+            PointLight {
+                position_camera: [0.3, -0.4, 0.0],
+                color: [1.0; 3],
+                intensity: 0.7,
+            },
+            PointLight {
+                position_camera: [-0.4, 0.1, 0.1],
+                color: [1.0, 0.9, 0.7],
+                intensity: 0.4,
+            },
+        ],
+    }
 }
 
 /// Depths at which the ray through pixel `(x, y)` enters and leaves the box with half
