@@ -79,6 +79,8 @@ pub struct Cell {
     pub views: Vec<SolvedView>,
     /// Sensor domain of the simulated camera.
     pub camera_domain: Domain,
+    /// Sensor domain of synthetic training images.
+    pub training_domain: Domain,
 }
 
 impl Cell {
@@ -175,6 +177,7 @@ impl Cell {
         let robot = Arc::new(robot);
 
         let camera_domain = Domain::load(&config.sim.camera_domain)?;
+        let training_domain = Domain::load(&config.sim.training_domain)?;
         let mut cell = Cell {
             config,
             urdf,
@@ -188,6 +191,7 @@ impl Cell {
             home,
             views: Vec::new(),
             camera_domain,
+            training_domain,
         };
         let mut checker = cell.collision_checker();
         if let Some(c) = checker.check(&cell.full_configuration(&cell.home)) {

@@ -62,6 +62,15 @@ pub struct LightingRanges {
     pub radius: [f64; 2],
 }
 
+/// Ranges surface appearance is jittered within, per object and render.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialRanges {
+    /// Largest per-channel deviation of an object's albedo gain from 1 (0.1 = ±10 %): printed
+    /// colours, ageing and lighting spectra make real objects differ from their textures.
+    pub albedo_jitter: f64,
+}
+
 /// A sensor domain.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -74,6 +83,8 @@ pub struct Domain {
     pub rgb: RgbModel,
     /// Lighting ranges.
     pub lighting: LightingRanges,
+    /// Material ranges.
+    pub material: MaterialRanges,
 }
 
 impl Domain {
@@ -93,6 +104,7 @@ impl Domain {
             ("rgb.noise_sigma", self.rgb.noise_sigma),
             ("rgb.texture_shift", self.rgb.texture_shift),
             ("lighting.color_jitter", self.lighting.color_jitter),
+            ("material.albedo_jitter", self.material.albedo_jitter),
         ] {
             if c.finite(f, v)? < 0.0 {
                 return Err(ConfigError::invalid(path, f, v, "must be >= 0"));

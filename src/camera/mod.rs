@@ -3,6 +3,7 @@
 
 pub mod domain;
 pub mod frame;
+mod gaussian;
 pub mod sensor;
 pub mod sim;
 

@@ -6,6 +6,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::domain::Domain;
+use super::gaussian::Gaussian;
 use crate::config::CameraIntrinsics;
 
 /// A clean render of a scene, the sensor model's input.
@@ -66,7 +67,7 @@ pub fn apply_sensor_model(
                 continue;
             }
             let sigma = d.noise_a + d.noise_b * z * z;
-            let noisy = z + sigma * gauss.sample(&mut rng);
+            let noisy = z + sigma * f64::from(gauss.sample(&mut rng));
             let raw = (noisy * to_raw).round();
             depth_out[i] = if raw >= 1.0 && raw <= u16::MAX as f64 {
                 raw as u16
@@ -82,12 +83,25 @@ pub fn apply_sensor_model(
         sample_range(&mut rng, r.white_balance),
         sample_range(&mut rng, r.white_balance),
     ];
+    let gain = balance.map(|b| (exposure * b) as f32);
+    let sigma = r.noise_sigma as f32;
+    // Pixels of one instance come in runs: its colour factors are computed once per run.
+    let mut run: Option<(u16, [f32; 3])> = None;
     for i in 0..w * h {
-        let shift = object_colour_shift(clean.instance[i], r.texture_shift);
+        let id = clean.instance[i];
+        let factors = match run {
+            Some((run_id, f)) if run_id == id => f,
+            _ => {
+                let s = object_colour_shift(id, r.texture_shift);
+                let f = [0, 1, 2].map(|c| (1.0 + s[c]) as f32 * gain[c]);
+                run = Some((id, f));
+                f
+            }
+        };
         for c in 0..3 {
-            let v = clean.rgb[i * 3 + c] as f64 * (1.0 + shift[c]) * exposure * balance[c]
-                + r.noise_sigma * gauss.sample(&mut rng);
-            rgb_out[i * 3 + c] = v.round().clamp(0.0, 255.0) as u8;
+            let v = f32::from(clean.rgb[i * 3 + c]) * factors[c] + sigma * gauss.sample(&mut rng);
+            // Saturating cast after +0.5: rounds to nearest, clamps to 0..=255.
+            rgb_out[i * 3 + c] = (v + 0.5) as u8;
         }
     }
 }
@@ -178,24 +192,4 @@ fn view_cosine(
         return None;
     }
     Some(((n[0] * c[0] + n[1] * c[1] + n[2] * c[2]) / (nn * cn)).abs())
-}
-
-/// Standard normal samples by the Box–Muller transform (keeps the spare one).
-#[derive(Default)]
-struct Gaussian {
-    spare: Option<f64>,
-}
-
-impl Gaussian {
-    fn sample(&mut self, rng: &mut ChaCha8Rng) -> f64 {
-        if let Some(s) = self.spare.take() {
-            return s;
-        }
-        let u1: f64 = rng.random::<f64>().max(1e-300);
-        let u2: f64 = rng.random();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        self.spare = Some(r * s);
-        r * c
-    }
 }

@@ -2,6 +2,7 @@
 
 mod args;
 mod bench;
+mod dataset;
 mod demo;
 mod objects;
 mod robot;
@@ -45,6 +46,11 @@ enum Command {
         #[command(subcommand)]
         command: sim::SimCommand,
     },
+    /// Synthetic training datasets in the BOP format.
+    Dataset {
+        #[command(subcommand)]
+        command: dataset::DatasetCommand,
+    },
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -59,6 +65,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Robot { command } => robot::run(command),
         Command::Objects { command } => objects::run(command),
         Command::Sim { command } => sim::run(command),
+        Command::Dataset { command } => dataset::run(command),
         Command::Bench { command } => bench::run(command),
     }
 }

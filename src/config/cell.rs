@@ -152,6 +152,10 @@ pub struct SimConfig {
     /// Sensor domain of the simulated camera (relative to the cell file).
     #[serde(default = "default_domain")]
     pub camera_domain: PathBuf,
+    /// Sensor domain training images are rendered in (relative to the cell file): a clean
+    /// sensor and the lighting and material ranges that `physics-lit` datasets sample from.
+    #[serde(default = "default_training_domain")]
+    pub training_domain: PathBuf,
     /// Gravity along world −z, m/s².
     #[serde(default = "default_gravity")]
     pub gravity: f64,
@@ -170,6 +174,7 @@ impl Default for SimConfig {
     fn default() -> Self {
         SimConfig {
             camera_domain: default_domain(),
+            training_domain: default_training_domain(),
             gravity: default_gravity(),
             timestep: default_timestep(),
             linear_damping: default_linear_damping(),
@@ -180,6 +185,9 @@ impl Default for SimConfig {
 
 fn default_domain() -> PathBuf {
     PathBuf::from("domains/real.toml")
+}
+fn default_training_domain() -> PathBuf {
+    PathBuf::from("domains/synthetic.toml")
 }
 fn default_gravity() -> f64 {
     9.81
@@ -315,6 +323,7 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
     }
     let mut sim = file.sim;
     sim.camera_domain = resolve_beside(&path, &sim.camera_domain);
+    sim.training_domain = resolve_beside(&path, &sim.training_domain);
 
     let calibration_dir = resolve_beside(&path, &file.calibration);
     let camera = load_camera(&calibration_dir.join("camera.toml"))?;

@@ -224,6 +224,10 @@ pub struct PhysicsWorld {
     supports: Vec<(Isometry3<f64>, [f64; 3])>,
     options: PhysicsOptions,
     world: rapier3d::pipeline::PhysicsWorld,
+    /// Unit-density mass properties of the shapes simulated so far. Rapier recomputes them
+    /// from the hull triangles at every insertion (a third of a drop's time for decomposed
+    /// objects); the shape is kept so that its address, the key, stays valid.
+    unit_mass: Vec<(SharedShape, MassProperties)>,
 }
 
 impl PhysicsWorld {
@@ -235,6 +239,7 @@ impl PhysicsWorld {
             supports,
             options,
             world,
+            unit_mass: Vec::new(),
         }
     }
 
@@ -276,11 +281,23 @@ impl PhysicsWorld {
             .pose(to_glam_pose(pose))
             .linear_damping(self.options.linear_damping as f32)
             .angular_damping(self.options.angular_damping as f32);
+        let mut mass = self.unit_mass_properties(&body.shape);
+        mass.set_mass(body.mass as f32, true);
         let collider = ColliderBuilder::new(body.shape.clone())
-            .mass(body.mass as f32)
+            .mass_properties(mass)
             .friction(body.friction as f32)
             .restitution(body.restitution as f32);
         self.world.insert(rb, collider).0
+    }
+
+    fn unit_mass_properties(&mut self, shape: &SharedShape) -> MassProperties {
+        let key = |s: &SharedShape| std::sync::Arc::as_ptr(&s.0).cast::<()>();
+        if let Some((_, m)) = self.unit_mass.iter().find(|(s, _)| key(s) == key(shape)) {
+            return *m;
+        }
+        let m = shape.mass_properties(1.0);
+        self.unit_mass.push((shape.clone(), m));
+        m
     }
 
     /// Releases `objects` at their poses (all dynamic) and steps until all are at rest or
