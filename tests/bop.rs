@@ -89,12 +89,33 @@ fn malformed_scenes_name_file_and_entry() {
         (
             cam,
             r#"{"0": [{"cam_R_m2c": [1, 0, 0], "cam_t_m2c": [0, 0, 500], "obj_id": 1}]}"#,
-            "scene_gt.json: line 1 column",
+            "scene_gt.json: line 1 column 30: invalid length 3, expected an array of length 9 (image \"0\", instance 0)",
         ),
         (
             cam,
             r#"{"0": [{"cam_R_m2c": [1, 0, 0, 0, 1, 0, 0, 0, 1], "cam_t_m2c": [0, 0"#,
-            "scene_gt.json: line 1 column",
+            "scene_gt.json: line 1 column 68: EOF while parsing a list (the file is truncated)",
+        ),
+        (
+            cam,
+            "{\n  \"0\": [\n    {\"cam_R_m2c\": [1, 0, 0, 0, 1, 0, 0, 0, 1], \"cam_t_m2c\": [0, 0, 500], \"obj_id\": 1},\n    {\"cam_R_m2c\": [1, 0, 0, 0, 1, 0, 0, 0, 1], \"cam_t_m2c\": [0, 0, 500], \"obj_id\": -2}\n  ]\n}",
+            "scene_gt.json: line 4 column 85: invalid value: integer `-2`, expected u32 (image \"0\", instance 1)",
+        ),
+        (
+            cam,
+            r#"{"0": [{"cam_R_m2c": [1, 0, 0, 0, 1, 0, 0, 0, 1], "cam_t_m2c": [0, NaN, 500], "obj_id": 1}]}"#,
+            "scene_gt.json: line 1 column 68: expected value",
+        ),
+        (
+            cam,
+            r#"{"0": [{"cam_R_m2c": [1, 0, 0, 0, 1, 0, 0, 0, 1], "cam_t_m2c": [0, 0, 500], "obj_id": 0}]}"#,
+            "scene_gt.json: image \"0\", instance 0: obj_id 0",
+        ),
+        (cam, "\n", "scene_gt.json: the file is empty"),
+        (
+            r#"{"0": {"cam_K": [600, 0, 320, 0, 600, 240, 0, 0, 1]}}"#,
+            r#"{}"#,
+            "scene_camera.json: line 1 column 52: missing field `depth_scale` (image \"0\")",
         ),
         (
             r#"{"0": {"cam_K": [-600, 0, 320, 0, 600, 240, 0, 0, 1], "depth_scale": 1.0}}"#,
@@ -132,4 +153,56 @@ fn depth_png_round_trip_and_truncated_png_is_an_error() {
             .to_string()
             .contains("16-bit")
     );
+}
+
+#[test]
+fn gt_info_must_follow_scene_gt() {
+    let dir = tempfile::tempdir().unwrap();
+    write_scene(
+        dir.path(),
+        r#"{"0": {"cam_K": [600, 0, 320, 0, 600, 240, 0, 0, 1], "depth_scale": 1.0}}"#,
+        r#"{"0": []}"#,
+    );
+    let info = r#"{"bbox_obj": [1, 2, 3, 4], "bbox_visib": [1, 2, 3, 4], "px_count_all": 12, "px_count_valid": 12, "px_count_visib": 12, "visib_fract": 1.0}"#;
+    std::fs::write(
+        dir.path().join("scene_gt_info.json"),
+        format!(r#"{{"0": [], "2": [{info}]}}"#),
+    )
+    .unwrap();
+    let e = read_scene_annotations(dir.path()).unwrap_err().to_string();
+    assert!(
+        e.contains("scene_gt_info.json: image \"2\" has no entry in scene_gt.json"),
+        "{e}"
+    );
+    std::fs::write(
+        dir.path().join("scene_gt_info.json"),
+        format!(r#"{{"0": [{info}]}}"#),
+    )
+    .unwrap();
+    let e = read_scene_annotations(dir.path()).unwrap_err().to_string();
+    assert!(
+        e.contains("image \"0\": 1 entries, scene_gt.json has 0"),
+        "{e}"
+    );
+}
+
+#[test]
+fn class_png_and_missing_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("class/000000.png");
+    let ids: Vec<u16> = (0..12).map(|i| i % 3).collect();
+    write_atomic(&p, &encode_png_u16(4, 3, &ids)).unwrap();
+    assert_eq!(read_class_png(&p).unwrap(), (4, 3, ids));
+    write_atomic(&p, &encode_png_u8(4, 3, 1, &[1; 12])).unwrap();
+    let e = read_class_png(&p).unwrap_err().to_string();
+    assert!(e.contains("class image must be a 16-bit"), "{e}");
+    // A missing file is an I/O error naming it, not a decoding error.
+    let absent = dir.path().join("mask/000000_000000.png");
+    match read_mask_png(&absent) {
+        Err(BopError::Io { path, source }) => {
+            assert_eq!(path, absent);
+            assert_eq!(source.kind(), std::io::ErrorKind::NotFound);
+        }
+        other => panic!("{other:?}"),
+    }
 }

@@ -150,17 +150,63 @@ pub struct SceneAnnotations {
     pub gt_info: BTreeMap<u32, Vec<GtInfoEntry>>,
 }
 
-fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, BopError> {
+/// Reads and parses a per-image JSON map (`{"<im_id>": entry}`), naming what is wrong: an
+/// empty file, the line and column of a syntax or type error, and, for a type error (an array
+/// of the wrong length, a negative `obj_id`, a missing key), the image and instance it is in;
+/// a pretty-printed file's line number alone leaves the reader counting entries.
+fn read_image_map<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    entry_error: fn(&serde_json::Value) -> Option<String>,
+) -> Result<BTreeMap<u32, T>, BopError> {
     let text = std::fs::read_to_string(path).map_err(|source| BopError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    serde_json::from_str(&text).map_err(|e| {
-        BopError::invalid(
-            path,
-            format!("line {} column {}: {e}", e.line(), e.column()),
-        )
-    })
+    if text.trim().is_empty() {
+        return Err(BopError::invalid(path, "the file is empty"));
+    }
+    let map: BTreeMap<String, T> = serde_json::from_str(&text).map_err(|e| {
+        let full = e.to_string();
+        let suffix = format!(" at line {} column {}", e.line(), e.column());
+        let what = full.strip_suffix(&suffix).unwrap_or(&full);
+        let mut message = format!("line {} column {}: {what}", e.line(), e.column());
+        if e.is_eof() {
+            message.push_str(" (the file is truncated)");
+        } else if let Some(entry) = locate_entry(&text, entry_error) {
+            message.push_str(&format!(" ({entry})"));
+        }
+        BopError::invalid(path, message)
+    })?;
+    by_image(path, map)
+}
+
+/// The first image (in numeric order) whose entry `entry_error` rejects, and where in it.
+fn locate_entry(
+    text: &str,
+    entry_error: fn(&serde_json::Value) -> Option<String>,
+) -> Option<String> {
+    let raw: BTreeMap<String, serde_json::Value> = serde_json::from_str(text).ok()?;
+    let mut keyed: Vec<_> = raw.iter().collect();
+    keyed.sort_by_key(|(k, _)| (k.parse::<u64>().ok(), k.as_str()));
+    keyed
+        .into_iter()
+        .find_map(|(k, v)| entry_error(v).map(|at| format!("image \"{k}\"{at}")))
+}
+
+/// For [`locate_entry`]: why one image's value is not a `T`.
+fn single_entry_error<T: serde::de::DeserializeOwned>(v: &serde_json::Value) -> Option<String> {
+    T::deserialize(v).err().map(|_| String::new())
+}
+
+/// For [`locate_entry`]: which instance of one image's list is not a `T`.
+fn list_entry_error<T: serde::de::DeserializeOwned>(v: &serde_json::Value) -> Option<String> {
+    match v {
+        serde_json::Value::Array(items) => items
+            .iter()
+            .position(|item| T::deserialize(item).is_err())
+            .map(|k| format!(", instance {k}")),
+        _ => Some(": not a list of instances".into()),
+    }
 }
 
 /// Parses the image-id keys of a per-image JSON map.
@@ -177,21 +223,13 @@ fn by_image<T>(path: &Path, map: BTreeMap<String, T>) -> Result<BTreeMap<u32, T>
 /// Reads a scene folder's annotations, checking them for consistency.
 pub fn read_scene_annotations(dir: &Path) -> Result<SceneAnnotations, BopError> {
     let cam_path = dir.join("scene_camera.json");
-    let camera = by_image(
-        &cam_path,
-        read_json::<BTreeMap<String, CameraEntry>>(&cam_path)?,
-    )?;
+    let camera: BTreeMap<u32, CameraEntry> =
+        read_image_map(&cam_path, single_entry_error::<CameraEntry>)?;
     let gt_path = dir.join("scene_gt.json");
-    let gt = by_image(
-        &gt_path,
-        read_json::<BTreeMap<String, Vec<GtEntry>>>(&gt_path)?,
-    )?;
+    let gt: BTreeMap<u32, Vec<GtEntry>> = read_image_map(&gt_path, list_entry_error::<GtEntry>)?;
     let info_path = dir.join("scene_gt_info.json");
-    let gt_info = if info_path.exists() {
-        by_image(
-            &info_path,
-            read_json::<BTreeMap<String, Vec<GtInfoEntry>>>(&info_path)?,
-        )?
+    let gt_info: BTreeMap<u32, Vec<GtInfoEntry>> = if info_path.exists() {
+        read_image_map(&info_path, list_entry_error::<GtInfoEntry>)?
     } else {
         BTreeMap::new()
     };
@@ -220,6 +258,14 @@ pub fn read_scene_annotations(dir: &Path) -> Result<SceneAnnotations, BopError> 
             ));
         }
         for (k, e) in entries.iter().enumerate() {
+            if e.obj_id == 0 {
+                return Err(BopError::invalid(
+                    &gt_path,
+                    format!(
+                        "image \"{id}\", instance {k}: obj_id 0 (object ids start at 1; 0 is the background of class images)"
+                    ),
+                ));
+            }
             check_rotation(&e.cam_r_m2c).map_err(|m| {
                 BopError::invalid(
                     &gt_path,
@@ -248,6 +294,12 @@ pub fn read_scene_annotations(dir: &Path) -> Result<SceneAnnotations, BopError> 
                 ),
             ));
         }
+    }
+    if let Some(id) = gt_info.keys().find(|id| !gt.contains_key(id)) {
+        return Err(BopError::invalid(
+            &info_path,
+            format!("image \"{id}\" has no entry in scene_gt.json"),
+        ));
     }
     Ok(SceneAnnotations {
         camera,
@@ -311,32 +363,54 @@ pub fn write_scene_annotations(dir: &Path, a: &SceneAnnotations) -> Result<(), B
 
 /// A 16-bit depth PNG: (width, height, raw values).
 pub fn read_depth_png(path: &Path) -> Result<(u32, u32, Vec<u16>), BopError> {
-    let img = image::open(path)
-        .map_err(|e| BopError::invalid(path, format!("cannot decode depth image: {e}")))?;
+    read_u16_png(path, "depth image")
+}
+
+/// A 16-bit class PNG (`class/{im_id:06}.png`: the object id seen at each pixel, 0 for
+/// background): (width, height, ids).
+pub fn read_class_png(path: &Path) -> Result<(u32, u32, Vec<u16>), BopError> {
+    read_u16_png(path, "class image")
+}
+
+/// A 16-bit single-channel PNG; `what` names it in errors.
+fn read_u16_png(path: &Path, what: &str) -> Result<(u32, u32, Vec<u16>), BopError> {
+    let img = open_image(path, what)?;
     match img {
         image::DynamicImage::ImageLuma16(b) => Ok((b.width(), b.height(), b.into_raw())),
         other => Err(BopError::invalid(
             path,
             format!(
-                "depth must be a 16-bit single-channel PNG, found {:?}",
+                "{what} must be a 16-bit single-channel PNG, found {:?}",
                 other.color()
             ),
         )),
     }
 }
 
+/// Opens and decodes an image; a missing file is [`BopError::Io`] (so that callers can tell
+/// "absent" from "broken"), anything else that fails is [`BopError::Invalid`].
+fn open_image(path: &Path, what: &str) -> Result<image::DynamicImage, BopError> {
+    image::open(path).map_err(|e| match e {
+        image::ImageError::IoError(source) if source.kind() == std::io::ErrorKind::NotFound => {
+            BopError::Io {
+                path: path.to_path_buf(),
+                source,
+            }
+        }
+        e => BopError::invalid(path, format!("cannot decode {what}: {e}")),
+    })
+}
+
 /// An RGB image (PNG or JPEG) as RGB8: (width, height, bytes).
 pub fn read_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>), BopError> {
-    let img = image::open(path)
-        .map_err(|e| BopError::invalid(path, format!("cannot decode image: {e}")))?;
+    let img = open_image(path, "image")?;
     let rgb = img.to_rgb8();
     Ok((rgb.width(), rgb.height(), rgb.into_raw()))
 }
 
 /// An 8-bit mask PNG as booleans (nonzero = inside).
 pub fn read_mask_png(path: &Path) -> Result<(u32, u32, Vec<bool>), BopError> {
-    let img = image::open(path)
-        .map_err(|e| BopError::invalid(path, format!("cannot decode mask: {e}")))?;
+    let img = open_image(path, "mask")?;
     let g = img.to_luma8();
     Ok((
         g.width(),
