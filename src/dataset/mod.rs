@@ -1,4 +1,5 @@
 //! Datasets in the BOP format: reading and writing scenes, images and annotations.
 
 pub mod bop;
+pub mod reader;
 pub mod results;
