@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Point3, Translation3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
@@ -13,7 +13,7 @@ use super::objects::{ObjectId, ObjectLibrary};
 use super::physics::{PhysicsBody, PhysicsError, PhysicsWorld, Support};
 use super::scene::{PlacedObject, SimScene, WorldLighting};
 use crate::geometry::primitives::box_mesh;
-use crate::geometry::{Mesh, uniform_rotation};
+use crate::geometry::{Mesh, to_glam_pose, uniform_rotation};
 
 /// The objects of a library ready for rendering (meshes) and simulation (convex bodies).
 pub struct ObjectSet {
@@ -96,48 +96,180 @@ pub struct Placement {
     pub resting: bool,
 }
 
+/// One object to release: which, and optionally where.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Release {
+    /// Which object; the same id may appear several times (several instances).
+    pub object_id: ObjectId,
+    /// Release x, y in the surface frame, m; `None` draws them uniformly over the extent.
+    pub xy: Option<[f64; 2]>,
+    /// Release orientation in the surface frame, `R_surface_object`; `None` draws it
+    /// uniformly on SO(3).
+    pub rotation: Option<UnitQuaternion<f64>>,
+}
+
+impl Release {
+    /// `object_id` released at a random x, y over the extent.
+    pub fn anywhere(object_id: ObjectId) -> Self {
+        Release {
+            object_id,
+            xy: None,
+            rotation: None,
+        }
+    }
+
+    /// `object_id` released above `xy` (surface frame, m).
+    pub fn at(object_id: ObjectId, xy: [f64; 2]) -> Self {
+        Release {
+            object_id,
+            xy: Some(xy),
+            rotation: None,
+        }
+    }
+
+    /// The same release with orientation `R_surface_object`.
+    pub fn with_rotation(mut self, rotation: UnitQuaternion<f64>) -> Self {
+        self.rotation = Some(rotation);
+        self
+    }
+}
+
+/// Why a release was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReleaseError {
+    /// A settled placement or a release names an object the set does not hold.
+    #[error("object {index} (settled ones first, then releases): id {id} is not in the object set")]
+    UnknownObject {
+        /// Index in the settled placements followed by the releases.
+        index: usize,
+        /// The id asked for.
+        id: ObjectId,
+    },
+    /// The simulation refused its input.
+    #[error(transparent)]
+    Physics(#[from] PhysicsError),
+}
+
 /// Alg. 1 of the paper: a random subset of `count` distinct objects, released at x, y uniform
 /// over the extent, at the drop height, with orientations uniform on SO(3), simulated until
 /// they rest. Objects that roll off the extent or never settle are reported as not resting.
+///
+/// Release centres are at the drop height, each later one higher by the set's largest
+/// diameter whatever the subset (the rule this function always had, so that a seed keeps
+/// giving the scene it gave).
 pub fn random_drop(
     set: &ObjectSet,
     physics: &mut PhysicsWorld,
     spec: &DropSpec,
     count: usize,
     rng: &mut ChaCha8Rng,
-) -> Result<Vec<Placement>, PhysicsError> {
-    let mut ids = set.ids.clone();
-    // Partial Fisher–Yates: the first `count` entries become a uniform random subset.
-    let count = count.min(ids.len());
-    for i in 0..count {
-        let j = rng.random_range(i..ids.len());
-        ids.swap(i, j);
-    }
-    ids.truncate(count);
-    let releases: Vec<(ObjectId, Isometry3<f64>)> = ids
-        .iter()
-        .enumerate()
-        .map(|(i, &id)| {
-            let x = rng.random_range(-spec.extent[0] / 2.0..spec.extent[0] / 2.0);
-            let y = rng.random_range(-spec.extent[1] / 2.0..spec.extent[1] / 2.0);
-            let z = spec.drop_height + i as f64 * set.max_diameter;
-            (
-                id,
-                spec.surface_pose
-                    * Isometry3::from_parts(Translation3::new(x, y, z), uniform_rotation(rng)),
-            )
-        })
+) -> Result<Vec<Placement>, ReleaseError> {
+    let releases: Vec<Release> = random_subset(&set.ids, count, rng)
+        .into_iter()
+        .map(Release::anywhere)
         .collect();
-    let input: Vec<(&PhysicsBody, Isometry3<f64>)> = releases
-        .iter()
-        .map(|(id, p)| (&set.bodies[id], *p))
-        .collect();
-    let outcome = physics.drop_objects(&input)?;
+    let heights = Heights::Spaced(set.max_diameter);
+    release(set, physics, spec, &[], &releases, heights, rng)
+}
+
+/// Releases `releases` (repeats allowed) onto the surface among the already `settled`
+/// objects, and simulates all of them until they rest.
+///
+/// Each released object gets its x, y (given, or uniform over the extent) and orientation
+/// (given, or uniform on SO(3)). They are released as a column: the first one's lowest point (at its
+/// orientation) `spec.drop_height` above the highest point of the settled objects (above the
+/// surface when there are none), each later one's lowest point [`RELEASE_GAP`] above the
+/// previous one's highest, so that none starts interpenetrating another and an object
+/// dropped onto a pile falls exactly `drop_height`. The settled objects are simulated too (a
+/// landing object may push them); the result holds `settled` first, then `releases`, each
+/// re-checked for resting inside the extent.
+pub fn release_objects(
+    set: &ObjectSet,
+    physics: &mut PhysicsWorld,
+    spec: &DropSpec,
+    settled: &[Placement],
+    releases: &[Release],
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<Placement>, ReleaseError> {
+    release(set, physics, spec, settled, releases, Heights::Column, rng)
+}
+
+/// Vertical gap between consecutive objects of a [`release_objects`] column, m: they fall
+/// together, so a small gap keeps them apart until the lowest lands.
+pub const RELEASE_GAP: f64 = 0.005;
+
+/// How [`release`] chooses release heights.
+enum Heights {
+    /// Centres at `drop_height + pile top + i · spacing` ([`random_drop`]).
+    Spaced(f64),
+    /// Bounding boxes stacked as a column ([`release_objects`]).
+    Column,
+}
+
+/// The one release path of [`random_drop`] and [`release_objects`].
+fn release(
+    set: &ObjectSet,
+    physics: &mut PhysicsWorld,
+    spec: &DropSpec,
+    settled: &[Placement],
+    releases: &[Release],
+    heights: Heights,
+    rng: &mut ChaCha8Rng,
+) -> Result<Vec<Placement>, ReleaseError> {
+    let body_of = |index: usize, id: ObjectId| {
+        set.bodies
+            .get(&id)
+            .ok_or(ReleaseError::UnknownObject { index, id })
+    };
+    // Lowest and highest z of a body at `pose` in the surface frame.
+    let z_range = |body: &PhysicsBody, pose: &Isometry3<f64>| {
+        let aabb = body.shape.compute_aabb(&to_glam_pose(pose));
+        (aabb.mins.z as f64, aabb.maxs.z as f64)
+    };
     let to_surface = spec.surface_pose.inverse();
-    Ok(releases
+    let mut pile_top: f64 = 0.0;
+    let mut input: Vec<(ObjectId, &PhysicsBody, Isometry3<f64>)> =
+        Vec::with_capacity(settled.len() + releases.len());
+    for (index, p) in settled.iter().enumerate() {
+        let body = body_of(index, p.object_id)?;
+        pile_top = pile_top.max(z_range(body, &(to_surface * p.pose)).1);
+        input.push((p.object_id, body, p.pose));
+    }
+    // Where the next object of a column starts.
+    let mut floor = pile_top + spec.drop_height;
+    for (i, r) in releases.iter().enumerate() {
+        let body = body_of(settled.len() + i, r.object_id)?;
+        let [x, y] = r.xy.unwrap_or_else(|| {
+            [
+                rng.random_range(-spec.extent[0] / 2.0..spec.extent[0] / 2.0),
+                rng.random_range(-spec.extent[1] / 2.0..spec.extent[1] / 2.0),
+            ]
+        });
+        let rotation = r.rotation.unwrap_or_else(|| uniform_rotation(rng));
+        let z = match heights {
+            Heights::Spaced(spacing) => spec.drop_height + pile_top + i as f64 * spacing,
+            Heights::Column => {
+                let (low, high) =
+                    z_range(body, &Isometry3::from_parts(Default::default(), rotation));
+                if i > 0 {
+                    floor += RELEASE_GAP;
+                }
+                let z = floor - low;
+                floor = z + high;
+                z
+            }
+        };
+        let pose = spec.surface_pose * Isometry3::from_parts(Translation3::new(x, y, z), rotation);
+        input.push((r.object_id, body, pose));
+    }
+    let bodies: Vec<(&PhysicsBody, Isometry3<f64>)> =
+        input.iter().map(|(_, b, p)| (*b, *p)).collect();
+    let outcome = physics.drop_objects(&bodies)?;
+    Ok(input
         .iter()
         .zip(outcome.objects)
-        .map(|((id, _), o)| {
+        .map(|((id, _, _), o)| {
             let local = to_surface * Point3::from(o.pose.translation.vector);
             let inside = local.x.abs() <= spec.extent[0] / 2.0
                 && local.y.abs() <= spec.extent[1] / 2.0
@@ -149,6 +281,20 @@ pub fn random_drop(
             }
         })
         .collect())
+}
+
+/// A uniform random subset of `count` distinct ids (all of them if there are fewer), in
+/// random order.
+pub fn random_subset(ids: &[ObjectId], count: usize, rng: &mut ChaCha8Rng) -> Vec<ObjectId> {
+    let mut ids = ids.to_vec();
+    // Partial Fisher–Yates: the first `count` entries become a uniform random subset.
+    let count = count.min(ids.len());
+    for i in 0..count {
+        let j = rng.random_range(i..ids.len());
+        ids.swap(i, j);
+    }
+    ids.truncate(count);
+    ids
 }
 
 /// The scene the simulated camera sees: `placements` (instance ids 1, 2, ... in order), the

@@ -10,5 +10,5 @@ pub mod scene;
 pub use convex_cache::{ConvexCache, DecompositionError, DecompositionParams};
 pub use physics::{
     DropOutcome, ObjectOutcome, PhysicsBody, PhysicsError, PhysicsOptions, PhysicsWorld,
-    SettleOutcome, Support, box_body, convex_decomposition,
+    SettleOutcome, Support, box_body, convex_decomposition, separation,
 };

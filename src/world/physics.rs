@@ -215,6 +215,14 @@ pub enum PhysicsError {
         /// Its value.
         value: f64,
     },
+    /// parry cannot measure the distance between two objects' shapes.
+    #[error("objects {a} and {b}: no distance query for this pair of shapes")]
+    UnsupportedShapes {
+        /// Index of the first object.
+        a: usize,
+        /// Index of the second object.
+        b: usize,
+    },
 }
 
 /// Fixed supports and options; every simulation runs in a fresh rapier world built from
@@ -334,6 +342,33 @@ impl PhysicsWorld {
         })
     }
 
+    /// Releases `objects` at their poses (all dynamic, at rest) and steps exactly `steps`
+    /// times, whether or not they come to rest; returns their final poses in input order.
+    ///
+    /// This is the probe of the physical dependency test: a fixed simulated time from a given
+    /// configuration, so that "how far did it move" has one answer per input.
+    pub fn simulate_for(
+        &mut self,
+        objects: &[(&PhysicsBody, Isometry3<f64>)],
+        steps: usize,
+    ) -> Result<Vec<Isometry3<f64>>, PhysicsError> {
+        for (index, (body, pose)) in objects.iter().enumerate() {
+            validate(index, body, pose)?;
+        }
+        self.reset();
+        let handles: Vec<_> = objects
+            .iter()
+            .map(|(b, p)| self.insert(b, p, true))
+            .collect();
+        for _ in 0..steps {
+            self.world.step();
+        }
+        Ok(handles
+            .iter()
+            .map(|h| from_glam_pose(self.world.bodies[*h].position()))
+            .collect())
+    }
+
     /// Steps until every body in `handles` has been slow for `rest_steps` consecutive steps
     /// (or sleeps), or `budget` steps are used. Returns the steps taken and who is at rest.
     fn run(&mut self, handles: &[RigidBodyHandle], budget: usize) -> (usize, Vec<bool>) {
@@ -385,6 +420,25 @@ fn validate(index: usize, body: &PhysicsBody, pose: &Isometry3<f64>) -> Result<(
         }
     }
     Ok(())
+}
+
+/// The gap between two placed bodies, m (0 when they touch or overlap); `None` when parry has
+/// no distance query for the pair of shapes (never for cuboids, convex hulls and compounds of
+/// them, which is what objects and supports are).
+pub fn separation(
+    body_a: &PhysicsBody,
+    pose_a: &Isometry3<f64>,
+    body_b: &PhysicsBody,
+    pose_b: &Isometry3<f64>,
+) -> Option<f64> {
+    parry3d::query::distance(
+        &to_glam_pose(pose_a),
+        body_a.shape.as_ref(),
+        &to_glam_pose(pose_b),
+        body_b.shape.as_ref(),
+    )
+    .ok()
+    .map(|d| d.distance as f64)
 }
 
 /// Convex decomposition of a closed triangle mesh (VHACD), the body rapier simulates.
