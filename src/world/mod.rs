@@ -2,6 +2,7 @@
 //! simulated camera renders.
 
 pub mod convex_cache;
+pub mod dependency;
 pub mod drop;
 pub mod objects;
 pub mod physics;
