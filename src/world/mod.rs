@@ -1,6 +1,7 @@
 //! The simulated world: objects on resting surfaces, their physics, and the scene the
 //! simulated camera renders.
 
+pub mod arrangement;
 pub mod convex_cache;
 pub mod dependency;
 pub mod drop;

@@ -1,0 +1,371 @@
+//! Evaluation scenes: the physical dependency test recovers hand-built stacks, every category
+//! comes out with its structure and all objects resting, seeds repeat, and a bin scene packs
+//! instances of one object inside its walls.
+
+mod common;
+
+use std::sync::OnceLock;
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use physcell::cell::Cell;
+use physcell::world::arrangement::{
+    ArrangeError, ArrangeOptions, Arrangement, SceneCategory, arrange,
+};
+use physcell::world::dependency::{DependencyGraph, DependencyOptions};
+use physcell::world::drop::{DropSpec, ObjectSet, Release, ReleaseError, release_objects};
+use physcell::world::objects::{ObjectId, ObjectLibrary};
+use physcell::world::{ConvexCache, PhysicsBody, PhysicsOptions, PhysicsWorld, Support, box_body};
+
+struct Fixture {
+    table: Cell,
+    bin: Cell,
+    library: ObjectLibrary,
+    set: ObjectSet,
+}
+
+/// Loaded once per test binary: decomposing the objects is the slow part.
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let table = Cell::load(&common::repo().join("sim/cell.toml")).unwrap();
+        let bin = Cell::load(&common::repo().join("sim/bin-cell.toml")).unwrap();
+        let library = ObjectLibrary::load(&table.config.objects_dir).unwrap();
+        let cache = ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
+        let set = ObjectSet::new(&library, &cache).unwrap();
+        Fixture {
+            table,
+            bin,
+            library,
+            set,
+        }
+    })
+}
+
+fn spec(cell: &Cell) -> DropSpec {
+    DropSpec {
+        surface_pose: cell.config.surface_pose,
+        extent: cell.config.surface.extent,
+        drop_height: 0.15,
+    }
+}
+
+fn scene(category: SceneCategory, seed: u64, options: &ArrangeOptions) -> Arrangement {
+    let f = fixture();
+    let cell = if category == SceneCategory::Bin {
+        &f.bin
+    } else {
+        &f.table
+    };
+    let mut physics = PhysicsWorld::new(&cell.supports(), cell.physics_options());
+    arrange(
+        category,
+        &f.set,
+        &mut physics,
+        &spec(cell),
+        options,
+        &mut common::rng(seed),
+    )
+    .unwrap_or_else(|e| panic!("seed {seed}: {e}"))
+}
+
+fn table_physics() -> PhysicsWorld {
+    let table = Support::Table {
+        pose: Isometry3::translation(0.5, 0.0, 0.0),
+        extent: [0.6, 0.6],
+        thickness: 0.04,
+    };
+    PhysicsWorld::new(&[table], PhysicsOptions::default())
+}
+
+fn measure(objects: &[(&PhysicsBody, Isometry3<f64>)]) -> DependencyGraph {
+    DependencyGraph::measure(&mut table_physics(), objects, &DependencyOptions::default()).unwrap()
+}
+
+#[test]
+fn hand_built_stacks_depend_bottom_up_and_separate_boxes_not_at_all() {
+    let big = box_body(Vector3::new(0.14, 0.14, 0.05), 0.4, 0.6);
+    let mid = box_body(Vector3::new(0.10, 0.08, 0.04), 0.3, 0.6);
+    let small = box_body(Vector3::new(0.06, 0.06, 0.03), 0.1, 0.6);
+    let at = |x, z| Isometry3::translation(x, 0.0, z);
+
+    let two = measure(&[(&big, at(0.5, 0.025)), (&mid, at(0.5, 0.07))]);
+    assert_eq!(two.layers(), vec![vec![0], vec![1]]);
+    assert_eq!((two.depends_on(0), two.depends_on(1)), (&[][..], &[0][..]));
+
+    // Listed top first: the order comes from the physics, not the input.
+    let three = measure(&[
+        (&small, at(0.5, 0.105)),
+        (&big, at(0.5, 0.025)),
+        (&mid, at(0.5, 0.07)),
+    ]);
+    assert_eq!(three.layers(), vec![vec![1], vec![2], vec![0]]);
+    // Removing the bottom box drops the top one too.
+    assert_eq!(three.depends_on(0), &[1, 2]);
+
+    let apart = measure(&[(&big, at(0.35, 0.025)), (&mid, at(0.6, 0.02))]);
+    assert_eq!(apart.layers(), vec![vec![0, 1]]);
+    assert!(apart.has_no_dependencies());
+
+    // On a 10 mm slab (a book): it drops only the slab's thickness, and still depends on it.
+    let slab = box_body(Vector3::new(0.18, 0.11, 0.01), 0.12, 0.6);
+    let thin = measure(&[(&mid, at(0.5, 0.03)), (&slab, at(0.5, 0.005))]);
+    assert_eq!(thin.layers(), vec![vec![1], vec![0]]);
+
+    // Side by side, touching: contact alone is no dependency.
+    let touching = measure(&[(&big, at(0.5, 0.025)), (&mid, at(0.62, 0.02))]);
+    assert!(touching.has_no_dependencies(), "{touching:?}");
+}
+
+#[test]
+fn every_category_has_its_structure_with_all_objects_resting() {
+    let f = fixture();
+    let options = ArrangeOptions::default();
+    for category in SceneCategory::TABLE_TOP {
+        let start = Instant::now();
+        let mut attempts = 0;
+        let seeds = 4u64;
+        for seed in 0..seeds {
+            let a = scene(category, seed, &options);
+            attempts += a.attempts;
+            assert_eq!(a.category, category);
+            assert_eq!(a.placements.len(), 3);
+            assert!(a.placements.iter().all(|p| p.resting), "{a:?}");
+            let shape: Vec<usize> = a.dependency_order.iter().map(Vec::len).collect();
+            let expected: &[usize] = match category {
+                SceneCategory::Independent => &[3],
+                SceneCategory::TwoDependency => &[2, 1],
+                _ => &[1, 1, 1],
+            };
+            assert_eq!(shape, expected, "{category} seed {seed}: {a:?}");
+            // Distinct objects, centres inside the table's extent.
+            let mut ids: Vec<ObjectId> = a.placements.iter().map(|p| p.object_id).collect();
+            ids.sort();
+            ids.dedup();
+            assert_eq!(ids.len(), 3);
+            let to_surface = f.table.config.surface_pose.inverse();
+            for p in &a.placements {
+                let c = to_surface * Point3::from(p.pose.translation.vector);
+                let [ex, ey] = f.table.config.surface.extent;
+                assert!(c.x.abs() <= ex / 2.0 && c.y.abs() <= ey / 2.0 && c.z > 0.0);
+            }
+        }
+        let n = seeds as f64;
+        println!(
+            "{category}: {:.1} ms per scene, {:.2} attempts per scene ({} seeds)",
+            start.elapsed().as_secs_f64() * 1e3 / n,
+            attempts as f64 / n,
+            seeds
+        );
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_scene_and_another_seed_another() {
+    let options = ArrangeOptions::default();
+    for category in [SceneCategory::Independent, SceneCategory::ThreeDependency] {
+        let a = scene(category, 11, &options);
+        assert_eq!(a, scene(category, 11, &options));
+        assert_ne!(a.placements, scene(category, 12, &options).placements);
+    }
+}
+
+#[test]
+fn a_bin_scene_packs_instances_of_one_object_inside_its_walls() {
+    let f = fixture();
+    let options = ArrangeOptions::default();
+    let start = Instant::now();
+    let seeds = 3u64;
+    let mut attempts = 0;
+    for seed in 0..seeds {
+        let a = scene(SceneCategory::Bin, seed, &options);
+        attempts += a.attempts;
+        check_bin(&a, options.bin_instances);
+    }
+    let n = seeds as f64;
+    println!(
+        "bin: {:.1} ms per scene, {:.2} attempts per scene ({} seeds, {} instances)",
+        start.elapsed().as_secs_f64() * 1e3 / n,
+        attempts as f64 / n,
+        seeds,
+        options.bin_instances
+    );
+    // A chosen object, fewer instances.
+    let tape = f.library.by_name("scotch_duct_tape").unwrap().id;
+    let a = scene(
+        SceneCategory::Bin,
+        7,
+        &ArrangeOptions::default()
+            .with_bin_object(tape)
+            .with_bin_instances(5),
+    );
+    check_bin(&a, 5);
+    assert_eq!(a.placements[0].object_id, tape);
+}
+
+#[test]
+fn the_bin_cell_views_look_into_the_bin() {
+    let f = fixture();
+    assert!(matches!(f.bin.support(), Support::Bin { .. }));
+    let to_bin = f.bin.config.surface_pose.inverse();
+    let [ex, ey] = f.bin.config.surface.extent;
+    for view in &f.bin.views {
+        // The optical axis (camera z) meets the floor inside the walls.
+        let origin = to_bin * Point3::from(view.camera_pose.translation.vector);
+        let axis = to_bin * (view.camera_pose.rotation * Vector3::z());
+        let hit = origin + axis * (-origin.z / axis.z);
+        assert!(
+            axis.z < 0.0 && hit.x.abs() < ex / 2.0 && hit.y.abs() < ey / 2.0,
+            "view {} meets the floor at {hit:?}",
+            view.name
+        );
+    }
+}
+
+fn check_bin(a: &Arrangement, instances: usize) {
+    let f = fixture();
+    assert_eq!(a.placements.len(), instances);
+    let id = a.placements[0].object_id;
+    assert!(a.placements.iter().all(|p| p.object_id == id && p.resting));
+    // Every mesh vertex inside the walls (±3 mm of contact slop) and above the floor.
+    let to_bin = f.bin.config.surface_pose.inverse();
+    let [ex, ey] = f.bin.config.surface.extent;
+    let mesh = &f.set.meshes[&id];
+    for p in &a.placements {
+        for v in &mesh.positions {
+            let q = to_bin * p.pose * Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
+            assert!(
+                q.x.abs() <= ex / 2.0 + 0.003 && q.y.abs() <= ey / 2.0 + 0.003 && q.z > -0.003,
+                "vertex at {q:?} outside the bin"
+            );
+        }
+    }
+    // The dependency order lists every instance once.
+    let mut order: Vec<usize> = a.dependency_order.concat();
+    order.sort();
+    assert_eq!(order, (0..instances).collect::<Vec<_>>());
+}
+
+#[test]
+fn releases_take_repeats_and_positions_and_refuse_unknown_objects() {
+    let f = fixture();
+    let mut physics = PhysicsWorld::new(&f.table.supports(), f.table.physics_options());
+    let spec = spec(&f.table);
+    let dove = f.library.by_name("dove_beauty_bar").unwrap().id;
+    let xy = [[-0.15, -0.2], [0.0, 0.0], [0.15, 0.2]];
+    let releases: Vec<Release> = xy.iter().map(|&p| Release::at(dove, p)).collect();
+    let placed = release_objects(
+        &f.set,
+        &mut physics,
+        &spec,
+        &[],
+        &releases,
+        &mut common::rng(1),
+    )
+    .unwrap();
+    assert_eq!(placed.len(), 3);
+    let to_surface = spec.surface_pose.inverse();
+    for (k, p) in placed.iter().enumerate() {
+        assert_eq!(p.object_id, dove);
+        assert!(p.resting);
+        let c = to_surface * Point3::from(p.pose.translation.vector);
+        // A bar may tumble a few centimetres from where it lands; it ends nearest its aim.
+        let off = |t: [f64; 2]| (c.x - t[0]).hypot(c.y - t[1]);
+        let nearest = (0..xy.len()).min_by(|&a, &b| off(xy[a]).total_cmp(&off(xy[b])));
+        assert_eq!(nearest, Some(k), "aimed at {:?}, rests at {c:?}", xy[k]);
+    }
+    let err = release_objects(
+        &f.set,
+        &mut physics,
+        &spec,
+        &placed,
+        &[Release::anywhere(ObjectId(999))],
+        &mut common::rng(1),
+    )
+    .unwrap_err();
+    assert_eq!(
+        err,
+        ReleaseError::UnknownObject {
+            index: 3,
+            id: ObjectId(999)
+        }
+    );
+}
+
+#[test]
+fn categories_parse_and_bad_requests_are_named() {
+    for c in SceneCategory::ALL {
+        assert_eq!(c.as_str().parse::<SceneCategory>(), Ok(c));
+    }
+    let e = "stacked".parse::<SceneCategory>().unwrap_err();
+    assert!(e.to_string().contains("\"stacked\""), "{e}");
+
+    let f = fixture();
+    let mut physics = PhysicsWorld::new(&f.table.supports(), f.table.physics_options());
+    let mut run = |set: &ObjectSet, category, options: &ArrangeOptions| {
+        arrange(
+            category,
+            set,
+            &mut physics,
+            &spec(&f.table),
+            options,
+            &mut common::rng(0),
+        )
+        .unwrap_err()
+    };
+    let two = ObjectSet {
+        ids: f.set.ids[..2].to_vec(),
+        meshes: Default::default(),
+        bodies: f.set.ids[..2]
+            .iter()
+            .map(|id| (*id, f.set.bodies[id].clone()))
+            .collect(),
+        max_diameter: f.set.max_diameter,
+    };
+    let defaults = ArrangeOptions::default();
+    assert_eq!(
+        run(&two, SceneCategory::TwoDependency, &defaults),
+        ArrangeError::TooFewObjects {
+            category: SceneCategory::TwoDependency,
+            needed: 3,
+            available: 2
+        }
+    );
+    assert_eq!(
+        run(
+            &f.set,
+            SceneCategory::Bin,
+            &defaults.clone().with_bin_object(ObjectId(999))
+        ),
+        ArrangeError::UnknownObject(ObjectId(999))
+    );
+    let e = run(
+        &f.set,
+        SceneCategory::Independent,
+        &defaults.clone().with_max_attempts(0),
+    );
+    assert!(e.to_string().contains("max_attempts = 0"), "{e}");
+    // An extent too small for three objects apart: every proposal fails.
+    let mut tiny = spec(&f.table);
+    tiny.extent = [0.05, 0.05];
+    let e = arrange(
+        SceneCategory::Independent,
+        &f.set,
+        &mut physics,
+        &tiny,
+        &defaults.clone().with_max_attempts(3),
+        &mut common::rng(0),
+    )
+    .unwrap_err();
+    assert_eq!(
+        e,
+        ArrangeError::Unsatisfied {
+            category: SceneCategory::Independent,
+            attempts: 3
+        }
+    );
+    assert_eq!(
+        e.to_string(),
+        "independent: no proposal had the category's structure in 3 attempts"
+    );
+}
