@@ -1,7 +1,9 @@
 //! The simulated world: objects on resting surfaces, their physics, and the scene the
 //! simulated camera renders.
 
+pub mod arrangement;
 pub mod convex_cache;
+pub mod dependency;
 pub mod drop;
 pub mod objects;
 pub mod physics;
@@ -10,5 +12,5 @@ pub mod scene;
 pub use convex_cache::{ConvexCache, DecompositionError, DecompositionParams};
 pub use physics::{
     DropOutcome, ObjectOutcome, PhysicsBody, PhysicsError, PhysicsOptions, PhysicsWorld,
-    SettleOutcome, Support, box_body, convex_decomposition,
+    SettleOutcome, Support, box_body, convex_decomposition, separation,
 };
