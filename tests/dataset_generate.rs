@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use physcell::cell::Cell;
 use physcell::dataset::bop::{read_mask_png, read_scene_annotations};
+use physcell::dataset::check::{CheckOptions, check_dataset};
 use physcell::dataset::generate::{
     DatasetSource, GenerateError, GenerationJob, GenerationMode, GenerationOptions,
 };
@@ -155,7 +156,12 @@ fn physics_lit_labels_match_their_masks_and_the_same_seed_gives_the_same_bytes()
         );
     }
     assert!(instances >= 2 * views * 2, "{instances} labeled instances");
-    assert!(a.path().join("models/models_info.json").exists());
+    let report = check_dataset(a.path(), &CheckOptions::default()).unwrap();
+    assert!(report.is_ok(), "{report}");
+    assert!(
+        report.poses_checked * 10 >= report.instances * 9,
+        "{report}"
+    );
     generate(b.path(), options(GenerationMode::PhysicsLit, 2, 3), None);
     assert!(tree(a.path()) == tree(b.path()), "same seed, same bytes");
     generate(c.path(), options(GenerationMode::PhysicsLit, 2, 4), None);
@@ -210,7 +216,7 @@ fn a_folder_generated_with_other_parameters_is_refused() {
         .err()
         .unwrap();
     assert!(
-        matches!(err, GenerateError::Mismatch { field: "seed", .. }),
+        matches!(&err, GenerateError::Mismatch { field, .. } if field == "seed"),
         "{err}"
     );
     assert!(err.to_string().contains("dataset_info.json"), "{err}");

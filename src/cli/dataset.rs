@@ -9,6 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use physcell::camera::Domain;
 use physcell::cell::Cell;
+use physcell::dataset::check::{CheckOptions, check_dataset};
 use physcell::dataset::generate::{
     DatasetSource, GenerationJob, GenerationMode, GenerationOptions,
 };
@@ -43,11 +44,35 @@ pub enum DatasetCommand {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+        /// Print the run's summary as JSON (the throughput benchmark reads it).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Validate a BOP dataset folder (ours or another tool's): structure, masks against boxes
+    /// and visible fractions, poses against depth. Exit status 1 when it finds problems.
+    Check {
+        /// Dataset root (holding `models/` and the split folders).
+        dir: PathBuf,
+        /// Largest median |rendered − measured| depth of an instance, m.
+        #[arg(long, default_value_t = 0.01)]
+        depth_tolerance: f64,
+        /// Skip the pose-against-depth check (structure and masks only).
+        #[arg(long)]
+        no_poses: bool,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
     },
 }
 
 pub fn run(command: DatasetCommand) -> anyhow::Result<i32> {
     match command {
+        DatasetCommand::Check {
+            dir,
+            depth_tolerance,
+            no_poses,
+            json,
+        } => check(&dir, depth_tolerance, !no_poses, json),
         DatasetCommand::Generate {
             cell,
             mode,
@@ -56,8 +81,36 @@ pub fn run(command: DatasetCommand) -> anyhow::Result<i32> {
             objects,
             domain,
             out,
-        } => generate(&cell, mode, count, seed, &objects, domain.as_deref(), &out),
+            json,
+        } => generate(
+            &cell,
+            GenerationRequest {
+                mode,
+                count,
+                seed,
+                objects: &objects,
+                domain: domain.as_deref(),
+                out: &out,
+                json,
+            },
+        ),
     }
+}
+
+fn check(dir: &Path, depth_tolerance: f64, poses: bool, json: bool) -> anyhow::Result<i32> {
+    if !(depth_tolerance.is_finite() && depth_tolerance > 0.0) {
+        bail!("--depth-tolerance: {depth_tolerance} must be a positive number of metres");
+    }
+    let options = CheckOptions::default()
+        .with_depth_tolerance_m(depth_tolerance)
+        .with_check_poses(poses);
+    let report = check_dataset(dir, &options)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{report}");
+    }
+    Ok(if report.is_ok() { 0 } else { 1 })
 }
 
 /// Parses `MIN-MAX` or `N`.
@@ -76,15 +129,27 @@ fn object_range(text: &str) -> anyhow::Result<[usize; 2]> {
     }
 }
 
-fn generate(
-    cell_path: &Path,
+/// The command line of `dataset generate`.
+struct GenerationRequest<'a> {
     mode: GenerationMode,
     count: u32,
     seed: u64,
-    objects: &str,
-    domain: Option<&Path>,
-    out: &Path,
-) -> anyhow::Result<i32> {
+    objects: &'a str,
+    domain: Option<&'a Path>,
+    out: &'a Path,
+    json: bool,
+}
+
+fn generate(cell_path: &Path, request: GenerationRequest<'_>) -> anyhow::Result<i32> {
+    let GenerationRequest {
+        mode,
+        count,
+        seed,
+        objects,
+        domain,
+        out,
+        json,
+    } = request;
     let cell = Cell::load(cell_path)?;
     let domain = match domain {
         Some(p) => Domain::load(p)?,
@@ -122,6 +187,24 @@ fn generate(
     bar.finish_and_clear();
     if summary.stopped {
         bail!("generation stopped early");
+    }
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "mode": mode.as_str(),
+                "out": out,
+                "scenes_written": summary.scenes_written,
+                "scenes_kept": summary.scenes_kept,
+                "images": summary.images,
+                "instances": summary.instances,
+                "seconds": summary.seconds,
+                "images_per_second": summary.images as f64 / summary.seconds,
+                "threads": rayon::current_num_threads(),
+                "image_size": [cell.config.camera.width, cell.config.camera.height],
+            })
+        );
+        return Ok(0);
     }
     println!(
         "{mode} dataset in {}: wrote {} scenes ({} images, {} labeled instances) in {:.1} s = {:.1} images/s; kept {} finished scenes",

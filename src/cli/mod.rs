@@ -6,6 +6,7 @@ mod dataset;
 mod demo;
 mod objects;
 mod robot;
+mod scenes;
 mod sim;
 
 use std::path::PathBuf;
@@ -51,6 +52,11 @@ enum Command {
         #[command(subcommand)]
         command: dataset::DatasetCommand,
     },
+    /// Evaluation scenes with ground truth in the BOP format.
+    Scenes {
+        #[command(subcommand)]
+        command: scenes::ScenesCommand,
+    },
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -66,6 +72,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Objects { command } => objects::run(command),
         Command::Sim { command } => sim::run(command),
         Command::Dataset { command } => dataset::run(command),
+        Command::Scenes { command } => scenes::run(command),
         Command::Bench { command } => bench::run(command),
     }
 }

@@ -17,27 +17,29 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::time::Instant;
+use std::sync::atomic::AtomicBool;
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::bop::{BopError, write_json_atomic};
+use super::labels::Listed;
 use super::render_scene::{ImageRenderer, ImageSpec, LabeledImage, sample_albedo_gains};
-use super::scene_folder::{finished_scenes, remove_partial_scenes, write_scene};
+use super::scene_folder::{finished_scenes, remove_partial_scenes};
+use super::scene_runner::{GeneratedScene, RunSummary, SceneReport, run_scenes};
 use crate::camera::Domain;
 use crate::cell::Cell;
 use crate::geometry::mesh_ops::MeshOps;
 use crate::geometry::uniform_rotation;
 use crate::render::RenderError;
-use crate::world::drop::{DropSpec, ObjectSet, random_drop, sim_scene};
+use crate::world::drop::{
+    DropSpec, ObjectSet, ReleaseError, random_drop, random_subset, sim_scene,
+};
 use crate::world::objects::{ObjectError, ObjectId, ObjectLibrary};
 use crate::world::scene::{PlacedObject, WorldLighting};
-use crate::world::{PhysicsError, PhysicsWorld, Support};
+use crate::world::{PhysicsWorld, Support};
 
 /// How object poses and lighting are chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -114,13 +116,21 @@ pub enum GenerateError {
     /// The object models could not be exported.
     #[error("exporting the object models: {0}")]
     Models(#[from] ObjectError),
-    /// A simulation was refused.
+    /// A drop was refused.
     #[error("scene {scene}: {source}")]
     Physics {
         /// Scene id.
         scene: u32,
         /// Why.
-        source: PhysicsError,
+        source: ReleaseError,
+    },
+    /// No evaluation scene of the asked category was found.
+    #[error("scene {scene}: {source}")]
+    Arrange {
+        /// Scene id.
+        scene: u32,
+        /// Why.
+        source: crate::world::arrangement::ArrangeError,
     },
     /// A render was refused.
     #[error("scene {scene}: {source}")]
@@ -139,7 +149,7 @@ pub enum GenerateError {
         /// `dataset_info.json`.
         path: PathBuf,
         /// Which parameter.
-        field: &'static str,
+        field: String,
         /// Its value in the file.
         existing: String,
         /// Its value now.
@@ -183,34 +193,6 @@ pub struct DatasetInfo {
     pub obj_ids: Vec<u32>,
     /// Split folder holding the scenes.
     pub split: String,
-}
-
-/// One scene written.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct SceneReport {
-    /// Scene id.
-    pub scene: u32,
-    /// Images written.
-    pub images: usize,
-    /// Labeled instances over all its images.
-    pub instances: usize,
-}
-
-/// What a run did.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RunSummary {
-    /// Scenes written by this run.
-    pub scenes_written: usize,
-    /// Scenes found finished and kept.
-    pub scenes_kept: usize,
-    /// Images written by this run.
-    pub images: usize,
-    /// Labeled instances written by this run.
-    pub instances: usize,
-    /// Wall-clock time of the run, s.
-    pub seconds: f64,
-    /// The run stopped early because it was asked to.
-    pub stopped: bool,
 }
 
 /// Everything a dataset is generated from.
@@ -294,7 +276,7 @@ impl<'a> GenerationJob<'a> {
         let info_path = out.join("dataset_info.json");
         let resuming = info_path.exists();
         if resuming {
-            check_resumable(&info_path, &info)?;
+            check_resumable(&info_path, &info, &["generator", "scenes"])?;
         }
         write_json_atomic(&info_path, &info)?;
         // The same library gives the same model files: a resumed run keeps those it finds.
@@ -370,47 +352,21 @@ impl<'a> GenerationJob<'a> {
         on_scene: &(dyn Fn(&SceneReport) + Sync),
         stop: &AtomicBool,
     ) -> Result<RunSummary, GenerateError> {
-        let start = Instant::now();
-        let (scenes, images, instances) = (
-            AtomicUsize::new(0),
-            AtomicUsize::new(0),
-            AtomicUsize::new(0),
-        );
-        self.pending.par_iter().try_for_each_init(
+        run_scenes(
+            &self.split_dir,
+            &self.source.cell.config.camera,
+            &self.pending,
+            self.kept,
             || self.worker(),
-            |worker, &scene| {
-                if stop.load(Ordering::Relaxed) {
-                    return Ok(());
-                }
-                let rendered = self.generate_scene(worker, scene)?;
-                write_scene(
-                    &self.split_dir,
-                    scene,
-                    &self.source.cell.config.camera,
-                    &rendered,
-                    None,
-                )?;
-                let report = SceneReport {
-                    scene,
-                    images: rendered.len(),
-                    instances: rendered.iter().map(|i| i.labels.instances.len()).sum(),
-                };
-                scenes.fetch_add(1, Ordering::Relaxed);
-                images.fetch_add(report.images, Ordering::Relaxed);
-                instances.fetch_add(report.instances, Ordering::Relaxed);
-                on_scene(&report);
-                Ok::<(), GenerateError>(())
+            |worker, scene| {
+                Ok(GeneratedScene {
+                    images: self.generate_scene(worker, scene)?,
+                    meta: None,
+                })
             },
-        )?;
-        let written = scenes.into_inner();
-        Ok(RunSummary {
-            scenes_written: written,
-            scenes_kept: self.kept,
-            images: images.into_inner(),
-            instances: instances.into_inner(),
-            seconds: start.elapsed().as_secs_f64(),
-            stopped: written < self.pending.len(),
-        })
+            on_scene,
+            stop,
+        )
     }
 
     /// A worker's physics world and renderers (one per thread, reused from scene to scene).
@@ -550,20 +506,9 @@ impl Look {
             lighting: &self.lighting,
             albedo_gains: &self.albedo_gains,
             sensor_seed: self.sensor_seed,
+            listed: Listed::Seen,
         }
     }
-}
-
-/// A uniformly random subset of `count` distinct ids (partial Fisher–Yates), in draw order.
-fn random_subset(ids: &[ObjectId], count: usize, rng: &mut ChaCha8Rng) -> Vec<ObjectId> {
-    let mut ids = ids.to_vec();
-    let count = count.min(ids.len());
-    for i in 0..count {
-        let j = rng.random_range(i..ids.len());
-        ids.swap(i, j);
-    }
-    ids.truncate(count);
-    ids
 }
 
 /// The seed of scene `scene` (SplitMix64 of the pair): scenes are independent of each other
@@ -575,62 +520,38 @@ pub fn scene_seed(seed: u64, scene: u32) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Refuses to resume a folder generated with other parameters.
-fn check_resumable(path: &Path, wanted: &DatasetInfo) -> Result<(), GenerateError> {
+/// Refuses to resume a folder generated with other parameters: every field of the
+/// `dataset_info.json` at `path` but those in `free` must equal `wanted`'s.
+pub(crate) fn check_resumable<T: Serialize>(
+    path: &Path,
+    wanted: &T,
+    free: &[&str],
+) -> Result<(), GenerateError> {
     let text = std::fs::read_to_string(path).map_err(|source| BopError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    let existing: DatasetInfo = serde_json::from_str(&text).map_err(|e| BopError::Invalid {
-        path: path.to_path_buf(),
-        message: format!("line {} column {}: {e}", e.line(), e.column()),
-    })?;
-    let mismatch = |field: &'static str, existing: String, requested: String| {
-        Err(GenerateError::Mismatch {
+    let existing: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| BopError::Invalid {
             path: path.to_path_buf(),
-            field,
-            existing,
-            requested,
-        })
+            message: format!("line {} column {}: {e}", e.line(), e.column()),
+        })?;
+    let wanted = serde_json::to_value(wanted).map_err(|e| BopError::Invalid {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let Some(fields) = wanted.as_object() else {
+        return Ok(());
     };
-    let pairs: [(&'static str, String, String); 9] = [
-        (
-            "mode",
-            existing.mode.as_str().into(),
-            wanted.mode.as_str().into(),
-        ),
-        ("seed", existing.seed.to_string(), wanted.seed.to_string()),
-        (
-            "objects_per_scene",
-            format!("{:?}", existing.objects_per_scene),
-            format!("{:?}", wanted.objects_per_scene),
-        ),
-        (
-            "drop_height",
-            existing.drop_height.to_string(),
-            wanted.drop_height.to_string(),
-        ),
-        ("cell", existing.cell.clone(), wanted.cell.clone()),
-        ("domain", existing.domain.clone(), wanted.domain.clone()),
-        (
-            "views",
-            format!("{:?}", existing.views),
-            format!("{:?}", wanted.views),
-        ),
-        (
-            "image_size",
-            format!("{:?}", existing.image_size),
-            format!("{:?}", wanted.image_size),
-        ),
-        (
-            "obj_ids",
-            format!("{:?}", existing.obj_ids),
-            format!("{:?}", wanted.obj_ids),
-        ),
-    ];
-    for (field, a, b) in pairs {
-        if a != b {
-            return mismatch(field, a, b);
+    for (field, value) in fields {
+        let found = existing.get(field);
+        if !free.contains(&field.as_str()) && found != Some(value) {
+            return Err(GenerateError::Mismatch {
+                path: path.to_path_buf(),
+                field: field.clone(),
+                existing: found.map_or("nothing".into(), ToString::to_string),
+                requested: value.to_string(),
+            });
         }
     }
     Ok(())

@@ -43,10 +43,21 @@ pub struct InstanceLabel {
     pub info: GtInfoEntry,
 }
 
+/// Which instances an image's labels list.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Listed {
+    /// Only instances covering at least one pixel (training data: nothing to learn from the
+    /// others).
+    Seen,
+    /// Every instance, in input order, so that a label's index is the instance's index in the
+    /// scene in every image (evaluation scenes refer to objects by that index).
+    All,
+}
+
 /// The labels of one image.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImageLabels {
-    /// Instances that cover at least one pixel, in input order.
+    /// The listed instances, in input order.
     pub instances: Vec<InstanceLabel>,
     /// `obj_id` of the visible surface per pixel, 0 for background and supports.
     pub class: Vec<u16>,
@@ -55,7 +66,7 @@ pub struct ImageLabels {
 /// Labels `instances` in an image whose visible instance ids are `visible_ids` (supports and
 /// background: any id not among the instances) and whose sensor depth is `depth_raw` (0 = no
 /// return). `renderer` renders each instance alone, inside the box its bounding box projects
-/// to; instances that cover no pixel are left out.
+/// to; `listed` says whether instances covering no pixel are kept (with empty masks).
 ///
 /// # Errors
 /// A [`RenderError`] for a pose the renderer refuses (not finite).
@@ -65,26 +76,33 @@ pub fn label_image(
     instances: &[LabelInstance<'_>],
     visible_ids: &[u16],
     depth_raw: &[u16],
+    listed: Listed,
 ) -> Result<ImageLabels, RenderError> {
     let n = (intrinsics.width * intrinsics.height) as usize;
     let mut class = vec![0u16; n];
     let mut labels = Vec::new();
     for inst in instances {
-        let Some(roi) = projected_roi(inst.mesh, &inst.pose, intrinsics) else {
-            continue;
-        };
-        renderer.render_depth(
-            intrinsics,
-            &[Instance::new(inst.mesh, inst.pose, inst.instance)],
-            Some(roi),
-        )?;
-        let alone = renderer.ids();
         let mut mask = vec![0u8; n];
         let mut mask_visib = vec![0u8; n];
         let (mut all, mut valid, mut visib) = (0u64, 0u64, 0u64);
         let mut full_box = PixelBox::default();
         let mut visib_box = PixelBox::default();
         let w = intrinsics.width as usize;
+        // Outside the image: nothing rendered, an empty region, empty masks.
+        let roi = projected_roi(inst.mesh, &inst.pose, intrinsics).unwrap_or(Roi {
+            x0: 0,
+            y0: 0,
+            x1: 0,
+            y1: 0,
+        });
+        if roi.x1 > roi.x0 {
+            renderer.render_depth(
+                intrinsics,
+                &[Instance::new(inst.mesh, inst.pose, inst.instance)],
+                Some(roi),
+            )?;
+        }
+        let alone = renderer.ids();
         for y in roi.y0 as usize..roi.y1 as usize {
             for x in roi.x0 as usize..roi.x1 as usize {
                 let i = y * w + x;
@@ -105,7 +123,7 @@ pub fn label_image(
                 }
             }
         }
-        if all == 0 {
+        if all == 0 && listed == Listed::Seen {
             continue;
         }
         labels.push(InstanceLabel {
@@ -120,7 +138,11 @@ pub fn label_image(
                 px_count_all: all,
                 px_count_valid: valid,
                 px_count_visib: visib,
-                visib_fract: visib as f64 / all as f64,
+                visib_fract: if all == 0 {
+                    0.0
+                } else {
+                    visib as f64 / all as f64
+                },
             },
         });
     }

@@ -3,9 +3,11 @@
 
 pub mod bop;
 pub mod check;
+pub mod eval_scenes;
 pub mod generate;
 pub mod labels;
 pub mod reader;
 pub mod render_scene;
 pub mod results;
 pub mod scene_folder;
+pub mod scene_runner;

@@ -5,7 +5,7 @@ use nalgebra::Isometry3;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use super::labels::{ImageLabels, LabelInstance, label_image, projected_roi};
+use super::labels::{ImageLabels, LabelInstance, Listed, label_image, projected_roi};
 use crate::camera::{CleanImages, Domain, apply_sensor_model, render_intrinsics};
 use crate::config::CameraIntrinsics;
 use crate::render::{Instance, RenderError, Renderer};
@@ -38,6 +38,8 @@ pub struct ImageSpec<'a> {
     pub albedo_gains: &'a [[f32; 3]],
     /// Seed of this image's sensor noise.
     pub sensor_seed: u64,
+    /// Which instances the labels list.
+    pub listed: Listed,
 }
 
 /// Per-channel albedo gains `1 ± jitter` for `count` instances.
@@ -203,6 +205,7 @@ impl ImageRenderer {
             &instances,
             &self.ids,
             &depth,
+            spec.listed,
         )?;
         Ok(LabeledImage {
             camera_pose: *camera_pose,

@@ -1,0 +1,138 @@
+//! `physcell scenes generate`: evaluation scenes with ground truth, in the BOP format.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use anyhow::bail;
+use clap::Subcommand;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use physcell::cell::Cell;
+use physcell::config::SurfaceKind;
+use physcell::dataset::eval_scenes::{EvalOptions, EvaluationJob};
+use physcell::dataset::generate::DatasetSource;
+use physcell::world::ConvexCache;
+use physcell::world::arrangement::{ArrangeOptions, SceneCategory};
+use physcell::world::drop::ObjectSet;
+use physcell::world::objects::ObjectLibrary;
+
+#[derive(Debug, Subcommand)]
+pub enum ScenesCommand {
+    /// Generate evaluation scenes (3 objects: independent, two_dependency, three_dependency;
+    /// or packed bins of one object) rendered with the cell's camera domain, with the category
+    /// and the true support order in each scene's `scene_meta.json`. Resumable like
+    /// `dataset generate`.
+    Generate {
+        /// Cell description (`sim/bin-cell.toml` for bins).
+        #[arg(long, default_value = "sim/cell.toml")]
+        cell: PathBuf,
+        /// Scenes per category.
+        #[arg(long)]
+        per_category: u32,
+        /// Categories, comma-separated (default: the three table-top ones, or `bin` when the
+        /// cell's surface is a bin).
+        #[arg(long, value_delimiter = ',')]
+        categories: Vec<SceneCategory>,
+        /// Instances per bin scene.
+        #[arg(long, default_value_t = 8)]
+        bin_instances: usize,
+        /// The object bins are filled with (name; default: a random one per scene).
+        #[arg(long)]
+        bin_object: Option<String>,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Print the run's summary as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+pub fn run(command: ScenesCommand) -> anyhow::Result<i32> {
+    let ScenesCommand::Generate {
+        cell,
+        per_category,
+        categories,
+        bin_instances,
+        bin_object,
+        seed,
+        out,
+        json,
+    } = command;
+    let cell = Cell::load(&cell)?;
+    let library = ObjectLibrary::load(&cell.config.objects_dir)?;
+    for w in library.warnings() {
+        tracing::warn!("{w}");
+    }
+    let categories = if categories.is_empty() {
+        match cell.config.surface.kind {
+            SurfaceKind::Bin => vec![SceneCategory::Bin],
+            _ => SceneCategory::TABLE_TOP.to_vec(),
+        }
+    } else {
+        categories
+    };
+    let mut arrange = ArrangeOptions::default().with_bin_instances(bin_instances);
+    if let Some(name) = &bin_object {
+        match library.by_name(name) {
+            Some(o) => arrange = arrange.with_bin_object(o.id),
+            None => bail!(
+                "--bin-object: no object {name:?} in {}",
+                cell.config.objects_dir.display()
+            ),
+        }
+    }
+    let set = ObjectSet::new(&library, &ConvexCache::default_location())?;
+    let source = DatasetSource {
+        cell: &cell,
+        library: &library,
+        set: &set,
+        domain: &cell.camera_domain,
+    };
+    let options = EvalOptions {
+        categories,
+        per_category,
+        seed,
+        arrange,
+        drop_height: 0.15,
+    };
+    let job = EvaluationJob::prepare(&out, source, options)?;
+    report(&job, &out, json)
+}
+
+fn report(job: &EvaluationJob<'_>, out: &Path, json: bool) -> anyhow::Result<i32> {
+    let bar = ProgressBar::new(job.pending().len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} scenes ({per_sec}, eta {eta})",
+        )
+        .expect("valid progress template"),
+    );
+    let summary = job.run(&|_| bar.inc(1), &AtomicBool::new(false))?;
+    bar.finish_and_clear();
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "out": out,
+                "scenes_written": summary.scenes_written,
+                "scenes_kept": summary.scenes_kept,
+                "images": summary.images,
+                "seconds": summary.seconds,
+            })
+        );
+    } else {
+        println!(
+            "evaluation scenes in {}: wrote {} scenes ({} images) in {:.1} s; kept {} finished scenes",
+            out.display(),
+            summary.scenes_written,
+            summary.images,
+            summary.seconds,
+            summary.scenes_kept,
+        );
+    }
+    Ok(0)
+}

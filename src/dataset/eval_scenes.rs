@@ -1,0 +1,278 @@
+//! Evaluation scene sets with ground truth (`physcell scenes generate`): scenes like the
+//! paper's Extended Rutgers set — three objects per scene, `independent`, `two_dependency` or
+//! `three_dependency` — and densely packed bins of one object, rendered from every viewpoint
+//! of the cell with the camera domain's sensor model (`real` for the built-in cell).
+//!
+//! Each scene folder carries `scene_meta.json`: `{"category", "dependency_order": [[gt
+//! indices], ...], "seed", ...}`, where a gt index is the object's index in every image's
+//! `scene_gt.json` list (evaluation images list every object, seen or not). The layers of
+//! `dependency_order` come from the physics: an object depends on another when removing the
+//! other makes it move (see [`crate::world::dependency`]).
+//!
+//! Like training datasets, scenes are generated in parallel, deterministically per scene and
+//! resumably (see [`super::scene_folder`]).
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+use super::bop::write_json_atomic;
+use super::generate::{DatasetSource, GenerateError, check_resumable, scene_seed};
+use super::labels::Listed;
+use super::render_scene::{ImageRenderer, ImageSpec, sample_albedo_gains};
+use super::scene_folder::{finished_scenes, remove_partial_scenes};
+use super::scene_runner::{GeneratedScene, RunSummary, SceneReport, run_scenes};
+use crate::world::arrangement::{ArrangeError, ArrangeOptions, SceneCategory, arrange};
+use crate::world::drop::{DropSpec, sim_scene};
+use crate::world::scene::WorldLighting;
+use crate::world::{PhysicsWorld, Support};
+
+/// The split folder evaluation scenes are written to.
+pub const TEST_SPLIT: &str = "test";
+
+/// What to generate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalOptions {
+    /// Categories, in scene-id order.
+    pub categories: Vec<SceneCategory>,
+    /// Scenes per category.
+    pub per_category: u32,
+    /// Seed of everything random.
+    pub seed: u64,
+    /// How scenes are arranged and verified.
+    pub arrange: ArrangeOptions,
+    /// Release height above the surface, m.
+    pub drop_height: f64,
+}
+
+/// `dataset_info.json` of an evaluation set; a run resumes a folder only with equal values.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalInfo {
+    /// physcell version that wrote it (not compared).
+    pub generator: String,
+    /// `"evaluation"`.
+    pub kind: String,
+    /// Seed.
+    pub seed: u64,
+    /// Category names, in scene-id order.
+    pub categories: Vec<String>,
+    /// Scenes per category.
+    pub per_category: u32,
+    /// Instances per bin scene.
+    pub bin_instances: usize,
+    /// Cell name.
+    pub cell: String,
+    /// Sensor domain name.
+    pub domain: String,
+    /// Viewpoint names, in image-id order.
+    pub views: Vec<String>,
+    /// Object ids of the library.
+    pub obj_ids: Vec<u32>,
+    /// Split folder holding the scenes.
+    pub split: String,
+}
+
+/// A prepared evaluation-set generation.
+pub struct EvaluationJob<'a> {
+    source: DatasetSource<'a>,
+    options: EvalOptions,
+    split_dir: PathBuf,
+    supports: Vec<Support>,
+    drop_spec: DropSpec,
+    pending: Vec<u32>,
+    kept: usize,
+}
+
+impl<'a> EvaluationJob<'a> {
+    /// Prepares generating into `out`: writes (or, resuming, checks) `dataset_info.json`,
+    /// exports the models, clears partial scenes and lists the scenes still to do. Scene ids
+    /// run category by category: `categories[id / per_category]`.
+    ///
+    /// # Errors
+    /// [`GenerateError::InvalidOption`] for no categories, [`GenerateError::Mismatch`] when
+    /// `out` holds a set made with other parameters, I/O errors naming the file.
+    pub fn prepare(
+        out: &Path,
+        source: DatasetSource<'a>,
+        options: EvalOptions,
+    ) -> Result<Self, GenerateError> {
+        if options.categories.is_empty() {
+            return Err(GenerateError::InvalidOption {
+                option: "categories",
+                reason: "at least one category is needed".into(),
+            });
+        }
+        let cell = source.cell;
+        let info = EvalInfo {
+            generator: format!("physcell {}", env!("CARGO_PKG_VERSION")),
+            kind: "evaluation".into(),
+            seed: options.seed,
+            categories: options
+                .categories
+                .iter()
+                .map(|c| c.as_str().into())
+                .collect(),
+            per_category: options.per_category,
+            bin_instances: options.arrange.bin_instances,
+            cell: cell.config.name.clone(),
+            domain: source.domain.name.clone(),
+            views: cell.views.iter().map(|v| v.name.clone()).collect(),
+            obj_ids: source.set.ids.iter().map(|id| id.0).collect(),
+            split: TEST_SPLIT.into(),
+        };
+        let info_path = out.join("dataset_info.json");
+        let resuming = info_path.exists();
+        if resuming {
+            check_resumable(&info_path, &info, &["generator"])?;
+        }
+        write_json_atomic(&info_path, &info)?;
+        if !(resuming && out.join("models/models_info.json").exists()) {
+            source.library.export_bop(out)?;
+        }
+        let split_dir = out.join(TEST_SPLIT);
+        remove_partial_scenes(&split_dir)?;
+        let done = finished_scenes(&split_dir)?;
+        let total = options.per_category * options.categories.len() as u32;
+        let pending: Vec<u32> = (0..total).filter(|s| !done.contains(s)).collect();
+        let kept = total as usize - pending.len();
+        Ok(EvaluationJob {
+            source,
+            split_dir,
+            supports: cell.supports(),
+            drop_spec: DropSpec {
+                surface_pose: cell.config.surface_pose,
+                extent: cell.config.surface.extent,
+                drop_height: options.drop_height,
+            },
+            options,
+            pending,
+            kept,
+        })
+    }
+
+    /// Scene ids still to generate, ascending.
+    pub fn pending(&self) -> &[u32] {
+        &self.pending
+    }
+
+    /// Scenes found finished (kept as they are).
+    pub fn kept(&self) -> usize {
+        self.kept
+    }
+
+    /// The category of scene `scene`.
+    pub fn category(&self, scene: u32) -> SceneCategory {
+        self.options.categories[(scene / self.options.per_category.max(1)) as usize]
+    }
+
+    /// Generates and writes the pending scenes in parallel (see [`run_scenes`]).
+    ///
+    /// # Errors
+    /// The first scene that failed; scenes finished before it stay written.
+    pub fn run(
+        &self,
+        on_scene: &(dyn Fn(&SceneReport) + Sync),
+        stop: &AtomicBool,
+    ) -> Result<RunSummary, GenerateError> {
+        run_scenes(
+            &self.split_dir,
+            &self.source.cell.config.camera,
+            &self.pending,
+            self.kept,
+            || {
+                (
+                    ImageRenderer::new(),
+                    PhysicsWorld::new(&self.supports, self.source.cell.physics_options()),
+                )
+            },
+            |(images, physics), scene| self.generate_scene(images, physics, scene),
+            on_scene,
+            stop,
+        )
+    }
+
+    /// Arranges, verifies and renders scene `scene` in memory.
+    ///
+    /// # Errors
+    /// [`GenerateError::Arrange`] when no arrangement of the category was found,
+    /// [`GenerateError::Render`] for a refused render.
+    pub fn generate_scene(
+        &self,
+        images: &mut ImageRenderer,
+        physics: &mut PhysicsWorld,
+        scene: u32,
+    ) -> Result<GeneratedScene, GenerateError> {
+        let seed = scene_seed(self.options.seed, scene);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let category = self.category(scene);
+        let set = self.source.set;
+        let arrangement = arrange(
+            category,
+            set,
+            physics,
+            &self.drop_spec,
+            &self.options.arrange,
+            &mut rng,
+        )
+        .map_err(|source: ArrangeError| GenerateError::Arrange { scene, source })?;
+        let surface = &self.drop_spec.surface_pose;
+        let domain = self.source.domain;
+        // One scene, one room: the lights stay while the camera moves between viewpoints.
+        let lighting = WorldLighting::sample(&domain.lighting, surface, &mut rng);
+        let world = sim_scene(
+            set,
+            &arrangement.placements,
+            &self.supports,
+            lighting.clone(),
+        );
+        let gains = sample_albedo_gains(
+            domain.material.albedo_jitter,
+            arrangement.placements.len(),
+            &mut rng,
+        );
+        let rendered = self
+            .source
+            .cell
+            .views
+            .iter()
+            .map(|view| {
+                let spec = ImageSpec {
+                    camera: &self.source.cell.config.camera,
+                    domain,
+                    lighting: &lighting,
+                    albedo_gains: &gains,
+                    sensor_seed: rng.random(),
+                    listed: Listed::All,
+                };
+                images
+                    .render(&world, &view.camera_pose, &spec)
+                    .map_err(|source| GenerateError::Render { scene, source })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let library = self.source.library;
+        let objects: Vec<_> = arrangement
+            .placements
+            .iter()
+            .map(|p| {
+                json!({
+                    "obj_id": p.object_id.0,
+                    "name": library.get(p.object_id).map_or("?", |o| o.name.as_str()),
+                })
+            })
+            .collect();
+        Ok(GeneratedScene {
+            images: rendered,
+            meta: Some(json!({
+                "category": category.as_str(),
+                "dependency_order": arrangement.dependency_order,
+                "seed": seed,
+                "objects": objects,
+                "attempts": arrangement.attempts,
+            })),
+        })
+    }
+}
