@@ -430,13 +430,7 @@ impl Proposer<'_> {
         let half = self.spec.extent.map(|e| (e / 2.0 - r).max(0.0));
         let releases: Vec<Release> = (0..self.options.bin_instances)
             .map(|_| {
-                let xy = half.map(|h| {
-                    if h > 0.0 {
-                        rng.random_range(-h..h)
-                    } else {
-                        0.0
-                    }
-                });
+                let xy = half.map(|h| centred(rng, h));
                 Release::at(id, xy)
             })
             .collect();
@@ -479,14 +473,7 @@ impl Proposer<'_> {
         let rotation = yaw * (to_surface * rest.pose).rotation;
         let target = to_surface * Point3::from(settled[onto].pose.translation.vector);
         let j = self.options.stack_jitter;
-        let jitter = |rng: &mut ChaCha8Rng| {
-            if j > 0.0 {
-                rng.random_range(-j..j)
-            } else {
-                0.0
-            }
-        };
-        let xy = [target.x + jitter(rng), target.y + jitter(rng)];
+        let xy = [target.x + centred(rng, j), target.y + centred(rng, j)];
         let spec = DropSpec {
             drop_height: self.options.stack_clearance,
             ..self.spec.clone()
@@ -507,15 +494,7 @@ impl Proposer<'_> {
     fn apart(&self, radii: &[f64], rng: &mut ChaCha8Rng) -> Option<Vec<[f64; 2]>> {
         let m = self.options.edge_margin;
         let half = self.spec.extent.map(|e| (e / 2.0 - m).max(0.0));
-        let draw = |rng: &mut ChaCha8Rng| {
-            half.map(|h| {
-                if h > 0.0 {
-                    rng.random_range(-h..h)
-                } else {
-                    0.0
-                }
-            })
-        };
+        let draw = |rng: &mut ChaCha8Rng| half.map(|h| centred(rng, h));
         let mut out: Vec<[f64; 2]> = Vec::with_capacity(radii.len());
         for r in radii {
             let clear = |p: &[f64; 2]| {
@@ -618,5 +597,14 @@ impl Proposer<'_> {
         } else {
             (x, y)
         }
+    }
+}
+
+/// Uniform in `[-half, half)`; 0 when `half` is 0 (no room, or no jitter asked for).
+fn centred(rng: &mut ChaCha8Rng, half: f64) -> f64 {
+    if half > 0.0 {
+        rng.random_range(-half..half)
+    } else {
+        0.0
     }
 }

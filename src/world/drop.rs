@@ -80,8 +80,9 @@ pub struct DropSpec {
     pub surface_pose: Isometry3<f64>,
     /// Extent of the area objects are released over, m (x, y in the surface frame).
     pub extent: [f64; 2],
-    /// Release height of the first object above the surface, m; later ones are released one
-    /// object diameter higher each, so that no two start interpenetrating.
+    /// How high objects are released, m: [`random_drop`] puts the first one's centre this
+    /// far above the surface and each later one a diameter higher; [`release_objects`] puts
+    /// the first one's lowest point this far above the pile and stacks the others on it.
     pub drop_height: f64,
 }
 
@@ -177,13 +178,13 @@ pub fn random_drop(
 /// objects, and simulates all of them until they rest.
 ///
 /// Each released object gets its x, y (given, or uniform over the extent) and orientation
-/// (given, or uniform on SO(3)). They are released as a column: the first one's lowest point (at its
-/// orientation) `spec.drop_height` above the highest point of the settled objects (above the
-/// surface when there are none), each later one's lowest point [`RELEASE_GAP`] above the
-/// previous one's highest, so that none starts interpenetrating another and an object
-/// dropped onto a pile falls exactly `drop_height`. The settled objects are simulated too (a
-/// landing object may push them); the result holds `settled` first, then `releases`, each
-/// re-checked for resting inside the extent.
+/// (given, or uniform on SO(3)). They are released as a column: the first one's lowest point
+/// (at its orientation) `spec.drop_height` above the highest point of the settled objects
+/// (above the surface when there are none), each later one's lowest point [`RELEASE_GAP`]
+/// above the previous one's highest. So none starts interpenetrating another, and a single
+/// object dropped onto a pile falls `drop_height` before it can touch it. The settled
+/// objects are simulated too (a landing object may push them); the result holds `settled`
+/// first, then `releases`, each re-checked for resting inside the extent.
 pub fn release_objects(
     set: &ObjectSet,
     physics: &mut PhysicsWorld,
