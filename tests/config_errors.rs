@@ -25,6 +25,7 @@ impl CellCopy {
             ("calib/sim-cell/surface.toml", "calib/sim-cell/surface.toml"),
             ("robots/ur5e/ur5e.urdf", "robots/ur5e/ur5e.urdf"),
             ("sim/domains/real.toml", "sim/domains/real.toml"),
+            ("sim/domains/synthetic.toml", "sim/domains/synthetic.toml"),
         ] {
             let dest = dir.path().join(to);
             std::fs::create_dir_all(dest.parent().unwrap()).unwrap();

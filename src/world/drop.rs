@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
@@ -80,8 +80,8 @@ pub struct DropSpec {
     pub surface_pose: Isometry3<f64>,
     /// Extent of the area objects are released over, m (x, y in the surface frame).
     pub extent: [f64; 2],
-    /// How high objects are released, m: [`random_drop`] puts the first one's centre this
-    /// far above the surface and each later one a diameter higher; [`release_objects`] puts
+    /// How high objects are released, m: [`random_drop`] puts origins this far above the
+    /// surface, raised where needed to clear earlier releases; [`release_objects`] puts
     /// the first one's lowest point this far above the pile and stacks the others on it.
     pub drop_height: f64,
 }
@@ -156,9 +156,11 @@ pub enum ReleaseError {
 /// over the extent, at the drop height, with orientations uniform on SO(3), simulated until
 /// they rest. Objects that roll off the extent or never settle are reported as not resting.
 ///
-/// Release centres are at the drop height, each later one higher by the set's largest
-/// diameter whatever the subset (the rule this function always had, so that a seed keeps
-/// giving the scene it gave).
+/// Each object's origin is released at the drop height, raised only as far as needed for its
+/// bounding sphere to clear those of the objects released before it: no two start
+/// interpenetrating, and none falls much farther than the drop height (a column of releases
+/// one diameter apart would drop the eighth object from two metres, and make the
+/// simulation several times longer).
 pub fn random_drop(
     set: &ObjectSet,
     physics: &mut PhysicsWorld,
@@ -170,8 +172,7 @@ pub fn random_drop(
         .into_iter()
         .map(Release::anywhere)
         .collect();
-    let heights = Heights::Spaced(set.max_diameter);
-    release(set, physics, spec, &[], &releases, heights, rng)
+    release(set, physics, spec, &[], &releases, Heights::Clear, rng)
 }
 
 /// Releases `releases` (repeats allowed) onto the surface among the already `settled`
@@ -200,10 +201,14 @@ pub fn release_objects(
 /// together, so a small gap keeps them apart until the lowest lands.
 pub const RELEASE_GAP: f64 = 0.005;
 
+/// Clearance between the bounding spheres of two [`random_drop`] releases, m.
+const RELEASE_CLEARANCE: f64 = 0.005;
+
 /// How [`release`] chooses release heights.
 enum Heights {
-    /// Centres at `drop_height + pile top + i · spacing` ([`random_drop`]).
-    Spaced(f64),
+    /// Origins at `drop_height + pile top`, raised until the bounding sphere clears every
+    /// earlier release's ([`random_drop`]).
+    Clear,
     /// Bounding boxes stacked as a column ([`release_objects`]).
     Column,
 }
@@ -239,6 +244,8 @@ fn release(
     }
     // Where the next object of a column starts.
     let mut floor = pile_top + spec.drop_height;
+    // Bounding spheres (centre in the surface frame, radius) of the releases so far.
+    let mut spheres: Vec<(Vector3<f64>, f64)> = Vec::with_capacity(releases.len());
     for (i, r) in releases.iter().enumerate() {
         let body = body_of(settled.len() + i, r.object_id)?;
         let [x, y] = r.xy.unwrap_or_else(|| {
@@ -249,7 +256,22 @@ fn release(
         });
         let rotation = r.rotation.unwrap_or_else(|| uniform_rotation(rng));
         let z = match heights {
-            Heights::Spaced(spacing) => spec.drop_height + pile_top + i as f64 * spacing,
+            Heights::Clear => {
+                let sphere = body.shape.compute_local_bounding_sphere();
+                let c = sphere.center;
+                let offset = rotation * Vector3::new(c.x as f64, c.y as f64, c.z as f64);
+                let radius = sphere.radius as f64;
+                let mut centre = Vector3::new(x, y, spec.drop_height + pile_top) + offset;
+                for (other, r) in &spheres {
+                    let reach = radius + r + RELEASE_CLEARANCE;
+                    let d2 = (centre.xy() - other.xy()).norm_squared();
+                    if d2 < reach * reach {
+                        centre.z = centre.z.max(other.z + (reach * reach - d2).sqrt());
+                    }
+                }
+                spheres.push((centre, radius));
+                centre.z - offset.z
+            }
             Heights::Column => {
                 let (low, high) =
                     z_range(body, &Isometry3::from_parts(Default::default(), rotation));
