@@ -297,3 +297,92 @@ fn objects_export_bop_writes_models_and_info() {
     assert_eq!(code, 0);
     assert_eq!(json(&out)["objects"].as_array().unwrap().len(), 12);
 }
+
+#[test]
+fn dataset_generate_then_check_and_a_refused_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let args = [
+        "dataset",
+        "generate",
+        "--mode",
+        "physics",
+        "--count",
+        "1",
+        "--objects",
+        "3",
+        "--seed",
+        "4",
+        "--out",
+        out,
+    ];
+    let (code, stdout, err) = physcell(&[&args[..], &["--json"]].concat());
+    assert_eq!(code, 0, "{err}");
+    let v = json(&stdout);
+    assert_eq!(v["scenes_written"], 1);
+    assert_eq!(v["images"], 5);
+    let (code, stdout, err) = physcell(&["dataset", "check", out]);
+    assert_eq!(code, 0, "{stdout}{err}");
+    assert!(stdout.contains("no problems found"), "{stdout}");
+    // Another seed into the same folder: refused, nothing rewritten.
+    let (code, _, err) = physcell(&[&args[..9], &["5", "--out", out]].concat());
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("seed = 4") && err.contains("dataset_info.json"),
+        "{err}"
+    );
+    // A corrupted visible fraction is found and named with its file.
+    let info = dir.path().join("train/000000/scene_gt_info.json");
+    let text = std::fs::read_to_string(&info).unwrap();
+    let at = text.find("\"visib_fract\": ").unwrap() + "\"visib_fract\": ".len();
+    let end = at + text[at..].find(['\n', ',']).unwrap();
+    std::fs::write(&info, format!("{}0.123{}", &text[..at], &text[end..])).unwrap();
+    let (code, stdout, _) = physcell(&["dataset", "check", out, "--json"]);
+    assert_eq!(code, 1);
+    let report = json(&stdout);
+    let problems = report["problems"].as_array().unwrap();
+    assert!(
+        problems.iter().any(|p| p["path"]
+            .as_str()
+            .unwrap()
+            .ends_with("train/000000/scene_gt_info.json")),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn scenes_generate_packs_a_bin_with_one_object() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, _, err) = physcell(&[
+        "scenes",
+        "generate",
+        "--cell",
+        "sim/bin-cell.toml",
+        "--per-category",
+        "1",
+        "--bin-instances",
+        "5",
+        "--bin-object",
+        "dove_beauty_bar",
+        "--out",
+        out,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let scene = dir.path().join("test/000000");
+    let meta: Value =
+        serde_json::from_slice(&std::fs::read(scene.join("scene_meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["category"], "bin");
+    let objects = meta["objects"].as_array().unwrap();
+    assert_eq!(objects.len(), 5);
+    assert!(objects.iter().all(|o| o["name"] == "dove_beauty_bar"));
+    let listed: usize = meta["dependency_order"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|l| l.as_array().unwrap().len())
+        .sum();
+    assert_eq!(listed, 5, "every instance in the support order once");
+    let (code, stdout, _) = physcell(&["dataset", "check", out]);
+    assert_eq!(code, 0, "{stdout}");
+}

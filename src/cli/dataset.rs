@@ -5,7 +5,8 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::{Context, bail};
 use clap::Subcommand;
-use indicatif::{ProgressBar, ProgressStyle};
+
+use super::progress::scenes_bar;
 
 use physcell::camera::Domain;
 use physcell::cell::Cell;
@@ -169,20 +170,14 @@ fn generate(cell_path: &Path, request: GenerationRequest<'_>) -> anyhow::Result<
         domain: &domain,
     };
     let job = GenerationJob::prepare(out, source, options)?;
-    if job.pending().is_empty() {
+    if job.pending().is_empty() && !json {
         println!(
             "all {count} scenes are already in {}; nothing to do",
             out.display()
         );
         return Ok(0);
     }
-    let bar = ProgressBar::new(job.pending().len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} scenes ({per_sec}, eta {eta})",
-        )
-        .expect("valid progress template"),
-    );
+    let bar = scenes_bar(job.pending().len());
     let summary = job.run(&|_| bar.inc(1), &AtomicBool::new(false))?;
     bar.finish_and_clear();
     if summary.stopped {

@@ -5,6 +5,7 @@ mod bench;
 mod dataset;
 mod demo;
 mod objects;
+mod progress;
 mod robot;
 mod scenes;
 mod sim;

@@ -5,7 +5,8 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::bail;
 use clap::Subcommand;
-use indicatif::{ProgressBar, ProgressStyle};
+
+use super::progress::scenes_bar;
 
 use physcell::cell::Cell;
 use physcell::config::SurfaceKind;
@@ -104,13 +105,7 @@ pub fn run(command: ScenesCommand) -> anyhow::Result<i32> {
 }
 
 fn report(job: &EvaluationJob<'_>, out: &Path, json: bool) -> anyhow::Result<i32> {
-    let bar = ProgressBar::new(job.pending().len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} scenes ({per_sec}, eta {eta})",
-        )
-        .expect("valid progress template"),
-    );
+    let bar = scenes_bar(job.pending().len());
     let summary = job.run(&|_| bar.inc(1), &AtomicBool::new(false))?;
     bar.finish_and_clear();
     if json {
