@@ -5,13 +5,14 @@
 //!
 //! | stage | entry point | result |
 //! |---|---|---|
-//! | depth → segment | [`depth::back_project`] | [`cloud::PointCloud`] |
+//! | frame + detection → segment | [`segment::extract_segment`] (or [`depth::back_project`]) | [`segment::Segment`] |
 //! | clean the segment | [`cloud::PointCloud::voxel_downsample`], [`cloud::PointCloud::estimate_normals`], [`cloud::PointCloud::remove_statistical_outliers`], [`plane::fit_plane_ransac`] | [`cloud::PointCloud`], [`cloud::OutlierRemoval`], [`plane::PlaneFit`] |
 //! | prepare the model (once per object) | [`model::ModelIndex::new`], [`super4pcs::PairTable::new`] | [`model::ModelIndex`], [`super4pcs::PairTable`] |
 //! | candidates | [`super4pcs::match_segment`] | [`super4pcs::MatchResult`] |
 //! | hypotheses | [`cluster::cluster_candidates`] | [`cluster::Clustering`] |
 //! | refine | [`icp::trimmed_icp`] | [`icp::IcpResult`] |
 //! | score | [`lcp::lcp`] | `f64` |
+//! | all of it for one object (Alg. 2) / the single-object baseline | [`hypotheses::object_hypotheses`] / [`hypotheses::single_object_pose`] | [`hypotheses::ObjectHypotheses`] / [`hypotheses::SinglePose`] |
 //! | evaluate (Table 1) | [`report::hypothesis_report`] | [`report::HypothesisReport`] |
 //!
 //! Frames: segments are in the camera optical frame, models in their mesh frame, and every
@@ -42,6 +43,7 @@
 pub mod cloud;
 pub mod cluster;
 pub mod depth;
+pub mod hypotheses;
 pub mod icp;
 pub mod kdtree;
 pub mod lcp;
@@ -49,4 +51,6 @@ pub mod model;
 pub mod plane;
 pub mod report;
 pub mod rigid;
+pub mod segment;
+pub mod shape_symmetry;
 pub mod super4pcs;
