@@ -21,11 +21,24 @@ const TEST_POINTS: usize = 400;
 /// Surface points the tested ones must land near.
 const REFERENCE_POINTS: usize = 6000;
 
-/// The shape's symmetries found among the candidates (the identity first), each
-/// `T_model_model`: `pose · S` shows the same surface as `pose`. Axes of revolution are
-/// sampled every 10°, so an error measured under them is within 5° of the exact one.
-pub fn shape_symmetries(mesh: &Mesh, tolerance: f64) -> Vec<Isometry3<f64>> {
-    let mut found = vec![Isometry3::identity()];
+/// The symmetries of a shape.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShapeSymmetries {
+    /// Motions `S` (`T_model_model`, the identity first) with which `pose · S` shows the same
+    /// surface as `pose`. Axes of revolution are sampled every 10°, so an error measured
+    /// under them is within 5° of the exact one.
+    pub motions: Vec<Isometry3<f64>>,
+    /// The centre of a shape that is a surface of revolution about two axes (a sphere):
+    /// every rotation about it is a symmetry.
+    pub sphere_centre: Option<Point3<f64>>,
+}
+
+/// The shape's symmetries found among the candidates.
+pub fn shape_symmetries(mesh: &Mesh, tolerance: f64) -> ShapeSymmetries {
+    let mut found = ShapeSymmetries {
+        motions: vec![Isometry3::identity()],
+        sphere_centre: None,
+    };
     let (Some(bounds), Ok(reference), Ok(tested)) = (
         mesh.bounds(),
         mesh.sample_surface(REFERENCE_POINTS, 1),
@@ -50,10 +63,12 @@ pub fn shape_symmetries(mesh: &Mesh, tolerance: f64) -> Vec<Isometry3<f64>> {
             tree.nearest_within(&q, reach).is_some()
         })
     };
+    let mut revolution_axes = 0;
     for axis in [Vector3::x(), Vector3::y(), Vector3::z()] {
-        let steps: Vec<f64> = if maps_onto_itself(&about(axis, 10f64.to_radians()))
-            && maps_onto_itself(&about(axis, 130f64.to_radians()))
-        {
+        let revolution = maps_onto_itself(&about(axis, 10f64.to_radians()))
+            && maps_onto_itself(&about(axis, 130f64.to_radians()));
+        revolution_axes += usize::from(revolution);
+        let steps: Vec<f64> = if revolution {
             (1..36).map(|k| (10.0 * k as f64).to_radians()).collect()
         } else {
             [90.0f64, 180.0, 270.0]
@@ -64,22 +79,29 @@ pub fn shape_symmetries(mesh: &Mesh, tolerance: f64) -> Vec<Isometry3<f64>> {
         for angle in steps {
             let s = about(axis, angle);
             if maps_onto_itself(&s) {
-                found.push(Isometry3::from_parts(s.translation, s.rotation));
+                found.motions.push(s);
             }
         }
+    }
+    if revolution_axes >= 2 {
+        found.sphere_centre = Some(centre);
     }
     found
 }
 
-/// Rotation and translation error of `estimate` against `truth` up to `symmetries` (as
-/// returned by [`shape_symmetries`]): the smallest rotation error over `estimate · S`, and
-/// that pose's translation error.
+/// Rotation and translation error of `estimate` against `truth` up to `symmetries`: the
+/// smallest rotation error over `estimate · S`, and that pose's translation error (for a
+/// sphere: no rotation error, and the distance between the centres).
 pub fn error_up_to(
     estimate: &Isometry3<f64>,
     truth: &Isometry3<f64>,
-    symmetries: &[Isometry3<f64>],
+    symmetries: &ShapeSymmetries,
 ) -> (f64, f64) {
+    if let Some(c) = symmetries.sphere_centre {
+        return (0.0, ((estimate * c) - (truth * c)).norm());
+    }
     symmetries
+        .motions
         .iter()
         .map(|s| {
             let p = estimate * s;
@@ -101,10 +123,12 @@ mod tests {
     fn a_box_has_its_half_turns_and_a_square_prism_its_quarter_turns() {
         let b = box_mesh([0.12, 0.08, 0.04], [200, 200, 200]);
         // Identity + half turns about x, y, z.
-        assert_eq!(shape_symmetries(&b, 0.002).len(), 4);
+        assert_eq!(shape_symmetries(&b, 0.002).motions.len(), 4);
         let square = box_mesh([0.08, 0.08, 0.04], [200, 200, 200]);
         // Identity + z: 90, 180, 270 + half turns about x and y.
-        assert_eq!(shape_symmetries(&square, 0.002).len(), 6);
+        let s = shape_symmetries(&square, 0.002);
+        assert_eq!(s.motions.len(), 6);
+        assert_eq!(s.sphere_centre, None);
         let half_turn = Isometry3::rotation(Vector3::z() * std::f64::consts::PI);
         let truth = Isometry3::translation(0.0, 0.0, 0.5);
         let (r, t) = error_up_to(&(truth * half_turn), &truth, &shape_symmetries(&b, 0.002));
