@@ -5,6 +5,7 @@ mod bench;
 mod dataset;
 mod demo;
 mod objects;
+mod pose;
 mod progress;
 mod robot;
 mod scenes;
@@ -53,6 +54,11 @@ enum Command {
         #[command(subcommand)]
         command: dataset::DatasetCommand,
     },
+    /// Pose hypotheses and the single-object baseline, evaluated on a BOP dataset.
+    Pose {
+        #[command(subcommand)]
+        command: pose::PoseCommand,
+    },
     /// Evaluation scenes with ground truth in the BOP format.
     Scenes {
         #[command(subcommand)]
@@ -74,6 +80,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Sim { command } => sim::run(command),
         Command::Dataset { command } => dataset::run(command),
         Command::Scenes { command } => scenes::run(command),
+        Command::Pose { command } => pose::run(command),
         Command::Bench { command } => bench::run(command),
     }
 }
