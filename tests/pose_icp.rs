@@ -207,3 +207,67 @@ fn icp_reports_fitness_and_rejects_bad_input() {
     assert_eq!(r.iterations, 0);
     assert!((r.transform.to_homogeneous() - v.truth.to_homogeneous()).norm() < 1e-12);
 }
+
+/// The model's correspondence query (the closest-point grid within its reach, the k-d tree
+/// beyond) returns the k-d tree's nearest point, to 1e-9 m, for random queries in and around
+/// every test model, and nothing for queries out of range.
+#[test]
+fn model_nearest_within_matches_the_tree() {
+    let mut rng = ChaCha8Rng::seed_from_u64(42);
+    for shape in Shape::ALL {
+        for cloud in [common::model(shape), dense_model(shape)] {
+            let m = ModelIndex::new(&cloud).unwrap();
+            let (mut lo, mut hi) = (m.points()[0], m.points()[0]);
+            for p in m.points() {
+                lo = lo.inf(p);
+                hi = hi.sup(p);
+            }
+            let mut found = 0;
+            for k in 0..5000 {
+                // Half the queries near the surface (a model point plus up to 1 cm), half
+                // anywhere in the bounding box grown by 2 cm.
+                let q = if k % 2 == 0 {
+                    let p = m.points()[rng.random_range(0..m.points().len())];
+                    p + Vector3::from_fn(|_, _| rng.random_range(-0.01..0.01))
+                } else {
+                    Point3::from(Vector3::from_fn(|a, _| {
+                        rng.random_range(lo[a] - 0.02..hi[a] + 0.02)
+                    }))
+                };
+                // Mostly within the grid's reach; one in ten beyond it, where the tree answers.
+                let radius = if k % 10 == 0 {
+                    rng.random_range(0.015..0.04)
+                } else {
+                    rng.random_range(0.0005..=m.grid().reach())
+                };
+                let truth = m.tree().nearest(&q);
+                match m.nearest_within(&q, radius) {
+                    Some(n) => {
+                        found += 1;
+                        let d = (m.points()[n.index] - q).norm();
+                        assert!(
+                            (d - truth.distance_squared.sqrt()).abs() < 1e-9
+                                && (n.distance_squared.sqrt() - d).abs() < 1e-12,
+                            "{}: {q:?} r {radius}: {n:?} vs {truth:?}",
+                            shape.name()
+                        );
+                    }
+                    None => assert!(
+                        truth.distance_squared > radius * radius,
+                        "{}: {q:?} r {radius}: missed {truth:?}",
+                        shape.name()
+                    ),
+                }
+            }
+            assert!(found > 2000, "{}: only {found} found", shape.name());
+            let far = [
+                Point3::new(hi.x + 0.016, 0.0, 0.0),
+                Point3::new(0.0, lo.y - 0.5, 0.0),
+                Point3::new(3.0, -2.0, 1.0),
+            ];
+            for q in far {
+                assert_eq!(m.nearest_within(&q, m.grid().reach()), None, "{q:?}");
+            }
+        }
+    }
+}

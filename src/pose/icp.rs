@@ -1,9 +1,9 @@
 //! Trimmed point-to-plane ICP (Chetverikov et al. 2002 trimming; Chen & Medioni 1991
 //! point-to-plane), the local refinement of the scene search (paper Alg. 4, line 5).
 //!
-//! The model's k-d tree is built once in the model frame ([`ModelIndex`]); each iteration moves
-//! the scene points into the model frame with the inverse of the current pose and queries it,
-//! so a hypothesis costs no tree build. Each iteration keeps the `trim_ratio` fraction of scene
+//! The model's closest-point grid is built once in the model frame ([`ModelIndex`]); each
+//! iteration moves the scene points into the model frame with the inverse of the current pose
+//! and queries it, so a hypothesis costs no index build. Each iteration keeps the `trim_ratio` fraction of scene
 //! points with the nearest correspondences (within `max_correspondence_distance`), optionally
 //! down-weights them with a robust kernel, and solves the linearised point-to-plane problem
 //! (6×6 normal equations) for a pose update. All buffers live in an [`IcpWorkspace`], so
@@ -143,39 +143,6 @@ struct Correspondence {
     model: u32,
     /// Squared point-to-point distance (infinite: none).
     d2: f64,
-    /// Where the nearest point was last searched for.
-    anchor: Point3<f64>,
-    /// How far from `anchor` the nearest point is known not to change.
-    margin: f64,
-}
-
-impl Correspondence {
-    const NONE: Self = Self {
-        p: Point3::new(0.0, 0.0, 0.0),
-        model: u32::MAX,
-        d2: f64::INFINITY,
-        anchor: Point3::new(0.0, 0.0, 0.0),
-        margin: 0.0,
-    };
-
-    /// A fresh search result at `p`; `second_d2` bounds the second-nearest squared distance
-    /// from below (0 when unknown, which disables skipping).
-    fn found(p: Point3<f64>, n: Option<super::kdtree::Neighbour>, second_d2: f64) -> Self {
-        match n {
-            Some(n) => Self {
-                p,
-                model: n.index as u32,
-                d2: n.distance_squared,
-                anchor: p,
-                margin: ((second_d2.sqrt() - n.distance_squared.sqrt()) / 2.0).max(0.0),
-            },
-            None => Self {
-                p,
-                anchor: p,
-                ..Self::NONE
-            },
-        }
-    }
 }
 
 /// Reusable buffers of [`trimmed_icp`]; keep one per thread and pass it to every call.
@@ -210,7 +177,7 @@ pub fn trimmed_icp(
     // Work with U = T⁻¹ (camera → model) so that only scene points move.
     let mut inverse = initial.inverse();
     let max_d = options.max_correspondence_distance;
-    let mut prev = evaluate(model, scene, &inverse, max_d, workspace, false);
+    let mut prev = evaluate(model, scene, &inverse, max_d, workspace);
     let mut iterations = 0;
     while iterations < options.max_iterations {
         let Some(update) = solve_step(model, options, keep_target, max_d2, workspace) else {
@@ -218,7 +185,7 @@ pub fn trimmed_icp(
         };
         inverse = update * inverse;
         iterations += 1;
-        let now = evaluate(model, scene, &inverse, max_d, workspace, true);
+        let now = evaluate(model, scene, &inverse, max_d, workspace);
         let small =
             |a: f64, b: f64, tol: f64| (a - b).abs() <= tol * a.abs().max(b.abs()).max(1e-12);
         let converged = small(prev.0, now.0, options.relative_fitness)
@@ -282,64 +249,40 @@ fn validate(
     }
 }
 
-/// Largest warm-start ball searched with a bounded query; past it an unbounded query is
-/// cheaper than visiting every model point in the ball.
-const WARM_RADIUS: f64 = 0.004;
-
-/// Extra radius of a warm query, so that it also finds the second-nearest point and with it
-/// the distance the scene point may move before its nearest point can change.
-const GAP: f64 = 0.001;
-
 /// Finds every scene point's nearest model point within `max_d` at pose `inverse` (camera →
 /// model) and returns `(fitness, inlier_rmse)`.
 ///
-/// Exact, and cheap once ICP settles, because each correspondence remembers where it was
-/// last searched (`anchor`) and how far the point may move from there before the nearest
-/// model point can change (`margin`: half the gap to the second-nearest point). Inside the
-/// margin only the distance is recomputed; outside, the old nearest point is at most
-/// `old distance + movement` away, so a small ball holds the new one (measured 77 ns against
-/// 200 ns for an unbounded query on a 2000-point model). Points without a correspondence are
-/// searched within `max_d` only, which is cheap for the far-away outliers they usually are.
+/// Exact, through [`ModelIndex::nearest_within`]: a closest-point grid lookup (~20 ns) for
+/// the default correspondence distance, the k-d tree beyond the grid's reach.
 fn evaluate(
     model: &ModelIndex,
     scene: &[Point3<f64>],
     inverse: &Isometry3<f64>,
     max_d: f64,
     ws: &mut IcpWorkspace,
-    warm: bool,
 ) -> (f64, f64) {
-    if !warm {
-        ws.corr.clear();
-        ws.corr.extend(scene.iter().map(|_| Correspondence::NONE));
-    }
-    let tree = model.tree();
-    let points = model.points();
-    let max_d2 = max_d * max_d;
+    ws.corr.clear();
     let mut inliers = 0usize;
     let mut sum = 0.0;
-    for (c, s) in ws.corr.iter_mut().zip(scene) {
+    ws.corr.extend(scene.iter().map(|s| {
         let p = inverse * s;
-        let moved = (p - c.anchor).norm();
-        if warm && c.model != u32::MAX && moved < c.margin {
-            c.p = p;
-            c.d2 = (p - points[c.model as usize]).norm_squared();
-        } else {
-            *c = if warm && c.model != u32::MAX && c.d2.sqrt() + moved + GAP <= WARM_RADIUS {
-                let r = c.d2.sqrt() + moved + GAP;
-                // The old nearest point is inside, so the ball cannot come back empty.
-                let (n, second) = tree.nearest_two_within(&p, r);
-                Correspondence::found(p, n, second.min(r * r))
-            } else if warm && c.model == u32::MAX {
-                Correspondence::found(p, tree.nearest_within(&p, max_d), 0.0)
-            } else {
-                Correspondence::found(p, Some(tree.nearest(&p)), 0.0)
-            };
+        match model.nearest_within(&p, max_d) {
+            Some(n) => {
+                inliers += 1;
+                sum += n.distance_squared;
+                Correspondence {
+                    p,
+                    model: n.index as u32,
+                    d2: n.distance_squared,
+                }
+            }
+            None => Correspondence {
+                p,
+                model: u32::MAX,
+                d2: f64::INFINITY,
+            },
         }
-        if c.d2 <= max_d2 {
-            inliers += 1;
-            sum += c.d2;
-        }
-    }
+    }));
     let fitness = inliers as f64 / scene.len() as f64;
     let rmse = if inliers > 0 {
         (sum / inliers as f64).sqrt()

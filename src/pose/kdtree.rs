@@ -131,29 +131,6 @@ impl PointTree {
         best
     }
 
-    /// Like [`PointTree::nearest_within`], and also the squared distance of the second
-    /// nearest point within `radius` (infinite if there is none). The gap between the two
-    /// tells how far `query` may move before its nearest point can change. Does not allocate.
-    #[inline]
-    pub fn nearest_two_within(&self, query: &Point3<f64>, radius: f64) -> (Option<Neighbour>, f64) {
-        let mut best: Option<Neighbour> = None;
-        let mut second = f64::INFINITY;
-        self.for_each_within(query, radius, |n| match best {
-            Some(b)
-                if n.distance_squared > b.distance_squared
-                    || (n.distance_squared == b.distance_squared && n.index > b.index) =>
-            {
-                second = second.min(n.distance_squared);
-            }
-            Some(b) => {
-                second = second.min(b.distance_squared);
-                best = Some(n);
-            }
-            None => best = Some(n),
-        });
-        (best, second)
-    }
-
     /// The `k` nearest points to `query`, nearest first (fewer if the tree is smaller).
     /// Allocates the returned vector.
     pub fn k_nearest(&self, query: &Point3<f64>, k: usize) -> Vec<Neighbour> {
@@ -242,11 +219,6 @@ mod tests {
         expect.sort_unstable();
         assert_eq!(found, expect);
         let nw = tree.nearest_within(&q, 0.015).unwrap();
-        let (n2, second) = tree.nearest_two_within(&q, 0.015);
-        assert_eq!(n2, Some(nw));
-        let mut d: Vec<f64> = pts.iter().map(|p| (p - q).norm_squared()).collect();
-        d.sort_by(f64::total_cmp);
-        assert!((second - d[1]).abs() < 1e-15);
         assert_eq!(nw, tree.nearest(&q));
         assert!(
             tree.nearest_within(&Point3::new(1.0, 1.0, 1.0), 0.1)

@@ -42,6 +42,7 @@
 pub mod cloud;
 pub mod cluster;
 pub mod depth;
+pub mod grid;
 pub mod icp;
 pub mod kdtree;
 pub mod lcp;

@@ -1,11 +1,18 @@
 //! The per-object model index: the model's points and outward normals in the model frame with
-//! a k-d tree over them, built once per object and shared by LCP scoring, Super4PCS and ICP.
+//! a k-d tree over them, built once per object and shared by LCP scoring, Super4PCS and ICP,
+//! and a closest-point grid for ICP's correspondence queries.
 
 use nalgebra::{Point3, Vector3};
 use thiserror::Error;
 
 use super::cloud::{PointCloud, first_non_finite};
-use super::kdtree::{PointTree, TreeError};
+use super::grid::ClosestPointGrid;
+use super::kdtree::{Neighbour, PointTree, TreeError};
+
+/// How far (metres) the closest-point grid answers exactly: the default ICP correspondence
+/// distance (`IcpOptions::max_correspondence_distance`), so default refinements never touch
+/// the k-d tree. Larger radii fall back to the tree.
+const GRID_REACH: f64 = 0.015;
 
 /// Why a [`ModelIndex`] could not be built.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -51,6 +58,7 @@ pub struct ModelIndex {
     points: Vec<Point3<f64>>,
     normals: Vec<Vector3<f64>>,
     tree: PointTree,
+    grid: ClosestPointGrid,
     diameter: f64,
 }
 
@@ -83,8 +91,10 @@ impl ModelIndex {
         if diameter <= 0.0 {
             return Err(ModelError::Degenerate);
         }
+        let tree = PointTree::new(&model.points)?;
         Ok(Self {
-            tree: PointTree::new(&model.points)?,
+            grid: ClosestPointGrid::new(&model.points, &tree, GRID_REACH),
+            tree,
             points: model.points.clone(),
             normals: normals.clone(),
             diameter,
@@ -104,6 +114,24 @@ impl ModelIndex {
     /// The k-d tree over [`ModelIndex::points`].
     pub fn tree(&self) -> &PointTree {
         &self.tree
+    }
+
+    /// The closest-point grid over [`ModelIndex::points`] (exact up to its
+    /// [`ClosestPointGrid::reach`]).
+    pub fn grid(&self) -> &ClosestPointGrid {
+        &self.grid
+    }
+
+    /// The nearest model point to `query` (model frame) if one lies within `radius`
+    /// (inclusive), else `None`. Exact: the grid answers up to its reach, the k-d tree beyond.
+    /// Does not allocate.
+    #[inline]
+    pub fn nearest_within(&self, query: &Point3<f64>, radius: f64) -> Option<Neighbour> {
+        if radius <= self.grid.reach() {
+            self.grid.nearest_within(query, radius)
+        } else {
+            self.tree.nearest_within(query, radius)
+        }
     }
 
     /// Largest distance between two model points: exact for up to 4096 points, otherwise over
