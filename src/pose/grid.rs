@@ -3,8 +3,8 @@
 //!
 //! A uniform grid covers the points' bounding box grown by `reach`. Each cell lists the points
 //! that can be the nearest point of some query inside the cell (within `reach`), so a query
-//! is one cell lookup and a scan of a short list instead of a k-d tree descent (measured on
-//! the 2000-point notched box: ~20 ns against ~200 ns).
+//! is one cell lookup and a scan of a short list instead of a k-d tree descent (ICP on the
+//! 2000-point notched box, 1000 points × 10 iterations: 1.9 ms with the tree, 0.68 ms).
 //!
 //! A cell's list is built in two conservative passes, so that it never drops a point that is
 //! the nearest of some query in the cell:
@@ -23,17 +23,21 @@ use nalgebra::{Point3, Vector3};
 use super::kdtree::{Neighbour, PointTree};
 
 /// Cell edge (metres) for small objects. Smaller cells mean shorter lists (faster queries) but
-/// more cells to build and store; 3 mm, about the spacing of a 2000-point model of a 12 cm
-/// object, measured fastest for ICP on the notched box (4 mm: slower queries, 2 mm: 3× the
-/// build time for a few percent).
+/// more cells to build and store. Measured on the notched box (2000-point model; ICP 1000
+/// points × 10 iterations, then the grid's build): 2 mm 0.63 ms / 112 ms, 3 mm 0.68 ms /
+/// 40 ms, 4 mm 0.70 ms / 30 ms; 3 mm keeps most of the query speed at a third of 2 mm's build.
 const BASE_CELL: f64 = 0.003;
 
 /// Cells per block edge at build time: one k-d tree gather serves a block of `BLOCK³` cells,
-/// each then filtered from that short list (a tree query costs far more than the filtering).
+/// each then filtered from that list. Measured build of the 2000 / 10 000-point notched box:
+/// 2 → 40 / 158 ms, 4 → 49 / 222 ms (larger blocks gather longer lists); one gather per
+/// cell was 1.6× slower than 2.
 const BLOCK: usize = 2;
 
 /// Most cells a grid may have; above it the cells grow instead. 2¹⁸ cells of 4-byte offsets
-/// is 1 MiB, so a 30 cm object (33 cm cube with the 1.5 cm reach) gets 5.2 mm cells.
+/// is 1 MiB, so a 30 cm cube (33 cm with the 1.5 cm reach) gets 5.4 mm cells: measured with
+/// 9600 surface points, 238 328 cells and 2.4 MB of offsets and lists, built in ~0.1 s. The
+/// 12 cm notched box: 45 288 3 mm cells, 0.7 MB (2000 points) or 1.4 MB (10 000 points).
 const MAX_CELLS: usize = 1 << 18;
 
 /// The closest-point grid over a fixed set of points (see the module docs).
@@ -81,9 +85,10 @@ impl ClosestPointGrid {
         // Lists in block order first, `(start, len)` per cell, then copied into cell order.
         let mut ranges = vec![(0u32, 0u32); cell_count];
         let mut unordered: Vec<u32> = Vec::new();
-        let mut near: Vec<u32> = Vec::new();
-        let mut scratch: Vec<(u32, f64)> = Vec::new();
-        let mut kept: Vec<u32> = Vec::new();
+        let mut gathered: Vec<(u32, Point3<f64>)> = Vec::new();
+        let mut near: Vec<(u32, Point3<f64>)> = Vec::new();
+        let mut scratch = Vec::new();
+        let mut kept = Vec::new();
         let blocks = dims.map(|d| d.div_ceil(BLOCK));
         for bk in 0..blocks[2] {
             for bj in 0..blocks[1] {
@@ -100,20 +105,29 @@ impl ClosestPointGrid {
                     // The block's candidates are a superset of each of its cells' (a cell's
                     // distances to points are no smaller, its `U` no larger).
                     let limit = reach.min(d0 + block_half_diagonal);
-                    near.clear();
+                    gathered.clear();
                     tree.for_each_within(&cb, limit + block_half_diagonal + 1e-9, |n| {
-                        near.push(n.index as u32);
+                        gathered.push((n.index as u32, points[n.index]));
                     });
+                    // The block's own test (as a cell's), so each cell scans a shorter list.
+                    let u2 = farthest2_min(&gathered, &cb, block_half);
+                    let limit2 = (reach * reach).min(u2);
+                    near.clear();
+                    near.extend(
+                        gathered
+                            .iter()
+                            .filter(|(_, p)| to_box2(&(p - cb), block_half) <= limit2),
+                    );
                     for k in first[2]..(first[2] + BLOCK).min(dims[2]) {
                         for j in first[1]..(first[1] + BLOCK).min(dims[1]) {
                             for i in first[0]..(first[0] + BLOCK).min(dims[0]) {
                                 let c = lo
                                     + Vector3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5)
                                         * cell;
-                                let args = (points, &c, half, reach);
+                                let args = (&c, half, reach);
                                 cell_candidates(args, &near, &mut scratch, &mut kept);
                                 let start = unordered.len() as u32;
-                                unordered.extend_from_slice(&kept);
+                                unordered.extend(kept.iter().map(|k| k.0));
                                 ranges[(k * dims[1] + j) * dims[0] + i] =
                                     (start, kept.len() as u32);
                             }
@@ -201,45 +215,51 @@ impl ClosestPointGrid {
     }
 }
 
+/// Squared distance from `p` (relative to a box's centre) to the box of half-edge `half`.
+#[inline]
+fn to_box2(p: &Vector3<f64>, half: f64) -> f64 {
+    p.map(|v| (v.abs() - half).max(0.0)).norm_squared()
+}
+
+/// `U²` of the box of half-edge `half` centred at `c`: the smallest over `near` of the squared
+/// farthest distance to the box (no query in the box has its nearest point farther than `U`).
+fn farthest2_min(near: &[(u32, Point3<f64>)], c: &Point3<f64>, half: f64) -> f64 {
+    near.iter()
+        .map(|(_, p)| (p - c).map(|v| v.abs() + half).norm_squared())
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// Fills `kept` (increasing index order) with the candidates of the cell centred at `c` with
 /// half-edge `half` (see the module docs), drawn from `near`, a superset of them.
 fn cell_candidates(
-    (points, c, half, reach): (&[Point3<f64>], &Point3<f64>, f64, f64),
-    near: &[u32],
-    scratch: &mut Vec<(u32, f64)>,
-    kept: &mut Vec<u32>,
+    (c, half, reach): (&Point3<f64>, f64, f64),
+    near: &[(u32, Point3<f64>)],
+    scratch: &mut Vec<(u32, Vector3<f64>, f64)>,
+    kept: &mut Vec<(u32, Vector3<f64>)>,
 ) {
-    // Squared distances throughout: this runs for every cell and every point of its block.
-    let to_box2 = |p: &Vector3<f64>| p.map(|v| (v.abs() - half).max(0.0)).norm_squared();
-    let farthest_in_box2 = |p: &Vector3<f64>| p.map(|v| v.abs() + half).norm_squared();
-    let u2 = near
-        .iter()
-        .map(|&i| farthest_in_box2(&(points[i as usize] - c)))
-        .fold(f64::INFINITY, f64::min);
+    let u2 = farthest2_min(near, c, half);
     let limit2 = (reach * reach).min(u2);
     scratch.clear();
-    scratch.extend(near.iter().filter_map(|&i| {
-        let p = points[i as usize] - c;
-        (to_box2(&p) <= limit2).then(|| (i, p.norm_squared()))
+    scratch.extend(near.iter().filter_map(|&(i, p)| {
+        let p = p - c;
+        (to_box2(&p, half) <= limit2).then(|| (i, p, p.norm_squared()))
     }));
     // Nearest to the centre first: only a point closer to the centre can dominate another,
     // and a dominated point's dominator dominates whatever it would (so checking against the
     // survivors so far is enough).
-    scratch.sort_unstable_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+    scratch.sort_unstable_by(|a, b| a.2.total_cmp(&b.2).then(a.0.cmp(&b.0)));
     kept.clear();
-    for &(i, pd2) in scratch.iter() {
-        let p = points[i as usize] - c;
-        let dominated = kept.iter().any(|&q| {
-            let q = points[q as usize] - c;
+    for &(i, p, pd2) in scratch.iter() {
+        let dominated = kept.iter().any(|(_, q)| {
             let delta = p - q;
             // max over |u|∞ ≤ half of |u − q|² − |u − p|² = 2u·δ + |q|² − |p|².
             2.0 * half * delta.abs().sum() + q.norm_squared() - pd2 < 0.0
         });
         if !dominated {
-            kept.push(i);
+            kept.push((i, p));
         }
     }
-    kept.sort_unstable();
+    kept.sort_unstable_by_key(|k| k.0);
 }
 
 #[cfg(test)]
