@@ -43,6 +43,7 @@
 pub mod cloud;
 pub mod cluster;
 pub mod depth;
+pub mod grid;
 pub mod hypotheses;
 pub mod icp;
 pub mod kdtree;
