@@ -386,3 +386,46 @@ fn scenes_generate_packs_a_bin_with_one_object() {
     let (code, stdout, _) = physcell(&["dataset", "check", out]);
     assert_eq!(code, 0, "{stdout}");
 }
+
+#[test]
+fn pose_evaluate_scores_the_single_baseline_and_writes_bop_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, _, err) = physcell(&[
+        "scenes",
+        "generate",
+        "--per-category",
+        "1",
+        "--categories",
+        "independent",
+        "--seed",
+        "2",
+        "--out",
+        out,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let csv = dir.path().join("results.csv");
+    let (code, stdout, err) = physcell(&[
+        "pose",
+        "evaluate",
+        out,
+        "--method",
+        "single",
+        "--min-visible",
+        "0.9",
+        "--results",
+        csv.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v = json(&stdout);
+    let n = v["instances"].as_u64().unwrap();
+    assert!(n >= 3, "{stdout}");
+    let rows = physcell::dataset::results::read_results(&csv).unwrap();
+    assert!(rows.len() as u64 <= n && !rows.is_empty());
+    assert!(rows.iter().all(|r| r.scene_id == 0 && r.time > 0.0));
+    // Bad input is an error naming it.
+    let (code, _, err) = physcell(&["pose", "evaluate", out, "--split", "nope"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("no scenes in split \"nope\""), "{err}");
+}

@@ -114,9 +114,9 @@ pub fn run(command: PoseCommand) -> anyhow::Result<i32> {
                 let object = library.get(id).with_context(|| {
                     format!("scene {scene} image {im}: obj_id {id} is not in the library")
                 })?;
-                if !models.contains_key(&id) {
+                if let std::collections::btree_map::Entry::Vacant(e) = models.entry(id) {
                     let model = PoseModel::from_object(object, None)?;
-                    models.insert(id, (model, shape_symmetries(&object.mesh, 0.002)));
+                    e.insert((model, shape_symmetries(&object.mesh, 0.002)));
                 }
                 let (model, shape) = &models[&id];
                 let t0 = Instant::now();

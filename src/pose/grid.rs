@@ -59,8 +59,9 @@ impl ClosestPointGrid {
     /// exact for nearest neighbours up to `reach` metres away.
     ///
     /// `reach` must be finite and positive, and `points` non-empty and finite (as `tree`
-    /// already guarantees).
-    pub fn new(points: &[Point3<f64>], tree: &PointTree, reach: f64) -> Self {
+    /// already guarantees): only [`ModelIndex`](super::model::ModelIndex), which has checked
+    /// them, builds grids.
+    pub(crate) fn new(points: &[Point3<f64>], tree: &PointTree, reach: f64) -> Self {
         debug_assert!(reach.is_finite() && reach > 0.0 && tree.len() == points.len());
         let (mut lo, mut hi) = (points[0], points[0]);
         for p in points {
