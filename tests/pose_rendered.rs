@@ -193,3 +193,117 @@ fn bad_detections_are_clear_errors() {
     .unwrap_err();
     assert!(e.to_string().contains("back-projection"), "{e}");
 }
+
+/// Meshes from other projects (LINEMOD scans, APC models), each held alone 0.5 m in front of
+/// the top view's camera at random orientations over the table, rendered with the `real`
+/// sensor model: the clustered hypotheses hold the true pose.
+#[test]
+fn linemod_and_apc_meshes_are_recovered_from_rendered_views() {
+    use nalgebra::{Isometry3, Translation3};
+    use physcell::geometry::mesh_io::load_mesh;
+    use physcell::geometry::mesh_ops::MeshOps;
+    use physcell::world::objects::{ObjectModel, Symmetries};
+    use physcell::world::scene::PlacedObject;
+    use std::sync::Arc;
+
+    let f = fixture();
+    let linemod = common::linemod_models();
+    let apc = common::apc_objects();
+    let paths = [
+        linemod[0].clone(),
+        linemod[7].clone(),
+        common::apc_obj(&apc[2]),
+        common::apc_obj(&apc[9]),
+    ];
+    let supports = f.cell.supports();
+    let background = sim_scene(
+        &f.set,
+        &[],
+        &supports,
+        WorldLighting::constant(&f.cell.config.surface_pose),
+    );
+    let view = &f.cell.views[0];
+    let mut renderer = ImageRenderer::new();
+    let mut rng = common::rng(21);
+    let (mut ok, mut n) = (0, 0);
+    for (i, path) in paths.iter().enumerate() {
+        let mesh = load_mesh(path).unwrap_or_else(|e| panic!("{e}")).mesh;
+        let object = ObjectModel {
+            id: ObjectId(100 + i as u32),
+            name: format!("model{i}"),
+            diameter: mesh.diameter(),
+            mesh: mesh.clone(),
+            mass: 0.2,
+            friction: 0.5,
+            restitution: 0.0,
+            symmetries: Symmetries::none(),
+            source: path.clone(),
+        };
+        let matcher = Super4pcsOptions {
+            time_budget: None,
+            max_bases: Some(400),
+            max_candidates: 2000,
+            seed: i as u64,
+            ..Super4pcsOptions::for_object_diameter(object.diameter)
+        };
+        let model = PoseModel::from_object(&object, Some(matcher)).unwrap();
+        let shape = shape_symmetries(&mesh, 0.002);
+        let centre = mesh
+            .bounds()
+            .map(|b| nalgebra::center(&b.min, &b.max))
+            .unwrap();
+        for _ in 0..2 {
+            let truth = Isometry3::from_parts(
+                Translation3::new(0.0, 0.0, 0.5),
+                physcell::geometry::uniform_rotation(&mut rng),
+            ) * Translation3::from(-centre.coords);
+            let placed = PlacedObject {
+                object_id: object.id.0,
+                instance: 1,
+                mesh: Arc::new(mesh.clone()),
+                pose: view.camera_pose * truth,
+            };
+            let lighting = WorldLighting::constant(&f.cell.config.surface_pose);
+            let image = renderer
+                .render_pasted(
+                    &background,
+                    &[placed],
+                    &view.camera_pose,
+                    &ImageSpec {
+                        camera: &f.cell.config.camera,
+                        domain: &f.cell.camera_domain,
+                        lighting: &lighting,
+                        albedo_gains: &[],
+                        sensor_seed: n,
+                        listed: Listed::Seen,
+                    },
+                )
+                .unwrap();
+            let frame = RgbdFrame {
+                frame_id: 0,
+                timestamp_ns: 0,
+                intrinsics: f.cell.config.camera.clone(),
+                camera_pose: view.camera_pose,
+                rgb: image.rgb,
+                depth: image.depth,
+            };
+            let mask: Vec<bool> = image.labels.instances[0]
+                .mask_visib
+                .iter()
+                .map(|&m| m > 0)
+                .collect();
+            let segment =
+                extract_segment(&frame, &Detection::Mask(mask), &SegmentOptions::default())
+                    .unwrap();
+            let h = object_hypotheses(&model, &segment.cloud, &ClusterOptions::default()).unwrap();
+            let hit = h.hypotheses.iter().any(|h| {
+                let (r, t) = error_up_to(&h.pose, &truth, &shape);
+                r < 10f64.to_radians() && t < 0.02
+            });
+            ok += usize::from(hit);
+            n += 1;
+        }
+    }
+    eprintln!("LINEMOD/APC rendered views: clustered {ok}/{n}");
+    assert!(ok * 10 >= n as usize * 7, "clustered {ok}/{n}");
+}
