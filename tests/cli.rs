@@ -176,6 +176,14 @@ fn demo_visits_every_view_and_reaches_each_camera_pose() {
             "{view}"
         );
     }
+    // Objects found in the top view: each has hypotheses, one of them near the truth.
+    let objects = v["objects"].as_array().unwrap();
+    assert!(!objects.is_empty(), "{out}");
+    for o in objects {
+        assert!(o["hypotheses"].as_u64().unwrap() > 0, "{o}");
+        assert!(o["set_rotation_deg"].as_f64().unwrap() < 10.0, "{o}");
+        assert!(o["set_translation_mm"].as_f64().unwrap() < 20.0, "{o}");
+    }
 }
 
 #[test]

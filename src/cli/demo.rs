@@ -1,14 +1,28 @@
-//! `physcell demo`: the main job on a cell. For now: move the simulated arm through the
-//! cell's camera views and report where the camera is at each.
+//! `physcell demo`: the main job on a cell, as far as it is built: move the simulated arm
+//! through the cell's camera views and report where the camera is at each, then drop objects
+//! on the surface, take the top view's RGB-D frame and find each visible object's pose
+//! hypotheses (Alg. 2). Until the detector lands, the simulator's visible masks stand in for
+//! its detections.
 
 use std::path::Path;
 use std::time::Duration;
 
 use serde_json::json;
 
+use physcell::camera::RgbdFrame;
 use physcell::cell::Cell;
+use physcell::dataset::labels::Listed;
+use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
 use physcell::geometry::{pose_error, quat_wxyz};
+use physcell::pose::cluster::ClusterOptions;
+use physcell::pose::hypotheses::{PoseModel, object_hypotheses};
+use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, surface_plane};
+use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
 use physcell::robot::{Arm, Gripper, PlanError};
+use physcell::world::drop::{DropSpec, ObjectSet, random_drop, sim_scene};
+use physcell::world::objects::{ObjectId, ObjectLibrary};
+use physcell::world::scene::WorldLighting;
+use physcell::world::{ConvexCache, PhysicsWorld};
 
 pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
     let cell = Cell::load(cell_path)?;
@@ -60,11 +74,12 @@ pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
         views.push(json!({"view": view.name, "duration_s": duration, "camera_xyz": [t.x, t.y, t.z], "camera_wxyz": quat_wxyz(&camera), "position_error_m": dp, "rotation_error_rad": dr, "joints": state.positions()}));
     }
     let stats = arm.loop_stats();
+    let objects = perceive(&cell)?;
     if json_out {
         println!(
             "{}",
             serde_json::to_string_pretty(
-                &json!({"cell": cell.config.name, "views": views, "control_loop": stats})
+                &json!({"cell": cell.config.name, "views": views, "control_loop": stats, "objects": objects})
             )?
         );
     } else {
@@ -76,8 +91,107 @@ pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
             stats.jitter_p99_us,
             stats.jitter_max_us
         );
+        println!(
+            "pose hypotheses in the {:?} view (visible masks as detections):",
+            cell.views[0].name
+        );
+        for o in &objects {
+            println!(
+                "  {:<32} {:>3} hypotheses, best {:5.1}° {:5.1} mm, nearest in set {:5.1}° {:5.1} mm",
+                o["name"].as_str().unwrap_or("?"),
+                o["hypotheses"],
+                o["best_rotation_deg"].as_f64().unwrap_or(f64::NAN),
+                o["best_translation_mm"].as_f64().unwrap_or(f64::NAN),
+                o["set_rotation_deg"].as_f64().unwrap_or(f64::NAN),
+                o["set_translation_mm"].as_f64().unwrap_or(f64::NAN),
+            );
+        }
     }
     Ok(0)
+}
+
+/// Drops four library objects, renders the first viewpoint with the cell's camera domain, and
+/// runs Alg. 2 on each well-visible object (≥ 50 % and 1500 px) resting on the surface;
+/// errors are up to the shape's symmetries.
+fn perceive(cell: &Cell) -> anyhow::Result<Vec<serde_json::Value>> {
+    use rand::SeedableRng;
+
+    let library = ObjectLibrary::load(&cell.config.objects_dir)?;
+    let set = ObjectSet::new(&library, &ConvexCache::default_location())?;
+    let supports = cell.supports();
+    let mut physics = PhysicsWorld::new(&supports, cell.physics_options());
+    let spec = DropSpec {
+        surface_pose: cell.config.surface_pose,
+        extent: cell.config.surface.extent,
+        drop_height: 0.15,
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+    let placements = random_drop(&set, &mut physics, &spec, 4, &mut rng)?;
+    let lighting = WorldLighting::constant(&spec.surface_pose);
+    let world = sim_scene(&set, &placements, &supports, lighting.clone());
+    let view = &cell.views[0];
+    let image = ImageRenderer::new().render(
+        &world,
+        &view.camera_pose,
+        &ImageSpec {
+            camera: &cell.config.camera,
+            domain: &cell.camera_domain,
+            lighting: &lighting,
+            albedo_gains: &[],
+            sensor_seed: 0,
+            listed: Listed::Seen,
+        },
+    )?;
+    let frame = RgbdFrame {
+        frame_id: 0,
+        timestamp_ns: 0,
+        intrinsics: cell.config.camera.clone(),
+        camera_pose: view.camera_pose,
+        rgb: image.rgb.clone(),
+        depth: image.depth.clone(),
+    };
+    let options = SegmentOptions {
+        surface: Some(surface_plane(&view.camera_pose, &spec.surface_pose)),
+        ..SegmentOptions::default()
+    };
+    // Objects that rolled off the resting area lie below its plane: not this cell's job.
+    let on_surface = |instance: u16| placements[usize::from(instance) - 1].resting;
+    let mut out = Vec::new();
+    for label in image.labels.instances.iter().filter(|l| {
+        l.info.visib_fract >= 0.5 && l.info.px_count_visib >= 1500 && on_surface(l.instance)
+    }) {
+        let Some(object) = library.get(ObjectId(label.obj_id)) else {
+            continue;
+        };
+        let mask = label.mask_visib.iter().map(|&m| m > 0).collect();
+        let segment = extract_segment(&frame, &Detection::Mask(mask), &options)?;
+        let model = PoseModel::from_object(object, None)?;
+        let h = object_hypotheses(&model, &segment.cloud, &ClusterOptions::default())?;
+        let shape = shape_symmetries(&object.mesh, 0.002);
+        let error = |p: &nalgebra::Isometry3<f64>| error_up_to(p, &label.pose, &shape);
+        let best = h.hypotheses.first().map(|x| error(&x.pose));
+        let nearest = h
+            .hypotheses
+            .iter()
+            .map(|x| error(&x.pose))
+            .min_by(|a, b| (a.0 + 5.0 * a.1).total_cmp(&(b.0 + 5.0 * b.1)));
+        let deg = |e: Option<(f64, f64)>| e.map(|e| e.0.to_degrees());
+        let mm = |e: Option<(f64, f64)>| e.map(|e| e.1 * 1000.0);
+        out.push(json!({
+            "name": object.name,
+            "obj_id": label.obj_id,
+            "visib_fract": label.info.visib_fract,
+            "segment_points": segment.cloud.len(),
+            "visible_pixels": label.info.px_count_visib,
+            "candidates": h.candidates.len(),
+            "hypotheses": h.hypotheses.len(),
+            "best_rotation_deg": deg(best),
+            "best_translation_mm": mm(best),
+            "set_rotation_deg": deg(nearest),
+            "set_translation_mm": mm(nearest),
+        }));
+    }
+    Ok(out)
 }
 
 fn home_view(cell: &Cell) -> physcell::cell::SolvedView {
