@@ -18,6 +18,7 @@ use physcell::pose::cluster::ClusterOptions;
 use physcell::pose::hypotheses::{PoseModel, object_hypotheses};
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
+use physcell::pose::super4pcs::Super4pcsOptions;
 use physcell::robot::{Arm, Gripper, PlanError};
 use physcell::world::drop::{DropSpec, ObjectSet, random_drop, sim_scene};
 use physcell::world::objects::{ObjectId, ObjectLibrary};
@@ -165,7 +166,15 @@ fn perceive(cell: &Cell) -> anyhow::Result<Vec<serde_json::Value>> {
         };
         let mask = label.mask_visib.iter().map(|&m| m > 0).collect();
         let segment = extract_segment(&frame, &Detection::Mask(mask), &options)?;
-        let model = PoseModel::from_object(object, None)?;
+        // A fixed amount of work instead of the matcher's wall-clock budget: the demo gives
+        // the same output on every machine.
+        let matcher = Super4pcsOptions {
+            time_budget: None,
+            max_bases: Some(400),
+            max_candidates: 2000,
+            ..Super4pcsOptions::for_object_diameter(object.diameter)
+        };
+        let model = PoseModel::from_object(object, Some(matcher))?;
         let h = object_hypotheses(&model, &segment.cloud, &ClusterOptions::default())?;
         let shape = shape_symmetries(&object.mesh, 0.002);
         let error = |p: &nalgebra::Isometry3<f64>| error_up_to(p, &label.pose, &shape);
