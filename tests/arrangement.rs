@@ -4,6 +4,8 @@
 
 mod common;
 
+use common::builtin_world as fixture;
+
 use std::sync::OnceLock;
 use std::time::Instant;
 
@@ -14,32 +16,13 @@ use physcell::world::arrangement::{
 };
 use physcell::world::dependency::{DependencyGraph, DependencyOptions};
 use physcell::world::drop::{DropSpec, ObjectSet, Release, ReleaseError, release_objects};
-use physcell::world::objects::{ObjectId, ObjectLibrary};
-use physcell::world::{ConvexCache, PhysicsBody, PhysicsOptions, PhysicsWorld, Support, box_body};
+use physcell::world::objects::ObjectId;
+use physcell::world::{PhysicsBody, PhysicsOptions, PhysicsWorld, Support, box_body};
 
-struct Fixture {
-    table: Cell,
-    bin: Cell,
-    library: ObjectLibrary,
-    set: ObjectSet,
-}
-
-/// Loaded once per test binary: decomposing the objects is the slow part.
-fn fixture() -> &'static Fixture {
-    static F: OnceLock<Fixture> = OnceLock::new();
-    F.get_or_init(|| {
-        let table = Cell::load(&common::repo().join("sim/cell.toml")).unwrap();
-        let bin = Cell::load(&common::repo().join("sim/bin-cell.toml")).unwrap();
-        let library = ObjectLibrary::load(&table.config.objects_dir).unwrap();
-        let cache = ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
-        let set = ObjectSet::new(&library, &cache).unwrap();
-        Fixture {
-            table,
-            bin,
-            library,
-            set,
-        }
-    })
+/// The bin variant of the built-in cell.
+fn bin_cell() -> &'static Cell {
+    static BIN: OnceLock<Cell> = OnceLock::new();
+    BIN.get_or_init(|| Cell::load(&common::repo().join("sim/bin-cell.toml")).unwrap())
 }
 
 fn spec(cell: &Cell) -> DropSpec {
@@ -53,9 +36,9 @@ fn spec(cell: &Cell) -> DropSpec {
 fn scene(category: SceneCategory, seed: u64, options: &ArrangeOptions) -> Arrangement {
     let f = fixture();
     let cell = if category == SceneCategory::Bin {
-        &f.bin
+        bin_cell()
     } else {
-        &f.table
+        &f.cell
     };
     let mut physics = PhysicsWorld::new(&cell.supports(), cell.physics_options());
     arrange(
@@ -143,10 +126,10 @@ fn every_category_has_its_structure_with_all_objects_resting() {
             ids.sort();
             ids.dedup();
             assert_eq!(ids.len(), 3);
-            let to_surface = f.table.config.surface_pose.inverse();
+            let to_surface = f.cell.config.surface_pose.inverse();
             for p in &a.placements {
                 let c = to_surface * Point3::from(p.pose.translation.vector);
-                let [ex, ey] = f.table.config.surface.extent;
+                let [ex, ey] = f.cell.config.surface.extent;
                 assert!(c.x.abs() <= ex / 2.0 && c.y.abs() <= ey / 2.0 && c.z > 0.0);
             }
         }
@@ -205,11 +188,10 @@ fn a_bin_scene_packs_instances_of_one_object_inside_its_walls() {
 
 #[test]
 fn the_bin_cell_views_look_into_the_bin() {
-    let f = fixture();
-    assert!(matches!(f.bin.support(), Support::Bin { .. }));
-    let to_bin = f.bin.config.surface_pose.inverse();
-    let [ex, ey] = f.bin.config.surface.extent;
-    for view in &f.bin.views {
+    assert!(matches!(bin_cell().support(), Support::Bin { .. }));
+    let to_bin = bin_cell().config.surface_pose.inverse();
+    let [ex, ey] = bin_cell().config.surface.extent;
+    for view in &bin_cell().views {
         // The optical axis (camera z) meets the floor inside the walls.
         let origin = to_bin * Point3::from(view.camera_pose.translation.vector);
         let axis = to_bin * (view.camera_pose.rotation * Vector3::z());
@@ -228,8 +210,8 @@ fn check_bin(a: &Arrangement, instances: usize) {
     let id = a.placements[0].object_id;
     assert!(a.placements.iter().all(|p| p.object_id == id && p.resting));
     // Every mesh vertex inside the walls (±3 mm of contact slop) and above the floor.
-    let to_bin = f.bin.config.surface_pose.inverse();
-    let [ex, ey] = f.bin.config.surface.extent;
+    let to_bin = bin_cell().config.surface_pose.inverse();
+    let [ex, ey] = bin_cell().config.surface.extent;
     let mesh = &f.set.meshes[&id];
     for p in &a.placements {
         for v in &mesh.positions {
@@ -249,8 +231,8 @@ fn check_bin(a: &Arrangement, instances: usize) {
 #[test]
 fn releases_take_repeats_and_positions_and_refuse_unknown_objects() {
     let f = fixture();
-    let mut physics = PhysicsWorld::new(&f.table.supports(), f.table.physics_options());
-    let spec = spec(&f.table);
+    let mut physics = PhysicsWorld::new(&f.cell.supports(), f.cell.physics_options());
+    let spec = spec(&f.cell);
     let dove = f.library.by_name("dove_beauty_bar").unwrap().id;
     let xy = [[-0.15, -0.2], [0.0, 0.0], [0.15, 0.2]];
     let releases: Vec<Release> = xy.iter().map(|&p| Release::at(dove, p)).collect();
@@ -301,13 +283,13 @@ fn categories_parse_and_bad_requests_are_named() {
     assert!(e.to_string().contains("\"stacked\""), "{e}");
 
     let f = fixture();
-    let mut physics = PhysicsWorld::new(&f.table.supports(), f.table.physics_options());
+    let mut physics = PhysicsWorld::new(&f.cell.supports(), f.cell.physics_options());
     let mut run = |set: &ObjectSet, category, options: &ArrangeOptions| {
         arrange(
             category,
             set,
             &mut physics,
-            &spec(&f.table),
+            &spec(&f.cell),
             options,
             &mut common::rng(0),
         )
@@ -346,7 +328,7 @@ fn categories_parse_and_bad_requests_are_named() {
     );
     assert!(e.to_string().contains("max_attempts = 0"), "{e}");
     // An extent too small for three objects apart: every proposal fails.
-    let mut tiny = spec(&f.table);
+    let mut tiny = spec(&f.cell);
     tiny.extent = [0.05, 0.05];
     let e = arrange(
         SceneCategory::Independent,

@@ -4,37 +4,17 @@
 
 mod common;
 
+use common::builtin_world as fixture;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use physcell::cell::Cell;
 use physcell::dataset::bop::{read_mask_png, read_scene_annotations};
 use physcell::dataset::check::{CheckOptions, check_dataset};
 use physcell::dataset::generate::{
     DatasetSource, GenerateError, GenerationJob, GenerationMode, GenerationOptions,
 };
-use physcell::world::ConvexCache;
-use physcell::world::drop::ObjectSet;
-use physcell::world::objects::ObjectLibrary;
-
-struct Fixture {
-    cell: Cell,
-    library: ObjectLibrary,
-    set: ObjectSet,
-}
-
-fn fixture() -> &'static Fixture {
-    static F: OnceLock<Fixture> = OnceLock::new();
-    F.get_or_init(|| {
-        let cell = Cell::load(&common::repo().join("sim/cell.toml")).unwrap();
-        let library = ObjectLibrary::load(&cell.config.objects_dir).unwrap();
-        let cache = ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
-        let set = ObjectSet::new(&library, &cache).unwrap();
-        Fixture { cell, library, set }
-    })
-}
 
 fn source() -> DatasetSource<'static> {
     let f = fixture();

@@ -3,35 +3,15 @@
 
 mod common;
 
-use std::sync::OnceLock;
+use common::builtin_world as fixture;
+
 use std::sync::atomic::AtomicBool;
 
-use physcell::cell::Cell;
 use physcell::dataset::bop::read_scene_annotations;
 use physcell::dataset::check::{CheckOptions, check_dataset};
 use physcell::dataset::eval_scenes::{EvalOptions, EvaluationJob};
 use physcell::dataset::generate::DatasetSource;
-use physcell::world::ConvexCache;
 use physcell::world::arrangement::{ArrangeOptions, SceneCategory};
-use physcell::world::drop::ObjectSet;
-use physcell::world::objects::ObjectLibrary;
-
-struct Fixture {
-    cell: Cell,
-    library: ObjectLibrary,
-    set: ObjectSet,
-}
-
-fn fixture() -> &'static Fixture {
-    static F: OnceLock<Fixture> = OnceLock::new();
-    F.get_or_init(|| {
-        let cell = Cell::load(&common::repo().join("sim/cell.toml")).unwrap();
-        let library = ObjectLibrary::load(&cell.config.objects_dir).unwrap();
-        let cache = ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
-        let set = ObjectSet::new(&library, &cache).unwrap();
-        Fixture { cell, library, set }
-    })
-}
 
 #[test]
 fn each_category_gets_its_support_order_and_every_object_in_every_image() {

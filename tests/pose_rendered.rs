@@ -5,11 +5,11 @@
 
 mod common;
 
+use common::builtin_world as fixture;
+
 use std::collections::BTreeMap;
-use std::sync::OnceLock;
 
 use physcell::camera::RgbdFrame;
-use physcell::cell::Cell;
 use physcell::dataset::labels::Listed;
 use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
 use physcell::pose::cluster::ClusterOptions;
@@ -18,27 +18,10 @@ use physcell::pose::icp::{IcpOptions, IcpWorkspace};
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
 use physcell::pose::super4pcs::Super4pcsOptions;
-use physcell::world::drop::{DropSpec, ObjectSet, random_drop, sim_scene};
-use physcell::world::objects::{ObjectId, ObjectLibrary};
+use physcell::world::PhysicsWorld;
+use physcell::world::drop::{DropSpec, random_drop, sim_scene};
+use physcell::world::objects::ObjectId;
 use physcell::world::scene::WorldLighting;
-use physcell::world::{ConvexCache, PhysicsWorld};
-
-struct Fixture {
-    cell: Cell,
-    library: ObjectLibrary,
-    set: ObjectSet,
-}
-
-fn fixture() -> &'static Fixture {
-    static F: OnceLock<Fixture> = OnceLock::new();
-    F.get_or_init(|| {
-        let cell = Cell::load(&common::repo().join("sim/cell.toml")).unwrap();
-        let library = ObjectLibrary::load(&cell.config.objects_dir).unwrap();
-        let cache = ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
-        let set = ObjectSet::new(&library, &cache).unwrap();
-        Fixture { cell, library, set }
-    })
-}
 
 /// A seen instance: its segment's frame and mask, object and true pose.
 struct Case {

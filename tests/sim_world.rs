@@ -3,34 +3,17 @@
 
 mod common;
 
-use std::sync::{Arc, OnceLock, RwLock};
+use common::builtin_world as fixture;
+
+use std::sync::{Arc, RwLock};
 
 use nalgebra::{Isometry3, Translation3};
 use physcell::camera::{Camera, SimCamera};
 use physcell::cell::Cell;
 use physcell::geometry::mesh_ops::MeshOps;
-use physcell::world::drop::{DropSpec, ObjectSet, Placement, random_drop, sim_scene};
-use physcell::world::objects::ObjectLibrary;
+use physcell::world::PhysicsWorld;
+use physcell::world::drop::{DropSpec, Placement, random_drop, sim_scene};
 use physcell::world::scene::WorldLighting;
-use physcell::world::{ConvexCache, PhysicsWorld};
-
-struct Fixture {
-    cell: Cell,
-    library: ObjectLibrary,
-    set: ObjectSet,
-}
-
-/// Loaded once per test binary: decomposing 12 objects is the slow part.
-fn fixture() -> &'static Fixture {
-    static F: OnceLock<Fixture> = OnceLock::new();
-    F.get_or_init(|| {
-        let cell = Cell::load(&common::repo().join("sim/cell.toml")).unwrap();
-        let library = ObjectLibrary::load(&cell.config.objects_dir).unwrap();
-        let cache = ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
-        let set = ObjectSet::new(&library, &cache).unwrap();
-        Fixture { cell, library, set }
-    })
-}
 
 fn drop_spec(cell: &Cell) -> DropSpec {
     DropSpec {

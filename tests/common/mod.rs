@@ -148,3 +148,24 @@ pub fn locate(mesh: &physcell::geometry::mesh::Mesh, p: [f64; 3]) -> (usize, [f6
     }
     (best.0, best.1)
 }
+
+/// The built-in cell and its object library, ready to drop and render.
+pub struct BuiltinWorld {
+    pub cell: physcell::cell::Cell,
+    pub library: physcell::world::objects::ObjectLibrary,
+    pub set: physcell::world::drop::ObjectSet,
+}
+
+/// Loaded once per test binary: decomposing the objects is the slow part (cached on disk in
+/// `target/test-hull-cache` across runs).
+pub fn builtin_world() -> &'static BuiltinWorld {
+    static WORLD: std::sync::OnceLock<BuiltinWorld> = std::sync::OnceLock::new();
+    WORLD.get_or_init(|| {
+        let cell = physcell::cell::Cell::load(&repo().join("sim/cell.toml")).unwrap();
+        let library =
+            physcell::world::objects::ObjectLibrary::load(&cell.config.objects_dir).unwrap();
+        let cache = physcell::world::ConvexCache::on_disk(repo().join("target/test-hull-cache"));
+        let set = physcell::world::drop::ObjectSet::new(&library, &cache).unwrap();
+        BuiltinWorld { cell, library, set }
+    })
+}
