@@ -64,14 +64,7 @@ fn cases(scenes: u64) -> Vec<Case> {
                     },
                 )
                 .unwrap();
-            let frame = RgbdFrame {
-                frame_id: 0,
-                timestamp_ns: 0,
-                intrinsics: f.cell.config.camera.clone(),
-                camera_pose: view.camera_pose,
-                rgb: image.rgb.clone(),
-                depth: image.depth.clone(),
-            };
+            let frame = image.to_frame(&f.cell.config.camera, 0);
             for label in &image.labels.instances {
                 if label.info.visib_fract >= 0.6 && label.info.px_count_visib >= 1500 {
                     out.push(Case {
@@ -262,14 +255,7 @@ fn linemod_and_apc_meshes_are_recovered_from_rendered_views() {
                     },
                 )
                 .unwrap();
-            let frame = RgbdFrame {
-                frame_id: 0,
-                timestamp_ns: 0,
-                intrinsics: f.cell.config.camera.clone(),
-                camera_pose: view.camera_pose,
-                rgb: image.rgb,
-                depth: image.depth,
-            };
+            let frame = image.to_frame(&f.cell.config.camera, 0);
             let mask: Vec<bool> = image.labels.instances[0]
                 .mask_visib
                 .iter()

@@ -22,33 +22,7 @@ use physcell::world::objects::ObjectLibrary;
 pub enum DatasetCommand {
     /// Generate a labeled BOP dataset from the cell's viewpoints. Interrupt it at any time:
     /// the same command resumes where it stopped.
-    Generate {
-        /// Cell description.
-        #[arg(long, default_value = "sim/cell.toml")]
-        cell: PathBuf,
-        /// physics (Alg. 1), physics-lit (randomised lights and materials) or uniform
-        /// (the baseline: uniform poses pasted over the empty cell).
-        #[arg(long, default_value = "physics-lit")]
-        mode: GenerationMode,
-        /// Number of scenes (each rendered from every viewpoint).
-        #[arg(long)]
-        count: u32,
-        /// Seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Objects per scene, `MIN-MAX` or one number.
-        #[arg(long, default_value = "3-8")]
-        objects: String,
-        /// Sensor domain file (default: the cell's `[sim] training_domain`).
-        #[arg(long)]
-        domain: Option<PathBuf>,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// Print the run's summary as JSON (the throughput benchmark reads it).
-        #[arg(long)]
-        json: bool,
-    },
+    Generate(GenerateArgs),
     /// Validate a BOP dataset folder (ours or another tool's): structure, masks against boxes
     /// and visible fractions, poses against depth. Exit status 1 when it finds problems.
     Check {
@@ -66,6 +40,36 @@ pub enum DatasetCommand {
     },
 }
 
+/// The options of `dataset generate`.
+#[derive(Debug, clap::Args)]
+pub struct GenerateArgs {
+    /// Cell description.
+    #[arg(long, default_value = "sim/cell.toml")]
+    cell: PathBuf,
+    /// physics (Alg. 1), physics-lit (randomised lights and materials) or uniform
+    /// (the baseline: uniform poses pasted over the empty cell).
+    #[arg(long, default_value = "physics-lit")]
+    mode: GenerationMode,
+    /// Number of scenes (each rendered from every viewpoint).
+    #[arg(long)]
+    count: u32,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Objects per scene, `MIN-MAX` or one number.
+    #[arg(long, default_value = "3-8")]
+    objects: String,
+    /// Sensor domain file (default: the cell's `[sim] training_domain`).
+    #[arg(long)]
+    domain: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print the run's summary as JSON (the throughput benchmark reads it).
+    #[arg(long)]
+    json: bool,
+}
+
 pub fn run(command: DatasetCommand) -> anyhow::Result<i32> {
     match command {
         DatasetCommand::Check {
@@ -74,27 +78,7 @@ pub fn run(command: DatasetCommand) -> anyhow::Result<i32> {
             no_poses,
             json,
         } => check(&dir, depth_tolerance, !no_poses, json),
-        DatasetCommand::Generate {
-            cell,
-            mode,
-            count,
-            seed,
-            objects,
-            domain,
-            out,
-            json,
-        } => generate(
-            &cell,
-            GenerationRequest {
-                mode,
-                count,
-                seed,
-                objects: &objects,
-                domain: domain.as_deref(),
-                out: &out,
-                json,
-            },
-        ),
+        DatasetCommand::Generate(args) => generate(&args),
     }
 }
 
@@ -130,29 +114,10 @@ fn object_range(text: &str) -> anyhow::Result<[usize; 2]> {
     }
 }
 
-/// The command line of `dataset generate`.
-struct GenerationRequest<'a> {
-    mode: GenerationMode,
-    count: u32,
-    seed: u64,
-    objects: &'a str,
-    domain: Option<&'a Path>,
-    out: &'a Path,
-    json: bool,
-}
-
-fn generate(cell_path: &Path, request: GenerationRequest<'_>) -> anyhow::Result<i32> {
-    let GenerationRequest {
-        mode,
-        count,
-        seed,
-        objects,
-        domain,
-        out,
-        json,
-    } = request;
-    let cell = Cell::load(cell_path)?;
-    let domain = match domain {
+fn generate(args: &GenerateArgs) -> anyhow::Result<i32> {
+    let (mode, count, seed, out, json) = (args.mode, args.count, args.seed, &args.out, args.json);
+    let cell = Cell::load(&args.cell)?;
+    let domain = match &args.domain {
         Some(p) => Domain::load(p)?,
         None => cell.training_domain.clone(),
     };
@@ -162,7 +127,7 @@ fn generate(cell_path: &Path, request: GenerationRequest<'_>) -> anyhow::Result<
     }
     let set = ObjectSet::new(&library, &ConvexCache::default_location())?;
     let mut options = GenerationOptions::new(mode, count, seed);
-    options.objects_per_scene = object_range(objects)?;
+    options.objects_per_scene = object_range(&args.objects)?;
     let source = DatasetSource {
         cell: &cell,
         library: &library,

@@ -9,7 +9,6 @@ use std::time::Duration;
 
 use serde_json::json;
 
-use physcell::camera::RgbdFrame;
 use physcell::cell::Cell;
 use physcell::dataset::labels::Listed;
 use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
@@ -143,14 +142,7 @@ fn perceive(cell: &Cell) -> anyhow::Result<Vec<serde_json::Value>> {
             listed: Listed::Seen,
         },
     )?;
-    let frame = RgbdFrame {
-        frame_id: 0,
-        timestamp_ns: 0,
-        intrinsics: cell.config.camera.clone(),
-        camera_pose: view.camera_pose,
-        rgb: image.rgb.clone(),
-        depth: image.depth.clone(),
-    };
+    let frame = image.to_frame(&cell.config.camera, 0);
     let options = SegmentOptions {
         surface: Some(surface_plane(&view.camera_pose, &spec.surface_pose)),
         ..SegmentOptions::default()

@@ -20,11 +20,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use serde_json::json;
 
-use super::bop::write_json_atomic;
-use super::generate::{DatasetSource, GenerateError, check_resumable, scene_seed};
+use super::generate::{DatasetSource, GenerateError, OutputFolder, prepare_output, scene_seed};
 use super::labels::Listed;
 use super::render_scene::{ImageRenderer, ImageSpec, sample_albedo_gains};
-use super::scene_folder::{finished_scenes, remove_partial_scenes};
 use super::scene_runner::{GeneratedScene, RunSummary, SceneReport, run_scenes};
 use crate::world::arrangement::{ArrangeError, ArrangeOptions, SceneCategory, arrange};
 use crate::world::drop::{DropSpec, sim_scene};
@@ -124,21 +122,19 @@ impl<'a> EvaluationJob<'a> {
             obj_ids: source.set.ids.iter().map(|id| id.0).collect(),
             split: TEST_SPLIT.into(),
         };
-        let info_path = out.join("dataset_info.json");
-        let resuming = info_path.exists();
-        if resuming {
-            check_resumable(&info_path, &info, &["generator"])?;
-        }
-        write_json_atomic(&info_path, &info)?;
-        if !(resuming && out.join("models/models_info.json").exists()) {
-            source.library.export_bop(out)?;
-        }
-        let split_dir = out.join(TEST_SPLIT);
-        remove_partial_scenes(&split_dir)?;
-        let done = finished_scenes(&split_dir)?;
         let total = options.per_category * options.categories.len() as u32;
-        let pending: Vec<u32> = (0..total).filter(|s| !done.contains(s)).collect();
-        let kept = total as usize - pending.len();
+        let OutputFolder {
+            split_dir,
+            pending,
+            kept,
+        } = prepare_output(
+            out,
+            &info,
+            &["generator"],
+            source.library,
+            TEST_SPLIT,
+            total,
+        )?;
         Ok(EvaluationJob {
             source,
             split_dir,

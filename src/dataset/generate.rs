@@ -273,24 +273,18 @@ impl<'a> GenerationJob<'a> {
             obj_ids: source.set.ids.iter().map(|id| id.0).collect(),
             split: TRAIN_SPLIT.into(),
         };
-        let info_path = out.join("dataset_info.json");
-        let resuming = info_path.exists();
-        if resuming {
-            check_resumable(&info_path, &info, &["generator", "scenes"])?;
-        }
-        write_json_atomic(&info_path, &info)?;
-        // The same library gives the same model files: a resumed run keeps those it finds.
-        if !(resuming && out.join("models/models_info.json").exists()) {
-            source.library.export_bop(out)?;
-        }
-        let split_dir = out.join(TRAIN_SPLIT);
-        let removed = remove_partial_scenes(&split_dir)?;
-        if removed > 0 {
-            tracing::info!("removed {removed} partial scene folders of an interrupted run");
-        }
-        let done = finished_scenes(&split_dir)?;
-        let pending: Vec<u32> = (0..options.scenes).filter(|s| !done.contains(s)).collect();
-        let kept = options.scenes as usize - pending.len();
+        let OutputFolder {
+            split_dir,
+            pending,
+            kept,
+        } = prepare_output(
+            out,
+            &info,
+            &["generator", "scenes"],
+            source.library,
+            TRAIN_SPLIT,
+            options.scenes,
+        )?;
         let surface = cell.config.surface_pose;
         let distances: Vec<f64> = cell
             .views
@@ -520,9 +514,55 @@ pub fn scene_seed(seed: u64, scene: u32) -> u64 {
     z ^ (z >> 31)
 }
 
+/// An output folder ready for a run.
+pub(crate) struct OutputFolder {
+    /// The split folder the scenes go to.
+    pub split_dir: PathBuf,
+    /// Scene ids still to generate, ascending.
+    pub pending: Vec<u32>,
+    /// Scenes found finished (kept as they are).
+    pub kept: usize,
+}
+
+/// Prepares `out` for generating scenes `0..scenes` into `out/split`: writes (or, resuming,
+/// checks with [`check_resumable`], `free` fields exempt) `dataset_info.json`, exports the
+/// library's models (a resumed folder keeps those it has: the same library gives the same
+/// files), clears the partial scenes of an interrupted run and lists what is left to do.
+pub(crate) fn prepare_output<T: Serialize>(
+    out: &Path,
+    info: &T,
+    free: &[&str],
+    library: &ObjectLibrary,
+    split: &str,
+    scenes: u32,
+) -> Result<OutputFolder, GenerateError> {
+    let info_path = out.join("dataset_info.json");
+    let resuming = info_path.exists();
+    if resuming {
+        check_resumable(&info_path, info, free)?;
+    }
+    write_json_atomic(&info_path, info)?;
+    if !(resuming && out.join("models/models_info.json").exists()) {
+        library.export_bop(out)?;
+    }
+    let split_dir = out.join(split);
+    let removed = remove_partial_scenes(&split_dir)?;
+    if removed > 0 {
+        tracing::info!("removed {removed} partial scene folders of an interrupted run");
+    }
+    let done = finished_scenes(&split_dir)?;
+    let pending: Vec<u32> = (0..scenes).filter(|s| !done.contains(s)).collect();
+    let kept = scenes as usize - pending.len();
+    Ok(OutputFolder {
+        split_dir,
+        pending,
+        kept,
+    })
+}
+
 /// Refuses to resume a folder generated with other parameters: every field of the
 /// `dataset_info.json` at `path` but those in `free` must equal `wanted`'s.
-pub(crate) fn check_resumable<T: Serialize>(
+fn check_resumable<T: Serialize>(
     path: &Path,
     wanted: &T,
     free: &[&str],

@@ -6,7 +6,7 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::labels::{ImageLabels, LabelInstance, Listed, label_image, projected_roi};
-use crate::camera::{CleanImages, Domain, apply_sensor_model, render_intrinsics};
+use crate::camera::{CleanImages, Domain, RgbdFrame, apply_sensor_model, render_intrinsics};
 use crate::config::CameraIntrinsics;
 use crate::render::{Instance, RenderError, Renderer};
 use crate::world::scene::{PlacedObject, SUPPORT_INSTANCE, SimScene, WorldLighting};
@@ -22,6 +22,20 @@ pub struct LabeledImage {
     pub depth: Vec<u16>,
     /// Masks, boxes and visibility per instance, and the class image.
     pub labels: ImageLabels,
+}
+
+impl LabeledImage {
+    /// The image as the camera delivers it: a frame with `camera`'s intrinsics.
+    pub fn to_frame(&self, camera: &CameraIntrinsics, frame_id: u64) -> RgbdFrame {
+        RgbdFrame {
+            frame_id,
+            timestamp_ns: 0,
+            intrinsics: camera.clone(),
+            camera_pose: self.camera_pose,
+            rgb: self.rgb.clone(),
+            depth: self.depth.clone(),
+        }
+    }
 }
 
 /// How one image is made.

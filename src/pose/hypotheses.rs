@@ -11,7 +11,7 @@ use super::cluster::{ClusterError, ClusterOptions, Hypothesis, cluster_candidate
 use super::icp::{IcpError, IcpOptions, IcpResult, IcpWorkspace, trimmed_icp};
 use super::model::{ModelError, ModelIndex};
 use super::super4pcs::{
-    Candidate, MatchError, MatchStats, PairTable, Super4pcsOptions, match_segment,
+    Candidate, MatchError, MatchStats, PairTable, Super4pcsOptions, best_candidate, match_segment,
 };
 use crate::geometry::mesh_ops::MeshOps;
 use crate::world::objects::{ObjectId, ObjectModel, Symmetries};
@@ -119,12 +119,7 @@ pub struct ObjectHypotheses {
 impl ObjectHypotheses {
     /// The candidate with the largest LCP (plain Super4PCS' answer).
     pub fn best(&self) -> Option<&Candidate> {
-        self.candidates
-            .iter()
-            .fold(None, |best: Option<&Candidate>, c| match best {
-                Some(b) if b.lcp >= c.lcp => Some(b),
-                _ => Some(c),
-            })
+        best_candidate(&self.candidates)
     }
 }
 

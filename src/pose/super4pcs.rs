@@ -243,13 +243,18 @@ impl MatchResult {
     /// The candidate with the largest LCP (the first found on ties), as plain Super4PCS would
     /// return; `None` if nothing was kept.
     pub fn best(&self) -> Option<&Candidate> {
-        self.candidates
-            .iter()
-            .fold(None, |b: Option<&Candidate>, c| match b {
-                Some(b) if b.lcp >= c.lcp => Some(b),
-                _ => Some(c),
-            })
+        best_candidate(&self.candidates)
     }
+}
+
+/// The candidate with the largest LCP, the first found on ties; `None` for none.
+pub fn best_candidate(candidates: &[Candidate]) -> Option<&Candidate> {
+    candidates
+        .iter()
+        .fold(None, |b: Option<&Candidate>, c| match b {
+            Some(b) if b.lcp >= c.lcp => Some(b),
+            _ => Some(c),
+        })
 }
 
 /// Why matching could not run.
