@@ -18,8 +18,8 @@ use std::sync::atomic::AtomicBool;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use serde_json::json;
 
+use super::bop::BopError;
 use super::generate::{DatasetSource, GenerateError, OutputFolder, prepare_output, scene_seed};
 use super::labels::Listed;
 use super::render_scene::{ImageRenderer, ImageSpec, sample_albedo_gains};
@@ -72,6 +72,51 @@ pub struct EvalInfo {
     pub obj_ids: Vec<u32>,
     /// Split folder holding the scenes.
     pub split: String,
+}
+
+/// `scene_meta.json` of an evaluation scene: what the scene was made to show, for scoring
+/// per category and order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneMeta {
+    /// The [`SceneCategory`] name (`independent`, `two_dependency`, ...).
+    pub category: String,
+    /// Support layers, lowest first, as gt indices (see the module documentation).
+    pub dependency_order: Vec<Vec<usize>>,
+    /// The scene's seed.
+    pub seed: u64,
+    /// The placed objects, in gt-index order.
+    pub objects: Vec<SceneMetaObject>,
+    /// Arrangement proposals tried before one had the category's structure.
+    pub attempts: usize,
+}
+
+/// One placed object of [`SceneMeta`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SceneMetaObject {
+    /// BOP object id.
+    pub obj_id: u32,
+    /// Its name in the library (`?` when unknown).
+    pub name: String,
+}
+
+/// Reads `<scene_dir>/scene_meta.json`; `None` when the scene has none (datasets other tools
+/// made).
+///
+/// # Errors
+/// The file exists but cannot be read or is not a [`SceneMeta`] (line and column named).
+pub fn read_scene_meta(scene_dir: &Path) -> Result<Option<SceneMeta>, BopError> {
+    let path = scene_dir.join("scene_meta.json");
+    let text = match std::fs::read_to_string(&path) {
+        Ok(text) => text,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => return Err(BopError::Io { path, source }),
+    };
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| BopError::Invalid {
+            message: format!("line {} column {}: {e}", e.line(), e.column()),
+            path,
+        })
 }
 
 /// A prepared evaluation-set generation.
@@ -250,25 +295,25 @@ impl<'a> EvaluationJob<'a> {
             })
             .collect::<Result<Vec<_>, _>>()?;
         let library = self.source.library;
-        let objects: Vec<_> = arrangement
-            .placements
-            .iter()
-            .map(|p| {
-                json!({
-                    "obj_id": p.object_id.0,
-                    "name": library.get(p.object_id).map_or("?", |o| o.name.as_str()),
+        let meta = SceneMeta {
+            category: category.as_str().into(),
+            dependency_order: arrangement.dependency_order,
+            seed,
+            objects: arrangement
+                .placements
+                .iter()
+                .map(|p| SceneMetaObject {
+                    obj_id: p.object_id.0,
+                    name: library
+                        .get(p.object_id)
+                        .map_or_else(|| "?".into(), |o| o.name.clone()),
                 })
-            })
-            .collect();
+                .collect(),
+            attempts: arrangement.attempts,
+        };
         Ok(GeneratedScene {
             images: rendered,
-            meta: Some(json!({
-                "category": category.as_str(),
-                "dependency_order": arrangement.dependency_order,
-                "seed": seed,
-                "objects": objects,
-                "attempts": arrangement.attempts,
-            })),
+            meta: Some(serde_json::to_value(&meta).expect("plain data serialises")),
         })
     }
 }

@@ -6,6 +6,7 @@ pub mod check;
 pub mod eval_scenes;
 pub mod generate;
 pub mod labels;
+pub mod models;
 pub mod reader;
 pub mod render_scene;
 pub mod results;
