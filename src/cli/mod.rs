@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod dataset;
 mod demo;
+mod estimate;
 mod objects;
 mod pose;
 mod progress;
@@ -64,6 +65,9 @@ enum Command {
         #[command(subcommand)]
         command: scenes::ScenesCommand,
     },
+    /// Estimate the poses of every image of a BOP split (scene search or single-object
+    /// baseline) and write them as a BOP results CSV.
+    Estimate(estimate::EstimateArgs),
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -81,6 +85,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Dataset { command } => dataset::run(command),
         Command::Scenes { command } => scenes::run(command),
         Command::Pose { command } => pose::run(command),
+        Command::Estimate(args) => estimate::run(args),
         Command::Bench { command } => bench::run(command),
     }
 }

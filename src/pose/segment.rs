@@ -156,7 +156,7 @@ pub fn extract_segment(
     let mut cloud = PointCloud::new(points);
     let surface = match &options.surface {
         Some(plane) => Some(*plane),
-        None => frame_plane(frame, options)?,
+        None => frame_surface_plane(frame, options)?,
     };
     if let Some(plane) = &surface {
         // The plane's normal may face either way: objects are on the camera's side.
@@ -197,8 +197,17 @@ pub fn surface_plane(camera_pose: &Isometry3<f64>, surface_pose: &Isometry3<f64>
     Plane { normal, offset }
 }
 
-/// The dominant plane of every 4th pixel of every 4th row, if it holds enough of them.
-fn frame_plane(frame: &RgbdFrame, options: &SegmentOptions) -> Result<Option<Plane>, SegmentError> {
+/// The resting surface estimated from the depth alone: the dominant plane of every 4th pixel
+/// of every 4th row, if it holds `options.min_plane_fraction` of them. What
+/// [`extract_segment`] uses when `options.surface` is `None`; a caller segmenting several
+/// detections of one frame fits it once and passes it as `options.surface`.
+///
+/// # Errors
+/// Too few depth returns, or the RANSAC fit refused them.
+pub fn frame_surface_plane(
+    frame: &RgbdFrame,
+    options: &SegmentOptions,
+) -> Result<Option<Plane>, SegmentError> {
     let k = &frame.intrinsics;
     let mut points = Vec::new();
     for y in (0..k.height).step_by(4) {

@@ -44,6 +44,18 @@ impl Roi {
         (r.x0 < r.x1 && r.y0 < r.y1).then_some(r)
     }
 
+    /// The smallest region holding both: the search renders one region around several
+    /// objects.
+    #[must_use]
+    pub fn union(&self, other: &Self) -> Self {
+        Self {
+            x0: self.x0.min(other.x0),
+            y0: self.y0.min(other.y0),
+            x1: self.x1.max(other.x1),
+            y1: self.y1.max(other.y1),
+        }
+    }
+
     /// Checks the region is non-empty and inside a `width × height` image.
     ///
     /// # Errors

@@ -1,0 +1,190 @@
+//! `physcell estimate`: the pose pipeline on every image of a BOP split, written as a BOP
+//! results CSV. Objects come from the dataset's own `models/`, so any BOP dataset works
+//! without a cell description.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use clap::{Args, ValueEnum};
+use serde_json::json;
+
+use physcell::dataset::models::load_bop_objects;
+use physcell::dataset::reader::BopDataset;
+use physcell::dataset::results::{ResultRow, write_results};
+use physcell::detect::oracle::{OracleKind, oracle_detections};
+use physcell::pose::super4pcs::Super4pcsOptions;
+use physcell::search::pipeline::{Assets, EstimateOptions, Method, estimate_image};
+use physcell::world::ConvexCache;
+
+use super::progress::scenes_bar;
+
+/// Pose method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum MethodArg {
+    /// Monte Carlo tree search over the scene (PHYSIM-MCTS).
+    Mcts,
+    /// Depth-first scene search in LCP order (PHYSIM-Heuristic).
+    Heuristic,
+    /// One object at a time: Super4PCS best LCP + ICP.
+    Single,
+}
+
+/// Physics settle during the search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Toggle {
+    /// Settle each placed object (the paper's method).
+    On,
+    /// Skip the settle (ablation: unmodelled supports such as bin walls break it).
+    Off,
+}
+
+#[derive(Debug, Args)]
+pub struct EstimateArgs {
+    /// BOP dataset root.
+    #[arg(long)]
+    scenes: PathBuf,
+    /// Split folder.
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Pose method.
+    #[arg(long, value_enum, default_value = "mcts")]
+    method: MethodArg,
+    /// Detector: `gt-mask` (visible masks), `gt-bbox` (their boxes) or `onnx:PATH`.
+    #[arg(long, default_value = "gt-bbox")]
+    detector: String,
+    /// Expansions per dependency tree.
+    #[arg(long, default_value_t = 250)]
+    budget_expansions: usize,
+    /// Seed of the search's rollouts.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// UCB exploration constant α (rewards are fractions of pixels, see the docs).
+    #[arg(long, default_value_t = 0.4)]
+    exploration: f64,
+    /// Physics settle in the search.
+    #[arg(long, value_enum, default_value = "on")]
+    physics: Toggle,
+    /// Super4PCS bases per segment (a fixed count, so results do not depend on the machine).
+    #[arg(long, default_value_t = 200)]
+    match_bases: usize,
+    /// Instances with fewer visible pixels are not detected (ground-truth detectors).
+    #[arg(long, default_value_t = 200)]
+    min_visible_px: u64,
+    /// At most this many scenes (in id order).
+    #[arg(long)]
+    max_scenes: Option<usize>,
+    /// At most this many images per scene (in id order).
+    #[arg(long)]
+    max_images: Option<usize>,
+    /// Results CSV to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print a JSON summary.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
+    let kind = match args.detector.as_str() {
+        "gt-mask" => OracleKind::Mask,
+        "gt-bbox" => OracleKind::Box,
+        d if d.starts_with("onnx:") => {
+            bail!("--detector {d}: the ONNX detector is not built yet; use gt-mask or gt-bbox")
+        }
+        d => bail!("--detector {d:?}: expected gt-mask, gt-bbox or onnx:PATH"),
+    };
+    let data = BopDataset::open(&args.scenes)?;
+    let library =
+        load_bop_objects(&data).with_context(|| format!("{}: models", args.scenes.display()))?;
+    let matcher = Super4pcsOptions {
+        time_budget: None,
+        max_bases: Some(args.match_bases),
+        ..Super4pcsOptions::default()
+    };
+    let assets = Assets::new(&library, &ConvexCache::default_location(), &matcher)?;
+    let mut options = EstimateOptions {
+        method: match args.method {
+            MethodArg::Mcts => Method::Mcts,
+            MethodArg::Heuristic => Method::Heuristic,
+            MethodArg::Single => Method::Single,
+        },
+        ..EstimateOptions::default()
+    };
+    options.search.max_expansions = Some(args.budget_expansions);
+    options.search.seed = args.seed;
+    options.search.exploration = args.exploration;
+    if args.physics == Toggle::Off {
+        options.search.physics = None;
+    }
+    let scene_ids: Vec<u32> = data
+        .scenes(&args.split)
+        .iter()
+        .copied()
+        .take(args.max_scenes.unwrap_or(usize::MAX))
+        .collect();
+    if scene_ids.is_empty() {
+        bail!(
+            "{}: no scenes in split {:?}",
+            args.scenes.display(),
+            args.split
+        );
+    }
+    let bar = scenes_bar(scene_ids.len());
+    let (mut rows, mut images, mut expansions) = (Vec::new(), 0usize, 0usize);
+    let (mut seconds, mut search_seconds) = (0.0, 0.0);
+    for scene in scene_ids {
+        let reader = data.open_scene(&args.split, scene)?;
+        let ims: Vec<u32> = reader
+            .image_ids()
+            .take(args.max_images.unwrap_or(usize::MAX))
+            .collect();
+        for im in ims {
+            let frame = reader.load_frame(im)?;
+            let detections = oracle_detections(&reader, im, kind, args.min_visible_px)?;
+            let started = Instant::now();
+            let estimate = estimate_image(&frame, &detections, &assets, &options)
+                .with_context(|| format!("scene {scene} image {im}"))?;
+            let time = started.elapsed().as_secs_f64();
+            for (i, why) in &estimate.skipped {
+                tracing::info!("scene {scene} image {im} detection {i}: no estimate ({why})");
+            }
+            rows.extend(estimate.estimates.iter().map(|e| ResultRow {
+                scene_id: scene,
+                im_id: im,
+                obj_id: e.object_id.0,
+                score: e.score,
+                pose: e.pose,
+                time,
+            }));
+            images += 1;
+            seconds += time;
+            search_seconds += estimate.search_time.as_secs_f64();
+            expansions += estimate.expansions;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    write_results(&args.out, &rows)?;
+    let per_image = seconds / images.max(1) as f64;
+    let rate = if search_seconds > 0.0 {
+        expansions as f64 / search_seconds
+    } else {
+        0.0
+    };
+    if args.json {
+        println!(
+            "{}",
+            json!({"images": images, "instances": rows.len(), "seconds_per_image": per_image,
+                   "expansions_per_second": rate})
+        );
+    } else {
+        println!(
+            "{images} images, {} instances, {per_image:.2} s per image, {rate:.0} expansions/s \
+             in the search → {}",
+            rows.len(),
+            args.out.display()
+        );
+    }
+    Ok(0)
+}

@@ -1,0 +1,141 @@
+//! The expansion of a search state (the paper's Alg. 4): the next object's segment loses the
+//! points that objects already placed explain, its hypothesis is refined by trimmed ICP
+//! against what is left, and it is settled by physics against the fixed earlier objects and
+//! the resting surface.
+//!
+//! Everything an expansion needs lives in a [`Workspace`] (one per thread), so repeated
+//! expansions allocate nothing in this crate once the buffers have grown; the settle runs in
+//! rapier, which allocates inside its own world.
+
+use nalgebra::{Isometry3, Point3};
+
+use super::problem::{Observation, SearchObject};
+use super::{SearchError, SearchOptions};
+use crate::pose::icp::{IcpWorkspace, trimmed_icp};
+use crate::render::{Instance, Renderer};
+use crate::world::{PhysicsBody, PhysicsWorld};
+
+/// Fewest points left after removing the explained ones for ICP to run; below it the
+/// hypothesis is kept as it is (too little of the object is left unexplained to move it).
+pub const MIN_ICP_POINTS: usize = 30;
+
+/// An object placed in a state: its index in the search's objects and `T_camera_model`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Placed {
+    /// Index into the search's objects.
+    pub object: usize,
+    /// `T_camera_model`.
+    pub pose: Isometry3<f64>,
+}
+
+/// What the search shares between threads: the observation, the objects and the options.
+#[derive(Clone, Copy)]
+pub struct SearchContext<'a> {
+    /// The observed image and its world.
+    pub observation: &'a Observation,
+    /// Every detected object of the image.
+    pub objects: &'a [SearchObject<'a>],
+    /// Search options.
+    pub options: &'a SearchOptions,
+}
+
+/// One thread's buffers: ICP, physics world, renderer and scratch vectors.
+pub struct Workspace<'a> {
+    pub(super) icp: IcpWorkspace,
+    pub(super) physics: PhysicsWorld,
+    pub(super) renderer: Renderer,
+    pub(super) points: Vec<Point3<f64>>,
+    pub(super) inverse: Vec<(usize, Isometry3<f64>)>,
+    pub(super) fixed: Vec<(&'a PhysicsBody, Isometry3<f64>)>,
+    pub(super) instances: Vec<Instance<'a>>,
+    /// Expansions performed with this workspace.
+    pub(super) expansions: usize,
+}
+
+impl<'a> Workspace<'a> {
+    /// Buffers for searches in `context`.
+    pub fn new(context: &SearchContext<'a>) -> Self {
+        Workspace {
+            icp: IcpWorkspace::new(),
+            physics: PhysicsWorld::new(
+                &context.observation.supports,
+                context.options.physics.clone().unwrap_or_default(),
+            ),
+            renderer: Renderer::new(),
+            points: Vec::new(),
+            inverse: Vec::new(),
+            fixed: Vec::new(),
+            instances: Vec::new(),
+            expansions: 0,
+        }
+    }
+}
+
+/// Alg. 4: places object `next` at `hypothesis` after `placed`; returns its refined pose.
+///
+/// # Errors
+/// ICP or physics refusing their input (a non-finite hypothesis).
+pub fn expand<'a>(
+    context: &SearchContext<'a>,
+    workspace: &mut Workspace<'a>,
+    placed: &[Placed],
+    next: usize,
+    hypothesis: &Isometry3<f64>,
+) -> Result<Isometry3<f64>, SearchError> {
+    workspace.expansions += 1;
+    let options = context.options;
+    let object = &context.objects[next];
+    unexplained_points(context, workspace, placed, &object.segment);
+    let mut pose = *hypothesis;
+    if workspace.points.len() >= MIN_ICP_POINTS {
+        pose = trimmed_icp(
+            &object.model.index,
+            &workspace.points,
+            &pose,
+            &options.icp,
+            &mut workspace.icp,
+        )?
+        .transform;
+    }
+    if options.physics.is_some() {
+        let world_from_camera = context.observation.world_from_camera;
+        workspace.fixed.clear();
+        workspace.fixed.extend(
+            placed
+                .iter()
+                .map(|p| (context.objects[p.object].body, world_from_camera * p.pose)),
+        );
+        let settled =
+            workspace
+                .physics
+                .settle(object.body, &(world_from_camera * pose), &workspace.fixed)?;
+        pose = world_from_camera.inverse() * settled.pose;
+    }
+    Ok(pose)
+}
+
+/// Fills `workspace.points` with the points of `segment` that no placed object explains (no
+/// model point within the options' `explained_distance` of it).
+fn unexplained_points<'a>(
+    context: &SearchContext<'a>,
+    workspace: &mut Workspace<'a>,
+    placed: &[Placed],
+    segment: &[Point3<f64>],
+) {
+    let radius = context.options.explained_distance;
+    workspace.inverse.clear();
+    workspace
+        .inverse
+        .extend(placed.iter().map(|p| (p.object, p.pose.inverse())));
+    workspace.points.clear();
+    let inverse = &workspace.inverse;
+    workspace.points.extend(segment.iter().filter(|point| {
+        !inverse.iter().any(|(object, model_from_camera)| {
+            context.objects[*object]
+                .model
+                .index
+                .nearest_within(&(model_from_camera * *point), radius)
+                .is_some()
+        })
+    }));
+}

@@ -1,0 +1,278 @@
+//! Scene-level search (the paper's Alg. 3–5): one pose per detected object such that the
+//! scene, rendered, explains the observed depth, every object physically settled on the
+//! surface and on the objects placed before it.
+//!
+//! | stage | entry point |
+//! |---|---|
+//! | what the search is given | [`problem::Observation`], [`problem::SearchObject`] |
+//! | which objects interact, in which order | [`dependency::dependency_trees`] |
+//! | one expansion (Alg. 4) | [`expand::expand`] |
+//! | the render score | [`score::render_score`] |
+//! | MCTS over one tree (Alg. 5) / the depth-first heuristic | [`mcts::search_tree`] / [`heuristic::search_tree`] |
+//! | all of it for a scene | [`search_scene`] |
+//!
+//! Poses are `T_camera_model`; the physics runs in the gravity frame of
+//! [`problem::Observation::world_from_camera`].
+
+pub mod dependency;
+pub mod expand;
+pub mod heuristic;
+pub mod mcts;
+pub mod pipeline;
+pub mod problem;
+pub mod score;
+
+use std::time::{Duration, Instant};
+
+use nalgebra::Isometry3;
+use thiserror::Error;
+
+use crate::pose::icp::{IcpError, IcpOptions};
+use crate::render::RenderError;
+use crate::world::{PhysicsError, PhysicsOptions};
+use dependency::{SegmentFootprint, dependency_trees};
+use expand::{Placed, SearchContext, Workspace};
+use problem::{Observation, SearchObject};
+use score::{TreePixels, object_scores};
+
+/// Which tree search runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SearchMethod {
+    /// UCB Monte Carlo tree search (the paper's PHYSIM-MCTS).
+    Mcts,
+    /// Depth-first in LCP order (the paper's PHYSIM-Heuristic).
+    Heuristic,
+}
+
+/// Options of the scene search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SearchOptions {
+    /// UCB exploration constant α. Rewards are fractions in [0, 1], so α is in units of that
+    /// fraction: a child visited once gets a bonus of `α √(2 ln n)`. The paper's α = 5000 on
+    /// a pixel count corresponds to `5000 / |P|` here, about 0.3–0.5 for its 10–15 k-pixel
+    /// three-object trees. Default 0.4.
+    pub exploration: f64,
+    /// ε of the render score: depths closer than this agree, m. Default 5 mm (the paper's).
+    pub depth_tolerance: f64,
+    /// A segment point within this distance of a placed object's surface is explained by it
+    /// and left out of the next object's ICP, m. Default 5 mm (the matcher's δ).
+    pub explained_distance: f64,
+    /// ICP of each expansion. Default: [`IcpOptions`] defaults with 15 iterations (the
+    /// hypotheses are clustered candidates, already close).
+    pub icp: IcpOptions,
+    /// Physics of the settle; `None` skips the settle (the `--physics off` ablation).
+    pub physics: Option<PhysicsOptions>,
+    /// Expansions per tree; `None` for no cap. Default 250 (the paper's).
+    pub max_expansions: Option<usize>,
+    /// Wall-clock budget per tree; `None` for none (default; a time budget makes the result
+    /// depend on the machine).
+    pub time_budget: Option<Duration>,
+    /// MCTS rollouts run in parallel per iteration (see [`mcts`]); part of what the result
+    /// depends on. Default 2 (the machine's cores).
+    pub batch: usize,
+    /// Seed of the rollouts.
+    pub seed: u64,
+}
+
+impl Default for SearchOptions {
+    fn default() -> Self {
+        SearchOptions {
+            exploration: 0.4,
+            depth_tolerance: 0.005,
+            explained_distance: 0.005,
+            icp: IcpOptions {
+                max_iterations: 15,
+                ..IcpOptions::default()
+            },
+            physics: Some(PhysicsOptions::default()),
+            max_expansions: Some(250),
+            time_budget: None,
+            batch: 2,
+            seed: 0,
+        }
+    }
+}
+
+impl SearchOptions {
+    fn validate(&self) -> Result<(), SearchError> {
+        let bad = |what: &'static str, value: f64| Err(SearchError::Options { what, value });
+        if !(self.exploration.is_finite() && self.exploration >= 0.0) {
+            return bad("exploration", self.exploration);
+        }
+        if !(self.depth_tolerance.is_finite() && self.depth_tolerance > 0.0) {
+            return bad("depth_tolerance", self.depth_tolerance);
+        }
+        if !(self.explained_distance.is_finite() && self.explained_distance >= 0.0) {
+            return bad("explained_distance", self.explained_distance);
+        }
+        if self.batch == 0 {
+            return bad("batch", 0.0);
+        }
+        if self.max_expansions.is_none() && self.time_budget.is_none() {
+            return bad("budget (neither expansions nor time)", f64::INFINITY);
+        }
+        Ok(())
+    }
+}
+
+/// Why a search could not run.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[non_exhaustive]
+pub enum SearchError {
+    /// An option is out of range.
+    #[error("search option {what} = {value} is out of range")]
+    Options {
+        /// Which option.
+        what: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// ICP refused its input.
+    #[error(transparent)]
+    Icp(#[from] IcpError),
+    /// The settle refused its input.
+    #[error(transparent)]
+    Physics(#[from] PhysicsError),
+    /// The renderer refused its input.
+    #[error(transparent)]
+    Render(#[from] RenderError),
+}
+
+/// The outcome of one tree's search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TreeSearch {
+    /// The tree's objects in placement order.
+    pub order: Vec<usize>,
+    /// The best complete scene (empty if none was completed).
+    pub placed: Vec<Placed>,
+    /// Its render score.
+    pub reward: f64,
+    /// Expansions performed.
+    pub expansions: usize,
+    /// Complete scenes scored.
+    pub iterations: usize,
+    /// Best reward after each batch: `(expansions so far, best reward)`.
+    pub anytime: Vec<(usize, f64)>,
+    /// Wall-clock seconds.
+    pub seconds: f64,
+}
+
+impl TreeSearch {
+    fn empty(order: &[usize]) -> Self {
+        TreeSearch {
+            order: order.to_vec(),
+            placed: Vec::new(),
+            reward: 0.0,
+            expansions: 0,
+            iterations: 0,
+            anytime: Vec::new(),
+            seconds: 0.0,
+        }
+    }
+
+    fn budget_spent(&self, options: &SearchOptions, started: Instant) -> bool {
+        options.max_expansions.is_some_and(|m| self.expansions >= m)
+            || options.time_budget.is_some_and(|t| started.elapsed() >= t)
+    }
+}
+
+/// One object's estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectEstimate {
+    /// Index into the search's objects.
+    pub object: usize,
+    /// `T_camera_model`.
+    pub pose: Isometry3<f64>,
+    /// Agreement of the rendered and observed depth over the object's own pixels, [0, 1].
+    pub score: f64,
+}
+
+/// The search's answer for a scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneEstimate {
+    /// One estimate per object that had hypotheses, in object order.
+    pub estimates: Vec<ObjectEstimate>,
+    /// Each dependency tree's search.
+    pub trees: Vec<TreeSearch>,
+}
+
+impl SceneEstimate {
+    /// Expansions over all trees.
+    pub fn expansions(&self) -> usize {
+        self.trees.iter().map(|t| t.expansions).sum()
+    }
+}
+
+/// Alg. 5: splits the objects with hypotheses into dependency trees and searches each.
+///
+/// # Errors
+/// Bad options, and expansion or scoring errors.
+pub fn search_scene(
+    observation: &Observation,
+    objects: &[SearchObject<'_>],
+    method: SearchMethod,
+    options: &SearchOptions,
+) -> Result<SceneEstimate, SearchError> {
+    options.validate()?;
+    let context = SearchContext {
+        observation,
+        objects,
+        options,
+    };
+    let searchable: Vec<usize> = (0..objects.len())
+        .filter(|&i| !objects[i].hypotheses.is_empty() && !objects[i].segment.is_empty())
+        .collect();
+    let footprints: Vec<SegmentFootprint> = searchable
+        .iter()
+        .map(|&i| {
+            let o = &objects[i];
+            let n = o.segment.len() as f64;
+            SegmentFootprint {
+                world_points: o
+                    .segment
+                    .iter()
+                    .map(|p| observation.world_from_camera * p)
+                    .collect(),
+                camera_depth: o.segment.iter().map(|p| p.z).sum::<f64>() / n,
+                roi: o.roi,
+            }
+        })
+        .collect();
+    let mut trees = Vec::new();
+    let mut estimates = Vec::new();
+    let mut workspace = Workspace::new(&context);
+    for (t, local) in dependency_trees(&footprints).trees.iter().enumerate() {
+        let order: Vec<usize> = local.iter().map(|&k| searchable[k]).collect();
+        let search = match method {
+            SearchMethod::Mcts => mcts::search_tree(&context, &order, t)?,
+            SearchMethod::Heuristic => heuristic::search_tree(&context, &order)?,
+        };
+        if !search.placed.is_empty() {
+            let pixels = TreePixels::new(&context, &order);
+            let scores = object_scores(&context, &mut workspace, &pixels, &search.placed)?;
+            estimates.extend(
+                search
+                    .placed
+                    .iter()
+                    .zip(scores)
+                    .map(|(p, score)| ObjectEstimate {
+                        object: p.object,
+                        pose: p.pose,
+                        score,
+                    }),
+            );
+        }
+        trees.push(search);
+    }
+    estimates.sort_by_key(|e| e.object);
+    Ok(SceneEstimate { estimates, trees })
+}
+
+/// A seed for stream `stream` of `seed` (SplitMix64 finaliser): nearby inputs give unrelated
+/// outputs, so per-tree and per-rollout generators do not overlap.
+pub(crate) fn mix_seed(seed: u64, stream: u64) -> u64 {
+    let mut z = seed ^ stream.wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}

@@ -1,0 +1,429 @@
+//! The whole estimate for one RGB-D image (the paper's pipeline after detection): the
+//! resting surface from the depth, a segment per detection, pose hypotheses per segment
+//! (Alg. 2), then the scene search (Alg. 3–5) — or the single-object baseline, which keeps
+//! each segment's best-LCP candidate refined by ICP.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use nalgebra::Isometry3;
+use rayon::prelude::*;
+use thiserror::Error;
+
+use super::problem::{Observation, SearchObject, observed_pixels};
+use super::{SearchError, SearchMethod, SearchOptions, search_scene};
+use crate::camera::RgbdFrame;
+use crate::detect::DetectedInstance;
+use crate::geometry::Mesh;
+use crate::pose::cluster::ClusterOptions;
+use crate::pose::hypotheses::{HypothesesError, PoseModel, object_hypotheses, single_object_pose};
+use crate::pose::icp::{IcpOptions, IcpWorkspace};
+use crate::pose::segment::{SegmentError, SegmentOptions, extract_segment, frame_surface_plane};
+use crate::pose::super4pcs::Super4pcsOptions;
+use crate::world::drop::{ObjectSet, ObjectSetError};
+use crate::world::objects::{ObjectId, ObjectLibrary};
+use crate::world::{ConvexCache, PhysicsBody};
+
+/// Which method estimates the poses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// One object at a time: best-LCP candidate + ICP (the paper's detector + Super4PCS + ICP).
+    Single,
+    /// Depth-first scene search in LCP order (PHYSIM-Heuristic).
+    Heuristic,
+    /// Monte Carlo tree search (PHYSIM-MCTS).
+    Mcts,
+}
+
+/// Everything the pipeline needs per object, built once per object library.
+pub struct ObjectAssets {
+    /// Render mesh.
+    pub mesh: std::sync::Arc<Mesh>,
+    /// Matching model.
+    pub model: PoseModel,
+    /// Physical body.
+    pub body: PhysicsBody,
+}
+
+/// The assets of every object of a library.
+pub struct Assets {
+    objects: BTreeMap<ObjectId, ObjectAssets>,
+}
+
+/// Why the pipeline could not run.
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum PipelineError {
+    /// A detection names an object the library does not have.
+    #[error("detection {index}: object {object} is not among the models")]
+    UnknownObject {
+        /// Detection index.
+        index: usize,
+        /// Its object id.
+        object: ObjectId,
+    },
+    /// Preparing an object's matching model failed.
+    #[error(transparent)]
+    Model(#[from] HypothesesError),
+    /// An object's convex decomposition failed.
+    #[error(transparent)]
+    Body(#[from] ObjectSetError),
+    /// The search failed.
+    #[error(transparent)]
+    Search(#[from] SearchError),
+    /// The frame's surface plane could not be estimated.
+    #[error("surface plane: {0}")]
+    Surface(SegmentError),
+}
+
+impl Assets {
+    /// Matching models (with `matcher`, δ rescaled per object) and physical bodies (through
+    /// `cache`) of every object of `library`; models are built in parallel.
+    ///
+    /// # Errors
+    /// An object that cannot be sampled or decomposed.
+    pub fn new(
+        library: &ObjectLibrary,
+        cache: &ConvexCache,
+        matcher: &Super4pcsOptions,
+    ) -> Result<Self, PipelineError> {
+        let set = ObjectSet::new(library, cache)?;
+        let models: Vec<PoseModel> = library
+            .objects()
+            .par_iter()
+            .map(|o| {
+                let options = Super4pcsOptions {
+                    delta: Super4pcsOptions::for_object_diameter(o.diameter).delta,
+                    ..matcher.clone()
+                };
+                PoseModel::from_object(o, Some(options))
+            })
+            .collect::<Result<_, _>>()?;
+        let objects = models
+            .into_iter()
+            .map(|model| {
+                let id = model.object_id;
+                let assets = ObjectAssets {
+                    mesh: set.meshes[&id].clone(),
+                    model,
+                    body: set.bodies[&id].clone(),
+                };
+                (id, assets)
+            })
+            .collect();
+        Ok(Assets { objects })
+    }
+
+    /// One object's assets.
+    pub fn get(&self, id: ObjectId) -> Option<&ObjectAssets> {
+        self.objects.get(&id)
+    }
+}
+
+/// Options of [`estimate_image`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimateOptions {
+    /// The method.
+    pub method: Method,
+    /// Segment extraction (its `surface` is filled per frame).
+    pub segment: SegmentOptions,
+    /// Hypothesis clustering (about 25 per object by default).
+    pub cluster: ClusterOptions,
+    /// The scene search (`heuristic` and `mcts`).
+    pub search: SearchOptions,
+    /// ICP of the single-object baseline.
+    pub single_icp: IcpOptions,
+    /// Segment points the search keeps per object (evenly strided), for ICP, "points
+    /// explained" and the dependency graph. Default 500: every expansion runs ICP on them, and
+    /// a box segment of 2–4 k points made ICP 70 % of an expansion (measured) without making
+    /// it more accurate; the render score, not the points, judges the scene.
+    pub search_points: usize,
+}
+
+impl Default for EstimateOptions {
+    fn default() -> Self {
+        EstimateOptions {
+            method: Method::Mcts,
+            segment: SegmentOptions::default(),
+            cluster: ClusterOptions::default(),
+            search: SearchOptions::default(),
+            single_icp: IcpOptions::default(),
+            search_points: 500,
+        }
+    }
+}
+
+/// One estimated instance.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InstanceEstimate {
+    /// Index of the detection it answers.
+    pub detection: usize,
+    /// Which object.
+    pub object_id: ObjectId,
+    /// `T_camera_model`.
+    pub pose: Isometry3<f64>,
+    /// Confidence in [0, 1]: the render agreement over the object's pixels (search) or the
+    /// best candidate's LCP (single).
+    pub score: f64,
+}
+
+/// The estimate of one image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImageEstimate {
+    /// One per detection that could be estimated, in detection order.
+    pub estimates: Vec<InstanceEstimate>,
+    /// Detections without an estimate and why (too few points, no candidate).
+    pub skipped: Vec<Skipped>,
+    /// Search expansions (0 for `single`).
+    pub expansions: usize,
+    /// Seconds in hypotheses (matching and clustering) and in the search.
+    pub hypothesis_time: Duration,
+    /// See `hypothesis_time`.
+    pub search_time: Duration,
+}
+
+/// A detection left without an estimate: its index and why.
+pub type Skipped = (usize, String);
+
+/// One detection's segment and hypotheses, before the search.
+struct Prepared {
+    segment: Vec<nalgebra::Point3<f64>>,
+    hypotheses: Vec<(Isometry3<f64>, f64)>,
+    single: Option<(Isometry3<f64>, f64)>,
+}
+
+/// An image ready for the scene search: its observation and one search object per detection
+/// that has hypotheses.
+pub struct PreparedImage<'a> {
+    /// The observed depth and its gravity frame.
+    pub observation: Observation,
+    /// The objects to place.
+    pub objects: Vec<SearchObject<'a>>,
+    /// The detection index of each object.
+    pub detection_of: Vec<usize>,
+    /// Detections left out and why.
+    pub skipped: Vec<Skipped>,
+    /// Whether a resting surface was found (physics needs one).
+    pub has_surface: bool,
+}
+
+/// Segments and hypotheses of every detection of `frame` (in parallel), and the observation
+/// the search compares renderings with.
+///
+/// # Errors
+/// An unknown object, or no usable depth for the surface estimate.
+pub fn prepare_image<'a>(
+    frame: &RgbdFrame,
+    detections: &[DetectedInstance],
+    assets: &'a Assets,
+    options: &EstimateOptions,
+) -> Result<PreparedImage<'a>, PipelineError> {
+    let objects = assets_of(detections, assets)?;
+    let surface = frame_surface_plane(frame, &options.segment).map_err(PipelineError::Surface)?;
+    let segment_options = SegmentOptions {
+        surface,
+        ..options.segment.clone()
+    };
+    let prepared: Vec<Result<Prepared, String>> = detections
+        .par_iter()
+        .zip(&objects)
+        .map(|(d, o)| prepare(frame, d, o, &segment_options, Method::Mcts, options))
+        .collect();
+    let mut image = PreparedImage {
+        observation: Observation::new(frame, surface.as_ref()),
+        objects: Vec::new(),
+        detection_of: Vec::new(),
+        skipped: Vec::new(),
+        has_surface: surface.is_some(),
+    };
+    for (i, p) in prepared.into_iter().enumerate() {
+        let p = match p {
+            Ok(p) if !p.hypotheses.is_empty() => p,
+            Ok(_) => {
+                image.skipped.push((i, "no candidate".to_owned()));
+                continue;
+            }
+            Err(why) => {
+                image.skipped.push((i, why));
+                continue;
+            }
+        };
+        let Some((pixels, roi)) = observed_pixels(
+            frame,
+            &detections[i].detection,
+            surface.as_ref(),
+            options.segment.surface_distance,
+        ) else {
+            image
+                .skipped
+                .push((i, "detection outside the frame".to_owned()));
+            continue;
+        };
+        let o = objects[i];
+        image.objects.push(SearchObject {
+            object_id: detections[i].object_id,
+            mesh: &o.mesh,
+            model: &o.model,
+            body: &o.body,
+            segment: strided(p.segment, options.search_points),
+            pixels,
+            roi,
+            hypotheses: p.hypotheses,
+        });
+        image.detection_of.push(i);
+    }
+    Ok(image)
+}
+
+/// At most `n` of `points`, evenly strided (the first always kept).
+fn strided(points: Vec<nalgebra::Point3<f64>>, n: usize) -> Vec<nalgebra::Point3<f64>> {
+    if points.len() <= n || n == 0 {
+        return points;
+    }
+    let step = points.len() as f64 / n as f64;
+    (0..n).map(|i| points[(i as f64 * step) as usize]).collect()
+}
+
+fn assets_of<'a>(
+    detections: &[DetectedInstance],
+    assets: &'a Assets,
+) -> Result<Vec<&'a ObjectAssets>, PipelineError> {
+    detections
+        .iter()
+        .enumerate()
+        .map(|(index, d)| {
+            assets.get(d.object_id).ok_or(PipelineError::UnknownObject {
+                index,
+                object: d.object_id,
+            })
+        })
+        .collect()
+}
+
+/// The single-object baseline on every detection.
+fn estimate_single(
+    frame: &RgbdFrame,
+    detections: &[DetectedInstance],
+    assets: &Assets,
+    options: &EstimateOptions,
+) -> Result<(Vec<InstanceEstimate>, Vec<Skipped>), PipelineError> {
+    let objects = assets_of(detections, assets)?;
+    let surface = frame_surface_plane(frame, &options.segment).map_err(PipelineError::Surface)?;
+    let segment_options = SegmentOptions {
+        surface,
+        ..options.segment.clone()
+    };
+    let prepared: Vec<Result<Prepared, String>> = detections
+        .par_iter()
+        .zip(&objects)
+        .map(|(d, o)| prepare(frame, d, o, &segment_options, Method::Single, options))
+        .collect();
+    let (mut estimates, mut skipped) = (Vec::new(), Vec::new());
+    for (i, p) in prepared.into_iter().enumerate() {
+        match p {
+            Ok(Prepared {
+                single: Some((pose, lcp)),
+                ..
+            }) => estimates.push(InstanceEstimate {
+                detection: i,
+                object_id: detections[i].object_id,
+                pose,
+                score: lcp,
+            }),
+            Ok(_) => skipped.push((i, "no candidate".to_owned())),
+            Err(why) => skipped.push((i, why)),
+        }
+    }
+    Ok((estimates, skipped))
+}
+
+/// Estimates the poses of `detections` in `frame`.
+///
+/// Gravity is taken normal to the dominant plane of the depth (the resting surface); when no
+/// plane holds enough of the image the search runs without physics.
+///
+/// # Errors
+/// An unknown object, or a stage refusing its input.
+pub fn estimate_image(
+    frame: &RgbdFrame,
+    detections: &[DetectedInstance],
+    assets: &Assets,
+    options: &EstimateOptions,
+) -> Result<ImageEstimate, PipelineError> {
+    let started = Instant::now();
+    if options.method == Method::Single {
+        let (estimates, skipped) = estimate_single(frame, detections, assets, options)?;
+        return Ok(ImageEstimate {
+            estimates,
+            skipped,
+            expansions: 0,
+            hypothesis_time: started.elapsed(),
+            search_time: Duration::ZERO,
+        });
+    }
+    let image = prepare_image(frame, detections, assets, options)?;
+    let hypothesis_time = started.elapsed();
+    let mut search = options.search.clone();
+    if !image.has_surface {
+        search.physics = None;
+    }
+    let method = match options.method {
+        Method::Heuristic => SearchMethod::Heuristic,
+        _ => SearchMethod::Mcts,
+    };
+    let found = search_scene(&image.observation, &image.objects, method, &search)?;
+    let mut estimates: Vec<InstanceEstimate> = found
+        .estimates
+        .iter()
+        .map(|e| InstanceEstimate {
+            detection: image.detection_of[e.object],
+            object_id: image.objects[e.object].object_id,
+            pose: e.pose,
+            score: e.score,
+        })
+        .collect();
+    estimates.sort_by_key(|e| e.detection);
+    Ok(ImageEstimate {
+        estimates,
+        skipped: image.skipped,
+        expansions: found.expansions(),
+        hypothesis_time,
+        search_time: started.elapsed() - hypothesis_time,
+    })
+}
+
+/// Segment and hypotheses (or the single-object answer) of one detection; `Err` with the
+/// reason when it yields none.
+fn prepare(
+    frame: &RgbdFrame,
+    detection: &DetectedInstance,
+    object: &ObjectAssets,
+    segment_options: &SegmentOptions,
+    method: Method,
+    options: &EstimateOptions,
+) -> Result<Prepared, String> {
+    let segment = extract_segment(frame, &detection.detection, segment_options)
+        .map_err(|e| format!("segment: {e}"))?;
+    if method == Method::Single {
+        let mut workspace = IcpWorkspace::new();
+        let single = single_object_pose(
+            &object.model,
+            &segment.cloud,
+            &options.single_icp,
+            &mut workspace,
+        )
+        .map_err(|e| e.to_string())?;
+        return Ok(Prepared {
+            segment: segment.cloud.points,
+            hypotheses: Vec::new(),
+            single: single.map(|s| (s.pose, s.lcp)),
+        });
+    }
+    let h = object_hypotheses(&object.model, &segment.cloud, &options.cluster)
+        .map_err(|e| e.to_string())?;
+    Ok(Prepared {
+        segment: segment.cloud.points,
+        hypotheses: h.hypotheses.iter().map(|x| (x.pose, x.best_lcp)).collect(),
+        single: None,
+    })
+}

@@ -1,0 +1,186 @@
+//! The render score of a scene hypothesis (the paper's `C(I_D, T_1:N)`): the tree's objects
+//! rendered at their poses, compared with the observed depth pixel by pixel, over the pixels
+//! that matter — those the tree's detections observe off the resting surface and those its
+//! objects cover in the render. A pixel agrees when both depths exist and differ by less than
+//! ε. The score is the fraction of agreeing pixels, in [0, 1]; the paper counted them, which
+//! ties its exploration constant to the image size (see [`super::SearchOptions::exploration`]).
+//!
+//! Only a region of interest is rendered and scanned: the tree's detection boxes and the
+//! projected bounding boxes of the placed objects, which contain every pixel of both sets.
+
+use nalgebra::Point3;
+
+use super::SearchError;
+use super::expand::{Placed, SearchContext, Workspace};
+use crate::geometry::mesh_ops::MeshOps;
+use crate::render::{Instance, Intrinsics, Roi};
+
+/// The observed side of a tree's score, built once per tree.
+#[derive(Debug, Clone)]
+pub struct TreePixels {
+    /// Row-major, the image's size: observed off-surface pixel of one of the tree's objects.
+    observed: Vec<bool>,
+    /// Union of the tree's detection boxes.
+    roi: Roi,
+}
+
+impl TreePixels {
+    /// The observed pixels and boxes of the objects `tree` (indices into `context.objects`).
+    pub fn new(context: &SearchContext<'_>, tree: &[usize]) -> Self {
+        let k = &context.observation.intrinsics;
+        let mut observed = vec![false; (k.width * k.height) as usize];
+        let mut roi: Option<Roi> = None;
+        for &i in tree {
+            let object = &context.objects[i];
+            for &p in &object.pixels {
+                observed[p as usize] = true;
+            }
+            roi = Some(roi.map_or(object.roi, |r| r.union(&object.roi)));
+        }
+        TreePixels {
+            observed,
+            roi: roi.unwrap_or(Roi {
+                x0: 0,
+                y0: 0,
+                x1: 1,
+                y1: 1,
+            }),
+        }
+    }
+}
+
+/// Renders `placed` into `workspace`'s renderer over the region that covers them and the
+/// tree's boxes; returns that region.
+fn render_placed<'a>(
+    context: &SearchContext<'a>,
+    workspace: &mut Workspace<'a>,
+    tree: &TreePixels,
+    placed: &[Placed],
+) -> Result<Roi, SearchError> {
+    let k = &context.observation.intrinsics;
+    let mut roi = tree.roi;
+    workspace.instances.clear();
+    for (n, p) in placed.iter().enumerate() {
+        let mesh = context.objects[p.object].mesh;
+        roi = roi.union(&projected_box(mesh, p, k).unwrap_or(Roi::full(k.width, k.height)));
+        workspace
+            .instances
+            .push(Instance::new(mesh, p.pose, (n + 1) as u16));
+    }
+    let roi = roi
+        .clamped(k.width, k.height)
+        .unwrap_or(Roi::full(k.width, k.height));
+    workspace
+        .renderer
+        .render_depth(k, &workspace.instances, Some(roi))?;
+    Ok(roi)
+}
+
+/// The score of the complete tree state `placed` (see the module doc).
+///
+/// # Errors
+/// The renderer refusing a pose (non-finite).
+pub fn render_score<'a>(
+    context: &SearchContext<'a>,
+    workspace: &mut Workspace<'a>,
+    tree: &TreePixels,
+    placed: &[Placed],
+) -> Result<f64, SearchError> {
+    let roi = render_placed(context, workspace, tree, placed)?;
+    let epsilon = context.options.depth_tolerance as f32;
+    let width = context.observation.intrinsics.width as usize;
+    let rendered = workspace.renderer.depth();
+    let observed = &context.observation.depth;
+    let (mut considered, mut agreeing) = (0u32, 0u32);
+    for y in roi.y0 as usize..roi.y1 as usize {
+        let row = y * width;
+        for i in row + roi.x0 as usize..row + roi.x1 as usize {
+            let r = rendered[i];
+            if r > 0.0 || tree.observed[i] {
+                considered += 1;
+                let o = observed[i];
+                agreeing += u32::from(r > 0.0 && o > 0.0 && (r - o).abs() < epsilon);
+            }
+        }
+    }
+    Ok(if considered == 0 {
+        0.0
+    } else {
+        f64::from(agreeing) / f64::from(considered)
+    })
+}
+
+/// Per placed object, the same agreement over its own pixels: those its detection observes
+/// (unless another placed object is rendered in front there) and those it covers in the
+/// render. The confidence reported with each estimate.
+///
+/// # Errors
+/// As [`render_score`].
+pub fn object_scores<'a>(
+    context: &SearchContext<'a>,
+    workspace: &mut Workspace<'a>,
+    tree: &TreePixels,
+    placed: &[Placed],
+) -> Result<Vec<f64>, SearchError> {
+    let roi = render_placed(context, workspace, tree, placed)?;
+    let epsilon = context.options.depth_tolerance as f32;
+    let width = context.observation.intrinsics.width as usize;
+    let (rendered, ids) = (workspace.renderer.depth(), workspace.renderer.ids());
+    let observed = &context.observation.depth;
+    let mut considered = vec![0u32; placed.len()];
+    let mut agreeing = vec![0u32; placed.len()];
+    for y in roi.y0 as usize..roi.y1 as usize {
+        for i in y * width + roi.x0 as usize..y * width + roi.x1 as usize {
+            if ids[i] > 0 {
+                let n = usize::from(ids[i] - 1);
+                considered[n] += 1;
+                let (r, o) = (rendered[i], observed[i]);
+                agreeing[n] += u32::from(o > 0.0 && (r - o).abs() < epsilon);
+            }
+        }
+    }
+    for (n, p) in placed.iter().enumerate() {
+        for &i in &context.objects[p.object].pixels {
+            // Covered pixels were counted above; behind another object is not a miss.
+            considered[n] += u32::from(ids[i as usize] == 0);
+        }
+    }
+    Ok(considered
+        .iter()
+        .zip(&agreeing)
+        .map(|(&c, &a)| {
+            if c == 0 {
+                0.0
+            } else {
+                f64::from(a) / f64::from(c)
+            }
+        })
+        .collect())
+}
+
+/// Pixel box of the model's bounding box at `placed.pose`; `None` when a corner is behind the
+/// camera (the caller then takes the whole image).
+fn projected_box(mesh: &crate::geometry::Mesh, placed: &Placed, k: &Intrinsics) -> Option<Roi> {
+    let b = mesh.bounds()?;
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for c in 0..8 {
+        let corner = Point3::new(
+            if c & 1 == 0 { b.min.x } else { b.max.x },
+            if c & 2 == 0 { b.min.y } else { b.max.y },
+            if c & 4 == 0 { b.min.z } else { b.max.z },
+        );
+        let p = placed.pose * corner;
+        if p.z <= 1e-3 {
+            return None;
+        }
+        let q = k.project(&p)?;
+        (x0, y0, x1, y1) = (x0.min(q.x), y0.min(q.y), x1.max(q.x), y1.max(q.y));
+    }
+    let clamp = |v: f64, hi: u32| v.clamp(0.0, f64::from(hi)) as u32;
+    Some(Roi {
+        x0: clamp(x0.floor(), k.width),
+        y0: clamp(y0.floor(), k.height),
+        x1: clamp(x1.ceil() + 1.0, k.width),
+        y1: clamp(y1.ceil() + 1.0, k.height),
+    })
+}
