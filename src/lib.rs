@@ -7,12 +7,14 @@
 //! - [`robot`]: URDF loading, kinematics (FK, IK), collision checking, jerk-limited motion and
 //!   the `Arm`/`Gripper` backends with their simulated implementation.
 //! - [`cell`]: a loaded, checked cell: configuration + robot + collision world + solved views.
+//! - [`eval`]: scoring pose estimates (BOP results) against a dataset's ground truth.
 #![warn(missing_docs)]
 
 pub mod camera;
 pub mod cell;
 pub mod config;
 pub mod dataset;
+pub mod eval;
 pub mod geometry;
 pub mod pose;
 pub mod render;

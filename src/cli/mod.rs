@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod dataset;
 mod demo;
+mod eval;
 mod objects;
 mod pose;
 mod progress;
@@ -64,6 +65,9 @@ enum Command {
         #[command(subcommand)]
         command: scenes::ScenesCommand,
     },
+    /// Score a BOP results CSV against a dataset's ground truth (rotation, translation,
+    /// ADD-S, VSD; per dependency category and overall), with the paper's Table 4 and overlays.
+    Eval(eval::EvalArgs),
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -81,6 +85,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Dataset { command } => dataset::run(command),
         Command::Scenes { command } => scenes::run(command),
         Command::Pose { command } => pose::run(command),
+        Command::Eval(args) => eval::run(args),
         Command::Bench { command } => bench::run(command),
     }
 }

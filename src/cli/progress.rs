@@ -5,11 +5,20 @@ use indicatif::{ProgressBar, ProgressStyle};
 /// A bar over `scenes` scenes with elapsed time, rate and estimated time left (drawn on
 /// stderr, hidden when it is not a terminal).
 pub fn scenes_bar(scenes: usize) -> ProgressBar {
-    let bar = ProgressBar::new(scenes as u64);
+    bar(scenes, "scenes")
+}
+
+/// The same over `images` images.
+pub fn images_bar(images: usize) -> ProgressBar {
+    bar(images, "images")
+}
+
+fn bar(len: usize, unit: &str) -> ProgressBar {
+    let bar = ProgressBar::new(len as u64);
     bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} scenes ({per_sec}, eta {eta})",
-        )
+        ProgressStyle::with_template(&format!(
+            "{{spinner}} [{{elapsed_precise}}] {{bar:40}} {{pos}}/{{len}} {unit} ({{per_sec}}, eta {{eta}})"
+        ))
         .expect("valid progress template"),
     );
     bar

@@ -60,13 +60,31 @@ pub fn write_results(path: &Path, rows: &[ResultRow]) -> Result<(), BopError> {
     write_atomic(path, format_results(rows).as_bytes())
 }
 
+/// A results row with the 1-based line it was read from, so that a consumer finding something
+/// wrong with it (an object without a model, a scene the dataset lacks) can say where.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NumberedRow {
+    /// 1-based line in the file.
+    pub line: usize,
+    /// The row.
+    pub row: ResultRow,
+}
+
 /// Reads a results CSV, naming the line and field of any error.
 pub fn read_results(path: &Path) -> Result<Vec<ResultRow>, BopError> {
+    Ok(read_results_numbered(path)?
+        .into_iter()
+        .map(|n| n.row)
+        .collect())
+}
+
+/// [`read_results`], keeping each row's line number.
+pub fn read_results_numbered(path: &Path) -> Result<Vec<NumberedRow>, BopError> {
     let text = std::fs::read_to_string(path).map_err(|source| BopError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    parse_results(&text).map_err(|message| BopError::Invalid {
+    parse_results_numbered(&text).map_err(|message| BopError::Invalid {
         path: path.to_path_buf(),
         message,
     })
@@ -74,6 +92,14 @@ pub fn read_results(path: &Path) -> Result<Vec<ResultRow>, BopError> {
 
 /// Parses results CSV text.
 pub fn parse_results(text: &str) -> Result<Vec<ResultRow>, String> {
+    Ok(parse_results_numbered(text)?
+        .into_iter()
+        .map(|n| n.row)
+        .collect())
+}
+
+/// Parses results CSV text, keeping each row's line number.
+pub fn parse_results_numbered(text: &str) -> Result<Vec<NumberedRow>, String> {
     let mut rows = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -112,14 +138,15 @@ pub fn parse_results(text: &str) -> Result<Vec<ResultRow>, String> {
         };
         let rot: [f64; 9] = nums(4, "R", 9)?.try_into().expect("9 numbers");
         let t: [f64; 3] = nums(5, "t", 3)?.try_into().expect("3 numbers");
-        rows.push(ResultRow {
+        let row = ResultRow {
             scene_id: int(0, "scene_id")?,
             im_id: int(1, "im_id")?,
             obj_id: int(2, "obj_id")?,
             score: num(3, "score")?,
             pose: pose_from_bop(&rot, &t),
             time: num(6, "time")?,
-        });
+        };
+        rows.push(NumberedRow { line: n + 1, row });
     }
     Ok(rows)
 }

@@ -1,0 +1,86 @@
+//! `physcell eval`: scores a BOP results CSV against a dataset's ground truth (per category
+//! and overall), prints the summary or JSON, and writes the Table 4 markdown and overlays.
+
+use std::path::PathBuf;
+
+use clap::Args;
+
+use super::progress::images_bar;
+
+use physcell::dataset::bop::write_atomic;
+use physcell::dataset::reader::BopDataset;
+use physcell::eval::{EvalJob, EvalOptions, EvalReport, markdown_table};
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// BOP dataset root whose split the results are for (its `models/` gives the objects).
+    #[arg(long)]
+    scenes: PathBuf,
+    /// Split folder.
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// BOP results CSV (`scene_id,im_id,obj_id,score,R,t,time`).
+    #[arg(long)]
+    results: PathBuf,
+    /// Print the report as one JSON object.
+    #[arg(long)]
+    json: bool,
+    /// Write the paper's Table 4 layout (markdown) to this file.
+    #[arg(long)]
+    markdown: Option<PathBuf>,
+    /// Write one overlay PNG per image with estimates into this folder.
+    #[arg(long)]
+    overlays: Option<PathBuf>,
+    /// The method's name in the table (default: the results file's stem).
+    #[arg(long)]
+    method_name: Option<String>,
+}
+
+pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
+    let dataset = BopDataset::open(&args.scenes)?;
+    let mut options = EvalOptions::default().with_split(&args.split);
+    if let Some(dir) = &args.overlays {
+        options = options.with_overlays(dir);
+    }
+    let threshold = options.vsd.threshold;
+    let job = EvalJob::prepare(&dataset, &args.results, options)?;
+    let bar = images_bar(job.images());
+    let evaluation = job.run(&|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let method = args.method_name.clone().unwrap_or_else(|| {
+        args.results
+            .file_stem()
+            .map_or_else(|| "estimate".into(), |s| s.to_string_lossy().into_owned())
+    });
+    let report = evaluation.report(&method, threshold);
+    let table = markdown_table(&[&report]);
+    if let Some(path) = &args.markdown {
+        write_atomic(path, table.as_bytes())?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print_summary(&report);
+        println!("\n{table}");
+    }
+    Ok(0)
+}
+
+fn print_summary(r: &EvalReport) {
+    let o = &r.overall;
+    let f = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.2}"));
+    println!(
+        "{}: {} images, {} instances: {} matched, {} missed, {} false positives",
+        r.method, r.images, r.instances, r.matched, r.missed, r.false_positives
+    );
+    println!(
+        "rotation {}° (roll/pitch/yaw {}°), translation {} cm, ADD-S {} cm, VSD {} (recall {} at θ = {})",
+        f(o.rotation_deg),
+        f(o.rotation_rpy_deg),
+        f(o.translation_cm),
+        f(o.add_s_cm),
+        f(o.vsd_error),
+        f(o.vsd_recall),
+        r.vsd_threshold
+    );
+}
