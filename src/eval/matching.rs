@@ -56,7 +56,7 @@ mod tests {
     #[test]
     fn each_estimate_takes_its_nearest_free_instance_in_score_order() {
         // Instances at x = 0 and x = 1; estimates at 0.9 (score 0.5) and 0.6 (score 0.9).
-        let at = [0.9, 0.6];
+        let at = [0.9f64, 0.6];
         let inst = [0.0, 1.0];
         let cost = |e: usize, g: usize| (at[e] - inst[g]).abs();
         let m = match_one_to_one(&[0.5, 0.9], 2, cost);
@@ -68,7 +68,7 @@ mod tests {
     #[test]
     fn swapped_estimates_find_their_own_instances() {
         let inst = [0.0, 5.0];
-        let at = [5.0, 0.0];
+        let at = [5.0f64, 0.0];
         let m = match_one_to_one(&[0.9, 0.8], 2, |e, g| (at[e] - inst[g]).abs());
         assert_eq!(m.pairs, vec![(0, 1), (1, 0)]);
     }

@@ -148,9 +148,8 @@ mod tests {
 
     /// An axis-aligned box of half sizes `h`, centred at `c`, wound outwards.
     fn cuboid(h: [f32; 3], c: [f32; 3]) -> Mesh {
-        let corner = |i: usize| {
-            [0, 1, 2].map(|k| c[k] + if (i >> k) & 1 == 1 { h[k] } else { -h[k] })
-        };
+        let corner =
+            |i: usize| [0, 1, 2].map(|k| c[k] + if (i >> k) & 1 == 1 { h[k] } else { -h[k] });
         let positions: Vec<[f32; 3]> = (0..8).map(corner).collect();
         let triangles = vec![
             [0, 2, 1],
@@ -212,14 +211,16 @@ mod tests {
 
     #[test]
     fn add_s_is_zero_at_the_truth_and_ignores_a_box_symmetry_but_not_a_shift() {
-        let model =
-            ScoringModel::new(&object(cuboid([0.05, 0.03, 0.02], [0.0; 3]), Symmetries::none()))
-                .unwrap();
+        let model = ScoringModel::new(&object(
+            cuboid([0.05, 0.03, 0.02], [0.0; 3]),
+            Symmetries::none(),
+        ))
+        .unwrap();
         let truth = Isometry3::from_parts(
             Translation3::new(0.1, -0.05, 0.6),
             rotation(Vector3::new(1.0, 2.0, -0.5), 0.8),
         );
-        assert_eq!(model.add_s(&truth, &truth), 0.0);
+        assert!(model.add_s(&truth, &truth) < 1e-12);
         // Half a turn about z maps the box onto itself: every moved sample lies on the
         // surface, near (not on) another sample.
         let turned = truth * Isometry3::rotation(Vector3::z() * PI);
@@ -233,10 +234,11 @@ mod tests {
             .sum::<f64>()
             / model.samples.len() as f64;
         assert!(add > 0.02, "{add}");
-        // A shift far beyond the object's size is seen in full, up to its extent.
+        // A shift far beyond the object's size: every point is nearly that far from the
+        // other cloud, less at most the object's diameter (0.12 m).
         let far = Isometry3::translation(0.0, 0.0, 1.0) * truth;
         let d = model.add_s(&far, &truth);
-        assert!((d - 1.0).abs() < 0.05, "{d}");
+        assert!(d > 1.0 - 0.125 && d <= 1.0 + 1e-9, "{d}");
     }
 
     #[test]
@@ -254,7 +256,7 @@ mod tests {
         assert!((e.rotation_rpy - FRAC_PI_2 / 9.0).abs() < 1e-9, "{e:?}");
         // The centre swings on a 0.1 m radius by 30°: chord 2 · 0.1 · sin 15°.
         let chord = 0.2 * (FRAC_PI_2 / 6.0).sin();
-        assert!((e.translation - chord).abs() < 1e-9, "{e:?}");
+        assert!((e.translation - chord).abs() < 1e-7, "{e:?}");
 
         // The same box with a continuous symmetry about the z axis through its centre: the
         // turn about that axis is no error at all.

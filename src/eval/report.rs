@@ -106,7 +106,13 @@ impl EvalReport {
             .iter()
             .filter_map(|s| s.category.as_deref())
             .chain(unmatched.missed.iter().flatten().map(String::as_str))
-            .chain(unmatched.false_positives.iter().flatten().map(String::as_str))
+            .chain(
+                unmatched
+                    .false_positives
+                    .iter()
+                    .flatten()
+                    .map(String::as_str),
+            )
             .collect();
         names.sort_unstable();
         names.dedup();
@@ -149,8 +155,7 @@ fn summarise(
     vsd_threshold: f64,
 ) -> Summary {
     let mean = |f: &dyn Fn(&InstanceScore) -> f64| {
-        (!scores.is_empty())
-            .then(|| scores.iter().map(|s| f(s)).sum::<f64>() / scores.len() as f64)
+        (!scores.is_empty()).then(|| scores.iter().map(|s| f(s)).sum::<f64>() / scores.len() as f64)
     };
     Summary {
         instances: scores.len() + missed,
@@ -206,7 +211,8 @@ pub fn markdown_table(reports: &[&EvalReport]) -> String {
     out.push_str("\n| |");
     out.push_str(&" Rot. Err. | Trans. Err. |".repeat(columns.len()));
     out.push('\n');
-    let cell = |v: Option<f64>, unit: &str| v.map_or("–".to_string(), |v| format!("{v:.2}{unit}"));
+    let cell =
+        |v: Option<f64>, unit: &str| v.map_or("–".to_string(), |v| format!("{v:.2}{unit}"));
     for r in reports {
         let _ = write!(out, "| {} |", r.method);
         for (name, _) in &columns {
@@ -265,7 +271,10 @@ mod tests {
             false_positives: vec![Some("independent".into()), None],
         };
         let r = EvalReport::new("mcts", 2, &scores, &unmatched, 0.3);
-        assert_eq!((r.instances, r.matched, r.missed, r.false_positives), (4, 3, 1, 2));
+        assert_eq!(
+            (r.instances, r.matched, r.missed, r.false_positives),
+            (4, 3, 1, 2)
+        );
         let ind = &r.categories["independent"];
         assert_eq!((ind.matched, ind.missed, ind.false_positives), (2, 0, 1));
         assert!((ind.rotation_deg.unwrap() - 3.0).abs() < 1e-9);
@@ -288,8 +297,14 @@ mod tests {
             lines[0],
             "| Method | No Dependencies | | 3-objects Dependencies | | All | |"
         );
-        assert_eq!(lines[2], "| | Rot. Err. | Trans. Err. | Rot. Err. | Trans. Err. | Rot. Err. | Trans. Err. |");
-        assert_eq!(lines[3], "| mcts | 1.50° | 2.00 cm | 3.00° | 2.00 cm | 2.00° | 2.00 cm |");
+        assert_eq!(
+            lines[2],
+            "| | Rot. Err. | Trans. Err. | Rot. Err. | Trans. Err. | Rot. Err. | Trans. Err. |"
+        );
+        assert_eq!(
+            lines[3],
+            "| mcts | 1.50° | 2.00 cm | 3.00° | 2.00 cm | 2.00° | 2.00 cm |"
+        );
     }
 
     #[test]

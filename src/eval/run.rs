@@ -300,9 +300,12 @@ impl EvalJob {
             let category = &task.scene.category;
             evaluation.scores.extend(outcome.scores);
             let u = &mut evaluation.unmatched;
-            u.missed.extend(std::iter::repeat_n(category.clone(), outcome.missed));
-            u.false_positives
-                .extend(std::iter::repeat_n(category.clone(), outcome.false_positives));
+            u.missed
+                .extend(std::iter::repeat_n(category.clone(), outcome.missed));
+            u.false_positives.extend(std::iter::repeat_n(
+                category.clone(),
+                outcome.false_positives,
+            ));
         }
         Ok(evaluation)
     }
@@ -373,7 +376,13 @@ impl EvalJob {
                 let truth = gts[k].pose();
                 let vsd = ws
                     .vsd
-                    .error(&frame, &object.mesh, &estimate.pose, &truth, &self.options.vsd)
+                    .error(
+                        &frame,
+                        &object.mesh,
+                        &estimate.pose,
+                        &truth,
+                        &self.options.vsd,
+                    )
                     .map_err(render_error)?;
                 outcome.scores.push(InstanceScore {
                     scene_id: scene.id,

@@ -78,7 +78,8 @@ impl VsdWorkspace {
             return Ok(1.0);
         };
         let (w, h) = ((roi.x1 - roi.x0) as usize, (roi.y1 - roi.y0) as usize);
-        let at = |x: usize, y: usize| (roi.y0 as usize + y) * k.width as usize + roi.x0 as usize + x;
+        let at =
+            |x: usize, y: usize| (roi.y0 as usize + y) * k.width as usize + roi.x0 as usize + x;
 
         self.renderer
             .render_depth(&k, &[Instance::new(mesh, *truth, 1)], Some(roi))?;
@@ -142,7 +143,12 @@ pub fn region_of_interest(k: &Intrinsics, mesh: &Mesh, poses: &[Isometry3<f64>])
             )
         })
         .collect();
-    let (mut u0, mut v0, mut u1, mut v1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
+    let (mut u0, mut v0, mut u1, mut v1) = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
     for pose in poses {
         for c in &corners {
             let Some(p) = k.project(&(pose * c)) else {
