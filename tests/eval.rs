@@ -100,7 +100,7 @@ fn models(root: &Path) -> ObjectLibrary {
 }
 
 /// The most visible instance whose object passes `pick`.
-fn best_target<'a>(all: &'a [Target], pick: impl Fn(&Target) -> bool) -> &'a Target {
+fn best_target(all: &[Target], pick: impl Fn(&Target) -> bool) -> &Target {
     all.iter()
         .filter(|t| pick(t))
         .max_by(|a, b| a.visib.total_cmp(&b.visib))

@@ -264,11 +264,6 @@ impl EvalJob {
             .sum()
     }
 
-    /// The objects, from the dataset's `models/`.
-    pub fn library(&self) -> &ObjectLibrary {
-        &self.library
-    }
-
     /// Scores every image, in parallel; `on_image` is called after each.
     ///
     /// # Errors

@@ -132,7 +132,7 @@ impl VsdWorkspace {
 /// Pixels covering the projections of the mesh's bounding box under every pose, with a
 /// margin, clamped to the image; the whole image when a box reaches behind the camera (its
 /// projection is unbounded); `None` when every projection lies outside the image.
-pub fn region_of_interest(k: &Intrinsics, mesh: &Mesh, poses: &[Isometry3<f64>]) -> Option<Roi> {
+fn region_of_interest(k: &Intrinsics, mesh: &Mesh, poses: &[Isometry3<f64>]) -> Option<Roi> {
     let b = mesh.bounds()?;
     let corners: Vec<Point3<f64>> = (0..8)
         .map(|i| {
