@@ -5,6 +5,7 @@ mod bench;
 mod dataset;
 mod demo;
 mod estimate;
+mod eval;
 mod objects;
 mod pose;
 mod progress;
@@ -68,6 +69,9 @@ enum Command {
     /// Estimate the poses of every image of a BOP split (scene search or single-object
     /// baseline) and write them as a BOP results CSV.
     Estimate(estimate::EstimateArgs),
+    /// Score a BOP results CSV against a dataset's ground truth (rotation, translation,
+    /// ADD-S, VSD; per dependency category and overall), with the paper's Table 4 and overlays.
+    Eval(eval::EvalArgs),
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -86,6 +90,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Scenes { command } => scenes::run(command),
         Command::Pose { command } => pose::run(command),
         Command::Estimate(args) => estimate::run(args),
+        Command::Eval(args) => eval::run(args),
         Command::Bench { command } => bench::run(command),
     }
 }
