@@ -3,13 +3,13 @@
 
 use std::path::PathBuf;
 
-use clap::Args;
+use clap::{Args, ValueEnum};
 
 use super::progress::images_bar;
 
 use physcell::dataset::bop::write_atomic;
 use physcell::dataset::reader::BopDataset;
-use physcell::eval::{EvalJob, EvalOptions, EvalReport, markdown_table};
+use physcell::eval::{EvalJob, EvalOptions, EvalReport, SymmetrySource, markdown_table};
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -31,6 +31,10 @@ pub struct EvalArgs {
     /// Write one overlay PNG per image with estimates into this folder.
     #[arg(long)]
     overlays: Option<PathBuf>,
+    /// Symmetries errors are taken up to: `declared` (models_info.json, BOP) or `shape`
+    /// (also the mesh's shape symmetries, which depth alone cannot tell apart).
+    #[arg(long, value_enum, default_value = "declared")]
+    symmetries: SymmetryArg,
     /// The method's name in the table (default: the results file's stem).
     #[arg(long)]
     method_name: Option<String>,
@@ -39,6 +43,10 @@ pub struct EvalArgs {
 pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
     let dataset = BopDataset::open(&args.scenes)?;
     let mut options = EvalOptions::default().with_split(&args.split);
+    options.symmetries = match args.symmetries {
+        SymmetryArg::Declared => SymmetrySource::Declared,
+        SymmetryArg::Shape => SymmetrySource::Shape,
+    };
     if let Some(dir) = &args.overlays {
         options = options.with_overlays(dir);
     }
@@ -83,4 +91,13 @@ fn print_summary(r: &EvalReport) {
         f(o.vsd_recall),
         r.vsd_threshold
     );
+}
+
+/// `--symmetries`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum SymmetryArg {
+    /// The dataset's models_info.json.
+    Declared,
+    /// Also the mesh's shape symmetries.
+    Shape,
 }

@@ -18,4 +18,4 @@ pub mod run;
 pub mod vsd;
 
 pub use report::{EvalReport, InstanceScore, Summary, markdown_table};
-pub use run::{EvalError, EvalJob, EvalOptions, Evaluation};
+pub use run::{EvalError, EvalJob, EvalOptions, Evaluation, SHAPE_TOLERANCE, SymmetrySource};

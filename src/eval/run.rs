@@ -23,8 +23,13 @@ use crate::dataset::eval_scenes::read_scene_meta;
 use crate::dataset::models::{BopModelsError, load_bop_objects};
 use crate::dataset::reader::{BopDataset, SceneReader};
 use crate::dataset::results::{NumberedRow, ResultRow, read_results_numbered};
+use crate::pose::shape_symmetry::shape_symmetries;
 use crate::render::{Instance, RenderError, Renderer};
 use crate::world::objects::{ObjectId, ObjectLibrary, ObjectModel};
+
+/// How far a turned shape's surface may lie from itself and still count as a symmetry, m:
+/// 2 mm, below the depth noise of the `real` domain.
+pub const SHAPE_TOLERANCE: f64 = 0.002;
 
 /// What to evaluate and how.
 #[derive(Debug, Clone, PartialEq)]
@@ -39,6 +44,21 @@ pub struct EvalOptions {
     /// Where to write overlay images (`{scene_id:06}_{im_id:06}.png` per image with
     /// estimates); none when `None`.
     pub overlays: Option<PathBuf>,
+    /// Which poses count as the same. Default [`SymmetrySource::Declared`].
+    pub symmetries: SymmetrySource,
+}
+
+/// Where the symmetries that errors are taken up to come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SymmetrySource {
+    /// The dataset's `models_info.json` (the BOP convention: symmetries of the appearance,
+    /// texture included).
+    #[default]
+    Declared,
+    /// Those joined with the symmetries of the mesh's shape
+    /// ([`crate::pose::shape_symmetry`]): what a depth-only estimate can be held to, since a
+    /// textured box turned half a turn gives the same depth.
+    Shape,
 }
 
 impl Default for EvalOptions {
@@ -48,6 +68,7 @@ impl Default for EvalOptions {
             vsd: VsdOptions::default(),
             min_visib_fract: 0.1,
             overlays: None,
+            symmetries: SymmetrySource::Declared,
         }
     }
 }
@@ -194,7 +215,17 @@ impl EvalJob {
         let models = library
             .objects()
             .iter()
-            .map(|o| Ok((o.id, ScoringModel::new(o)?)))
+            .map(|o| {
+                let model = match options.symmetries {
+                    SymmetrySource::Declared => ScoringModel::new(o)?,
+                    SymmetrySource::Shape => ScoringModel::new(&ObjectModel {
+                        symmetries: shape_symmetries(&o.mesh, SHAPE_TOLERANCE)
+                            .joined_with(&o.symmetries),
+                        ..o.clone()
+                    })?,
+                };
+                Ok((o.id, model))
+            })
             .collect::<Result<BTreeMap<_, _>, ScoringModelError>>()?;
         let scenes = scene_ids
             .iter()

@@ -10,11 +10,12 @@
 //! when every sampled surface point lands within `tolerance` of the surface, plus the
 //! reference sampling's spacing).
 
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::kdtree::PointTree;
 use crate::geometry::Mesh;
 use crate::geometry::mesh_ops::MeshOps;
+use crate::world::objects::{ContinuousSymmetry, Symmetries};
 
 /// Surface points tested per turn.
 const TEST_POINTS: usize = 400;
@@ -31,6 +32,35 @@ pub struct ShapeSymmetries {
     /// The centre of a shape that is a surface of revolution about two axes (a sphere):
     /// every rotation about it is a symmetry.
     pub sphere_centre: Option<Point3<f64>>,
+    /// The first axis of revolution found (model frame) and a point on it, if any.
+    pub revolution: Option<(Unit<Vector3<f64>>, Point3<f64>)>,
+}
+
+impl ShapeSymmetries {
+    /// The shape's symmetries joined with an object's declared ones, as [`Symmetries`] (what
+    /// the evaluation and the clustering take): the declared continuous symmetry, else the
+    /// shape's axis of revolution, as the continuous one; every declared and found turn as a
+    /// discrete one. For a sphere only one axis can be continuous; turns about the others
+    /// stay sampled every 10°.
+    pub fn joined_with(&self, declared: &Symmetries) -> Symmetries {
+        let continuous = if declared.continuous.is_empty() {
+            self.revolution
+                .iter()
+                .map(|(axis, point)| ContinuousSymmetry {
+                    axis: *axis,
+                    offset: point.coords,
+                })
+                .collect()
+        } else {
+            declared.continuous.clone()
+        };
+        let mut discrete = declared.discrete.clone();
+        discrete.extend(self.motions.iter().skip(1).copied());
+        Symmetries {
+            discrete,
+            continuous,
+        }
+    }
 }
 
 /// The shape's symmetries found among the candidates.
@@ -38,6 +68,7 @@ pub fn shape_symmetries(mesh: &Mesh, tolerance: f64) -> ShapeSymmetries {
     let mut found = ShapeSymmetries {
         motions: vec![Isometry3::identity()],
         sphere_centre: None,
+        revolution: None,
     };
     let (Some(bounds), Ok(reference), Ok(tested)) = (
         mesh.bounds(),
@@ -68,6 +99,9 @@ pub fn shape_symmetries(mesh: &Mesh, tolerance: f64) -> ShapeSymmetries {
         let revolution = maps_onto_itself(&about(axis, 10f64.to_radians()))
             && maps_onto_itself(&about(axis, 130f64.to_radians()));
         revolution_axes += usize::from(revolution);
+        if revolution && found.revolution.is_none() {
+            found.revolution = Some((nalgebra::Unit::new_normalize(axis), centre));
+        }
         let steps: Vec<f64> = if revolution {
             (1..36).map(|k| (10.0 * k as f64).to_radians()).collect()
         } else {
