@@ -437,3 +437,81 @@ fn pose_evaluate_scores_the_single_baseline_and_writes_bop_results() {
     assert_eq!(code, 2);
     assert!(err.contains("no scenes in split \"nope\""), "{err}");
 }
+
+#[test]
+fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, _, err) = physcell(&[
+        "scenes",
+        "generate",
+        "--per-category",
+        "1",
+        "--categories",
+        "two_dependency",
+        "--seed",
+        "3",
+        "--out",
+        out,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let csv = dir.path().join("mcts.csv");
+    let (code, stdout, err) = physcell(&[
+        "estimate",
+        "--scenes",
+        out,
+        "--method",
+        "mcts",
+        "--detector",
+        "gt-bbox",
+        "--max-images",
+        "1",
+        "--match-bases",
+        "60",
+        "--budget-expansions",
+        "40",
+        "--out",
+        csv.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v = json(&stdout);
+    assert_eq!(v["images"], 1, "{stdout}");
+    let rows = physcell::dataset::results::read_results(&csv).unwrap();
+    assert_eq!(v["instances"].as_u64().unwrap(), rows.len() as u64);
+    assert!(!rows.is_empty() && rows.iter().all(|r| r.im_id == 0 && r.time > 0.0));
+    assert!(
+        v["expansions_per_second"].as_f64().unwrap() > 0.0,
+        "{stdout}"
+    );
+    let (code, stdout, err) = physcell(&[
+        "eval",
+        "--scenes",
+        out,
+        "--results",
+        csv.to_str().unwrap(),
+        "--symmetries",
+        "shape",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v = json(&stdout);
+    assert!(v["matched"].as_u64().unwrap() >= 1, "{stdout}");
+    // Bad detectors are named.
+    for (detector, message) in [
+        ("onnx:model.onnx", "ONNX detector is not built yet"),
+        ("yolo", "expected gt-mask, gt-bbox or onnx:PATH"),
+    ] {
+        let (code, _, err) = physcell(&[
+            "estimate",
+            "--scenes",
+            out,
+            "--detector",
+            detector,
+            "--out",
+            "x.csv",
+        ]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains(message), "{err}");
+    }
+}

@@ -1,0 +1,345 @@
+//! The scene search on a generated three-object dependency scene (real domain): among 25
+//! hypotheses per object, all but one far off, MCTS finds and refines the right one for every
+//! object; the result is the same for a seed whatever the number of threads; physics keeps
+//! the objects out of the table; budgets and small trees stop the search; bad options are
+//! refused.
+
+mod common;
+
+use std::sync::atomic::AtomicBool;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use physcell::camera::RgbdFrame;
+use physcell::dataset::eval_scenes::{EvalOptions, EvaluationJob};
+use physcell::dataset::generate::DatasetSource;
+use physcell::dataset::reader::BopDataset;
+use physcell::geometry::uniform_rotation;
+use physcell::pose::hypotheses::PoseModel;
+use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, frame_surface_plane};
+use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
+use physcell::search::problem::{Observation, SearchObject, observed_pixels};
+use physcell::search::{SceneEstimate, SearchError, SearchMethod, SearchOptions, search_scene};
+use physcell::world::arrangement::{ArrangeOptions, SceneCategory};
+use physcell::world::objects::ObjectId;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// One view of a generated three-object scene: the frame, each visible instance's truth and
+/// visible mask, and the matching models.
+struct View {
+    frame: RgbdFrame,
+    instances: Vec<(ObjectId, Isometry3<f64>, Vec<bool>)>,
+    models: Vec<PoseModel>,
+}
+
+fn three_dependency_view() -> &'static View {
+    static VIEW: std::sync::OnceLock<View> = std::sync::OnceLock::new();
+    VIEW.get_or_init(|| {
+        let f = common::builtin_world();
+        let dir = tempfile::tempdir().unwrap();
+        let source = DatasetSource {
+            cell: &f.cell,
+            library: &f.library,
+            set: &f.set,
+            domain: &f.cell.camera_domain,
+        };
+        let options = EvalOptions {
+            categories: vec![SceneCategory::ThreeDependency],
+            per_category: 1,
+            seed: 5,
+            arrange: ArrangeOptions::default(),
+            drop_height: 0.15,
+        };
+        EvaluationJob::prepare(dir.path(), source, options)
+            .unwrap()
+            .run(&|_| {}, &AtomicBool::new(false))
+            .unwrap();
+        let data = BopDataset::open(dir.path()).unwrap();
+        let reader = data.open_scene("test", 0).unwrap();
+        // The view that sees the most of the least visible object.
+        let best = reader
+            .image_ids()
+            .max_by_key(|&im| {
+                (0..3)
+                    .map(|k| reader.load_masks(im, k).unwrap().visib.unwrap().count())
+                    .min()
+                    .unwrap()
+            })
+            .unwrap();
+        let gts = &reader.annotations().gt[&best];
+        let instances = gts
+            .iter()
+            .enumerate()
+            .map(|(k, gt)| {
+                let mask = reader.load_masks(best, k).unwrap().visib.unwrap();
+                (ObjectId(gt.obj_id), gt.pose(), mask.pixels)
+            })
+            .collect::<Vec<_>>();
+        let models = instances
+            .iter()
+            .map(|(id, _, _)| PoseModel::from_object(f.library.get(*id).unwrap(), None).unwrap())
+            .collect();
+        View {
+            frame: reader.load_frame(best).unwrap(),
+            instances,
+            models,
+        }
+    })
+}
+
+/// 25 hypotheses: the truth moved by 3° and 6 mm (ICP's and the settle's job), and 24 far off — turned by at
+/// least 30° or shifted by 2–4 cm — shuffled, with random LCPs.
+fn hypotheses(truth: &Isometry3<f64>, rng: &mut ChaCha8Rng) -> Vec<(Isometry3<f64>, f64)> {
+    let near = Isometry3::from_parts(
+        Translation3::new(0.004, -0.003, 0.003),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 3f64.to_radians()),
+    ) * truth;
+    let mut h = vec![(near, rng.random_range(0.3..0.9))];
+    while h.len() < 25 {
+        let turn = uniform_rotation(rng);
+        let shift = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        )
+        .normalize()
+            * rng.random_range(0.02..0.04);
+        let far = if turn.angle() > 30f64.to_radians() && h.len() % 2 == 0 {
+            Isometry3::from_parts(truth.translation, turn * truth.rotation)
+        } else {
+            Isometry3::from_parts(
+                Translation3::from(truth.translation.vector + shift),
+                truth.rotation,
+            )
+        };
+        h.push((far, rng.random_range(0.3..0.9)));
+    }
+    for i in (1..h.len()).rev() {
+        h.swap(i, rng.random_range(0..=i));
+    }
+    h
+}
+
+fn search(view: &View, options: &SearchOptions, method: SearchMethod) -> SceneEstimate {
+    let f = common::builtin_world();
+    let surface = frame_surface_plane(&view.frame, &SegmentOptions::default())
+        .unwrap()
+        .expect("the table fills the view");
+    let segment_options = SegmentOptions {
+        surface: Some(surface),
+        ..SegmentOptions::default()
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let objects: Vec<SearchObject<'_>> = view
+        .instances
+        .iter()
+        .zip(&view.models)
+        .map(|((id, truth, mask), model)| {
+            let detection = Detection::Mask(mask.clone());
+            let segment = extract_segment(&view.frame, &detection, &segment_options).unwrap();
+            let (pixels, roi) =
+                observed_pixels(&view.frame, &detection, Some(&surface), 0.005).unwrap();
+            SearchObject {
+                object_id: *id,
+                mesh: &f.set.meshes[id],
+                model,
+                body: &f.set.bodies[id],
+                segment: segment.cloud.points,
+                pixels,
+                roi,
+                hypotheses: hypotheses(truth, &mut rng),
+            }
+        })
+        .collect();
+    let observation = Observation::new(&view.frame, Some(&surface));
+    search_scene(&observation, &objects, method, options).unwrap()
+}
+
+#[test]
+fn mcts_finds_and_refines_the_right_hypothesis_of_every_object() {
+    let view = three_dependency_view();
+    let found = search(view, &SearchOptions::default(), SearchMethod::Mcts);
+    assert_eq!(found.estimates.len(), 3);
+    let f = common::builtin_world();
+    for e in &found.estimates {
+        let (id, truth, _) = &view.instances[e.object];
+        let shape = shape_symmetries(&f.library.get(*id).unwrap().mesh, 0.002);
+        let (r, t) = error_up_to(&e.pose, truth, &shape);
+        assert!(
+            r < 5f64.to_radians() && t < 0.005,
+            "object {id}: {:.1}° {:.1} mm, score {:.2}",
+            r.to_degrees(),
+            t * 1000.0,
+            e.score
+        );
+        assert!(e.score > 0.5, "object {id}: score {}", e.score);
+    }
+    // The dependency graph put the three objects in one tree.
+    assert_eq!(found.trees.len(), 1, "{:?}", found.trees);
+    let tree = &found.trees[0];
+    assert!(
+        tree.expansions >= 250 && tree.expansions < 250 + 2 * 3,
+        "{}",
+        tree.expansions
+    );
+    assert!(
+        tree.anytime.windows(2).all(|w| w[0].1 <= w[1].1),
+        "the anytime best never gets worse"
+    );
+}
+
+#[test]
+fn the_same_seed_gives_the_same_scene_on_one_thread_and_on_two() {
+    let view = three_dependency_view();
+    let options = SearchOptions {
+        max_expansions: Some(60),
+        seed: 4,
+        ..SearchOptions::default()
+    };
+    let on = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| search(view, &options, SearchMethod::Mcts))
+    };
+    // Everything but the wall-clock time.
+    let timeless = |mut s: SceneEstimate| {
+        s.trees.iter_mut().for_each(|t| t.seconds = 0.0);
+        s
+    };
+    let one = timeless(on(1));
+    assert_eq!(one, timeless(on(2)));
+    let other_seed = search(
+        view,
+        &SearchOptions {
+            seed: 5,
+            ..options.clone()
+        },
+        SearchMethod::Mcts,
+    );
+    assert_ne!(one.trees[0].anytime, other_seed.trees[0].anytime);
+}
+
+#[test]
+fn settled_objects_do_not_go_through_the_table_and_the_ablation_skips_the_settle() {
+    let view = three_dependency_view();
+    let f = common::builtin_world();
+    let surface = frame_surface_plane(&view.frame, &SegmentOptions::default())
+        .unwrap()
+        .unwrap();
+    let world_from_camera = physcell::search::problem::gravity_frame(&surface);
+    let lowest = |found: &SceneEstimate| {
+        found
+            .estimates
+            .iter()
+            .map(|e| {
+                let mesh = &f.set.meshes[&view.instances[e.object].0];
+                mesh.positions
+                    .iter()
+                    .map(|p| {
+                        let q = nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                        (world_from_camera * e.pose * q).z
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let options = SearchOptions {
+        max_expansions: Some(40),
+        ..SearchOptions::default()
+    };
+    let settled = search(view, &options, SearchMethod::Heuristic);
+    // Convex hulls may sink a hair into the slab; nothing goes through it.
+    assert!(
+        lowest(&settled) > -0.004,
+        "lowest point {}",
+        lowest(&settled)
+    );
+    let free = search(
+        view,
+        &SearchOptions {
+            physics: None,
+            ..options
+        },
+        SearchMethod::Heuristic,
+    );
+    assert_eq!(free.estimates.len(), 3);
+    assert!(free.trees[0].expansions <= 40 + 3);
+}
+
+#[test]
+fn a_small_tree_is_searched_exhaustively_and_the_search_stops() {
+    let view = three_dependency_view();
+    let f = common::builtin_world();
+    let (id, truth, mask) = &view.instances[0];
+    let surface = frame_surface_plane(&view.frame, &SegmentOptions::default())
+        .unwrap()
+        .unwrap();
+    let detection = Detection::Mask(mask.clone());
+    let segment = extract_segment(
+        &view.frame,
+        &detection,
+        &SegmentOptions {
+            surface: Some(surface),
+            ..SegmentOptions::default()
+        },
+    )
+    .unwrap();
+    let (pixels, roi) = observed_pixels(&view.frame, &detection, Some(&surface), 0.005).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let object = SearchObject {
+        object_id: *id,
+        mesh: &f.set.meshes[id],
+        model: &view.models[0],
+        body: &f.set.bodies[id],
+        segment: segment.cloud.points,
+        pixels,
+        roi,
+        hypotheses: hypotheses(truth, &mut rng).into_iter().take(4).collect(),
+    };
+    let observation = Observation::new(&view.frame, Some(&surface));
+    let found = search_scene(
+        &observation,
+        std::slice::from_ref(&object),
+        SearchMethod::Mcts,
+        &SearchOptions {
+            max_expansions: Some(1000),
+            ..SearchOptions::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        found.trees[0].expansions, 4,
+        "each hypothesis once, then stop"
+    );
+    assert_eq!(found.trees[0].iterations, 4);
+}
+
+#[test]
+fn options_out_of_range_are_refused() {
+    let view = three_dependency_view();
+    let observation = Observation::new(&view.frame, None);
+    for bad in [
+        SearchOptions {
+            exploration: f64::NAN,
+            ..SearchOptions::default()
+        },
+        SearchOptions {
+            depth_tolerance: 0.0,
+            ..SearchOptions::default()
+        },
+        SearchOptions {
+            batch: 0,
+            ..SearchOptions::default()
+        },
+        SearchOptions {
+            max_expansions: None,
+            time_budget: None,
+            ..SearchOptions::default()
+        },
+    ] {
+        let e = search_scene(&observation, &[], SearchMethod::Mcts, &bad).unwrap_err();
+        assert!(matches!(e, SearchError::Options { .. }), "{e}");
+    }
+}
