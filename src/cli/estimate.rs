@@ -65,9 +65,17 @@ pub struct EstimateArgs {
     /// Physics settle in the search.
     #[arg(long, value_enum, default_value = "on")]
     physics: Toggle,
+    /// Physics steps (1/240 s) of each settle: enough to resolve contacts, not to let a
+    /// misplaced object slide away.
+    #[arg(long, default_value_t = 120)]
+    settle_steps: usize,
     /// Super4PCS bases per segment (a fixed count, so results do not depend on the machine).
     #[arg(long, default_value_t = 200)]
     match_bases: usize,
+    /// Candidates explaining less than this fraction of the segment are dropped. A box holds
+    /// other objects' points too, so an occluded object may be a small part of it.
+    #[arg(long, default_value_t = 0.25)]
+    min_lcp: f64,
     /// Instances with fewer visible pixels are not detected (ground-truth detectors).
     #[arg(long, default_value_t = 200)]
     min_visible_px: u64,
@@ -100,6 +108,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
     let matcher = Super4pcsOptions {
         time_budget: None,
         max_bases: Some(args.match_bases),
+        min_lcp: args.min_lcp,
         ..Super4pcsOptions::default()
     };
     let assets = Assets::new(&library, &ConvexCache::default_location(), &matcher)?;
@@ -114,8 +123,10 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
     options.search.max_expansions = Some(args.budget_expansions);
     options.search.seed = args.seed;
     options.search.exploration = args.exploration;
-    if args.physics == Toggle::Off {
-        options.search.physics = None;
+    match (args.physics, options.search.physics.as_mut()) {
+        (Toggle::Off, _) => options.search.physics = None,
+        (Toggle::On, Some(physics)) => physics.settle_max_steps = args.settle_steps,
+        (Toggle::On, None) => {}
     }
     let scene_ids: Vec<u32> = data
         .scenes(&args.split)

@@ -1,7 +1,8 @@
 //! The expansion of a search state (the paper's Alg. 4): the next object's segment loses the
 //! points that objects already placed explain, its hypothesis is refined by trimmed ICP
 //! against what is left, and it is settled by physics against the fixed earlier objects and
-//! the resting surface.
+//! the resting surface — unless the settle carries it away, which means it lacked a support
+//! the search does not know about (see [`SearchOptions::max_settle_shift`]).
 //!
 //! Everything an expansion needs lives in a [`Workspace`] (one per thread), so repeated
 //! expansions allocate nothing in this crate once the buffers have grown; the settle runs in
@@ -109,7 +110,12 @@ pub fn expand<'a>(
             workspace
                 .physics
                 .settle(object.body, &(world_from_camera * pose), &workspace.fixed)?;
-        pose = world_from_camera.inverse() * settled.pose;
+        let before = world_from_camera * pose;
+        let shift = (settled.pose.translation.vector - before.translation.vector).norm();
+        let turn = settled.pose.rotation.angle_to(&before.rotation);
+        if shift <= options.max_settle_shift && turn <= options.max_settle_turn {
+            pose = world_from_camera.inverse() * settled.pose;
+        }
     }
     Ok(pose)
 }

@@ -62,6 +62,13 @@ pub struct SearchOptions {
     pub icp: IcpOptions,
     /// Physics of the settle; `None` skips the settle (the `--physics off` ablation).
     pub physics: Option<PhysicsOptions>,
+    /// The settle is a local correction: when it moves an object farther than this (m) or
+    /// turns it more than `max_settle_turn`, the object lacked a support the search does not
+    /// model (an undetected object, a bin wall) and fell; it keeps its ICP pose instead.
+    /// Default 1.5 cm (ICP's correspondence reach: more is not a correction of the data).
+    pub max_settle_shift: f64,
+    /// See `max_settle_shift`, radians. Default 15°.
+    pub max_settle_turn: f64,
     /// Expansions per tree; `None` for no cap. Default 250 (the paper's).
     pub max_expansions: Option<usize>,
     /// Wall-clock budget per tree; `None` for none (default; a time budget makes the result
@@ -85,6 +92,8 @@ impl Default for SearchOptions {
                 ..IcpOptions::default()
             },
             physics: Some(PhysicsOptions::default()),
+            max_settle_shift: 0.015,
+            max_settle_turn: 15f64.to_radians(),
             max_expansions: Some(250),
             time_budget: None,
             batch: 2,
@@ -101,6 +110,12 @@ impl SearchOptions {
         }
         if !(self.depth_tolerance.is_finite() && self.depth_tolerance > 0.0) {
             return bad("depth_tolerance", self.depth_tolerance);
+        }
+        if !(self.max_settle_shift.is_finite() && self.max_settle_shift >= 0.0) {
+            return bad("max_settle_shift", self.max_settle_shift);
+        }
+        if !(self.max_settle_turn.is_finite() && self.max_settle_turn >= 0.0) {
+            return bad("max_settle_turn", self.max_settle_turn);
         }
         if !(self.explained_distance.is_finite() && self.explained_distance >= 0.0) {
             return bad("explained_distance", self.explained_distance);
