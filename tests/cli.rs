@@ -492,11 +492,18 @@ fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
         csv.to_str().unwrap(),
         "--symmetries",
         "shape",
+        "--max-images",
+        "1",
         "--json",
     ]);
     assert_eq!(code, 0, "{err}");
     let v = json(&stdout);
+    assert_eq!(v["images"], 1, "only the images estimated: {stdout}");
     assert!(v["matched"].as_u64().unwrap() >= 1, "{stdout}");
+    assert_eq!(
+        v["missed"].as_u64().unwrap() + v["matched"].as_u64().unwrap(),
+        v["instances"].as_u64().unwrap()
+    );
     // Bad detectors are named.
     for (detector, message) in [
         ("onnx:model.onnx", "ONNX detector is not built yet"),

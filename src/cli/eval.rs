@@ -35,6 +35,9 @@ pub struct EvalArgs {
     /// (also the mesh's shape symmetries, which depth alone cannot tell apart).
     #[arg(long, value_enum, default_value = "declared")]
     symmetries: SymmetryArg,
+    /// Only the first N images of each scene (as `estimate --max-images N` ran).
+    #[arg(long)]
+    max_images: Option<usize>,
     /// The method's name in the table (default: the results file's stem).
     #[arg(long)]
     method_name: Option<String>,
@@ -43,6 +46,7 @@ pub struct EvalArgs {
 pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
     let dataset = BopDataset::open(&args.scenes)?;
     let mut options = EvalOptions::default().with_split(&args.split);
+    options.max_images = args.max_images;
     options.symmetries = match args.symmetries {
         SymmetryArg::Declared => SymmetrySource::Declared,
         SymmetryArg::Shape => SymmetrySource::Shape,

@@ -46,6 +46,9 @@ pub struct EvalOptions {
     pub overlays: Option<PathBuf>,
     /// Which poses count as the same. Default [`SymmetrySource::Declared`].
     pub symmetries: SymmetrySource,
+    /// Only the first this many images of each scene (in id order), as `estimate
+    /// --max-images` ran; `None` for all.
+    pub max_images: Option<usize>,
 }
 
 /// Where the symmetries that errors are taken up to come from.
@@ -69,6 +72,7 @@ impl Default for EvalOptions {
             min_visib_fract: 0.1,
             overlays: None,
             symmetries: SymmetrySource::Declared,
+            max_images: None,
         }
     }
 }
@@ -287,12 +291,16 @@ impl EvalJob {
         })
     }
 
-    /// Images to evaluate: every image of every scene of the split.
+    /// Images to evaluate: every image (or the first `max_images`) of every scene of the split.
     pub fn images(&self) -> usize {
-        self.scenes
-            .iter()
-            .map(|s| s.reader.image_ids().count())
-            .sum()
+        self.scenes.iter().map(|s| self.image_ids(s).count()).sum()
+    }
+
+    fn image_ids<'s>(&self, scene: &'s Scene) -> impl Iterator<Item = u32> + 's {
+        scene
+            .reader
+            .image_ids()
+            .take(self.options.max_images.unwrap_or(usize::MAX))
     }
 
     /// Scores every image, in parallel; `on_image` is called after each.
@@ -304,9 +312,7 @@ impl EvalJob {
             .scenes
             .iter()
             .flat_map(|scene| {
-                scene
-                    .reader
-                    .image_ids()
+                self.image_ids(scene)
                     .map(move |im_id| ImageTask { scene, im_id })
             })
             .collect();

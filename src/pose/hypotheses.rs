@@ -134,7 +134,21 @@ pub fn object_hypotheses(
     segment: &PointCloud,
     clustering: &ClusterOptions,
 ) -> Result<ObjectHypotheses, HypothesesError> {
-    let matched = match_segment(&model.index, &model.table, segment, &model.matcher)?;
+    object_hypotheses_with(model, &model.matcher, segment, clustering)
+}
+
+/// [`object_hypotheses`] with other matcher options than the model's (δ and the model
+/// spacing must stay the model's: its pair table is built for them).
+///
+/// # Errors
+/// As [`object_hypotheses`].
+pub fn object_hypotheses_with(
+    model: &PoseModel,
+    matcher: &Super4pcsOptions,
+    segment: &PointCloud,
+    clustering: &ClusterOptions,
+) -> Result<ObjectHypotheses, HypothesesError> {
+    let matched = match_segment(&model.index, &model.table, segment, matcher)?;
     let hypotheses = if matched.candidates.is_empty() {
         Vec::new()
     } else {
@@ -172,7 +186,22 @@ pub fn single_object_pose(
     icp: &IcpOptions,
     workspace: &mut IcpWorkspace,
 ) -> Result<Option<SinglePose>, HypothesesError> {
-    let matched = match_segment(&model.index, &model.table, segment, &model.matcher)?;
+    single_object_pose_with(model, &model.matcher, segment, icp, workspace)
+}
+
+/// [`single_object_pose`] with other matcher options than the model's (see
+/// [`object_hypotheses_with`]).
+///
+/// # Errors
+/// As [`single_object_pose`].
+pub fn single_object_pose_with(
+    model: &PoseModel,
+    matcher: &Super4pcsOptions,
+    segment: &PointCloud,
+    icp: &IcpOptions,
+    workspace: &mut IcpWorkspace,
+) -> Result<Option<SinglePose>, HypothesesError> {
+    let matched = match_segment(&model.index, &model.table, segment, matcher)?;
     let Some(best) = matched.best() else {
         return Ok(None);
     };

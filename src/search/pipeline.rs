@@ -16,9 +16,13 @@ use crate::camera::RgbdFrame;
 use crate::detect::DetectedInstance;
 use crate::geometry::Mesh;
 use crate::pose::cluster::ClusterOptions;
-use crate::pose::hypotheses::{HypothesesError, PoseModel, object_hypotheses, single_object_pose};
+use crate::pose::hypotheses::{
+    HypothesesError, PoseModel, object_hypotheses_with, single_object_pose_with,
+};
 use crate::pose::icp::{IcpOptions, IcpWorkspace};
-use crate::pose::segment::{SegmentError, SegmentOptions, extract_segment, frame_surface_plane};
+use crate::pose::segment::{
+    Detection, SegmentError, SegmentOptions, extract_segment, frame_surface_plane,
+};
 use crate::pose::super4pcs::Super4pcsOptions;
 use crate::world::drop::{ObjectSet, ObjectSetError};
 use crate::world::objects::{ObjectId, ObjectLibrary};
@@ -392,8 +396,16 @@ pub fn estimate_image(
     })
 }
 
+/// Base width, as a fraction of the model's diameter, of the second matching attempt on a box
+/// detection that gave no candidate. A box around an occluded or stacked object holds mostly
+/// other objects' points, and bases as wide as 0.7 diameters almost always straddle two
+/// objects (measured on generated three-object stacks: half of the boxes gave no congruent
+/// set at all); bases half as wide fit on the object's visible part.
+pub const LOCAL_BASE_FRACTION: f64 = 0.35;
+
 /// Segment and hypotheses (or the single-object answer) of one detection; `Err` with the
-/// reason when it yields none.
+/// reason when it yields none. A box detection without candidates is matched a second time
+/// with local bases ([`LOCAL_BASE_FRACTION`]).
 fn prepare(
     frame: &RgbdFrame,
     detection: &DetectedInstance,
@@ -404,26 +416,45 @@ fn prepare(
 ) -> Result<Prepared, String> {
     let segment = extract_segment(frame, &detection.detection, segment_options)
         .map_err(|e| format!("segment: {e}"))?;
-    if method == Method::Single {
-        let mut workspace = IcpWorkspace::new();
-        let single = single_object_pose(
-            &object.model,
-            &segment.cloud,
-            &options.single_icp,
-            &mut workspace,
-        )
-        .map_err(|e| e.to_string())?;
-        return Ok(Prepared {
-            segment: segment.cloud.points,
-            hypotheses: Vec::new(),
-            single: single.map(|s| (s.pose, s.lcp)),
-        });
-    }
-    let h = object_hypotheses(&object.model, &segment.cloud, &options.cluster)
-        .map_err(|e| e.to_string())?;
-    Ok(Prepared {
-        segment: segment.cloud.points,
-        hypotheses: h.hypotheses.iter().map(|x| (x.pose, x.best_lcp)).collect(),
+    let model = &object.model;
+    let local = Super4pcsOptions {
+        base_diameter_fraction: LOCAL_BASE_FRACTION,
+        seed: model.matcher.seed.wrapping_add(1),
+        ..model.matcher.clone()
+    };
+    let attempts: &[&Super4pcsOptions] = match detection.detection {
+        Detection::Box(_) => &[&model.matcher, &local],
+        Detection::Mask(_) => &[&model.matcher],
+    };
+    let mut prepared = Prepared {
+        segment: Vec::new(),
+        hypotheses: Vec::new(),
         single: None,
-    })
+    };
+    for matcher in attempts {
+        if method == Method::Single {
+            let mut workspace = IcpWorkspace::new();
+            prepared.single = single_object_pose_with(
+                model,
+                matcher,
+                &segment.cloud,
+                &options.single_icp,
+                &mut workspace,
+            )
+            .map_err(|e| e.to_string())?
+            .map(|s| (s.pose, s.lcp));
+            if prepared.single.is_some() {
+                break;
+            }
+        } else {
+            let h = object_hypotheses_with(model, matcher, &segment.cloud, &options.cluster)
+                .map_err(|e| e.to_string())?;
+            prepared.hypotheses = h.hypotheses.iter().map(|x| (x.pose, x.best_lcp)).collect();
+            if !prepared.hypotheses.is_empty() {
+                break;
+            }
+        }
+    }
+    prepared.segment = segment.cloud.points;
+    Ok(prepared)
 }
