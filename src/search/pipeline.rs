@@ -138,9 +138,9 @@ pub struct EstimateOptions {
     /// ICP of the single-object baseline.
     pub single_icp: IcpOptions,
     /// Segment points the search keeps per object (evenly strided), for ICP, "points
-    /// explained" and the dependency graph. Default 500: every expansion runs ICP on them, and
-    /// a box segment of 2–4 k points made ICP 70 % of an expansion (measured) without making
-    /// it more accurate; the render score, not the points, judges the scene.
+    /// explained" and the dependency graph. Default 500: every expansion runs ICP on them,
+    /// and with a box segment's 2–4 k points ICP was 43 % of a whole search (measured; the
+    /// search became 4× faster); the render score, not the point count, judges the scene.
     pub search_points: usize,
 }
 
