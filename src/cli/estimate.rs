@@ -143,7 +143,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
     }
     let bar = scenes_bar(scene_ids.len());
     let (mut rows, mut images, mut expansions) = (Vec::new(), 0usize, 0usize);
-    let (mut seconds, mut search_seconds) = (0.0, 0.0);
+    let (mut seconds, mut search_seconds, mut skipped) = (0.0, 0.0, 0usize);
     for scene in scene_ids {
         let reader = data.open_scene(&args.split, scene)?;
         let ims: Vec<u32> = reader
@@ -158,8 +158,9 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
                 .with_context(|| format!("scene {scene} image {im}"))?;
             let time = started.elapsed().as_secs_f64();
             for (i, why) in &estimate.skipped {
-                tracing::info!("scene {scene} image {im} detection {i}: no estimate ({why})");
+                tracing::debug!("scene {scene} image {im} detection {i}: no estimate ({why})");
             }
+            skipped += estimate.skipped.len();
             rows.extend(estimate.estimates.iter().map(|e| ResultRow {
                 scene_id: scene,
                 im_id: im,
@@ -191,8 +192,9 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
         );
     } else {
         println!(
-            "{images} images, {} instances, {per_image:.2} s per image, {rate:.0} expansions/s \
-             in the search → {}",
+            "{images} images, {} instances ({skipped} detections without an estimate: no \
+             segment or no candidate; RUST_LOG=physcell=debug names them), {per_image:.2} s per image, \
+             {rate:.0} expansions/s in the search → {}",
             rows.len(),
             args.out.display()
         );
