@@ -58,7 +58,9 @@ pub struct SearchOptions {
     /// and left out of the next object's ICP, m. Default 5 mm (the matcher's δ).
     pub explained_distance: f64,
     /// ICP of each expansion. Default: [`IcpOptions`] defaults with 15 iterations (the
-    /// hypotheses are clustered candidates, already close).
+    /// hypotheses are clustered candidates, already close). Its `trim_ratio` is an upper
+    /// bound: each expansion trims to the hypothesis' overlap with the unexplained points
+    /// (at least [`expand::MIN_TRIM_RATIO`]).
     pub icp: IcpOptions,
     /// Physics of the settle; `None` skips the settle (the `--physics off` ablation).
     pub physics: Option<PhysicsOptions>,
