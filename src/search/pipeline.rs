@@ -222,17 +222,11 @@ pub fn prepare_image<'a>(
     assets: &'a Assets,
     options: &EstimateOptions,
 ) -> Result<PreparedImage<'a>, PipelineError> {
-    let objects = assets_of(detections, assets)?;
-    let surface = frame_surface_plane(frame, &options.segment).map_err(PipelineError::Surface)?;
-    let segment_options = SegmentOptions {
+    let PreparedDetections {
+        objects,
         surface,
-        ..options.segment.clone()
-    };
-    let prepared: Vec<Result<Prepared, String>> = detections
-        .par_iter()
-        .zip(&objects)
-        .map(|(d, o)| prepare(frame, d, o, &segment_options, Method::Mcts, options))
-        .collect();
+        prepared,
+    } = prepare_detections(frame, detections, assets, Method::Mcts, options)?;
     let mut image = PreparedImage {
         observation: Observation::new(frame, surface.as_ref()),
         objects: Vec::new(),
@@ -288,6 +282,41 @@ fn strided(points: Vec<nalgebra::Point3<f64>>, n: usize) -> Vec<nalgebra::Point3
     (0..n).map(|i| points[(i as f64 * step) as usize]).collect()
 }
 
+/// The per-detection work shared by the search and the baseline: each detection's assets,
+/// the frame's surface plane (fitted once), and every detection prepared for `method` in
+/// parallel.
+fn prepare_detections<'a>(
+    frame: &RgbdFrame,
+    detections: &[DetectedInstance],
+    assets: &'a Assets,
+    method: Method,
+    options: &EstimateOptions,
+) -> Result<PreparedDetections<'a>, PipelineError> {
+    let objects = assets_of(detections, assets)?;
+    let surface = frame_surface_plane(frame, &options.segment).map_err(PipelineError::Surface)?;
+    let segment_options = SegmentOptions {
+        surface,
+        ..options.segment.clone()
+    };
+    let prepared = detections
+        .par_iter()
+        .zip(&objects)
+        .map(|(d, o)| prepare(frame, d, o, &segment_options, method, options))
+        .collect();
+    Ok(PreparedDetections {
+        objects,
+        surface,
+        prepared,
+    })
+}
+
+/// What [`prepare_detections`] returns.
+struct PreparedDetections<'a> {
+    objects: Vec<&'a ObjectAssets>,
+    surface: Option<crate::pose::plane::Plane>,
+    prepared: Vec<Result<Prepared, String>>,
+}
+
 fn assets_of<'a>(
     detections: &[DetectedInstance],
     assets: &'a Assets,
@@ -311,17 +340,7 @@ fn estimate_single(
     assets: &Assets,
     options: &EstimateOptions,
 ) -> Result<(Vec<InstanceEstimate>, Vec<Skipped>), PipelineError> {
-    let objects = assets_of(detections, assets)?;
-    let surface = frame_surface_plane(frame, &options.segment).map_err(PipelineError::Surface)?;
-    let segment_options = SegmentOptions {
-        surface,
-        ..options.segment.clone()
-    };
-    let prepared: Vec<Result<Prepared, String>> = detections
-        .par_iter()
-        .zip(&objects)
-        .map(|(d, o)| prepare(frame, d, o, &segment_options, Method::Single, options))
-        .collect();
+    let prepared = prepare_detections(frame, detections, assets, Method::Single, options)?.prepared;
     let (mut estimates, mut skipped) = (Vec::new(), Vec::new());
     for (i, p) in prepared.into_iter().enumerate() {
         match p {
