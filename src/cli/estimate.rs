@@ -12,7 +12,7 @@ use serde_json::json;
 use physcell::dataset::models::load_bop_objects;
 use physcell::dataset::reader::BopDataset;
 use physcell::dataset::results::{ResultRow, write_results};
-use physcell::detect::oracle::{OracleKind, oracle_detections};
+use physcell::detect::{AnnotatedImage, DetectorInput, DetectorSpec};
 use physcell::pose::super4pcs::Super4pcsOptions;
 use physcell::search::pipeline::{Assets, EstimateOptions, Method, estimate_image};
 use physcell::world::ConvexCache;
@@ -94,14 +94,11 @@ pub struct EstimateArgs {
 }
 
 pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
-    let kind = match args.detector.as_str() {
-        "gt-mask" => OracleKind::Mask,
-        "gt-bbox" => OracleKind::Box,
-        d if d.starts_with("onnx:") => {
-            bail!("--detector {d}: the ONNX detector is not built yet; use gt-mask or gt-bbox")
-        }
-        d => bail!("--detector {d:?}: expected gt-mask, gt-bbox or onnx:PATH"),
-    };
+    let detector = args
+        .detector
+        .parse::<DetectorSpec>()?
+        .open(args.min_visible_px)?;
+    tracing::info!("detector: {}", detector.describe());
     let data = BopDataset::open(&args.scenes)?;
     let library =
         load_bop_objects(&data).with_context(|| format!("{}: models", args.scenes.display()))?;
@@ -152,7 +149,15 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
             .collect();
         for im in ims {
             let frame = reader.load_frame(im)?;
-            let detections = oracle_detections(&reader, im, kind, args.min_visible_px)?;
+            let detections = detector
+                .detect(&DetectorInput {
+                    frame: &frame,
+                    annotated: Some(AnnotatedImage {
+                        scene: &reader,
+                        im_id: im,
+                    }),
+                })
+                .with_context(|| format!("scene {scene} image {im}: detector"))?;
             let started = Instant::now();
             let estimate = estimate_image(&frame, &detections, &assets, &options)
                 .with_context(|| format!("scene {scene} image {im}"))?;

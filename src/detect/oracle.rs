@@ -3,7 +3,7 @@
 //! pixels of whatever else lies in it — the contamination a real detector's boxes carry and
 //! the scene search is meant to correct.
 
-use super::DetectedInstance;
+use super::{DetectError, DetectedInstance, Detector, DetectorInput};
 use crate::dataset::bop::BopError;
 use crate::dataset::reader::SceneReader;
 use crate::pose::segment::Detection;
@@ -43,18 +43,46 @@ pub fn oracle_detections(
         if mask.count() < min_visible_pixels {
             continue;
         }
+        let (x0, y0, x1, y1) = mask.extent().expect("a mask with pixels has an extent");
+        let bbox = [x0, y0, x1 - x0 + 1, y1 - y0 + 1];
         let detection = match kind {
             OracleKind::Mask => Detection::Mask(mask.pixels),
-            OracleKind::Box => {
-                let (x0, y0, x1, y1) = mask.extent().expect("a mask with pixels has an extent");
-                Detection::Box([x0, y0, x1 - x0 + 1, y1 - y0 + 1])
-            }
+            OracleKind::Box => Detection::Box(bbox),
         };
         out.push(DetectedInstance {
             object_id: ObjectId(gt.obj_id),
             score: 1.0,
+            bbox,
             detection,
         });
     }
     Ok(out)
+}
+
+/// The ground truth as a [`Detector`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OracleDetector {
+    /// Masks or boxes.
+    pub kind: OracleKind,
+    /// Instances with fewer visible pixels are left out.
+    pub min_visible_pixels: u64,
+}
+
+impl Detector for OracleDetector {
+    fn describe(&self) -> String {
+        match self.kind {
+            OracleKind::Mask => "gt-mask".into(),
+            OracleKind::Box => "gt-bbox".into(),
+        }
+    }
+
+    fn detect(&self, input: &DetectorInput<'_>) -> Result<Vec<DetectedInstance>, DetectError> {
+        let image = input.annotated.ok_or(DetectError::NotAnnotated)?;
+        Ok(oracle_detections(
+            image.scene,
+            image.im_id,
+            self.kind,
+            self.min_visible_pixels,
+        )?)
+    }
 }
