@@ -12,6 +12,7 @@ mod progress;
 mod robot;
 mod scenes;
 mod sim;
+mod train;
 
 use std::path::PathBuf;
 
@@ -72,6 +73,8 @@ enum Command {
     /// Score a BOP results CSV against a dataset's ground truth (rotation, translation,
     /// ADD-S, VSD; per dependency category and overall), with the paper's Table 4 and overlays.
     Eval(eval::EvalArgs),
+    /// Train the built-in segmenter on BOP datasets and export it to ONNX.
+    Train(train::TrainArgs),
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -91,6 +94,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Pose { command } => pose::run(command),
         Command::Estimate(args) => estimate::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Train(args) => train::run(args),
         Command::Bench { command } => bench::run(command),
     }
 }

@@ -1,13 +1,19 @@
 //! Detectors: where each known object is in an image. The pose stages take a detection per
 //! instance — a visible mask or a box — and do not care where it came from.
 //!
+//! - [`onnx`]: an ONNX model — the built-in segmenter ([`segmenter`]) or a YOLO-style box
+//!   detector ([`yolo`]) — its [`contract`] read from the model's metadata;
 //! - [`oracle`]: the ground truth of a BOP scene as detections (`gt-mask`, `gt-bbox`), to
 //!   evaluate the pose stages alone, as the paper's "ground-truth segmentation" rows do.
 //!
 //! Every detector implements [`Detector`]; [`DetectorSpec`] is how the command line names
 //! one (`gt-mask`, `gt-bbox`, `onnx:PATH`).
 
+pub mod contract;
+pub mod onnx;
 pub mod oracle;
+pub mod segmenter;
+pub mod yolo;
 
 use std::path::PathBuf;
 
@@ -121,10 +127,7 @@ impl DetectorSpec {
                 kind: *kind,
                 min_visible_pixels,
             })),
-            Self::Onnx(path) => Err(DetectError::Model(format!(
-                "{}: the ONNX detector is not built yet",
-                path.display()
-            ))),
+            Self::Onnx(path) => Ok(Box::new(onnx::OnnxDetector::load(path)?)),
         }
     }
 }

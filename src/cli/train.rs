@@ -1,0 +1,127 @@
+//! `physcell train`: the built-in segmenter trained on BOP datasets and exported to ONNX.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+
+use physcell::train::data::load_training_set;
+use physcell::train::{TrainOptions, checkpoint_paths, export_onnx, train};
+
+use super::progress::images_bar;
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// BOP dataset root (repeat to train on several).
+    #[arg(long = "dataset", required = true)]
+    datasets: Vec<PathBuf>,
+    /// Split folder of each dataset.
+    #[arg(long, default_value = "train")]
+    split: String,
+    /// Passes over the training set.
+    #[arg(long, default_value_t = 10)]
+    epochs: usize,
+    /// Seed of initialisation, order and augmentation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Network input `WxH` (multiples of 4); frames are reduced to it.
+    #[arg(long, default_value = "160x120")]
+    input: String,
+    /// Channels at full resolution (×2, ×4 at the coarser scales).
+    #[arg(long, default_value_t = 16)]
+    width: usize,
+    /// Images per step.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// Adam's initial learning rate (cosine-decayed).
+    #[arg(long, default_value_t = 2e-3)]
+    learning_rate: f64,
+    /// Continue from `<out>.checkpoint.*` when present.
+    #[arg(long)]
+    resume: bool,
+    /// The ONNX model to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print a JSON summary.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
+    let input = parse_size(&args.input)?;
+    let options = TrainOptions {
+        epochs: args.epochs,
+        seed: args.seed,
+        input,
+        width: args.width,
+        batch: args.batch,
+        learning_rate: args.learning_rate,
+        ..TrainOptions::default()
+    };
+    // Stored a quarter larger than the input, so random crops keep most of the view.
+    let store = (input.0 * 5 / 4, input.1 * 5 / 4);
+    let started = Instant::now();
+    let bar = images_bar(0);
+    let set = load_training_set(&args.datasets, &args.split, store.0, store.1, &bar)
+        .context("training set")?;
+    bar.finish_and_clear();
+    tracing::info!(
+        "{} images, {} classes, loaded in {:.1} s",
+        set.samples.len(),
+        set.classes.len(),
+        started.elapsed().as_secs_f64()
+    );
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
+        )
+        .expect("valid progress template"),
+    );
+    let trained = train(&set, &options, &args.out, args.resume, &bar)?;
+    bar.finish_and_clear();
+    let bytes = export_onnx(&trained, &set, &options)?;
+    let tmp = args.out.with_extension("onnx.partial");
+    std::fs::write(&tmp, &bytes).with_context(|| format!("{}", tmp.display()))?;
+    std::fs::rename(&tmp, &args.out).with_context(|| format!("{}", args.out.display()))?;
+    let seconds = started.elapsed().as_secs_f64();
+    let final_loss = trained.provenance.epoch_losses.last().copied().unwrap_or(f64::NAN);
+    if args.json {
+        println!(
+            "{}",
+            json!({"images": set.samples.len(), "classes": set.classes.len(),
+                   "epochs": args.epochs, "epochs_run": trained.epochs_run,
+                   "parameters": trained.network.parameter_count(),
+                   "final_loss": final_loss, "epoch_losses": trained.provenance.epoch_losses,
+                   "seconds": seconds, "model_bytes": bytes.len()})
+        );
+    } else {
+        println!(
+            "{} images, {} classes, {} epochs ({} run now), final loss {final_loss:.4}, {:.0} s → {} \
+             ({} parameters, {:.2} MB; checkpoint {})",
+            set.samples.len(),
+            set.classes.len(),
+            args.epochs,
+            trained.epochs_run,
+            seconds,
+            args.out.display(),
+            trained.network.parameter_count(),
+            bytes.len() as f64 / 1e6,
+            checkpoint_paths(&args.out).0.display()
+        );
+    }
+    Ok(0)
+}
+
+fn parse_size(text: &str) -> anyhow::Result<(usize, usize)> {
+    let parsed = text
+        .split_once('x')
+        .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)));
+    match parsed {
+        Some((w, h)) if w > 0 && h > 0 && w % 4 == 0 && h % 4 == 0 => Ok((w, h)),
+        _ => bail!("--input {text:?}: expected WxH, both positive multiples of 4 (e.g. 160x120)"),
+    }
+}

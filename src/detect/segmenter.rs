@@ -1,0 +1,332 @@
+//! The built-in segmenter's input and output ([`SEGMENTER_CONTRACT`]): frames are reduced
+//! to the model's input size by area averaging and scaled by the model's
+//! [`Normalization`]; per-pixel logits become instances by connected components per class.
+//! The trainer uses the same input function, so that training and inference see the same
+//! tensors.
+//!
+//! [`SEGMENTER_CONTRACT`]: super::contract::SEGMENTER_CONTRACT
+
+use super::DetectedInstance;
+use super::contract::{Classes, Normalization};
+use crate::pose::segment::Detection;
+
+/// Source pixels `[start, end)` along one axis of size `source` that output pixel `i` of
+/// `target` covers (at least one pixel).
+fn source_span(i: usize, target: usize, source: usize) -> (usize, usize) {
+    let start = i * source / target;
+    let end = ((i + 1) * source / target).max(start + 1).min(source);
+    (start, end)
+}
+
+/// An RGB-D image reduced to a smaller size.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReducedImage {
+    /// Width.
+    pub width: usize,
+    /// Height.
+    pub height: usize,
+    /// RGB8, row-major.
+    pub rgb: Vec<u8>,
+    /// Depth, mm (0 = no return).
+    pub depth_mm: Vec<u16>,
+}
+
+/// `source_width × source_height` RGB8 and raw depth (× `depth_scale` = mm, 0 = no return)
+/// reduced to `width × height`: colour averaged over each output pixel's area, depth over
+/// its valid returns.
+pub fn reduce_image(
+    rgb: &[u8],
+    depth: &[u16],
+    depth_scale: f64,
+    (source_width, source_height): (usize, usize),
+    (width, height): (usize, usize),
+) -> ReducedImage {
+    let mut out = ReducedImage {
+        width,
+        height,
+        rgb: Vec::with_capacity(3 * width * height),
+        depth_mm: Vec::with_capacity(width * height),
+    };
+    for y in 0..height {
+        let (y0, y1) = source_span(y, height, source_height);
+        for x in 0..width {
+            let (x0, x1) = source_span(x, width, source_width);
+            let (mut colour, mut depth_sum, mut returns) = ([0u32; 3], 0.0f64, 0u32);
+            for sy in y0..y1 {
+                for sx in x0..x1 {
+                    let i = sy * source_width + sx;
+                    for (c, acc) in colour.iter_mut().enumerate() {
+                        *acc += u32::from(rgb[3 * i + c]);
+                    }
+                    if depth[i] > 0 {
+                        depth_sum += f64::from(depth[i]) * depth_scale;
+                        returns += 1;
+                    }
+                }
+            }
+            let area = ((y1 - y0) * (x1 - x0)) as u32;
+            out.rgb.extend(colour.map(|c| ((c + area / 2) / area) as u8));
+            out.depth_mm.push(if returns > 0 {
+                (depth_sum / f64::from(returns)).round().min(65535.0) as u16
+            } else {
+                0
+            });
+        }
+    }
+    out
+}
+
+/// The `[4, height, width]` tensor (channel-major) of a reduced image, scaled by `norm`;
+/// pixels without depth get 0 (the normalised mean).
+pub fn normalized_tensor(image: &ReducedImage, norm: &Normalization) -> Vec<f32> {
+    let plane = image.width * image.height;
+    let mut out = vec![0.0f32; 4 * plane];
+    for p in 0..plane {
+        for c in 0..3 {
+            let value = f32::from(image.rgb[3 * p + c]) / 255.0;
+            out[c * plane + p] = (value - norm.rgb_mean[c]) / norm.rgb_std[c];
+        }
+        if image.depth_mm[p] > 0 {
+            let metres = f32::from(image.depth_mm[p]) / 1000.0;
+            out[3 * plane + p] = (metres - norm.depth_mean_m) / norm.depth_std_m;
+        }
+    }
+    out
+}
+
+/// The network input of a frame: [`reduce_image`] then [`normalized_tensor`].
+pub fn input_tensor(
+    rgb: &[u8],
+    depth: &[u16],
+    depth_scale: f64,
+    source: (usize, usize),
+    input: (usize, usize),
+    norm: &Normalization,
+) -> Vec<f32> {
+    normalized_tensor(&reduce_image(rgb, depth, depth_scale, source, input), norm)
+}
+
+/// The class at the centre of each output pixel's area of a per-pixel label image: the
+/// training target at the model's resolution.
+pub fn labels_at<T: Copy>(
+    labels: &[T],
+    source_width: usize,
+    source_height: usize,
+    width: usize,
+    height: usize,
+) -> Vec<T> {
+    let mut out = Vec::with_capacity(width * height);
+    for y in 0..height {
+        let (y0, y1) = source_span(y, height, source_height);
+        let sy = (y0 + y1 - 1) / 2;
+        for x in 0..width {
+            let (x0, x1) = source_span(x, width, source_width);
+            out.push(labels[sy * source_width + (x0 + x1 - 1) / 2]);
+        }
+    }
+    out
+}
+
+/// How logits become instances.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SegmenterOptions {
+    /// Components smaller than this (model pixels) are dropped as noise.
+    pub min_component_pixels: usize,
+    /// Instances scoring less are dropped.
+    pub min_score: f64,
+}
+
+impl Default for SegmenterOptions {
+    fn default() -> Self {
+        Self {
+            min_component_pixels: 6,
+            min_score: 0.3,
+        }
+    }
+}
+
+/// Instances from `[C + 1, height, width]` logits: each pixel takes its most likely class;
+/// each 4-connected component of one class is an instance, scored by the mean softmax
+/// probability of that class over it, with its mask brought back to the frame's
+/// `frame_width × frame_height` (nearest model pixel) and the mask's box.
+pub fn instances_from_logits(
+    logits: &[f32],
+    classes: &Classes,
+    width: usize,
+    height: usize,
+    frame_width: usize,
+    frame_height: usize,
+    options: &SegmenterOptions,
+) -> Vec<DetectedInstance> {
+    let plane = width * height;
+    let channels = classes.len() + 1;
+    assert_eq!(logits.len(), channels * plane, "logits of the wrong size");
+    let mut label = vec![0u16; plane];
+    let mut probability = vec![0.0f32; plane];
+    for p in 0..plane {
+        let (mut best, mut best_logit) = (0usize, f32::NEG_INFINITY);
+        for c in 0..channels {
+            let v = logits[c * plane + p];
+            if v > best_logit {
+                (best, best_logit) = (c, v);
+            }
+        }
+        let sum: f32 = (0..channels)
+            .map(|c| (logits[c * plane + p] - best_logit).exp())
+            .sum();
+        label[p] = best as u16;
+        probability[p] = 1.0 / sum;
+    }
+    let mut seen = vec![false; plane];
+    let mut instances = Vec::new();
+    let mut stack = Vec::new();
+    for start in 0..plane {
+        if seen[start] || label[start] == 0 {
+            continue;
+        }
+        let class = label[start];
+        let mut component = Vec::new();
+        seen[start] = true;
+        stack.push(start);
+        while let Some(p) = stack.pop() {
+            component.push(p);
+            let (x, y) = (p % width, p / width);
+            let neighbours = [
+                (x > 0).then(|| p - 1),
+                (x + 1 < width).then(|| p + 1),
+                (y > 0).then(|| p - width),
+                (y + 1 < height).then(|| p + width),
+            ];
+            for q in neighbours.into_iter().flatten() {
+                if !seen[q] && label[q] == class {
+                    seen[q] = true;
+                    stack.push(q);
+                }
+            }
+        }
+        if component.len() < options.min_component_pixels {
+            continue;
+        }
+        let score = component
+            .iter()
+            .map(|&p| f64::from(probability[p]))
+            .sum::<f64>()
+            / component.len() as f64;
+        if score < options.min_score {
+            continue;
+        }
+        let mut in_component = vec![false; plane];
+        for &p in &component {
+            in_component[p] = true;
+        }
+        let mask = upsample_mask(&in_component, width, height, frame_width, frame_height);
+        let Some(bbox) = mask_box(&mask, frame_width) else {
+            continue;
+        };
+        instances.push(DetectedInstance {
+            object_id: classes.ids[usize::from(class) - 1],
+            score,
+            bbox,
+            detection: Detection::Mask(mask),
+        });
+    }
+    instances
+}
+
+/// A model-resolution mask at the frame's resolution: each frame pixel takes the model
+/// pixel whose area holds it.
+fn upsample_mask(
+    mask: &[bool],
+    width: usize,
+    height: usize,
+    frame_width: usize,
+    frame_height: usize,
+) -> Vec<bool> {
+    let mut out = vec![false; frame_width * frame_height];
+    for fy in 0..frame_height {
+        let y = (fy * height / frame_height).min(height - 1);
+        for fx in 0..frame_width {
+            let x = (fx * width / frame_width).min(width - 1);
+            out[fy * frame_width + fx] = mask[y * width + x];
+        }
+    }
+    out
+}
+
+/// `[x, y, w, h]` of a mask's pixels, `None` when empty.
+pub fn mask_box(mask: &[bool], width: usize) -> Option<[u32; 4]> {
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+    for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
+        let (x, y) = (i % width, i / width);
+        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+    }
+    (x0 != usize::MAX).then(|| {
+        [
+            x0 as u32,
+            y0 as u32,
+            (x1 - x0 + 1) as u32,
+            (y1 - y0 + 1) as u32,
+        ]
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::objects::ObjectId;
+
+    #[test]
+    fn input_averages_areas_and_skips_missing_depth() {
+        // 4×2 frame → 2×1: left half grey 100 with depth 500 and a hole, right half 200.
+        let rgb: Vec<u8> = [100u8, 100, 200, 200, 100, 100, 200, 200]
+            .iter()
+            .flat_map(|&v| [v, v, v])
+            .collect();
+        let depth = [500u16, 0, 700, 700, 500, 500, 700, 700];
+        let norm = Normalization::default();
+        let t = input_tensor(&rgb, &depth, 1.0, (4, 2), (2, 1), &norm);
+        assert!((t[0] - (100.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6);
+        assert!((t[1] - (200.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6);
+        assert!((t[6] - (0.5 - 0.6) / 0.2).abs() < 1e-5, "{}", t[6]);
+        assert!((t[7] - (0.7 - 0.6) / 0.2).abs() < 1e-5);
+    }
+
+    #[test]
+    fn components_of_each_class_become_instances() {
+        // 4×2 model output, 2 classes: class 1 on the left column pair, class 2 on the
+        // right; the frame is twice the size.
+        let classes = Classes {
+            ids: vec![ObjectId(7), ObjectId(9)],
+            names: vec!["a".into(), "b".into()],
+        };
+        let (w, h) = (4, 2);
+        let mut logits = vec![0.0f32; 3 * w * h];
+        for y in 0..h {
+            logits[w * h + y * w] = 5.0; // class 1 at x = 0
+            logits[2 * w * h + y * w + 3] = 5.0; // class 2 at x = 3
+        }
+        let options = SegmenterOptions {
+            min_component_pixels: 2,
+            min_score: 0.0,
+        };
+        let found = instances_from_logits(&logits, &classes, w, h, 8, 4, &options);
+        assert_eq!(found.len(), 2);
+        assert_eq!(found[0].object_id, ObjectId(7));
+        assert_eq!(found[0].bbox, [0, 0, 2, 4]);
+        assert_eq!(found[1].object_id, ObjectId(9));
+        assert_eq!(found[1].bbox, [6, 0, 2, 4]);
+        let expected = 5f64.exp() / (5f64.exp() + 2.0);
+        assert!((found[0].score - expected).abs() < 1e-6);
+        let strict = SegmenterOptions {
+            min_component_pixels: 3,
+            ..options
+        };
+        assert!(instances_from_logits(&logits, &classes, w, h, 8, 4, &strict).is_empty());
+    }
+
+    #[test]
+    fn labels_sample_area_centres() {
+        let labels: Vec<u16> = (0..16).collect(); // 4×4
+        assert_eq!(labels_at(&labels, 4, 4, 2, 2), vec![0, 2, 8, 10]);
+    }
+}

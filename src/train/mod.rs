@@ -1,0 +1,418 @@
+//! The built-in trainer of the segmenter ([`network::Segmenter`]) on BOP datasets, in Rust
+//! with candle on the CPU (chosen over burn by measurement: BENCHMARKS.md), and its export
+//! to ONNX with the [`SEGMENTER_CONTRACT`] metadata the detector reads.
+//!
+//! A run is seeded end to end — weight initialisation, shuffling, augmentation — and writes
+//! a checkpoint (weights and optimiser state) after every epoch, so an interrupted run
+//! resumes where it stopped and ends with the same model.
+//!
+//! [`SEGMENTER_CONTRACT`]: crate::detect::contract::SEGMENTER_CONTRACT
+
+pub mod adam;
+pub mod augment;
+pub mod data;
+pub mod network;
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+use indicatif::ProgressBar;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::detect::contract::{
+    KEY_CLASSES, KEY_CONTRACT, KEY_INPUT_SIZE, KEY_NORMALIZATION, Normalization,
+    SEGMENTER_CONTRACT,
+};
+use adam::Adam;
+use augment::{Augmentation, augmented};
+use data::TrainingSet;
+use network::{NetworkSpec, Segmenter};
+
+/// Metadata key of the training provenance (JSON [`Provenance`]).
+pub const KEY_PROVENANCE: &str = "physcell.provenance";
+
+/// How to train.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainOptions {
+    /// Passes over the training set.
+    pub epochs: usize,
+    /// Seed of initialisation, order and augmentation.
+    pub seed: u64,
+    /// Network input `(width, height)`, multiples of 4.
+    pub input: (usize, usize),
+    /// Channels at full resolution.
+    pub width: usize,
+    /// Images per step.
+    pub batch: usize,
+    /// Adam's initial step size (cosine-decayed over the epochs).
+    pub learning_rate: f64,
+    /// Augmentation.
+    pub augmentation: Augmentation,
+    /// Input scaling.
+    pub normalization: Normalization,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        Self {
+            epochs: 10,
+            seed: 0,
+            input: (160, 120),
+            width: 16,
+            batch: 8,
+            learning_rate: 2e-3,
+            augmentation: Augmentation::default(),
+            normalization: Normalization::default(),
+        }
+    }
+}
+
+/// Where a model came from, stored in its metadata.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// `(dataset, images)` trained on.
+    pub datasets: Vec<(String, usize)>,
+    /// Epochs, seed, input, width, batch, learning rate.
+    pub epochs: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Input `(width, height)`.
+    pub input: (usize, usize),
+    /// Channels at full resolution.
+    pub width: usize,
+    /// Images per step.
+    pub batch: usize,
+    /// Initial learning rate.
+    pub learning_rate: f64,
+    /// Mean training loss of each epoch.
+    pub epoch_losses: Vec<f64>,
+}
+
+/// What a checkpoint holds besides tensors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct CheckpointState {
+    provenance: Provenance,
+    epochs_done: usize,
+    step: u64,
+}
+
+/// Why training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Tensor operations.
+    #[error("training: {0}")]
+    Tensor(#[from] candle_core::Error),
+    /// Checkpoint files.
+    #[error("{path}: {message}")]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// Options that cannot work.
+    #[error("{0}")]
+    Options(String),
+}
+
+/// The checkpoint files of a model written to `out`: `<out>.checkpoint.json` and
+/// `<out>.checkpoint.safetensors`.
+pub fn checkpoint_paths(out: &Path) -> (PathBuf, PathBuf) {
+    let with = |suffix: &str| {
+        let mut s = out.as_os_str().to_owned();
+        s.push(suffix);
+        PathBuf::from(s)
+    };
+    (with(".checkpoint.json"), with(".checkpoint.safetensors"))
+}
+
+/// A trained model and how it went.
+pub struct Trained {
+    /// The network.
+    pub network: Segmenter,
+    /// Provenance (with per-epoch losses).
+    pub provenance: Provenance,
+    /// Epochs run by this call (0 when a finished checkpoint was resumed).
+    pub epochs_run: usize,
+}
+
+/// Class weights: inverse square root of each class's pixel frequency, scaled so that the
+/// mean weight over all pixels is 1; classes never seen weigh 0 (they cannot occur).
+pub fn class_weights(set: &TrainingSet) -> Vec<f32> {
+    let mut counts = vec![0u64; set.classes.len() + 1];
+    for s in &set.samples {
+        for &l in &s.labels {
+            counts[usize::from(l)] += 1;
+        }
+    }
+    let total: u64 = counts.iter().sum();
+    let raw: Vec<f64> = counts
+        .iter()
+        .map(|&c| if c == 0 { 0.0 } else { (total as f64 / c as f64).sqrt() })
+        .collect();
+    let mean: f64 = raw
+        .iter()
+        .zip(&counts)
+        .map(|(w, &c)| w * c as f64)
+        .sum::<f64>()
+        / total.max(1) as f64;
+    raw.iter().map(|w| (w / mean.max(f64::MIN_POSITIVE)) as f32).collect()
+}
+
+/// Trains on `set`, checkpointing next to `out`; with `resume`, continues from the
+/// checkpoint there when it exists and was made with the same settings.
+///
+/// # Errors
+/// Options that cannot work, a checkpoint of other settings, tensor failures.
+pub fn train(
+    set: &TrainingSet,
+    options: &TrainOptions,
+    out: &Path,
+    resume: bool,
+    progress: &ProgressBar,
+) -> Result<Trained, TrainError> {
+    let (w, h) = options.input;
+    if w % 4 != 0 || h % 4 != 0 || w > set.width || h > set.height {
+        return Err(TrainError::Options(format!(
+            "input {w}×{h}: must be multiples of 4 and at most the stored {}×{}",
+            set.width, set.height
+        )));
+    }
+    if options.batch == 0 || options.epochs == 0 || set.samples.is_empty() {
+        return Err(TrainError::Options(
+            "batch, epochs and the training set must not be empty".into(),
+        ));
+    }
+    let spec = NetworkSpec {
+        outputs: set.classes.len() + 1,
+        width: options.width,
+    };
+    let network = Segmenter::new(spec, options.seed)?;
+    let mut adam = Adam::new(options.learning_rate);
+    let mut provenance = Provenance {
+        datasets: set
+            .sources
+            .iter()
+            .map(|(p, n)| (p.display().to_string(), *n))
+            .collect(),
+        epochs: options.epochs,
+        seed: options.seed,
+        input: options.input,
+        width: options.width,
+        batch: options.batch,
+        learning_rate: options.learning_rate,
+        epoch_losses: Vec::new(),
+    };
+    let (state_path, tensors_path) = checkpoint_paths(out);
+    let mut first_epoch = 0;
+    if resume && state_path.exists() {
+        let state = read_checkpoint(&state_path, &tensors_path, &network, &mut adam)?;
+        let same = |p: &Provenance| Provenance {
+            epochs: 0,
+            epoch_losses: Vec::new(),
+            ..p.clone()
+        };
+        if same(&state.provenance) != same(&provenance) {
+            return Err(TrainError::Checkpoint {
+                path: state_path,
+                message: "made with other datasets or settings; remove it or drop --resume".into(),
+            });
+        }
+        first_epoch = state.epochs_done.min(options.epochs);
+        provenance.epoch_losses = state.provenance.epoch_losses;
+        provenance.epoch_losses.truncate(first_epoch);
+        tracing::info!("resuming after epoch {first_epoch} (step {})", state.step);
+    }
+    let weights = Tensor::new(class_weights(set), &Device::Cpu)?;
+    let batches = set.samples.len().div_ceil(options.batch);
+    progress.set_length((batches * options.epochs) as u64);
+    progress.set_position((batches * first_epoch) as u64);
+    let parameters = network.parameters();
+    for epoch in first_epoch..options.epochs {
+        adam.learning_rate = options.learning_rate
+            * 0.5
+            * (1.0 + (std::f64::consts::PI * epoch as f64 / options.epochs as f64).cos());
+        let mut order: Vec<usize> = (0..set.samples.len()).collect();
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(options.seed, epoch as u64, 0)));
+        let mut loss_sum = 0.0;
+        for (b, chunk) in order.chunks(options.batch).enumerate() {
+            let draws: Vec<(Vec<f32>, Vec<u8>)> = chunk
+                .par_iter()
+                .map(|&i| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(mix(options.seed, epoch as u64, i as u64 + 1));
+                    augmented(
+                        &set.samples[i],
+                        options.input,
+                        &options.normalization,
+                        &options.augmentation,
+                        &mut rng,
+                    )
+                })
+                .collect();
+            let (x, y) = batch_tensors(&draws, w, h)?;
+            let loss = weighted_cross_entropy(&network.forward(&x)?, &y, &weights)?;
+            let grads = loss.backward()?;
+            adam.step(&parameters, &grads)?;
+            let value = f64::from(loss.to_scalar::<f32>()?);
+            loss_sum += value;
+            progress.set_message(format!("epoch {}/{} loss {value:.3}", epoch + 1, options.epochs));
+            progress.inc(1);
+            let _ = b;
+        }
+        provenance.epoch_losses.push(loss_sum / batches as f64);
+        write_checkpoint(
+            &state_path,
+            &tensors_path,
+            &network,
+            &adam,
+            &CheckpointState {
+                provenance: provenance.clone(),
+                epochs_done: epoch + 1,
+                step: adam.step,
+            },
+        )?;
+    }
+    Ok(Trained {
+        network,
+        provenance,
+        epochs_run: options.epochs - first_epoch,
+    })
+}
+
+/// The ONNX model of a trained network, with its contract and provenance metadata.
+///
+/// # Errors
+/// Tensor read-back failures.
+pub fn export_onnx(
+    trained: &Trained,
+    set: &TrainingSet,
+    options: &TrainOptions,
+) -> Result<Vec<u8>, TrainError> {
+    let (w, h) = options.input;
+    let metadata = [
+        (KEY_CONTRACT, SEGMENTER_CONTRACT.to_owned()),
+        (KEY_CLASSES, set.classes.to_json()),
+        (KEY_INPUT_SIZE, format!("{w}x{h}")),
+        (
+            KEY_NORMALIZATION,
+            serde_json::to_string(&options.normalization).expect("serialisable"),
+        ),
+        (
+            KEY_PROVENANCE,
+            serde_json::to_string(&trained.provenance).expect("serialisable"),
+        ),
+    ];
+    Ok(trained.network.to_onnx(w, h, &metadata)?)
+}
+
+/// Per-pixel cross-entropy of `logits` `[B, C, H, W]` against `labels` `[B, H, W]` (u32),
+/// each pixel weighted by its class's weight, normalised by the total weight.
+///
+/// # Errors
+/// Mismatched shapes.
+pub fn weighted_cross_entropy(
+    logits: &Tensor,
+    labels: &Tensor,
+    weights: &Tensor,
+) -> candle_core::Result<Tensor> {
+    let log_p = candle_nn::ops::log_softmax(logits, 1)?;
+    let picked = log_p.gather(&labels.unsqueeze(1)?, 1)?.squeeze(1)?;
+    let w = weights
+        .index_select(&labels.flatten_all()?, 0)?
+        .reshape(picked.shape())?;
+    ((picked * &w)?.sum_all()? / w.sum_all()?.to_scalar::<f32>()? as f64)?.neg()
+}
+
+fn batch_tensors(
+    draws: &[(Vec<f32>, Vec<u8>)],
+    w: usize,
+    h: usize,
+) -> candle_core::Result<(Tensor, Tensor)> {
+    let n = draws.len();
+    let x: Vec<f32> = draws.iter().flat_map(|(x, _)| x.iter().copied()).collect();
+    let y: Vec<u32> = draws
+        .iter()
+        .flat_map(|(_, y)| y.iter().map(|&l| u32::from(l)))
+        .collect();
+    Ok((
+        Tensor::from_vec(x, (n, 4, h, w), &Device::Cpu)?,
+        Tensor::from_vec(y, (n, h, w), &Device::Cpu)?,
+    ))
+}
+
+/// A seed for stream `(epoch, index)` of run `seed` (SplitMix64 finaliser).
+fn mix(seed: u64, epoch: u64, index: u64) -> u64 {
+    let mut z = seed
+        ^ epoch.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ index.wrapping_mul(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+fn write_checkpoint(
+    state_path: &Path,
+    tensors_path: &Path,
+    network: &Segmenter,
+    adam: &Adam,
+    state: &CheckpointState,
+) -> Result<(), TrainError> {
+    let fail = |path: &Path, e: &dyn std::fmt::Display| TrainError::Checkpoint {
+        path: path.to_owned(),
+        message: e.to_string(),
+    };
+    let mut tensors: HashMap<String, Tensor> = network
+        .parameters()
+        .into_iter()
+        .map(|(n, v)| (n, v.as_tensor().clone()))
+        .collect();
+    tensors.extend(adam.state());
+    // Write both to temporaries, then rename: a crash leaves the previous checkpoint whole.
+    let tmp_tensors = tensors_path.with_extension("safetensors.partial");
+    candle_core::safetensors::save(&tensors, &tmp_tensors).map_err(|e| fail(&tmp_tensors, &e))?;
+    let tmp_state = state_path.with_extension("json.partial");
+    std::fs::write(
+        &tmp_state,
+        serde_json::to_string_pretty(state).expect("serialisable"),
+    )
+    .map_err(|e| fail(&tmp_state, &e))?;
+    std::fs::rename(&tmp_tensors, tensors_path).map_err(|e| fail(tensors_path, &e))?;
+    std::fs::rename(&tmp_state, state_path).map_err(|e| fail(state_path, &e))?;
+    Ok(())
+}
+
+fn read_checkpoint(
+    state_path: &Path,
+    tensors_path: &Path,
+    network: &Segmenter,
+    adam: &mut Adam,
+) -> Result<CheckpointState, TrainError> {
+    let fail = |path: &Path, message: String| TrainError::Checkpoint {
+        path: path.to_owned(),
+        message,
+    };
+    let text = std::fs::read_to_string(state_path).map_err(|e| fail(state_path, e.to_string()))?;
+    let state: CheckpointState =
+        serde_json::from_str(&text).map_err(|e| fail(state_path, e.to_string()))?;
+    let tensors = candle_core::safetensors::load(tensors_path, &Device::Cpu)
+        .map_err(|e| fail(tensors_path, e.to_string()))?;
+    for (name, var) in network.parameters() {
+        let t = tensors
+            .get(&name)
+            .ok_or_else(|| fail(tensors_path, format!("no tensor {name:?}")))?;
+        if t.dims() != var.dims() || t.dtype() != DType::F32 {
+            return Err(fail(
+                tensors_path,
+                format!("{name:?} is {:?}, the network has {:?}", t.dims(), var.dims()),
+            ));
+        }
+        var.set(t)?;
+    }
+    adam.restore(&tensors, state.step);
+    Ok(state)
+}

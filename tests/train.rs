@@ -1,0 +1,177 @@
+//! The built-in trainer: it learns (a network trained on synthetic coloured boxes finds
+//! them, through the ONNX export and the detector), and an interrupted, resumed run ends
+//! with the same model as an uninterrupted one.
+
+use indicatif::ProgressBar;
+use nalgebra::Isometry3;
+use physcell::camera::RgbdFrame;
+use physcell::config::{CameraIntrinsics, Distortion};
+use physcell::detect::contract::Classes;
+use physcell::detect::onnx::OnnxDetector;
+use physcell::detect::segmenter::ReducedImage;
+use physcell::detect::{Detector, DetectorInput};
+use physcell::train::augment::Augmentation;
+use physcell::train::data::{Sample, TrainingSet};
+use physcell::train::{TrainOptions, checkpoint_paths, export_onnx, train};
+use physcell::world::objects::ObjectId;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const COLOURS: [[u8; 3]; 2] = [[200, 40, 40], [40, 40, 200]];
+
+/// A `width × height` image of a grey table at 600 mm with one red (class 1) and one blue
+/// (class 2) box at 550 mm; returns the image, labels and the boxes `[x, y, w, h]`.
+fn scene(width: usize, height: usize, rng: &mut ChaCha8Rng) -> (ReducedImage, Vec<u8>, [[usize; 4]; 2]) {
+    let mut image = ReducedImage {
+        width,
+        height,
+        rgb: vec![120; 3 * width * height],
+        depth_mm: vec![600; width * height],
+    };
+    let mut labels = vec![0u8; width * height];
+    let mut boxes = [[0usize; 4]; 2];
+    for (k, colour) in COLOURS.iter().enumerate() {
+        let (bw, bh) = (width / 4, height / 4);
+        // Left half for red, right half for blue, so the two never overlap.
+        let x = rng.random_range(k * width / 2..(k + 1) * width / 2 - bw);
+        let y = rng.random_range(0..height - bh);
+        boxes[k] = [x, y, bw, bh];
+        for yy in y..y + bh {
+            for xx in x..x + bw {
+                let p = yy * width + xx;
+                image.rgb[3 * p..3 * p + 3].copy_from_slice(colour);
+                image.depth_mm[p] = 550;
+                labels[p] = k as u8 + 1;
+            }
+        }
+    }
+    (image, labels, boxes)
+}
+
+fn synthetic_set(images: usize) -> TrainingSet {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    TrainingSet {
+        samples: (0..images)
+            .map(|_| {
+                let (image, labels, _) = scene(40, 30, &mut rng);
+                Sample { image, labels }
+            })
+            .collect(),
+        width: 40,
+        height: 30,
+        classes: Classes {
+            ids: vec![ObjectId(3), ObjectId(8)],
+            names: vec!["red".into(), "blue".into()],
+        },
+        sources: vec![("synthetic".into(), images)],
+    }
+}
+
+fn options(epochs: usize) -> TrainOptions {
+    TrainOptions {
+        epochs,
+        seed: 42,
+        input: (32, 24),
+        width: 8,
+        batch: 4,
+        learning_rate: 1e-2,
+        augmentation: Augmentation {
+            min_crop: 0.9,
+            ..Augmentation::default()
+        },
+        ..TrainOptions::default()
+    }
+}
+
+fn iou(a: [u32; 4], b: [usize; 4]) -> f64 {
+    let (ax1, ay1) = (a[0] as f64 + a[2] as f64, a[1] as f64 + a[3] as f64);
+    let (bx1, by1) = ((b[0] + b[2]) as f64, (b[1] + b[3]) as f64);
+    let w = (ax1.min(bx1) - (a[0] as f64).max(b[0] as f64)).max(0.0);
+    let h = (ay1.min(by1) - (a[1] as f64).max(b[1] as f64)).max(0.0);
+    let inter = w * h;
+    inter / (a[2] as f64 * a[3] as f64 + (b[2] * b[3]) as f64 - inter)
+}
+
+#[test]
+fn a_trained_segmenter_finds_the_objects_it_learned() {
+    assert!(physcell::onnx::prefer("tract"));
+    let set = synthetic_set(24);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("model.onnx");
+    let opts = options(30);
+    let trained = train(&set, &opts, &out, false, &ProgressBar::hidden()).unwrap();
+    let losses = &trained.provenance.epoch_losses;
+    assert!(
+        losses.last().unwrap() < &(losses[0] * 0.3),
+        "the loss did not fall: {losses:?}"
+    );
+    std::fs::write(&out, export_onnx(&trained, &set, &opts).unwrap()).unwrap();
+    let detector = OnnxDetector::load(&out).unwrap();
+    // A new scene at 4× the input resolution, as a camera frame.
+    let (small, _, boxes) = scene(32, 24, &mut ChaCha8Rng::seed_from_u64(99));
+    let (w, h) = (128usize, 96usize);
+    let mut frame = RgbdFrame {
+        frame_id: 0,
+        timestamp_ns: 0,
+        intrinsics: CameraIntrinsics {
+            width: w as u32,
+            height: h as u32,
+            fx: 100.0,
+            fy: 100.0,
+            cx: 64.0,
+            cy: 48.0,
+            depth_scale: 1.0,
+            distortion: Distortion::default(),
+        },
+        camera_pose: Isometry3::identity(),
+        rgb: vec![0; 3 * w * h],
+        depth: vec![0; w * h],
+    };
+    for p in 0..w * h {
+        let q = (p / w / 4) * 32 + (p % w) / 4;
+        frame.rgb[3 * p..3 * p + 3].copy_from_slice(&small.rgb[3 * q..3 * q + 3]);
+        frame.depth[p] = small.depth_mm[q];
+    }
+    let found = detector
+        .detect(&DetectorInput {
+            frame: &frame,
+            annotated: None,
+        })
+        .unwrap();
+    for (k, id) in [ObjectId(3), ObjectId(8)].iter().enumerate() {
+        let truth = boxes[k].map(|v| v * 4);
+        let best = found
+            .iter()
+            .filter(|d| d.object_id == *id)
+            .map(|d| iou(d.bbox, truth))
+            .fold(0.0, f64::max);
+        assert!(best > 0.7, "object {id:?}: best IoU {best:.2} in {found:?}");
+    }
+}
+
+#[test]
+fn a_resumed_run_ends_with_the_same_model() {
+    let set = synthetic_set(8);
+    let dir = tempfile::tempdir().unwrap();
+    let straight = dir.path().join("straight.onnx");
+    let resumed = dir.path().join("resumed.onnx");
+    let hidden = ProgressBar::hidden();
+    let full = train(&set, &options(3), &straight, false, &hidden).unwrap();
+    let first = train(&set, &options(1), &resumed, false, &hidden).unwrap();
+    assert_eq!(first.epochs_run, 1);
+    assert!(checkpoint_paths(&resumed).0.exists());
+    let rest = train(&set, &options(3), &resumed, true, &hidden).unwrap();
+    assert_eq!(rest.epochs_run, 2, "resumed after the first epoch");
+    assert_eq!(
+        export_onnx(&full, &set, &options(3)).unwrap(),
+        export_onnx(&rest, &set, &options(3)).unwrap(),
+        "the resumed model differs from the uninterrupted one"
+    );
+    // A checkpoint of other settings is refused, not silently mixed in.
+    let other = TrainOptions {
+        seed: 1,
+        ..options(3)
+    };
+    let err = train(&set, &other, &resumed, true, &hidden).err().unwrap().to_string();
+    assert!(err.contains("checkpoint") && err.contains("other"), "{err}");
+}
