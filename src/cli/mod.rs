@@ -4,6 +4,7 @@ mod args;
 mod bench;
 mod dataset;
 mod demo;
+mod detect;
 mod estimate;
 mod eval;
 mod objects;
@@ -66,6 +67,11 @@ enum Command {
         #[command(subcommand)]
         command: scenes::ScenesCommand,
     },
+    /// Detectors: evaluate one on a BOP split (box AP at IoU 0.5, inference time).
+    Detect {
+        #[command(subcommand)]
+        command: detect::DetectCommand,
+    },
     /// Estimate the poses of every image of a BOP split (scene search or single-object
     /// baseline) and write them as a BOP results CSV.
     Estimate(estimate::EstimateArgs),
@@ -89,6 +95,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Dataset { command } => dataset::run(command),
         Command::Scenes { command } => scenes::run(command),
         Command::Pose { command } => pose::run(command),
+        Command::Detect { command } => detect::run(command),
         Command::Estimate(args) => estimate::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Bench { command } => bench::run(command),

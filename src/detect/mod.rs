@@ -7,6 +7,8 @@
 //! Every detector implements [`Detector`]; [`DetectorSpec`] is how the command line names
 //! one (`gt-mask`, `gt-bbox`, `onnx:PATH`).
 
+pub mod average_precision;
+pub mod draw;
 pub mod oracle;
 
 use std::path::PathBuf;

@@ -7,8 +7,9 @@ use crate::camera::{RgbdFrame, render_intrinsics};
 use crate::dataset::bop::{BopError, encode_png_u8, write_atomic};
 use crate::render::{Instance, RenderError, Renderer};
 
-/// Instance colours, cycled: distinct hues that stay visible on grey and brown clutter.
-const PALETTE: [[u8; 3]; 8] = [
+/// Instance colours, cycled: distinct hues that stay visible on grey and brown clutter (also
+/// the class colours of [`crate::detect::draw`]).
+pub(crate) const PALETTE: [[u8; 3]; 8] = [
     [230, 25, 75],
     [60, 180, 75],
     [255, 225, 25],

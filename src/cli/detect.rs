@@ -1,0 +1,278 @@
+//! `physcell detect eval`: a detector's box average precision at IoU 0.5 on a BOP split, per
+//! object and overall, with the paper's protocol (the most likely detection of each object in
+//! the scene), and its inference time; optionally the detections drawn over every image.
+//! The rules are those of [`physcell::detect::average_precision`].
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand};
+use serde_json::json;
+
+use physcell::dataset::models::load_bop_objects;
+use physcell::dataset::reader::{BopDataset, SceneReader};
+use physcell::detect::average_precision::{
+    ApOptions, ApReport, DetectionEvaluation, ImageGroundTruth, image_ground_truth,
+};
+use physcell::detect::draw::draw_detections;
+use physcell::detect::{AnnotatedImage, DetectorInput, DetectorSpec};
+use physcell::eval::overlay::write_overlay;
+use physcell::world::objects::ObjectId;
+
+use super::progress::images_bar;
+
+#[derive(Debug, Subcommand)]
+pub enum DetectCommand {
+    /// Evaluate a detector on a BOP split: COCO-style box AP at IoU 0.5 per object and their
+    /// mean, keeping the most likely detection of each object in each image (the paper's
+    /// protocol), and the mean inference time per image.
+    Eval(DetectEvalArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct DetectEvalArgs {
+    /// The detector: `gt-mask` or `gt-bbox` (the dataset's ground truth, to check the
+    /// evaluation itself), or an ONNX model's path (also written `onnx:PATH`).
+    #[arg(long)]
+    model: String,
+    /// BOP dataset root.
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Split folder.
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// At most this many images in all (scenes in id order, their images in id order).
+    #[arg(long)]
+    max_images: Option<usize>,
+    /// Instances less visible than this (`visib_fract`) are ignore regions: a detection on
+    /// one is neither a true nor a false positive.
+    #[arg(long, default_value_t = 0.1)]
+    min_visib_fract: f64,
+    /// Write one PNG per image into this folder (`{scene_id:06}_{im_id:06}.png`): the kept
+    /// detections' boxes and masks in their object's colour, the ground-truth boxes in white.
+    #[arg(long)]
+    images: Option<PathBuf>,
+    /// Print `{"map50", "per_class", "ms_per_image", "backend", "images"}`.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(command: DetectCommand) -> anyhow::Result<i32> {
+    match command {
+        DetectCommand::Eval(args) => eval(&args),
+    }
+}
+
+/// `--model`: the ground-truth detectors by name, anything else an ONNX model's path.
+fn parse_model(model: &str) -> anyhow::Result<DetectorSpec> {
+    let spec = match model.parse::<DetectorSpec>() {
+        Ok(spec) => spec,
+        Err(_) if !model.is_empty() && !model.starts_with("onnx:") => {
+            DetectorSpec::Onnx(PathBuf::from(model))
+        }
+        Err(e) => return Err(e.into()),
+    };
+    if let DetectorSpec::Onnx(path) = &spec
+        && !path.is_file()
+    {
+        bail!(
+            "--model {}: no such file (expected gt-mask, gt-bbox or the path of an ONNX model)",
+            path.display()
+        );
+    }
+    Ok(spec)
+}
+
+fn eval(args: &DetectEvalArgs) -> anyhow::Result<i32> {
+    if !(0.0..=1.0).contains(&args.min_visib_fract) {
+        bail!(
+            "--min-visib-fract {}: must be in [0, 1]",
+            args.min_visib_fract
+        );
+    }
+    let spec = parse_model(&args.model)?;
+    if !args.dataset.is_dir() {
+        bail!("{}: no such dataset folder", args.dataset.display());
+    }
+    let data = BopDataset::open(&args.dataset)?;
+    let scene_ids = data.scenes(&args.split);
+    if scene_ids.is_empty() {
+        let splits: Vec<&str> = data.splits().collect();
+        bail!(
+            "{}: no scenes in split {:?} (splits with scenes: {})",
+            args.dataset.display(),
+            args.split,
+            if splits.is_empty() {
+                "none".to_owned()
+            } else {
+                splits.join(", ")
+            }
+        );
+    }
+    // The ground-truth detectors report every instance with a visible pixel: the evaluation,
+    // not the detector, decides which are too little visible to count.
+    let detector = spec.open(1).context("opening the detector")?;
+    tracing::info!("detector: {}", detector.describe());
+
+    let limit = args.max_images.unwrap_or(usize::MAX);
+    let mut scenes: Vec<(u32, SceneReader, Vec<u32>)> = Vec::new();
+    let mut total = 0usize;
+    for &scene_id in scene_ids {
+        if total >= limit {
+            break;
+        }
+        let reader = data.open_scene(&args.split, scene_id)?;
+        let ims: Vec<u32> = reader.image_ids().take(limit - total).collect();
+        total += ims.len();
+        scenes.push((scene_id, reader, ims));
+    }
+
+    let options = ApOptions {
+        min_visib_fract: args.min_visib_fract,
+        ..ApOptions::default()
+    };
+    let mut evaluation = DetectionEvaluation::new(options);
+    let mut detect_time = Duration::ZERO;
+    let bar = images_bar(total);
+    for (scene_id, reader, ims) in &scenes {
+        for &im in ims {
+            let truth = ground_truth(reader, im, args.min_visib_fract)?;
+            let frame = reader.load_frame(im)?;
+            let input = DetectorInput {
+                frame: &frame,
+                annotated: Some(AnnotatedImage {
+                    scene: reader,
+                    im_id: im,
+                }),
+            };
+            let started = Instant::now();
+            let detections = detector
+                .detect(&input)
+                .with_context(|| format!("scene {scene_id} image {im}: {}", detector.describe()))?;
+            detect_time += started.elapsed();
+            let kept = evaluation.add_image(&truth, &detections);
+            if let Some(dir) = &args.images {
+                let rgb = draw_detections(&frame, &kept, &truth.boxes);
+                write_overlay(
+                    &dir.join(format!("{scene_id:06}_{im:06}.png")),
+                    &frame,
+                    &rgb,
+                )?;
+            }
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+
+    let report = evaluation.report();
+    let names = class_names(&data);
+    let name = |id: ObjectId| {
+        names
+            .iter()
+            .find(|(i, _)| *i == id)
+            .map_or_else(|| format!("obj_{:06}", id.0), |(_, n)| n.clone())
+    };
+    let images = evaluation.images();
+    let ms_per_image = detect_time.as_secs_f64() * 1000.0 / images.max(1) as f64;
+    if args.json {
+        let per_class: serde_json::Map<String, serde_json::Value> = report
+            .per_class
+            .iter()
+            .filter_map(|(&id, c)| Some((name(id), json!(c.ap?))))
+            .collect();
+        println!(
+            "{}",
+            json!({
+                "map50": report.mean_ap,
+                "per_class": per_class,
+                "ms_per_image": ms_per_image,
+                "backend": detector.backend(),
+                "images": images,
+            })
+        );
+    } else {
+        print_table(&report, &name);
+        println!(
+            "{}: {images} images, {ms_per_image:.2} ms per image{}",
+            detector.describe(),
+            detector
+                .backend()
+                .map_or_else(String::new, |b| format!(" ({b})"))
+        );
+    }
+    Ok(0)
+}
+
+/// The image's ground truth, which needs `scene_gt_info.json` (its `bbox_visib` and
+/// `visib_fract`) wherever the image has instances.
+fn ground_truth(
+    reader: &SceneReader,
+    im: u32,
+    min_visib_fract: f64,
+) -> anyhow::Result<ImageGroundTruth> {
+    let a = reader.annotations();
+    let gt = a.gt.get(&im).map_or(&[][..], Vec::as_slice);
+    let info = a.gt_info.get(&im).map_or(&[][..], Vec::as_slice);
+    if gt.len() != info.len() {
+        let path = reader.dir().join("scene_gt_info.json");
+        if a.gt_info.is_empty() {
+            bail!(
+                "{}: missing; evaluating a detector needs each instance's bbox_visib and \
+                 visib_fract",
+                path.display()
+            );
+        }
+        bail!(
+            "{}: image \"{im}\" has {} entries but scene_gt.json has {} instances",
+            path.display(),
+            info.len(),
+            gt.len()
+        );
+    }
+    Ok(image_ground_truth(gt, info, min_visib_fract))
+}
+
+/// Object names from the dataset's models; empty (names fall back to `obj_NNNNNN`) when
+/// they cannot be loaded, which the evaluation itself does not need.
+fn class_names(data: &BopDataset) -> Vec<(ObjectId, String)> {
+    match load_bop_objects(data) {
+        Ok(library) => library
+            .objects()
+            .iter()
+            .map(|o| (o.id, o.name.clone()))
+            .collect(),
+        Err(e) => {
+            tracing::warn!(
+                "object names from {}: {e}",
+                data.root().join("models").display()
+            );
+            Vec::new()
+        }
+    }
+}
+
+fn print_table(report: &ApReport, name: &dyn Fn(ObjectId) -> String) {
+    let f = |v: Option<f64>| v.map_or("–".to_owned(), |v| format!("{v:.3}"));
+    println!(
+        "{:<20} {:>6} {:>6} {:>6} {:>6} {:>7}",
+        "object", "AP50", "boxes", "kept", "TP", "ignored"
+    );
+    for (&id, c) in &report.per_class {
+        println!(
+            "{:<20} {:>6} {:>6} {:>6} {:>6} {:>7}",
+            name(id),
+            f(c.ap),
+            c.ground_truth,
+            c.detections,
+            c.true_positives,
+            c.ignored
+        );
+    }
+    let counted = report.per_class.values().filter(|c| c.ap.is_some()).count();
+    println!(
+        "{:<20} {:>6}",
+        format!("mAP50 ({counted} objects)"),
+        f(report.mean_ap)
+    );
+}
