@@ -9,7 +9,9 @@
 //! Every detector implements [`Detector`]; [`DetectorSpec`] is how the command line names
 //! one (`gt-mask`, `gt-bbox`, `onnx:PATH`).
 
+pub mod average_precision;
 pub mod contract;
+pub mod draw;
 pub mod onnx;
 pub mod oracle;
 pub mod segmenter;
