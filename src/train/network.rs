@@ -32,14 +32,58 @@ struct Layer {
 }
 
 impl Layer {
+    /// The layer on `x`, as matrix products over shifted views of the input (im2col by
+    /// slicing) rather than candle's convolution kernels: candle's CPU backward of a
+    /// convolution runs a direct transposed-convolution loop that made a training step
+    /// several times slower; slices, concatenation, permutations and batched matmuls all
+    /// have cheap gradients. Same arithmetic as ONNX Conv / ConvTranspose (tested).
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let y = if self.transposed {
-            x.conv_transpose2d(&self.weight, self.padding, 0, self.stride, 1)?
+        let (batch, cin, h, w) = x.dims4()?;
+        let cout = self.bias.dims()[0];
+        let bias = self.bias.reshape((1, cout, 1, 1))?;
+        if self.transposed {
+            // k = stride = 2, no padding: every input pixel writes its own 2×2 block.
+            let (k, weight) = (self.kernel, self.weight.as_tensor());
+            let wm = weight.permute((1, 2, 3, 0))?.reshape((cout * k * k, cin))?;
+            let y = wm.broadcast_matmul(&x.reshape((batch, cin, h * w))?)?;
+            let y = y
+                .reshape((batch, cout, k, k, h, w))?
+                .permute((0, 1, 4, 2, 5, 3))?
+                .contiguous()?
+                .reshape((batch, cout, h * k, w * k))?;
+            return y.broadcast_add(&bias);
+        }
+        let (k, stride, pad) = (self.kernel, self.stride, self.padding);
+        let padded = if pad > 0 {
+            x.pad_with_zeros(2, pad, pad)?.pad_with_zeros(3, pad, pad)?
         } else {
-            x.conv2d(&self.weight, self.padding, self.stride, 1, 1)?
+            x.clone()
         };
-        let channels = self.bias.dims()[0];
-        y.broadcast_add(&self.bias.reshape((1, channels, 1, 1))?)
+        let (oh, ow) = ((h + 2 * pad - k) / stride + 1, (w + 2 * pad - k) / stride + 1);
+        let mut columns = Vec::with_capacity(k * k);
+        for ky in 0..k {
+            for kx in 0..k {
+                let view = padded.narrow(2, ky, oh * stride)?.narrow(3, kx, ow * stride)?;
+                let view = if stride == 1 {
+                    view
+                } else {
+                    view.contiguous()?
+                        .reshape((batch, cin, oh, stride, ow, stride))?
+                        .narrow(3, 0, 1)?
+                        .narrow(5, 0, 1)?
+                        .reshape((batch, cin, oh, ow))?
+                };
+                columns.push(view);
+            }
+        }
+        let columns = Tensor::cat(&columns, 1)?.reshape((batch, k * k * cin, oh * ow))?;
+        let wm = self
+            .weight
+            .permute((0, 2, 3, 1))?
+            .reshape((cout, k * k * cin))?;
+        wm.broadcast_matmul(&columns)?
+            .reshape((batch, cout, oh, ow))?
+            .broadcast_add(&bias)
     }
 
     fn export(&self, g: &mut GraphBuilder, x: &str) -> candle_core::Result<String> {
