@@ -28,8 +28,12 @@ fn step(c: &mut Criterion) {
     )
     .unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let x: Vec<f32> = (0..b * 4 * h * w).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let y: Vec<u32> = (0..b * h * w).map(|_| rng.random_range(0..OUTPUTS as u32)).collect();
+    let x: Vec<f32> = (0..b * 4 * h * w)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let y: Vec<u32> = (0..b * h * w)
+        .map(|_| rng.random_range(0..OUTPUTS as u32))
+        .collect();
     let x = Tensor::from_vec(x, (b, 4, h, w), &Device::Cpu).unwrap();
     let y = Tensor::from_vec(y, (b, h, w), &Device::Cpu).unwrap();
     let weights = Tensor::ones(OUTPUTS, candle_core::DType::F32, &Device::Cpu).unwrap();

@@ -4,7 +4,10 @@
 mod parity;
 
 fn on_tract() {
-    assert!(physcell::onnx::prefer("tract"), "another backend is already in use");
+    assert!(
+        physcell::onnx::prefer("tract"),
+        "another backend is already in use"
+    );
 }
 
 #[test]

@@ -21,7 +21,11 @@ const COLOURS: [[u8; 3]; 2] = [[200, 40, 40], [40, 40, 200]];
 
 /// A `width × height` image of a grey table at 600 mm with one red (class 1) and one blue
 /// (class 2) box at 550 mm; returns the image, labels and the boxes `[x, y, w, h]`.
-fn scene(width: usize, height: usize, rng: &mut ChaCha8Rng) -> (ReducedImage, Vec<u8>, [[usize; 4]; 2]) {
+fn scene(
+    width: usize,
+    height: usize,
+    rng: &mut ChaCha8Rng,
+) -> (ReducedImage, Vec<u8>, [[usize; 4]; 2]) {
     let mut image = ReducedImage {
         width,
         height,
@@ -172,6 +176,9 @@ fn a_resumed_run_ends_with_the_same_model() {
         seed: 1,
         ..options(3)
     };
-    let err = train(&set, &other, &resumed, true, &hidden).err().unwrap().to_string();
+    let err = train(&set, &other, &resumed, true, &hidden)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("checkpoint") && err.contains("other"), "{err}");
 }

@@ -2,12 +2,20 @@
 
 use clap::Parser;
 
+/// mimalloc keeps freed memory for reuse where glibc returns large blocks to the kernel:
+/// training allocates and frees tensors of tens of MB every step, and with glibc a third of
+/// a step went to page faults (BENCHMARKS.md, "Segmenter training").
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
             tracing_subscriber::EnvFilter::from_default_env()
-                .add_directive(tracing::Level::INFO.into()),
+                .add_directive(tracing::Level::INFO.into())
+                // ONNX Runtime logs every allocation and graph pass at INFO.
+                .add_directive("ort=warn".parse().expect("valid directive")),
         )
         .init();
     let cli = physcell_cli::Cli::parse();

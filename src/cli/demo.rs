@@ -1,8 +1,10 @@
 //! `physcell demo`: the main job on a cell, as far as it is built: move the simulated arm
 //! through the cell's camera views and report where the camera is at each, then drop objects
 //! on the surface, take the top view's RGB-D frame and find each visible object's pose
-//! hypotheses (Alg. 2). Until the detector lands, the simulator's visible masks stand in for
-//! its detections.
+//! hypotheses (Alg. 2). The cell's shipped segmenter (`detector/segmenter.onnx` beside the
+//! cell file) runs on the same frame and is compared with the rendered truth; the pose
+//! hypotheses still start from the simulator's visible masks, so that they test the pose
+//! stage alone.
 
 use std::path::Path;
 use std::time::Duration;
@@ -74,12 +76,12 @@ pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
         views.push(json!({"view": view.name, "duration_s": duration, "camera_xyz": [t.x, t.y, t.z], "camera_wxyz": quat_wxyz(&camera), "position_error_m": dp, "rotation_error_rad": dr, "joints": state.positions()}));
     }
     let stats = arm.loop_stats();
-    let objects = perceive(&cell)?;
+    let (objects, detections) = perceive(&cell, cell_path)?;
     if json_out {
         println!(
             "{}",
             serde_json::to_string_pretty(
-                &json!({"cell": cell.config.name, "views": views, "control_loop": stats, "objects": objects})
+                &json!({"cell": cell.config.name, "views": views, "control_loop": stats, "objects": objects, "detections": detections})
             )?
         );
     } else {
@@ -91,6 +93,26 @@ pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
             stats.jitter_p99_us,
             stats.jitter_max_us
         );
+        if detections.is_null() {
+            println!("no built-in detector next to the cell file ({BUILTIN_DETECTOR})");
+        } else {
+            println!(
+                "detector {} ({}, {:.0} ms): {} of {} visible objects found (box IoU ≥ 0.5)",
+                detections["model"].as_str().unwrap_or("?"),
+                detections["backend"].as_str().unwrap_or("?"),
+                detections["ms"].as_f64().unwrap_or(f64::NAN),
+                detections["found"],
+                detections["visible_objects"]
+            );
+            for d in detections["objects"].as_array().into_iter().flatten() {
+                println!(
+                    "  {:<32} score {:.2}, IoU {:.2}",
+                    d["name"].as_str().unwrap_or("?"),
+                    d["score"].as_f64().unwrap_or(f64::NAN),
+                    d["iou"].as_f64().unwrap_or(f64::NAN)
+                );
+            }
+        }
         println!(
             "pose hypotheses in the {:?} view (visible masks as detections):",
             cell.views[0].name
@@ -113,7 +135,10 @@ pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
 /// Drops four library objects, renders the first viewpoint with the cell's camera domain, and
 /// runs Alg. 2 on each well-visible object (≥ 50 % and 1500 px) resting on the surface;
 /// errors are up to the shape's symmetries.
-fn perceive(cell: &Cell) -> anyhow::Result<Vec<serde_json::Value>> {
+fn perceive(
+    cell: &Cell,
+    cell_path: &Path,
+) -> anyhow::Result<(Vec<serde_json::Value>, serde_json::Value)> {
     use rand::SeedableRng;
 
     let library = ObjectLibrary::load(&cell.config.objects_dir)?;
@@ -149,6 +174,7 @@ fn perceive(cell: &Cell) -> anyhow::Result<Vec<serde_json::Value>> {
     };
     // Objects that rolled off the resting area lie below its plane: not this cell's job.
     let on_surface = |instance: u16| placements[usize::from(instance) - 1].resting;
+    let detections = run_builtin_detector(cell_path, &frame, &image.labels.instances, &library)?;
     let mut out = Vec::new();
     for label in image.labels.instances.iter().filter(|l| {
         l.info.visib_fract >= 0.5 && l.info.px_count_visib >= 1500 && on_surface(l.instance)
@@ -192,7 +218,62 @@ fn perceive(cell: &Cell) -> anyhow::Result<Vec<serde_json::Value>> {
             "set_translation_mm": mm(nearest),
         }));
     }
-    Ok(out)
+    Ok((out, detections))
+}
+
+/// The built-in detector, relative to the cell file's folder.
+const BUILTIN_DETECTOR: &str = "detector/segmenter.onnx";
+
+/// Runs the cell's shipped segmenter on the frame and compares each object it finds with
+/// the rendered truth (box IoU of the visible part); `null` when the cell ships none.
+fn run_builtin_detector(
+    cell_path: &Path,
+    frame: &physcell::camera::RgbdFrame,
+    truth: &[physcell::dataset::labels::InstanceLabel],
+    library: &ObjectLibrary,
+) -> anyhow::Result<serde_json::Value> {
+    use physcell::detect::average_precision::iou;
+    use physcell::detect::{Detector, DetectorInput, most_likely_per_object};
+
+    let path = cell_path
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join(BUILTIN_DETECTOR);
+    if !path.exists() {
+        return Ok(serde_json::Value::Null);
+    }
+    let detector = physcell::detect::onnx::OnnxDetector::load(&path)?;
+    let started = std::time::Instant::now();
+    let found = detector.detect(&DetectorInput {
+        frame,
+        annotated: None,
+    })?;
+    let ms = started.elapsed().as_secs_f64() * 1000.0;
+    let visible: Vec<_> = truth
+        .iter()
+        .filter(|l| l.info.px_count_visib >= 500)
+        .collect();
+    let known: Vec<ObjectId> = visible.iter().map(|l| ObjectId(l.obj_id)).collect();
+    let objects: Vec<serde_json::Value> = most_likely_per_object(&found, &known)
+        .iter()
+        .map(|d| {
+            let overlap = visible
+                .iter()
+                .filter(|l| l.obj_id == d.object_id.0)
+                .map(|l| iou(d.bbox.map(i64::from), l.info.bbox_visib))
+                .fold(0.0, f64::max);
+            let name = library.get(d.object_id).map_or("?", |o| o.name.as_str());
+            json!({"name": name, "obj_id": d.object_id.0, "score": d.score, "box": d.bbox, "iou": overlap})
+        })
+        .collect();
+    Ok(json!({
+        "model": path.display().to_string(),
+        "backend": detector.backend(),
+        "ms": ms,
+        "visible_objects": visible.len(),
+        "found": objects.iter().filter(|o| o["iou"].as_f64().unwrap_or(0.0) >= 0.5).count(),
+        "objects": objects,
+    }))
 }
 
 fn home_view(cell: &Cell) -> physcell::cell::SolvedView {

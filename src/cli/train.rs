@@ -28,10 +28,10 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Network input `WxH` (multiples of 4); frames are reduced to it.
-    #[arg(long, default_value = "160x120")]
+    #[arg(long, default_value = "128x96")]
     input: String,
     /// Channels at full resolution (×2, ×4 at the coarser scales).
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 12)]
     width: usize,
     /// Images per step.
     #[arg(long, default_value_t = 8)]
@@ -50,7 +50,25 @@ pub struct TrainArgs {
     json: bool,
 }
 
+/// mimalloc's `mi_option_purge_delay` and `mi_option_allow_large_os_pages` (v2 header;
+/// libmimalloc-sys names only some options).
+const MI_OPTION_PURGE_DELAY: libmimalloc_sys::mi_option_t = 15;
+const MI_OPTION_ALLOW_LARGE_OS_PAGES: libmimalloc_sys::mi_option_t =
+    libmimalloc_sys::mi_option_large_os_pages;
+
+/// Training frees and reallocates the same tens of MB of tensors every step: keep freed
+/// memory instead of returning it to the kernel (measured 30 → 18 s for the same run on
+/// the bench set; BENCHMARKS.md).
+fn keep_freed_memory() {
+    // SAFETY: plain option setters of the global allocator, valid at any time.
+    unsafe {
+        libmimalloc_sys::mi_option_set(MI_OPTION_PURGE_DELAY, -1);
+        libmimalloc_sys::mi_option_set(MI_OPTION_ALLOW_LARGE_OS_PAGES, 1);
+    }
+}
+
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
+    keep_freed_memory();
     let input = parse_size(&args.input)?;
     let options = TrainOptions {
         epochs: args.epochs,
@@ -88,7 +106,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     std::fs::write(&tmp, &bytes).with_context(|| format!("{}", tmp.display()))?;
     std::fs::rename(&tmp, &args.out).with_context(|| format!("{}", args.out.display()))?;
     let seconds = started.elapsed().as_secs_f64();
-    let final_loss = trained.provenance.epoch_losses.last().copied().unwrap_or(f64::NAN);
+    let final_loss = trained
+        .provenance
+        .epoch_losses
+        .last()
+        .copied()
+        .unwrap_or(f64::NAN);
     if args.json {
         println!(
             "{}",
@@ -122,6 +145,6 @@ fn parse_size(text: &str) -> anyhow::Result<(usize, usize)> {
         .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)));
     match parsed {
         Some((w, h)) if w > 0 && h > 0 && w % 4 == 0 && h % 4 == 0 => Ok((w, h)),
-        _ => bail!("--input {text:?}: expected WxH, both positive multiples of 4 (e.g. 160x120)"),
+        _ => bail!("--input {text:?}: expected WxH, both positive multiples of 4 (e.g. 128x96)"),
     }
 }

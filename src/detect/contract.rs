@@ -176,7 +176,10 @@ impl Contract {
             return Err(format!("{} inputs; a detector has one", model.inputs.len()));
         };
         let [(output_name, output)] = model.outputs.as_slice() else {
-            return Err(format!("{} outputs; a detector has one", model.outputs.len()));
+            return Err(format!(
+                "{} outputs; a detector has one",
+                model.outputs.len()
+            ));
         };
         let fixed = |dims: &[Option<i64>], what: &str| -> Result<Vec<usize>, String> {
             dims.iter()
@@ -302,11 +305,7 @@ mod tests {
     use super::*;
     use std::collections::BTreeMap;
 
-    fn summary(
-        meta: &[(&str, &str)],
-        input: &[i64],
-        output: &[i64],
-    ) -> ModelSummary {
+    fn summary(meta: &[(&str, &str)], input: &[i64], output: &[i64]) -> ModelSummary {
         ModelSummary {
             metadata: meta
                 .iter()
@@ -347,11 +346,15 @@ mod tests {
             Contract::from_summary(&summary(&segmenter_meta(), &[1, 4, 8, 16], &[1, 4, 8, 16]))
                 .unwrap_err();
         assert!(bad_classes.contains("2 classes"), "{bad_classes}");
-        let bad_size =
-            Contract::from_summary(&summary(&segmenter_meta(), &[1, 4, 16, 16], &[1, 3, 16, 16]))
-                .unwrap_err();
+        let bad_size = Contract::from_summary(&summary(
+            &segmenter_meta(),
+            &[1, 4, 16, 16],
+            &[1, 3, 16, 16],
+        ))
+        .unwrap_err();
         assert!(bad_size.contains("16x8"), "{bad_size}");
-        let none = Contract::from_summary(&summary(&[], &[1, 4, 8, 16], &[1, 3, 8, 16])).unwrap_err();
+        let none =
+            Contract::from_summary(&summary(&[], &[1, 4, 8, 16], &[1, 3, 8, 16])).unwrap_err();
         assert!(none.contains(KEY_CONTRACT), "{none}");
     }
 

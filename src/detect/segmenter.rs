@@ -65,7 +65,8 @@ pub fn reduce_image(
                 }
             }
             let area = ((y1 - y0) * (x1 - x0)) as u32;
-            out.rgb.extend(colour.map(|c| ((c + area / 2) / area) as u8));
+            out.rgb
+                .extend(colour.map(|c| ((c + area / 2) / area) as u8));
             out.depth_mm.push(if returns > 0 {
                 (depth_sum / f64::from(returns)).round().min(65535.0) as u16
             } else {

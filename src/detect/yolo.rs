@@ -97,8 +97,10 @@ pub fn decode(
             continue;
         }
         let (cx, cy, w, h) = (at(0, n), at(1, n), at(2, n), at(3, n));
-        let to_frame_x = |v: f64| ((v - letterbox.offset_x) / letterbox.scale).clamp(0.0, frame_width as f64);
-        let to_frame_y = |v: f64| ((v - letterbox.offset_y) / letterbox.scale).clamp(0.0, frame_height as f64);
+        let to_frame_x =
+            |v: f64| ((v - letterbox.offset_x) / letterbox.scale).clamp(0.0, frame_width as f64);
+        let to_frame_y =
+            |v: f64| ((v - letterbox.offset_y) / letterbox.scale).clamp(0.0, frame_height as f64);
         let corners = [
             to_frame_x(cx - w / 2.0),
             to_frame_y(cy - h / 2.0),
@@ -191,6 +193,10 @@ mod tests {
         assert!((found[0].score - 0.9).abs() < 1e-6);
         // centre (20, 20) size 10 → input [15, 15, 25, 25] → frame x [30, 50], y [10, 30].
         assert_eq!(found[0].bbox, [30, 10, 20, 20]);
-        assert_eq!(found[1].object_id, ObjectId(2), "other classes are not suppressed");
+        assert_eq!(
+            found[1].object_id,
+            ObjectId(2),
+            "other classes are not suppressed"
+        );
     }
 }

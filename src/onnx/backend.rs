@@ -122,7 +122,11 @@ pub fn backend() -> Result<&'static Backend, BackendError> {
 
 fn choose() -> Result<BackendKind, BackendError> {
     let preferred = PREFERENCE.lock().expect("not poisoned").clone();
-    let forced = preferred.or_else(|| std::env::var(BACKEND_VARIABLE).ok().filter(|v| !v.is_empty()));
+    let forced = preferred.or_else(|| {
+        std::env::var(BACKEND_VARIABLE)
+            .ok()
+            .filter(|v| !v.is_empty())
+    });
     let found = find_library();
     match forced.as_deref() {
         Some("tract") => Ok(BackendKind::Tract),

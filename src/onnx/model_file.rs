@@ -70,7 +70,8 @@ pub fn summarize(bytes: &[u8]) -> Result<ModelSummary, String> {
     let graph = model.graph.ok_or("no graph")?;
     let initialized: Vec<&str> = graph.initializer.iter().map(|t| t.name.as_str()).collect();
     let dims = |v: &pb::ValueInfoProto| -> Vec<Option<i64>> {
-        let Some(pb::type_proto::Value::TensorType(t)) = v.r#type.as_ref().and_then(|t| t.value.clone())
+        let Some(pb::type_proto::Value::TensorType(t)) =
+            v.r#type.as_ref().and_then(|t| t.value.clone())
         else {
             return Vec::new();
         };
@@ -98,7 +99,11 @@ pub fn summarize(bytes: &[u8]) -> Result<ModelSummary, String> {
             .filter(|v| !initialized.contains(&v.name.as_str()))
             .map(|v| (v.name.clone(), dims(v)))
             .collect(),
-        outputs: graph.output.iter().map(|v| (v.name.clone(), dims(v))).collect(),
+        outputs: graph
+            .output
+            .iter()
+            .map(|v| (v.name.clone(), dims(v)))
+            .collect(),
     })
 }
 
@@ -263,7 +268,6 @@ fn value_info(name: &str, dims: &[i64]) -> pb::ValueInfoProto {
                         })
                         .collect(),
                 }),
-                
             })),
             ..Default::default()
         }),
@@ -280,12 +284,20 @@ mod tests {
         let mut g = GraphBuilder::new("t");
         let x = g.input("x", &[1, 2, 3, 3]);
         let w = g.constant("w", &[1, 2, 1, 1], &[1.0, -1.0]);
-        let y = g.node("Conv", &[&x, &w], vec![("kernel_shape", Attribute::Ints(vec![1, 1]))], None);
+        let y = g.node(
+            "Conv",
+            &[&x, &w],
+            vec![("kernel_shape", Attribute::Ints(vec![1, 1]))],
+            None,
+        );
         g.output(&y, "y", &[1, 1, 3, 3]);
         g.metadata("k", "v");
         let summary = summarize(&g.finish("test")).unwrap();
         assert_eq!(summary.metadata["k"], "v");
-        assert_eq!(summary.inputs, vec![("x".to_owned(), vec![Some(1), Some(2), Some(3), Some(3)])]);
+        assert_eq!(
+            summary.inputs,
+            vec![("x".to_owned(), vec![Some(1), Some(2), Some(3), Some(3)])]
+        );
         assert_eq!(summary.outputs[0].0, "y");
     }
 

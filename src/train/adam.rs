@@ -35,7 +35,11 @@ impl Adam {
     ///
     /// # Errors
     /// Tensor failures.
-    pub fn step(&mut self, parameters: &[(String, &Var)], grads: &GradStore) -> candle_core::Result<()> {
+    pub fn step(
+        &mut self,
+        parameters: &[(String, &Var)],
+        grads: &GradStore,
+    ) -> candle_core::Result<()> {
         self.step += 1;
         let t = self.step as i32;
         let (c1, c2) = (1.0 - self.beta1.powi(t), 1.0 - self.beta2.powi(t));
@@ -75,7 +79,9 @@ impl Adam {
         self.step = step;
         self.moments.clear();
         for (key, m) in tensors {
-            let Some(name) = key.strip_prefix("adam.m.") else { continue };
+            let Some(name) = key.strip_prefix("adam.m.") else {
+                continue;
+            };
             if let Some(v) = tensors.get(&format!("adam.v.{name}")) {
                 self.moments.insert(name.to_owned(), (m.clone(), v.clone()));
             }

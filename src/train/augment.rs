@@ -65,8 +65,10 @@ pub fn augmented(
     } else {
         1.0
     };
-    let cw = ((image.width as f64 * scale).round() as usize).clamp(width.min(image.width), image.width);
-    let ch = ((image.height as f64 * scale).round() as usize).clamp(height.min(image.height), image.height);
+    let cw =
+        ((image.width as f64 * scale).round() as usize).clamp(width.min(image.width), image.width);
+    let ch = ((image.height as f64 * scale).round() as usize)
+        .clamp(height.min(image.height), image.height);
     let x0 = rng.random_range(0..=image.width - cw);
     let y0 = rng.random_range(0..=image.height - ch);
     let mut crop = ReducedImage {
@@ -78,8 +80,10 @@ pub fn augmented(
     let mut labels = Vec::with_capacity(cw * ch);
     for y in y0..y0 + ch {
         let row = y * image.width + x0;
-        crop.rgb.extend_from_slice(&image.rgb[3 * row..3 * (row + cw)]);
-        crop.depth_mm.extend_from_slice(&image.depth_mm[row..row + cw]);
+        crop.rgb
+            .extend_from_slice(&image.rgb[3 * row..3 * (row + cw)]);
+        crop.depth_mm
+            .extend_from_slice(&image.depth_mm[row..row + cw]);
         labels.extend_from_slice(&sample.labels[row..row + cw]);
     }
     let reduced = reduce_image(&crop.rgb, &crop.depth_mm, 1.0, (cw, ch), (width, height));

@@ -174,7 +174,12 @@ fn load_sample(
         }
         None => {
             let mut labels = vec![0u8; fw * fh];
-            let gts = reader.annotations().gt.get(&im).cloned().unwrap_or_default();
+            let gts = reader
+                .annotations()
+                .gt
+                .get(&im)
+                .cloned()
+                .unwrap_or_default();
             for (k, gt) in gts.iter().enumerate() {
                 let class = index_of(gt.obj_id, &reader.mask_visib_path(im, k))?;
                 if let Some(mask) = reader.load_masks(im, k)?.visib {

@@ -25,8 +25,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::detect::contract::{
-    KEY_CLASSES, KEY_CONTRACT, KEY_INPUT_SIZE, KEY_NORMALIZATION, Normalization,
-    SEGMENTER_CONTRACT,
+    KEY_CLASSES, KEY_CONTRACT, KEY_INPUT_SIZE, KEY_NORMALIZATION, Normalization, SEGMENTER_CONTRACT,
 };
 use adam::Adam;
 use augment::{Augmentation, augmented};
@@ -62,8 +61,8 @@ impl Default for TrainOptions {
         Self {
             epochs: 10,
             seed: 0,
-            input: (160, 120),
-            width: 16,
+            input: (128, 96),
+            width: 12,
             batch: 8,
             learning_rate: 2e-3,
             augmentation: Augmentation::default(),
@@ -153,7 +152,13 @@ pub fn class_weights(set: &TrainingSet) -> Vec<f32> {
     let total: u64 = counts.iter().sum();
     let raw: Vec<f64> = counts
         .iter()
-        .map(|&c| if c == 0 { 0.0 } else { (total as f64 / c as f64).sqrt() })
+        .map(|&c| {
+            if c == 0 {
+                0.0
+            } else {
+                (total as f64 / c as f64).sqrt()
+            }
+        })
         .collect();
     let mean: f64 = raw
         .iter()
@@ -161,7 +166,9 @@ pub fn class_weights(set: &TrainingSet) -> Vec<f32> {
         .map(|(w, &c)| w * c as f64)
         .sum::<f64>()
         / total.max(1) as f64;
-    raw.iter().map(|w| (w / mean.max(f64::MIN_POSITIVE)) as f32).collect()
+    raw.iter()
+        .map(|w| (w / mean.max(f64::MIN_POSITIVE)) as f32)
+        .collect()
 }
 
 /// Trains on `set`, checkpointing next to `out`; with `resume`, continues from the
@@ -238,13 +245,18 @@ pub fn train(
             * 0.5
             * (1.0 + (std::f64::consts::PI * epoch as f64 / options.epochs as f64).cos());
         let mut order: Vec<usize> = (0..set.samples.len()).collect();
-        order.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(options.seed, epoch as u64, 0)));
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(
+            options.seed,
+            epoch as u64,
+            0,
+        )));
         let mut loss_sum = 0.0;
         for (b, chunk) in order.chunks(options.batch).enumerate() {
             let draws: Vec<(Vec<f32>, Vec<u8>)> = chunk
                 .par_iter()
                 .map(|&i| {
-                    let mut rng = ChaCha8Rng::seed_from_u64(mix(options.seed, epoch as u64, i as u64 + 1));
+                    let mut rng =
+                        ChaCha8Rng::seed_from_u64(mix(options.seed, epoch as u64, i as u64 + 1));
                     augmented(
                         &set.samples[i],
                         options.input,
@@ -260,7 +272,11 @@ pub fn train(
             adam.step(&parameters, &grads)?;
             let value = f64::from(loss.to_scalar::<f32>()?);
             loss_sum += value;
-            progress.set_message(format!("epoch {}/{} loss {value:.3}", epoch + 1, options.epochs));
+            progress.set_message(format!(
+                "epoch {}/{} loss {value:.3}",
+                epoch + 1,
+                options.epochs
+            ));
             progress.inc(1);
             let _ = b;
         }
@@ -408,7 +424,11 @@ fn read_checkpoint(
         if t.dims() != var.dims() || t.dtype() != DType::F32 {
             return Err(fail(
                 tensors_path,
-                format!("{name:?} is {:?}, the network has {:?}", t.dims(), var.dims()),
+                format!(
+                    "{name:?} is {:?}, the network has {:?}",
+                    t.dims(),
+                    var.dims()
+                ),
             ));
         }
         var.set(t)?;

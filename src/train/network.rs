@@ -59,11 +59,16 @@ impl Layer {
         } else {
             x.clone()
         };
-        let (oh, ow) = ((h + 2 * pad - k) / stride + 1, (w + 2 * pad - k) / stride + 1);
+        let (oh, ow) = (
+            (h + 2 * pad - k) / stride + 1,
+            (w + 2 * pad - k) / stride + 1,
+        );
         let mut columns = Vec::with_capacity(k * k);
         for ky in 0..k {
             for kx in 0..k {
-                let view = padded.narrow(2, ky, oh * stride)?.narrow(3, kx, ow * stride)?;
+                let view = padded
+                    .narrow(2, ky, oh * stride)?
+                    .narrow(3, kx, ow * stride)?;
                 let view = if stride == 1 {
                     view
                 } else {
@@ -89,7 +94,12 @@ impl Layer {
     fn export(&self, g: &mut GraphBuilder, x: &str) -> candle_core::Result<String> {
         let w = g.constant(
             &format!("{}.weight", self.name),
-            &self.weight.dims().iter().map(|&d| d as i64).collect::<Vec<_>>(),
+            &self
+                .weight
+                .dims()
+                .iter()
+                .map(|&d| d as i64)
+                .collect::<Vec<_>>(),
             &self.weight.flatten_all()?.to_vec1::<f32>()?,
         );
         let b = g.constant(
@@ -100,7 +110,11 @@ impl Layer {
         let k = self.kernel as i64;
         let p = self.padding as i64;
         let s = self.stride as i64;
-        let op = if self.transposed { "ConvTranspose" } else { "Conv" };
+        let op = if self.transposed {
+            "ConvTranspose"
+        } else {
+            "Conv"
+        };
         Ok(g.node(
             op,
             &[x, &w, &b],

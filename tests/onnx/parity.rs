@@ -50,7 +50,8 @@ fn network() -> Segmenter {
         if name.ends_with(".bias") {
             let n = var.elem_count();
             let values: Vec<f32> = (0..n).map(|_| rng.random_range(-0.5..0.5)).collect();
-            var.set(&Tensor::from_vec(values, n, &Device::Cpu).unwrap()).unwrap();
+            var.set(&Tensor::from_vec(values, n, &Device::Cpu).unwrap())
+                .unwrap();
         }
     }
     net
@@ -86,7 +87,9 @@ pub fn exported_model_matches_the_trainer(backend: &str, python_check: bool) {
     let detector = OnnxDetector::load(&path).unwrap();
     assert_eq!(detector.backend(), Some(backend));
     let mut rng = ChaCha8Rng::seed_from_u64(11);
-    let input: Vec<f32> = (0..4 * W * H).map(|_| rng.random_range(-2.0..2.0)).collect();
+    let input: Vec<f32> = (0..4 * W * H)
+        .map(|_| rng.random_range(-2.0..2.0))
+        .collect();
     let expected = net
         .forward(&Tensor::from_vec(input.clone(), (1, 4, H, W), &Device::Cpu).unwrap())
         .unwrap()
@@ -145,12 +148,21 @@ pub fn mismatched_models_are_refused() {
         .to_onnx(W, H, &segmenter_metadata(r#"[[1,"a"],[2,"b"],[3,"c"]]"#))
         .unwrap();
     std::fs::write(&path, &bytes).unwrap();
-    let err = OnnxDetector::load(&path).err().expect("refused").to_string();
-    assert!(err.contains("wrong.onnx") && err.contains("3 classes"), "{err}");
+    let err = OnnxDetector::load(&path)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(
+        err.contains("wrong.onnx") && err.contains("3 classes"),
+        "{err}"
+    );
     let cut = dir.path().join("cut.onnx");
     std::fs::write(&cut, &bytes[..bytes.len() / 3]).unwrap();
     let err = OnnxDetector::load(&cut).err().expect("refused").to_string();
-    assert!(err.contains("cut.onnx") && err.contains("not an ONNX model"), "{err}");
+    assert!(
+        err.contains("cut.onnx") && err.contains("not an ONNX model"),
+        "{err}"
+    );
 }
 
 fn frame(width: u32, height: u32) -> RgbdFrame {
