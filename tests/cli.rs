@@ -506,7 +506,7 @@ fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
     );
     // Bad detectors are named.
     for (detector, message) in [
-        ("onnx:model.onnx", "ONNX detector is not built yet"),
+        ("onnx:model.onnx", "model.onnx: No such file"),
         ("yolo", "expected gt-mask, gt-bbox or onnx:PATH"),
     ] {
         let (code, _, err) = physcell(&[
