@@ -35,9 +35,15 @@ pub const KEY_INPUT_SIZE: &str = "physcell.input_size";
 pub const KEY_NORMALIZATION: &str = "physcell.normalization";
 
 /// How the segmenter's input channels are scaled: `(rgb / 255 - mean) / std` per colour,
-/// `(depth_m - depth_mean_m) / depth_std_m` for depth, and 0 where depth is missing.
+/// `(depth_m - depth_mean_m) / depth_std_m` for depth, and 0 where depth is missing. With
+/// `per_image_rgb`, each colour channel is instead standardised by its own mean and
+/// standard deviation over the image, which takes exposure and white balance — the largest
+/// differences between rendered training images and a camera — out of the input.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normalization {
+    /// Standardise each colour channel over the image (ignores `rgb_mean`, `rgb_std`).
+    #[serde(default)]
+    pub per_image_rgb: bool,
     /// Per-channel colour mean, in [0, 1] units.
     pub rgb_mean: [f32; 3],
     /// Per-channel colour standard deviation.
@@ -52,6 +58,7 @@ impl Default for Normalization {
     /// Values for tabletop cells seen from 0.3–1 m.
     fn default() -> Self {
         Self {
+            per_image_rgb: true,
             rgb_mean: [0.5; 3],
             rgb_std: [0.25; 3],
             depth_mean_m: 0.6,

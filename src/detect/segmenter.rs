@@ -82,14 +82,27 @@ pub fn reduce_image(
 pub fn normalized_tensor(image: &ReducedImage, norm: &Normalization) -> Vec<f32> {
     let plane = image.width * image.height;
     let mut out = vec![0.0f32; 4 * plane];
-    for p in 0..plane {
-        for c in 0..3 {
-            let value = f32::from(image.rgb[3 * p + c]) / 255.0;
-            out[c * plane + p] = (value - norm.rgb_mean[c]) / norm.rgb_std[c];
+    for c in 0..3 {
+        let channel = image.rgb.iter().skip(c).step_by(3).map(|&v| f32::from(v) / 255.0);
+        let (mean, std) = if norm.per_image_rgb {
+            let n = plane.max(1) as f64;
+            let (sum, sum_sq) = channel
+                .clone()
+                .fold((0.0f64, 0.0f64), |(s, q), v| (s + f64::from(v), q + f64::from(v * v)));
+            let mean = sum / n;
+            let std = (sum_sq / n - mean * mean).max(0.0).sqrt();
+            // A flat image would divide by zero; 0.02 is ~5 grey levels.
+            (mean as f32, (std as f32).max(0.02))
+        } else {
+            (norm.rgb_mean[c], norm.rgb_std[c])
+        };
+        for (o, v) in out[c * plane..(c + 1) * plane].iter_mut().zip(channel) {
+            *o = (v - mean) / std;
         }
-        if image.depth_mm[p] > 0 {
-            let metres = f32::from(image.depth_mm[p]) / 1000.0;
-            out[3 * plane + p] = (metres - norm.depth_mean_m) / norm.depth_std_m;
+    }
+    for (o, &d) in out[3 * plane..].iter_mut().zip(&image.depth_mm) {
+        if d > 0 {
+            *o = (f32::from(d) / 1000.0 - norm.depth_mean_m) / norm.depth_std_m;
         }
     }
     out
@@ -284,12 +297,36 @@ mod tests {
             .flat_map(|&v| [v, v, v])
             .collect();
         let depth = [500u16, 0, 700, 700, 500, 500, 700, 700];
-        let norm = Normalization::default();
+        let norm = Normalization {
+            per_image_rgb: false,
+            ..Normalization::default()
+        };
         let t = input_tensor(&rgb, &depth, 1.0, (4, 2), (2, 1), &norm);
         assert!((t[0] - (100.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6);
         assert!((t[1] - (200.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6);
         assert!((t[6] - (0.5 - 0.6) / 0.2).abs() < 1e-5, "{}", t[6]);
         assert!((t[7] - (0.7 - 0.6) / 0.2).abs() < 1e-5);
+    }
+
+    #[test]
+    fn per_image_standardisation_removes_exposure_and_white_balance() {
+        let image = |gain: [f32; 3]| ReducedImage {
+            width: 4,
+            height: 1,
+            rgb: [40u8, 80, 120, 200]
+                .iter()
+                .flat_map(|&v| gain.map(|g| (f32::from(v) * g) as u8))
+                .collect(),
+            depth_mm: vec![0; 4],
+        };
+        let norm = Normalization::default();
+        let a = normalized_tensor(&image([1.0, 1.0, 1.0]), &norm);
+        let b = normalized_tensor(&image([0.5, 0.75, 1.25]), &norm);
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 0.05, "{a:?} vs {b:?}");
+        }
+        let mean: f32 = a[..4].iter().sum::<f32>() / 4.0;
+        assert!(mean.abs() < 1e-5);
     }
 
     #[test]

@@ -86,19 +86,17 @@ pub fn augmented(
             .extend_from_slice(&image.depth_mm[row..row + cw]);
         labels.extend_from_slice(&sample.labels[row..row + cw]);
     }
-    let reduced = reduce_image(&crop.rgb, &crop.depth_mm, 1.0, (cw, ch), (width, height));
+    let mut reduced = reduce_image(&crop.rgb, &crop.depth_mm, 1.0, (cw, ch), (width, height));
     let target = labels_at(&labels, cw, ch, width, height);
-    let mut input = normalized_tensor(&reduced, norm);
-    let plane = width * height;
     for c in 0..3 {
         let gain = 1.0 + aug.colour_gain * rng.random_range(-1.0f32..=1.0);
-        let offset = aug.colour_offset * rng.random_range(-1.0f32..=1.0);
-        let (mean, std) = (norm.rgb_mean[c], norm.rgb_std[c]);
-        for v in &mut input[c * plane..(c + 1) * plane] {
-            let colour = (*v * std + mean) * gain + offset;
-            *v = (colour.clamp(0.0, 1.0) - mean) / std;
+        let offset = 255.0 * aug.colour_offset * rng.random_range(-1.0f32..=1.0);
+        for v in reduced.rgb.iter_mut().skip(c).step_by(3) {
+            *v = (f32::from(*v) * gain + offset).round().clamp(0.0, 255.0) as u8;
         }
     }
+    let mut input = normalized_tensor(&reduced, norm);
+    let plane = width * height;
     if aug.depth_noise_mm > 0.0 || aug.depth_dropout > 0.0 {
         let noise = aug.depth_noise_mm / 1000.0 / norm.depth_std_m;
         for (v, &d) in input[3 * plane..].iter_mut().zip(&reduced.depth_mm) {
