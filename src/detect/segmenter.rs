@@ -83,12 +83,17 @@ pub fn normalized_tensor(image: &ReducedImage, norm: &Normalization) -> Vec<f32>
     let plane = image.width * image.height;
     let mut out = vec![0.0f32; 4 * plane];
     for c in 0..3 {
-        let channel = image.rgb.iter().skip(c).step_by(3).map(|&v| f32::from(v) / 255.0);
+        let channel = image
+            .rgb
+            .iter()
+            .skip(c)
+            .step_by(3)
+            .map(|&v| f32::from(v) / 255.0);
         let (mean, std) = if norm.per_image_rgb {
             let n = plane.max(1) as f64;
-            let (sum, sum_sq) = channel
-                .clone()
-                .fold((0.0f64, 0.0f64), |(s, q), v| (s + f64::from(v), q + f64::from(v * v)));
+            let (sum, sum_sq) = channel.clone().fold((0.0f64, 0.0f64), |(s, q), v| {
+                (s + f64::from(v), q + f64::from(v * v))
+            });
             let mean = sum / n;
             let std = (sum_sq / n - mean * mean).max(0.0).sqrt();
             // A flat image would divide by zero; 0.02 is ~5 grey levels.
