@@ -238,8 +238,26 @@ pub fn instances_from_logits(
         for &p in &component {
             in_component[p] = true;
         }
-        let mask = upsample_mask(&in_component, width, height, frame_width, frame_height);
-        let Some(bbox) = mask_box(&mask, frame_width) else {
+        let (x0, x1) = component
+            .iter()
+            .map(|p| p % width)
+            .fold((width, 0), |(a, b), x| (a.min(x), b.max(x)));
+        let (y0, y1) = component
+            .iter()
+            .map(|p| p / width)
+            .fold((height, 0), |(a, b), y| (a.min(y), b.max(y)));
+        let window = (
+            x0 * frame_width / width..((x1 + 1) * frame_width).div_ceil(width).min(frame_width),
+            y0 * frame_height / height
+                ..((y1 + 1) * frame_height).div_ceil(height).min(frame_height),
+        );
+        let (mask, bbox) = upsample_mask(
+            &in_component,
+            (width, height),
+            (frame_width, frame_height),
+            window,
+        );
+        let Some(bbox) = bbox else {
             continue;
         };
         instances.push(DetectedInstance {
@@ -253,40 +271,36 @@ pub fn instances_from_logits(
 }
 
 /// A model-resolution mask at the frame's resolution: each frame pixel takes the model
-/// pixel whose area holds it.
+/// pixel whose area holds it. Only frame pixels in `window` (which must cover the mask's
+/// pixels) are visited: a frame holds many small components, and filling and scanning
+/// whole frames for each was most of the detector's time. Returns the mask and its box.
 fn upsample_mask(
     mask: &[bool],
-    width: usize,
-    height: usize,
-    frame_width: usize,
-    frame_height: usize,
-) -> Vec<bool> {
+    (width, height): (usize, usize),
+    (frame_width, frame_height): (usize, usize),
+    (columns, rows): (std::ops::Range<usize>, std::ops::Range<usize>),
+) -> (Vec<bool>, Option<[u32; 4]>) {
     let mut out = vec![false; frame_width * frame_height];
-    for fy in 0..frame_height {
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+    for fy in rows {
         let y = (fy * height / frame_height).min(height - 1);
-        for fx in 0..frame_width {
+        for fx in columns.clone() {
             let x = (fx * width / frame_width).min(width - 1);
-            out[fy * frame_width + fx] = mask[y * width + x];
+            if mask[y * width + x] {
+                out[fy * frame_width + fx] = true;
+                (x0, y0, x1, y1) = (x0.min(fx), y0.min(fy), x1.max(fx), y1.max(fy));
+            }
         }
     }
-    out
-}
-
-/// `[x, y, w, h]` of a mask's pixels, `None` when empty.
-pub fn mask_box(mask: &[bool], width: usize) -> Option<[u32; 4]> {
-    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
-    for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
-        let (x, y) = (i % width, i / width);
-        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
-    }
-    (x0 != usize::MAX).then(|| {
+    let bbox = (x0 != usize::MAX).then(|| {
         [
             x0 as u32,
             y0 as u32,
             (x1 - x0 + 1) as u32,
             (y1 - y0 + 1) as u32,
         ]
-    })
+    });
+    (out, bbox)
 }
 
 #[cfg(test)]

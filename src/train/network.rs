@@ -33,10 +33,10 @@ struct Layer {
 
 impl Layer {
     /// The layer on `x`, as matrix products over shifted views of the input (im2col by
-    /// slicing) rather than candle's convolution kernels: candle's CPU backward of a
-    /// convolution runs a direct transposed-convolution loop that made a training step
-    /// several times slower; slices, concatenation, permutations and batched matmuls all
-    /// have cheap gradients. Same arithmetic as ONNX Conv / ConvTranspose (tested).
+    /// slicing) rather than candle's convolution kernels, whose CPU backward runs a direct
+    /// transposed-convolution loop: with `physcell train`'s allocator settings a training
+    /// run is 1.2–1.5× faster this way (BENCHMARKS.md). Same arithmetic as ONNX Conv /
+    /// ConvTranspose (tested).
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let (batch, cin, h, w) = x.dims4()?;
         let cout = self.bias.dims()[0];
