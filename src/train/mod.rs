@@ -251,7 +251,7 @@ pub fn train(
             0,
         )));
         let mut loss_sum = 0.0;
-        for (b, chunk) in order.chunks(options.batch).enumerate() {
+        for chunk in order.chunks(options.batch) {
             let draws: Vec<(Vec<f32>, Vec<u8>)> = chunk
                 .par_iter()
                 .map(|&i| {
@@ -278,7 +278,6 @@ pub fn train(
                 options.epochs
             ));
             progress.inc(1);
-            let _ = b;
         }
         provenance.epoch_losses.push(loss_sum / batches as f64);
         write_checkpoint(

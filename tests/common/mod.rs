@@ -169,3 +169,18 @@ pub fn builtin_world() -> &'static BuiltinWorld {
         BuiltinWorld { cell, library, set }
     })
 }
+
+/// Runs the `physcell` binary with `args` from the repository root: (exit code, stdout,
+/// stderr).
+pub fn physcell(args: &[&str]) -> (i32, String, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_physcell"))
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
