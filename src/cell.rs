@@ -12,6 +12,7 @@ use nalgebra::Isometry3;
 use crate::camera::{Domain, PoseSource};
 use crate::config::{CellConfig, ConfigError, SurfaceKind, load_cell_config};
 use crate::robot::{
+    JointTrajectory, PlanError,
     Arm, CollisionChecker, CollisionModel, IkOptions, IkSolver, LinkId, MotionLimits,
     MotionPlanner, Obstacle, PlanOptions, RobotModel, SimArm, SimArmOptions, SimGripper,
     TrajectoryGenerator, UrdfError, ValidatedUrdf, load_urdf,
@@ -307,6 +308,25 @@ impl Cell {
             self.collision_checker(),
             PlanOptions::default(),
         )
+    }
+
+    /// A collision-checked trajectory from arm joints `from` to `to`: direct when that is
+    /// collision-free, else through home (the cell's safe configuration).
+    ///
+    /// # Errors
+    /// Neither path is collision-free, or the joints are out of limits.
+    pub fn plan_move(
+        &self,
+        planner: &mut MotionPlanner,
+        from: &[f64],
+        to: &[f64],
+    ) -> Result<JointTrajectory, PlanError> {
+        match planner.plan(&[from.to_vec(), to.to_vec()]) {
+            Err(PlanError::Collision { .. }) => {
+                planner.plan(&[from.to_vec(), self.home.clone(), to.to_vec()])
+            }
+            other => other,
+        }
     }
 
     /// Starts the simulated arm at home.

@@ -13,12 +13,15 @@
 pub mod camera;
 pub mod cell;
 pub mod config;
+pub mod daemon;
 pub mod dataset;
 pub mod detect;
 pub mod eval;
 pub mod geometry;
+pub mod ipc;
 pub mod onnx;
 pub mod pose;
+pub mod record;
 pub mod render;
 pub mod robot;
 pub mod search;

@@ -1,10 +1,12 @@
-//! `physcelld`, the cell daemon. For now it loads and validates the cell, reports it, and
-//! runs until SIGINT or SIGTERM, then exits cleanly.
+//! `physcelld`, the cell daemon: owns the cell's arm, gripper and camera and serves pose
+//! clients over shared memory until SIGINT or SIGTERM (see `physcell::daemon`).
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
+
+use physcell::daemon::{Daemon, DaemonOptions, parse_method};
 
 /// The physcell cell daemon.
 #[derive(Debug, Parser)]
@@ -16,31 +18,62 @@ struct Args {
     /// Load and validate the cell, then exit (exit status 0 if valid).
     #[arg(long)]
     check: bool,
+    /// Detector, overriding the cell's `[daemon] detector`: `onnx:PATH` or `sim-mask`.
+    #[arg(long)]
+    detector: Option<String>,
+    /// Pose method of estimates: mcts, heuristic or single.
+    #[arg(long, default_value = "mcts")]
+    method: String,
+    /// Search expansions per dependency tree.
+    #[arg(long, default_value_t = 250)]
+    budget_expansions: usize,
+    /// Folder for recordings, overriding the cell's `[daemon] recordings`.
+    #[arg(long)]
+    recordings: Option<PathBuf>,
 }
+
+/// As in `physcell`: freed memory is kept for reuse (renders and estimates allocate and
+/// free large buffers every frame).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,ort=warn".into()),
+        )
         .init();
     let args = Args::parse();
+    let method = parse_method(&args.method)
+        .with_context(|| format!("--method {:?}: expected mcts, heuristic or single", args.method))?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
     runtime.block_on(async {
         // Signals first, so that a SIGTERM during start-up is a clean shutdown too.
         let shutdown = shutdown_signal()?;
-        let cell = physcell::cell::Cell::load(&args.config)
-            .with_context(|| format!("loading cell {}", args.config.display()))?;
-        for w in &cell.urdf.warnings {
-            tracing::warn!("{w}");
-        }
-        tracing::info!(cell = %cell.config.name, views = cell.views.len(), "cell loaded and validated");
         if args.check {
+            let cell = physcell::cell::Cell::load(&args.config)
+                .with_context(|| format!("loading cell {}", args.config.display()))?;
+            for w in &cell.urdf.warnings {
+                tracing::warn!("{w}");
+            }
+            tracing::info!(cell = %cell.config.name, views = cell.views.len(), "cell loaded and validated");
             return Ok(());
         }
-        tracing::info!("ready");
-        let signal = shutdown.await;
-        tracing::info!("received {signal}, shutting down");
+        let options = DaemonOptions {
+            detector: args.detector,
+            method,
+            budget_expansions: args.budget_expansions,
+            recordings: args.recordings,
+            ..DaemonOptions::new(args.config.clone())
+        };
+        let daemon = tokio::task::spawn_blocking(move || Daemon::start(&options))
+            .await?
+            .with_context(|| format!("starting the daemon on {}", args.config.display()))?;
+        daemon.serve(shutdown).await?;
         Ok(())
     })
 }

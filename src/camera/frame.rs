@@ -41,10 +41,72 @@ pub enum CameraError {
     Capture(String),
 }
 
+/// Caller-owned planes a capture writes into (e.g. a loaned shared-memory sample), each
+/// `width × height` pixels of the camera's intrinsics.
+pub struct FrameBuffers<'a> {
+    /// RGB8, `width * height * 3` bytes.
+    pub rgb: &'a mut [u8],
+    /// Raw depth, `width * height` values.
+    pub depth: &'a mut [u16],
+}
+
+/// What a capture into [`FrameBuffers`] reports besides the pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CaptureInfo {
+    /// See [`RgbdFrame::frame_id`].
+    pub frame_id: u64,
+    /// See [`RgbdFrame::timestamp_ns`].
+    pub timestamp_ns: u64,
+    /// See [`RgbdFrame::camera_pose`].
+    pub camera_pose: Isometry3<f64>,
+}
+
 /// An RGB-D camera.
 pub trait Camera: Send {
     /// Intrinsics of the frames it delivers.
     fn intrinsics(&self) -> &CameraIntrinsics;
+
+    /// Captures one frame into `out`. The default captures a frame and copies it; cameras
+    /// that can write in place (the simulated one) override it.
+    ///
+    /// # Errors
+    /// The capture failed, or `out` is not the camera's size.
+    fn capture_into(&mut self, out: FrameBuffers<'_>) -> Result<CaptureInfo, CameraError> {
+        let frame = self.capture()?;
+        check_buffers(&frame.intrinsics, &out)?;
+        out.rgb.copy_from_slice(&frame.rgb);
+        out.depth.copy_from_slice(&frame.depth);
+        Ok(CaptureInfo {
+            frame_id: frame.frame_id,
+            timestamp_ns: frame.timestamp_ns,
+            camera_pose: frame.camera_pose,
+        })
+    }
+
     /// Captures one frame.
+    ///
+    /// # Errors
+    /// The capture failed.
     fn capture(&mut self) -> Result<RgbdFrame, CameraError>;
+}
+
+/// Refuses buffers that are not `intrinsics`' size.
+///
+/// # Errors
+/// [`CameraError::Capture`] naming the sizes.
+pub fn check_buffers(
+    intrinsics: &CameraIntrinsics,
+    out: &FrameBuffers<'_>,
+) -> Result<(), CameraError> {
+    let n = intrinsics.width as usize * intrinsics.height as usize;
+    if out.rgb.len() != n * 3 || out.depth.len() != n {
+        return Err(CameraError::Capture(format!(
+            "buffers of {} colour bytes and {} depth values for a {}×{} camera",
+            out.rgb.len(),
+            out.depth.len(),
+            intrinsics.width,
+            intrinsics.height
+        )));
+    }
+    Ok(())
 }

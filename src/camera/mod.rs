@@ -8,6 +8,6 @@ pub mod sensor;
 pub mod sim;
 
 pub use domain::Domain;
-pub use frame::{Camera, CameraError, RgbdFrame};
+pub use frame::{Camera, CameraError, CaptureInfo, FrameBuffers, RgbdFrame, check_buffers};
 pub use sensor::{CleanImages, apply_sensor_model};
 pub use sim::{PoseSource, SimCamera, render_intrinsics};

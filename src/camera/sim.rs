@@ -6,7 +6,7 @@ use std::sync::{Arc, RwLock};
 use nalgebra::Isometry3;
 
 use super::domain::Domain;
-use super::frame::{Camera, CameraError, RgbdFrame};
+use super::frame::{Camera, CameraError, CaptureInfo, FrameBuffers, RgbdFrame, check_buffers};
 use super::sensor::{CleanImages, apply_sensor_model};
 use crate::config::CameraIntrinsics;
 use crate::render::{Instance, Intrinsics, Renderer};
@@ -102,17 +102,15 @@ impl Camera for SimCamera {
         &self.intrinsics
     }
 
-    fn capture(&mut self) -> Result<RgbdFrame, CameraError> {
+    /// Renders straight into `out`: no frame is allocated or copied.
+    fn capture_into(&mut self, out: FrameBuffers<'_>) -> Result<CaptureInfo, CameraError> {
+        check_buffers(&self.intrinsics, &out)?;
         let camera_pose = (self.pose)()?;
         self.render_clean(&camera_pose)?;
-        let n = (self.intrinsics.width * self.intrinsics.height) as usize;
-        let mut frame = RgbdFrame {
+        let info = CaptureInfo {
             frame_id: self.next_frame,
             timestamp_ns: self.next_frame * self.frame_period_ns,
-            intrinsics: self.intrinsics.clone(),
             camera_pose,
-            rgb: vec![0; n * 3],
-            depth: vec![0; n],
         };
         let clean = CleanImages {
             depth: self.renderer.depth(),
@@ -125,10 +123,27 @@ impl Camera for SimCamera {
             &self.intrinsics,
             clean,
             frame_seed,
-            &mut frame.depth,
-            &mut frame.rgb,
+            out.depth,
+            out.rgb,
         );
         self.next_frame += 1;
-        Ok(frame)
+        Ok(info)
+    }
+
+    fn capture(&mut self) -> Result<RgbdFrame, CameraError> {
+        let n = (self.intrinsics.width * self.intrinsics.height) as usize;
+        let (mut rgb, mut depth) = (vec![0; n * 3], vec![0; n]);
+        let info = self.capture_into(FrameBuffers {
+            rgb: &mut rgb,
+            depth: &mut depth,
+        })?;
+        Ok(RgbdFrame {
+            frame_id: info.frame_id,
+            timestamp_ns: info.timestamp_ns,
+            intrinsics: self.intrinsics.clone(),
+            camera_pose: info.camera_pose,
+            rgb,
+            depth,
+        })
     }
 }

@@ -20,7 +20,7 @@ use physcell::pose::hypotheses::{PoseModel, object_hypotheses};
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
 use physcell::pose::super4pcs::Super4pcsOptions;
-use physcell::robot::{Arm, Gripper, PlanError};
+use physcell::robot::{Arm, Gripper};
 use physcell::world::drop::{DropSpec, ObjectSet, random_drop, sim_scene};
 use physcell::world::objects::{ObjectId, ObjectLibrary};
 use physcell::world::scene::WorldLighting;
@@ -46,14 +46,7 @@ pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
     }
     for view in cell.views.iter().chain(std::iter::once(&home_view(&cell))) {
         let here = arm.state().positions().to_vec();
-        // Direct if collision-free, else through home.
-        let trajectory = match planner.plan(&[here.clone(), view.joints.clone()]) {
-            Ok(t) => t,
-            Err(PlanError::Collision { .. }) => {
-                planner.plan(&[here, cell.home.clone(), view.joints.clone()])?
-            }
-            Err(e) => return Err(e.into()),
-        };
+        let trajectory = cell.plan_move(&mut planner, &here, &view.joints)?;
         let duration = trajectory.duration();
         arm.execute(trajectory)?;
         let state = arm.wait_until_at_rest(Duration::from_secs_f64(duration * 2.0 + 2.0))?;

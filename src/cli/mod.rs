@@ -2,6 +2,7 @@
 
 mod args;
 mod bench;
+mod client;
 mod dataset;
 mod demo;
 mod detect;
@@ -9,6 +10,7 @@ mod estimate;
 mod eval;
 mod objects;
 mod pose;
+mod replay;
 mod progress;
 mod robot;
 mod scenes;
@@ -81,6 +83,10 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Train the built-in segmenter on BOP datasets and export it to ONNX.
     Train(train::TrainArgs),
+    /// Talk to a running physcelld: status, estimate, move, gripper, record, poses, frames.
+    Client(client::ClientArgs),
+    /// Re-run perception on a recording's frames and compare with the recorded poses.
+    Replay(replay::ReplayArgs),
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -102,6 +108,8 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Estimate(args) => estimate::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Train(args) => train::run(args),
+        Command::Client(args) => client::run(args),
+        Command::Replay(args) => replay::run(args),
         Command::Bench { command } => bench::run(command),
     }
 }

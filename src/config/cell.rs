@@ -202,6 +202,77 @@ fn default_angular_damping() -> f64 {
     0.5
 }
 
+/// `[daemon]`: what `physcelld` runs on this cell.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DaemonConfig {
+    /// Hardware backend of the arm, gripper and camera. Only `"sim"` exists: the simulated
+    /// arm, gripper, camera and world (a hardware driver is another implementation of the
+    /// same traits).
+    #[serde(default = "default_backend")]
+    pub backend: String,
+    /// Id of the wrist camera in service names and recordings.
+    #[serde(default = "default_camera_id")]
+    pub camera_id: String,
+    /// Frames published per second.
+    #[serde(default = "default_frame_rate")]
+    pub frame_rate_hz: f64,
+    /// The detector: `onnx:PATH` (relative to the cell file) or `sim-mask` (the simulator's
+    /// visible masks, to run the pose stages alone).
+    #[serde(default = "default_detector")]
+    pub detector: String,
+    /// Where recordings go (relative to the cell file).
+    #[serde(default = "default_recordings")]
+    pub recordings: PathBuf,
+    /// Objects the simulated world drops on the surface at start.
+    #[serde(default = "default_sim_objects")]
+    pub sim_objects: usize,
+    /// Seed of the simulated world (drop, lighting, sensor noise) and of the search.
+    #[serde(default)]
+    pub seed: u64,
+    /// Joint-state samples per second written to recordings (the shared-memory service
+    /// runs at the control rate).
+    #[serde(default = "default_record_joint_rate")]
+    pub record_joint_rate_hz: f64,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        DaemonConfig {
+            backend: default_backend(),
+            camera_id: default_camera_id(),
+            frame_rate_hz: default_frame_rate(),
+            detector: default_detector(),
+            recordings: default_recordings(),
+            sim_objects: default_sim_objects(),
+            seed: 0,
+            record_joint_rate_hz: default_record_joint_rate(),
+        }
+    }
+}
+
+fn default_backend() -> String {
+    "sim".into()
+}
+fn default_camera_id() -> String {
+    "wrist".into()
+}
+fn default_frame_rate() -> f64 {
+    30.0
+}
+fn default_detector() -> String {
+    "onnx:detector/segmenter.onnx".into()
+}
+fn default_recordings() -> PathBuf {
+    PathBuf::from("recordings")
+}
+fn default_sim_objects() -> usize {
+    4
+}
+fn default_record_joint_rate() -> f64 {
+    50.0
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct CellFile {
@@ -216,6 +287,8 @@ struct CellFile {
     viewpoints: Vec<ViewpointConfig>,
     #[serde(default)]
     sim: SimConfig,
+    #[serde(default)]
+    daemon: DaemonConfig,
 }
 
 /// A parsed and validated cell description with its calibration.
@@ -251,6 +324,8 @@ pub struct CellConfig {
     pub objects_dir: PathBuf,
     /// Simulated world settings, with `camera_domain` resolved.
     pub sim: SimConfig,
+    /// Daemon settings, with `recordings` resolved and an `onnx:` detector path resolved.
+    pub daemon: DaemonConfig,
 }
 
 /// Loads `cell.toml` and the calibration it names, validating every value.
@@ -325,6 +400,8 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
     sim.camera_domain = resolve_beside(&path, &sim.camera_domain);
     sim.training_domain = resolve_beside(&path, &sim.training_domain);
 
+    let daemon = validate_daemon(&path, file.daemon)?;
+
     let calibration_dir = resolve_beside(&path, &file.calibration);
     let camera = load_camera(&calibration_dir.join("camera.toml"))?;
     let hand_eye = load_pose_file(&calibration_dir.join("hand_eye.toml"))?;
@@ -347,7 +424,54 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
         camera,
         hand_eye,
         sim,
+        daemon,
     })
+}
+
+fn validate_daemon(path: &Path, mut d: DaemonConfig) -> Result<DaemonConfig, ConfigError> {
+    let c = Checker { path };
+    if d.backend != "sim" {
+        return Err(ConfigError::invalid(
+            path,
+            "daemon.backend",
+            &d.backend,
+            "the only backend is \"sim\"",
+        ));
+    }
+    let rate = c.positive("daemon.frame_rate_hz", d.frame_rate_hz)?;
+    if rate > 120.0 {
+        return Err(ConfigError::invalid(
+            path,
+            "daemon.frame_rate_hz",
+            rate,
+            "must be <= 120",
+        ));
+    }
+    c.positive("daemon.record_joint_rate_hz", d.record_joint_rate_hz)?;
+    let camera_ok = !d.camera_id.is_empty()
+        && d.camera_id
+            .chars()
+            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_');
+    if !camera_ok {
+        return Err(ConfigError::invalid(
+            path,
+            "daemon.camera_id",
+            &d.camera_id,
+            "use letters, digits, '-' and '_'",
+        ));
+    }
+    if let Some(model) = d.detector.strip_prefix("onnx:") {
+        d.detector = format!("onnx:{}", resolve_beside(path, Path::new(model)).display());
+    } else if d.detector != "sim-mask" {
+        return Err(ConfigError::invalid(
+            path,
+            "daemon.detector",
+            &d.detector,
+            "must be onnx:PATH or sim-mask",
+        ));
+    }
+    d.recordings = resolve_beside(path, &d.recordings);
+    Ok(d)
 }
 
 fn valid_cell_name(name: &str) -> bool {

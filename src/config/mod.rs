@@ -12,7 +12,8 @@ mod paths;
 
 pub use calib::{CameraIntrinsics, Distortion, PoseFile, load_camera, load_pose_file};
 pub use cell::{
-    CellConfig, MotionConfig, ObstacleConfig, PerJoint, RobotConfig, SimConfig, SurfaceConfig,
+    CellConfig, DaemonConfig, MotionConfig, ObstacleConfig, PerJoint, RobotConfig, SimConfig,
+    SurfaceConfig,
     SurfaceKind, ViewpointConfig, load_cell_config,
 };
 pub use error::ConfigError;

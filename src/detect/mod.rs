@@ -15,6 +15,7 @@ pub mod draw;
 pub mod onnx;
 pub mod oracle;
 pub mod segmenter;
+pub mod sim_mask;
 pub mod yolo;
 
 use std::path::PathBuf;

@@ -1,0 +1,276 @@
+//! `physcell client …`: talk to a running `physcelld` over shared memory.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand};
+use serde_json::json;
+
+use physcell::ipc::control::{Command, Reply};
+use physcell::ipc::frames::{FrameSubscriber, unix_ns};
+use physcell::ipc::layout::PoseArrayV1;
+use physcell::ipc::services::pose_service;
+use physcell::ipc::{ControlClient, ServiceNames, node};
+
+#[derive(Debug, Args)]
+pub struct ClientArgs {
+    /// The cell whose daemon to talk to (its `name` is read from the file).
+    #[arg(long, default_value = "sim/cell.toml")]
+    cell: PathBuf,
+    /// The cell's name, instead of reading it from `--cell`.
+    #[arg(long)]
+    name: Option<String>,
+    /// Seconds to wait for the daemon's answer.
+    #[arg(long, default_value_t = 120.0, global = true)]
+    timeout: f64,
+    /// Print JSON instead of text.
+    #[arg(long, global = true)]
+    json: bool,
+    #[command(subcommand)]
+    command: ClientCommand,
+}
+
+#[derive(Debug, Subcommand)]
+enum ClientCommand {
+    /// The daemon's health: uptime, backends, loop jitter, frame rate, last estimate.
+    Status,
+    /// Estimate the poses now (optionally after moving to a view) and print them.
+    Estimate {
+        /// Move the camera to this view first.
+        #[arg(long)]
+        view: Option<String>,
+    },
+    /// Move the camera to a named view of the cell.
+    Move {
+        /// The view.
+        view: String,
+    },
+    /// Open or close the gripper.
+    Gripper {
+        /// `open` or `close`.
+        #[arg(value_parser = ["open", "close"])]
+        action: String,
+    },
+    /// Start or stop recording the session to MCAP.
+    Record {
+        /// `start` or `stop`.
+        #[arg(value_parser = ["start", "stop"])]
+        action: String,
+        /// Where to record (start; default: a new file in the daemon's recording folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Subscribe to the pose service and print estimates as they arrive.
+    Poses {
+        /// Stop after this many estimates.
+        #[arg(long, default_value_t = 1)]
+        count: usize,
+    },
+    /// Subscribe to the camera and print frame headers and latency as they arrive.
+    Frames {
+        /// The camera id.
+        #[arg(long, default_value = "wrist")]
+        camera: String,
+        /// Stop after this many frames.
+        #[arg(long, default_value_t = 10)]
+        count: usize,
+    },
+}
+
+pub fn run(args: ClientArgs) -> anyhow::Result<i32> {
+    let name = match &args.name {
+        Some(n) => n.clone(),
+        None => physcell::config::load_cell_config(&args.cell)
+            .with_context(|| format!("reading the cell name from {}", args.cell.display()))?
+            .name,
+    };
+    let names = ServiceNames::new(&name)?;
+    let timeout = Duration::from_secs_f64(args.timeout);
+    let command = match args.command {
+        ClientCommand::Status => Command::Status,
+        ClientCommand::Estimate { view } => Command::Estimate { view },
+        ClientCommand::Move { view } => Command::MoveToView { view },
+        ClientCommand::Gripper { action } if action == "open" => Command::OpenGripper,
+        ClientCommand::Gripper { .. } => Command::CloseGripper,
+        ClientCommand::Record { action, out } if action == "start" => Command::StartRecording {
+            path: out.map(|p| absolute(&p).display().to_string()),
+        },
+        ClientCommand::Record { .. } => Command::StopRecording,
+        ClientCommand::Poses { count } => return poses(&names, count, timeout, args.json),
+        ClientCommand::Frames { camera, count } => {
+            return frames(&names, &camera, count, timeout, args.json);
+        }
+    };
+    let client = ControlClient::connect(&names)?;
+    let reply = client.call(&command, timeout)?;
+    print_reply(&command, &reply, args.json);
+    Ok(if reply.ok { 0 } else { 1 })
+}
+
+/// The daemon may run in another folder: recording paths are made absolute here.
+fn absolute(path: &std::path::Path) -> PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
+fn print_reply(command: &Command, reply: &Reply, json_out: bool) {
+    if json_out || !reply.ok {
+        let text = serde_json::to_string_pretty(&reply.body).unwrap_or_default();
+        if reply.ok {
+            println!("{text}");
+        } else {
+            eprintln!(
+                "error: {}",
+                reply.body["error"].as_str().unwrap_or(text.as_str())
+            );
+        }
+        return;
+    }
+    let b = &reply.body;
+    match command {
+        Command::Estimate { .. } => {
+            println!(
+                "estimate {} on frame {}: {} objects in {:.2} s",
+                b["estimate_id"],
+                b["frame_id"],
+                b["objects"].as_array().map_or(0, Vec::len),
+                b["seconds"].as_f64().unwrap_or(f64::NAN)
+            );
+            for o in b["objects"].as_array().into_iter().flatten() {
+                let t = &o["translation"];
+                let err = &o["sim_truth_error"];
+                let truth = if err.is_null() {
+                    String::new()
+                } else {
+                    format!(
+                        "  (vs simulator truth: {:.1}°, {:.1} mm)",
+                        err["rotation_deg"].as_f64().unwrap_or(f64::NAN),
+                        err["translation_mm"].as_f64().unwrap_or(f64::NAN)
+                    )
+                };
+                println!(
+                    "  {:<32} score {:.2}  xyz [{:.4}, {:.4}, {:.4}] m{truth}",
+                    o["name"].as_str().unwrap_or("?"),
+                    o["score"].as_f64().unwrap_or(f64::NAN),
+                    t[0].as_f64().unwrap_or(f64::NAN),
+                    t[1].as_f64().unwrap_or(f64::NAN),
+                    t[2].as_f64().unwrap_or(f64::NAN),
+                );
+            }
+        }
+        _ => println!(
+            "{}",
+            serde_json::to_string_pretty(b).unwrap_or_default()
+        ),
+    }
+}
+
+/// Prints `count` estimates from the pose service (the latest one first: the service keeps
+/// it for late subscribers).
+fn poses(
+    names: &ServiceNames,
+    count: usize,
+    timeout: Duration,
+    json_out: bool,
+) -> anyhow::Result<i32> {
+    let node = node(&format!("physcell-poses-{}", std::process::id()))?;
+    let service = pose_service(&node, names, false)
+        .with_context(|| format!("no daemon publishes {}", names.poses()))?;
+    let subscriber = service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{}: subscriber: {e:?}", names.poses()))?;
+    let started = Instant::now();
+    let mut seen = 0;
+    while seen < count {
+        if let Some(sample) = subscriber
+            .receive()
+            .map_err(|e| anyhow::anyhow!("{}: receive: {e:?}", names.poses()))?
+        {
+            print_poses(sample.payload(), json_out);
+            seen += 1;
+            continue;
+        }
+        if started.elapsed() > timeout {
+            bail!("{}: {seen} of {count} estimates within {timeout:?}", names.poses());
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(0)
+}
+
+fn print_poses(p: &PoseArrayV1, json_out: bool) {
+    if json_out {
+        let poses: Vec<_> = p
+            .used()
+            .iter()
+            .map(|e| {
+                json!({
+                    "object_id": e.object_id, "instance": e.instance, "status": e.status,
+                    "score": e.score, "frame_id": e.frame_id,
+                    "world": {"translation": e.world.translation, "rotation_xyzw": e.world.rotation_xyzw},
+                    "camera": {"translation": e.camera.translation, "rotation_xyzw": e.camera.rotation_xyzw},
+                })
+            })
+            .collect();
+        println!(
+            "{}",
+            json!({"estimate_id": p.estimate_id, "frame_id": p.frame_id, "seconds": p.seconds, "poses": poses})
+        );
+        return;
+    }
+    println!(
+        "estimate {} (frame {}, {:.2} s): {} poses",
+        p.estimate_id, p.frame_id, p.seconds, p.count
+    );
+    for e in p.used() {
+        let [x, y, z] = e.world.translation;
+        println!(
+            "  object {:>3} #{}  score {:.2}  status {}  world xyz [{x:.4}, {y:.4}, {z:.4}]",
+            e.object_id, e.instance, e.score, e.status
+        );
+    }
+}
+
+/// Prints `count` frame headers with their publish → receive latency.
+fn frames(
+    names: &ServiceNames,
+    camera: &str,
+    count: usize,
+    timeout: Duration,
+    json_out: bool,
+) -> anyhow::Result<i32> {
+    let node = node(&format!("physcell-frames-{}", std::process::id()))?;
+    let service = names.rgbd(camera)?;
+    let subscriber = FrameSubscriber::new(&node, &service)
+        .with_context(|| format!("no daemon publishes {service}"))?;
+    let started = Instant::now();
+    let mut seen = 0;
+    while seen < count {
+        if let Some(frame) = subscriber.receive()? {
+            let latency_us = unix_ns().saturating_sub(frame.header().publish_unix_ns) as f64 / 1e3;
+            let h = *frame.header();
+            let valid_depth = frame.depth().map_or(0, |d| d.iter().filter(|&&v| v > 0).count());
+            if json_out {
+                println!(
+                    "{}",
+                    json!({"frame_id": h.frame_id, "width": h.width, "height": h.height,
+                           "latency_us": latency_us, "valid_depth_pixels": valid_depth,
+                           "camera_translation": h.camera_pose.translation})
+                );
+            } else {
+                println!(
+                    "frame {:>5}  {}×{}  {valid_depth} depth pixels  latency {latency_us:.0} µs",
+                    h.frame_id, h.width, h.height
+                );
+            }
+            seen += 1;
+            continue;
+        }
+        if started.elapsed() > timeout {
+            bail!("{service}: {seen} of {count} frames within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    Ok(0)
+}

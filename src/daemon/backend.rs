@@ -1,0 +1,89 @@
+//! The daemon's hardware: the simulated arm, gripper, camera and world of a cell. A
+//! hardware backend would hand the daemon other implementations of the same traits
+//! ([`Arm`], [`Gripper`], [`Camera`]).
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, RwLock};
+
+use rand::SeedableRng;
+
+use super::DaemonError;
+use crate::camera::{Camera, SimCamera};
+use crate::cell::Cell;
+use crate::geometry::Mesh;
+use crate::robot::{Arm, Gripper, SimArm, SimGripper};
+use crate::world::drop::{DropSpec, ObjectSet, random_drop, sim_scene};
+use crate::world::objects::ObjectLibrary;
+use crate::world::scene::{SimScene, WorldLighting};
+use crate::world::{ConvexCache, PhysicsWorld};
+
+/// The simulated cell the daemon runs.
+pub struct SimBackend {
+    /// The arm, at home with its control loop running.
+    pub arm: Arc<SimArm>,
+    /// The gripper, open.
+    pub gripper: Arc<SimGripper>,
+    /// The world the camera sees: objects dropped on the surface, the supports.
+    pub scene: Arc<RwLock<SimScene>>,
+    /// The cell's object library.
+    pub library: ObjectLibrary,
+    /// Render meshes by object id (for recordings' scene updates).
+    pub meshes: BTreeMap<u32, Arc<Mesh>>,
+}
+
+impl SimBackend {
+    /// Starts the arm and gripper and drops `objects` library objects on the surface with
+    /// `seed` (those that roll off the surface stay where they fell, as in a real cell).
+    ///
+    /// # Errors
+    /// The library, the convex decompositions, the drop or the arm fails.
+    pub fn start(cell: &Cell, objects: usize, seed: u64) -> Result<Self, DaemonError> {
+        let backend = |what: &str, e: &dyn std::fmt::Display| DaemonError::Backend(format!("{what}: {e}"));
+        let library = ObjectLibrary::load(&cell.config.objects_dir)
+            .map_err(|e| backend("object library", &e))?;
+        let set = ObjectSet::new(&library, &ConvexCache::default_location())
+            .map_err(|e| backend("object set", &e))?;
+        let supports = cell.supports();
+        let mut physics = PhysicsWorld::new(&supports, cell.physics_options());
+        let spec = DropSpec {
+            surface_pose: cell.config.surface_pose,
+            extent: cell.config.surface.extent,
+            drop_height: 0.15,
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let placements = random_drop(&set, &mut physics, &spec, objects, &mut rng)
+            .map_err(|e| backend("dropping objects", &e))?;
+        let lighting = WorldLighting::constant(&spec.surface_pose);
+        let scene = sim_scene(&set, &placements, &supports, lighting);
+        let arm = cell.spawn_sim_arm().map_err(|e| backend("simulated arm", &e))?;
+        let gripper = cell.sim_gripper();
+        gripper.open().map_err(|e| backend("simulated gripper", &e))?;
+        let meshes = set.meshes.iter().map(|(id, m)| (id.0, m.clone())).collect();
+        Ok(SimBackend {
+            arm: Arc::new(arm),
+            gripper: Arc::new(gripper),
+            scene: Arc::new(RwLock::new(scene)),
+            library,
+            meshes,
+        })
+    }
+
+    /// The wrist camera: renders the world from the arm's live pose in the cell's camera
+    /// domain at `fps`, noise seeded by `seed`.
+    pub fn camera(&self, cell: &Cell, fps: f64, seed: u64) -> Box<dyn Camera> {
+        let arm: Arc<dyn Arm> = self.arm.clone();
+        Box::new(SimCamera::new(
+            cell.config.camera.clone(),
+            cell.camera_domain.clone(),
+            self.scene.clone(),
+            cell.camera_pose_source(arm),
+            seed,
+            fps,
+        ))
+    }
+
+    /// The gripper as the trait object the daemon drives.
+    pub fn gripper(&self) -> Arc<dyn Gripper> {
+        self.gripper.clone()
+    }
+}

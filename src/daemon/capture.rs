@@ -1,0 +1,91 @@
+//! The capture thread: at the frame rate, the camera renders straight into a loaned
+//! shared-memory sample, which is published; a copy becomes the latest frame for the
+//! daemon's own perception and the recording.
+
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use super::recording::RecordItem;
+use super::{DaemonError, Shared};
+use crate::camera::{Camera, FrameBuffers, RgbdFrame};
+use crate::ipc::frames::{FramePublisher, unix_ns};
+use crate::ipc::layout::TransformV1;
+
+/// Starts the thread.
+///
+/// # Errors
+/// The thread cannot be spawned.
+pub fn spawn(
+    shared: Arc<Shared>,
+    mut camera: Box<dyn Camera>,
+    publisher: FramePublisher,
+    fps: f64,
+) -> Result<JoinHandle<()>, DaemonError> {
+    let period = Duration::from_secs_f64(1.0 / fps);
+    std::thread::Builder::new()
+        .name("capture".into())
+        .spawn(move || {
+            let mut next = Instant::now();
+            while !shared.stop.load(Ordering::Acquire) {
+                let started = Instant::now();
+                match capture_one(camera.as_mut(), &publisher) {
+                    Ok(frame) => {
+                        let frame = Arc::new(frame);
+                        shared.health.capture(started.elapsed().as_secs_f64());
+                        if shared.is_recording() {
+                            shared.record(RecordItem::Frame(unix_ns(), frame.clone()));
+                        }
+                        shared.set_latest(frame);
+                    }
+                    Err(e) => {
+                        if shared.health.capture_failures.fetch_add(1, Ordering::Relaxed) == 0 {
+                            tracing::error!("capture failed: {e}");
+                        }
+                    }
+                }
+                next += period;
+                let now = Instant::now();
+                if next > now {
+                    std::thread::sleep(next - now);
+                } else {
+                    // Behind (a capture took longer than the period): start again from now
+                    // rather than bursting to catch up.
+                    next = now;
+                }
+            }
+        })
+        .map_err(|e| DaemonError::Backend(format!("capture thread: {e}")))
+}
+
+/// Captures one frame into a loaned sample, publishes it, and returns a copy.
+fn capture_one(camera: &mut dyn Camera, publisher: &FramePublisher) -> Result<RgbdFrame, String> {
+    let intrinsics = camera.intrinsics().clone();
+    publisher
+        .publish_with(|planes| {
+            let info = camera.capture_into(FrameBuffers {
+                rgb: &mut *planes.rgb,
+                depth: &mut *planes.depth,
+            })?;
+            let h = planes.header;
+            h.frame_id = info.frame_id;
+            h.capture_ns = info.timestamp_ns;
+            h.fx = intrinsics.fx;
+            h.fy = intrinsics.fy;
+            h.cx = intrinsics.cx;
+            h.cy = intrinsics.cy;
+            h.depth_scale_mm = intrinsics.depth_scale;
+            h.camera_pose = TransformV1::from(&info.camera_pose);
+            Ok(RgbdFrame {
+                frame_id: info.frame_id,
+                timestamp_ns: info.timestamp_ns,
+                intrinsics: intrinsics.clone(),
+                camera_pose: info.camera_pose,
+                rgb: planes.rgb.to_vec(),
+                depth: planes.depth.to_vec(),
+            })
+        })
+        .map_err(|e| e.to_string())?
+        .map_err(|e: crate::camera::CameraError| e.to_string())
+}

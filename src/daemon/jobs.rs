@@ -1,0 +1,245 @@
+//! What each control request does. The tokio control plane spawns one task per request;
+//! anything slow (motion, estimates, starting and finishing recordings) runs on the
+//! blocking pool, and jobs that move the arm take the motion lock so they run one at a time.
+
+use std::path::PathBuf;
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde_json::{Value, json};
+
+use super::perception::Perception;
+use super::recording::{ActiveRecording, RecordItem};
+use super::server::Job;
+use super::{DaemonError, Shared, lock, status};
+use crate::geometry::quat_wxyz;
+use crate::ipc::control::{Command, Reply};
+use crate::ipc::frames::unix_ns;
+use crate::robot::{Arm, Gripper};
+
+/// How long an estimate waits for a fresh frame.
+const FRAME_TIMEOUT: Duration = Duration::from_secs(5);
+/// How long gripper motions may take.
+const GRIPPER_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Runs jobs.
+#[derive(Clone)]
+pub struct Runner {
+    shared: Arc<Shared>,
+    perception: Arc<Mutex<Perception>>,
+    motion: Arc<tokio::sync::Mutex<()>>,
+}
+
+impl Runner {
+    /// A runner over the daemon's state.
+    pub fn new(shared: Arc<Shared>, perception: Arc<Mutex<Perception>>) -> Self {
+        Runner {
+            shared,
+            perception,
+            motion: Arc::new(tokio::sync::Mutex::new(())),
+        }
+    }
+
+    /// Runs `job` in its own task and answers it; a failure is logged, counted and answered
+    /// with its message.
+    pub fn spawn(&self, job: Job) {
+        let runner = self.clone();
+        tokio::spawn(async move {
+            let what = format!("{:?}", job.command);
+            let started = Instant::now();
+            let reply = match runner.run(job.command).await {
+                Ok(body) => {
+                    runner.shared.health.jobs_done.fetch_add(1, Ordering::Relaxed);
+                    Reply::ok(body)
+                }
+                Err(e) => {
+                    runner.shared.health.jobs_failed.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!("request {what} failed: {e}");
+                    Reply::error(e)
+                }
+            };
+            tracing::debug!("request {what}: {:.3} s", started.elapsed().as_secs_f64());
+            let _ = job.reply.send(reply);
+        });
+    }
+
+    async fn run(&self, command: Command) -> Result<Value, DaemonError> {
+        let shared = self.shared.clone();
+        match command {
+            Command::Status => Ok(status::status(&shared)),
+            Command::MoveToView { view } => {
+                let _motion = self.motion.lock().await;
+                blocking(move || move_to_view(&shared, &view)).await
+            }
+            Command::Estimate { view } => {
+                let _motion = self.motion.lock().await;
+                let perception = self.perception.clone();
+                blocking(move || {
+                    let moved = view.map(|v| move_to_view(&shared, &v)).transpose()?;
+                    let mut reply = estimate_now(&shared, &perception)?;
+                    if let Some(m) = moved {
+                        reply["moved"] = m;
+                    }
+                    Ok(reply)
+                })
+                .await
+            }
+            Command::OpenGripper => blocking(move || gripper(&shared, true)).await,
+            Command::CloseGripper => blocking(move || gripper(&shared, false)).await,
+            Command::StartRecording { path } => {
+                blocking(move || start_recording(&shared, path.map(PathBuf::from))).await
+            }
+            Command::StopRecording => blocking(move || stop_recording(&shared)).await,
+            Command::StartSelfLearning | Command::StopSelfLearning => Err(DaemonError::Refused(
+                "self-learning sessions are not available in this version of physcelld".into(),
+            )),
+        }
+    }
+}
+
+/// Runs `f` on the blocking pool.
+async fn blocking(
+    f: impl FnOnce() -> Result<Value, DaemonError> + Send + 'static,
+) -> Result<Value, DaemonError> {
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(|e| DaemonError::Backend(format!("the job panicked: {e}")))?
+}
+
+/// Moves the camera to view `name` (collision-checked, jerk-limited) and waits for rest.
+fn move_to_view(shared: &Shared, name: &str) -> Result<Value, DaemonError> {
+    let cell = &shared.cell;
+    let view = cell.view(name).ok_or_else(|| {
+        let known: Vec<&str> = cell.views.iter().map(|v| v.name.as_str()).collect();
+        DaemonError::Refused(format!("no view {name:?}; the cell has {known:?}"))
+    })?;
+    let arm = &shared.backend.arm;
+    let here = arm.state().positions().to_vec();
+    let mut planner = cell.planner();
+    let trajectory = cell
+        .plan_move(&mut planner, &here, &view.joints)
+        .map_err(|e| DaemonError::Refused(format!("moving to {name:?}: {e}")))?;
+    let duration = trajectory.duration();
+    arm.execute(trajectory)
+        .map_err(|e| DaemonError::Backend(format!("arm: {e}")))?;
+    let state = arm
+        .wait_until_at_rest(Duration::from_secs_f64(duration * 2.0 + 2.0))
+        .map_err(|e| DaemonError::Backend(format!("arm: {e}")))?;
+    let camera = cell.camera_pose(state.positions());
+    let t = camera.translation.vector;
+    Ok(json!({
+        "view": name,
+        "duration_s": duration,
+        "camera_xyz": [t.x, t.y, t.z],
+        "camera_wxyz": quat_wxyz(&camera),
+    }))
+}
+
+/// Estimates the poses on the first frame captured after now (the camera is where the arm
+/// holds it now), publishes and records them.
+fn estimate_now(shared: &Shared, perception: &Mutex<Perception>) -> Result<Value, DaemonError> {
+    // The frame after the next: the next one may have started rendering before the call.
+    let wanted = shared.latest_frame_id().map_or(0, |id| id + 2);
+    let frame = shared
+        .frame_at_least(wanted, FRAME_TIMEOUT)
+        .ok_or_else(|| DaemonError::Backend(format!("no frame from the camera within {FRAME_TIMEOUT:?}")))?;
+    let (record, reply) = lock(perception).estimate(&shared.camera_id, &frame, &shared.backend)?;
+    shared.health.estimated(json!({
+        "estimate_id": record.estimate_id,
+        "frame_id": record.frame_id,
+        "seconds": record.seconds,
+        "objects": record.objects.len(),
+    }));
+    shared.record(RecordItem::Estimate(unix_ns(), record));
+    Ok(reply)
+}
+
+fn gripper(shared: &Shared, open: bool) -> Result<Value, DaemonError> {
+    let g = &shared.backend.gripper;
+    let result = if open { g.open() } else { g.close() };
+    result.map_err(|e| DaemonError::Refused(format!("gripper: {e}")))?;
+    let started = Instant::now();
+    while g.status().moving {
+        if started.elapsed() > GRIPPER_TIMEOUT {
+            g.stop();
+            return Err(DaemonError::Backend(format!(
+                "the gripper did not finish within {GRIPPER_TIMEOUT:?}"
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let s = g.status();
+    Ok(json!({"width_m": s.width, "holding": s.holding}))
+}
+
+fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, DaemonError> {
+    let mut slot = lock(&shared.recording);
+    if let Some(r) = slot.as_ref() {
+        return Err(DaemonError::Refused(format!(
+            "already recording to {}",
+            r.path().display()
+        )));
+    }
+    let now = unix_ns();
+    let path = path.unwrap_or_else(|| {
+        shared.recordings_dir.join(format!(
+            "{}-{}.mcap",
+            shared.cell.config.name,
+            utc_stamp(now / 1_000_000_000)
+        ))
+    });
+    let mut session = shared.session.clone();
+    session.start_unix_ns = now;
+    let recording = ActiveRecording::start(&path, &session, shared.backend.meshes.clone())?;
+    tracing::info!(path = %path.display(), "recording started");
+    *slot = Some(recording);
+    Ok(json!({"path": path.display().to_string()}))
+}
+
+fn stop_recording(shared: &Shared) -> Result<Value, DaemonError> {
+    let recording = lock(&shared.recording)
+        .take()
+        .ok_or_else(|| DaemonError::Refused("nothing is being recorded".into()))?;
+    let summary = recording.stop()?;
+    tracing::info!(
+        path = %summary.path.display(),
+        frames = summary.stats.frames,
+        dropped = summary.dropped_frames,
+        "recording finished"
+    );
+    serde_json::to_value(&summary).map_err(|e| DaemonError::Backend(e.to_string()))
+}
+
+/// `YYYYMMDD-HHMMSS` (UTC) of Unix time `secs`, for file names that sort by time.
+fn utc_stamp(secs: u64) -> String {
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil-from-days (H. Hinnant), for days since 1970-01-01.
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::utc_stamp;
+
+    #[test]
+    fn utc_stamps_match_known_dates() {
+        assert_eq!(utc_stamp(0), "19700101-000000");
+        assert_eq!(utc_stamp(951_782_400), "20000229-000000");
+        assert_eq!(utc_stamp(1_797_206_399), "20261213-235959");
+    }
+}

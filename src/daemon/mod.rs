@@ -1,0 +1,396 @@
+//! `physcelld`: the long-running cell daemon.
+//!
+//! It owns the cell's arm, gripper and camera (the simulated ones for now, see
+//! [`backend`]) and serves clients on the same machine over shared memory ([`crate::ipc`]).
+//!
+//! | part | runs on | job |
+//! |---|---|---|
+//! | control plane ([`Daemon::serve`]) | tokio, one thread | requests, supervision, timers, signals |
+//! | request server ([`server`]) | its own thread | iceoryx2 `control` service ⇄ tokio |
+//! | capture ([`capture`]) | its own thread | renders each frame into a loaned sample, publishes |
+//! | joint states ([`joints`]) | its own thread | publishes the arm at the control rate |
+//! | arm control loop | the arm backend's thread | 500 Hz trajectory following |
+//! | perception ([`perception`]) | tokio's blocking pool + rayon | detector, hypotheses, scene search |
+//! | recording ([`recording`]) | its own thread | MCAP writer fed by a bounded queue |
+//!
+//! Nothing slow runs on the tokio thread: motion, estimates and recording start/stop go to
+//! the blocking pool, so status requests are answered while an estimate runs. A failed job
+//! is answered with an error and logged; the daemon keeps serving.
+
+pub mod backend;
+pub mod capture;
+pub mod jobs;
+pub mod joints;
+pub mod lock;
+pub mod perception;
+pub mod recording;
+pub mod server;
+pub mod status;
+
+use std::future::Future;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use crate::camera::RgbdFrame;
+use crate::cell::{Cell, CellError};
+use crate::ipc::{IpcError, ServiceNames};
+use crate::record::{RecordError, SessionInfo};
+use crate::search::pipeline::Method;
+
+pub use lock::InstanceLock;
+
+/// What went wrong starting or running the daemon.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DaemonError {
+    /// The cell does not load.
+    #[error(transparent)]
+    Cell(#[from] CellError),
+    /// Another daemon serves this cell.
+    #[error(
+        "another physcelld (pid {pid}) already serves cell {cell:?} (lock {}); stop it first",
+        lock.display()
+    )]
+    AlreadyRunning {
+        /// The cell.
+        cell: String,
+        /// The holder's pid as written in the lock file.
+        pid: String,
+        /// The lock file.
+        lock: PathBuf,
+    },
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Shared memory failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The arm, gripper, camera or world failed.
+    #[error("backend: {0}")]
+    Backend(String),
+    /// The detector or the pose pipeline failed.
+    #[error("perception: {0}")]
+    Perception(String),
+    /// A recording failed.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// A request that cannot be carried out (unknown view, nothing recording, …).
+    #[error("{0}")]
+    Refused(String),
+}
+
+/// How the daemon is started.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DaemonOptions {
+    /// The cell file.
+    pub cell: PathBuf,
+    /// Overrides the cell's `[daemon] detector`.
+    pub detector: Option<String>,
+    /// Pose method of estimates.
+    pub method: Method,
+    /// Expansions per dependency tree of the scene search.
+    pub budget_expansions: usize,
+    /// Overrides the cell's `[daemon] recordings` folder.
+    pub recordings: Option<PathBuf>,
+}
+
+impl DaemonOptions {
+    /// The defaults for `cell`: the cell's detector, MCTS with 250 expansions per tree.
+    pub fn new(cell: PathBuf) -> Self {
+        DaemonOptions {
+            cell,
+            detector: None,
+            method: Method::Mcts,
+            budget_expansions: 250,
+            recordings: None,
+        }
+    }
+}
+
+/// The name of a method in requests, recordings and replies.
+pub fn method_name(method: Method) -> &'static str {
+    match method {
+        Method::Mcts => "mcts",
+        Method::Heuristic => "heuristic",
+        Method::Single => "single",
+    }
+}
+
+/// Parses [`method_name`]'s names.
+pub fn parse_method(name: &str) -> Option<Method> {
+    match name {
+        "mcts" => Some(Method::Mcts),
+        "heuristic" => Some(Method::Heuristic),
+        "single" => Some(Method::Single),
+        _ => None,
+    }
+}
+
+/// State every part of the daemon shares.
+pub struct Shared {
+    /// The loaded cell.
+    pub cell: Cell,
+    /// Its service names.
+    pub names: ServiceNames,
+    /// The wrist camera's id.
+    pub camera_id: String,
+    /// Arm, gripper, world.
+    pub backend: backend::SimBackend,
+    /// The latest captured frame (a copy for in-process consumers).
+    latest: Mutex<Option<Arc<RgbdFrame>>>,
+    new_frame: Condvar,
+    /// The recording in progress.
+    pub recording: Mutex<Option<recording::ActiveRecording>>,
+    /// Counters and timings for the status.
+    pub health: status::Health,
+    /// Set at shutdown: every thread stops.
+    pub stop: AtomicBool,
+    /// When the daemon started.
+    pub started: Instant,
+    /// What recordings say about the session (its start time is set per recording).
+    pub session: SessionInfo,
+    /// Where recordings go.
+    pub recordings_dir: PathBuf,
+}
+
+impl Shared {
+    /// Stores `frame` as the latest and wakes those waiting for one.
+    pub fn set_latest(&self, frame: Arc<RgbdFrame>) {
+        *lock(&self.latest) = Some(frame);
+        self.new_frame.notify_all();
+    }
+
+    /// The id of the latest frame, if any.
+    pub fn latest_frame_id(&self) -> Option<u64> {
+        lock(&self.latest).as_ref().map(|f| f.frame_id)
+    }
+
+    /// Waits until a frame with id ≥ `min_id` arrives (`None` after `timeout` or shutdown).
+    pub fn frame_at_least(&self, min_id: u64, timeout: Duration) -> Option<Arc<RgbdFrame>> {
+        let deadline = Instant::now() + timeout;
+        let mut latest = lock(&self.latest);
+        loop {
+            if let Some(f) = latest.as_ref().filter(|f| f.frame_id >= min_id) {
+                return Some(f.clone());
+            }
+            let left = deadline.checked_duration_since(Instant::now())?;
+            if self.stop.load(Ordering::Acquire) {
+                return None;
+            }
+            latest = self
+                .new_frame
+                .wait_timeout(latest, left.min(Duration::from_millis(100)))
+                .unwrap_or_else(|e| e.into_inner())
+                .0;
+        }
+    }
+
+    /// Offers an item to the recording in progress (no-op when none).
+    pub fn record(&self, item: recording::RecordItem) {
+        if let Some(r) = lock(&self.recording).as_ref() {
+            r.offer(item);
+        }
+    }
+
+    /// True while a recording is in progress.
+    pub fn is_recording(&self) -> bool {
+        lock(&self.recording).is_some()
+    }
+}
+
+/// Locks `m`, recovering the data of a poisoned lock (a panicked job must not take the
+/// daemon down with it).
+pub fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A started daemon.
+pub struct Daemon {
+    shared: Arc<Shared>,
+    perception: Arc<Mutex<perception::Perception>>,
+    threads: Vec<(&'static str, JoinHandle<()>)>,
+    node: crate::ipc::services::DaemonNode,
+    _lock: InstanceLock,
+}
+
+impl Daemon {
+    /// Loads the cell, takes the cell's lock, starts the backend and the capture and
+    /// joint-state threads, and creates every service.
+    ///
+    /// # Errors
+    /// A bad cell, another daemon on the cell, a backend or service that fails to start.
+    pub fn start(options: &DaemonOptions) -> Result<Daemon, DaemonError> {
+        let cell = Cell::load(&options.cell)?;
+        for w in &cell.urdf.warnings {
+            tracing::warn!("{w}");
+        }
+        let names = ServiceNames::new(&cell.config.name)?;
+        let instance = InstanceLock::acquire(&cell.config.name)?;
+        let node = crate::ipc::services::DaemonNode::new(&names)?;
+        let config = cell.config.daemon.clone();
+        let backend = backend::SimBackend::start(&cell, config.sim_objects, config.seed)?;
+        let detector = options.detector.clone().unwrap_or(config.detector.clone());
+        let session = SessionInfo {
+            physcell_version: env!("CARGO_PKG_VERSION").into(),
+            cell: cell.config.name.clone(),
+            cell_file: cell.config.path.display().to_string(),
+            detector: detector.clone(),
+            method: method_name(options.method).into(),
+            budget_expansions: options.budget_expansions,
+            seed: config.seed,
+            cameras: vec![config.camera_id.clone()],
+            start_unix_ns: 0,
+        };
+        let perception = perception::Perception::new(
+            &detector,
+            &backend,
+            perception::settings(options.method, options.budget_expansions, config.seed),
+            node.pose_publisher()?,
+        )?;
+        let camera = backend.camera(&cell, config.frame_rate_hz, config.seed);
+        let frames = node.frame_publisher(
+            &config.camera_id,
+            cell.config.camera.width,
+            cell.config.camera.height,
+        )?;
+        let joint_publisher = node.joint_publisher()?;
+        let recordings_dir = options
+            .recordings
+            .clone()
+            .unwrap_or(config.recordings.clone());
+        let shared = Arc::new(Shared {
+            names,
+            camera_id: config.camera_id.clone(),
+            backend,
+            latest: Mutex::new(None),
+            new_frame: Condvar::new(),
+            recording: Mutex::new(None),
+            health: status::Health::default(),
+            stop: AtomicBool::new(false),
+            started: Instant::now(),
+            session,
+            recordings_dir,
+            cell,
+        });
+        let threads = vec![
+            (
+                "capture",
+                capture::spawn(shared.clone(), camera, frames, config.frame_rate_hz)?,
+            ),
+            (
+                "joint-states",
+                joints::spawn(shared.clone(), joint_publisher, config.record_joint_rate_hz)?,
+            ),
+        ];
+        tracing::info!(
+            cell = %shared.cell.config.name,
+            detector = %shared.session.detector,
+            method = %shared.session.method,
+            lock = %instance.path().display(),
+            "physcelld started"
+        );
+        Ok(Daemon {
+            shared,
+            perception: Arc::new(Mutex::new(perception)),
+            threads,
+            node,
+            _lock: instance,
+        })
+    }
+
+    /// The shared state (tests and the status read it).
+    pub fn shared(&self) -> &Arc<Shared> {
+        &self.shared
+    }
+
+    /// Serves requests until `shutdown` resolves, then stops the arm, finishes any
+    /// recording, stops every thread and releases the shared memory.
+    ///
+    /// # Errors
+    /// The request server fails to start.
+    pub async fn serve(
+        mut self,
+        shutdown: impl Future<Output = &'static str>,
+    ) -> Result<(), DaemonError> {
+        let (jobs_tx, mut jobs_rx) = tokio::sync::mpsc::channel::<server::Job>(64);
+        let server = server::spawn(self.shared.clone(), self.node.control_server()?, jobs_tx)?;
+        self.threads.push(("control-server", server));
+        let runner = jobs::Runner::new(self.shared.clone(), self.perception.clone());
+        let mut supervision = tokio::time::interval(Duration::from_secs(1));
+        tracing::info!(
+            services = %self.shared.names.control(),
+            "ready: serving requests"
+        );
+        tokio::pin!(shutdown);
+        loop {
+            tokio::select! {
+                job = jobs_rx.recv() => match job {
+                    Some(job) => runner.spawn(job),
+                    None => {
+                        tracing::error!("the request server stopped");
+                        break;
+                    }
+                },
+                _ = supervision.tick() => self.supervise(),
+                signal = &mut shutdown => {
+                    tracing::info!("received {signal}, shutting down");
+                    break;
+                }
+            }
+        }
+        self.shutdown().await;
+        Ok(())
+    }
+
+    /// Reports threads that ended while the daemon runs (their service stops; the rest
+    /// keeps serving).
+    fn supervise(&mut self) {
+        self.threads.retain(|(name, handle)| {
+            if handle.is_finished() {
+                tracing::error!("the {name} thread stopped");
+                false
+            } else {
+                true
+            }
+        });
+    }
+
+    async fn shutdown(self) {
+        use crate::robot::Arm;
+        let shared = self.shared.clone();
+        shared.backend.arm.stop();
+        shared.stop.store(true, Ordering::Release);
+        let threads = self.threads;
+        let finished = tokio::task::spawn_blocking(move || {
+            if let Some(r) = lock(&shared.recording).take() {
+                match r.stop() {
+                    Ok(summary) => tracing::info!(
+                        path = %summary.path.display(),
+                        frames = summary.stats.frames,
+                        "recording finished"
+                    ),
+                    Err(e) => tracing::error!("recording: {e}"),
+                }
+            }
+            for (name, handle) in threads {
+                if handle.join().is_err() {
+                    tracing::error!("the {name} thread panicked");
+                }
+            }
+        })
+        .await;
+        if finished.is_err() {
+            tracing::error!("shutdown task panicked");
+        }
+        drop(self.node);
+        tracing::info!("stopped");
+    }
+}

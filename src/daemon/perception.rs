@@ -1,0 +1,313 @@
+//! One scene estimate of a frame: detector → segments and hypotheses → scene search, the
+//! poses in the world frame, and what gets published, recorded and answered. Replay runs
+//! the same [`Perceiver`] on recorded frames.
+
+use std::collections::BTreeMap;
+
+use serde_json::{Value, json};
+
+use super::DaemonError;
+use super::backend::SimBackend;
+use crate::camera::RgbdFrame;
+use crate::detect::sim_mask::SimMaskDetector;
+use crate::detect::{DetectedInstance, Detector, DetectorInput, DetectorSpec};
+use crate::ipc::frames::unix_ns;
+use crate::ipc::layout::{MAX_POSES, PoseArrayV1, PoseEstimateV1, TransformV1, pose_status};
+use crate::ipc::services::SamplePublisher;
+use crate::pose::shape_symmetry::{ShapeSymmetries, error_up_to, shape_symmetries};
+use crate::pose::super4pcs::Super4pcsOptions;
+use crate::record::{DetectionRecord, EstimateRecord, ObjectPoseRecord, PoseRecord};
+use crate::search::pipeline::{Assets, EstimateOptions, Method, estimate_image};
+use crate::world::ConvexCache;
+use crate::world::objects::{ObjectId, ObjectLibrary};
+use crate::world::scene::SimScene;
+
+/// Render agreement below which an estimate is published as low confidence.
+pub const CONFIDENT_SCORE: f64 = 0.5;
+
+/// Visible pixels below which the simulator's masks report nothing.
+const SIM_MASK_MIN_PIXELS: u64 = 500;
+
+/// The pipeline settings of the daemon's estimates: a fixed amount of matching work (no
+/// wall-clock budgets), so that the same frame and seed give the same poses on replay.
+pub fn settings(method: Method, budget_expansions: usize, seed: u64) -> EstimateOptions {
+    let mut options = EstimateOptions {
+        method,
+        ..EstimateOptions::default()
+    };
+    options.search.max_expansions = Some(budget_expansions);
+    options.search.seed = seed;
+    options
+}
+
+/// The matcher of the daemon's estimates (as `physcell estimate`'s defaults).
+fn matcher() -> Super4pcsOptions {
+    Super4pcsOptions {
+        time_budget: None,
+        max_bases: Some(200),
+        min_lcp: 0.25,
+        ..Super4pcsOptions::default()
+    }
+}
+
+/// Detector and pose pipeline of a library.
+pub struct Perceiver {
+    detector: Box<dyn Detector>,
+    assets: Assets,
+    options: EstimateOptions,
+    names: BTreeMap<u32, String>,
+}
+
+/// A frame's estimate before it is published.
+pub struct Perceived {
+    /// What the detector found.
+    pub detections: Vec<DetectedInstance>,
+    /// Estimated objects, in the record's form (world and camera poses).
+    pub record: EstimateRecord,
+}
+
+impl Perceiver {
+    /// Opens `detector` (`onnx:PATH`; `sim-mask` needs `scene`) and builds the matching
+    /// models and physical bodies of `library`.
+    ///
+    /// # Errors
+    /// An unknown or unloadable detector, or objects that cannot be prepared.
+    pub fn new(
+        detector: &str,
+        library: &ObjectLibrary,
+        scene: Option<std::sync::Arc<std::sync::RwLock<SimScene>>>,
+        options: EstimateOptions,
+    ) -> Result<Self, DaemonError> {
+        let detector: Box<dyn Detector> = match (detector, scene) {
+            ("sim-mask", Some(scene)) => Box::new(SimMaskDetector::new(scene, SIM_MASK_MIN_PIXELS)),
+            ("sim-mask", None) => {
+                return Err(DaemonError::Refused(
+                    "the sim-mask detector needs the simulated world; a recording does not \
+                     hold it (replay with --detector onnx:PATH)"
+                        .into(),
+                ));
+            }
+            (spec, _) => {
+                let parsed: DetectorSpec = spec
+                    .parse()
+                    .map_err(|e| DaemonError::Perception(format!("detector {spec:?}: {e}")))?;
+                if !matches!(parsed, DetectorSpec::Onnx(_)) {
+                    return Err(DaemonError::Refused(format!(
+                        "detector {spec:?}: a live cell needs onnx:PATH or sim-mask"
+                    )));
+                }
+                parsed
+                    .open(0)
+                    .map_err(|e| DaemonError::Perception(format!("detector {spec:?}: {e}")))?
+            }
+        };
+        let assets = Assets::new(library, &ConvexCache::default_location(), &matcher())
+            .map_err(|e| DaemonError::Perception(format!("object models: {e}")))?;
+        let names = library
+            .objects()
+            .iter()
+            .map(|o| (o.id.0, o.name.clone()))
+            .collect();
+        Ok(Perceiver {
+            detector,
+            assets,
+            options,
+            names,
+        })
+    }
+
+    /// What runs, for logs.
+    pub fn describe(&self) -> String {
+        self.detector.describe()
+    }
+
+    /// Detects and estimates the objects of `frame` of camera `camera`.
+    ///
+    /// # Errors
+    /// The detector or a pipeline stage fails.
+    pub fn perceive(
+        &self,
+        camera: &str,
+        estimate_id: u64,
+        frame: &RgbdFrame,
+    ) -> Result<Perceived, DaemonError> {
+        let started = std::time::Instant::now();
+        let detections = self
+            .detector
+            .detect(&DetectorInput {
+                frame,
+                annotated: None,
+            })
+            .map_err(|e| DaemonError::Perception(format!("detector: {e}")))?;
+        let estimate = estimate_image(frame, &detections, &self.assets, &self.options)
+            .map_err(|e| DaemonError::Perception(e.to_string()))?;
+        let mut instances: BTreeMap<u32, u32> = BTreeMap::new();
+        let objects = estimate
+            .estimates
+            .iter()
+            .map(|e| {
+                let id = e.object_id.0;
+                let instance = instances.entry(id).or_insert(0);
+                let record = ObjectPoseRecord {
+                    object_id: id,
+                    name: self.names.get(&id).cloned().unwrap_or_default(),
+                    instance: *instance,
+                    score: e.score,
+                    world: PoseRecord::from(&(frame.camera_pose * e.pose)),
+                    camera: PoseRecord::from(&e.pose),
+                };
+                *instance += 1;
+                record
+            })
+            .collect();
+        let record = EstimateRecord {
+            estimate_id,
+            camera: camera.to_string(),
+            frame_id: frame.frame_id,
+            seconds: started.elapsed().as_secs_f64(),
+            detections: detections
+                .iter()
+                .map(|d| DetectionRecord {
+                    object_id: d.object_id.0,
+                    score: d.score,
+                    bbox: d.bbox,
+                })
+                .collect(),
+            objects,
+        };
+        Ok(Perceived { detections, record })
+    }
+}
+
+/// The daemon's perception: the perceiver, the pose publisher and the estimate counter.
+pub struct Perception {
+    perceiver: Perceiver,
+    publisher: SamplePublisher<PoseArrayV1>,
+    symmetries: BTreeMap<u32, ShapeSymmetries>,
+    next_id: u64,
+}
+
+impl Perception {
+    /// Perception of the simulated cell with `detector`.
+    ///
+    /// # Errors
+    /// See [`Perceiver::new`].
+    pub fn new(
+        detector: &str,
+        backend: &SimBackend,
+        options: EstimateOptions,
+        publisher: SamplePublisher<PoseArrayV1>,
+    ) -> Result<Self, DaemonError> {
+        let perceiver = Perceiver::new(
+            detector,
+            &backend.library,
+            Some(backend.scene.clone()),
+            options,
+        )?;
+        tracing::info!("perception: {}", perceiver.describe());
+        Ok(Perception {
+            perceiver,
+            publisher,
+            symmetries: BTreeMap::new(),
+            next_id: 1,
+        })
+    }
+
+    /// Estimates `frame`, publishes the poses, and returns the record and the reply; with
+    /// the simulated world's truth, the reply also says how far each estimate is from it.
+    ///
+    /// # Errors
+    /// Perception fails, or the publisher refuses.
+    pub fn estimate(
+        &mut self,
+        camera: &str,
+        frame: &RgbdFrame,
+        backend: &SimBackend,
+    ) -> Result<(EstimateRecord, Value), DaemonError> {
+        let id = self.next_id;
+        self.next_id += 1;
+        let perceived = self.perceiver.perceive(camera, id, frame)?;
+        let record = perceived.record;
+        self.publish(&record)?;
+        let truth = self.truth_errors(&record, backend);
+        let reply = json!({
+            "estimate_id": record.estimate_id,
+            "frame_id": record.frame_id,
+            "seconds": record.seconds,
+            "detections": record.detections.len(),
+            "objects": record.objects.iter().zip(&truth).map(|(o, err)| json!({
+                "name": o.name,
+                "object_id": o.object_id,
+                "instance": o.instance,
+                "score": o.score,
+                "translation": o.world.translation,
+                "rotation_xyzw": o.world.rotation_xyzw,
+                "sim_truth_error": err,
+            })).collect::<Vec<_>>(),
+        });
+        Ok((record, reply))
+    }
+
+    fn publish(&self, record: &EstimateRecord) -> Result<(), DaemonError> {
+        let mut sample = PoseArrayV1 {
+            estimate_id: record.estimate_id,
+            frame_id: record.frame_id,
+            unix_ns: unix_ns(),
+            seconds: record.seconds,
+            count: record.objects.len().min(MAX_POSES) as u32,
+            ..PoseArrayV1::default()
+        };
+        for (slot, o) in sample.poses.iter_mut().zip(&record.objects) {
+            *slot = PoseEstimateV1 {
+                object_id: o.object_id,
+                instance: o.instance,
+                status: if o.score >= CONFIDENT_SCORE {
+                    pose_status::OK
+                } else {
+                    pose_status::LOW_CONFIDENCE
+                },
+                reserved: 0,
+                score: o.score,
+                frame_id: record.frame_id,
+                world: TransformV1::from(&o.world.to_isometry()),
+                camera: TransformV1::from(&o.camera.to_isometry()),
+            };
+        }
+        self.publisher
+            .send_copy(sample)
+            .map_err(|e| DaemonError::Perception(format!("publishing poses: {e:?}")))?;
+        Ok(())
+    }
+
+    /// Per estimate, the rotation (°, up to the shape's symmetries) and translation (mm)
+    /// error to the nearest true instance of the same object; `null` when none is in the
+    /// world.
+    fn truth_errors(&mut self, record: &EstimateRecord, backend: &SimBackend) -> Vec<Value> {
+        let Ok(scene) = backend.scene.read() else {
+            return vec![Value::Null; record.objects.len()];
+        };
+        record
+            .objects
+            .iter()
+            .map(|o| {
+                let Some(object) = backend.library.get(ObjectId(o.object_id)) else {
+                    return Value::Null;
+                };
+                let symmetries = self
+                    .symmetries
+                    .entry(o.object_id)
+                    .or_insert_with(|| shape_symmetries(&object.mesh, 0.002));
+                let estimate = o.world.to_isometry();
+                scene
+                    .objects
+                    .iter()
+                    .filter(|t| t.object_id == o.object_id)
+                    .map(|t| error_up_to(&estimate, &t.pose, symmetries))
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .map_or(Value::Null, |(rot, trans)| {
+                        json!({"rotation_deg": rot.to_degrees(), "translation_mm": trans * 1000.0})
+                    })
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,176 @@
+//! A recording in progress: a bounded queue into a thread that owns the MCAP writer.
+//!
+//! Producers never wait: when the queue is full the item is dropped and counted, so a slow
+//! disk shows up as dropped frames in the status and the summary, never as a stalled camera
+//! or control loop.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{SyncSender, TrySendError, sync_channel};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use nalgebra::Isometry3;
+use serde::Serialize;
+use serde_json::{Value, json};
+
+use super::DaemonError;
+use crate::camera::RgbdFrame;
+use crate::geometry::Mesh;
+use crate::record::writer::RecordStats;
+use crate::record::{
+    EstimateRecord, JointStatesRecord, RecordError, Recorder, RecorderOptions, SessionInfo,
+};
+
+/// Items queued: about 2 s of 30 Hz frames, with joint states and estimates between them.
+const QUEUE: usize = 256;
+
+/// What the recording thread writes.
+pub enum RecordItem {
+    /// A captured frame and when (ns since the Unix epoch).
+    Frame(u64, Arc<RgbdFrame>),
+    /// Joint states and link poses.
+    Joints(u64, JointStatesRecord, Vec<(String, Isometry3<f64>)>),
+    /// A scene estimate.
+    Estimate(u64, EstimateRecord),
+}
+
+#[derive(Default)]
+struct Dropped {
+    frames: AtomicU64,
+    other: AtomicU64,
+}
+
+/// A recording being written.
+pub struct ActiveRecording {
+    path: PathBuf,
+    sender: SyncSender<RecordItem>,
+    thread: JoinHandle<Result<RecordStats, RecordError>>,
+    dropped: Arc<Dropped>,
+    queued_frames: AtomicU64,
+    started: Instant,
+}
+
+/// What a finished recording reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct RecordingSummary {
+    /// The file.
+    pub path: PathBuf,
+    /// What was written.
+    pub stats: RecordStats,
+    /// Frames offered but not queued (the writer fell behind).
+    pub dropped_frames: u64,
+    /// Other items not queued.
+    pub dropped_other: u64,
+    /// Seconds recorded.
+    pub seconds: f64,
+    /// File size, bytes.
+    pub bytes: u64,
+}
+
+impl ActiveRecording {
+    /// Creates `path` and starts the writer thread; `meshes` are drawn at estimated poses.
+    ///
+    /// # Errors
+    /// The file cannot be created.
+    pub fn start(
+        path: &Path,
+        session: &SessionInfo,
+        meshes: BTreeMap<u32, Arc<Mesh>>,
+    ) -> Result<Self, DaemonError> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| DaemonError::Io {
+                path: dir.display().to_string(),
+                source,
+            })?;
+        }
+        let mut recorder = Recorder::create(path, session, &RecorderOptions::default())?;
+        let camera = session.cameras.first().cloned().unwrap_or_default();
+        let (sender, receiver) = sync_channel::<RecordItem>(QUEUE);
+        let thread = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                for item in receiver {
+                    match item {
+                        RecordItem::Frame(t, frame) => recorder.frame(&camera, t, &frame)?,
+                        RecordItem::Joints(t, joints, links) => {
+                            recorder.joint_states(t, &joints, &links)?
+                        }
+                        RecordItem::Estimate(t, estimate) => recorder
+                            .estimate(t, &estimate, |id| meshes.get(&id).map(|m| m.as_ref()))?,
+                    }
+                }
+                recorder.finish()
+            })
+            .map_err(|e| DaemonError::Backend(format!("recorder thread: {e}")))?;
+        Ok(ActiveRecording {
+            path: path.to_path_buf(),
+            sender,
+            thread,
+            dropped: Arc::default(),
+            queued_frames: AtomicU64::new(0),
+            started: Instant::now(),
+        })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Queues `item`, or drops and counts it when the writer is behind (or failed).
+    pub fn offer(&self, item: RecordItem) {
+        let is_frame = matches!(item, RecordItem::Frame(..));
+        match self.sender.try_send(item) {
+            Ok(()) => {
+                if is_frame {
+                    self.queued_frames.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+            Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) => {
+                let counter = if is_frame {
+                    &self.dropped.frames
+                } else {
+                    &self.dropped.other
+                };
+                counter.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// Where the recording stands, for the status.
+    pub fn progress(&self) -> Value {
+        json!({
+            "path": self.path.display().to_string(),
+            "seconds": self.started.elapsed().as_secs_f64(),
+            "frames_queued": self.queued_frames.load(Ordering::Relaxed),
+            "dropped_frames": self.dropped.frames.load(Ordering::Relaxed),
+            "dropped_other": self.dropped.other.load(Ordering::Relaxed),
+            "writer_running": !self.thread.is_finished(),
+        })
+    }
+
+    /// Writes what is queued, finishes the file and reports.
+    ///
+    /// # Errors
+    /// The writer failed (what it wrote up to then stays readable).
+    pub fn stop(self) -> Result<RecordingSummary, DaemonError> {
+        let seconds = self.started.elapsed().as_secs_f64();
+        drop(self.sender);
+        let stats = self
+            .thread
+            .join()
+            .map_err(|_| DaemonError::Backend("the recorder thread panicked".into()))??;
+        let bytes = std::fs::metadata(&self.path).map_or(0, |m| m.len());
+        Ok(RecordingSummary {
+            path: self.path,
+            stats,
+            dropped_frames: self.dropped.frames.load(Ordering::Relaxed),
+            dropped_other: self.dropped.other.load(Ordering::Relaxed),
+            seconds,
+            bytes,
+        })
+    }
+}

@@ -1,0 +1,217 @@
+//! Session recordings in MCAP with Foxglove's schemas, and reading them back.
+//!
+//! | topic | schema | what |
+//! |---|---|---|
+//! | `/physcell/session` | JSON `physcell.Session` | once, first: cell, seed, detector, search settings |
+//! | `/camera/<id>/rgb` | `foxglove.RawImage` (`rgb8`) | every captured frame |
+//! | `/camera/<id>/depth` | `foxglove.RawImage` (`16UC1`, units of `depth_scale_mm`) | every captured frame |
+//! | `/camera/<id>/calibration` | `foxglove.CameraCalibration` | with every frame |
+//! | `/camera/<id>/frame` | JSON `physcell.Frame` | frame id, camera pose, depth scale (what replay needs) |
+//! | `/tf` | `foxglove.FrameTransforms` | world → each robot link and the camera; world → each estimated object |
+//! | `/joint_states` | JSON `physcell.JointStates` | the arm at the recorder's joint rate |
+//! | `/camera/<id>/detections` | `foxglove.ImageAnnotations` | detector boxes on the estimated frame |
+//! | `/poses` | JSON `physcell.PoseEstimates` | each scene estimate, full precision |
+//! | `/scene` | `foxglove.SceneUpdate` | object meshes at the estimated poses |
+//!
+//! Files are chunked and zstd-compressed: a recording cut short by a crash reads back up to
+//! its last complete chunk ([`reader::Recording`] reports it as truncated). The MCAP header's
+//! profile is `physcell`, which is how replay tells a physcell recording from another file.
+
+pub mod reader;
+pub mod writer;
+
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+pub use reader::{Recording, RecordedFrame};
+pub use writer::{Recorder, RecorderOptions};
+
+/// The MCAP profile of physcell recordings.
+pub const PROFILE: &str = "physcell";
+
+/// Topic names.
+pub mod topic {
+    /// Session description.
+    pub const SESSION: &str = "/physcell/session";
+    /// Transforms.
+    pub const TF: &str = "/tf";
+    /// Joint states.
+    pub const JOINT_STATES: &str = "/joint_states";
+    /// Scene estimates.
+    pub const POSES: &str = "/poses";
+    /// Object meshes at the estimates.
+    pub const SCENE: &str = "/scene";
+
+    /// `/camera/<id>/<what>`.
+    pub fn camera(camera: &str, what: &str) -> String {
+        format!("/camera/{camera}/{what}")
+    }
+}
+
+/// What went wrong writing or reading a recording.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RecordError {
+    /// The file could not be created, written or read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The recording.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The MCAP library refused.
+    #[error("{path}: {reason}")]
+    Mcap {
+        /// The recording.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+    /// The file is not a physcell recording (or not MCAP at all).
+    #[error("{path}: not a physcell recording ({reason})")]
+    NotPhyscell {
+        /// The file.
+        path: String,
+        /// What is missing.
+        reason: String,
+    },
+    /// A message of the recording could not be decoded.
+    #[error("{path}: {topic} message {sequence}: {reason}")]
+    BadMessage {
+        /// The recording.
+        path: String,
+        /// Its topic.
+        topic: String,
+        /// Its sequence number.
+        sequence: u32,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The recording's first message: what replay needs to re-run perception as it ran.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SessionInfo {
+    /// physcell version that recorded.
+    pub physcell_version: String,
+    /// Cell name.
+    pub cell: String,
+    /// The cell file, as the daemon was given it.
+    pub cell_file: String,
+    /// Detector spec (`onnx:PATH`, `sim-mask`).
+    pub detector: String,
+    /// `mcts`, `heuristic` or `single`.
+    pub method: String,
+    /// Expansions per tree.
+    pub budget_expansions: usize,
+    /// Search seed.
+    pub seed: u64,
+    /// Camera ids recorded.
+    pub cameras: Vec<String>,
+    /// Wall clock at the start, ns since the Unix epoch.
+    pub start_unix_ns: u64,
+}
+
+/// A pose as recorded: translation (m) and quaternion `x, y, z, w`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PoseRecord {
+    /// Metres.
+    pub translation: [f64; 3],
+    /// `x, y, z, w`.
+    pub rotation_xyzw: [f64; 4],
+}
+
+impl From<&Isometry3<f64>> for PoseRecord {
+    fn from(p: &Isometry3<f64>) -> Self {
+        let t = p.translation.vector;
+        let q = p.rotation.quaternion();
+        PoseRecord {
+            translation: [t.x, t.y, t.z],
+            rotation_xyzw: [q.i, q.j, q.k, q.w],
+        }
+    }
+}
+
+impl PoseRecord {
+    /// The isometry (quaternion renormalised).
+    pub fn to_isometry(&self) -> Isometry3<f64> {
+        let [x, y, z, w] = self.rotation_xyzw;
+        let [tx, ty, tz] = self.translation;
+        Isometry3::from_parts(
+            nalgebra::Translation3::new(tx, ty, tz),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z)),
+        )
+    }
+}
+
+/// One object instance of a recorded estimate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectPoseRecord {
+    /// Library id.
+    pub object_id: u32,
+    /// Object name.
+    pub name: String,
+    /// Instance of that object in the estimate, from 0.
+    pub instance: u32,
+    /// Confidence in [0, 1].
+    pub score: f64,
+    /// `T_world_object`.
+    pub world: PoseRecord,
+    /// `T_camera_object`.
+    pub camera: PoseRecord,
+}
+
+/// A detection as recorded (the detector's box on the estimated frame).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DetectionRecord {
+    /// Library id.
+    pub object_id: u32,
+    /// Detector score.
+    pub score: f64,
+    /// `[x, y, w, h]`, pixels.
+    pub bbox: [u32; 4],
+}
+
+/// A scene estimate as recorded on `/poses`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EstimateRecord {
+    /// Increasing per daemon run, from 1.
+    pub estimate_id: u64,
+    /// The camera.
+    pub camera: String,
+    /// The frame estimated.
+    pub frame_id: u64,
+    /// Seconds the estimate took.
+    pub seconds: f64,
+    /// What the detector found.
+    pub detections: Vec<DetectionRecord>,
+    /// The estimates.
+    pub objects: Vec<ObjectPoseRecord>,
+}
+
+/// Per-frame facts on `/camera/<id>/frame` that the images do not carry.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FrameRecord {
+    /// The camera's frame id.
+    pub frame_id: u64,
+    /// The camera's capture time, ns.
+    pub capture_ns: u64,
+    /// `T_world_camera`.
+    pub camera_pose: PoseRecord,
+    /// Millimetres per depth unit.
+    pub depth_scale_mm: f64,
+}
+
+/// A joint-state sample on `/joint_states`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointStatesRecord {
+    /// Joint names, root first.
+    pub names: Vec<String>,
+    /// rad or m.
+    pub positions: Vec<f64>,
+    /// rad/s or m/s.
+    pub velocities: Vec<f64>,
+    /// Gripper opening, m.
+    pub gripper_width: f64,
+}

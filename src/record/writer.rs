@@ -1,0 +1,472 @@
+//! Writing a session to MCAP (see the module table in [`super`] for the topics).
+
+use std::collections::HashMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use foxglove::Encode;
+use foxglove::bytes::Bytes;
+use foxglove::messages::{
+    CameraCalibration, Color, FrameTransform, FrameTransforms, ImageAnnotations, Point2, Point3,
+    PointsAnnotation, Pose, Quaternion, RawImage, SceneEntity, SceneUpdate, TextAnnotation,
+    Timestamp, TriangleListPrimitive, Vector3,
+};
+use nalgebra::Isometry3;
+use serde::Serialize;
+
+use super::{
+    EstimateRecord, FrameRecord, JointStatesRecord, PROFILE, PoseRecord, RecordError, SessionInfo,
+    topic,
+};
+use crate::camera::RgbdFrame;
+use crate::geometry::Mesh;
+
+/// How the file is written.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecorderOptions {
+    /// Uncompressed bytes per chunk: what a crash can lose at most. Default 4 MiB (a couple
+    /// of 640×480 frames).
+    pub chunk_bytes: u64,
+    /// zstd level. Default 1: 30 Hz RGB-D is ~45 MB/s, and level 1 keeps up on one core.
+    pub zstd_level: u32,
+}
+
+impl Default for RecorderOptions {
+    fn default() -> Self {
+        RecorderOptions {
+            chunk_bytes: 4 << 20,
+            zstd_level: 1,
+        }
+    }
+}
+
+/// Counts of what a recorder wrote.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct RecordStats {
+    /// Messages written.
+    pub messages: u64,
+    /// RGB-D frames written.
+    pub frames: u64,
+    /// Scene estimates written.
+    pub estimates: u64,
+    /// Joint-state samples written.
+    pub joint_states: u64,
+}
+
+/// The name of the world frame in `/tf`.
+pub const WORLD_FRAME: &str = "world";
+
+/// The `/tf` frame of camera `camera`'s optical frame.
+pub fn camera_frame(camera: &str) -> String {
+    format!("camera_{camera}")
+}
+
+/// The `/tf` frame of an estimated object instance.
+pub fn object_frame(object_id: u32, instance: u32) -> String {
+    format!("object_{object_id}_{instance}")
+}
+
+/// Writes one recording.
+pub struct Recorder {
+    path: PathBuf,
+    writer: mcap::Writer<BufWriter<File>>,
+    channels: HashMap<String, u16>,
+    sequences: HashMap<u16, u32>,
+    buffer: Vec<u8>,
+    stats: RecordStats,
+}
+
+fn timestamp(unix_ns: u64) -> Option<Timestamp> {
+    Some(Timestamp::new(
+        (unix_ns / 1_000_000_000) as u32,
+        (unix_ns % 1_000_000_000) as u32,
+    ))
+}
+
+fn foxglove_pose(p: &Isometry3<f64>) -> (Vector3, Quaternion) {
+    let r = PoseRecord::from(p);
+    let [x, y, z] = r.translation;
+    let [qx, qy, qz, qw] = r.rotation_xyzw;
+    (
+        Vector3 { x, y, z },
+        Quaternion {
+            x: qx,
+            y: qy,
+            z: qz,
+            w: qw,
+        },
+    )
+}
+
+/// A transform of `child` in `parent` for `/tf`.
+pub fn frame_transform(
+    unix_ns: u64,
+    parent: &str,
+    child: &str,
+    pose: &Isometry3<f64>,
+) -> FrameTransform {
+    let (t, q) = foxglove_pose(pose);
+    FrameTransform {
+        timestamp: timestamp(unix_ns),
+        parent_frame_id: parent.to_string(),
+        child_frame_id: child.to_string(),
+        translation: Some(t),
+        rotation: Some(q),
+    }
+}
+
+impl Recorder {
+    /// Creates `path` (replacing a file there) and writes the session description first.
+    ///
+    /// # Errors
+    /// The file cannot be created or written.
+    pub fn create(
+        path: &Path,
+        session: &SessionInfo,
+        options: &RecorderOptions,
+    ) -> Result<Self, RecordError> {
+        let file = File::create(path).map_err(|source| RecordError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let writer = mcap::WriteOptions::new()
+            .profile(PROFILE)
+            .library(format!("physcell {}", env!("CARGO_PKG_VERSION")))
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(options.zstd_level)
+            .chunk_size(Some(options.chunk_bytes))
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|e| mcap_error(path, e))?;
+        let mut recorder = Recorder {
+            path: path.to_path_buf(),
+            writer,
+            channels: HashMap::new(),
+            sequences: HashMap::new(),
+            buffer: Vec::new(),
+            stats: RecordStats::default(),
+        };
+        recorder.write_json(
+            topic::SESSION,
+            "physcell.Session",
+            session.start_unix_ns,
+            session,
+        )?;
+        Ok(recorder)
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// What was written so far.
+    pub fn stats(&self) -> RecordStats {
+        self.stats
+    }
+
+    fn channel(
+        &mut self,
+        topic: &str,
+        schema: (&str, &str, &[u8]),
+        encoding: &str,
+    ) -> Result<u16, RecordError> {
+        if let Some(&id) = self.channels.get(topic) {
+            return Ok(id);
+        }
+        let (name, schema_encoding, data) = schema;
+        let path = self.path.clone();
+        let schema_id = self
+            .writer
+            .add_schema(name, schema_encoding, data)
+            .map_err(|e| mcap_error(&path, e))?;
+        let id = self
+            .writer
+            .add_channel(schema_id, topic, encoding, &Default::default())
+            .map_err(|e| mcap_error(&path, e))?;
+        self.channels.insert(topic.to_string(), id);
+        Ok(id)
+    }
+
+    fn write_message(&mut self, channel: u16, unix_ns: u64) -> Result<(), RecordError> {
+        let sequence = self.sequences.entry(channel).or_insert(0);
+        *sequence += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: *sequence,
+            log_time: unix_ns,
+            publish_time: unix_ns,
+        };
+        self.writer
+            .write_to_known_channel(&header, &self.buffer)
+            .map_err(|e| mcap_error(&self.path, e))?;
+        self.stats.messages += 1;
+        Ok(())
+    }
+
+    /// Writes a Foxglove message on `topic`.
+    fn write_foxglove<T: Encode>(
+        &mut self,
+        topic: &str,
+        unix_ns: u64,
+        message: &T,
+    ) -> Result<(), RecordError> {
+        let schema = T::get_schema().expect("Foxglove messages have schemas");
+        let channel = self.channel(
+            topic,
+            (&schema.name, &schema.encoding, &schema.data),
+            &T::get_message_encoding(),
+        )?;
+        self.buffer.clear();
+        message
+            .encode(&mut self.buffer)
+            .map_err(|e| mcap_error(&self.path, e))?;
+        self.write_message(channel, unix_ns)
+    }
+
+    /// Writes a JSON message on `topic` with a JSON schema titled `schema_name`.
+    fn write_json<T: Serialize>(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        unix_ns: u64,
+        message: &T,
+    ) -> Result<(), RecordError> {
+        let schema = format!(r#"{{"title":"{schema_name}","type":"object"}}"#);
+        let channel = self.channel(
+            topic,
+            (schema_name, "jsonschema", schema.as_bytes()),
+            "json",
+        )?;
+        self.buffer.clear();
+        serde_json::to_writer(&mut self.buffer, message).map_err(|e| mcap_error(&self.path, e))?;
+        self.write_message(channel, unix_ns)
+    }
+
+    /// Records a frame of camera `camera`: colour, depth, calibration, its pose on `/tf`
+    /// and what replay needs on `/camera/<id>/frame`.
+    ///
+    /// # Errors
+    /// Writing failed.
+    pub fn frame(
+        &mut self,
+        camera: &str,
+        unix_ns: u64,
+        frame: &RgbdFrame,
+    ) -> Result<(), RecordError> {
+        let k = &frame.intrinsics;
+        let optical = camera_frame(camera);
+        let image = |encoding: &str, step: u32, data: Bytes| RawImage {
+            timestamp: timestamp(unix_ns),
+            frame_id: optical.clone(),
+            width: k.width,
+            height: k.height,
+            encoding: encoding.to_string(),
+            step,
+            data,
+        };
+        let rgb = image("rgb8", k.width * 3, Bytes::copy_from_slice(&frame.rgb));
+        self.write_foxglove(&topic::camera(camera, "rgb"), unix_ns, &rgb)?;
+        let depth_bytes: Vec<u8> = frame.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
+        let depth = image("16UC1", k.width * 2, Bytes::from(depth_bytes));
+        self.write_foxglove(&topic::camera(camera, "depth"), unix_ns, &depth)?;
+        let calibration = CameraCalibration {
+            timestamp: timestamp(unix_ns),
+            frame_id: optical.clone(),
+            width: k.width,
+            height: k.height,
+            distortion_model: "plumb_bob".into(),
+            d: k.distortion.coefficients.to_vec(),
+            k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
+            r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: vec![k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        };
+        self.write_foxglove(&topic::camera(camera, "calibration"), unix_ns, &calibration)?;
+        let tf = FrameTransforms {
+            transforms: vec![frame_transform(
+                unix_ns,
+                WORLD_FRAME,
+                &optical,
+                &frame.camera_pose,
+            )],
+        };
+        self.write_foxglove(topic::TF, unix_ns, &tf)?;
+        let record = FrameRecord {
+            frame_id: frame.frame_id,
+            capture_ns: frame.timestamp_ns,
+            camera_pose: PoseRecord::from(&frame.camera_pose),
+            depth_scale_mm: k.depth_scale,
+        };
+        self.write_json(
+            &topic::camera(camera, "frame"),
+            "physcell.Frame",
+            unix_ns,
+            &record,
+        )?;
+        self.stats.frames += 1;
+        Ok(())
+    }
+
+    /// Records the arm: its joints on `/joint_states` and every link's pose on `/tf`.
+    ///
+    /// # Errors
+    /// Writing failed.
+    pub fn joint_states(
+        &mut self,
+        unix_ns: u64,
+        states: &JointStatesRecord,
+        links: &[(String, Isometry3<f64>)],
+    ) -> Result<(), RecordError> {
+        self.write_json(
+            topic::JOINT_STATES,
+            "physcell.JointStates",
+            unix_ns,
+            states,
+        )?;
+        let tf = FrameTransforms {
+            transforms: links
+                .iter()
+                .map(|(name, pose)| frame_transform(unix_ns, WORLD_FRAME, name, pose))
+                .collect(),
+        };
+        self.write_foxglove(topic::TF, unix_ns, &tf)?;
+        self.stats.joint_states += 1;
+        Ok(())
+    }
+
+    /// Records a scene estimate: `/poses`, the objects on `/tf` and `/scene` (with `mesh` of
+    /// each object id), and the detections on the camera image.
+    ///
+    /// # Errors
+    /// Writing failed.
+    pub fn estimate<'m>(
+        &mut self,
+        unix_ns: u64,
+        estimate: &EstimateRecord,
+        mesh: impl Fn(u32) -> Option<&'m Mesh>,
+    ) -> Result<(), RecordError> {
+        self.write_json(topic::POSES, "physcell.PoseEstimates", unix_ns, estimate)?;
+        let poses: Vec<(String, Isometry3<f64>, u32)> = estimate
+            .objects
+            .iter()
+            .map(|o| {
+                (
+                    object_frame(o.object_id, o.instance),
+                    o.world.to_isometry(),
+                    o.object_id,
+                )
+            })
+            .collect();
+        let tf = FrameTransforms {
+            transforms: poses
+                .iter()
+                .map(|(name, pose, _)| frame_transform(unix_ns, WORLD_FRAME, name, pose))
+                .collect(),
+        };
+        self.write_foxglove(topic::TF, unix_ns, &tf)?;
+        let entities = poses
+            .iter()
+            .filter_map(|(name, pose, id)| {
+                let m = mesh(*id)?;
+                Some(scene_entity(unix_ns, name, pose, m))
+            })
+            .collect();
+        let update = SceneUpdate {
+            deletions: Vec::new(),
+            entities,
+        };
+        self.write_foxglove(topic::SCENE, unix_ns, &update)?;
+        let annotations = detection_annotations(unix_ns, estimate);
+        self.write_foxglove(
+            &topic::camera(&estimate.camera, "detections"),
+            unix_ns,
+            &annotations,
+        )?;
+        self.stats.estimates += 1;
+        Ok(())
+    }
+
+    /// Writes the summary and closes the file.
+    ///
+    /// # Errors
+    /// Writing failed.
+    pub fn finish(mut self) -> Result<RecordStats, RecordError> {
+        self.writer
+            .finish()
+            .map_err(|e| mcap_error(&self.path, e))?;
+        Ok(self.stats)
+    }
+}
+
+/// The mesh as a triangle list at `pose` in the world frame, coloured by its base colour.
+fn scene_entity(unix_ns: u64, id: &str, pose: &Isometry3<f64>, mesh: &Mesh) -> SceneEntity {
+    let (position, orientation) = foxglove_pose(pose);
+    let [r, g, b] = mesh.base_color.map(|c| f64::from(c) / 255.0);
+    SceneEntity {
+        timestamp: timestamp(unix_ns),
+        frame_id: WORLD_FRAME.into(),
+        id: id.into(),
+        triangles: vec![TriangleListPrimitive {
+            pose: Some(Pose {
+                position: Some(position),
+                orientation: Some(orientation),
+            }),
+            points: mesh
+                .positions
+                .iter()
+                .map(|p| Point3 {
+                    x: f64::from(p[0]),
+                    y: f64::from(p[1]),
+                    z: f64::from(p[2]),
+                })
+                .collect(),
+            color: Some(Color { r, g, b, a: 0.8 }),
+            colors: Vec::new(),
+            indices: mesh.triangles.iter().flatten().copied().collect(),
+        }],
+        ..SceneEntity::default()
+    }
+}
+
+/// Each detection's box as a closed outline with its object id and score.
+fn detection_annotations(unix_ns: u64, estimate: &EstimateRecord) -> ImageAnnotations {
+    let green = Color {
+        r: 0.1,
+        g: 0.9,
+        b: 0.2,
+        a: 1.0,
+    };
+    let mut annotations = ImageAnnotations {
+        timestamp: timestamp(unix_ns),
+        ..ImageAnnotations::default()
+    };
+    for d in &estimate.detections {
+        let [x, y, w, h] = d.bbox.map(f64::from);
+        annotations.points.push(PointsAnnotation {
+            timestamp: timestamp(unix_ns),
+            r#type: foxglove::messages::points_annotation::Type::LineLoop as i32,
+            points: [(x, y), (x + w, y), (x + w, y + h), (x, y + h)]
+                .map(|(x, y)| Point2 { x, y })
+                .to_vec(),
+            outline_color: Some(green),
+            thickness: 2.0,
+            ..PointsAnnotation::default()
+        });
+        annotations.texts.push(TextAnnotation {
+            timestamp: timestamp(unix_ns),
+            position: Some(Point2 { x, y: y - 4.0 }),
+            text: format!("obj {} ({:.2})", d.object_id, d.score),
+            font_size: 14.0,
+            text_color: Some(green),
+            ..TextAnnotation::default()
+        });
+    }
+    annotations
+}
+
+fn mcap_error(path: &Path, e: impl std::fmt::Display) -> RecordError {
+    RecordError::Mcap {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    }
+}
