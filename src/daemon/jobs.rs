@@ -144,7 +144,12 @@ fn estimate_now(shared: &Shared, perception: &Mutex<Perception>) -> Result<Value
     let frame = shared
         .frame_at_least(wanted, FRAME_TIMEOUT)
         .ok_or_else(|| DaemonError::Backend(format!("no frame from the camera within {FRAME_TIMEOUT:?}")))?;
-    let (record, reply) = lock(perception).estimate(&shared.camera_id, &frame, &shared.backend)?;
+    let (record, reply) = lock(perception).estimate(
+        &shared.camera_id,
+        &frame,
+        &shared.backend,
+        &shared.poses,
+    )?;
     shared.health.estimated(json!({
         "estimate_id": record.estimate_id,
         "frame_id": record.frame_id,

@@ -159,6 +159,9 @@ pub struct Shared {
     pub session: SessionInfo,
     /// Where recordings go.
     pub recordings_dir: PathBuf,
+    /// The pose publisher (history 1: a late subscriber gets the latest estimate once the
+    /// request server has updated the connections).
+    pub poses: crate::ipc::services::SamplePublisher<crate::ipc::layout::PoseArrayV1>,
 }
 
 impl Shared {
@@ -253,7 +256,6 @@ impl Daemon {
             &detector,
             &backend,
             perception::settings(options.method, options.budget_expansions, config.seed),
-            node.pose_publisher()?,
         )?;
         let camera = backend.camera(&cell, config.frame_rate_hz, config.seed);
         let frames = node.frame_publisher(
@@ -278,6 +280,7 @@ impl Daemon {
             started: Instant::now(),
             session,
             recordings_dir,
+            poses: node.pose_publisher()?,
             cell,
         });
         let threads = vec![

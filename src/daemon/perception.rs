@@ -179,10 +179,9 @@ impl Perceiver {
     }
 }
 
-/// The daemon's perception: the perceiver, the pose publisher and the estimate counter.
+/// The daemon's perception: the perceiver and the estimate counter.
 pub struct Perception {
     perceiver: Perceiver,
-    publisher: SamplePublisher<PoseArrayV1>,
     symmetries: BTreeMap<u32, ShapeSymmetries>,
     next_id: u64,
 }
@@ -196,7 +195,6 @@ impl Perception {
         detector: &str,
         backend: &SimBackend,
         options: EstimateOptions,
-        publisher: SamplePublisher<PoseArrayV1>,
     ) -> Result<Self, DaemonError> {
         let perceiver = Perceiver::new(
             detector,
@@ -207,13 +205,13 @@ impl Perception {
         tracing::info!("perception: {}", perceiver.describe());
         Ok(Perception {
             perceiver,
-            publisher,
             symmetries: BTreeMap::new(),
             next_id: 1,
         })
     }
 
-    /// Estimates `frame`, publishes the poses, and returns the record and the reply; with
+    /// Estimates `frame`, publishes the poses with `publisher`, and returns the record and
+    /// the reply; with
     /// the simulated world's truth, the reply also says how far each estimate is from it.
     ///
     /// # Errors
@@ -223,12 +221,13 @@ impl Perception {
         camera: &str,
         frame: &RgbdFrame,
         backend: &SimBackend,
+        publisher: &SamplePublisher<PoseArrayV1>,
     ) -> Result<(EstimateRecord, Value), DaemonError> {
         let id = self.next_id;
         self.next_id += 1;
         let perceived = self.perceiver.perceive(camera, id, frame)?;
         let record = perceived.record;
-        self.publish(&record)?;
+        publish(publisher, &record)?;
         let truth = self.truth_errors(&record, backend);
         let reply = json!({
             "estimate_id": record.estimate_id,
@@ -248,7 +247,14 @@ impl Perception {
         Ok((record, reply))
     }
 
-    fn publish(&self, record: &EstimateRecord) -> Result<(), DaemonError> {
+}
+
+/// Publishes `record` as a pose sample.
+fn publish(
+    publisher: &SamplePublisher<PoseArrayV1>,
+    record: &EstimateRecord,
+) -> Result<(), DaemonError> {
+    {
         let mut sample = PoseArrayV1 {
             estimate_id: record.estimate_id,
             frame_id: record.frame_id,
@@ -273,12 +279,14 @@ impl Perception {
                 camera: TransformV1::from(&o.camera.to_isometry()),
             };
         }
-        self.publisher
+        publisher
             .send_copy(sample)
             .map_err(|e| DaemonError::Perception(format!("publishing poses: {e:?}")))?;
         Ok(())
     }
+}
 
+impl Perception {
     /// Per estimate, the rotation (°, up to the shape's symmetries) and translation (mm)
     /// error to the nearest true instance of the same object; `null` when none is in the
     /// world.

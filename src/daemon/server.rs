@@ -9,6 +9,7 @@ use std::sync::atomic::Ordering;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use iceoryx2::port::update_connections::UpdateConnections;
 use tokio::sync::{mpsc, oneshot};
 
 use super::{DaemonError, Shared};
@@ -25,6 +26,8 @@ pub struct Job {
 
 /// How often the thread looks for requests and finished jobs.
 const POLL: Duration = Duration::from_millis(1);
+/// Polls between connection updates of the pose publisher (~20 ms).
+const CONNECTION_UPDATE_TICKS: u64 = 20;
 
 /// Starts the thread.
 ///
@@ -43,7 +46,16 @@ pub fn spawn(
 
 fn serve(shared: &Shared, server: &ControlServer, jobs: &mpsc::Sender<Job>) {
     let mut pending = Vec::new();
+    let mut tick = 0u64;
     while !shared.stop.load(Ordering::Acquire) {
+        tick += 1;
+        if tick.is_multiple_of(CONNECTION_UPDATE_TICKS) {
+            // New pose subscribers get the latest estimate (the service's history) now,
+            // not at the next estimate.
+            if let Err(e) = shared.poses.update_connections() {
+                tracing::debug!("poses: update_connections: {e:?}");
+            }
+        }
         loop {
             let active = match server.receive() {
                 Ok(Some(active)) => active,

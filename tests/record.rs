@@ -1,0 +1,218 @@
+//! MCAP recordings: what is written reads back through the `mcap` crate with Foxglove's
+//! schemas, a file cut short reads up to its last chunk, and other files are refused.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Isometry3, Vector3};
+use physcell::camera::RgbdFrame;
+use physcell::config::{CameraIntrinsics, Distortion};
+use physcell::record::writer::RecordStats;
+use physcell::record::{
+    DetectionRecord, EstimateRecord, JointStatesRecord, ObjectPoseRecord, PoseRecord,
+    RecordError, Recorder, RecorderOptions, Recording, SessionInfo,
+};
+
+fn session() -> SessionInfo {
+    SessionInfo {
+        physcell_version: "test".into(),
+        cell: "test-cell".into(),
+        cell_file: "sim/cell.toml".into(),
+        detector: "sim-mask".into(),
+        method: "mcts".into(),
+        budget_expansions: 250,
+        seed: 3,
+        cameras: vec!["wrist".into()],
+        start_unix_ns: 1_700_000_000_000_000_000,
+    }
+}
+
+/// Frame `k`: noise-like content (so chunks do not compress away) and a pose of its own.
+fn frame(k: u64) -> RgbdFrame {
+    let (w, h) = (64u32, 48u32);
+    let n = (w * h) as usize;
+    let mut x = k.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+    let mut next = || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        x
+    };
+    RgbdFrame {
+        frame_id: k,
+        timestamp_ns: k * 33_333_333,
+        intrinsics: CameraIntrinsics {
+            width: w,
+            height: h,
+            fx: 60.0,
+            fy: 61.0,
+            cx: 31.5,
+            cy: 23.5,
+            depth_scale: 0.1,
+            distortion: Distortion {
+                coefficients: [0.01, -0.02, 0.0, 0.0, 0.003],
+            },
+        },
+        camera_pose: Isometry3::new(
+            Vector3::new(0.5, 0.0, 0.4 + k as f64 * 1e-3),
+            Vector3::new(3.0, 0.1 * k as f64, 0.0),
+        ),
+        rgb: (0..n * 3).map(|_| next() as u8).collect(),
+        depth: (0..n).map(|_| next() as u16).collect(),
+    }
+}
+
+fn estimate(frame_id: u64) -> EstimateRecord {
+    let pose = Isometry3::new(Vector3::new(0.6, 0.1, 0.02), Vector3::new(0.0, 0.0, 0.7));
+    EstimateRecord {
+        estimate_id: 1,
+        camera: "wrist".into(),
+        frame_id,
+        seconds: 0.5,
+        detections: vec![DetectionRecord {
+            object_id: 3,
+            score: 0.9,
+            bbox: [10, 12, 20, 15],
+        }],
+        objects: vec![ObjectPoseRecord {
+            object_id: 3,
+            name: "box".into(),
+            instance: 0,
+            score: 0.8,
+            world: PoseRecord::from(&pose),
+            camera: PoseRecord::from(&pose),
+        }],
+    }
+}
+
+/// Writes `frames` frames with joint states between them and one estimate of frame 2.
+fn write(path: &std::path::Path, frames: u64, options: &RecorderOptions) -> RecordStats {
+    let mut r = Recorder::create(path, &session(), options).unwrap();
+    let t0 = session().start_unix_ns;
+    for k in 0..frames {
+        let t = t0 + k * 33_333_333;
+        r.frame("wrist", t, &frame(k)).unwrap();
+        let joints = JointStatesRecord {
+            names: vec!["j1".into(), "j2".into()],
+            positions: vec![0.1 * k as f64, -0.2],
+            velocities: vec![0.0, 0.0],
+            gripper_width: 0.08,
+        };
+        r.joint_states(t + 1, &joints, &[("base".into(), Isometry3::identity())])
+            .unwrap();
+        if k == 2 {
+            r.estimate(t + 2, &estimate(2), |_| None).unwrap();
+        }
+    }
+    r.finish().unwrap()
+}
+
+#[test]
+fn a_recording_reads_back_through_the_mcap_crate_with_foxglove_schemas() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("s.mcap");
+    let stats = write(&path, 5, &RecorderOptions::default());
+    assert_eq!((stats.frames, stats.estimates, stats.joint_states), (5, 1, 5));
+
+    // Straight through the mcap crate, as any other tool would read it.
+    let data = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&data).unwrap().expect("a finished file has a summary");
+    assert!(!summary.chunk_indexes.is_empty(), "messages are chunked");
+    let mut schemas: BTreeMap<String, (String, String)> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&data).unwrap() {
+        let m = m.unwrap();
+        let s = m.channel.schema.as_ref().expect("every channel has a schema");
+        schemas.insert(
+            m.channel.topic.clone(),
+            (s.name.clone(), m.channel.message_encoding.clone()),
+        );
+    }
+    let expect = [
+        ("/camera/wrist/rgb", "foxglove.RawImage", "protobuf"),
+        ("/camera/wrist/depth", "foxglove.RawImage", "protobuf"),
+        ("/camera/wrist/calibration", "foxglove.CameraCalibration", "protobuf"),
+        ("/camera/wrist/detections", "foxglove.ImageAnnotations", "protobuf"),
+        ("/tf", "foxglove.FrameTransforms", "protobuf"),
+        ("/scene", "foxglove.SceneUpdate", "protobuf"),
+        ("/poses", "physcell.PoseEstimates", "json"),
+        ("/joint_states", "physcell.JointStates", "json"),
+        ("/physcell/session", "physcell.Session", "json"),
+    ];
+    for (topic, schema, encoding) in expect {
+        assert_eq!(
+            schemas.get(topic),
+            Some(&(schema.to_string(), encoding.to_string())),
+            "{topic}"
+        );
+    }
+
+    // And through the reader: the frames and the estimate are what was written.
+    let recording = Recording::open(&path).unwrap();
+    assert_eq!(recording.session, session());
+    assert!(recording.messages().truncated.is_none());
+    let frames = recording.frames("wrist", None).unwrap();
+    assert_eq!(frames.len(), 5);
+    for (k, f) in frames.iter().enumerate() {
+        let original = frame(k as u64);
+        assert_eq!(f.frame.rgb, original.rgb);
+        assert_eq!(f.frame.depth, original.depth);
+        assert_eq!(f.frame.intrinsics, original.intrinsics);
+        let dp = (f.frame.camera_pose.translation.vector - original.camera_pose.translation.vector)
+            .norm();
+        assert!(dp < 1e-12 && f.frame.camera_pose.rotation.angle_to(&original.camera_pose.rotation) < 1e-9);
+    }
+    assert_eq!(recording.estimates().unwrap(), vec![estimate(2)]);
+}
+
+#[test]
+fn a_recording_cut_by_a_crash_reads_up_to_its_last_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("cut.mcap");
+    // Small chunks: about one frame each.
+    let options = RecorderOptions {
+        chunk_bytes: 16 << 10,
+        ..RecorderOptions::default()
+    };
+    write(&path, 12, &options);
+    let full = std::fs::read(&path).unwrap();
+    let cut = dir.path().join("cut-short.mcap");
+    std::fs::write(&cut, &full[..full.len() * 6 / 10]).unwrap();
+    let recording = Recording::open(&cut).unwrap();
+    let messages = recording.messages();
+    assert!(messages.truncated.is_some(), "the cut is reported");
+    let frames = recording.frames("wrist", None).unwrap();
+    assert!(
+        (3..12).contains(&frames.len()),
+        "{} frames survive the cut",
+        frames.len()
+    );
+    for (k, f) in frames.iter().enumerate() {
+        assert_eq!(f.frame.frame_id, k as u64);
+        assert_eq!(f.frame.depth, frame(k as u64).depth, "frame {k} intact");
+    }
+}
+
+#[test]
+fn files_that_are_not_physcell_recordings_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let other = dir.path().join("other.mcap");
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .create(std::io::BufWriter::new(std::fs::File::create(&other).unwrap()))
+        .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let err = Recording::open(&other).err().expect("refused");
+    assert!(matches!(err, RecordError::NotPhyscell { .. }), "{err}");
+    assert!(err.to_string().contains("\"ros2\""), "{err}");
+
+    let png = dir.path().join("image.mcap");
+    std::fs::write(&png, b"\x89PNG\r\n\x1a\n not an mcap").unwrap();
+    let err = Recording::open(&png).err().expect("refused");
+    assert!(err.to_string().contains("MCAP magic"), "{err}");
+
+    let missing = dir.path().join("missing.mcap");
+    assert!(matches!(
+        Recording::open(&missing),
+        Err(RecordError::Io { .. })
+    ));
+}
