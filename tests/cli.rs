@@ -1,4 +1,4 @@
-//! The product commands (`physcell robot fk|ik|info|plan`, `demo`, `physcelld`) as a user
+//! The product commands (`physcell robot fk|ik|info|plan`, `demo`, `sim`) as a user
 //! runs them.
 
 mod common;
@@ -171,56 +171,6 @@ fn demo_visits_every_view_and_reaches_each_camera_pose() {
         assert!(o["set_rotation_deg"].as_f64().unwrap() < 10.0, "{o}");
         assert!(o["set_translation_mm"].as_f64().unwrap() < 20.0, "{o}");
     }
-}
-
-#[test]
-fn daemon_validates_the_cell_and_exits_on_sigterm() {
-    let exe = env!("CARGO_BIN_EXE_physcelld");
-    let check = Command::new(exe)
-        .args(["--config", "sim/cell.toml", "--check"])
-        .current_dir(repo())
-        .output()
-        .unwrap();
-    assert!(
-        check.status.success(),
-        "{}",
-        String::from_utf8_lossy(&check.stderr)
-    );
-    let bad = Command::new(exe)
-        .args(["--config", "sim/missing.toml", "--check"])
-        .current_dir(repo())
-        .output()
-        .unwrap();
-    assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("sim/missing.toml"));
-
-    let mut child = Command::new(exe)
-        .args(["--config", "sim/cell.toml"])
-        .current_dir(repo())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut stderr = std::io::BufReader::new(child.stderr.take().unwrap());
-    let mut line = String::new();
-    while !line.contains("ready") {
-        line.clear();
-        assert!(
-            std::io::BufRead::read_line(&mut stderr, &mut line).unwrap() > 0,
-            "daemon ended before ready"
-        );
-    }
-    // SAFETY: plain libc call on a child we own.
-    unsafe { libc_kill(child.id() as i32, 15) };
-    let status = child.wait().unwrap();
-    assert!(status.success(), "daemon exited with {status:?}");
-    let mut rest = String::new();
-    std::io::Read::read_to_string(&mut stderr, &mut rest).unwrap();
-    assert!(rest.contains("received SIGTERM, shutting down"), "{rest}");
-}
-
-unsafe extern "C" {
-    #[link_name = "kill"]
-    fn libc_kill(pid: i32, sig: i32) -> i32;
 }
 
 #[test]

@@ -249,6 +249,15 @@ impl Perception {
 
 }
 
+/// The same numbers as shared-memory layout (not renormalised: clients read exactly what
+/// replies and recordings hold).
+fn transform(p: &PoseRecord) -> TransformV1 {
+    TransformV1 {
+        translation: p.translation,
+        rotation_xyzw: p.rotation_xyzw,
+    }
+}
+
 /// Publishes `record` as a pose sample.
 fn publish(
     publisher: &SamplePublisher<PoseArrayV1>,
@@ -275,8 +284,8 @@ fn publish(
                 reserved: 0,
                 score: o.score,
                 frame_id: record.frame_id,
-                world: TransformV1::from(&o.world.to_isometry()),
-                camera: TransformV1::from(&o.camera.to_isometry()),
+                world: transform(&o.world),
+                camera: transform(&o.camera),
             };
         }
         publisher
