@@ -148,7 +148,7 @@ fn a_recording_reads_back_through_the_mcap_crate_with_foxglove_schemas() {
     // And through the reader: the frames and the estimate are what was written.
     let recording = Recording::open(&path).unwrap();
     assert_eq!(recording.session, session());
-    assert!(recording.messages().truncated.is_none());
+    assert!(recording.truncated().is_none());
     let frames = recording.frames("wrist", None).unwrap();
     assert_eq!(frames.len(), 5);
     for (k, f) in frames.iter().enumerate() {
@@ -177,8 +177,7 @@ fn a_recording_cut_by_a_crash_reads_up_to_its_last_chunk() {
     let cut = dir.path().join("cut-short.mcap");
     std::fs::write(&cut, &full[..full.len() * 6 / 10]).unwrap();
     let recording = Recording::open(&cut).unwrap();
-    let messages = recording.messages();
-    assert!(messages.truncated.is_some(), "the cut is reported");
+    assert!(recording.truncated().is_some(), "the cut is reported");
     let frames = recording.frames("wrist", None).unwrap();
     assert!(
         (3..12).contains(&frames.len()),

@@ -23,6 +23,34 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Publish → receive latency of RGB-D frames over iceoryx2 against a Unix socket, at three
+    /// frame sizes.
+    Ipc {
+        /// Frames per size and transport.
+        #[arg(long, default_value_t = 2000)]
+        samples: usize,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run the daemon on a cell, record for a while with estimates, report dropped frames.
+    Record {
+        /// Cell description.
+        #[arg(long, default_value = "sim/cell.toml")]
+        cell: PathBuf,
+        /// How long to record, s.
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
+        /// Seconds between estimates (each from the next view).
+        #[arg(long, default_value_t = 10.0)]
+        estimate_every: f64,
+        /// The recording.
+        #[arg(long)]
+        out: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Per-call IK time over random reachable targets of the cell's arm.
     Ik {
         /// Cell description.
@@ -49,6 +77,14 @@ pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
             targets,
             json,
         } => ik(&cell, targets, json),
+        BenchCommand::Ipc { samples, json } => super::bench_ipc::ipc(samples, json),
+        BenchCommand::Record {
+            cell,
+            seconds,
+            estimate_every,
+            out,
+            json,
+        } => super::bench_ipc::record(&cell, seconds, estimate_every, &out, json),
     }
 }
 

@@ -49,7 +49,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
         None,
         settings(method, session.budget_expansions, session.seed),
     )?;
-    let truncated = recording.messages().truncated;
+    let truncated = recording.truncated();
     let estimates = recording.estimates()?;
     if estimates.is_empty() {
         bail!("{}: the recording holds no estimates to replay", args.file.display());

@@ -1,7 +1,8 @@
 //! Reading a physcell recording back: its session, estimates and frames.
 //!
-//! The whole file is read into memory and streamed from the start, so that a file without
-//! its summary (a crashed daemon's) reads up to its last complete chunk.
+//! The file is mapped into memory and streamed from the start, so that a file without its
+//! summary (a crashed daemon's) reads up to its last complete chunk, and a recording larger
+//! than memory can be read.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -20,7 +21,7 @@ const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 /// A recording opened for reading.
 pub struct Recording {
     path: PathBuf,
-    data: Vec<u8>,
+    data: memmap2::Mmap,
     /// Its first message.
     pub session: SessionInfo,
 }
@@ -36,24 +37,20 @@ pub struct RecordedFrame {
     pub frame: RgbdFrame,
 }
 
-/// Everything of a recording in order, with how the stream ended.
-pub struct Messages {
-    /// The messages read.
-    pub messages: Vec<mcap::Message<'static>>,
-    /// `Some(reason)` when the file ends before its summary (a recording cut by a crash).
-    pub truncated: Option<String>,
-}
-
 impl Recording {
     /// Opens `path` and checks it is a physcell recording.
     ///
     /// # Errors
     /// The file cannot be read, is not MCAP, is not physcell's, or has no session message.
     pub fn open(path: &Path) -> Result<Self, RecordError> {
-        let data = std::fs::read(path).map_err(|source| RecordError::Io {
+        let io = |source| RecordError::Io {
             path: path.display().to_string(),
             source,
-        })?;
+        };
+        let file = std::fs::File::open(path).map_err(io)?;
+        // SAFETY: recordings are written once and not modified while read; a file truncated
+        // under the reader would fault, which is the documented limit of mapped reading.
+        let data = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
         let not_ours = |reason: String| RecordError::NotPhyscell {
             path: path.display().to_string(),
             reason,
@@ -98,31 +95,38 @@ impl Recording {
         &self.path
     }
 
-    /// Every message up to the end, or up to where a cut file stops.
-    pub fn messages(&self) -> Messages {
-        let mut messages = Vec::new();
-        let mut truncated = None;
+    /// Streams every message through `visit`, in file order, up to the end or to where a
+    /// cut file stops. Returns `Some(reason)` when the file ends before its summary (a
+    /// recording cut by a crash). Messages are decompressed chunk by chunk: a recording
+    /// larger than memory can be scanned.
+    ///
+    /// # Errors
+    /// Whatever `visit` returns.
+    pub fn scan(
+        &self,
+        mut visit: impl FnMut(mcap::Message<'static>) -> Result<(), RecordError>,
+    ) -> Result<Option<String>, RecordError> {
         for m in stream(&self.data) {
             match m {
-                Ok(m) => messages.push(m),
-                Err(e) => {
-                    truncated = Some(e.to_string());
-                    break;
-                }
+                Ok(m) => visit(m)?,
+                Err(e) => return Ok(Some(e.to_string())),
             }
         }
-        Messages {
-            messages,
-            truncated,
-        }
+        Ok(None)
+    }
+
+    /// `Some(reason)` when the file ends before its summary; see [`Self::scan`].
+    pub fn truncated(&self) -> Option<String> {
+        self.scan(|_| Ok(())).unwrap_or(None)
     }
 
     /// Messages per topic.
     pub fn topic_counts(&self) -> BTreeMap<String, u64> {
         let mut counts = BTreeMap::new();
-        for m in self.messages().messages {
+        let _ = self.scan(|m| {
             *counts.entry(m.channel.topic.clone()).or_insert(0) += 1;
-        }
+            Ok(())
+        });
         counts
     }
 
@@ -142,12 +146,14 @@ impl Recording {
     /// # Errors
     /// A `/poses` message that does not decode.
     pub fn estimates(&self) -> Result<Vec<EstimateRecord>, RecordError> {
-        self.messages()
-            .messages
-            .iter()
-            .filter(|m| m.channel.topic == topic::POSES)
-            .map(|m| self.json(m))
-            .collect()
+        let mut out = Vec::new();
+        self.scan(|m| {
+            if m.channel.topic == topic::POSES {
+                out.push(self.json(&m)?);
+            }
+            Ok(())
+        })?;
+        Ok(out)
     }
 
     /// The frames of `camera` whose ids are in `wanted` (all when `None`), in order.
@@ -164,7 +170,7 @@ impl Recording {
         let frame_topic = topic::camera(camera, "frame");
         let mut latest: [Option<mcap::Message<'static>>; 3] = [None, None, None];
         let mut out = Vec::new();
-        for m in self.messages().messages {
+        self.scan(|m| {
             let slot = match m.channel.topic.as_str() {
                 t if t == rgb_topic => 0,
                 t if t == depth_topic => 1,
@@ -174,12 +180,13 @@ impl Recording {
                     if wanted.is_none_or(|w| w.contains(&record.frame_id)) {
                         out.push(self.assemble(camera, &m, &record, &latest)?);
                     }
-                    continue;
+                    return Ok(());
                 }
-                _ => continue,
+                _ => return Ok(()),
             };
             latest[slot] = Some(m);
-        }
+            Ok(())
+        })?;
         Ok(out)
     }
 
