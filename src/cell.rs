@@ -12,10 +12,9 @@ use nalgebra::Isometry3;
 use crate::camera::{Domain, PoseSource};
 use crate::config::{CellConfig, ConfigError, SurfaceKind, load_cell_config};
 use crate::robot::{
-    JointTrajectory, PlanError,
-    Arm, CollisionChecker, CollisionModel, IkOptions, IkSolver, LinkId, MotionLimits,
-    MotionPlanner, Obstacle, PlanOptions, RobotModel, SimArm, SimArmOptions, SimGripper,
-    TrajectoryGenerator, UrdfError, ValidatedUrdf, load_urdf,
+    Arm, CollisionChecker, CollisionModel, IkOptions, IkSolver, JointTrajectory, LinkId,
+    MotionLimits, MotionPlanner, Obstacle, PlanError, PlanOptions, RobotModel, SimArm,
+    SimArmOptions, SimGripper, TrajectoryGenerator, UrdfError, ValidatedUrdf, load_urdf,
 };
 use crate::world::{PhysicsOptions, Support};
 

@@ -3,8 +3,6 @@
 
 mod common;
 
-use std::process::Command;
-
 use common::*;
 use serde_json::Value;
 
@@ -151,7 +149,13 @@ fn plan_between_views_is_collision_checked() {
 
 #[test]
 fn demo_visits_every_view_and_reaches_each_camera_pose() {
-    let (code, out, err) = physcell(&["demo", "--json"]);
+    let recordings = tempfile::tempdir().unwrap();
+    let (code, out, err) = physcell(&[
+        "demo",
+        "--json",
+        "--recordings",
+        recordings.path().to_str().unwrap(),
+    ]);
     assert_eq!(code, 0, "{err}");
     let v = json(&out);
     let views = v["views"].as_array().unwrap();
@@ -171,6 +175,23 @@ fn demo_visits_every_view_and_reaches_each_camera_pose() {
         assert!(o["set_rotation_deg"].as_f64().unwrap() < 10.0, "{o}");
         assert!(o["set_translation_mm"].as_f64().unwrap() < 20.0, "{o}");
     }
+    // The daemon estimated from the top view and recorded the session into the folder.
+    let daemon = &v["daemon"];
+    assert!(
+        !daemon["estimate"]["objects"].as_array().unwrap().is_empty(),
+        "{daemon}"
+    );
+    let recording = &daemon["recording"];
+    assert!(
+        recording["stats"]["frames"].as_u64().unwrap() > 0,
+        "{recording}"
+    );
+    assert_eq!(recording["dropped_frames"], 0);
+    let path = std::path::PathBuf::from(recording["path"].as_str().unwrap());
+    assert!(
+        path.starts_with(recordings.path()) && path.is_file(),
+        "{recording}"
+    );
 }
 
 #[test]

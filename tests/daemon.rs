@@ -73,7 +73,10 @@ impl Daemon {
         let started = Instant::now();
         while !daemon.log().contains("ready: serving requests") {
             if let Some(status) = daemon.child.try_wait().unwrap() {
-                panic!("daemon exited with {status} before ready:\n{}", daemon.log());
+                panic!(
+                    "daemon exited with {status} before ready:\n{}",
+                    daemon.log()
+                );
             }
             assert!(
                 started.elapsed() < Duration::from_secs(180),
@@ -122,7 +125,11 @@ impl Daemon {
             if let Some(status) = self.child.try_wait().unwrap() {
                 return status;
             }
-            assert!(started.elapsed() < timeout, "daemon still running:\n{}", self.log());
+            assert!(
+                started.elapsed() < timeout,
+                "daemon still running:\n{}",
+                self.log()
+            );
             std::thread::sleep(Duration::from_millis(20));
         }
     }
@@ -185,7 +192,10 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
     assert_eq!(code, 0, "{err}");
     assert_eq!(status["cell"], cell.name.as_str());
     assert_eq!(status["arm"]["status"], "idle");
-    assert!(status["arm"]["control_loop"]["ticks"].as_u64().unwrap() > 0, "{status}");
+    assert!(
+        status["arm"]["control_loop"]["ticks"].as_u64().unwrap() > 0,
+        "{status}"
+    );
     assert!(status["uptime_s"].as_f64().unwrap() > 0.0);
 
     // Bad requests get errors; the daemon keeps serving.
@@ -198,8 +208,10 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
 
     // Record an estimate from the top view.
     let recording = cell.recordings.join("session.mcap");
-    let (code, started, err) =
-        client(&cell.path, &["record", "start", "--out", recording.to_str().unwrap()]);
+    let (code, started, err) = client(
+        &cell.path,
+        &["record", "start", "--out", recording.to_str().unwrap()],
+    );
     assert_eq!(code, 0, "{err}");
     assert_eq!(started["path"], recording.display().to_string());
     let (code, estimate, err) = client(&cell.path, &["estimate", "--view", "top"]);
@@ -225,15 +237,32 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
     let python = python_with_clients();
     if let Some(python) = &python {
         let out = Command::new(python)
-            .args(["examples/pose_client.py", "--cell", &cell.name, "--timeout", "30"])
+            .args([
+                "examples/pose_client.py",
+                "--cell",
+                &cell.name,
+                "--timeout",
+                "30",
+            ])
             .current_dir(repo())
             .output()
             .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let v: Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(v["poses"]["estimate_id"], poses["estimate_id"]);
-        assert_eq!(poses_of(&v["poses"]), published, "Python reads the same poses");
-        assert!(v["frame"]["valid_depth_pixels"].as_u64().unwrap() > 100_000, "{v}");
+        assert_eq!(
+            poses_of(&v["poses"]),
+            published,
+            "Python reads the same poses"
+        );
+        assert!(
+            v["frame"]["valid_depth_pixels"].as_u64().unwrap() > 100_000,
+            "{v}"
+        );
         assert_eq!(v["frame"]["width"], 640);
     }
 
@@ -269,7 +298,11 @@ print(counts[("/camera/wrist/rgb", "foxglove.RawImage")],
             .args(["-c", script, recording.to_str().unwrap()])
             .output()
             .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         assert_eq!(
             String::from_utf8_lossy(&out.stdout).trim(),
             format!("{frames} {frames} 1 1"),
@@ -317,7 +350,11 @@ fn a_bad_cell_or_detector_stops_the_daemon_with_a_clear_message() {
         .current_dir(repo())
         .output()
         .unwrap();
-    assert!(check.status.success(), "{}", String::from_utf8_lossy(&check.stderr));
+    assert!(
+        check.status.success(),
+        "{}",
+        String::from_utf8_lossy(&check.stderr)
+    );
     let missing = Command::new(exe)
         .args(["--config", "sim/missing.toml"])
         .current_dir(repo())
@@ -328,7 +365,12 @@ fn a_bad_cell_or_detector_stops_the_daemon_with_a_clear_message() {
 
     let cell = test_cell("baddetector");
     let out = Command::new(exe)
-        .args(["--config", cell.path.to_str().unwrap(), "--detector", "onnx:/nonexistent.onnx"])
+        .args([
+            "--config",
+            cell.path.to_str().unwrap(),
+            "--detector",
+            "onnx:/nonexistent.onnx",
+        ])
         .current_dir(repo())
         .output()
         .unwrap();

@@ -152,7 +152,12 @@ fn the_control_service_answers_and_refuses_bad_requests() {
         std::thread::sleep(Duration::from_millis(1));
     };
     assert!(!answer.ok);
-    assert!(answer.body["error"].as_str().unwrap().contains("unknown request kind 999"));
+    assert!(
+        answer.body["error"]
+            .as_str()
+            .unwrap()
+            .contains("unknown request kind 999")
+    );
     assert_eq!(kind::STATUS, 1);
 
     serving.store(false, std::sync::atomic::Ordering::Release);
@@ -175,7 +180,10 @@ fn bad_names_are_refused() {
     assert!(ServiceNames::new("").is_err());
     let names = ServiceNames::new("ok-cell").unwrap();
     assert!(names.rgbd("wrist cam").is_err());
-    assert_eq!(names.rgbd("wrist").unwrap(), "physcell/ok-cell/camera/wrist/rgbd");
+    assert_eq!(
+        names.rgbd("wrist").unwrap(),
+        "physcell/ok-cell/camera/wrist/rgbd"
+    );
 }
 
 #[test]

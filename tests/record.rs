@@ -8,8 +8,8 @@ use physcell::camera::RgbdFrame;
 use physcell::config::{CameraIntrinsics, Distortion};
 use physcell::record::writer::RecordStats;
 use physcell::record::{
-    DetectionRecord, EstimateRecord, JointStatesRecord, ObjectPoseRecord, PoseRecord,
-    RecordError, Recorder, RecorderOptions, Recording, SessionInfo,
+    DetectionRecord, EstimateRecord, JointStatesRecord, ObjectPoseRecord, PoseRecord, RecordError,
+    Recorder, RecorderOptions, Recording, SessionInfo,
 };
 
 fn session() -> SessionInfo {
@@ -111,16 +111,25 @@ fn a_recording_reads_back_through_the_mcap_crate_with_foxglove_schemas() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("s.mcap");
     let stats = write(&path, 5, &RecorderOptions::default());
-    assert_eq!((stats.frames, stats.estimates, stats.joint_states), (5, 1, 5));
+    assert_eq!(
+        (stats.frames, stats.estimates, stats.joint_states),
+        (5, 1, 5)
+    );
 
     // Straight through the mcap crate, as any other tool would read it.
     let data = std::fs::read(&path).unwrap();
-    let summary = mcap::Summary::read(&data).unwrap().expect("a finished file has a summary");
+    let summary = mcap::Summary::read(&data)
+        .unwrap()
+        .expect("a finished file has a summary");
     assert!(!summary.chunk_indexes.is_empty(), "messages are chunked");
     let mut schemas: BTreeMap<String, (String, String)> = BTreeMap::new();
     for m in mcap::MessageStream::new(&data).unwrap() {
         let m = m.unwrap();
-        let s = m.channel.schema.as_ref().expect("every channel has a schema");
+        let s = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
         schemas.insert(
             m.channel.topic.clone(),
             (s.name.clone(), m.channel.message_encoding.clone()),
@@ -129,8 +138,16 @@ fn a_recording_reads_back_through_the_mcap_crate_with_foxglove_schemas() {
     let expect = [
         ("/camera/wrist/rgb", "foxglove.RawImage", "protobuf"),
         ("/camera/wrist/depth", "foxglove.RawImage", "protobuf"),
-        ("/camera/wrist/calibration", "foxglove.CameraCalibration", "protobuf"),
-        ("/camera/wrist/detections", "foxglove.ImageAnnotations", "protobuf"),
+        (
+            "/camera/wrist/calibration",
+            "foxglove.CameraCalibration",
+            "protobuf",
+        ),
+        (
+            "/camera/wrist/detections",
+            "foxglove.ImageAnnotations",
+            "protobuf",
+        ),
         ("/tf", "foxglove.FrameTransforms", "protobuf"),
         ("/scene", "foxglove.SceneUpdate", "protobuf"),
         ("/poses", "physcell.PoseEstimates", "json"),
@@ -158,7 +175,14 @@ fn a_recording_reads_back_through_the_mcap_crate_with_foxglove_schemas() {
         assert_eq!(f.frame.intrinsics, original.intrinsics);
         let dp = (f.frame.camera_pose.translation.vector - original.camera_pose.translation.vector)
             .norm();
-        assert!(dp < 1e-12 && f.frame.camera_pose.rotation.angle_to(&original.camera_pose.rotation) < 1e-9);
+        assert!(
+            dp < 1e-12
+                && f.frame
+                    .camera_pose
+                    .rotation
+                    .angle_to(&original.camera_pose.rotation)
+                    < 1e-9
+        );
     }
     assert_eq!(recording.estimates().unwrap(), vec![estimate(2)]);
 }
@@ -196,7 +220,9 @@ fn files_that_are_not_physcell_recordings_are_refused() {
     let other = dir.path().join("other.mcap");
     let mut w = mcap::WriteOptions::new()
         .profile("ros2")
-        .create(std::io::BufWriter::new(std::fs::File::create(&other).unwrap()))
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(&other).unwrap(),
+        ))
         .unwrap();
     w.finish().unwrap();
     drop(w);

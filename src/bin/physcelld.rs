@@ -46,8 +46,12 @@ fn main() -> anyhow::Result<()> {
         )
         .init();
     let args = Args::parse();
-    let method = parse_method(&args.method)
-        .with_context(|| format!("--method {:?}: expected mcts, heuristic or single", args.method))?;
+    let method = parse_method(&args.method).with_context(|| {
+        format!(
+            "--method {:?}: expected mcts, heuristic or single",
+            args.method
+        )
+    })?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;

@@ -13,7 +13,7 @@ use serde_json::{Value, json};
 use physcell::daemon::{Daemon, DaemonOptions};
 use physcell::ipc::control::Command;
 use physcell::ipc::frames::{FramePublisher, FrameSubscriber, unix_ns};
-use physcell::ipc::{ControlClient, ServiceNames, node};
+use physcell::ipc::{ServiceNames, node};
 
 /// Frame sizes measured: a 64 KiB strip, VGA RGB-D (the cell's camera), and 4× that.
 const SIZES: [(u32, u32); 3] = [(128, 102), (640, 480), (1280, 960)];
@@ -141,26 +141,9 @@ pub fn record(
     out: &Path,
     json_out: bool,
 ) -> anyhow::Result<i32> {
-    let daemon = Daemon::start(&DaemonOptions::new(cell.to_path_buf()))?;
-    let shared = daemon.shared().clone();
-    let names = shared.names.clone();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let serving = std::thread::spawn(move || -> anyhow::Result<()> {
-        let runtime = tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()?;
-        runtime.block_on(daemon.serve(async {
-            let _ = stop_rx.await;
-            "the benchmark's end"
-        }))?;
-        Ok(())
-    });
-    let client = loop {
-        match ControlClient::connect(&names) {
-            Ok(c) => break c,
-            Err(_) => std::thread::sleep(Duration::from_millis(50)),
-        }
-    };
+    let daemon = Daemon::start(&DaemonOptions::new(cell.to_path_buf()))?.serve_in_background()?;
+    let shared = daemon.shared.clone();
+    let client = super::demo::connect(&shared.names)?;
     let timeout = Duration::from_secs(120);
     let frames_before = shared.health.frames.load(Ordering::Relaxed);
     let started = client.call(
@@ -175,7 +158,9 @@ pub fn record(
     let mut next_estimate = 0.0;
     while begin.elapsed().as_secs_f64() < seconds {
         if begin.elapsed().as_secs_f64() >= next_estimate {
-            let view = shared.cell.views[estimates % shared.cell.views.len()].name.clone();
+            let view = shared.cell.views[estimates % shared.cell.views.len()]
+                .name
+                .clone();
             let r = client.call(&Command::Estimate { view: Some(view) }, timeout)?;
             anyhow::ensure!(r.ok, "estimate: {}", r.body);
             estimates += 1;
@@ -186,10 +171,7 @@ pub fn record(
     let summary = client.call(&Command::StopRecording, timeout)?;
     let frames_published = shared.health.frames.load(Ordering::Relaxed) - frames_before;
     anyhow::ensure!(summary.ok, "stop recording: {}", summary.body);
-    let _ = stop_tx.send(());
-    serving
-        .join()
-        .map_err(|_| anyhow::anyhow!("daemon thread panicked"))??;
+    daemon.stop()?;
     let s = &summary.body;
     let report = json!({
         "seconds": s["seconds"], "frames_recorded": s["stats"]["frames"],

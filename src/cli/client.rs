@@ -81,9 +81,11 @@ enum ClientCommand {
 pub fn run(args: ClientArgs) -> anyhow::Result<i32> {
     let name = match &args.name {
         Some(n) => n.clone(),
-        None => physcell::config::load_cell_config(&args.cell)
-            .with_context(|| format!("reading the cell name from {}", args.cell.display()))?
-            .name,
+        None => {
+            physcell::config::load_cell_config(&args.cell)
+                .with_context(|| format!("reading the cell name from {}", args.cell.display()))?
+                .name
+        }
     };
     let names = ServiceNames::new(&name)?;
     let timeout = Duration::from_secs_f64(args.timeout);
@@ -158,10 +160,7 @@ fn print_reply(command: &Command, reply: &Reply, json_out: bool) {
                 );
             }
         }
-        _ => println!(
-            "{}",
-            serde_json::to_string_pretty(b).unwrap_or_default()
-        ),
+        _ => println!("{}", serde_json::to_string_pretty(b).unwrap_or_default()),
     }
 }
 
@@ -192,7 +191,10 @@ fn poses(
             continue;
         }
         if started.elapsed() > timeout {
-            bail!("{}: {seen} of {count} estimates within {timeout:?}", names.poses());
+            bail!(
+                "{}: {seen} of {count} estimates within {timeout:?}",
+                names.poses()
+            );
         }
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -250,7 +252,9 @@ fn frames(
         if let Some(frame) = subscriber.receive()? {
             let latency_us = unix_ns().saturating_sub(frame.header().publish_unix_ns) as f64 / 1e3;
             let h = *frame.header();
-            let valid_depth = frame.depth().map_or(0, |d| d.iter().filter(|&&v| v > 0).count());
+            let valid_depth = frame
+                .depth()
+                .map_or(0, |d| d.iter().filter(|&&v| v > 0).count());
             if json_out {
                 println!(
                     "{}",

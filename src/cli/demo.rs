@@ -4,7 +4,9 @@
 //! hypotheses (Alg. 2). The cell's shipped segmenter (`detector/segmenter.onnx` beside the
 //! cell file) runs on the same frame and is compared with the rendered truth; the pose
 //! hypotheses still start from the simulator's visible masks, so that they test the pose
-//! stage alone.
+//! stage alone. Last, it starts the cell daemon (in this process, as `physcelld` would run
+//! it), records the session, estimates the objects' poses from the top view through the
+//! daemon's control service, and prints where the recording is.
 
 use std::path::Path;
 use std::time::Duration;
@@ -12,9 +14,12 @@ use std::time::Duration;
 use serde_json::json;
 
 use physcell::cell::Cell;
+use physcell::daemon::{Daemon, DaemonOptions};
 use physcell::dataset::labels::Listed;
 use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
 use physcell::geometry::{pose_error, quat_wxyz};
+use physcell::ipc::control::Command;
+use physcell::ipc::{ControlClient, ServiceNames};
 use physcell::pose::cluster::ClusterOptions;
 use physcell::pose::hypotheses::{PoseModel, object_hypotheses};
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, surface_plane};
@@ -26,7 +31,7 @@ use physcell::world::objects::{ObjectId, ObjectLibrary};
 use physcell::world::scene::WorldLighting;
 use physcell::world::{ConvexCache, PhysicsWorld};
 
-pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
+pub fn run(cell_path: &Path, recordings: Option<&Path>, json_out: bool) -> anyhow::Result<i32> {
     let cell = Cell::load(cell_path)?;
     for w in &cell.urdf.warnings {
         tracing::warn!("{w}");
@@ -69,12 +74,14 @@ pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
         views.push(json!({"view": view.name, "duration_s": duration, "camera_xyz": [t.x, t.y, t.z], "camera_wxyz": quat_wxyz(&camera), "position_error_m": dp, "rotation_error_rad": dr, "joints": state.positions()}));
     }
     let stats = arm.loop_stats();
+    drop(arm);
     let (objects, detections) = perceive(&cell, cell_path)?;
+    let daemon = run_daemon(cell_path, recordings)?;
     if json_out {
         println!(
             "{}",
             serde_json::to_string_pretty(
-                &json!({"cell": cell.config.name, "views": views, "control_loop": stats, "objects": objects, "detections": detections})
+                &json!({"cell": cell.config.name, "views": views, "control_loop": stats, "objects": objects, "detections": detections, "daemon": daemon})
             )?
         );
     } else {
@@ -121,8 +128,100 @@ pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
                 o["set_translation_mm"].as_f64().unwrap_or(f64::NAN),
             );
         }
+        print_daemon(&daemon);
     }
     Ok(0)
+}
+
+/// Connects to the daemon of `names`' cell, waiting up to 60 s for it to serve.
+pub fn connect(names: &ServiceNames) -> anyhow::Result<ControlClient> {
+    let started = std::time::Instant::now();
+    loop {
+        match ControlClient::connect(names) {
+            Ok(c) => return Ok(c),
+            Err(e) if started.elapsed() > Duration::from_secs(60) => return Err(e.into()),
+            Err(_) => std::thread::sleep(Duration::from_millis(50)),
+        }
+    }
+}
+
+/// Starts the cell daemon, records while it estimates the objects' poses from the top view
+/// (through its control service, as any client would), and stops it.
+fn run_daemon(cell_path: &Path, recordings: Option<&Path>) -> anyhow::Result<serde_json::Value> {
+    let options = DaemonOptions {
+        recordings: recordings.map(Path::to_path_buf),
+        ..DaemonOptions::new(cell_path.to_path_buf())
+    };
+    let daemon = Daemon::start(&options)?.serve_in_background()?;
+    let client = connect(&daemon.shared.names)?;
+    let timeout = Duration::from_secs(300);
+    let call = |command: Command| -> anyhow::Result<serde_json::Value> {
+        let reply = client.call(&command, timeout)?;
+        anyhow::ensure!(reply.ok, "{command:?}: {}", reply.body["error"]);
+        Ok(reply.body)
+    };
+    let view = daemon.shared.cell.views[0].name.clone();
+    call(Command::StartRecording { path: None })?;
+    let estimate = call(Command::Estimate { view: Some(view) })?;
+    let recording = call(Command::StopRecording)?;
+    let status = call(Command::Status)?;
+    let services = json!({
+        "control": daemon.shared.names.control(),
+        "poses": daemon.shared.names.poses(),
+        "joint_states": daemon.shared.names.joint_states(),
+        "rgbd": daemon.shared.names.rgbd(&daemon.shared.camera_id)?,
+    });
+    daemon.stop()?;
+    Ok(
+        json!({"estimate": estimate, "recording": recording, "services": services,
+              "frame_rate_hz": status["camera"]["frame_rate_hz"],
+              "control_loop": status["arm"]["control_loop"]}),
+    )
+}
+
+fn print_daemon(d: &serde_json::Value) {
+    let e = &d["estimate"];
+    println!(
+        "daemon (services {}/…): estimate {} from the {} view on frame {}, {:.2} s, detector + scene search:",
+        d["services"]["control"]
+            .as_str()
+            .unwrap_or("?")
+            .trim_end_matches("/control"),
+        e["estimate_id"],
+        e["moved"]["view"].as_str().unwrap_or("?"),
+        e["frame_id"],
+        e["seconds"].as_f64().unwrap_or(f64::NAN)
+    );
+    for o in e["objects"].as_array().into_iter().flatten() {
+        let t = &o["translation"];
+        let err = &o["sim_truth_error"];
+        let truth = if err.is_null() {
+            "no such object in the world (a false detection)".to_string()
+        } else {
+            format!(
+                "{:.1}° {:.1} mm from the truth",
+                err["rotation_deg"].as_f64().unwrap_or(f64::NAN),
+                err["translation_mm"].as_f64().unwrap_or(f64::NAN)
+            )
+        };
+        println!(
+            "  {:<32} score {:.2}  xyz [{:.3}, {:.3}, {:.3}] m  {truth}",
+            o["name"].as_str().unwrap_or("?"),
+            o["score"].as_f64().unwrap_or(f64::NAN),
+            t[0].as_f64().unwrap_or(f64::NAN),
+            t[1].as_f64().unwrap_or(f64::NAN),
+            t[2].as_f64().unwrap_or(f64::NAN),
+        );
+    }
+    let r = &d["recording"];
+    println!(
+        "recording: {} ({} frames at {:.1} Hz, {} dropped, {:.0} MB) — open it in Foxglove, or `physcell replay` it",
+        r["path"].as_str().unwrap_or("?"),
+        r["stats"]["frames"],
+        d["frame_rate_hz"].as_f64().unwrap_or(f64::NAN),
+        r["dropped_frames"],
+        r["bytes"].as_f64().unwrap_or(0.0) / 1e6
+    );
 }
 
 /// Drops four library objects, renders the first viewpoint with the cell's camera domain, and

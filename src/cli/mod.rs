@@ -11,8 +11,8 @@ mod estimate;
 mod eval;
 mod objects;
 mod pose;
-mod replay;
 mod progress;
+mod replay;
 mod robot;
 mod scenes;
 mod sim;
@@ -37,6 +37,9 @@ enum Command {
         /// Cell description.
         #[arg(long, default_value = "sim/cell.toml")]
         cell: PathBuf,
+        /// Where the session recording goes (default: the cell's `[daemon] recordings`).
+        #[arg(long)]
+        recordings: Option<PathBuf>,
         /// Print a JSON summary instead of text.
         #[arg(long)]
         json: bool,
@@ -98,7 +101,11 @@ enum Command {
 /// Runs the parsed command line; returns the process exit code.
 pub fn run(cli: Cli) -> anyhow::Result<i32> {
     match cli.command {
-        Command::Demo { cell, json } => demo::run(&cell, json),
+        Command::Demo {
+            cell,
+            recordings,
+            json,
+        } => demo::run(&cell, recordings.as_deref(), json),
         Command::Robot { command } => robot::run(command),
         Command::Objects { command } => objects::run(command),
         Command::Sim { command } => sim::run(command),

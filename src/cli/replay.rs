@@ -36,9 +36,17 @@ pub struct ReplayArgs {
 pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
     let recording = Recording::open(&args.file)?;
     let session = recording.session.clone();
-    let method = parse_method(&session.method)
-        .with_context(|| format!("{}: unknown method {:?}", args.file.display(), session.method))?;
-    let cell_file = args.cell.clone().unwrap_or(PathBuf::from(&session.cell_file));
+    let method = parse_method(&session.method).with_context(|| {
+        format!(
+            "{}: unknown method {:?}",
+            args.file.display(),
+            session.method
+        )
+    })?;
+    let cell_file = args
+        .cell
+        .clone()
+        .unwrap_or(PathBuf::from(&session.cell_file));
     let config = load_cell_config(&cell_file)
         .with_context(|| format!("the recording's cell {} (pass --cell)", cell_file.display()))?;
     let library = ObjectLibrary::load(&config.objects_dir)?;
@@ -52,7 +60,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
     let truncated = recording.truncated();
     let estimates = recording.estimates()?;
     if estimates.is_empty() {
-        bail!("{}: the recording holds no estimates to replay", args.file.display());
+        bail!(
+            "{}: the recording holds no estimates to replay",
+            args.file.display()
+        );
     }
     let mut by_camera: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
     for e in &estimates {
@@ -67,8 +78,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
     let mut rows = Vec::new();
     for recorded in &estimates {
         let Some(frame) = frames.get(&(recorded.camera.clone(), recorded.frame_id)) else {
-            rows.push(json!({"estimate_id": recorded.estimate_id, "frame_id": recorded.frame_id,
-                             "reproduced": false, "why": "its frame is not in the recording"}));
+            rows.push(
+                json!({"estimate_id": recorded.estimate_id, "frame_id": recorded.frame_id,
+                             "reproduced": false, "why": "its frame is not in the recording"}),
+            );
             continue;
         };
         let replayed = perceiver.perceive(&recorded.camera, recorded.estimate_id, frame)?;
@@ -97,7 +110,8 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
                 if r["reproduced"] == true {
                     format!(
                         "reproduced ({} objects, max difference {:.2e} m, {:.2e} rad)",
-                        r["objects"], r["max_translation_m"].as_f64().unwrap_or(0.0),
+                        r["objects"],
+                        r["max_translation_m"].as_f64().unwrap_or(0.0),
                         r["max_rotation_rad"].as_f64().unwrap_or(0.0)
                     )
                 } else {
@@ -112,7 +126,11 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
 
 /// Whether `replayed` has the same objects as `recorded` with poses within `tolerance_m`
 /// (and the same angle to 1e-6 rad).
-fn compare(recorded: &EstimateRecord, replayed: &EstimateRecord, tolerance_m: f64) -> serde_json::Value {
+fn compare(
+    recorded: &EstimateRecord,
+    replayed: &EstimateRecord,
+    tolerance_m: f64,
+) -> serde_json::Value {
     let base = json!({"estimate_id": recorded.estimate_id, "frame_id": recorded.frame_id});
     let with = |mut v: serde_json::Value, extra: serde_json::Value| {
         for (k, x) in extra.as_object().into_iter().flatten() {
@@ -120,10 +138,18 @@ fn compare(recorded: &EstimateRecord, replayed: &EstimateRecord, tolerance_m: f6
         }
         v
     };
-    let ids = |e: &EstimateRecord| e.objects.iter().map(|o| (o.object_id, o.instance)).collect::<Vec<_>>();
+    let ids = |e: &EstimateRecord| {
+        e.objects
+            .iter()
+            .map(|o| (o.object_id, o.instance))
+            .collect::<Vec<_>>()
+    };
     if ids(recorded) != ids(replayed) {
-        return with(base, json!({"reproduced": false, "why": format!(
-            "objects {:?} recorded, {:?} replayed", ids(recorded), ids(replayed))}));
+        return with(
+            base,
+            json!({"reproduced": false, "why": format!(
+            "objects {:?} recorded, {:?} replayed", ids(recorded), ids(replayed))}),
+        );
     }
     let (mut dt, mut dr) = (0.0f64, 0.0f64);
     for (a, b) in recorded.objects.iter().zip(&replayed.objects) {
@@ -132,7 +158,10 @@ fn compare(recorded: &EstimateRecord, replayed: &EstimateRecord, tolerance_m: f6
         dr = dr.max(pa.rotation.angle_to(&pb.rotation));
     }
     let same = dt <= tolerance_m && dr <= 1e-6;
-    with(base, json!({"reproduced": same, "objects": recorded.objects.len(),
+    with(
+        base,
+        json!({"reproduced": same, "objects": recorded.objects.len(),
         "max_translation_m": dt, "max_rotation_rad": dr,
-        "why": if same { "" } else { "poses differ" }}))
+        "why": if same { "" } else { "poses differ" }}),
+    )
 }

@@ -13,8 +13,7 @@ mod paths;
 pub use calib::{CameraIntrinsics, Distortion, PoseFile, load_camera, load_pose_file};
 pub use cell::{
     CellConfig, DaemonConfig, MotionConfig, ObstacleConfig, PerJoint, RobotConfig, SimConfig,
-    SurfaceConfig,
-    SurfaceKind, ViewpointConfig, load_cell_config,
+    SurfaceConfig, SurfaceKind, ViewpointConfig, load_cell_config,
 };
 pub use error::ConfigError;
 pub use paths::normalize_lexically;

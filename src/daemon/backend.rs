@@ -38,7 +38,8 @@ impl SimBackend {
     /// # Errors
     /// The library, the convex decompositions, the drop or the arm fails.
     pub fn start(cell: &Cell, objects: usize, seed: u64) -> Result<Self, DaemonError> {
-        let backend = |what: &str, e: &dyn std::fmt::Display| DaemonError::Backend(format!("{what}: {e}"));
+        let backend =
+            |what: &str, e: &dyn std::fmt::Display| DaemonError::Backend(format!("{what}: {e}"));
         let library = ObjectLibrary::load(&cell.config.objects_dir)
             .map_err(|e| backend("object library", &e))?;
         let set = ObjectSet::new(&library, &ConvexCache::default_location())
@@ -55,9 +56,13 @@ impl SimBackend {
             .map_err(|e| backend("dropping objects", &e))?;
         let lighting = WorldLighting::constant(&spec.surface_pose);
         let scene = sim_scene(&set, &placements, &supports, lighting);
-        let arm = cell.spawn_sim_arm().map_err(|e| backend("simulated arm", &e))?;
+        let arm = cell
+            .spawn_sim_arm()
+            .map_err(|e| backend("simulated arm", &e))?;
         let gripper = cell.sim_gripper();
-        gripper.open().map_err(|e| backend("simulated gripper", &e))?;
+        gripper
+            .open()
+            .map_err(|e| backend("simulated gripper", &e))?;
         let meshes = set.meshes.iter().map(|(id, m)| (id.0, m.clone())).collect();
         Ok(SimBackend {
             arm: Arc::new(arm),

@@ -8,7 +8,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use super::recording::RecordItem;
-use super::{DaemonError, Shared};
+use super::{DaemonError, Pacer, Shared};
 use crate::camera::{Camera, FrameBuffers, RgbdFrame};
 use crate::ipc::frames::{FramePublisher, unix_ns};
 use crate::ipc::layout::TransformV1;
@@ -27,7 +27,7 @@ pub fn spawn(
     std::thread::Builder::new()
         .name("capture".into())
         .spawn(move || {
-            let mut next = Instant::now();
+            let mut pacer = Pacer::new(period);
             while !shared.stop.load(Ordering::Acquire) {
                 let started = Instant::now();
                 match capture_one(camera.as_mut(), &publisher) {
@@ -40,20 +40,17 @@ pub fn spawn(
                         shared.set_latest(frame);
                     }
                     Err(e) => {
-                        if shared.health.capture_failures.fetch_add(1, Ordering::Relaxed) == 0 {
+                        if shared
+                            .health
+                            .capture_failures
+                            .fetch_add(1, Ordering::Relaxed)
+                            == 0
+                        {
                             tracing::error!("capture failed: {e}");
                         }
                     }
                 }
-                next += period;
-                let now = Instant::now();
-                if next > now {
-                    std::thread::sleep(next - now);
-                } else {
-                    // Behind (a capture took longer than the period): start again from now
-                    // rather than bursting to catch up.
-                    next = now;
-                }
+                pacer.wait();
             }
         })
         .map_err(|e| DaemonError::Backend(format!("capture thread: {e}")))

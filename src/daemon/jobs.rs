@@ -50,11 +50,19 @@ impl Runner {
             let started = Instant::now();
             let reply = match runner.run(job.command).await {
                 Ok(body) => {
-                    runner.shared.health.jobs_done.fetch_add(1, Ordering::Relaxed);
+                    runner
+                        .shared
+                        .health
+                        .jobs_done
+                        .fetch_add(1, Ordering::Relaxed);
                     Reply::ok(body)
                 }
                 Err(e) => {
-                    runner.shared.health.jobs_failed.fetch_add(1, Ordering::Relaxed);
+                    runner
+                        .shared
+                        .health
+                        .jobs_failed
+                        .fetch_add(1, Ordering::Relaxed);
                     tracing::warn!("request {what} failed: {e}");
                     Reply::error(e)
                 }
@@ -143,13 +151,11 @@ fn estimate_now(shared: &Shared, perception: &Mutex<Perception>) -> Result<Value
     let wanted = shared.latest_frame_id().map_or(0, |id| id + 2);
     let frame = shared
         .frame_at_least(wanted, FRAME_TIMEOUT)
-        .ok_or_else(|| DaemonError::Backend(format!("no frame from the camera within {FRAME_TIMEOUT:?}")))?;
-    let (record, reply) = lock(perception).estimate(
-        &shared.camera_id,
-        &frame,
-        &shared.backend,
-        &shared.poses,
-    )?;
+        .ok_or_else(|| {
+            DaemonError::Backend(format!("no frame from the camera within {FRAME_TIMEOUT:?}"))
+        })?;
+    let (record, reply) =
+        lock(perception).estimate(&shared.camera_id, &frame, &shared.backend, &shared.poses)?;
     shared.health.estimated(json!({
         "estimate_id": record.estimate_id,
         "frame_id": record.frame_id,
@@ -194,6 +200,7 @@ fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, Daem
             utc_stamp(now / 1_000_000_000)
         ))
     });
+    let path = std::path::absolute(&path).unwrap_or(path);
     let mut session = shared.session.clone();
     session.start_unix_ns = now;
     let recording = ActiveRecording::start(&path, &session, shared.backend.meshes.clone())?;

@@ -4,10 +4,10 @@
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use super::recording::RecordItem;
-use super::{DaemonError, Shared};
+use super::{DaemonError, Pacer, Shared};
 use crate::ipc::frames::unix_ns;
 use crate::ipc::layout::{JointStatesV1, MAX_JOINTS};
 use crate::ipc::services::SamplePublisher;
@@ -52,7 +52,7 @@ pub fn spawn(
                 .map(|&v| cell.robot.variables[v].name.clone())
                 .collect();
             let mut sequence = 0u64;
-            let mut next = Instant::now();
+            let mut pacer = Pacer::new(period);
             let mut failures = 0u64;
             while !shared.stop.load(Ordering::Acquire) {
                 let state = shared.backend.arm.state();
@@ -96,13 +96,7 @@ pub fn spawn(
                     shared.record(RecordItem::Joints(sample.unix_ns, record, links));
                 }
                 sequence += 1;
-                next += period;
-                let now = Instant::now();
-                if next > now {
-                    std::thread::sleep(next - now);
-                } else {
-                    next = now;
-                }
+                pacer.wait();
             }
         })
         .map_err(|e| DaemonError::Backend(format!("joint-state thread: {e}")))

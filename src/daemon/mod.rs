@@ -209,10 +209,59 @@ impl Shared {
     }
 }
 
+/// Paces a loop at a fixed period. A loop that falls behind (an iteration longer than the
+/// period) starts again from now rather than bursting to catch up.
+pub(crate) struct Pacer {
+    period: Duration,
+    next: Instant,
+}
+
+impl Pacer {
+    pub(crate) fn new(period: Duration) -> Self {
+        Pacer {
+            period,
+            next: Instant::now(),
+        }
+    }
+
+    /// Sleeps until the next period starts.
+    pub(crate) fn wait(&mut self) {
+        self.next += self.period;
+        let now = Instant::now();
+        if self.next > now {
+            std::thread::sleep(self.next - now);
+        } else {
+            self.next = now;
+        }
+    }
+}
+
 /// Locks `m`, recovering the data of a poisoned lock (a panicked job must not take the
 /// daemon down with it).
 pub fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A daemon served on a thread of the host program; [`BackgroundDaemon::stop`] shuts it
+/// down as a signal would.
+pub struct BackgroundDaemon {
+    /// The daemon's shared state.
+    pub shared: Arc<Shared>,
+    stop: tokio::sync::oneshot::Sender<()>,
+    thread: JoinHandle<Result<(), DaemonError>>,
+}
+
+impl BackgroundDaemon {
+    /// Shuts the daemon down and waits for it.
+    ///
+    /// # Errors
+    /// The daemon failed, or its thread panicked.
+    pub fn stop(self) -> Result<(), DaemonError> {
+        let _ = self.stop.send(());
+        self.thread
+            .join()
+            .map_err(|_| DaemonError::Backend("the daemon thread panicked".into()))?
+    }
 }
 
 /// A started daemon.
@@ -364,6 +413,34 @@ impl Daemon {
                 true
             }
         });
+    }
+
+    /// Starts the daemon's control plane on a thread of its own (a current-thread tokio
+    /// runtime), for programs that host the daemon in-process (the demo, benchmarks).
+    ///
+    /// # Errors
+    /// The thread cannot be spawned.
+    pub fn serve_in_background(self) -> Result<BackgroundDaemon, DaemonError> {
+        let shared = self.shared.clone();
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let thread = std::thread::Builder::new()
+            .name("physcelld".into())
+            .spawn(move || -> Result<(), DaemonError> {
+                let runtime = tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .map_err(|e| DaemonError::Backend(format!("tokio runtime: {e}")))?;
+                runtime.block_on(self.serve(async {
+                    let _ = stopped.await;
+                    "a stop request from the host program"
+                }))
+            })
+            .map_err(|e| DaemonError::Backend(format!("daemon thread: {e}")))?;
+        Ok(BackgroundDaemon {
+            shared,
+            stop,
+            thread,
+        })
     }
 
     async fn shutdown(self) {

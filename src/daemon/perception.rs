@@ -246,7 +246,6 @@ impl Perception {
         });
         Ok((record, reply))
     }
-
 }
 
 /// The same numbers as shared-memory layout (not renormalised: clients read exactly what

@@ -98,8 +98,10 @@ impl ActiveRecording {
                         RecordItem::Joints(t, joints, links) => {
                             recorder.joint_states(t, &joints, &links)?
                         }
-                        RecordItem::Estimate(t, estimate) => recorder
-                            .estimate(t, &estimate, |id| meshes.get(&id).map(|m| m.as_ref()))?,
+                        RecordItem::Estimate(t, estimate) => {
+                            recorder
+                                .estimate(t, &estimate, |id| meshes.get(&id).map(|m| m.as_ref()))?
+                        }
                     }
                 }
                 recorder.finish()

@@ -70,7 +70,11 @@ fn serve(shared: &Shared, server: &ControlServer, jobs: &mpsc::Sender<Job>) {
                 Ok(c) => c,
                 Err(e) => {
                     tracing::warn!("control: refused a malformed request: {e}");
-                    respond(&active, request.kind, &Reply::error(format!("bad request: {e}")));
+                    respond(
+                        &active,
+                        request.kind,
+                        &Reply::error(format!("bad request: {e}")),
+                    );
                     continue;
                 }
             };
@@ -91,7 +95,11 @@ fn serve(shared: &Shared, server: &ControlServer, jobs: &mpsc::Sender<Job>) {
             }
             Err(oneshot::error::TryRecvError::Empty) => true,
             Err(oneshot::error::TryRecvError::Closed) => {
-                respond(active, *kind, &Reply::error("the job ended without an answer"));
+                respond(
+                    active,
+                    *kind,
+                    &Reply::error("the job ended without an answer"),
+                );
                 false
             }
         });

@@ -51,8 +51,8 @@ impl Health {
             }
             _ => None,
         };
-        let mean_ms = (!c.is_empty())
-            .then(|| 1000.0 * c.iter().map(|x| x.1).sum::<f64>() / c.len() as f64);
+        let mean_ms =
+            (!c.is_empty()).then(|| 1000.0 * c.iter().map(|x| x.1).sum::<f64>() / c.len() as f64);
         (rate, mean_ms)
     }
 

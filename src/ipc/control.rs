@@ -133,9 +133,7 @@ impl Command {
     pub fn decode(request: &ControlRequestV1) -> Result<Command, BadRequest> {
         let text = text_of(&request.text, request.text_len)?;
         let optional = || (!text.is_empty()).then(|| text.to_string());
-        let required = || {
-            optional().ok_or(BadRequest::MissingText(request.kind))
-        };
+        let required = || optional().ok_or(BadRequest::MissingText(request.kind));
         Ok(match request.kind {
             kind::STATUS => Command::Status,
             kind::ESTIMATE => Command::Estimate { view: optional() },
@@ -257,7 +255,10 @@ mod tests {
         assert_eq!(Command::decode(&r), Err(BadRequest::UnknownKind(99)));
         let mut r = Command::MoveToView { view: "x".into() }.encode().unwrap();
         r.text_len = CONTROL_TEXT_BYTES as u32 + 1;
-        assert!(matches!(Command::decode(&r), Err(BadRequest::TextTooLong(_))));
+        assert!(matches!(
+            Command::decode(&r),
+            Err(BadRequest::TextTooLong(_))
+        ));
         r.text_len = 2;
         r.text[..2].copy_from_slice(&[0xff, 0xfe]);
         assert_eq!(Command::decode(&r), Err(BadRequest::NotUtf8));

@@ -355,11 +355,9 @@ impl ControlClient {
                 .receive()
                 .map_err(|e| service_error(&service, "receive", e))?
             {
-                return Reply::decode(response.payload()).map_err(|reason| {
-                    IpcError::BadResponse {
-                        service: service.clone(),
-                        reason,
-                    }
+                return Reply::decode(response.payload()).map_err(|reason| IpcError::BadResponse {
+                    service: service.clone(),
+                    reason,
                 });
             }
             if self.factory.dynamic_config().number_of_servers() == 0 {

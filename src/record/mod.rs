@@ -23,7 +23,7 @@ pub mod writer;
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-pub use reader::{Recording, RecordedFrame};
+pub use reader::{RecordedFrame, Recording};
 pub use writer::{Recorder, RecorderOptions};
 
 /// The MCAP profile of physcell recordings.

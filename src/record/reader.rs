@@ -165,7 +165,8 @@ impl Recording {
         camera: &str,
         wanted: Option<&BTreeSet<u64>>,
     ) -> Result<Vec<RecordedFrame>, RecordError> {
-        let (rgb_topic, depth_topic) = (topic::camera(camera, "rgb"), topic::camera(camera, "depth"));
+        let (rgb_topic, depth_topic) =
+            (topic::camera(camera, "rgb"), topic::camera(camera, "depth"));
         let calibration_topic = topic::camera(camera, "calibration");
         let frame_topic = topic::camera(camera, "frame");
         let mut latest: [Option<mcap::Message<'static>>; 3] = [None, None, None];

@@ -279,7 +279,9 @@ impl Recorder {
             d: k.distortion.coefficients.to_vec(),
             k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
             r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: vec![k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            p: vec![
+                k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
         };
         self.write_foxglove(&topic::camera(camera, "calibration"), unix_ns, &calibration)?;
         let tf = FrameTransforms {
@@ -317,12 +319,7 @@ impl Recorder {
         states: &JointStatesRecord,
         links: &[(String, Isometry3<f64>)],
     ) -> Result<(), RecordError> {
-        self.write_json(
-            topic::JOINT_STATES,
-            "physcell.JointStates",
-            unix_ns,
-            states,
-        )?;
+        self.write_json(topic::JOINT_STATES, "physcell.JointStates", unix_ns, states)?;
         let tf = FrameTransforms {
             transforms: links
                 .iter()
