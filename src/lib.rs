@@ -25,5 +25,6 @@ pub mod record;
 pub mod render;
 pub mod robot;
 pub mod search;
+pub mod selflearn;
 pub mod train;
 pub mod world;

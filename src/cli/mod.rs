@@ -15,6 +15,7 @@ mod progress;
 mod replay;
 mod robot;
 mod scenes;
+mod selflearn;
 mod sim;
 mod train;
 
@@ -91,6 +92,11 @@ enum Command {
     Client(client::ClientArgs),
     /// Re-run perception on a recording's frames and compare with the recorded poses.
     Replay(replay::ReplayArgs),
+    /// Self-learning: label rounds on the simulated cell.
+    Selflearn {
+        #[command(subcommand)]
+        command: selflearn::SelflearnCommand,
+    },
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -117,6 +123,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Eval(args) => eval::run(args),
         Command::Train(args) => train::run(args),
         Command::Client(args) => client::run(args),
+        Command::Selflearn { command } => selflearn::run(command),
         Command::Replay(args) => replay::run(args),
         Command::Bench { command } => bench::run(command),
     }

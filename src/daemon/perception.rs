@@ -9,8 +9,8 @@ use serde_json::{Value, json};
 use super::DaemonError;
 use super::backend::SimBackend;
 use crate::camera::RgbdFrame;
-use crate::detect::sim_mask::SimMaskDetector;
-use crate::detect::{DetectedInstance, Detector, DetectorInput, DetectorSpec};
+use crate::detect::sim_mask::open_live_detector;
+use crate::detect::{DetectedInstance, Detector, DetectorInput};
 use crate::ipc::frames::unix_ns;
 use crate::ipc::layout::{MAX_POSES, PoseArrayV1, PoseEstimateV1, TransformV1, pose_status};
 use crate::ipc::services::SamplePublisher;
@@ -24,9 +24,6 @@ use crate::world::scene::SimScene;
 
 /// Render agreement below which an estimate is published as low confidence.
 pub const CONFIDENT_SCORE: f64 = 0.5;
-
-/// Visible pixels below which the simulator's masks report nothing.
-const SIM_MASK_MIN_PIXELS: u64 = 500;
 
 /// The pipeline settings of the daemon's estimates: a fixed amount of matching work (no
 /// wall-clock budgets), so that the same frame and seed give the same poses on replay.
@@ -78,29 +75,8 @@ impl Perceiver {
         scene: Option<std::sync::Arc<std::sync::RwLock<SimScene>>>,
         options: EstimateOptions,
     ) -> Result<Self, DaemonError> {
-        let detector: Box<dyn Detector> = match (detector, scene) {
-            ("sim-mask", Some(scene)) => Box::new(SimMaskDetector::new(scene, SIM_MASK_MIN_PIXELS)),
-            ("sim-mask", None) => {
-                return Err(DaemonError::Refused(
-                    "the sim-mask detector needs the simulated world; a recording does not \
-                     hold it (replay with --detector onnx:PATH)"
-                        .into(),
-                ));
-            }
-            (spec, _) => {
-                let parsed: DetectorSpec = spec
-                    .parse()
-                    .map_err(|e| DaemonError::Perception(format!("detector {spec:?}: {e}")))?;
-                if !matches!(parsed, DetectorSpec::Onnx(_)) {
-                    return Err(DaemonError::Refused(format!(
-                        "detector {spec:?}: a live cell needs onnx:PATH or sim-mask"
-                    )));
-                }
-                parsed
-                    .open(0)
-                    .map_err(|e| DaemonError::Perception(format!("detector {spec:?}: {e}")))?
-            }
-        };
+        let detector = open_live_detector(detector, scene)
+            .map_err(|e| DaemonError::Perception(format!("detector {detector:?}: {e}")))?;
         let assets = Assets::new(library, &ConvexCache::default_location(), &matcher())
             .map_err(|e| DaemonError::Perception(format!("object models: {e}")))?;
         let names = library

@@ -11,6 +11,34 @@ use crate::render::{Instance, Renderer};
 use crate::world::objects::ObjectId;
 use crate::world::scene::{SUPPORT_INSTANCE, SimScene};
 
+/// Visible pixels below which the simulator's masks report nothing.
+pub const SIM_MASK_MIN_PIXELS: u64 = 500;
+
+/// Opens the detector of a live cell from its spec: `onnx:PATH`, or `sim-mask` with the
+/// simulated world `scene` (a recording or a hardware cell has none).
+///
+/// # Errors
+/// An unknown spec, `sim-mask` without a world, or a model that does not load.
+pub fn open_live_detector(
+    spec: &str,
+    scene: Option<Arc<RwLock<SimScene>>>,
+) -> Result<Box<dyn Detector>, DetectError> {
+    match (spec, scene) {
+        ("sim-mask", Some(scene)) => Ok(Box::new(SimMaskDetector::new(scene, SIM_MASK_MIN_PIXELS))),
+        ("sim-mask", None) => Err(DetectError::Model(
+            "the sim-mask detector needs the simulated world; a recording does not hold it \
+             (use --detector onnx:PATH)"
+                .into(),
+        )),
+        (spec, _) => match spec.parse::<super::DetectorSpec>()? {
+            spec @ super::DetectorSpec::Onnx(_) => spec.open(0),
+            _ => Err(DetectError::UnknownSpec(format!(
+                "{spec} (a live cell needs onnx:PATH or sim-mask)"
+            ))),
+        },
+    }
+}
+
 /// The simulator's visible masks.
 pub struct SimMaskDetector {
     scene: Arc<RwLock<SimScene>>,

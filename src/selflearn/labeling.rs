@@ -1,0 +1,314 @@
+//! Multi-view self-labeling (Alg. 6, steps 2–5): the confident detections of every view,
+//! fused per object into one world-frame cloud, cleaned, registered to the object's model,
+//! and — where the registration is confident — projected back into every view as boxes and
+//! masks, including the views where the detector missed the object.
+//!
+//! One instance per object is assumed (the paper's setting): in each view only the most
+//! confident detection of an object is used.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Isometry3, Point3};
+
+use crate::camera::{RgbdFrame, render_intrinsics};
+use crate::dataset::labels::{ImageLabels, LabelInstance, Listed, label_image};
+use crate::detect::DetectedInstance;
+use crate::geometry::Mesh;
+use crate::pose::cloud::PointCloud;
+use crate::pose::hypotheses::{PoseModel, single_object_pose};
+use crate::pose::icp::{IcpOptions, IcpWorkspace};
+use crate::pose::segment::{SegmentOptions, extract_segment, surface_plane};
+use crate::render::{Instance, RenderError, Renderer};
+use crate::world::objects::ObjectId;
+
+/// One view of a round: its frame and what the detector found in it.
+pub struct ViewDetections<'a> {
+    /// The frame (`camera_pose` from FK · hand-eye).
+    pub frame: &'a RgbdFrame,
+    /// The detector's instances.
+    pub detections: &'a [DetectedInstance],
+}
+
+/// The resting surface: where objects can be.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurfaceBounds {
+    /// `T_world_surface` (top centre, z up).
+    pub pose: Isometry3<f64>,
+    /// Usable extent along the surface's x and y, m.
+    pub extent: [f64; 2],
+}
+
+/// Options of the labeling.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelingOptions {
+    /// Detections below this score are not used. Default 0.5.
+    pub min_detection_score: f64,
+    /// Segment extraction per view (its `surface` is set from the calibration per view).
+    pub segment: SegmentOptions,
+    /// Voxel of the fused cloud, m. Default 3 mm.
+    pub voxel_size: f64,
+    /// k and σ-ratio of the fused cloud's statistical outlier removal. Default 16, 1.5.
+    pub outlier_neighbours: usize,
+    /// See `outlier_neighbours`.
+    pub outlier_std_ratio: f64,
+    /// Points farther than this outside the surface's extent, or below it, are removed, m.
+    /// Default 1 cm.
+    pub surface_margin: f64,
+    /// A registration is kept when its LCP (fraction of fused points the posed model
+    /// explains) reaches this. Default 0.6.
+    pub min_confidence: f64,
+    /// …and when, over every view, this fraction of its rendered visible pixels with a depth
+    /// return agree with the observed depth within `agreement_distance`. Default 0.6: a
+    /// wrong model fitted to a misdetected blob sticks out of the real object's depth.
+    pub min_depth_agreement: f64,
+    /// See `min_depth_agreement`, m. Default 1 cm.
+    pub agreement_distance: f64,
+    /// ICP of the registration.
+    pub icp: IcpOptions,
+}
+
+impl Default for LabelingOptions {
+    fn default() -> Self {
+        LabelingOptions {
+            min_detection_score: 0.5,
+            segment: SegmentOptions::default(),
+            voxel_size: 0.003,
+            outlier_neighbours: 16,
+            outlier_std_ratio: 1.5,
+            surface_margin: 0.01,
+            min_confidence: 0.6,
+            min_depth_agreement: 0.6,
+            agreement_distance: 0.01,
+            icp: IcpOptions::default(),
+        }
+    }
+}
+
+/// One object's fused observation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FusedObject {
+    /// World-frame points, with outward normals.
+    pub cloud: PointCloud,
+    /// Views that contributed.
+    pub views: Vec<usize>,
+}
+
+/// A confident pose found on a fused cloud.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SelfLabel {
+    /// Which object.
+    pub object_id: ObjectId,
+    /// `T_world_object`.
+    pub pose: Isometry3<f64>,
+    /// LCP of the registration on the fused cloud, [0, 1].
+    pub confidence: f64,
+    /// Views whose detections were fused.
+    pub views_fused: usize,
+}
+
+/// Step 3: per object, the most confident detection of each view above the score threshold,
+/// as segments in the world frame, merged, voxel-downsampled, cleaned of outliers and cropped
+/// to the surface's bounds. Objects with fewer than 30 points left are dropped.
+pub fn fuse_views(
+    views: &[ViewDetections<'_>],
+    surface: &SurfaceBounds,
+    options: &LabelingOptions,
+) -> BTreeMap<ObjectId, FusedObject> {
+    let mut points: BTreeMap<ObjectId, (Vec<Point3<f64>>, Vec<usize>)> = BTreeMap::new();
+    for (v, view) in views.iter().enumerate() {
+        let mut best: BTreeMap<ObjectId, &DetectedInstance> = BTreeMap::new();
+        for d in view
+            .detections
+            .iter()
+            .filter(|d| d.score >= options.min_detection_score)
+        {
+            let slot = best.entry(d.object_id).or_insert(d);
+            if d.score > slot.score {
+                *slot = d;
+            }
+        }
+        let segment_options = SegmentOptions {
+            surface: Some(surface_plane(&view.frame.camera_pose, &surface.pose)),
+            ..options.segment.clone()
+        };
+        for (id, d) in best {
+            let Ok(segment) = extract_segment(view.frame, &d.detection, &segment_options) else {
+                continue;
+            };
+            let entry = points.entry(id).or_default();
+            entry.0.extend(
+                segment
+                    .cloud
+                    .points
+                    .iter()
+                    .map(|p| view.frame.camera_pose * p),
+            );
+            entry.1.push(v);
+        }
+    }
+    points
+        .into_iter()
+        .filter_map(|(id, (pts, views))| {
+            Some((id, clean(pts, surface, options)?))
+                .map(|(id, cloud)| (id, FusedObject { cloud, views }))
+        })
+        .collect()
+}
+
+/// Voxel grid, statistical outliers, surface bounds, outward normals.
+fn clean(
+    points: Vec<Point3<f64>>,
+    surface: &SurfaceBounds,
+    options: &LabelingOptions,
+) -> Option<PointCloud> {
+    let to_surface = surface.pose.inverse();
+    let [ex, ey] = surface.extent;
+    let m = options.surface_margin;
+    let inside: Vec<Point3<f64>> = points
+        .into_iter()
+        .filter(|p| {
+            let s = to_surface * p;
+            s.x.abs() <= ex / 2.0 + m && s.y.abs() <= ey / 2.0 + m && s.z >= -m
+        })
+        .collect();
+    let cloud = PointCloud::new(inside)
+        .voxel_downsample(options.voxel_size)
+        .ok()?;
+    let mut cloud = cloud
+        .remove_statistical_outliers(options.outlier_neighbours, options.outlier_std_ratio)
+        .ok()?
+        .cloud;
+    if cloud.len() < 30 {
+        return None;
+    }
+    // Seen from several sides there is no single viewpoint: orient the normals towards the
+    // centroid, then flip them outwards (the model's convention).
+    let centroid = cloud.centroid()?;
+    cloud.estimate_normals(20, &centroid).ok()?;
+    if let Some(normals) = cloud.normals.as_mut() {
+        for n in normals.iter_mut() {
+            *n = -*n;
+        }
+    }
+    Some(cloud)
+}
+
+/// Step 4: registers `model` to the fused cloud (Super4PCS' best candidate, trimmed ICP);
+/// `None` when nothing matches or the LCP is below `options.min_confidence`.
+pub fn register_fused(
+    model: &PoseModel,
+    fused: &FusedObject,
+    options: &LabelingOptions,
+) -> Option<SelfLabel> {
+    let mut workspace = IcpWorkspace::default();
+    let single = single_object_pose(model, &fused.cloud, &options.icp, &mut workspace).ok()??;
+    (single.lcp >= options.min_confidence).then_some(SelfLabel {
+        object_id: model.object_id,
+        pose: single.pose,
+        confidence: single.lcp,
+        views_fused: fused.views.len(),
+    })
+}
+
+/// Renders `labels` (and `supports`) into `frame`'s view and counts, per label, its visible
+/// pixels with a depth return and those whose observed depth agrees with the rendered one
+/// within `distance`: `(agreeing, compared)` per label, in order.
+///
+/// # Errors
+/// A pose the renderer refuses.
+pub fn depth_agreement<'m>(
+    renderer: &mut Renderer,
+    frame: &RgbdFrame,
+    labels: &[SelfLabel],
+    mesh: impl Fn(ObjectId) -> Option<&'m Mesh>,
+    supports: &[(std::sync::Arc<Mesh>, Isometry3<f64>)],
+    distance: f64,
+) -> Result<Vec<(u64, u64)>, RenderError> {
+    let k = render_intrinsics(&frame.intrinsics);
+    let to_cam = frame.camera_pose.inverse();
+    let mut scene: Vec<Instance<'_>> = labels
+        .iter()
+        .enumerate()
+        .filter_map(|(i, l)| {
+            Some(Instance::new(
+                mesh(l.object_id)?,
+                to_cam * l.pose,
+                i as u16 + 1,
+            ))
+        })
+        .collect();
+    scene.extend(
+        supports.iter().map(|(m, pose)| {
+            Instance::new(m, to_cam * pose, crate::world::scene::SUPPORT_INSTANCE)
+        }),
+    );
+    renderer.render_depth(&k, &scene, None)?;
+    let mut counts = vec![(0u64, 0u64); labels.len()];
+    let to_m = frame.intrinsics.depth_scale / 1000.0;
+    for ((&id, &rendered), &observed) in renderer
+        .ids()
+        .iter()
+        .zip(renderer.depth())
+        .zip(&frame.depth)
+    {
+        let Some(c) = (id as usize).checked_sub(1).and_then(|i| counts.get_mut(i)) else {
+            continue;
+        };
+        if observed == 0 {
+            continue;
+        }
+        c.1 += 1;
+        if (f64::from(observed) * to_m - f64::from(rendered)).abs() <= distance {
+            c.0 += 1;
+        }
+    }
+    Ok(counts)
+}
+
+/// Step 5: the labels of `labels` in a frame seen from `camera_pose`: each object rendered
+/// at its self-labeled pose (`mesh` by object id), visible where it is the nearest of them
+/// (and of `supports`), instance ids in `labels` order from 1.
+///
+/// # Errors
+/// A pose the renderer refuses.
+pub fn project_labels<'m>(
+    renderer: &mut Renderer,
+    frame: &RgbdFrame,
+    labels: &[SelfLabel],
+    mesh: impl Fn(ObjectId) -> Option<&'m Mesh>,
+    supports: &[(std::sync::Arc<Mesh>, Isometry3<f64>)],
+) -> Result<ImageLabels, RenderError> {
+    let k = render_intrinsics(&frame.intrinsics);
+    let to_cam = frame.camera_pose.inverse();
+    let instances: Vec<LabelInstance<'_>> = labels
+        .iter()
+        .enumerate()
+        .filter_map(|(i, l)| {
+            Some(LabelInstance {
+                mesh: mesh(l.object_id)?,
+                pose: to_cam * l.pose,
+                instance: i as u16 + 1,
+                obj_id: l.object_id.0,
+            })
+        })
+        .collect();
+    let mut scene: Vec<Instance<'_>> = instances
+        .iter()
+        .map(|l| Instance::new(l.mesh, l.pose, l.instance))
+        .collect();
+    scene.extend(
+        supports.iter().map(|(m, pose)| {
+            Instance::new(m, to_cam * pose, crate::world::scene::SUPPORT_INSTANCE)
+        }),
+    );
+    renderer.render_depth(&k, &scene, None)?;
+    let visible = renderer.ids().to_vec();
+    label_image(
+        renderer,
+        &k,
+        &instances,
+        &visible,
+        &frame.depth,
+        Listed::Seen,
+    )
+}

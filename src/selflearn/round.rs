@@ -1,0 +1,210 @@
+//! One labeling round on a cell (Alg. 6, steps 1–5): move the camera through the cell's
+//! views with collision-checked jerk-limited motions, capture and detect in each, fuse,
+//! register, and project the confident poses back into every view as labeled images.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use super::labeling::{
+    LabelingOptions, SelfLabel, SurfaceBounds, ViewDetections, depth_agreement, fuse_views,
+    project_labels, register_fused,
+};
+use crate::camera::{Camera, RgbdFrame};
+use crate::cell::Cell;
+use crate::dataset::labels::ImageLabels;
+use crate::dataset::render_scene::LabeledImage;
+use crate::detect::{DetectedInstance, Detector, DetectorInput};
+use crate::geometry::Mesh;
+use crate::pose::hypotheses::PoseModel;
+use crate::render::Renderer;
+use crate::robot::Arm;
+use crate::world::objects::ObjectId;
+
+/// What failed in a round.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RoundError {
+    /// A view could not be reached.
+    #[error("moving to view {view:?}: {reason}")]
+    Motion {
+        /// The view.
+        view: String,
+        /// Why.
+        reason: String,
+    },
+    /// A capture failed.
+    #[error("capturing view {view:?}: {reason}")]
+    Capture {
+        /// The view.
+        view: String,
+        /// Why.
+        reason: String,
+    },
+    /// The detector failed.
+    #[error("detecting in view {view:?}: {reason}")]
+    Detect {
+        /// The view.
+        view: String,
+        /// Why.
+        reason: String,
+    },
+    /// Projecting the labels failed.
+    #[error("projecting labels: {0}")]
+    Render(#[from] crate::render::RenderError),
+}
+
+/// What a round gives.
+pub struct Round {
+    /// Per view in cell order: its name, frame and detections.
+    pub views: Vec<(String, RgbdFrame, Vec<DetectedInstance>)>,
+    /// Objects whose fused cloud survived cleaning.
+    pub fused: usize,
+    /// Of those, registered with enough LCP (before the depth check).
+    pub registered: usize,
+    /// The confident registrations.
+    pub labels: Vec<SelfLabel>,
+    /// The labeled images, one per view (instance ids in `labels` order from 1).
+    pub images: Vec<LabeledImage>,
+}
+
+/// The meshes, models and supports a round needs.
+pub struct RoundAssets<'a> {
+    /// Render meshes by object id.
+    pub meshes: &'a BTreeMap<u32, std::sync::Arc<Mesh>>,
+    /// Matching models by object id (deterministic matcher budgets).
+    pub models: &'a BTreeMap<ObjectId, PoseModel>,
+    /// Static geometry that hides objects (table, walls), `T_world_mesh`.
+    pub supports: &'a [(std::sync::Arc<Mesh>, nalgebra::Isometry3<f64>)],
+}
+
+/// Runs one round: every view of `cell`, in order, with `arm` and `camera`.
+///
+/// # Errors
+/// A view that cannot be reached, a failed capture, detection or projection.
+pub fn label_round(
+    cell: &Cell,
+    arm: &dyn Arm,
+    camera: &mut dyn Camera,
+    detector: &dyn Detector,
+    assets: &RoundAssets<'_>,
+    options: &LabelingOptions,
+) -> Result<Round, RoundError> {
+    let mut planner = cell.planner();
+    let mut views = Vec::new();
+    for view in &cell.views {
+        let fail = |reason: String| RoundError::Motion {
+            view: view.name.clone(),
+            reason,
+        };
+        let here = arm.state().positions().to_vec();
+        let trajectory = cell
+            .plan_move(&mut planner, &here, &view.joints)
+            .map_err(|e| fail(e.to_string()))?;
+        let duration = trajectory.duration();
+        arm.execute(trajectory).map_err(|e| fail(e.to_string()))?;
+        arm.wait_until_at_rest(Duration::from_secs_f64(duration * 2.0 + 2.0))
+            .map_err(|e| fail(e.to_string()))?;
+        let frame = camera.capture().map_err(|e| RoundError::Capture {
+            view: view.name.clone(),
+            reason: e.to_string(),
+        })?;
+        let detections = detector
+            .detect(&DetectorInput {
+                frame: &frame,
+                annotated: None,
+            })
+            .map_err(|e| RoundError::Detect {
+                view: view.name.clone(),
+                reason: e.to_string(),
+            })?;
+        views.push((view.name.clone(), frame, detections));
+    }
+    let surface = SurfaceBounds {
+        pose: cell.config.surface_pose,
+        extent: cell.config.surface.extent,
+    };
+    let observed: Vec<ViewDetections<'_>> = views
+        .iter()
+        .map(|(_, frame, detections)| ViewDetections { frame, detections })
+        .collect();
+    let fused = fuse_views(&observed, &surface, options);
+    let registered: Vec<SelfLabel> = fused
+        .iter()
+        .filter_map(|(id, object)| register_fused(assets.models.get(id)?, object, options))
+        .collect();
+    let registered_count = registered.len();
+    let mut renderer = Renderer::new();
+    let labels = agreeing_with_depth(&mut renderer, &views, registered, assets, options)?;
+    let images = views
+        .iter()
+        .map(|(_, frame, _)| {
+            let projected = project(&mut renderer, frame, &labels, assets)?;
+            Ok(LabeledImage {
+                camera_pose: frame.camera_pose,
+                rgb: frame.rgb.clone(),
+                depth: frame.depth.clone(),
+                labels: projected,
+            })
+        })
+        .collect::<Result<_, RoundError>>()?;
+    Ok(Round {
+        fused: fused.len(),
+        registered: registered_count,
+        views,
+        labels,
+        images,
+    })
+}
+
+/// The labels whose rendering agrees with the observed depth of all views together (see
+/// [`LabelingOptions::min_depth_agreement`]).
+fn agreeing_with_depth(
+    renderer: &mut Renderer,
+    views: &[(String, RgbdFrame, Vec<DetectedInstance>)],
+    labels: Vec<SelfLabel>,
+    assets: &RoundAssets<'_>,
+    options: &LabelingOptions,
+) -> Result<Vec<SelfLabel>, RoundError> {
+    let mut totals = vec![(0u64, 0u64); labels.len()];
+    for (_, frame, _) in views {
+        let counts = depth_agreement(
+            renderer,
+            frame,
+            &labels,
+            |id| assets.meshes.get(&id.0).map(|m| m.as_ref()),
+            assets.supports,
+            options.agreement_distance,
+        )?;
+        for (t, c) in totals.iter_mut().zip(counts) {
+            t.0 += c.0;
+            t.1 += c.1;
+        }
+    }
+    Ok(labels
+        .into_iter()
+        .zip(totals)
+        .filter(|(_, (agree, compared))| {
+            *compared > 0 && *agree as f64 >= options.min_depth_agreement * *compared as f64
+        })
+        .map(|(l, _)| l)
+        .collect())
+}
+
+/// `labels` projected into `frame` (see [`project_labels`]).
+///
+/// # Errors
+/// A pose the renderer refuses.
+pub fn project(
+    renderer: &mut Renderer,
+    frame: &RgbdFrame,
+    labels: &[SelfLabel],
+    assets: &RoundAssets<'_>,
+) -> Result<ImageLabels, RoundError> {
+    Ok(project_labels(
+        renderer,
+        frame,
+        labels,
+        |id| assets.meshes.get(&id.0).map(|m| m.as_ref()),
+        assets.supports,
+    )?)
+}

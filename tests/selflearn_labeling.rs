@@ -1,0 +1,230 @@
+//! Multi-view self-labeling on the built-in cell: detections of several views fused per
+//! object, registered, and projected back into every view give boxes that match the
+//! simulator's truth — also in a view whose detections were all withheld.
+
+mod common;
+
+use std::sync::{Arc, RwLock};
+
+use common::builtin_world as fixture;
+use physcell::dataset::labels::Listed;
+use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
+use physcell::detect::average_precision::iou;
+use physcell::detect::sim_mask::SimMaskDetector;
+use physcell::detect::{Detector, DetectorInput};
+use physcell::pose::hypotheses::PoseModel;
+use physcell::pose::super4pcs::Super4pcsOptions;
+use physcell::render::Renderer;
+use physcell::selflearn::labeling::{
+    LabelingOptions, SurfaceBounds, ViewDetections, fuse_views, project_labels, register_fused,
+};
+use physcell::world::PhysicsWorld;
+use physcell::world::drop::{DropSpec, random_drop, sim_scene};
+use physcell::world::scene::WorldLighting;
+
+fn mask_iou(a: &[u8], b: &[u8]) -> f64 {
+    let (mut inter, mut union) = (0u64, 0u64);
+    for (&x, &y) in a.iter().zip(b) {
+        inter += u64::from(x > 0 && y > 0);
+        union += u64::from(x > 0 || y > 0);
+    }
+    if union == 0 {
+        0.0
+    } else {
+        inter as f64 / union as f64
+    }
+}
+
+#[test]
+fn fused_views_give_labels_that_match_the_truth_in_every_view() {
+    let f = fixture();
+    let supports = f.cell.supports();
+    let mut physics = PhysicsWorld::new(&supports, f.cell.physics_options());
+    let spec = DropSpec {
+        surface_pose: f.cell.config.surface_pose,
+        extent: f.cell.config.surface.extent,
+        drop_height: 0.15,
+    };
+    let placements = random_drop(&f.set, &mut physics, &spec, 4, &mut common::rng(5)).unwrap();
+    let lighting = WorldLighting::constant(&spec.surface_pose);
+    let world = sim_scene(&f.set, &placements, &supports, lighting.clone());
+    let shared_world = Arc::new(RwLock::new(world.clone()));
+    let detector = SimMaskDetector::new(shared_world, 500);
+
+    let mut renderer = ImageRenderer::new();
+    let images: Vec<_> = f
+        .cell
+        .views
+        .iter()
+        .enumerate()
+        .map(|(i, view)| {
+            renderer
+                .render(
+                    &world,
+                    &view.camera_pose,
+                    &ImageSpec {
+                        camera: &f.cell.config.camera,
+                        domain: &f.cell.camera_domain,
+                        lighting: &lighting,
+                        albedo_gains: &[],
+                        sensor_seed: i as u64,
+                        listed: Listed::Seen,
+                    },
+                )
+                .unwrap()
+        })
+        .collect();
+    let frames: Vec<_> = images
+        .iter()
+        .enumerate()
+        .map(|(i, im)| im.to_frame(&f.cell.config.camera, i as u64))
+        .collect();
+    // The detector "fails" in the first view: none of its detections are given.
+    let detections: Vec<_> = frames
+        .iter()
+        .enumerate()
+        .map(|(i, frame)| {
+            if i == 0 {
+                Vec::new()
+            } else {
+                detector
+                    .detect(&DetectorInput {
+                        frame,
+                        annotated: None,
+                    })
+                    .unwrap()
+            }
+        })
+        .collect();
+    let views: Vec<ViewDetections<'_>> = frames
+        .iter()
+        .zip(&detections)
+        .map(|(frame, detections)| ViewDetections { frame, detections })
+        .collect();
+    let surface = SurfaceBounds {
+        pose: f.cell.config.surface_pose,
+        extent: f.cell.config.surface.extent,
+    };
+    let options = LabelingOptions::default();
+    let fused = fuse_views(&views, &surface, &options);
+    assert!(!fused.is_empty());
+    let matcher = Super4pcsOptions {
+        time_budget: None,
+        max_bases: Some(200),
+        ..Super4pcsOptions::default()
+    };
+    let labels: Vec<_> = fused
+        .iter()
+        .filter_map(|(id, object)| {
+            let model = PoseModel::from_object(
+                f.library.get(*id).unwrap(),
+                Some(Super4pcsOptions {
+                    delta: Super4pcsOptions::for_object_diameter(
+                        f.library.get(*id).unwrap().diameter,
+                    )
+                    .delta,
+                    ..matcher.clone()
+                }),
+            )
+            .unwrap();
+            register_fused(&model, object, &options)
+        })
+        .collect();
+    assert!(
+        labels.len() * 2 >= fused.len(),
+        "{} of {} fused objects registered confidently",
+        labels.len(),
+        fused.len()
+    );
+
+    let mut render = Renderer::new();
+    let (mut kept, mut good, mut first_view) = (0usize, 0usize, 0usize);
+    let mut mask_ious = Vec::new();
+    for (v, frame) in frames.iter().enumerate() {
+        let projected = project_labels(
+            &mut render,
+            frame,
+            &labels,
+            |id| f.set.meshes.get(&id).map(|m| m.as_ref()),
+            &world.supports,
+        )
+        .unwrap();
+        for label in projected
+            .instances
+            .iter()
+            .filter(|l| l.info.px_count_visib >= 500)
+        {
+            let Some(truth) = images[v]
+                .labels
+                .instances
+                .iter()
+                .find(|t| t.obj_id == label.obj_id)
+            else {
+                continue;
+            };
+            kept += 1;
+            first_view += usize::from(v == 0);
+            let box_iou = iou(
+                label.info.bbox_visib.map(i64::from),
+                truth.info.bbox_visib.map(i64::from),
+            );
+            good += usize::from(box_iou >= 0.5);
+            mask_ious.push(mask_iou(&label.mask_visib, &truth.mask_visib));
+        }
+    }
+    assert!(first_view > 0, "labels reach the view without detections");
+    let fraction = good as f64 / kept as f64;
+    let mean_mask = mask_ious.iter().sum::<f64>() / mask_ious.len() as f64;
+    eprintln!(
+        "{good} of {kept} labels with box IoU ≥ 0.5 ({fraction:.3}); mean mask IoU {mean_mask:.3}"
+    );
+    assert!(
+        fraction >= 0.95,
+        "{good} of {kept} labels with box IoU ≥ 0.5"
+    );
+    assert!(mean_mask >= 0.7, "mean mask IoU {mean_mask:.3}");
+}
+
+#[test]
+fn a_labeling_round_appends_a_valid_bop_scene_with_its_provenance() {
+    let out = tempfile::tempdir().unwrap();
+    let dir = out.path().to_str().unwrap();
+    let run = || {
+        let (code, stdout, err) = common::physcell(&[
+            "selflearn",
+            "label",
+            "--detector",
+            "sim-mask",
+            "--objects",
+            "3",
+            "--seed",
+            "2",
+            "--out",
+            dir,
+            "--json",
+        ]);
+        assert_eq!(code, 0, "{err}");
+        serde_json::from_str::<serde_json::Value>(&stdout).unwrap()
+    };
+    let first = run();
+    assert!(first["labels"].as_u64().unwrap() > 0, "{first}");
+    assert!(
+        first["box_iou_50_fraction"].as_f64().unwrap() >= 0.95,
+        "{first}"
+    );
+    // A second round appends the next scene; the folder stays a valid BOP dataset.
+    let second = run();
+    assert!(
+        second["scene"].as_str().unwrap().ends_with("train/000001"),
+        "{second}"
+    );
+    let (code, stdout, err) = common::physcell(&["dataset", "check", dir, "--json"]);
+    assert_eq!(code, 0, "{stdout}{err}");
+    let meta: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.path().join("train/000000/scene_meta.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(meta["self_labeled"], true);
+    assert_eq!(meta["views"].as_array().unwrap().len(), 5);
+    assert!(meta["labels"][0]["confidence"].as_f64().unwrap() >= 0.6);
+}
