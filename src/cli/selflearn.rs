@@ -50,6 +50,9 @@ pub struct LabelArgs {
     /// Registrations below this LCP are not labeled.
     #[arg(long, default_value_t = 0.6)]
     min_confidence: f64,
+    /// Objects detected in fewer views are not labeled.
+    #[arg(long, default_value_t = 2)]
+    min_views: usize,
     /// Dataset root (created with its `models/` when new).
     #[arg(long)]
     out: PathBuf,
@@ -107,6 +110,7 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
     let options = LabelingOptions {
         min_detection_score: args.min_score,
         min_confidence: args.min_confidence,
+        min_views: args.min_views,
         ..LabelingOptions::default()
     };
     let round = label_round(

@@ -43,6 +43,9 @@ pub struct SurfaceBounds {
 pub struct LabelingOptions {
     /// Detections below this score are not used. Default 0.5.
     pub min_detection_score: f64,
+    /// An object is registered only when this many views detected it: a detector's
+    /// misclassification rarely repeats from another side. Default 2.
+    pub min_views: usize,
     /// Segment extraction per view (its `surface` is set from the calibration per view).
     pub segment: SegmentOptions,
     /// Voxel of the fused cloud, m. Default 3 mm.
@@ -71,6 +74,7 @@ impl Default for LabelingOptions {
     fn default() -> Self {
         LabelingOptions {
             min_detection_score: 0.5,
+            min_views: 2,
             segment: SegmentOptions::default(),
             voxel_size: 0.003,
             outlier_neighbours: 16,
@@ -194,12 +198,16 @@ fn clean(
 }
 
 /// Step 4: registers `model` to the fused cloud (Super4PCS' best candidate, trimmed ICP);
-/// `None` when nothing matches or the LCP is below `options.min_confidence`.
+/// `None` when fewer than `options.min_views` views saw the object, nothing matches, or the
+/// LCP is below `options.min_confidence`.
 pub fn register_fused(
     model: &PoseModel,
     fused: &FusedObject,
     options: &LabelingOptions,
 ) -> Option<SelfLabel> {
+    if fused.views.len() < options.min_views {
+        return None;
+    }
     let mut workspace = IcpWorkspace::default();
     let single = single_object_pose(model, &fused.cloud, &options.icp, &mut workspace).ok()??;
     (single.lcp >= options.min_confidence).then_some(SelfLabel {
