@@ -233,6 +233,35 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
     // Frames flow, with depth.
     let (code, _, err) = client(&cell.path, &["frames", "--count", "2"]);
     assert_eq!(code, 0, "{err}");
+    // A subscriber process killed while it holds frames does not stall the camera.
+    let mut reader = Command::new(env!("CARGO_BIN_EXE_physcell"))
+        .args([
+            "client",
+            "--cell",
+            cell.path.to_str().unwrap(),
+            "frames",
+            "--count",
+            "100000",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    reader.kill().unwrap();
+    reader.wait().unwrap();
+    let frames_now = || {
+        client(&cell.path, &["status"]).1["camera"]["frames"]
+            .as_u64()
+            .unwrap()
+    };
+    let before = frames_now();
+    std::thread::sleep(Duration::from_secs(1));
+    let after = frames_now();
+    assert!(
+        after >= before + 15,
+        "camera stalled after a subscriber died: {before} → {after}"
+    );
 
     let python = python_with_clients();
     if let Some(python) = &python {
