@@ -16,7 +16,8 @@ use crate::robot::{
     MotionLimits, MotionPlanner, Obstacle, PlanError, PlanOptions, RobotModel, SimArm,
     SimArmOptions, SimGripper, TrajectoryGenerator, UrdfError, ValidatedUrdf, load_urdf,
 };
-use crate::world::{PhysicsOptions, Support};
+use crate::world::drop::{DropSpec, ObjectSet, Placement, ReleaseError, random_drop};
+use crate::world::{PhysicsOptions, PhysicsWorld, Support};
 
 /// What went wrong loading a cell.
 #[derive(Debug, thiserror::Error)]
@@ -350,6 +351,29 @@ impl Cell {
             angular_damping: s.angular_damping,
             ..PhysicsOptions::default()
         }
+    }
+
+    /// Drops `count` objects of `set` (a random subset, seeded by `seed`) from 15 cm above the
+    /// resting surface and lets them settle: the simulated world the cell's daemon, demo and
+    /// `sim` commands start from. Objects that roll off stay where they fell.
+    ///
+    /// # Errors
+    /// The physics refuses a release.
+    pub fn drop_objects(
+        &self,
+        set: &ObjectSet,
+        count: usize,
+        seed: u64,
+    ) -> Result<Vec<Placement>, ReleaseError> {
+        use rand::SeedableRng;
+        let mut physics = PhysicsWorld::new(&self.supports(), self.physics_options());
+        let spec = DropSpec {
+            surface_pose: self.config.surface_pose,
+            extent: self.config.surface.extent,
+            drop_height: 0.15,
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        random_drop(set, &mut physics, &spec, count, &mut rng)
     }
 
     /// The resting surface (table, bin or shelf) as a physics support.

@@ -142,6 +142,15 @@ impl Drop for Daemon {
     }
 }
 
+/// Runs `program` with `args` from the repository root and waits for it.
+fn run(program: &str, args: &[&str]) -> std::process::Output {
+    Command::new(program)
+        .args(args)
+        .current_dir(repo())
+        .output()
+        .unwrap()
+}
+
 /// `physcell client --cell CELL --json ARGS…`: exit code, parsed stdout (or Null), stderr.
 fn client(cell: &Path, args: &[&str]) -> (i32, Value, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_physcell"))
@@ -265,17 +274,16 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
 
     let python = python_with_clients();
     if let Some(python) = &python {
-        let out = Command::new(python)
-            .args([
+        let out = run(
+            python,
+            &[
                 "examples/pose_client.py",
                 "--cell",
                 &cell.name,
                 "--timeout",
                 "30",
-            ])
-            .current_dir(repo())
-            .output()
-            .unwrap();
+            ],
+        );
         assert!(
             out.status.success(),
             "{}",
@@ -323,10 +331,7 @@ print(counts[("/camera/wrist/rgb", "foxglove.RawImage")],
       counts[("/poses", "physcell.PoseEstimates")],
       counts[("/scene", "foxglove.SceneUpdate")])
 "#;
-        let out = Command::new(python)
-            .args(["-c", script, recording.to_str().unwrap()])
-            .output()
-            .unwrap();
+        let out = run(python, &["-c", script, recording.to_str().unwrap()]);
         assert!(
             out.status.success(),
             "{}",
@@ -340,11 +345,10 @@ print(counts[("/camera/wrist/rgb", "foxglove.RawImage")],
     }
 
     // A second daemon on the same cell is refused, naming the first.
-    let second = Command::new(env!("CARGO_BIN_EXE_physcelld"))
-        .args(["--config", cell.path.to_str().unwrap()])
-        .current_dir(repo())
-        .output()
-        .unwrap();
+    let second = run(
+        env!("CARGO_BIN_EXE_physcelld"),
+        &["--config", cell.path.to_str().unwrap()],
+    );
     assert!(!second.status.success());
     let err = String::from_utf8_lossy(&second.stderr);
     assert!(
@@ -374,35 +378,26 @@ print(counts[("/camera/wrist/rgb", "foxglove.RawImage")],
 #[test]
 fn a_bad_cell_or_detector_stops_the_daemon_with_a_clear_message() {
     let exe = env!("CARGO_BIN_EXE_physcelld");
-    let check = Command::new(exe)
-        .args(["--config", "sim/cell.toml", "--check"])
-        .current_dir(repo())
-        .output()
-        .unwrap();
+    let check = run(exe, &["--config", "sim/cell.toml", "--check"]);
     assert!(
         check.status.success(),
         "{}",
         String::from_utf8_lossy(&check.stderr)
     );
-    let missing = Command::new(exe)
-        .args(["--config", "sim/missing.toml"])
-        .current_dir(repo())
-        .output()
-        .unwrap();
+    let missing = run(exe, &["--config", "sim/missing.toml"]);
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("sim/missing.toml"));
 
     let cell = test_cell("baddetector");
-    let out = Command::new(exe)
-        .args([
+    let out = run(
+        exe,
+        &[
             "--config",
             cell.path.to_str().unwrap(),
             "--detector",
             "onnx:/nonexistent.onnx",
-        ])
-        .current_dir(repo())
-        .output()
-        .unwrap();
+        ],
+    );
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent.onnx"), "{err}");

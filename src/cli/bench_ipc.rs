@@ -13,7 +13,7 @@ use serde_json::{Value, json};
 use physcell::daemon::{Daemon, DaemonOptions};
 use physcell::ipc::control::Command;
 use physcell::ipc::frames::{FramePublisher, FrameSubscriber, unix_ns};
-use physcell::ipc::{ServiceNames, node};
+use physcell::ipc::{ControlClient, ServiceNames, node};
 
 /// Frame sizes measured: a 64 KiB strip, VGA RGB-D (the cell's camera), and 4× that.
 const SIZES: [(u32, u32); 3] = [(128, 102), (640, 480), (1280, 960)];
@@ -143,7 +143,7 @@ pub fn record(
 ) -> anyhow::Result<i32> {
     let daemon = Daemon::start(&DaemonOptions::new(cell.to_path_buf()))?.serve_in_background()?;
     let shared = daemon.shared.clone();
-    let client = super::demo::connect(&shared.names)?;
+    let client = ControlClient::connect_within(&shared.names, Duration::from_secs(60))?;
     let timeout = Duration::from_secs(120);
     let frames_before = shared.health.frames.load(Ordering::Relaxed);
     let started = client.call(

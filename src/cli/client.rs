@@ -138,30 +138,44 @@ fn print_reply(command: &Command, reply: &Reply, json_out: bool) {
                 b["objects"].as_array().map_or(0, Vec::len),
                 b["seconds"].as_f64().unwrap_or(f64::NAN)
             );
-            for o in b["objects"].as_array().into_iter().flatten() {
-                let t = &o["translation"];
-                let err = &o["sim_truth_error"];
-                let truth = if err.is_null() {
-                    String::new()
-                } else {
-                    format!(
-                        "  (vs simulator truth: {:.1}°, {:.1} mm)",
-                        err["rotation_deg"].as_f64().unwrap_or(f64::NAN),
-                        err["translation_mm"].as_f64().unwrap_or(f64::NAN)
-                    )
-                };
-                println!(
-                    "  {:<32} score {:.2}  xyz [{:.4}, {:.4}, {:.4}] m{truth}",
-                    o["name"].as_str().unwrap_or("?"),
-                    o["score"].as_f64().unwrap_or(f64::NAN),
-                    t[0].as_f64().unwrap_or(f64::NAN),
-                    t[1].as_f64().unwrap_or(f64::NAN),
-                    t[2].as_f64().unwrap_or(f64::NAN),
-                );
+            for line in estimate_lines(b) {
+                println!("  {line}");
             }
         }
         _ => println!("{}", serde_json::to_string_pretty(b).unwrap_or_default()),
     }
+}
+
+/// One line per object of an estimate reply: name, score, position and — on a simulated
+/// cell — the error against the simulator's truth.
+pub fn estimate_lines(reply: &serde_json::Value) -> Vec<String> {
+    let number = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    reply["objects"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .map(|o| {
+            let t = &o["translation"];
+            let err = &o["sim_truth_error"];
+            let truth = if err.is_null() {
+                "no such object in the simulated world (a false detection)".to_string()
+            } else {
+                format!(
+                    "{:.1}° {:.1} mm from the simulator's truth",
+                    number(&err["rotation_deg"]),
+                    number(&err["translation_mm"])
+                )
+            };
+            format!(
+                "{:<32} score {:.2}  xyz [{:.3}, {:.3}, {:.3}] m  {truth}",
+                o["name"].as_str().unwrap_or("?"),
+                number(&o["score"]),
+                number(&t[0]),
+                number(&t[1]),
+                number(&t[2]),
+            )
+        })
+        .collect()
 }
 
 /// Prints `count` estimates from the pose service (the latest one first: the service keeps
@@ -179,26 +193,45 @@ fn poses(
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("{}: subscriber: {e:?}", names.poses()))?;
+    take(
+        count,
+        timeout,
+        &names.poses(),
+        "estimates",
+        Duration::from_millis(2),
+        || {
+            let sample = subscriber
+                .receive()
+                .map_err(|e| anyhow::anyhow!("{}: receive: {e:?}", names.poses()))?;
+            Ok(sample.map(|s| print_poses(s.payload(), json_out)).is_some())
+        },
+    )?;
+    Ok(0)
+}
+
+/// Calls `next` until it has handled `count` items (it returns whether it handled one),
+/// sleeping `poll` between empty calls; fails after `timeout`, naming `service` and how many
+/// `what` arrived.
+fn take(
+    count: usize,
+    timeout: Duration,
+    service: &str,
+    what: &str,
+    poll: Duration,
+    mut next: impl FnMut() -> anyhow::Result<bool>,
+) -> anyhow::Result<()> {
     let started = Instant::now();
     let mut seen = 0;
     while seen < count {
-        if let Some(sample) = subscriber
-            .receive()
-            .map_err(|e| anyhow::anyhow!("{}: receive: {e:?}", names.poses()))?
-        {
-            print_poses(sample.payload(), json_out);
+        if next()? {
             seen += 1;
-            continue;
+        } else if started.elapsed() > timeout {
+            bail!("{service}: {seen} of {count} {what} within {timeout:?}");
+        } else {
+            std::thread::sleep(poll);
         }
-        if started.elapsed() > timeout {
-            bail!(
-                "{}: {seen} of {count} estimates within {timeout:?}",
-                names.poses()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(2));
     }
-    Ok(0)
+    Ok(())
 }
 
 fn print_poses(p: &PoseArrayV1, json_out: bool) {
@@ -246,10 +279,16 @@ fn frames(
     let service = names.rgbd(camera)?;
     let subscriber = FrameSubscriber::new(&node, &service)
         .with_context(|| format!("no daemon publishes {service}"))?;
-    let started = Instant::now();
-    let mut seen = 0;
-    while seen < count {
-        if let Some(frame) = subscriber.receive()? {
+    take(
+        count,
+        timeout,
+        &service,
+        "frames",
+        Duration::from_micros(200),
+        || {
+            let Some(frame) = subscriber.receive()? else {
+                return Ok(false);
+            };
             let latency_us = unix_ns().saturating_sub(frame.header().publish_unix_ns) as f64 / 1e3;
             let h = *frame.header();
             let valid_depth = frame
@@ -259,8 +298,8 @@ fn frames(
                 println!(
                     "{}",
                     json!({"frame_id": h.frame_id, "width": h.width, "height": h.height,
-                           "latency_us": latency_us, "valid_depth_pixels": valid_depth,
-                           "camera_translation": h.camera_pose.translation})
+                       "latency_us": latency_us, "valid_depth_pixels": valid_depth,
+                       "camera_translation": h.camera_pose.translation})
                 );
             } else {
                 println!(
@@ -268,13 +307,8 @@ fn frames(
                     h.frame_id, h.width, h.height
                 );
             }
-            seen += 1;
-            continue;
-        }
-        if started.elapsed() > timeout {
-            bail!("{service}: {seen} of {count} frames within {timeout:?}");
-        }
-        std::thread::sleep(Duration::from_micros(200));
-    }
+            Ok(true)
+        },
+    )?;
     Ok(0)
 }

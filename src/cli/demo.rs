@@ -18,18 +18,18 @@ use physcell::daemon::{Daemon, DaemonOptions};
 use physcell::dataset::labels::Listed;
 use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
 use physcell::geometry::{pose_error, quat_wxyz};
+use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
-use physcell::ipc::{ControlClient, ServiceNames};
 use physcell::pose::cluster::ClusterOptions;
 use physcell::pose::hypotheses::{PoseModel, object_hypotheses};
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
 use physcell::pose::super4pcs::Super4pcsOptions;
 use physcell::robot::{Arm, Gripper};
-use physcell::world::drop::{DropSpec, ObjectSet, random_drop, sim_scene};
+use physcell::world::ConvexCache;
+use physcell::world::drop::{ObjectSet, sim_scene};
 use physcell::world::objects::{ObjectId, ObjectLibrary};
 use physcell::world::scene::WorldLighting;
-use physcell::world::{ConvexCache, PhysicsWorld};
 
 pub fn run(cell_path: &Path, recordings: Option<&Path>, json_out: bool) -> anyhow::Result<i32> {
     let cell = Cell::load(cell_path)?;
@@ -133,18 +133,6 @@ pub fn run(cell_path: &Path, recordings: Option<&Path>, json_out: bool) -> anyho
     Ok(0)
 }
 
-/// Connects to the daemon of `names`' cell, waiting up to 60 s for it to serve.
-pub fn connect(names: &ServiceNames) -> anyhow::Result<ControlClient> {
-    let started = std::time::Instant::now();
-    loop {
-        match ControlClient::connect(names) {
-            Ok(c) => return Ok(c),
-            Err(e) if started.elapsed() > Duration::from_secs(60) => return Err(e.into()),
-            Err(_) => std::thread::sleep(Duration::from_millis(50)),
-        }
-    }
-}
-
 /// Starts the cell daemon, records while it estimates the objects' poses from the top view
 /// (through its control service, as any client would), and stops it.
 fn run_daemon(cell_path: &Path, recordings: Option<&Path>) -> anyhow::Result<serde_json::Value> {
@@ -153,7 +141,7 @@ fn run_daemon(cell_path: &Path, recordings: Option<&Path>) -> anyhow::Result<ser
         ..DaemonOptions::new(cell_path.to_path_buf())
     };
     let daemon = Daemon::start(&options)?.serve_in_background()?;
-    let client = connect(&daemon.shared.names)?;
+    let client = ControlClient::connect_within(&daemon.shared.names, Duration::from_secs(60))?;
     let timeout = Duration::from_secs(300);
     let call = |command: Command| -> anyhow::Result<serde_json::Value> {
         let reply = client.call(&command, timeout)?;
@@ -192,26 +180,8 @@ fn print_daemon(d: &serde_json::Value) {
         e["frame_id"],
         e["seconds"].as_f64().unwrap_or(f64::NAN)
     );
-    for o in e["objects"].as_array().into_iter().flatten() {
-        let t = &o["translation"];
-        let err = &o["sim_truth_error"];
-        let truth = if err.is_null() {
-            "no such object in the world (a false detection)".to_string()
-        } else {
-            format!(
-                "{:.1}° {:.1} mm from the truth",
-                err["rotation_deg"].as_f64().unwrap_or(f64::NAN),
-                err["translation_mm"].as_f64().unwrap_or(f64::NAN)
-            )
-        };
-        println!(
-            "  {:<32} score {:.2}  xyz [{:.3}, {:.3}, {:.3}] m  {truth}",
-            o["name"].as_str().unwrap_or("?"),
-            o["score"].as_f64().unwrap_or(f64::NAN),
-            t[0].as_f64().unwrap_or(f64::NAN),
-            t[1].as_f64().unwrap_or(f64::NAN),
-            t[2].as_f64().unwrap_or(f64::NAN),
-        );
+    for line in super::client::estimate_lines(e) {
+        println!("  {line}");
     }
     let r = &d["recording"];
     println!(
@@ -231,20 +201,11 @@ fn perceive(
     cell: &Cell,
     cell_path: &Path,
 ) -> anyhow::Result<(Vec<serde_json::Value>, serde_json::Value)> {
-    use rand::SeedableRng;
-
     let library = ObjectLibrary::load(&cell.config.objects_dir)?;
     let set = ObjectSet::new(&library, &ConvexCache::default_location())?;
     let supports = cell.supports();
-    let mut physics = PhysicsWorld::new(&supports, cell.physics_options());
-    let spec = DropSpec {
-        surface_pose: cell.config.surface_pose,
-        extent: cell.config.surface.extent,
-        drop_height: 0.15,
-    };
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
-    let placements = random_drop(&set, &mut physics, &spec, 4, &mut rng)?;
-    let lighting = WorldLighting::constant(&spec.surface_pose);
+    let placements = cell.drop_objects(&set, 4, 0)?;
+    let lighting = WorldLighting::constant(&cell.config.surface_pose);
     let world = sim_scene(&set, &placements, &supports, lighting.clone());
     let view = &cell.views[0];
     let image = ImageRenderer::new().render(
@@ -261,7 +222,7 @@ fn perceive(
     )?;
     let frame = image.to_frame(&cell.config.camera, 0);
     let options = SegmentOptions {
-        surface: Some(surface_plane(&view.camera_pose, &spec.surface_pose)),
+        surface: Some(surface_plane(&view.camera_pose, &cell.config.surface_pose)),
         ..SegmentOptions::default()
     };
     // Objects that rolled off the resting area lie below its plane: not this cell's job.

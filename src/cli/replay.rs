@@ -57,8 +57,8 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
         None,
         settings(method, session.budget_expansions, session.seed),
     )?;
-    let truncated = recording.truncated();
     let estimates = recording.estimates()?;
+    let truncated = recording.truncated();
     if estimates.is_empty() {
         bail!(
             "{}: the recording holds no estimates to replay",

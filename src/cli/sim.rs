@@ -13,10 +13,10 @@ use physcell::camera::{Camera, Domain, SimCamera};
 use physcell::cell::Cell;
 use physcell::dataset::bop::{encode_png_u8, encode_png_u16, write_atomic, write_json_atomic};
 use physcell::geometry::{matrix_row_major, quat_wxyz};
-use physcell::world::drop::{DropSpec, ObjectSet, Placement, random_drop, sim_scene};
+use physcell::world::ConvexCache;
+use physcell::world::drop::{ObjectSet, Placement, sim_scene};
 use physcell::world::objects::ObjectLibrary;
 use physcell::world::scene::{SUPPORT_INSTANCE, WorldLighting};
-use physcell::world::{ConvexCache, PhysicsWorld};
 
 #[derive(Debug, Subcommand)]
 pub enum SimCommand {
@@ -100,14 +100,7 @@ fn dropped(
         tracing::warn!("{w}");
     }
     let set = ObjectSet::new(&library, &ConvexCache::default_location())?;
-    let mut physics = PhysicsWorld::new(&cell.supports(), cell.physics_options());
-    let spec = DropSpec {
-        surface_pose: cell.config.surface_pose,
-        extent: cell.config.surface.extent,
-        drop_height: 0.15,
-    };
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let placements = random_drop(&set, &mut physics, &spec, count, &mut rng)?;
+    let placements = cell.drop_objects(&set, count, seed)?;
     Ok((library, set, placements))
 }
 

@@ -5,17 +5,15 @@
 use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
 
-use rand::SeedableRng;
-
 use super::DaemonError;
 use crate::camera::{Camera, SimCamera};
 use crate::cell::Cell;
 use crate::geometry::Mesh;
 use crate::robot::{Arm, Gripper, SimArm, SimGripper};
-use crate::world::drop::{DropSpec, ObjectSet, random_drop, sim_scene};
+use crate::world::ConvexCache;
+use crate::world::drop::{ObjectSet, sim_scene};
 use crate::world::objects::ObjectLibrary;
 use crate::world::scene::{SimScene, WorldLighting};
-use crate::world::{ConvexCache, PhysicsWorld};
 
 /// The simulated cell the daemon runs.
 pub struct SimBackend {
@@ -44,18 +42,11 @@ impl SimBackend {
             .map_err(|e| backend("object library", &e))?;
         let set = ObjectSet::new(&library, &ConvexCache::default_location())
             .map_err(|e| backend("object set", &e))?;
-        let supports = cell.supports();
-        let mut physics = PhysicsWorld::new(&supports, cell.physics_options());
-        let spec = DropSpec {
-            surface_pose: cell.config.surface_pose,
-            extent: cell.config.surface.extent,
-            drop_height: 0.15,
-        };
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let placements = random_drop(&set, &mut physics, &spec, objects, &mut rng)
+        let placements = cell
+            .drop_objects(&set, objects, seed)
             .map_err(|e| backend("dropping objects", &e))?;
-        let lighting = WorldLighting::constant(&spec.surface_pose);
-        let scene = sim_scene(&set, &placements, &supports, lighting);
+        let lighting = WorldLighting::constant(&cell.config.surface_pose);
+        let scene = sim_scene(&set, &placements, &cell.supports(), lighting);
         let arm = cell
             .spawn_sim_arm()
             .map_err(|e| backend("simulated arm", &e))?;

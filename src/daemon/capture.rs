@@ -1,6 +1,6 @@
 //! The capture thread: at the frame rate, the camera renders straight into a loaned
-//! shared-memory sample, which is published; a copy becomes the latest frame for the
-//! daemon's own perception and the recording.
+//! shared-memory sample, which is published; while an estimate waits or a recording runs, a
+//! copy becomes the latest frame for the daemon's own perception and the recording.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -30,14 +30,17 @@ pub fn spawn(
             let mut pacer = Pacer::new(period);
             while !shared.stop.load(Ordering::Acquire) {
                 let started = Instant::now();
-                match capture_one(camera.as_mut(), &publisher) {
-                    Ok(frame) => {
-                        let frame = Arc::new(frame);
+                match capture_one(camera.as_mut(), &publisher, shared.frame_wanted()) {
+                    Ok((id, copy)) => {
                         shared.health.capture(started.elapsed().as_secs_f64());
-                        if shared.is_recording() {
-                            shared.record(RecordItem::Frame(unix_ns(), frame.clone()));
+                        shared.published(id);
+                        if let Some(frame) = copy {
+                            let frame = Arc::new(frame);
+                            if shared.is_recording() {
+                                shared.record(RecordItem::Frame(unix_ns(), frame.clone()));
+                            }
+                            shared.set_latest(frame);
                         }
-                        shared.set_latest(frame);
                     }
                     Err(e) => {
                         if shared
@@ -56,8 +59,13 @@ pub fn spawn(
         .map_err(|e| DaemonError::Backend(format!("capture thread: {e}")))
 }
 
-/// Captures one frame into a loaned sample, publishes it, and returns a copy.
-fn capture_one(camera: &mut dyn Camera, publisher: &FramePublisher) -> Result<RgbdFrame, String> {
+/// Captures one frame into a loaned sample and publishes it; returns its id and, when
+/// `copy`, a copy of it.
+fn capture_one(
+    camera: &mut dyn Camera,
+    publisher: &FramePublisher,
+    copy: bool,
+) -> Result<(u64, Option<RgbdFrame>), String> {
     let intrinsics = camera.intrinsics().clone();
     publisher
         .publish_with(|planes| {
@@ -74,14 +82,15 @@ fn capture_one(camera: &mut dyn Camera, publisher: &FramePublisher) -> Result<Rg
             h.cy = intrinsics.cy;
             h.depth_scale_mm = intrinsics.depth_scale;
             h.camera_pose = TransformV1::from(&info.camera_pose);
-            Ok(RgbdFrame {
+            let frame = copy.then(|| RgbdFrame {
                 frame_id: info.frame_id,
                 timestamp_ns: info.timestamp_ns,
                 intrinsics: intrinsics.clone(),
                 camera_pose: info.camera_pose,
                 rgb: planes.rgb.to_vec(),
                 depth: planes.depth.to_vec(),
-            })
+            });
+            Ok((info.frame_id, frame))
         })
         .map_err(|e| e.to_string())?
         .map_err(|e: crate::camera::CameraError| e.to_string())

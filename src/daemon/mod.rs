@@ -29,7 +29,7 @@ pub mod status;
 
 use std::future::Future;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -144,9 +144,13 @@ pub struct Shared {
     pub camera_id: String,
     /// Arm, gripper, world.
     pub backend: backend::SimBackend,
-    /// The latest captured frame (a copy for in-process consumers).
+    /// Id + 1 of the latest frame published (0: none yet).
+    latest_id: AtomicU64,
+    /// The latest frame copied for in-process consumers (see [`Shared::frame_wanted`]).
     latest: Mutex<Option<Arc<RgbdFrame>>>,
     new_frame: Condvar,
+    /// Estimates waiting in [`Shared::frame_at_least`].
+    waiters: AtomicUsize,
     /// The recording in progress.
     pub recording: Mutex<Option<recording::ActiveRecording>>,
     /// Counters and timings for the status.
@@ -165,19 +169,39 @@ pub struct Shared {
 }
 
 impl Shared {
+    /// Notes that frame `id` was published.
+    pub fn published(&self, id: u64) {
+        self.latest_id.store(id + 1, Ordering::Release);
+    }
+
+    /// Whether the capture should copy its frame out of shared memory: only while an
+    /// estimate waits for one or a recording runs (a copy is 1.5 MB at 30 Hz).
+    pub fn frame_wanted(&self) -> bool {
+        self.waiters.load(Ordering::Acquire) > 0 || self.is_recording()
+    }
+
     /// Stores `frame` as the latest and wakes those waiting for one.
     pub fn set_latest(&self, frame: Arc<RgbdFrame>) {
         *lock(&self.latest) = Some(frame);
         self.new_frame.notify_all();
     }
 
-    /// The id of the latest frame, if any.
+    /// The id of the latest frame published, if any.
     pub fn latest_frame_id(&self) -> Option<u64> {
-        lock(&self.latest).as_ref().map(|f| f.frame_id)
+        self.latest_id.load(Ordering::Acquire).checked_sub(1)
     }
 
     /// Waits until a frame with id ≥ `min_id` arrives (`None` after `timeout` or shutdown).
     pub fn frame_at_least(&self, min_id: u64, timeout: Duration) -> Option<Arc<RgbdFrame>> {
+        /// Counts the caller as waiting while it is in the function.
+        struct Waiting<'a>(&'a AtomicUsize);
+        impl Drop for Waiting<'_> {
+            fn drop(&mut self) {
+                self.0.fetch_sub(1, Ordering::AcqRel);
+            }
+        }
+        self.waiters.fetch_add(1, Ordering::AcqRel);
+        let _waiting = Waiting(&self.waiters);
         let deadline = Instant::now() + timeout;
         let mut latest = lock(&self.latest);
         loop {
@@ -321,8 +345,10 @@ impl Daemon {
             names,
             camera_id: config.camera_id.clone(),
             backend,
+            latest_id: AtomicU64::new(0),
             latest: Mutex::new(None),
             new_frame: Condvar::new(),
+            waiters: AtomicUsize::new(0),
             recording: Mutex::new(None),
             health: status::Health::default(),
             stop: AtomicBool::new(false),

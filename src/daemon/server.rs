@@ -14,7 +14,7 @@ use tokio::sync::{mpsc, oneshot};
 
 use super::{DaemonError, Shared};
 use crate::ipc::control::{Command, Reply};
-use crate::ipc::services::ControlServer;
+use crate::ipc::services::{ActiveControlRequest, ControlServer};
 
 /// A decoded request and where its answer goes.
 pub struct Job {
@@ -110,17 +110,7 @@ fn serve(shared: &Shared, server: &ControlServer, jobs: &mpsc::Sender<Job>) {
     }
 }
 
-fn respond(
-    active: &iceoryx2::active_request::ActiveRequest<
-        crate::ipc::Ipc,
-        crate::ipc::layout::ControlRequestV1,
-        (),
-        crate::ipc::layout::ControlResponseV1,
-        (),
-    >,
-    kind: u32,
-    reply: &Reply,
-) {
+fn respond(active: &ActiveControlRequest, kind: u32, reply: &Reply) {
     if !active.is_connected() {
         return;
     }

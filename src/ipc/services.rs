@@ -332,6 +332,23 @@ impl ControlClient {
         })
     }
 
+    /// Connects to the daemon of `names`' cell, waiting up to `timeout` for one that is
+    /// starting (a program that has just started it, in-process or not).
+    ///
+    /// # Errors
+    /// [`IpcError::NoDaemon`] when none serves within `timeout`.
+    pub fn connect_within(names: &ServiceNames, timeout: Duration) -> Result<Self, IpcError> {
+        let started = Instant::now();
+        loop {
+            match Self::connect(names) {
+                Err(IpcError::NoDaemon { .. }) if started.elapsed() < timeout => {
+                    std::thread::sleep(Duration::from_millis(50));
+                }
+                other => return other,
+            }
+        }
+    }
+
     /// Sends `command` and waits up to `timeout` for the answer.
     ///
     /// # Errors
@@ -387,6 +404,10 @@ pub type SamplePublisher<T> = iceoryx2::port::publisher::Publisher<Ipc, T, ()>;
 /// The daemon's control server.
 pub type ControlServer =
     iceoryx2::port::server::Server<Ipc, ControlRequestV1, (), ControlResponseV1, ()>;
+
+/// A request the control server received and has yet to answer.
+pub type ActiveControlRequest =
+    iceoryx2::active_request::ActiveRequest<Ipc, ControlRequestV1, (), ControlResponseV1, ()>;
 
 impl DaemonNode {
     /// The node `physcelld-<cell>`.

@@ -22,6 +22,8 @@ const MAGIC: &[u8] = b"\x89MCAP0\r\n";
 pub struct Recording {
     path: PathBuf,
     data: memmap2::Mmap,
+    /// How the file ends, once a scan has read it through (a cut file is scanned once).
+    truncation: std::sync::OnceLock<Option<String>>,
     /// Its first message.
     pub session: SessionInfo,
 }
@@ -86,6 +88,7 @@ impl Recording {
         Ok(Recording {
             path: path.to_path_buf(),
             data,
+            truncation: std::sync::OnceLock::new(),
             session,
         })
     }
@@ -106,17 +109,26 @@ impl Recording {
         &self,
         mut visit: impl FnMut(mcap::Message<'static>) -> Result<(), RecordError>,
     ) -> Result<Option<String>, RecordError> {
+        let mut end = None;
         for m in stream(&self.data) {
             match m {
                 Ok(m) => visit(m)?,
-                Err(e) => return Ok(Some(e.to_string())),
+                Err(e) => {
+                    end = Some(e.to_string());
+                    break;
+                }
             }
         }
-        Ok(None)
+        let _ = self.truncation.set(end.clone());
+        Ok(end)
     }
 
-    /// `Some(reason)` when the file ends before its summary; see [`Self::scan`].
+    /// `Some(reason)` when the file ends before its summary; see [`Self::scan`]. Free after
+    /// any other full scan.
     pub fn truncated(&self) -> Option<String> {
+        if let Some(end) = self.truncation.get() {
+            return end.clone();
+        }
         self.scan(|_| Ok(())).unwrap_or(None)
     }
 

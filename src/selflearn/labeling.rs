@@ -20,6 +20,7 @@ use crate::pose::icp::{IcpOptions, IcpWorkspace};
 use crate::pose::segment::{SegmentOptions, extract_segment, surface_plane};
 use crate::render::{Instance, RenderError, Renderer};
 use crate::world::objects::ObjectId;
+use crate::world::scene::SUPPORT_INSTANCE;
 
 /// One view of a round: its frame and what the detector found in it.
 pub struct ViewDetections<'a> {
@@ -218,6 +219,42 @@ pub fn register_fused(
     })
 }
 
+/// Renders the depth and instance ids of `labels` (instance `i + 1` for `labels[i]`; those
+/// without a mesh left out) and of `supports` from `frame`'s camera; returns the labels'
+/// instances in that camera.
+fn render_labels<'m>(
+    renderer: &mut Renderer,
+    frame: &RgbdFrame,
+    labels: &[SelfLabel],
+    mesh: impl Fn(ObjectId) -> Option<&'m Mesh>,
+    supports: &[(std::sync::Arc<Mesh>, Isometry3<f64>)],
+) -> Result<Vec<LabelInstance<'m>>, RenderError> {
+    let to_cam = frame.camera_pose.inverse();
+    let instances: Vec<LabelInstance<'m>> = labels
+        .iter()
+        .enumerate()
+        .filter_map(|(i, l)| {
+            Some(LabelInstance {
+                mesh: mesh(l.object_id)?,
+                pose: to_cam * l.pose,
+                instance: i as u16 + 1,
+                obj_id: l.object_id.0,
+            })
+        })
+        .collect();
+    let mut scene: Vec<Instance<'_>> = instances
+        .iter()
+        .map(|l| Instance::new(l.mesh, l.pose, l.instance))
+        .collect();
+    scene.extend(
+        supports
+            .iter()
+            .map(|(m, pose)| Instance::new(m, to_cam * pose, SUPPORT_INSTANCE)),
+    );
+    renderer.render_depth(&render_intrinsics(&frame.intrinsics), &scene, None)?;
+    Ok(instances)
+}
+
 /// Renders `labels` (and `supports`) into `frame`'s view and counts, per label, its visible
 /// pixels with a depth return and those whose observed depth agrees with the rendered one
 /// within `distance`: `(agreeing, compared)` per label, in order.
@@ -232,25 +269,7 @@ pub fn depth_agreement<'m>(
     supports: &[(std::sync::Arc<Mesh>, Isometry3<f64>)],
     distance: f64,
 ) -> Result<Vec<(u64, u64)>, RenderError> {
-    let k = render_intrinsics(&frame.intrinsics);
-    let to_cam = frame.camera_pose.inverse();
-    let mut scene: Vec<Instance<'_>> = labels
-        .iter()
-        .enumerate()
-        .filter_map(|(i, l)| {
-            Some(Instance::new(
-                mesh(l.object_id)?,
-                to_cam * l.pose,
-                i as u16 + 1,
-            ))
-        })
-        .collect();
-    scene.extend(
-        supports.iter().map(|(m, pose)| {
-            Instance::new(m, to_cam * pose, crate::world::scene::SUPPORT_INSTANCE)
-        }),
-    );
-    renderer.render_depth(&k, &scene, None)?;
+    render_labels(renderer, frame, labels, mesh, supports)?;
     let mut counts = vec![(0u64, 0u64); labels.len()];
     let to_m = frame.intrinsics.depth_scale / 1000.0;
     for ((&id, &rendered), &observed) in renderer
@@ -286,34 +305,11 @@ pub fn project_labels<'m>(
     mesh: impl Fn(ObjectId) -> Option<&'m Mesh>,
     supports: &[(std::sync::Arc<Mesh>, Isometry3<f64>)],
 ) -> Result<ImageLabels, RenderError> {
-    let k = render_intrinsics(&frame.intrinsics);
-    let to_cam = frame.camera_pose.inverse();
-    let instances: Vec<LabelInstance<'_>> = labels
-        .iter()
-        .enumerate()
-        .filter_map(|(i, l)| {
-            Some(LabelInstance {
-                mesh: mesh(l.object_id)?,
-                pose: to_cam * l.pose,
-                instance: i as u16 + 1,
-                obj_id: l.object_id.0,
-            })
-        })
-        .collect();
-    let mut scene: Vec<Instance<'_>> = instances
-        .iter()
-        .map(|l| Instance::new(l.mesh, l.pose, l.instance))
-        .collect();
-    scene.extend(
-        supports.iter().map(|(m, pose)| {
-            Instance::new(m, to_cam * pose, crate::world::scene::SUPPORT_INSTANCE)
-        }),
-    );
-    renderer.render_depth(&k, &scene, None)?;
+    let instances = render_labels(renderer, frame, labels, mesh, supports)?;
     let visible = renderer.ids().to_vec();
     label_image(
         renderer,
-        &k,
+        &render_intrinsics(&frame.intrinsics),
         &instances,
         &visible,
         &frame.depth,
