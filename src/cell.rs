@@ -283,6 +283,27 @@ impl Cell {
         })
     }
 
+    /// Where the tool centre point is, read live from `arm` (FK of the tool link).
+    pub fn tool_pose_source(&self, arm: Arc<dyn Arm>) -> crate::world::hand::ToolPose {
+        let robot = self.robot.clone();
+        let tool = self.tool;
+        let base = self.full_configuration(&self.home);
+        let variables = self.arm_variables.clone();
+        Box::new(move || {
+            let mut q = base.clone();
+            for (&v, &x) in variables.iter().zip(arm.state().positions()) {
+                q[v] = x;
+            }
+            robot.link_pose(&q, tool)
+        })
+    }
+
+    /// `T_world_tool` for arm joints `arm_q`.
+    pub fn tool_pose(&self, arm_q: &[f64]) -> Isometry3<f64> {
+        self.robot
+            .link_pose(&self.full_configuration(arm_q), self.tool)
+    }
+
     /// A collision checker over this cell.
     pub fn collision_checker(&self) -> CollisionChecker {
         CollisionChecker::new(self.robot.clone(), self.collision.clone())
@@ -300,12 +321,18 @@ impl Cell {
 
     /// A motion planner for the arm (trajectories sampled at the control rate).
     pub fn planner(&self) -> MotionPlanner {
+        self.planner_in(self.collision.clone())
+    }
+
+    /// A motion planner that checks against `world` (this cell's model with objects added,
+    /// see [`CollisionModel::with`]).
+    pub fn planner_in(&self, world: Arc<CollisionModel>) -> MotionPlanner {
         MotionPlanner::new(
             self.robot.clone(),
             self.arm_variables.clone(),
             self.full_configuration(&self.home),
             TrajectoryGenerator::new(self.limits.clone(), self.control_dt()),
-            self.collision_checker(),
+            CollisionChecker::new(self.robot.clone(), world),
             PlanOptions::default(),
         )
     }

@@ -6,7 +6,7 @@ mod common;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use physcell::geometry::primitives::box_mesh;
-use physcell::selflearn::grasp::{GraspOptions, antipodal_grasps, plan_grasp};
+use physcell::selflearn::grasp::{GraspOptions, GraspWorlds, antipodal_grasps, plan_grasp};
 
 #[test]
 fn a_box_on_the_table_is_grasped_from_above_within_reach() {
@@ -24,7 +24,14 @@ fn a_box_on_the_table_is_grasped_from_above_within_reach() {
             Translation3::new(0.02, -0.05, 0.015),
             UnitQuaternion::from_euler_angles(std::f64::consts::FRAC_PI_2, 0.0, 0.3),
         );
-    let planned = plan_grasp(cell, &pose, &grasps, &options).expect("a reachable grasp");
+    let planned = plan_grasp(
+        cell,
+        &GraspWorlds::static_only(cell),
+        &pose,
+        &grasps,
+        &options,
+    )
+    .expect("a reachable grasp");
     let approach = planned.tool_pose.rotation * Vector3::z();
     assert!(approach.z < -0.99, "from above: {approach}");
     for (joints, target) in [
@@ -50,7 +57,14 @@ fn a_box_on_the_table_is_grasped_from_above_within_reach() {
 
     let far = Isometry3::translation(3.0, 0.0, 0.02);
     assert!(
-        plan_grasp(cell, &far, &grasps, &options).is_none(),
+        plan_grasp(
+            cell,
+            &GraspWorlds::static_only(cell),
+            &far,
+            &grasps,
+            &options
+        )
+        .is_none(),
         "out of reach"
     );
 }

@@ -7,7 +7,7 @@ mod common;
 use std::sync::{Arc, RwLock};
 
 use common::builtin_world as fixture;
-use physcell::dataset::labels::Listed;
+use physcell::dataset::labels::{Listed, UNLABELED_CLASS};
 use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
 use physcell::detect::average_precision::iou;
 use physcell::detect::sim_mask::SimMaskDetector;
@@ -147,6 +147,7 @@ fn fused_views_give_labels_that_match_the_truth_in_every_view() {
             &labels,
             |id| f.set.meshes.get(&id).map(|m| m.as_ref()),
             &world.supports,
+            options.unexplained_margin,
         )
         .unwrap();
         for label in projected
@@ -183,6 +184,43 @@ fn fused_views_give_labels_that_match_the_truth_in_every_view() {
         "{good} of {kept} labels with box IoU ≥ 0.5"
     );
     assert!(mean_mask >= 0.7, "mean mask IoU {mean_mask:.3}");
+
+    // An object left out of the labels is marked as unlabeled foreground, not background,
+    // and the table stays background.
+    let (left_out, rest) = labels.split_first().unwrap();
+    let (mut out_px, mut out_marked, mut bg_px, mut bg_marked) = (0u64, 0u64, 0u64, 0u64);
+    for (v, frame) in frames.iter().enumerate() {
+        let projected = project_labels(
+            &mut render,
+            frame,
+            rest,
+            |id| f.set.meshes.get(&id).map(|m| m.as_ref()),
+            &world.supports,
+            options.unexplained_margin,
+        )
+        .unwrap();
+        for (&truth, &class) in images[v].labels.class.iter().zip(&projected.class) {
+            if u32::from(truth) == left_out.object_id.0 {
+                out_px += 1;
+                out_marked += u64::from(class == UNLABELED_CLASS);
+            } else if truth == 0 {
+                bg_px += 1;
+                bg_marked += u64::from(class == UNLABELED_CLASS);
+            }
+        }
+    }
+    assert!(out_px > 0);
+    eprintln!(
+        "left-out object: {out_marked} of {out_px} pixels unlabeled; background: {bg_marked} of {bg_px}"
+    );
+    assert!(
+        out_marked as f64 >= 0.8 * out_px as f64,
+        "{out_marked} of {out_px} pixels of the left-out object marked"
+    );
+    assert!(
+        (bg_marked as f64) <= 0.01 * bg_px as f64,
+        "{bg_marked} of {bg_px} background pixels marked"
+    );
 }
 
 #[test]

@@ -119,7 +119,8 @@
   </joint>
   <link name="flange"/>
 
-  <!-- Parallel-jaw gripper: fingers open along the flange y axis. -->
+  <!-- Parallel-jaw gripper: fingers open along the flange y axis, up to 14 cm apart (like a
+       Robotiq 2F-140), wide enough for most of the built-in objects. -->
   <joint name="gripper_mount_joint" type="fixed">
     <parent link="flange"/>
     <child link="gripper_base"/>
@@ -137,7 +138,7 @@
     <child link="left_finger"/>
     <origin xyz="0 0.006 0.075" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
-    <limit lower="0" upper="0.04" velocity="0.1" effort="40"/>
+    <limit lower="0" upper="0.07" velocity="0.1" effort="40"/>
   </joint>
   <link name="left_finger">
     <collision>
@@ -151,7 +152,7 @@
     <child link="right_finger"/>
     <origin xyz="0 -0.006 0.075" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="0" upper="0.04" velocity="0.1" effort="40"/>
+    <limit lower="0" upper="0.07" velocity="0.1" effort="40"/>
     <mimic joint="finger_joint" multiplier="1" offset="0"/>
   </joint>
   <link name="right_finger">

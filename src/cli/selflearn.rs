@@ -135,7 +135,13 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
     let mut renderer = Renderer::new();
     let mut grades = Vec::new();
     for ((_, frame, _), image) in round.views.iter().zip(&round.images) {
-        let truth_labels = project(&mut renderer, frame, &truth, &assets)?;
+        let truth_labels = project(
+            &mut renderer,
+            frame,
+            &truth,
+            &assets,
+            options.unexplained_margin,
+        )?;
         grades.extend(grade(&image.labels, &truth_labels));
     }
     let kept = grades.len();

@@ -145,6 +145,17 @@ fn default_up() -> [f64; 3] {
     [0.0, 0.0, 1.0]
 }
 
+/// `[[placements]]`: a spot on the resting surface where self-learning's pick-and-place puts
+/// an object down.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlacementConfig {
+    /// Name, unique in the cell.
+    pub name: String,
+    /// x, y in the surface frame (from the surface's top centre), metres; inside the extent.
+    pub position: [f64; 2],
+}
+
 /// `[sim]`: the simulated world's physics and camera.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -286,6 +297,8 @@ struct CellFile {
     obstacles: Vec<ObstacleConfig>,
     viewpoints: Vec<ViewpointConfig>,
     #[serde(default)]
+    placements: Vec<PlacementConfig>,
+    #[serde(default)]
     sim: SimConfig,
     #[serde(default)]
     daemon: DaemonConfig,
@@ -314,6 +327,8 @@ pub struct CellConfig {
     pub viewpoints: Vec<ViewpointConfig>,
     /// `T_world_camera` for each viewpoint, same order as `viewpoints`.
     pub viewpoint_poses: Vec<Isometry3<f64>>,
+    /// Where pick-and-place puts objects down.
+    pub placements: Vec<PlacementConfig>,
     /// Calibration folder.
     pub calibration_dir: PathBuf,
     /// Camera intrinsics from `calibration/camera.toml`.
@@ -378,6 +393,7 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
         c.finite_all(&format!("obstacles[{i}].rpy"), &o.rpy)?;
     }
     let viewpoint_poses = validate_viewpoints(&path, &file.viewpoints)?;
+    validate_placements(&path, &file.placements, file.surface.extent)?;
     c.positive("sim.gravity", file.sim.gravity)?;
     let dt = c.positive("sim.timestep", file.sim.timestep)?;
     if dt > 0.05 {
@@ -420,6 +436,7 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
         obstacles: file.obstacles,
         viewpoints: file.viewpoints,
         viewpoint_poses,
+        placements: file.placements,
         calibration_dir,
         camera,
         hand_eye,
@@ -554,6 +571,39 @@ fn validate_viewpoints(
         poses.push(pose);
     }
     Ok(poses)
+}
+
+fn validate_placements(
+    path: &Path,
+    placements: &[PlacementConfig],
+    extent: [f64; 2],
+) -> Result<(), ConfigError> {
+    let c = Checker { path };
+    for (i, p) in placements.iter().enumerate() {
+        if placements[..i].iter().any(|q| q.name == p.name) {
+            return Err(ConfigError::invalid(
+                path,
+                format!("placements[{i}].name"),
+                &p.name,
+                "duplicate placement name",
+            ));
+        }
+        c.finite_all(&format!("placements[{i}].position"), &p.position)?;
+        for k in 0..2 {
+            if p.position[k].abs() > extent[k] / 2.0 {
+                return Err(ConfigError::invalid(
+                    path,
+                    format!("placements[{i}].position[{k}]"),
+                    p.position[k],
+                    format!(
+                        "outside the surface extent (±{} m from its centre)",
+                        extent[k] / 2.0
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 impl ObstacleConfig {

@@ -12,8 +12,8 @@ mod paths;
 
 pub use calib::{CameraIntrinsics, Distortion, PoseFile, load_camera, load_pose_file};
 pub use cell::{
-    CellConfig, DaemonConfig, MotionConfig, ObstacleConfig, PerJoint, RobotConfig, SimConfig,
-    SurfaceConfig, SurfaceKind, ViewpointConfig, load_cell_config,
+    CellConfig, DaemonConfig, MotionConfig, ObstacleConfig, PerJoint, PlacementConfig, RobotConfig,
+    SimConfig, SurfaceConfig, SurfaceKind, ViewpointConfig, load_cell_config,
 };
 pub use error::ConfigError;
 pub use paths::normalize_lexically;

@@ -4,16 +4,19 @@
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
+use std::time::Duration;
 
 use super::DaemonError;
 use crate::camera::{Camera, SimCamera};
 use crate::cell::Cell;
 use crate::geometry::Mesh;
 use crate::robot::{Arm, Gripper, SimArm, SimGripper};
-use crate::world::ConvexCache;
+use crate::world::PhysicsBody;
 use crate::world::drop::{ObjectSet, sim_scene};
-use crate::world::objects::ObjectLibrary;
+use crate::world::hand::{FingerGeometry, SimHand, follow_in_background};
+use crate::world::objects::{ObjectId, ObjectLibrary};
 use crate::world::scene::{SimScene, WorldLighting};
+use crate::world::{ConvexCache, PhysicsWorld};
 
 /// The simulated cell the daemon runs.
 pub struct SimBackend {
@@ -27,7 +30,14 @@ pub struct SimBackend {
     pub library: ObjectLibrary,
     /// Render meshes by object id (for recordings' scene updates).
     pub meshes: BTreeMap<u32, Arc<Mesh>>,
+    /// The world's side of the gripper: what the fingers hold.
+    pub hand: Arc<SimHand>,
+    /// Physical bodies (convex decompositions) by object id.
+    pub bodies: BTreeMap<ObjectId, PhysicsBody>,
 }
+
+/// How often the held object is moved with the tool: as often as the camera's frames.
+const HAND_PERIOD: Duration = Duration::from_millis(10);
 
 impl SimBackend {
     /// Starts the arm and gripper and drops `objects` library objects on the surface with
@@ -55,12 +65,25 @@ impl SimBackend {
             .open()
             .map_err(|e| backend("simulated gripper", &e))?;
         let meshes = set.meshes.iter().map(|(id, m)| (id.0, m.clone())).collect();
+        let arm = Arc::new(arm);
+        let scene = Arc::new(RwLock::new(scene));
+        let hand = Arc::new(SimHand::new(
+            scene.clone(),
+            set.bodies.clone(),
+            PhysicsWorld::new(&cell.supports(), cell.physics_options()),
+            cell.tool_pose_source(arm.clone()),
+            FingerGeometry::BUILT_IN,
+        ));
+        follow_in_background(&hand, HAND_PERIOD);
+        gripper.set_contact(hand.clone());
         Ok(SimBackend {
-            arm: Arc::new(arm),
+            arm,
             gripper: Arc::new(gripper),
-            scene: Arc::new(RwLock::new(scene)),
+            scene,
             library,
             meshes,
+            hand,
+            bodies: set.bodies,
         })
     }
 

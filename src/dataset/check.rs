@@ -27,6 +27,7 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 use super::bop::{BopError, GtEntry, GtInfoEntry, read_depth_png, read_rgb};
+use super::labels::UNLABELED_CLASS;
 use super::reader::{
     BopDataset, InstanceMasks, Mask, SceneReader, read_dataset_info_if_present,
     read_models_info_if_present,
@@ -613,7 +614,8 @@ impl Checker {
     }
 
     /// Compares the class image with the visible masks: a pixel of class `c > 0` must be
-    /// visible in an instance of object `c`, a background pixel in none.
+    /// visible in an instance of object `c`, a background pixel in none; an
+    /// [`UNLABELED_CLASS`] pixel may be anywhere (it names no object).
     fn class_image(
         &mut self,
         scene: &SceneReader,
@@ -641,15 +643,16 @@ impl Checker {
                     .filter(move |(_, v)| v.as_ref().is_some_and(|v| v.pixels[i]))
                     .map(|(e, _)| e.obj_id)
             };
-            let ok = if all_masks {
-                if c == 0 {
-                    covering().next().is_none()
+            let ok = c == UNLABELED_CLASS
+                || if all_masks {
+                    if c == 0 {
+                        covering().next().is_none()
+                    } else {
+                        covering().any(|o| o == u32::from(c))
+                    }
                 } else {
-                    covering().any(|o| o == u32::from(c))
-                }
-            } else {
-                c == 0 || gt.iter().any(|e| e.obj_id == u32::from(c))
-            };
+                    c == 0 || gt.iter().any(|e| e.obj_id == u32::from(c))
+                };
             if !ok {
                 bad += 1;
                 first.get_or_insert((i as u32 % w, i as u32 / w, c));

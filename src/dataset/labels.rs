@@ -59,9 +59,15 @@ pub enum Listed {
 pub struct ImageLabels {
     /// The listed instances, in input order.
     pub instances: Vec<InstanceLabel>,
-    /// `obj_id` of the visible surface per pixel, 0 for background and supports.
+    /// `obj_id` of the visible surface per pixel, 0 for background and supports,
+    /// [`UNLABELED_CLASS`] for surfaces known to be an object the labels do not name.
     pub class: Vec<u16>,
 }
+
+/// The class-image value of a pixel that shows some object the labels do not name (a
+/// self-labeled image's unexplained foreground): neither background nor any class, so
+/// training leaves it out of the loss. A physcell extension of BOP's `class/` images.
+pub const UNLABELED_CLASS: u16 = u16::MAX;
 
 /// Labels `instances` in an image whose visible instance ids are `visible_ids` (supports and
 /// background: any id not among the instances) and whose sensor depth is `depth_raw` (0 = no

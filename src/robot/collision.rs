@@ -45,6 +45,22 @@ pub struct Obstacle {
 }
 
 impl Obstacle {
+    /// Any parry shape at `pose`, contained in a sphere of `radius` about the pose's origin.
+    pub fn new(
+        name: impl Into<String>,
+        pose: Isometry3<f64>,
+        shape: SharedShape,
+        radius: f64,
+    ) -> Self {
+        Obstacle {
+            name: name.into(),
+            pose,
+            shape,
+            radius,
+            parry_pose: to_glam_pose(&pose),
+        }
+    }
+
     /// A box of full size `size` centred at `pose`.
     pub fn cuboid(name: impl Into<String>, pose: Isometry3<f64>, size: [f64; 3]) -> Self {
         let h = [size[0] / 2.0, size[1] / 2.0, size[2] / 2.0];
@@ -146,6 +162,32 @@ impl CollisionModel {
             obstacles,
             levers,
         }
+    }
+
+    /// This model with `obstacles` added to the static world and `attached` shapes moving with
+    /// their links: what a pick-and-place plans in, the objects around the one picked as
+    /// obstacles and the picked one in the gripper. An attached shape is checked against
+    /// the obstacles only (it touches the fingers holding it by construction).
+    pub fn with(
+        &self,
+        robot: &RobotModel,
+        obstacles: impl IntoIterator<Item = Obstacle>,
+        attached: impl IntoIterator<Item = LinkShape>,
+    ) -> CollisionModel {
+        let mut out = CollisionModel {
+            shapes: self.shapes.clone(),
+            self_pairs: self.self_pairs.clone(),
+            env_shapes: self.env_shapes.clone(),
+            obstacles: self.obstacles.clone(),
+            levers: self.levers.clone(),
+        };
+        out.obstacles.extend(obstacles);
+        for shape in attached {
+            out.env_shapes.push(out.shapes.len() as u16);
+            out.levers.push(lever_arms(robot, &shape));
+            out.shapes.push(shape);
+        }
+        out
     }
 
     /// The robot's shapes.

@@ -18,5 +18,5 @@ pub use model::{LinkId, RobotModel};
 pub use motion::{JointTrajectory, MotionError, MotionLimits, TrajectoryGenerator};
 pub use plan::{MotionPlanner, PlanError, PlanOptions};
 pub use sim_arm::{LoopStats, SimArm, SimArmOptions};
-pub use sim_gripper::SimGripper;
+pub use sim_gripper::{FingerContact, SimGripper};
 pub use urdf::{UrdfError, UrdfWarning, ValidatedUrdf, load_urdf, parse_urdf};

@@ -1,7 +1,8 @@
 //! The simulated parallel-jaw gripper: fingers move at a constant speed towards the target
 //! width; the state is computed from the time since the last command (no thread needed).
+//! What the fingers meet comes from the simulated world through [`FingerContact`].
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use super::backend::{Gripper, GripperError, GripperStatus};
@@ -14,11 +15,23 @@ struct Motion {
     obstruction: Option<f64>,
 }
 
+/// The simulated world's side of a grasp: what closing fingers meet, and what opening them
+/// lets go of.
+pub trait FingerContact: Send + Sync {
+    /// The fingers start closing from width `from` towards `target`: the width at which they
+    /// stop on an object (which the world then holds between them), `None` when they meet
+    /// nothing.
+    fn closing(&self, from: f64, target: f64) -> Option<f64>;
+    /// The fingers start opening: whatever they held is released.
+    fn opening(&self);
+}
+
 /// A simulated gripper with a stroke of `max_width` and finger speed `speed` (m/s, width).
 pub struct SimGripper {
     max_width: f64,
     speed: f64,
     motion: Mutex<Motion>,
+    contact: Mutex<Option<Arc<dyn FingerContact>>>,
 }
 
 impl SimGripper {
@@ -33,7 +46,14 @@ impl SimGripper {
                 started: Instant::now(),
                 obstruction: None,
             }),
+            contact: Mutex::new(None),
         }
+    }
+
+    /// Connects the fingers to a simulated world: from now on, closing asks it where the
+    /// fingers stop and opening releases what it holds.
+    pub fn set_contact(&self, contact: Arc<dyn FingerContact>) {
+        *self.contact.lock().unwrap_or_else(|e| e.into_inner()) = Some(contact);
     }
 
     /// Places (or removes) an object between the fingers: closing stops at `width`.
@@ -78,13 +98,31 @@ impl Gripper for SimGripper {
                 max: self.max_width,
             });
         }
+        let now_width = {
+            let m = self.motion.lock().unwrap_or_else(|e| e.into_inner());
+            self.width_of(&m).0
+        };
+        // The world is asked without the motion lock held: a release runs its physics, and
+        // the status stays readable meanwhile.
+        let contact = self
+            .contact
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clone();
+        let obstruction = match contact {
+            Some(world) if width < now_width => Some(world.closing(now_width, width)),
+            Some(world) if width > now_width => {
+                world.opening();
+                Some(None)
+            }
+            _ => None,
+        };
         let mut m = self.motion.lock().unwrap_or_else(|e| e.into_inner());
-        let (now_width, _, _) = self.width_of(&m);
         *m = Motion {
             from: now_width,
             target: width,
             started: Instant::now(),
-            obstruction: m.obstruction,
+            obstruction: obstruction.unwrap_or(m.obstruction),
         };
         Ok(())
     }

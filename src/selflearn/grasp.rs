@@ -7,19 +7,21 @@
 //! The tool frame is the gripper's: z the approach direction (out of the gripper, into the
 //! object), y the direction the fingers close along.
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 use crate::cell::Cell;
 use crate::geometry::Mesh;
 use crate::geometry::mesh_ops::MeshOps;
-use crate::robot::{IkOptions, IkSolver};
+use crate::robot::{CollisionChecker, CollisionModel, IkOptions, IkSolver};
 
 /// How grasps are generated and chosen.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GraspOptions {
     /// The gripper's largest opening, m.
     pub max_opening: f64,
-    /// Free space kept on each side of the object when the fingers open, m. Default 1 cm.
+    /// Free space kept on each side of the object when the fingers open, m. Default 7.5 mm.
     pub clearance: f64,
     /// How deep the tool point reaches past the face the gripper approaches, m (or to the
     /// object's centre, when that is nearer). Default 1 cm: the fingertips reach about 1 cm
@@ -38,7 +40,7 @@ impl GraspOptions {
     pub fn for_opening(max_opening: f64) -> Self {
         GraspOptions {
             max_opening,
-            clearance: 0.01,
+            clearance: 0.0075,
             depth: 0.01,
             pregrasp_distance: 0.10,
             max_upward_approach: 0.1,
@@ -112,15 +114,48 @@ pub struct PlannedGrasp {
     pub grasp_joints: Vec<f64>,
 }
 
+/// What a grasp is checked against: `clear` for the pre-grasp (everything, the object to be
+/// grasped included), `touching` for the grasp itself (everything but that object, which the
+/// fingers reach around).
+pub struct GraspWorlds {
+    /// The world the pre-grasp must be clear of.
+    pub clear: Arc<CollisionModel>,
+    /// The world the grasp must be clear of.
+    pub touching: Arc<CollisionModel>,
+}
+
+impl GraspWorlds {
+    /// The cell's static world alone, for both.
+    pub fn static_only(cell: &Cell) -> Self {
+        GraspWorlds {
+            clear: cell.collision.clone(),
+            touching: cell.collision.clone(),
+        }
+    }
+}
+
 /// The first of `grasps` of the object at `object_pose` (world) whose pre-grasp and grasp
 /// poses the arm reaches without collision, trying approaches from above first; `None`
 /// when none is reachable.
 pub fn plan_grasp(
     cell: &Cell,
+    worlds: &GraspWorlds,
     object_pose: &Isometry3<f64>,
     grasps: &[Grasp],
     options: &GraspOptions,
 ) -> Option<PlannedGrasp> {
+    plan_grasps(cell, worlds, object_pose, grasps, options).next()
+}
+
+/// Every one of `grasps` of the object at `object_pose` that the arm reaches without
+/// collision (pre-grasp and grasp), approaches from above first, solved lazily.
+pub fn plan_grasps<'a>(
+    cell: &'a Cell,
+    worlds: &'a GraspWorlds,
+    object_pose: &Isometry3<f64>,
+    grasps: &'a [Grasp],
+    options: &'a GraspOptions,
+) -> impl Iterator<Item = PlannedGrasp> + 'a {
     let mut ranked: Vec<(f64, &Grasp, Isometry3<f64>)> = grasps
         .iter()
         .map(|g| {
@@ -132,35 +167,43 @@ pub fn plan_grasp(
         .collect();
     ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
     let ik = IkSolver::new(&cell.robot, cell.tool);
-    let mut checker = cell.collision_checker();
+    let mut clear = CollisionChecker::new(cell.robot.clone(), worlds.clear.clone());
+    let mut touching = CollisionChecker::new(cell.robot.clone(), worlds.touching.clone());
     let home = cell.full_configuration(&cell.home);
-    for (k, (_, grasp, tool)) in ranked.into_iter().enumerate() {
-        let back = tool.rotation * Vector3::z() * -options.pregrasp_distance;
-        let pregrasp = Isometry3::from_parts(
-            Translation3::from(tool.translation.vector + back),
-            tool.rotation,
-        );
-        let ik_options = IkOptions::default().with_seed(k as u64);
-        let pre = ik.solve(&cell.robot, &pregrasp, &home, &ik_options, |q| {
-            checker.check(q).is_none()
-        });
-        if !pre.success {
-            continue;
-        }
-        let at = ik.solve(&cell.robot, &tool, &pre.q, &ik_options, |q| {
-            checker.check(q).is_none()
-        });
-        if !at.success {
-            continue;
-        }
-        return Some(PlannedGrasp {
-            grasp: *grasp,
-            tool_pose: tool,
-            pregrasp_joints: cell.arm_joints(&pre.q),
-            grasp_joints: cell.arm_joints(&at.q),
-        });
-    }
-    None
+    ranked
+        .into_iter()
+        .enumerate()
+        .filter_map(move |(k, (_, grasp, tool))| {
+            let pregrasp = backed_off(&tool, options.pregrasp_distance);
+            let ik_options = IkOptions::default().with_seed(k as u64);
+            let pre = ik.solve(&cell.robot, &pregrasp, &home, &ik_options, |q| {
+                clear.check(q).is_none()
+            });
+            if !pre.success {
+                return None;
+            }
+            let at = ik.solve(&cell.robot, &tool, &pre.q, &ik_options, |q| {
+                touching.check(q).is_none()
+            });
+            if !at.success {
+                return None;
+            }
+            Some(PlannedGrasp {
+                grasp: *grasp,
+                tool_pose: tool,
+                pregrasp_joints: cell.arm_joints(&pre.q),
+                grasp_joints: cell.arm_joints(&at.q),
+            })
+        })
+}
+
+/// `tool` moved `distance` back along its approach (tool −z).
+pub fn backed_off(tool: &Isometry3<f64>, distance: f64) -> Isometry3<f64> {
+    let back = tool.rotation * Vector3::z() * -distance;
+    Isometry3::from_parts(
+        Translation3::from(tool.translation.vector + back),
+        tool.rotation,
+    )
 }
 
 #[cfg(test)]
@@ -192,7 +235,9 @@ mod tests {
             let reach = -g.tool_in_object.translation.vector[a] * approach[a].signum();
             assert!((reach - (half[a] - 0.01)).abs() < 1e-6);
         }
-        let too_small = antipodal_grasps(&mesh, &GraspOptions::for_opening(0.05));
-        assert!(too_small.iter().all(|g| (g.width - 0.04).abs() < 1e-6));
+        // A 6 cm opening leaves the 6 cm face too little clearance, not the 4 cm one.
+        let narrower = antipodal_grasps(&mesh, &GraspOptions::for_opening(0.06));
+        assert_eq!(narrower.len(), 8);
+        assert!(narrower.iter().all(|g| (g.width - 0.04).abs() < 1e-6));
     }
 }

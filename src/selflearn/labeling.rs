@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use nalgebra::{Isometry3, Point3};
 
 use crate::camera::{RgbdFrame, render_intrinsics};
-use crate::dataset::labels::{ImageLabels, LabelInstance, Listed, label_image};
+use crate::dataset::labels::{ImageLabels, LabelInstance, Listed, UNLABELED_CLASS, label_image};
 use crate::detect::DetectedInstance;
 use crate::geometry::Mesh;
 use crate::pose::cloud::PointCloud;
@@ -67,6 +67,10 @@ pub struct LabelingOptions {
     pub min_depth_agreement: f64,
     /// See `min_depth_agreement`, m. Default 1 cm.
     pub agreement_distance: f64,
+    /// A pixel whose observed depth is this much nearer than every rendered label and support
+    /// shows an unlabeled object (see [`project_labels`]), m. Default 1.5 cm: clear of the
+    /// sensor's noise at working distance.
+    pub unexplained_margin: f64,
     /// ICP of the registration.
     pub icp: IcpOptions,
 }
@@ -84,6 +88,7 @@ impl Default for LabelingOptions {
             min_confidence: 0.6,
             min_depth_agreement: 0.6,
             agreement_distance: 0.01,
+            unexplained_margin: 0.015,
             icp: IcpOptions::default(),
         }
     }
@@ -294,7 +299,10 @@ pub fn depth_agreement<'m>(
 
 /// Step 5: the labels of `labels` in a frame seen from `camera_pose`: each object rendered
 /// at its self-labeled pose (`mesh` by object id), visible where it is the nearest of them
-/// (and of `supports`), instance ids in `labels` order from 1.
+/// (and of `supports`), instance ids in `labels` order from 1. Pixels whose observed depth
+/// is more than `unexplained_margin` in front of everything rendered show an object nobody
+/// labeled: their class is [`UNLABELED_CLASS`], so that training neither learns them as
+/// background nor as any object.
 ///
 /// # Errors
 /// A pose the renderer refuses.
@@ -304,15 +312,40 @@ pub fn project_labels<'m>(
     labels: &[SelfLabel],
     mesh: impl Fn(ObjectId) -> Option<&'m Mesh>,
     supports: &[(std::sync::Arc<Mesh>, Isometry3<f64>)],
+    unexplained_margin: f64,
 ) -> Result<ImageLabels, RenderError> {
     let instances = render_labels(renderer, frame, labels, mesh, supports)?;
     let visible = renderer.ids().to_vec();
-    label_image(
+    let unexplained = unexplained_foreground(renderer.depth(), frame, unexplained_margin);
+    let mut image = label_image(
         renderer,
         &render_intrinsics(&frame.intrinsics),
         &instances,
         &visible,
         &frame.depth,
         Listed::Seen,
-    )
+    )?;
+    for (class, _) in image
+        .class
+        .iter_mut()
+        .zip(&unexplained)
+        .filter(|(_, u)| **u)
+    {
+        *class = UNLABELED_CLASS;
+    }
+    Ok(image)
+}
+
+/// Pixels whose observed depth is nearer than the rendered labels and supports (`rendered`,
+/// m, 0 where nothing was drawn) by more than `margin`: a surface in front of everything the
+/// labels explain — an object that was not labeled, or one that hides a label.
+fn unexplained_foreground(rendered: &[f32], frame: &RgbdFrame, margin: f64) -> Vec<bool> {
+    let to_m = frame.intrinsics.depth_scale / 1000.0;
+    rendered
+        .iter()
+        .zip(&frame.depth)
+        .map(|(&r, &observed)| {
+            observed > 0 && (r <= 0.0 || f64::from(observed) * to_m < f64::from(r) - margin)
+        })
+        .collect()
 }

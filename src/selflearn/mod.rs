@@ -1,9 +1,10 @@
 //! Self-learning (the paper's Alg. 6): the robot labels its own images from confident
-//! multi-view estimates. So far: one labeling round through the cell's views ([`round`],
-//! built on [`labeling`]) and grasps planned from an object's geometry ([`grasp`]);
-//! executing pick-and-place (the gripper holding the object in the physics world),
-//! retraining and the daemon's sessions are still to come.
+//! multi-view estimates and rearranges the scene between rounds. One labeling round through
+//! the cell's views ([`round`], built on [`labeling`]); grasps planned from an object's
+//! geometry ([`grasp`]) and pick-and-place onto the cell's placements ([`reconfigure`]).
 
+pub mod audit;
 pub mod grasp;
 pub mod labeling;
+pub mod reconfigure;
 pub mod round;

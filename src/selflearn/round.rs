@@ -138,7 +138,13 @@ pub fn label_round(
     let images = views
         .iter()
         .map(|(_, frame, _)| {
-            let projected = project(&mut renderer, frame, &labels, assets)?;
+            let projected = project(
+                &mut renderer,
+                frame,
+                &labels,
+                assets,
+                options.unexplained_margin,
+            )?;
             Ok(LabeledImage {
                 camera_pose: frame.camera_pose,
                 rgb: frame.rgb.clone(),
@@ -199,6 +205,7 @@ pub fn project(
     frame: &RgbdFrame,
     labels: &[SelfLabel],
     assets: &RoundAssets<'_>,
+    unexplained_margin: f64,
 ) -> Result<ImageLabels, RoundError> {
     Ok(project_labels(
         renderer,
@@ -206,5 +213,6 @@ pub fn project(
         labels,
         |id| assets.meshes.get(&id.0).map(|m| m.as_ref()),
         assets.supports,
+        unexplained_margin,
     )?)
 }

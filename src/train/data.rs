@@ -9,6 +9,7 @@ use indicatif::ProgressBar;
 use rayon::prelude::*;
 
 use crate::dataset::bop::BopError;
+use crate::dataset::labels::UNLABELED_CLASS;
 use crate::dataset::reader::{BopDataset, SceneReader};
 use crate::detect::contract::Classes;
 use crate::detect::segmenter::{ReducedImage, labels_at, reduce_image};
@@ -19,9 +20,14 @@ use crate::world::objects::ObjectId;
 pub struct Sample {
     /// Colour and depth.
     pub image: ReducedImage,
-    /// Class index per pixel (0 = background, `k` = `classes.ids[k - 1]`).
+    /// Class index per pixel (0 = background, `k` = `classes.ids[k - 1]`,
+    /// [`IGNORED_LABEL`] = left out of the loss).
     pub labels: Vec<u8>,
 }
+
+/// The label of a pixel training leaves out: an object the image's labels do not name
+/// ([`UNLABELED_CLASS`] in the class image). Hence at most 254 classes.
+pub const IGNORED_LABEL: u8 = u8::MAX;
 
 /// Every training image, at `width × height`.
 #[derive(Debug, Clone)]
@@ -50,7 +56,7 @@ pub enum TrainingDataError {
 }
 
 /// The classes of the datasets: the union of their `models_info.json` ids, named
-/// `obj_NNNNNN`; at most 255.
+/// `obj_NNNNNN`; at most 254.
 ///
 /// # Errors
 /// A dataset without `models_info.json` or too many objects.
@@ -67,9 +73,9 @@ pub fn dataset_classes(datasets: &[BopDataset]) -> Result<Classes, TrainingDataE
     }
     ids.sort();
     ids.dedup();
-    if ids.is_empty() || ids.len() > 255 {
+    if ids.is_empty() || ids.len() >= usize::from(IGNORED_LABEL) {
         return Err(TrainingDataError::Invalid(format!(
-            "{} object classes; the segmenter takes 1 to 255",
+            "{} object classes; the segmenter takes 1 to 254",
             ids.len()
         )));
     }
@@ -161,6 +167,7 @@ fn load_sample(
             ids.iter()
                 .map(|&id| match id {
                     0 => Ok::<u8, TrainingDataError>(0),
+                    UNLABELED_CLASS => Ok(IGNORED_LABEL),
                     id => match table.get(&id) {
                         Some(&k) => Ok(k),
                         None => {

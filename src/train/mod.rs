@@ -142,10 +142,11 @@ pub struct Trained {
 
 /// Class weights: inverse square root of each class's pixel frequency, scaled so that the
 /// mean weight over all pixels is 1; classes never seen weigh 0 (they cannot occur).
+/// Ignored pixels ([`data::IGNORED_LABEL`]) count for no class.
 pub fn class_weights(set: &TrainingSet) -> Vec<f32> {
     let mut counts = vec![0u64; set.classes.len() + 1];
     for s in &set.samples {
-        for &l in &s.labels {
+        for &l in s.labels.iter().filter(|&&l| l != data::IGNORED_LABEL) {
             counts[usize::from(l)] += 1;
         }
     }
@@ -326,7 +327,8 @@ pub fn export_onnx(
 }
 
 /// Per-pixel cross-entropy of `logits` `[B, C, H, W]` against `labels` `[B, H, W]` (u32),
-/// each pixel weighted by its class's weight, normalised by the total weight.
+/// each pixel weighted by its class's weight, normalised by the total weight. A label of
+/// `C` or more (an ignored pixel) weighs 0.
 ///
 /// # Errors
 /// Mismatched shapes.
@@ -335,12 +337,32 @@ pub fn weighted_cross_entropy(
     labels: &Tensor,
     weights: &Tensor,
 ) -> candle_core::Result<Tensor> {
+    let classes = logits.dim(1)?;
     let log_p = candle_nn::ops::log_softmax(logits, 1)?;
-    let picked = log_p.gather(&labels.unsqueeze(1)?, 1)?.squeeze(1)?;
-    let w = weights
-        .index_select(&labels.flatten_all()?, 0)?
+    // Ignored pixels gather class 0 and take the appended zero weight.
+    let ignored = labels.ge(classes as u32)?;
+    let gather_at = ignored.where_cond(&labels.zeros_like()?, labels)?;
+    let weight_at = ignored.where_cond(
+        &Tensor::full(classes as u32, labels.shape(), labels.device())?,
+        labels,
+    )?;
+    let picked = log_p.gather(&gather_at.unsqueeze(1)?, 1)?.squeeze(1)?;
+    let padded = Tensor::cat(
+        &[
+            weights,
+            &Tensor::zeros(1, weights.dtype(), weights.device())?,
+        ],
+        0,
+    )?;
+    let w = padded
+        .index_select(&weight_at.flatten_all()?, 0)?
         .reshape(picked.shape())?;
-    ((picked * &w)?.sum_all()? / w.sum_all()?.to_scalar::<f32>()? as f64)?.neg()
+    let total = w.sum_all()?.to_scalar::<f32>()?;
+    if total <= 0.0 {
+        // Nothing to learn from in this batch.
+        return (picked * 0.0)?.sum_all();
+    }
+    ((picked * &w)?.sum_all()? / f64::from(total))?.neg()
 }
 
 fn batch_tensors(
@@ -434,4 +456,41 @@ fn read_checkpoint(
     }
     adam.restore(&tensors, state.step);
     Ok(state)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ignored_pixels_do_not_enter_the_loss() {
+        // Two classes, four pixels; the last two are ignored in the second labeling.
+        let logits = Tensor::new(
+            &[[[[2.0f32, -1.0, 0.5, 3.0]], [[0.0f32, 1.0, -2.0, 0.0]]]],
+            &Device::Cpu,
+        )
+        .unwrap();
+        let weights = Tensor::new(&[1.0f32, 2.0], &Device::Cpu).unwrap();
+        let loss = |labels: &[u32]| {
+            let y = Tensor::from_vec(labels.to_vec(), (1, 1, 4), &Device::Cpu).unwrap();
+            weighted_cross_entropy(&logits, &y, &weights)
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+        };
+        let ignored = u32::from(data::IGNORED_LABEL);
+        let with_ignored = loss(&[0, 1, ignored, ignored]);
+        // The same as the loss over the first two pixels alone, by hand.
+        let log_softmax = |a: f32, b: f32, k: usize| {
+            let m = a.max(b);
+            let z = m + ((a - m).exp() + (b - m).exp()).ln();
+            [a, b][k] - z
+        };
+        let expected = -(log_softmax(2.0, 0.0, 0) + 2.0 * log_softmax(-1.0, 1.0, 1)) / 3.0;
+        assert!(
+            (with_ignored - expected).abs() < 1e-5,
+            "{with_ignored} vs {expected}"
+        );
+        assert!(loss(&[ignored; 4]).abs() < 1e-12);
+    }
 }

@@ -5,6 +5,7 @@ pub mod arrangement;
 pub mod convex_cache;
 pub mod dependency;
 pub mod drop;
+pub mod hand;
 pub mod objects;
 pub mod physics;
 pub mod scene;

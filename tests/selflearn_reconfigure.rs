@@ -1,0 +1,133 @@
+//! Pick-and-place on the simulated cell: an object grasped where it really is is carried to a
+//! free placement and settles there, with no collision found by the audit against the
+//! simulator's truth; a grasp planned from a wrong pose closes on nothing and the object
+//! stays where it was.
+
+mod common;
+
+use nalgebra::{Isometry3, Translation3};
+use physcell::daemon::backend::SimBackend;
+use physcell::robot::{Arm, Gripper};
+use physcell::selflearn::audit::TruthAudit;
+use physcell::selflearn::reconfigure::{
+    AttemptOutcome, Hands, KnownObject, ObjectGeometry, ReconfigureOptions, reconfigure,
+};
+use physcell::world::objects::ObjectId;
+
+fn truth(backend: &SimBackend) -> Vec<KnownObject> {
+    backend
+        .scene
+        .read()
+        .unwrap()
+        .objects
+        .iter()
+        .map(|o| KnownObject {
+            object_id: ObjectId(o.object_id),
+            pose: o.pose,
+        })
+        .collect()
+}
+
+#[test]
+fn an_object_is_carried_to_a_free_placement_without_collision() {
+    let f = common::builtin_world();
+    let cell = &f.cell;
+    let backend = SimBackend::start(cell, 4, 3).unwrap();
+    let known = truth(&backend);
+    let geometry = ObjectGeometry {
+        meshes: &backend.meshes,
+        bodies: &backend.bodies,
+    };
+    let hands = Hands {
+        arm: backend.arm.as_ref(),
+        gripper: backend.gripper.as_ref(),
+    };
+    let options = ReconfigureOptions::for_opening(backend.gripper.max_width());
+    let mut audit = TruthAudit::new(
+        cell,
+        backend.scene.clone(),
+        backend.hand.clone(),
+        &backend.bodies,
+    );
+    let result = reconfigure(
+        cell,
+        &hands,
+        &known,
+        &geometry,
+        &options,
+        &mut common::rng(1),
+        &mut audit,
+    );
+    eprintln!("{}", serde_json::to_string(&result).unwrap());
+    let placed = result.placed().expect("one object placed");
+    let AttemptOutcome::Placed { release_pose, .. } = &placed.outcome else {
+        unreachable!()
+    };
+    for a in &result.attempts {
+        assert!(a.collisions.is_empty(), "{:?}", a.collisions);
+    }
+    // The object rests near where it was released, on the surface; the arm is home.
+    let now = backend.scene.read().unwrap().objects.clone();
+    let moved = now
+        .iter()
+        .find(|o| o.object_id == placed.object_id)
+        .unwrap();
+    let offset = (moved.pose.translation.vector - release_pose.translation.vector).xy();
+    assert!(
+        offset.norm() < 0.03,
+        "settled {:.3} m from the release",
+        offset.norm()
+    );
+    let drop = release_pose.translation.z - moved.pose.translation.z;
+    assert!((0.0..0.03).contains(&drop), "fell {drop:.3} m");
+    assert!(backend.hand.held().is_none());
+    let home = backend.arm.state();
+    for (q, h) in home.positions().iter().zip(&cell.home) {
+        assert!((q - h).abs() < 1e-3);
+    }
+}
+
+#[test]
+fn a_grasp_from_a_wrong_pose_misses_and_leaves_the_object() {
+    let f = common::builtin_world();
+    let cell = &f.cell;
+    let backend = SimBackend::start(cell, 1, 5).unwrap();
+    let before = backend.scene.read().unwrap().objects[0].pose;
+    // The estimate is 10 cm off, towards the table's centre: the fingers close on air.
+    let surface = cell.config.surface_pose.translation.vector;
+    let towards = (surface - before.translation.vector).xy().normalize() * 0.10;
+    let wrong = KnownObject {
+        object_id: ObjectId(backend.scene.read().unwrap().objects[0].object_id),
+        pose: Translation3::new(towards.x, towards.y, 0.0) * before,
+    };
+    let geometry = ObjectGeometry {
+        meshes: &backend.meshes,
+        bodies: &backend.bodies,
+    };
+    let hands = Hands {
+        arm: backend.arm.as_ref(),
+        gripper: backend.gripper.as_ref(),
+    };
+    let options = ReconfigureOptions::for_opening(backend.gripper.max_width());
+    let mut audit = TruthAudit::new(
+        cell,
+        backend.scene.clone(),
+        backend.hand.clone(),
+        &backend.bodies,
+    );
+    let result = reconfigure(
+        cell,
+        &hands,
+        &[wrong],
+        &geometry,
+        &options,
+        &mut common::rng(2),
+        &mut audit,
+    );
+    eprintln!("{}", serde_json::to_string(&result).unwrap());
+    assert_eq!(result.attempts.len(), 1);
+    assert_eq!(result.attempts[0].outcome, AttemptOutcome::GraspMissed);
+    let after: Isometry3<f64> = backend.scene.read().unwrap().objects[0].pose;
+    assert!((after.translation.vector - before.translation.vector).norm() < 1e-9);
+    assert!(!backend.gripper.status().holding);
+}
