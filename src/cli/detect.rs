@@ -4,19 +4,17 @@
 //! The rules are those of [`physcell::detect::average_precision`].
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
 use serde_json::json;
 
 use physcell::dataset::models::load_bop_objects;
-use physcell::dataset::reader::{BopDataset, SceneReader};
-use physcell::detect::average_precision::{
-    ApOptions, ApReport, DetectionEvaluation, ImageGroundTruth, image_ground_truth,
-};
+use physcell::dataset::reader::BopDataset;
+use physcell::detect::average_precision::{ApOptions, ApReport};
 use physcell::detect::draw::draw_detections;
-use physcell::detect::{AnnotatedImage, DetectorInput, DetectorSpec};
+use physcell::detect::DetectorSpec;
+use physcell::detect::evaluate::evaluate_split;
 use physcell::eval::overlay::write_overlay;
 use physcell::world::objects::ObjectId;
 
@@ -96,8 +94,7 @@ fn eval(args: &DetectEvalArgs) -> anyhow::Result<i32> {
         bail!("{}: no such dataset folder", args.dataset.display());
     }
     let data = BopDataset::open(&args.dataset)?;
-    let scene_ids = data.scenes(&args.split);
-    if scene_ids.is_empty() {
+    if data.scenes(&args.split).is_empty() {
         let splits: Vec<&str> = data.splits().collect();
         bail!(
             "{}: no scenes in split {:?} (splits with scenes: {})",
@@ -115,56 +112,33 @@ fn eval(args: &DetectEvalArgs) -> anyhow::Result<i32> {
     let detector = spec.open(1).context("opening the detector")?;
     tracing::info!("detector: {}", detector.describe());
 
-    let limit = args.max_images.unwrap_or(usize::MAX);
-    let mut scenes: Vec<(u32, SceneReader, Vec<u32>)> = Vec::new();
-    let mut total = 0usize;
-    for &scene_id in scene_ids {
-        if total >= limit {
-            break;
-        }
-        let reader = data.open_scene(&args.split, scene_id)?;
-        let ims: Vec<u32> = reader.image_ids().take(limit - total).collect();
-        total += ims.len();
-        scenes.push((scene_id, reader, ims));
-    }
-
     let options = ApOptions {
         min_visib_fract: args.min_visib_fract,
         ..ApOptions::default()
     };
-    let mut evaluation = DetectionEvaluation::new(options);
-    let mut detect_time = Duration::ZERO;
-    let bar = images_bar(total);
-    for (scene_id, reader, ims) in &scenes {
-        for &im in ims {
-            let truth = ground_truth(reader, im, args.min_visib_fract)?;
-            let frame = reader.load_frame(im)?;
-            let input = DetectorInput {
-                frame: &frame,
-                annotated: Some(AnnotatedImage {
-                    scene: reader,
-                    im_id: im,
-                }),
+    let bar = images_bar(0);
+    let result = evaluate_split(
+        detector.as_ref(),
+        &data,
+        &args.split,
+        args.max_images,
+        options,
+        &bar,
+        |image| {
+            let Some(dir) = &args.images else {
+                return Ok(());
             };
-            let started = Instant::now();
-            let detections = detector
-                .detect(&input)
-                .with_context(|| format!("scene {scene_id} image {im}: {}", detector.describe()))?;
-            detect_time += started.elapsed();
-            let kept = evaluation.add_image(&truth, &detections);
-            if let Some(dir) = &args.images {
-                let rgb = draw_detections(&frame, &kept, &truth.boxes);
-                write_overlay(
-                    &dir.join(format!("{scene_id:06}_{im:06}.png")),
-                    &frame,
-                    &rgb,
-                )?;
-            }
-            bar.inc(1);
-        }
-    }
+            let rgb = draw_detections(image.frame, image.kept, &image.truth.boxes);
+            write_overlay(
+                &dir.join(format!("{:06}_{:06}.png", image.scene, image.image)),
+                image.frame,
+                &rgb,
+            )
+            .map_err(|e| e.to_string())
+        },
+    )?;
     bar.finish_and_clear();
-
+    let evaluation = &result.evaluation;
     let report = evaluation.report();
     let names = class_names(&data);
     let name = |id: ObjectId| {
@@ -174,7 +148,7 @@ fn eval(args: &DetectEvalArgs) -> anyhow::Result<i32> {
             .map_or_else(|| format!("obj_{:06}", id.0), |(_, n)| n.clone())
     };
     let images = evaluation.images();
-    let ms_per_image = detect_time.as_secs_f64() * 1000.0 / images.max(1) as f64;
+    let ms_per_image = result.ms_per_image();
     if args.json {
         let per_class: serde_json::Map<String, serde_json::Value> = report
             .per_class
@@ -202,35 +176,6 @@ fn eval(args: &DetectEvalArgs) -> anyhow::Result<i32> {
         );
     }
     Ok(0)
-}
-
-/// The image's ground truth, which needs `scene_gt_info.json` (its `bbox_visib` and
-/// `visib_fract`) wherever the image has instances.
-fn ground_truth(
-    reader: &SceneReader,
-    im: u32,
-    min_visib_fract: f64,
-) -> anyhow::Result<ImageGroundTruth> {
-    let a = reader.annotations();
-    let gt = a.gt.get(&im).map_or(&[][..], Vec::as_slice);
-    let info = a.gt_info.get(&im).map_or(&[][..], Vec::as_slice);
-    if gt.len() != info.len() {
-        let path = reader.dir().join("scene_gt_info.json");
-        if a.gt_info.is_empty() {
-            bail!(
-                "{}: missing; evaluating a detector needs each instance's bbox_visib and \
-                 visib_fract",
-                path.display()
-            );
-        }
-        bail!(
-            "{}: image \"{im}\" has {} entries but scene_gt.json has {} instances",
-            path.display(),
-            info.len(),
-            gt.len()
-        );
-    }
-    Ok(image_ground_truth(gt, info, min_visib_fract))
 }
 
 /// Object names from the dataset's models; empty (names fall back to `obj_NNNNNN`) when

@@ -92,11 +92,9 @@ enum Command {
     Client(client::ClientArgs),
     /// Re-run perception on a recording's frames and compare with the recorded poses.
     Replay(replay::ReplayArgs),
-    /// Self-learning: label rounds on the simulated cell.
-    Selflearn {
-        #[command(subcommand)]
-        command: selflearn::SelflearnCommand,
-    },
+    /// Self-learning sessions on the simulated cell: labeling rounds, pick-and-place between
+    /// them, retraining and the hot swap (`selflearn label`: one labeling round alone).
+    Selflearn(selflearn::SelflearnArgs),
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -123,7 +121,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Eval(args) => eval::run(args),
         Command::Train(args) => train::run(args),
         Command::Client(args) => client::run(args),
-        Command::Selflearn { command } => selflearn::run(command),
+        Command::Selflearn(args) => selflearn::run(args),
         Command::Replay(args) => replay::run(args),
         Command::Bench { command } => bench::run(command),
     }

@@ -1,33 +1,90 @@
-//! `physcell selflearn label`: one self-labeling round on the simulated cell, appended to a
-//! BOP dataset, with the labels' quality against the simulator's truth.
+//! `physcell selflearn`: a self-learning session on the simulated cell, run by the cell's
+//! daemon (started here) through its control service; `physcell selflearn label`: one
+//! labeling round alone, appended to a BOP dataset, with the labels' quality against the
+//! simulator's truth.
 
-use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::time::Instant;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use rayon::prelude::*;
+use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use physcell::cell::Cell;
 use physcell::daemon::backend::SimBackend;
-use physcell::dataset::labels::ImageLabels;
-use physcell::dataset::scene_folder::{finished_scenes, write_scene};
-use physcell::detect::average_precision::iou;
+use physcell::daemon::{BackgroundDaemon, Daemon, DaemonOptions};
 use physcell::detect::sim_mask::open_live_detector;
-use physcell::pose::hypotheses::PoseModel;
-use physcell::pose::super4pcs::Super4pcsOptions;
-use physcell::render::Renderer;
-use physcell::selflearn::labeling::{LabelingOptions, SelfLabel};
-use physcell::selflearn::round::{RoundAssets, label_round, project};
-use physcell::world::objects::ObjectId;
+use physcell::ipc::ControlClient;
+use physcell::ipc::control::Command;
+use physcell::selflearn::grade::grade_round;
+use physcell::selflearn::labeling::LabelingOptions;
+use physcell::selflearn::round::{RoundAssets, label_round, labeling_models};
+use physcell::selflearn::session::append_round;
+
+/// `physcell selflearn …`: a session, or one labeling round.
+#[derive(Debug, Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct SelflearnArgs {
+    #[command(subcommand)]
+    command: Option<SelflearnCommand>,
+    #[command(flatten)]
+    session: SessionArgs,
+}
 
 #[derive(Debug, Subcommand)]
 pub enum SelflearnCommand {
     /// Drop objects in the simulated cell, run one labeling round through every view and
     /// append its self-labeled images to a BOP dataset (`OUT/train/NNNNNN`).
     Label(LabelArgs),
+}
+
+/// A session: the cell's daemon is started in-process and asked for it through its control
+/// service, as any client would.
+#[derive(Debug, Args)]
+pub struct SessionArgs {
+    /// Cell description.
+    #[arg(long, default_value = "sim/cell.toml")]
+    cell: PathBuf,
+    /// Rounds (labeling, then a pick-and-place before the next).
+    #[arg(long, default_value_t = 3)]
+    rounds: usize,
+    /// The session's folder: the self-labeled BOP dataset, `session.jsonl`, `recordings/`,
+    /// `detectors/`.
+    #[arg(long, required = true)]
+    out: Option<PathBuf>,
+    /// Detector (default: the cell's `[daemon] detector`): `onnx:PATH` or `sim-mask`.
+    #[arg(long)]
+    detector: Option<String>,
+    /// Objects dropped in the simulated world at the start.
+    #[arg(long, default_value_t = 4)]
+    objects: usize,
+    /// Seed of the world and of the session's choices.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Retrain the detector after every this many rounds (needs `--heldout`).
+    #[arg(long)]
+    retrain_every: Option<usize>,
+    /// Synthetic datasets to train on with the self-labeled images (repeatable).
+    #[arg(long = "synthetic")]
+    synthetic: Vec<PathBuf>,
+    /// The held-out real-domain BOP dataset models are scored on.
+    #[arg(long)]
+    heldout: Option<PathBuf>,
+    /// Training epochs of a retraining.
+    #[arg(long, default_value_t = 5)]
+    epochs: usize,
+    /// Score on at most this many held-out images.
+    #[arg(long)]
+    max_eval_images: Option<usize>,
+    /// Do not record the rounds.
+    #[arg(long)]
+    no_record: bool,
+    /// Print the session's summary as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -61,28 +118,130 @@ pub struct LabelArgs {
     json: bool,
 }
 
-pub fn run(command: SelflearnCommand) -> anyhow::Result<i32> {
-    match command {
-        SelflearnCommand::Label(args) => label(args),
+pub fn run(args: SelflearnArgs) -> anyhow::Result<i32> {
+    match args.command {
+        Some(SelflearnCommand::Label(label_args)) => label(label_args),
+        None => session(args.session),
     }
 }
 
-/// Matching models of every library object, with a fixed matcher budget (deterministic).
-fn models(
-    library: &physcell::world::objects::ObjectLibrary,
-) -> anyhow::Result<BTreeMap<ObjectId, PoseModel>> {
-    library
-        .objects()
-        .par_iter()
-        .map(|o| {
-            let matcher = Super4pcsOptions {
-                time_budget: None,
-                max_bases: Some(200),
-                ..Super4pcsOptions::for_object_diameter(o.diameter)
-            };
-            Ok((o.id, PoseModel::from_object(o, Some(matcher))?))
-        })
-        .collect()
+/// Runs a session on the cell's daemon, started here, and prints its summary.
+fn session(args: SessionArgs) -> anyhow::Result<i32> {
+    let out = args.out.clone().context("--out is required")?;
+    let out = std::path::absolute(&out).unwrap_or(out);
+    let options = DaemonOptions {
+        detector: args.detector.clone(),
+        recordings: Some(out.join("recordings")),
+        sim_objects: Some(args.objects),
+        seed: Some(args.seed),
+        ..DaemonOptions::new(args.cell.clone())
+    };
+    let daemon = Daemon::start(&options)?.serve_in_background()?;
+    let result = drive_session(&daemon, &args, &out);
+    daemon.stop()?;
+    let summary = result?;
+    let ended = summary["ended"].as_str().unwrap_or("?").to_owned();
+    if args.json {
+        println!("{summary}");
+    } else {
+        println!(
+            "{} of {} rounds ({ended}): {} labels, {} of {} pick-and-places placed, {} collisions; detector {} → {}",
+            summary["finished"],
+            summary["rounds"],
+            summary["labels"],
+            summary["picks_placed"],
+            summary["picks_attempted"],
+            summary["collisions"],
+            summary["detector"].as_str().unwrap_or("?"),
+            out.display()
+        );
+    }
+    Ok(if ended == "finished" || ended == "stopped" {
+        0
+    } else {
+        eprintln!("error: {ended}");
+        1
+    })
+}
+
+/// Starts the session through the control service and polls the status until it ends;
+/// Ctrl-C stops it at its next step (what was labeled stays).
+fn drive_session(
+    daemon: &BackgroundDaemon,
+    args: &SessionArgs,
+    out: &Path,
+) -> anyhow::Result<serde_json::Value> {
+    let client = ControlClient::connect_within(&daemon.shared.names, Duration::from_secs(60))?;
+    let timeout = Duration::from_secs(600);
+    let call = |command: Command| -> anyhow::Result<serde_json::Value> {
+        let reply = client.call(&command, timeout)?;
+        anyhow::ensure!(
+            reply.ok,
+            "{}",
+            reply.body["error"].as_str().unwrap_or("refused")
+        );
+        Ok(reply.body)
+    };
+    let absolute = |p: &PathBuf| std::path::absolute(p).unwrap_or(p.clone());
+    let settings = json!({
+        "rounds": args.rounds,
+        "out": out,
+        "seed": args.seed,
+        "retrain_every": args.retrain_every,
+        "synthetic": args.synthetic.iter().map(absolute).collect::<Vec<_>>(),
+        "heldout": args.heldout.as_ref().map(absolute),
+        "epochs": args.epochs,
+        "max_eval_images": args.max_eval_images,
+        "record": !args.no_record,
+    });
+    call(Command::StartSelfLearning {
+        settings: Some(settings.to_string()),
+    })?;
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let flag = interrupted.clone();
+    on_first_ctrl_c(move || flag.store(true, Ordering::Relaxed))?;
+    let bar = ProgressBar::new(args.rounds as u64);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} rounds {msg}",
+        )
+        .expect("valid progress template"),
+    );
+    loop {
+        std::thread::sleep(Duration::from_millis(250));
+        if interrupted.load(Ordering::Relaxed) {
+            bar.set_message("stopping at the next step…");
+            let summary = call(Command::StopSelfLearning)?;
+            bar.finish_and_clear();
+            return Ok(summary);
+        }
+        let status = call(Command::Status)?;
+        let progress = &status["self_learning"];
+        bar.set_position(progress["finished"].as_u64().unwrap_or(0));
+        bar.set_message(format!(
+            "{} labels, {}/{} placed",
+            progress["labels"], progress["picks_placed"], progress["picks_attempted"]
+        ));
+        if !progress["ended"].is_null() {
+            bar.finish_and_clear();
+            return Ok(progress.clone());
+        }
+    }
+}
+
+/// Calls `f` on the first Ctrl-C, from a thread that waits for it.
+fn on_first_ctrl_c(f: impl FnOnce() + Send + 'static) -> anyhow::Result<()> {
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    std::thread::Builder::new()
+        .name("ctrl-c".into())
+        .spawn(move || {
+            if runtime.block_on(tokio::signal::ctrl_c()).is_ok() {
+                f();
+            }
+        })?;
+    Ok(())
 }
 
 fn label(args: LabelArgs) -> anyhow::Result<i32> {
@@ -96,7 +255,7 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
     let detector = open_live_detector(&spec, Some(backend.scene.clone()))
         .with_context(|| format!("detector {spec:?}"))?;
     let mut camera = backend.camera(&cell, 30.0, args.seed);
-    let models = models(&backend.library)?;
+    let models = labeling_models(&backend.library)?;
     let scene = backend
         .scene
         .read()
@@ -121,53 +280,15 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
         &assets,
         &options,
     )?;
-    // The simulator's truth, projected the same way, to grade the labels.
-    let truth: Vec<SelfLabel> = scene
-        .objects
-        .iter()
-        .map(|o| SelfLabel {
-            object_id: ObjectId(o.object_id),
-            pose: o.pose,
-            confidence: 1.0,
-            views_fused: 0,
-        })
-        .collect();
-    let mut renderer = Renderer::new();
-    let mut grades = Vec::new();
-    for ((_, frame, _), image) in round.views.iter().zip(&round.images) {
-        let truth_labels = project(
-            &mut renderer,
-            frame,
-            &truth,
-            &assets,
-            options.unexplained_margin,
-        )?;
-        grades.extend(grade(&image.labels, &truth_labels));
-    }
-    let kept = grades.len();
-    let good = grades.iter().filter(|g| g.0 >= 0.5).count();
-    let mean_mask = grades.iter().map(|g| g.1).sum::<f64>() / kept.max(1) as f64;
-    let split = args.out.join("train");
-    std::fs::create_dir_all(&split).with_context(|| split.display().to_string())?;
-    if !args.out.join("models").join("models_info.json").exists() {
-        backend.library.export_bop(&args.out)?;
-    }
-    let scene_id = finished_scenes(&split)?.last().map_or(0, |s| s + 1);
-    let meta = json!({
-        "self_labeled": true,
-        "seed": args.seed,
-        "detector": spec,
-        "views": round.views.iter().map(|v| &v.0).collect::<Vec<_>>(),
-        "labels": round.labels.iter().map(|l| json!({
-            "obj_id": l.object_id.0, "confidence": l.confidence, "views_fused": l.views_fused,
-        })).collect::<Vec<_>>(),
-    });
-    let dir = write_scene(
-        &split,
-        scene_id,
-        &cell.config.camera,
-        &round.images,
-        Some(&meta),
+    let graded = grade_round(&round, &scene, &assets, options.unexplained_margin)?;
+    let kept = graded.labels;
+    let good = graded.box_iou_50;
+    let mean_mask = graded.mean_mask_iou.unwrap_or(0.0);
+    let dir = append_round(
+        &cell,
+        &args.out,
+        &round,
+        json!({"seed": args.seed, "detector": spec}),
     )?;
     let report = json!({
         "scene": dir.display().to_string(),
@@ -192,36 +313,4 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
         );
     }
     Ok(0)
-}
-
-/// For each label of at least 500 visible pixels: box IoU and mask IoU with the true label
-/// of the same object in the frame (0, 0 when the object is not seen there).
-fn grade(labels: &ImageLabels, truth: &ImageLabels) -> Vec<(f64, f64)> {
-    labels
-        .instances
-        .iter()
-        .filter(|l| l.info.px_count_visib >= 500)
-        .map(|l| {
-            let Some(t) = truth.instances.iter().find(|t| t.obj_id == l.obj_id) else {
-                return (0.0, 0.0);
-            };
-            let boxes = iou(
-                l.info.bbox_visib.map(i64::from),
-                t.info.bbox_visib.map(i64::from),
-            );
-            let (mut inter, mut union) = (0u64, 0u64);
-            for (&a, &b) in l.mask_visib.iter().zip(&t.mask_visib) {
-                inter += u64::from(a > 0 && b > 0);
-                union += u64::from(a > 0 || b > 0);
-            }
-            (
-                boxes,
-                if union == 0 {
-                    0.0
-                } else {
-                    inter as f64 / union as f64
-                },
-            )
-        })
-        .collect()
 }

@@ -12,7 +12,7 @@ use serde_json::{Value, json};
 use super::perception::Perception;
 use super::recording::{ActiveRecording, RecordItem};
 use super::server::Job;
-use super::{DaemonError, Shared, lock, status};
+use super::{DaemonError, Shared, lock, selflearning, status};
 use crate::geometry::quat_wxyz;
 use crate::ipc::control::{Command, Reply};
 use crate::ipc::frames::unix_ns;
@@ -99,9 +99,16 @@ impl Runner {
                 blocking(move || start_recording(&shared, path.map(PathBuf::from))).await
             }
             Command::StopRecording => blocking(move || stop_recording(&shared)).await,
-            Command::StartSelfLearning | Command::StopSelfLearning => Err(DaemonError::Refused(
-                "self-learning sessions are not available in this version of physcelld".into(),
-            )),
+            Command::StartSelfLearning { settings } => {
+                // The session holds the motion lock until it ends.
+                let motion = self.motion.clone().lock_owned().await;
+                let perception = self.perception.clone();
+                blocking(move || {
+                    selflearning::start(&shared, &perception, settings.as_deref(), motion)
+                })
+                .await
+            }
+            Command::StopSelfLearning => blocking(move || selflearning::stop(&shared)).await,
         }
     }
 }
@@ -184,7 +191,8 @@ fn gripper(shared: &Shared, open: bool) -> Result<Value, DaemonError> {
     Ok(json!({"width_m": s.width, "holding": s.holding}))
 }
 
-fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, DaemonError> {
+/// Starts recording to `path` (default: a time-stamped file in the recordings folder).
+pub(super) fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, DaemonError> {
     let mut slot = lock(&shared.recording);
     if let Some(r) = slot.as_ref() {
         return Err(DaemonError::Refused(format!(
@@ -209,7 +217,8 @@ fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, Daem
     Ok(json!({"path": path.display().to_string()}))
 }
 
-fn stop_recording(shared: &Shared) -> Result<Value, DaemonError> {
+/// Finishes the recording in progress.
+pub(super) fn stop_recording(shared: &Shared) -> Result<Value, DaemonError> {
     let recording = lock(&shared.recording)
         .take()
         .ok_or_else(|| DaemonError::Refused("nothing is being recorded".into()))?;
@@ -224,7 +233,7 @@ fn stop_recording(shared: &Shared) -> Result<Value, DaemonError> {
 }
 
 /// `YYYYMMDD-HHMMSS` (UTC) of Unix time `secs`, for file names that sort by time.
-fn utc_stamp(secs: u64) -> String {
+pub(super) fn utc_stamp(secs: u64) -> String {
     let (days, rem) = (secs / 86_400, secs % 86_400);
     // Civil-from-days (H. Hinnant), for days since 1970-01-01.
     let z = days as i64 + 719_468;

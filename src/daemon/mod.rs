@@ -24,6 +24,7 @@ pub mod joints;
 pub mod lock;
 pub mod perception;
 pub mod recording;
+pub mod selflearning;
 pub mod server;
 pub mod status;
 
@@ -100,6 +101,10 @@ pub struct DaemonOptions {
     pub budget_expansions: usize,
     /// Overrides the cell's `[daemon] recordings` folder.
     pub recordings: Option<PathBuf>,
+    /// Overrides the cell's `[daemon] sim_objects`.
+    pub sim_objects: Option<usize>,
+    /// Overrides the cell's `[daemon] seed`.
+    pub seed: Option<u64>,
 }
 
 impl DaemonOptions {
@@ -111,6 +116,8 @@ impl DaemonOptions {
             method: Method::Mcts,
             budget_expansions: 250,
             recordings: None,
+            sim_objects: None,
+            seed: None,
         }
     }
 }
@@ -153,6 +160,8 @@ pub struct Shared {
     waiters: AtomicUsize,
     /// The recording in progress.
     pub recording: Mutex<Option<recording::ActiveRecording>>,
+    /// The self-learning session in progress (or the last one, until the next starts).
+    pub selflearning: Mutex<Option<selflearning::ActiveSession>>,
     /// Counters and timings for the status.
     pub health: status::Health,
     /// Set at shutdown: every thread stops.
@@ -311,7 +320,9 @@ impl Daemon {
         let names = ServiceNames::new(&cell.config.name)?;
         let instance = InstanceLock::acquire(&cell.config.name)?;
         let node = crate::ipc::services::DaemonNode::new(&names)?;
-        let config = cell.config.daemon.clone();
+        let mut config = cell.config.daemon.clone();
+        config.sim_objects = options.sim_objects.unwrap_or(config.sim_objects);
+        config.seed = options.seed.unwrap_or(config.seed);
         let backend = backend::SimBackend::start(&cell, config.sim_objects, config.seed)?;
         let detector = options.detector.clone().unwrap_or(config.detector.clone());
         let session = SessionInfo {
@@ -350,6 +361,7 @@ impl Daemon {
             new_frame: Condvar::new(),
             waiters: AtomicUsize::new(0),
             recording: Mutex::new(None),
+            selflearning: Mutex::new(None),
             health: status::Health::default(),
             stop: AtomicBool::new(false),
             started: Instant::now(),
@@ -476,6 +488,9 @@ impl Daemon {
         shared.stop.store(true, Ordering::Release);
         let threads = self.threads;
         let finished = tokio::task::spawn_blocking(move || {
+            if selflearning::stop(&shared).is_ok() {
+                tracing::info!("self-learning session stopped");
+            }
             if let Some(r) = lock(&shared.recording).take() {
                 match r.stop() {
                     Ok(summary) => tracing::info!(

@@ -50,6 +50,7 @@ fn matcher() -> Super4pcsOptions {
 /// Detector and pose pipeline of a library.
 pub struct Perceiver {
     detector: Box<dyn Detector>,
+    detector_spec: String,
     assets: Assets,
     options: EstimateOptions,
     names: BTreeMap<u32, String>,
@@ -75,6 +76,7 @@ impl Perceiver {
         scene: Option<std::sync::Arc<std::sync::RwLock<SimScene>>>,
         options: EstimateOptions,
     ) -> Result<Self, DaemonError> {
+        let detector_spec = detector.to_owned();
         let detector = open_live_detector(detector, scene)
             .map_err(|e| DaemonError::Perception(format!("detector {detector:?}: {e}")))?;
         let assets = Assets::new(library, &ConvexCache::default_location(), &matcher())
@@ -86,6 +88,7 @@ impl Perceiver {
             .collect();
         Ok(Perceiver {
             detector,
+            detector_spec,
             assets,
             options,
             names,
@@ -95,6 +98,17 @@ impl Perceiver {
     /// What runs, for logs.
     pub fn describe(&self) -> String {
         self.detector.describe()
+    }
+
+    /// The detector as the cell file or the command line names it (`onnx:PATH`, `sim-mask`).
+    pub fn detector_spec(&self) -> &str {
+        &self.detector_spec
+    }
+
+    /// Uses `detector`, named `spec`, from the next estimate on (a hot swap).
+    pub fn replace_detector(&mut self, spec: &str, detector: Box<dyn Detector>) {
+        self.detector = detector;
+        self.detector_spec = spec.to_owned();
     }
 
     /// Detects and estimates the objects of `frame` of camera `camera`.
@@ -163,6 +177,17 @@ pub struct Perception {
 }
 
 impl Perception {
+    /// The detector in use, as named (`onnx:PATH`, `sim-mask`).
+    pub fn detector_spec(&self) -> &str {
+        self.perceiver.detector_spec()
+    }
+
+    /// Swaps the detector in (see [`Perceiver::replace_detector`]).
+    pub fn replace_detector(&mut self, spec: &str, detector: Box<dyn Detector>) {
+        tracing::info!("perception: detector {spec}");
+        self.perceiver.replace_detector(spec, detector);
+    }
+
     /// Perception of the simulated cell with `detector`.
     ///
     /// # Errors

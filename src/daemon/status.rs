@@ -106,6 +106,7 @@ pub fn status(shared: &Shared) -> Value {
         "method": shared.session.method,
         "last_estimate": last_estimate,
         "recording": recording,
+        "self_learning": super::selflearning::status(shared),
         "jobs": {"done": h.jobs_done.load(Ordering::Relaxed), "failed": h.jobs_failed.load(Ordering::Relaxed)},
         "views": shared.cell.views.iter().map(|v| v.name.clone()).collect::<Vec<_>>(),
     })

@@ -12,6 +12,7 @@
 pub mod average_precision;
 pub mod contract;
 pub mod draw;
+pub mod evaluate;
 pub mod onnx;
 pub mod oracle;
 pub mod segmenter;

@@ -56,7 +56,10 @@ pub enum Command {
     /// See [`kind::STOP_RECORDING`].
     StopRecording,
     /// See [`kind::START_SELF_LEARNING`].
-    StartSelfLearning,
+    StartSelfLearning {
+        /// The session's settings as JSON (see the README), `None` for the defaults.
+        settings: Option<String>,
+    },
     /// See [`kind::STOP_SELF_LEARNING`].
     StopSelfLearning,
 }
@@ -90,7 +93,7 @@ impl Command {
             Command::CloseGripper => kind::CLOSE_GRIPPER,
             Command::StartRecording { .. } => kind::START_RECORDING,
             Command::StopRecording => kind::STOP_RECORDING,
-            Command::StartSelfLearning => kind::START_SELF_LEARNING,
+            Command::StartSelfLearning { .. } => kind::START_SELF_LEARNING,
             Command::StopSelfLearning => kind::STOP_SELF_LEARNING,
         }
     }
@@ -100,6 +103,7 @@ impl Command {
             Command::Estimate { view } => view.as_deref(),
             Command::MoveToView { view } => Some(view),
             Command::StartRecording { path } => path.as_deref(),
+            Command::StartSelfLearning { settings } => settings.as_deref(),
             _ => None,
         }
     }
@@ -142,7 +146,9 @@ impl Command {
             kind::CLOSE_GRIPPER => Command::CloseGripper,
             kind::START_RECORDING => Command::StartRecording { path: optional() },
             kind::STOP_RECORDING => Command::StopRecording,
-            kind::START_SELF_LEARNING => Command::StartSelfLearning,
+            kind::START_SELF_LEARNING => Command::StartSelfLearning {
+                settings: optional(),
+            },
             kind::STOP_SELF_LEARNING => Command::StopSelfLearning,
             other => return Err(BadRequest::UnknownKind(other)),
         })
@@ -240,7 +246,10 @@ mod tests {
                 path: Some("/tmp/ä.mcap".into()),
             },
             Command::StopRecording,
-            Command::StartSelfLearning,
+            Command::StartSelfLearning { settings: None },
+            Command::StartSelfLearning {
+                settings: Some(r#"{"rounds": 2}"#.into()),
+            },
             Command::StopSelfLearning,
         ];
         for c in commands {

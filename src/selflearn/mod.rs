@@ -4,7 +4,10 @@
 //! geometry ([`grasp`]) and pick-and-place onto the cell's placements ([`reconfigure`]).
 
 pub mod audit;
+pub mod grade;
 pub mod grasp;
 pub mod labeling;
 pub mod reconfigure;
+pub mod retrain;
 pub mod round;
+pub mod session;

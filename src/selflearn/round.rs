@@ -77,6 +77,29 @@ pub struct RoundAssets<'a> {
     pub supports: &'a [(std::sync::Arc<Mesh>, nalgebra::Isometry3<f64>)],
 }
 
+/// Matching models of every object of `library` for registering fused clouds, with a fixed
+/// matcher budget (so that labeling is deterministic), built in parallel.
+///
+/// # Errors
+/// An object whose model cannot be prepared.
+pub fn labeling_models(
+    library: &crate::world::objects::ObjectLibrary,
+) -> Result<BTreeMap<ObjectId, PoseModel>, crate::pose::hypotheses::HypothesesError> {
+    use rayon::prelude::*;
+    library
+        .objects()
+        .par_iter()
+        .map(|o| {
+            let matcher = crate::pose::super4pcs::Super4pcsOptions {
+                time_budget: None,
+                max_bases: Some(200),
+                ..crate::pose::super4pcs::Super4pcsOptions::for_object_diameter(o.diameter)
+            };
+            Ok((o.id, PoseModel::from_object(o, Some(matcher))?))
+        })
+        .collect()
+}
+
 /// Runs one round: every view of `cell`, in order, with `arm` and `camera`.
 ///
 /// # Errors

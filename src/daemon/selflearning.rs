@@ -1,0 +1,437 @@
+//! Self-learning sessions in the daemon: `start self-learning` runs a session
+//! ([`crate::selflearn::session`]) on a thread of its own, holding the motion lock, with each
+//! round recorded to its own MCAP file; `stop self-learning` ends it at the next step and
+//! answers with what was done. The status shows the session's progress.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use super::perception::Perception;
+use super::{DaemonError, Shared, lock};
+use crate::camera::{Camera, CameraError, RgbdFrame};
+use crate::cell::Cell;
+use crate::config::CameraIntrinsics;
+use crate::detect::Detector;
+use crate::detect::sim_mask::open_live_detector;
+use crate::pose::hypotheses::PoseModel;
+use crate::selflearn::audit::TruthAudit;
+use crate::selflearn::grade::{LabelGrade, grade_round};
+use crate::selflearn::labeling::LabelingOptions;
+use crate::selflearn::reconfigure::{
+    AttemptOutcome, Hands, MotionAudit, ObjectGeometry, Reconfiguration, ReconfigureOptions,
+};
+use crate::selflearn::retrain::RetrainSettings;
+use crate::selflearn::round::{Round, RoundAssets, labeling_models};
+use crate::selflearn::session::{RoundReport, SessionCell, SessionSettings, run_session};
+use crate::train::TrainOptions;
+use crate::world::objects::ObjectId;
+use crate::world::scene::SimScene;
+
+/// How long a capture waits for a fresh frame.
+const FRAME_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// A placed object that settles farther than this from where it was released did not land
+/// as planned, m.
+const PLACEMENT_TOLERANCE: f64 = 0.03;
+
+/// What `start self-learning` may say (JSON; every field optional).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SessionRequest {
+    /// Rounds. Default 3.
+    #[serde(default = "default_rounds")]
+    pub rounds: usize,
+    /// The session's folder. Default: `selflearn-<UTC time>` beside the recordings.
+    pub out: Option<PathBuf>,
+    /// Seed of the pick-and-place choices. Default: the cell's `[daemon] seed`.
+    pub seed: Option<u64>,
+    /// Retrain after every this many rounds (needs `synthetic` and `heldout`).
+    pub retrain_every: Option<usize>,
+    /// Synthetic BOP datasets retraining uses with the self-labeled images.
+    #[serde(default)]
+    pub synthetic: Vec<PathBuf>,
+    /// The held-out `real`-domain BOP dataset models are scored on.
+    pub heldout: Option<PathBuf>,
+    /// Training epochs. Default 5.
+    #[serde(default = "default_epochs")]
+    pub epochs: usize,
+    /// Held-out images scored (all by default).
+    pub max_eval_images: Option<usize>,
+    /// Record every round to `OUT/recordings/round-NNN.mcap`. Default true.
+    #[serde(default = "default_true")]
+    pub record: bool,
+}
+
+fn default_rounds() -> usize {
+    3
+}
+fn default_epochs() -> usize {
+    5
+}
+fn default_true() -> bool {
+    true
+}
+
+/// A session in progress.
+pub struct ActiveSession {
+    stop: Arc<AtomicBool>,
+    progress: Arc<Mutex<Progress>>,
+    thread: std::thread::JoinHandle<()>,
+}
+
+/// What the status shows of a session.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct Progress {
+    /// The session's folder.
+    pub out: PathBuf,
+    /// Rounds asked for.
+    pub rounds: usize,
+    /// Rounds finished.
+    pub finished: usize,
+    /// Labels of the finished rounds (images × objects).
+    pub labels: usize,
+    /// Pick-and-places attempted (a grasp executed) and placed.
+    pub picks_attempted: usize,
+    /// See `picks_attempted`.
+    pub picks_placed: usize,
+    /// Collisions the audit found.
+    pub collisions: usize,
+    /// The detector in use.
+    pub detector: String,
+    /// Set when the session has ended: `"finished"`, `"stopped"` or the error.
+    pub ended: Option<String>,
+}
+
+impl Progress {
+    fn add(&mut self, report: &RoundReport) {
+        self.finished = report.round + 1;
+        self.labels += report.grade.as_ref().map_or(0, |g| g.labels);
+        if let Some(r) = &report.reconfiguration {
+            for a in &r.attempts {
+                let executed = matches!(
+                    a.outcome,
+                    AttemptOutcome::Placed { .. } | AttemptOutcome::GraspMissed
+                );
+                self.picks_attempted += usize::from(executed);
+                self.picks_placed += usize::from(matches!(a.outcome, AttemptOutcome::Placed { .. }));
+                self.collisions += a.collisions.len();
+            }
+        }
+        if let Some(r) = &report.retrained
+            && r.swapped
+        {
+            self.detector = r.score.model.display().to_string();
+        }
+    }
+}
+
+/// Starts a session; `motion` (the daemon's motion lock, already held) is released when it
+/// ends.
+///
+/// # Errors
+/// A session already runs, the request is malformed, or the session cannot be prepared.
+pub fn start(
+    shared: &Arc<Shared>,
+    perception: &Arc<Mutex<Perception>>,
+    request: Option<&str>,
+    motion: tokio::sync::OwnedMutexGuard<()>,
+) -> Result<Value, DaemonError> {
+    let mut slot = lock(&shared.selflearning);
+    if let Some(s) = slot.as_ref()
+        && !s.thread.is_finished()
+    {
+        return Err(DaemonError::Refused(format!(
+            "a self-learning session already runs ({})",
+            lock(&s.progress).out.display()
+        )));
+    }
+    let request: SessionRequest = serde_json::from_str(request.unwrap_or("{}"))
+        .map_err(|e| DaemonError::Refused(format!("self-learning request: {e}")))?;
+    let settings = settings(shared, &request)?;
+    let detector_spec = lock(perception).detector_spec().to_owned();
+    let mut cell = DaemonSessionCell::new(shared.clone(), perception.clone(), &detector_spec, request.record, &settings.out)?;
+    let progress = Arc::new(Mutex::new(Progress {
+        out: settings.out.clone(),
+        rounds: settings.rounds,
+        detector: detector_spec,
+        ..Progress::default()
+    }));
+    let stop = Arc::new(AtomicBool::new(false));
+    let reply = json!({"out": settings.out.display().to_string(), "rounds": settings.rounds});
+    let thread = {
+        let (stop, progress, shared) = (stop.clone(), progress.clone(), shared.clone());
+        std::thread::Builder::new()
+            .name("self-learning".into())
+            .spawn(move || {
+                let _motion = motion;
+                let mut camera = DaemonCamera {
+                    shared: shared.clone(),
+                    intrinsics: shared.cell.config.camera.clone(),
+                };
+                let result = run_session(&mut cell, &mut camera, &settings, &stop, &mut |r| {
+                    lock(&progress).add(r);
+                });
+                let ended = match result {
+                    Ok(report) if report.stopped => "stopped".to_owned(),
+                    Ok(_) => "finished".to_owned(),
+                    Err(e) => {
+                        tracing::warn!("self-learning session: {e}");
+                        e.to_string()
+                    }
+                };
+                tracing::info!("self-learning session {ended}");
+                lock(&progress).ended = Some(ended);
+            })
+            .map_err(|e| DaemonError::Backend(format!("self-learning thread: {e}")))?
+    };
+    tracing::info!(out = %reply["out"], "self-learning session started");
+    *slot = Some(ActiveSession {
+        stop,
+        progress,
+        thread,
+    });
+    Ok(reply)
+}
+
+/// Asks the session to stop at its next step, waits for it and answers with its progress.
+///
+/// # Errors
+/// No session runs.
+pub fn stop(shared: &Shared) -> Result<Value, DaemonError> {
+    let session = lock(&shared.selflearning)
+        .take()
+        .ok_or_else(|| DaemonError::Refused("no self-learning session runs".into()))?;
+    session.stop.store(true, Ordering::Relaxed);
+    session
+        .thread
+        .join()
+        .map_err(|_| DaemonError::Backend("the self-learning session panicked".into()))?;
+    let progress = lock(&session.progress).clone();
+    serde_json::to_value(progress).map_err(|e| DaemonError::Backend(e.to_string()))
+}
+
+/// The session's progress for the status (`null` when none ran).
+pub fn status(shared: &Shared) -> Value {
+    lock(&shared.selflearning)
+        .as_ref()
+        .map_or(Value::Null, |s| {
+            serde_json::to_value(&*lock(&s.progress)).unwrap_or(Value::Null)
+        })
+}
+
+fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings, DaemonError> {
+    let out = request.out.clone().unwrap_or_else(|| {
+        shared.recordings_dir.join(format!(
+            "selflearn-{}",
+            super::jobs::utc_stamp(crate::ipc::frames::unix_ns() / 1_000_000_000)
+        ))
+    });
+    let out = std::path::absolute(&out).unwrap_or(out);
+    let retrain = match (request.retrain_every, &request.heldout) {
+        (None, _) => None,
+        (Some(_), None) => {
+            return Err(DaemonError::Refused(
+                "retrain_every needs heldout (a real-domain BOP dataset to score models on)"
+                    .into(),
+            ));
+        }
+        (Some(_), Some(heldout)) => Some(RetrainSettings {
+            synthetic: request.synthetic.clone(),
+            heldout: heldout.clone(),
+            max_eval_images: request.max_eval_images,
+            train: TrainOptions {
+                epochs: request.epochs,
+                seed: request.seed.unwrap_or(shared.cell.config.daemon.seed),
+                ..TrainOptions::default()
+            },
+        }),
+    };
+    let opening = {
+        use crate::robot::Gripper;
+        shared.backend.gripper.max_width()
+    };
+    Ok(SessionSettings {
+        rounds: request.rounds,
+        out,
+        seed: request.seed.unwrap_or(shared.cell.config.daemon.seed),
+        labeling: LabelingOptions::default(),
+        reconfigure: ReconfigureOptions::for_opening(opening),
+        retrain_every: request.retrain_every,
+        retrain,
+    })
+}
+
+/// The wrist camera as the daemon's capture thread delivers it: the first frame captured
+/// after the call.
+struct DaemonCamera {
+    shared: Arc<Shared>,
+    intrinsics: CameraIntrinsics,
+}
+
+impl Camera for DaemonCamera {
+    fn intrinsics(&self) -> &CameraIntrinsics {
+        &self.intrinsics
+    }
+
+    fn capture(&mut self) -> Result<RgbdFrame, CameraError> {
+        // The frame after the next: the next one may have started before the arm stopped.
+        let wanted = self.shared.latest_frame_id().map_or(0, |id| id + 2);
+        self.shared
+            .frame_at_least(wanted, FRAME_TIMEOUT)
+            .map(|f| (*f).clone())
+            .ok_or_else(|| {
+                CameraError::Capture(format!("no frame from the camera within {FRAME_TIMEOUT:?}"))
+            })
+    }
+}
+
+/// The daemon's simulated cell as a session sees it.
+struct DaemonSessionCell {
+    shared: Arc<Shared>,
+    perception: Arc<Mutex<Perception>>,
+    detector: Box<dyn Detector>,
+    detector_model: Option<PathBuf>,
+    models: BTreeMap<ObjectId, PoseModel>,
+    supports: Vec<(Arc<crate::geometry::Mesh>, nalgebra::Isometry3<f64>)>,
+    /// The world as the current round started (to grade its labels).
+    round_world: Option<SimScene>,
+    recordings: Option<PathBuf>,
+}
+
+impl DaemonSessionCell {
+    fn new(
+        shared: Arc<Shared>,
+        perception: Arc<Mutex<Perception>>,
+        detector_spec: &str,
+        record: bool,
+        out: &Path,
+    ) -> Result<Self, DaemonError> {
+        let backend = &shared.backend;
+        let detector = open_live_detector(detector_spec, Some(backend.scene.clone()))
+            .map_err(|e| DaemonError::Perception(format!("detector {detector_spec:?}: {e}")))?;
+        let models = labeling_models(&backend.library)
+            .map_err(|e| DaemonError::Perception(format!("object models: {e}")))?;
+        let supports = lock_scene(&backend.scene).supports.clone();
+        Ok(DaemonSessionCell {
+            detector,
+            detector_model: detector_spec.strip_prefix("onnx:").map(PathBuf::from),
+            models,
+            supports,
+            round_world: None,
+            recordings: record.then(|| out.join("recordings")),
+            perception,
+            shared,
+        })
+    }
+}
+
+fn lock_scene(scene: &std::sync::RwLock<SimScene>) -> SimScene {
+    scene.read().unwrap_or_else(|e| e.into_inner()).clone()
+}
+
+impl SessionCell for DaemonSessionCell {
+    fn cell(&self) -> &Cell {
+        &self.shared.cell
+    }
+
+    fn hands(&self) -> Hands<'_> {
+        Hands {
+            arm: self.shared.backend.arm.as_ref(),
+            gripper: self.shared.backend.gripper.as_ref(),
+        }
+    }
+
+    fn detector(&self) -> &dyn Detector {
+        self.detector.as_ref()
+    }
+
+    fn detector_model(&self) -> Option<PathBuf> {
+        self.detector_model.clone()
+    }
+
+    fn swap_detector(&mut self, model: &Path) -> Result<(), String> {
+        let spec = format!("onnx:{}", model.display());
+        let for_session = open_live_detector(&spec, None).map_err(|e| e.to_string())?;
+        let for_estimates = open_live_detector(&spec, None).map_err(|e| e.to_string())?;
+        lock(&self.perception).replace_detector(&spec, for_estimates);
+        self.detector = for_session;
+        self.detector_model = Some(model.to_path_buf());
+        tracing::info!("detector swapped in: {}", model.display());
+        Ok(())
+    }
+
+    fn assets(&self) -> RoundAssets<'_> {
+        RoundAssets {
+            meshes: &self.shared.backend.meshes,
+            models: &self.models,
+            supports: &self.supports,
+        }
+    }
+
+    fn geometry(&self) -> ObjectGeometry<'_> {
+        ObjectGeometry {
+            meshes: &self.shared.backend.meshes,
+            bodies: &self.shared.backend.bodies,
+        }
+    }
+
+    fn audit(&self) -> Box<dyn MotionAudit + '_> {
+        let b = &self.shared.backend;
+        Box::new(TruthAudit::new(
+            &self.shared.cell,
+            b.scene.clone(),
+            b.hand.clone(),
+            &b.bodies,
+        ))
+    }
+
+    fn grade(&self, round: &Round, labeling: &LabelingOptions) -> Option<LabelGrade> {
+        let world = self.round_world.as_ref()?;
+        grade_round(round, world, &self.assets(), labeling.unexplained_margin)
+            .map_err(|e| tracing::warn!("grading the round's labels: {e}"))
+            .ok()
+    }
+
+    fn placed_as_planned(&self, reconfiguration: &Reconfiguration) -> Option<bool> {
+        let placed = reconfiguration.placed()?;
+        let AttemptOutcome::Placed { release_pose, .. } = &placed.outcome else {
+            return None;
+        };
+        let world = lock_scene(&self.shared.backend.scene);
+        // The object of that id nearest to the release point (ids may repeat).
+        let offset = world
+            .objects
+            .iter()
+            .filter(|o| o.object_id == placed.object_id)
+            .map(|o| (o.pose.translation.vector - release_pose.translation.vector).xy().norm())
+            .fold(f64::INFINITY, f64::min);
+        Some(offset <= PLACEMENT_TOLERANCE)
+    }
+
+    fn round_started(&mut self, round: usize) {
+        self.round_world = Some(lock_scene(&self.shared.backend.scene));
+        if let Some(dir) = &self.recordings {
+            let path = dir.join(format!("round-{round:03}.mcap"));
+            if let Err(e) = std::fs::create_dir_all(dir)
+                .map_err(|e| DaemonError::Backend(format!("{}: {e}", dir.display())))
+                .and_then(|()| super::jobs::start_recording(&self.shared, Some(path)))
+            {
+                tracing::warn!("recording round {round}: {e}");
+            }
+        }
+    }
+
+    fn round_finished(&mut self, round: usize) {
+        if self.recordings.is_some()
+            && let Err(e) = super::jobs::stop_recording(&self.shared)
+        {
+            tracing::warn!("finishing the recording of round {round}: {e}");
+        }
+    }
+}
