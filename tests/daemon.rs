@@ -12,55 +12,11 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::repo;
+use common::{repo, test_cell};
 use serde_json::Value;
 
 /// A copy of the built-in cell under a name of its own (services and lock are per name), with
 /// its recordings in a temporary folder.
-struct TestCell {
-    _dir: tempfile::TempDir,
-    path: PathBuf,
-    recordings: PathBuf,
-    name: String,
-}
-
-fn test_cell(tag: &str) -> TestCell {
-    let dir = tempfile::tempdir().unwrap();
-    let sim = repo().join("sim");
-    let mut table: toml::Table =
-        toml::from_str(&std::fs::read_to_string(sim.join("cell.toml")).unwrap()).unwrap();
-    let name = format!("test-{tag}-{}", std::process::id());
-    table.insert("name".into(), name.clone().into());
-    let beside = |p: &str| sim.join(p).display().to_string();
-    for key in ["calibration", "objects"] {
-        let v = table[key].as_str().unwrap().to_string();
-        table.insert(key.into(), beside(&v).into());
-    }
-    let robot = table["robot"].as_table_mut().unwrap();
-    let urdf = robot["urdf"].as_str().unwrap().to_string();
-    robot.insert("urdf".into(), beside(&urdf).into());
-    let s = table["sim"].as_table_mut().unwrap();
-    for key in ["camera_domain", "training_domain"] {
-        let v = s[key].as_str().unwrap().to_string();
-        s.insert(key.into(), beside(&v).into());
-    }
-    let recordings = dir.path().join("recordings");
-    let d = table["daemon"].as_table_mut().unwrap();
-    d.insert(
-        "detector".into(),
-        format!("onnx:{}", beside("detector/segmenter.onnx")).into(),
-    );
-    d.insert("recordings".into(), recordings.display().to_string().into());
-    let path = dir.path().join("cell.toml");
-    std::fs::write(&path, toml::to_string(&table).unwrap()).unwrap();
-    TestCell {
-        _dir: dir,
-        path,
-        recordings,
-        name,
-    }
-}
-
 /// A running daemon whose log is collected as it is written.
 struct Daemon {
     child: Child,
@@ -193,7 +149,7 @@ fn poses_of(v: &Value) -> Vec<Value> {
 
 #[test]
 fn the_daemon_serves_clients_records_replays_and_restarts() {
-    let cell = test_cell("daemon");
+    let cell = test_cell("daemon", None);
     let mut daemon = Daemon::start(&cell.path);
 
     // Health.
@@ -388,7 +344,7 @@ fn a_bad_cell_or_detector_stops_the_daemon_with_a_clear_message() {
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("sim/missing.toml"));
 
-    let cell = test_cell("baddetector");
+    let cell = test_cell("baddetector", None);
     let out = run(
         exe,
         &[

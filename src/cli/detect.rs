@@ -11,9 +11,9 @@ use serde_json::json;
 
 use physcell::dataset::models::load_bop_objects;
 use physcell::dataset::reader::BopDataset;
+use physcell::detect::DetectorSpec;
 use physcell::detect::average_precision::{ApOptions, ApReport};
 use physcell::detect::draw::draw_detections;
-use physcell::detect::DetectorSpec;
 use physcell::detect::evaluate::evaluate_split;
 use physcell::eval::overlay::write_overlay;
 use physcell::world::objects::ObjectId;

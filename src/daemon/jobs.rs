@@ -74,6 +74,16 @@ impl Runner {
 
     async fn run(&self, command: Command) -> Result<Value, DaemonError> {
         let shared = self.shared.clone();
+        let moves = match &command {
+            Command::MoveToView { .. } => Some("move"),
+            Command::Estimate { view: Some(_) } => Some("estimate from a view"),
+            Command::OpenGripper | Command::CloseGripper => Some("gripper"),
+            Command::StartSelfLearning { .. } => Some("start self-learning"),
+            _ => None,
+        };
+        if let Some(what) = moves {
+            selflearning::refuse_while_running(&shared, what)?;
+        }
         match command {
             Command::Status => Ok(status::status(&shared)),
             Command::MoveToView { view } => {
@@ -192,7 +202,10 @@ fn gripper(shared: &Shared, open: bool) -> Result<Value, DaemonError> {
 }
 
 /// Starts recording to `path` (default: a time-stamped file in the recordings folder).
-pub(super) fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, DaemonError> {
+pub(super) fn start_recording(
+    shared: &Shared,
+    path: Option<PathBuf>,
+) -> Result<Value, DaemonError> {
     let mut slot = lock(&shared.recording);
     if let Some(r) = slot.as_ref() {
         return Err(DaemonError::Refused(format!(

@@ -119,7 +119,8 @@ impl Progress {
                     AttemptOutcome::Placed { .. } | AttemptOutcome::GraspMissed
                 );
                 self.picks_attempted += usize::from(executed);
-                self.picks_placed += usize::from(matches!(a.outcome, AttemptOutcome::Placed { .. }));
+                self.picks_placed +=
+                    usize::from(matches!(a.outcome, AttemptOutcome::Placed { .. }));
                 self.collisions += a.collisions.len();
             }
         }
@@ -155,7 +156,13 @@ pub fn start(
         .map_err(|e| DaemonError::Refused(format!("self-learning request: {e}")))?;
     let settings = settings(shared, &request)?;
     let detector_spec = lock(perception).detector_spec().to_owned();
-    let mut cell = DaemonSessionCell::new(shared.clone(), perception.clone(), &detector_spec, request.record, &settings.out)?;
+    let mut cell = DaemonSessionCell::new(
+        shared.clone(),
+        perception.clone(),
+        &detector_spec,
+        request.record,
+        &settings.out,
+    )?;
     let progress = Arc::new(Mutex::new(Progress {
         out: settings.out.clone(),
         rounds: settings.rounds,
@@ -216,6 +223,20 @@ pub fn stop(shared: &Shared) -> Result<Value, DaemonError> {
     serde_json::to_value(progress).map_err(|e| DaemonError::Backend(e.to_string()))
 }
 
+/// Refuses a request that would move the arm or the gripper while a session runs (the
+/// session holds the motion lock; waiting for it could take hours).
+///
+/// # Errors
+/// A session runs.
+pub fn refuse_while_running(shared: &Shared, what: &str) -> Result<(), DaemonError> {
+    match lock(&shared.selflearning).as_ref() {
+        Some(s) if !s.thread.is_finished() => Err(DaemonError::Refused(format!(
+            "{what}: a self-learning session is using the arm (stop self-learning first)"
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// The session's progress for the status (`null` when none ran).
 pub fn status(shared: &Shared) -> Value {
     lock(&shared.selflearning)
@@ -237,8 +258,7 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
         (None, _) => None,
         (Some(_), None) => {
             return Err(DaemonError::Refused(
-                "retrain_every needs heldout (a real-domain BOP dataset to score models on)"
-                    .into(),
+                "retrain_every needs heldout (a real-domain BOP dataset to score models on)".into(),
             ));
         }
         (Some(_), Some(heldout)) => Some(RetrainSettings {
@@ -409,7 +429,11 @@ impl SessionCell for DaemonSessionCell {
             .objects
             .iter()
             .filter(|o| o.object_id == placed.object_id)
-            .map(|o| (o.pose.translation.vector - release_pose.translation.vector).xy().norm())
+            .map(|o| {
+                (o.pose.translation.vector - release_pose.translation.vector)
+                    .xy()
+                    .norm()
+            })
             .fold(f64::INFINITY, f64::min);
         Some(offset <= PLACEMENT_TOLERANCE)
     }

@@ -314,8 +314,14 @@ pub fn append_round(
     if let (Some(meta), Value::Object(extra)) = (meta.as_object_mut(), provenance) {
         meta.extend(extra);
     }
-    write_scene(&split, scene_id, &cell.config.camera, &round.images, Some(&meta))
-        .map_err(|e| files(&split, &e))
+    write_scene(
+        &split,
+        scene_id,
+        &cell.config.camera,
+        &round.images,
+        Some(&meta),
+    )
+    .map_err(|e| files(&split, &e))
 }
 
 /// Retrains, scores, and swaps the detector in when it scores higher; `None` (logged) when

@@ -184,3 +184,56 @@ pub fn physcell(args: &[&str]) -> (i32, String, String) {
         String::from_utf8_lossy(&out.stderr).into_owned(),
     )
 }
+
+/// A copy of the built-in cell under a name of its own (so that tests running at once do
+/// not share a daemon lock or services), recording into its own folder.
+pub struct TestCell {
+    _dir: tempfile::TempDir,
+    /// The cell file.
+    pub path: PathBuf,
+    /// Its recordings folder.
+    pub recordings: PathBuf,
+    /// Its name.
+    pub name: String,
+}
+
+/// The built-in cell named `test-TAG-PID`, its camera at `frame_rate_hz` when given.
+pub fn test_cell(tag: &str, frame_rate_hz: Option<f64>) -> TestCell {
+    let dir = tempfile::tempdir().unwrap();
+    let sim = repo().join("sim");
+    let mut table: toml::Table =
+        toml::from_str(&std::fs::read_to_string(sim.join("cell.toml")).unwrap()).unwrap();
+    let name = format!("test-{tag}-{}", std::process::id());
+    table.insert("name".into(), name.clone().into());
+    let beside = |p: &str| sim.join(p).display().to_string();
+    for key in ["calibration", "objects"] {
+        let v = table[key].as_str().unwrap().to_string();
+        table.insert(key.into(), beside(&v).into());
+    }
+    let robot = table["robot"].as_table_mut().unwrap();
+    let urdf = robot["urdf"].as_str().unwrap().to_string();
+    robot.insert("urdf".into(), beside(&urdf).into());
+    let s = table["sim"].as_table_mut().unwrap();
+    for key in ["camera_domain", "training_domain"] {
+        let v = s[key].as_str().unwrap().to_string();
+        s.insert(key.into(), beside(&v).into());
+    }
+    let recordings = dir.path().join("recordings");
+    let d = table["daemon"].as_table_mut().unwrap();
+    d.insert(
+        "detector".into(),
+        format!("onnx:{}", beside("detector/segmenter.onnx")).into(),
+    );
+    d.insert("recordings".into(), recordings.display().to_string().into());
+    if let Some(rate) = frame_rate_hz {
+        d.insert("frame_rate_hz".into(), rate.into());
+    }
+    let path = dir.path().join("cell.toml");
+    std::fs::write(&path, toml::to_string(&table).unwrap()).unwrap();
+    TestCell {
+        _dir: dir,
+        path,
+        recordings,
+        name,
+    }
+}
