@@ -61,6 +61,15 @@ enum ClientCommand {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Start or stop a self-learning session (see the README's "Self-learning").
+    Selflearn {
+        /// `start` or `stop`.
+        #[arg(value_parser = ["start", "stop"])]
+        action: String,
+        /// The session's settings as JSON (start), e.g. `{"rounds": 5, "out": "/data/s1"}`.
+        #[arg(long)]
+        settings: Option<String>,
+    },
     /// Subscribe to the pose service and print estimates as they arrive.
     Poses {
         /// Stop after this many estimates.
@@ -99,6 +108,10 @@ pub fn run(args: ClientArgs) -> anyhow::Result<i32> {
             path: out.map(|p| absolute(&p).display().to_string()),
         },
         ClientCommand::Record { .. } => Command::StopRecording,
+        ClientCommand::Selflearn { action, settings } if action == "start" => {
+            Command::StartSelfLearning { settings }
+        }
+        ClientCommand::Selflearn { .. } => Command::StopSelfLearning,
         ClientCommand::Poses { count } => return poses(&names, count, timeout, args.json),
         ClientCommand::Frames { camera, count } => {
             return frames(&names, &camera, count, timeout, args.json);

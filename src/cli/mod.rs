@@ -88,7 +88,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Train the built-in segmenter on BOP datasets and export it to ONNX.
     Train(train::TrainArgs),
-    /// Talk to a running physcelld: status, estimate, move, gripper, record, poses, frames.
+    /// Talk to a running physcelld: status, estimate, move, gripper, record, selflearn, poses,
+    /// frames.
     Client(client::ClientArgs),
     /// Re-run perception on a recording's frames and compare with the recorded poses.
     Replay(replay::ReplayArgs),

@@ -589,15 +589,15 @@ fn validate_placements(
             ));
         }
         c.finite_all(&format!("placements[{i}].position"), &p.position)?;
-        for k in 0..2 {
-            if p.position[k].abs() > extent[k] / 2.0 {
+        for (k, (&v, &e)) in p.position.iter().zip(&extent).enumerate() {
+            if v.abs() > e / 2.0 {
                 return Err(ConfigError::invalid(
                     path,
                     format!("placements[{i}].position[{k}]"),
-                    p.position[k],
+                    v,
                     format!(
                         "outside the surface extent (±{} m from its centre)",
-                        extent[k] / 2.0
+                        e / 2.0
                     ),
                 ));
             }

@@ -254,7 +254,7 @@ fn one_round(
     }
     let retrained = match (settings.retrain_every, &settings.retrain) {
         (Some(every), Some(retrain_settings))
-            if every > 0 && (round + 1) % every == 0 && !stop.load(Ordering::Relaxed) =>
+            if every > 0 && (round + 1).is_multiple_of(every) && !stop.load(Ordering::Relaxed) =>
         {
             retrain_now(cell, settings, retrain_settings, round, in_use)
         }
