@@ -171,3 +171,91 @@ fn a_daemon_session_stops_at_the_next_step_and_keeps_its_labels() {
     assert!(ok, "{body}");
     daemon.stop().unwrap();
 }
+
+#[test]
+fn a_session_retrains_scores_and_swaps_only_a_better_model() {
+    let cell = test_cell("session-retrain", Some(3.0));
+    let work = tempfile::tempdir().unwrap();
+    let path = |p: &str| work.path().join(p).to_str().unwrap().to_owned();
+    let (synthetic, heldout, out) = (path("synthetic"), path("heldout"), path("session"));
+    for args in [
+        &[
+            "dataset",
+            "generate",
+            "--mode",
+            "physics",
+            "--count",
+            "1",
+            "--objects",
+            "3",
+            "--seed",
+            "4",
+            "--out",
+            &synthetic,
+        ][..],
+        &[
+            "scenes",
+            "generate",
+            "--per-category",
+            "1",
+            "--seed",
+            "5",
+            "--out",
+            &heldout,
+        ][..],
+    ] {
+        let (code, _, err) = common::physcell(args);
+        assert_eq!(code, 0, "{args:?}: {err}");
+    }
+    let (code, stdout, err) = common::physcell(&[
+        "selflearn",
+        "--cell",
+        cell.path.to_str().unwrap(),
+        "--rounds",
+        "1",
+        "--retrain-every",
+        "1",
+        "--synthetic",
+        &synthetic,
+        "--heldout",
+        &heldout,
+        "--epochs",
+        "1",
+        "--no-record",
+        "--out",
+        &out,
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let summary: Value = serde_json::from_str(stdout.trim()).unwrap();
+    let round: Value = serde_json::from_str(
+        std::fs::read_to_string(work.path().join("session/session.jsonl"))
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap(),
+    )
+    .unwrap();
+    let retrained = &round["retrained"];
+    assert!(retrained.is_object(), "{round}");
+    let model = work.path().join("session/detectors/round-000.onnx");
+    assert!(model.is_file());
+    // The evaluation is kept beside the model and says what the round's line says.
+    let evaluation: Value =
+        serde_json::from_str(&std::fs::read_to_string(model.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(evaluation["swapped"], retrained["swapped"]);
+    assert!(
+        retrained["images"][1].as_u64().unwrap() > 0,
+        "self-labeled images trained on"
+    );
+    let (new, old) = (
+        retrained["score"]["map50"].as_f64(),
+        retrained["previous"]["map50"].as_f64(),
+    );
+    assert!(old.is_some(), "{retrained}");
+    let better = new.is_some_and(|n| n > old.unwrap());
+    assert_eq!(retrained["swapped"], better, "{retrained}");
+    let in_use = summary["detector"].as_str().unwrap();
+    assert_eq!(in_use == model.to_str().unwrap(), better, "{summary}");
+}

@@ -154,11 +154,7 @@ pub fn retrain(
     write(out, &bytes)?;
     let train_seconds = started.elapsed().as_secs_f64();
     let score = score(out, settings)?;
-    let swapped = match (score.map50, previous.map50) {
-        (Some(new), Some(old)) => new > old,
-        (Some(_), None) => true,
-        _ => false,
-    };
+    let swapped = improves(score.map50, previous.map50);
     let retrained = Retrained {
         score,
         previous,
@@ -171,4 +167,29 @@ pub fn retrain(
         .map_err(|e| RetrainError::Io(format!("evaluation of {}: {e}", out.display())))?;
     write(&out.with_extension("json"), &report)?;
     Ok(retrained)
+}
+
+/// Whether a model scoring `new` replaces one scoring `old`: only a strictly higher mAP
+/// does (a model that cannot be scored never does; one that can replaces one that cannot).
+pub fn improves(new: Option<f64>, old: Option<f64>) -> bool {
+    match (new, old) {
+        (Some(new), Some(old)) => new > old,
+        (Some(_), None) => true,
+        (None, _) => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::improves;
+
+    #[test]
+    fn only_a_higher_score_swaps_the_model() {
+        assert!(improves(Some(0.31), Some(0.30)));
+        assert!(!improves(Some(0.30), Some(0.30)));
+        assert!(!improves(Some(0.29), Some(0.30)));
+        assert!(improves(Some(0.1), None));
+        assert!(!improves(None, Some(0.1)));
+        assert!(!improves(None, None));
+    }
 }
