@@ -10,7 +10,7 @@ use physcell::daemon::backend::SimBackend;
 use physcell::robot::{Arm, Gripper};
 use physcell::selflearn::audit::TruthAudit;
 use physcell::selflearn::reconfigure::{
-    AttemptOutcome, Hands, KnownObject, ObjectGeometry, ReconfigureOptions, reconfigure,
+    AttemptOutcome, Hands, KnownObject, KnownScene, ObjectGeometry, ReconfigureOptions, reconfigure,
 };
 use physcell::world::objects::ObjectId;
 
@@ -52,7 +52,10 @@ fn an_object_is_carried_to_a_free_placement_without_collision() {
     let result = reconfigure(
         cell,
         &hands,
-        &known,
+        &KnownScene {
+            objects: &known,
+            occupancy: None,
+        },
         &geometry,
         &options,
         &mut common::rng(1),
@@ -118,7 +121,10 @@ fn a_grasp_from_a_wrong_pose_misses_and_leaves_the_object() {
     let result = reconfigure(
         cell,
         &hands,
-        &[wrong],
+        &KnownScene {
+            objects: &[wrong],
+            occupancy: None,
+        },
         &geometry,
         &options,
         &mut common::rng(2),
@@ -130,4 +136,90 @@ fn a_grasp_from_a_wrong_pose_misses_and_leaves_the_object() {
     let after: Isometry3<f64> = backend.scene.read().unwrap().objects[0].pose;
     assert!((after.translation.vector - before.translation.vector).norm() < 1e-9);
     assert!(!backend.gripper.status().holding);
+}
+
+#[test]
+fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
+    use physcell::dataset::labels::Listed;
+    use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
+    use physcell::selflearn::labeling::SurfaceBounds;
+    use physcell::selflearn::occupancy::{Occupancy, OccupancyOptions};
+    use physcell::world::scene::WorldLighting;
+
+    let f = common::builtin_world();
+    let cell = &f.cell;
+    let backend = SimBackend::start(cell, 5, 7).unwrap();
+    let world = backend.scene.read().unwrap().clone();
+    let lighting = WorldLighting::constant(&cell.config.surface_pose);
+    let mut renderer = ImageRenderer::new();
+    let frames: Vec<_> = cell
+        .views
+        .iter()
+        .enumerate()
+        .map(|(i, view)| {
+            renderer
+                .render(
+                    &world,
+                    &view.camera_pose,
+                    &ImageSpec {
+                        camera: &cell.config.camera,
+                        domain: &cell.camera_domain,
+                        lighting: &lighting,
+                        albedo_gains: &[],
+                        sensor_seed: i as u64,
+                        listed: Listed::Seen,
+                    },
+                )
+                .unwrap()
+                .to_frame(&cell.config.camera, i as u64)
+        })
+        .collect();
+    let surface = SurfaceBounds {
+        pose: cell.config.surface_pose,
+        extent: cell.config.surface.extent,
+    };
+    let options = OccupancyOptions::default();
+    let occupancy = Occupancy::observed(&frames.iter().collect::<Vec<_>>(), &surface, &options);
+    assert!(!occupancy.centres.is_empty());
+    // Every object on the surface has occupied voxels inside its box; every voxel is near
+    // some object (the table and the sensor's noise leave none).
+    let near =
+        |c: &nalgebra::Point3<f64>, o: &physcell::world::scene::PlacedObject, margin: f64| {
+            use physcell::geometry::mesh_ops::MeshOps;
+            let b = o.mesh.bounds().unwrap();
+            let p = o.pose.inverse() * c;
+            (0..3).all(|k| p[k] >= b.min[k] - margin && p[k] <= b.max[k] + margin)
+        };
+    let on_surface: Vec<_> = world
+        .objects
+        .iter()
+        .filter(|o| {
+            let local = cell.config.surface_pose.inverse()
+                * nalgebra::Point3::from(o.pose.translation.vector);
+            local.x.abs() < 0.25 && local.y.abs() < 0.3 && local.z > -0.01
+        })
+        .collect();
+    assert!(!on_surface.is_empty());
+    for o in &on_surface {
+        let inside = occupancy.centres.iter().filter(|c| near(c, o, 0.0)).count();
+        assert!(inside > 0, "object {} has no occupied voxel", o.object_id);
+    }
+    let stray: Vec<_> = occupancy
+        .centres
+        .iter()
+        .filter(|c| {
+            !world
+                .objects
+                .iter()
+                .any(|o| near(c, o, 2.0 * options.voxel))
+        })
+        .collect();
+    assert!(
+        stray.is_empty(),
+        "{} voxels far from every object: {stray:?}",
+        stray.len()
+    );
+    // The obstacle leaves out what the filter explains.
+    assert!(occupancy.obstacle(|_| true).is_none());
+    assert!(occupancy.obstacle(|_| false).is_some());
 }

@@ -7,6 +7,7 @@ pub mod audit;
 pub mod grade;
 pub mod grasp;
 pub mod labeling;
+pub mod occupancy;
 pub mod reconfigure;
 pub mod retrain;
 pub mod round;

@@ -21,6 +21,7 @@ use rand_chacha::ChaCha8Rng;
 use super::grasp::{
     GraspOptions, GraspWorlds, PlannedGrasp, antipodal_grasps, backed_off, plan_grasps,
 };
+use super::occupancy::Occupancy;
 use crate::cell::Cell;
 use crate::geometry::Mesh;
 use crate::geometry::mesh_ops::MeshOps;
@@ -82,6 +83,15 @@ pub struct ObjectGeometry<'a> {
     pub meshes: &'a BTreeMap<u32, Arc<Mesh>>,
     /// Bodies by object id.
     pub bodies: &'a BTreeMap<ObjectId, PhysicsBody>,
+}
+
+/// What the cell knows of the scene: the labeled objects at their estimated poses, and what
+/// the camera saw of everything (unlabeled objects included).
+pub struct KnownScene<'a> {
+    /// The labeled objects.
+    pub objects: &'a [KnownObject],
+    /// The observed occupancy above the surface.
+    pub occupancy: Option<&'a Occupancy>,
 }
 
 /// Which part of a pick-and-place a motion is.
@@ -162,6 +172,8 @@ pub struct Attempt {
     pub outcome: AttemptOutcome,
     /// Collisions the audit found in the executed motions (phase and what).
     pub collisions: Vec<(Phase, String)>,
+    /// Time planning (IK, grasps, placements, every motion), s.
+    pub planning_seconds: f64,
     /// Time planning and moving, s.
     pub seconds: f64,
 }
@@ -207,18 +219,19 @@ pub struct Hands<'a> {
     pub gripper: &'a dyn Gripper,
 }
 
-/// Picks one of `objects` (in an order drawn from `rng`) and places it on a free placement
-/// of the cell; tries up to `options.max_attempts` objects.
+/// Picks one of the scene's labeled objects (in an order drawn from `rng`) and places it on
+/// a free placement of the cell; tries up to `options.max_attempts` objects.
 pub fn reconfigure(
     cell: &Cell,
     hands: &Hands<'_>,
-    objects: &[KnownObject],
+    scene: &KnownScene<'_>,
     geometry: &ObjectGeometry<'_>,
     options: &ReconfigureOptions,
     rng: &mut ChaCha8Rng,
     audit: &mut dyn MotionAudit,
 ) -> Reconfiguration {
     let started = Instant::now();
+    let objects = scene.objects;
     let mut order: Vec<usize> = (0..objects.len()).collect();
     order.shuffle(rng);
     let mut attempts = Vec::new();
@@ -233,7 +246,18 @@ pub fn reconfigure(
             .collect();
         let mut collisions = Vec::new();
         let start = hands.arm.state().positions().to_vec();
-        let outcome = match plan(cell, &start, &target, &others, geometry, options, rng) {
+        let planned = plan(
+            cell,
+            &start,
+            &target,
+            &others,
+            scene.occupancy,
+            geometry,
+            options,
+            rng,
+        );
+        let planning_seconds = attempt_started.elapsed().as_secs_f64();
+        let outcome = match planned {
             Err(outcome) => outcome,
             Ok(plan) => execute(hands, &target, &plan, options, audit, &mut collisions),
         };
@@ -247,6 +271,7 @@ pub fn reconfigure(
             object_id: target.object_id.0,
             outcome,
             collisions,
+            planning_seconds,
             seconds: attempt_started.elapsed().as_secs_f64(),
         });
         if placed {
@@ -284,11 +309,13 @@ pub fn bounding_radius(mesh: &Mesh) -> f64 {
 }
 
 /// Plans the whole pick-and-place of `target`, or says why there is none.
+#[allow(clippy::too_many_arguments)]
 fn plan(
     cell: &Cell,
     start: &[f64],
     target: &KnownObject,
     others: &[KnownObject],
+    occupancy: Option<&Occupancy>,
     geometry: &ObjectGeometry<'_>,
     options: &ReconfigureOptions,
     rng: &mut ChaCha8Rng,
@@ -299,9 +326,22 @@ fn plan(
     ) else {
         return Err(AttemptOutcome::NoGrasp);
     };
+    // Everything seen but the target itself (its voxels, one voxel around its estimated
+    // box): the others at their poses, and the clutter nobody labeled.
+    let to_target = target.pose.inverse();
+    let target_box = mesh.bounds();
+    let clutter = occupancy.and_then(|o| {
+        o.obstacle(|c| {
+            let p = to_target * c;
+            target_box.as_ref().is_some_and(|b| {
+                (0..3).all(|k| p[k] >= b.min[k] - o.voxel && p[k] <= b.max[k] + o.voxel)
+            })
+        })
+    });
     let around: Vec<Obstacle> = others
         .iter()
         .filter_map(|o| obstacle(o, geometry))
+        .chain(clutter)
         .collect();
     let with_target = obstacle(target, geometry).into_iter();
     let worlds = GraspWorlds {

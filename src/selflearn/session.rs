@@ -19,10 +19,11 @@ use serde::Serialize;
 use serde_json::{Value, json};
 
 use super::grade::LabelGrade;
-use super::labeling::LabelingOptions;
+use super::labeling::{LabelingOptions, SurfaceBounds};
+use super::occupancy::{Occupancy, OccupancyOptions};
 use super::reconfigure::{
-    Hands, KnownObject, MotionAudit, ObjectGeometry, Reconfiguration, ReconfigureOptions,
-    reconfigure,
+    Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, Reconfiguration,
+    ReconfigureOptions, reconfigure,
 };
 use super::retrain::{ModelScore, RetrainSettings, Retrained, retrain, score};
 use super::round::{Round, RoundAssets, RoundError, label_round};
@@ -237,12 +238,22 @@ fn one_round(
                 pose: l.pose,
             })
             .collect();
+        let frames: Vec<&crate::camera::RgbdFrame> = labeled.views.iter().map(|v| &v.1).collect();
+        let surface = SurfaceBounds {
+            pose: cell.cell().config.surface_pose,
+            extent: cell.cell().config.surface.extent,
+        };
+        let occupancy = Occupancy::observed(&frames, &surface, &OccupancyOptions::default());
+        let scene = KnownScene {
+            objects: &known,
+            occupancy: Some(&occupancy),
+        };
         let result = {
             let mut audit = cell.audit();
             reconfigure(
                 cell.cell(),
                 &cell.hands(),
-                &known,
+                &scene,
                 &cell.geometry(),
                 &settings.reconfigure,
                 rng,

@@ -1,0 +1,142 @@
+//! What the camera saw above the resting surface, as obstacles for pick-and-place: the
+//! labeled objects are known, but clutter holds objects nobody labeled, and the arm must not
+//! sweep through them. Every view's depth is back-projected into the world, the points above
+//! the surface are binned into voxels, and the voxels seen often enough become one compound
+//! obstacle — as an occupancy map does in a motion planner.
+
+use std::collections::HashMap;
+
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use parry3d::shape::SharedShape;
+
+use super::labeling::SurfaceBounds;
+use crate::camera::RgbdFrame;
+use crate::geometry::to_glam_pose;
+use crate::robot::Obstacle;
+
+/// How the occupancy is built.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OccupancyOptions {
+    /// Voxel edge, m. Default 2 cm.
+    pub voxel: f64,
+    /// A voxel is occupied when at least this many points fall in it. Default 3: lone noisy
+    /// returns do not block the arm.
+    pub min_points: usize,
+    /// Points less than this above the surface are the surface, m. Default 1 cm.
+    pub above_surface: f64,
+    /// Every how many pixels (along each image axis) a point is taken. Default 4.
+    pub pixel_step: usize,
+}
+
+impl Default for OccupancyOptions {
+    fn default() -> Self {
+        OccupancyOptions {
+            voxel: 0.02,
+            min_points: 3,
+            above_surface: 0.01,
+            pixel_step: 4,
+        }
+    }
+}
+
+/// Occupied voxels, by their centres in the world frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Occupancy {
+    /// Voxel edge, m.
+    pub voxel: f64,
+    /// Centres of the occupied voxels.
+    pub centres: Vec<Point3<f64>>,
+}
+
+impl Occupancy {
+    /// The occupancy of what `frames` saw above `surface` (inside its extent, with a margin
+    /// of one voxel).
+    pub fn observed(
+        frames: &[&RgbdFrame],
+        surface: &SurfaceBounds,
+        options: &OccupancyOptions,
+    ) -> Occupancy {
+        let to_surface = surface.pose.inverse();
+        let mut counts: HashMap<[i64; 3], usize> = HashMap::new();
+        for frame in frames {
+            let k = &frame.intrinsics;
+            let to_m = k.depth_scale / 1000.0;
+            let (w, h) = (k.width as usize, k.height as usize);
+            for v in (0..h).step_by(options.pixel_step.max(1)) {
+                for u in (0..w).step_by(options.pixel_step.max(1)) {
+                    let raw = frame.depth[v * w + u];
+                    if raw == 0 {
+                        continue;
+                    }
+                    let z = f64::from(raw) * to_m;
+                    let camera = Point3::new(
+                        (u as f64 - k.cx) * z / k.fx,
+                        (v as f64 - k.cy) * z / k.fy,
+                        z,
+                    );
+                    let world = frame.camera_pose * camera;
+                    let local = to_surface * world;
+                    let inside = local.x.abs() <= surface.extent[0] / 2.0 + options.voxel
+                        && local.y.abs() <= surface.extent[1] / 2.0 + options.voxel
+                        && local.z >= options.above_surface;
+                    if inside {
+                        let key = world.coords.map(|c| (c / options.voxel).floor() as i64);
+                        *counts.entry([key.x, key.y, key.z]).or_default() += 1;
+                    }
+                }
+            }
+        }
+        let mut centres: Vec<Point3<f64>> = counts
+            .into_iter()
+            .filter(|(_, n)| *n >= options.min_points)
+            .map(|(k, _)| {
+                Point3::from(
+                    Vector3::new(k[0] as f64, k[1] as f64, k[2] as f64).add_scalar(0.5)
+                        * options.voxel,
+                )
+            })
+            .collect();
+        // Hash order is not deterministic; the obstacle's parts are.
+        centres.sort_by(|a, b| {
+            (a.x, a.y, a.z)
+                .partial_cmp(&(b.x, b.y, b.z))
+                .unwrap_or(std::cmp::Ordering::Equal)
+        });
+        Occupancy {
+            voxel: options.voxel,
+            centres,
+        }
+    }
+
+    /// The occupied voxels as one obstacle, leaving out those for which `explained` is true
+    /// (the picked object's own surface, say); `None` when none is left.
+    pub fn obstacle(&self, explained: impl Fn(&Point3<f64>) -> bool) -> Option<Obstacle> {
+        let kept: Vec<&Point3<f64>> = self.centres.iter().filter(|c| !explained(c)).collect();
+        if kept.is_empty() {
+            return None;
+        }
+        let centroid = kept.iter().map(|c| c.coords).sum::<Vector3<f64>>() / kept.len() as f64;
+        let half = (self.voxel / 2.0) as f32;
+        let parts: Vec<_> = kept
+            .iter()
+            .map(|c| {
+                let offset = Isometry3::from_parts(
+                    Translation3::from(c.coords - centroid),
+                    nalgebra::UnitQuaternion::identity(),
+                );
+                (to_glam_pose(&offset), SharedShape::cuboid(half, half, half))
+            })
+            .collect();
+        let radius = kept
+            .iter()
+            .map(|c| (c.coords - centroid).norm())
+            .fold(0.0, f64::max)
+            + self.voxel * 0.87;
+        Some(Obstacle::new(
+            "observed clutter",
+            Isometry3::translation(centroid.x, centroid.y, centroid.z),
+            SharedShape::compound(parts),
+            radius,
+        ))
+    }
+}
