@@ -141,3 +141,29 @@ fn self_collision_is_detected_and_adjacent_links_are_ignored() {
     );
     assert!(cell.collision.self_pair_count() > 10);
 }
+
+#[test]
+fn an_obstacle_with_a_margin_is_kept_that_far_clear_of() {
+    use nalgebra::Isometry3;
+    use physcell::robot::{CollisionChecker, Obstacle};
+    let cell = sim_cell();
+    let q = cell.full_configuration(&cell.home);
+    // A 2 cm cube under the left fingertip (home points the tool down), its top face 3 mm
+    // below it.
+    let finger = cell
+        .robot
+        .link_pose(&q, cell.robot.link_id("left_finger").unwrap());
+    let tip = finger * Point3::new(0.0, 0.005, 0.05);
+    let cube = Isometry3::translation(tip.x, tip.y, tip.z - 0.003 - 0.01);
+    let check = |margin: f64| {
+        let obstacle = Obstacle::cuboid("cube", cube, [0.02, 0.02, 0.02]).with_margin(margin);
+        let world = std::sync::Arc::new(cell.collision.with(&cell.robot, [obstacle], []));
+        CollisionChecker::new(cell.robot.clone(), world).check(&q)
+    };
+    assert_eq!(check(0.0), None, "3 mm clear");
+    assert_eq!(check(0.002), None, "more than 2 mm clear");
+    assert!(
+        matches!(check(0.005), Some(Collision::Environment { ref obstacle, .. }) if obstacle == "cube"),
+        "within 5 mm"
+    );
+}

@@ -41,6 +41,9 @@ pub struct Obstacle {
     pub shape: SharedShape,
     /// Bounding-sphere radius about the pose origin.
     pub radius: f64,
+    /// Closer than this counts as a collision, m (0: only touching does). Objects whose pose
+    /// is an estimate get a few millimetres, so that an error that size does not touch them.
+    pub margin: f64,
     parry_pose: Pose,
 }
 
@@ -57,8 +60,15 @@ impl Obstacle {
             pose,
             shape,
             radius,
+            margin: 0.0,
             parry_pose: to_glam_pose(&pose),
         }
+    }
+
+    /// The same obstacle, kept `margin` metres clear of.
+    pub fn with_margin(mut self, margin: f64) -> Self {
+        self.margin = margin;
+        self
     }
 
     /// A box of full size `size` centred at `pose`.
@@ -69,6 +79,7 @@ impl Obstacle {
             pose,
             shape: SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32),
             radius: (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt(),
+            margin: 0.0,
             parry_pose: to_glam_pose(&pose),
         }
     }
@@ -272,10 +283,15 @@ impl CollisionChecker {
             let (pose, centre) = &self.shape_poses[i as usize];
             let s = &shapes[i as usize];
             for o in &self.world.obstacles {
-                if (centre - o.pose.translation.vector).norm() > s.radius + o.radius {
+                if (centre - o.pose.translation.vector).norm() > s.radius + o.radius + o.margin {
                     continue;
                 }
-                if intersects(pose, &s.shape, &o.parry_pose, &o.shape) {
+                let hit = if o.margin > 0.0 {
+                    closer_than(pose, &s.shape, &o.parry_pose, &o.shape, o.margin)
+                } else {
+                    intersects(pose, &s.shape, &o.parry_pose, &o.shape)
+                };
+                if hit {
                     return Some(Collision::Environment {
                         link: self.robot.link_name(s.link).to_string(),
                         obstacle: o.name.clone(),
@@ -360,6 +376,13 @@ impl CollisionChecker {
         self.interp = q;
         hit.map_or(Ok(()), Err)
     }
+}
+
+/// Whether two shapes are closer than `margin` (an unsupported pair counts, as in
+/// [`intersects`]).
+fn closer_than(p1: &Pose, s1: &SharedShape, p2: &Pose, s2: &SharedShape, margin: f64) -> bool {
+    query::distance(p1, s1.as_ref(), p2, s2.as_ref())
+        .map_or(true, |d| f64::from(d.distance) <= margin)
 }
 
 fn intersects(p1: &Pose, s1: &SharedShape, p2: &Pose, s2: &SharedShape) -> bool {

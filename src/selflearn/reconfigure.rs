@@ -46,6 +46,9 @@ pub struct ReconfigureOptions {
     pub release_height: f64,
     /// Free space the placed object must keep from every other object, m. Default 2 cm.
     pub placement_clearance: f64,
+    /// Clearance kept from objects known only by estimate (the labeled objects' poses, the
+    /// observed voxels), m. Default 5 mm: pose errors of that size do not touch them.
+    pub estimate_margin: f64,
     /// Objects tried before the reconfiguration gives up (those without a reachable grasp
     /// and placement count too: a thin book lying flat cannot be grasped). Default 6.
     pub max_attempts: usize,
@@ -61,6 +64,7 @@ impl ReconfigureOptions {
             lift: 0.10,
             release_height: 0.005,
             placement_clearance: 0.02,
+            estimate_margin: 0.005,
             max_attempts: 6,
             gripper_timeout: Duration::from_secs(3),
         }
@@ -284,16 +288,23 @@ pub fn reconfigure(
     }
 }
 
-/// An obstacle for `object` at `pose`.
-fn obstacle(object: &KnownObject, geometry: &ObjectGeometry<'_>) -> Option<Obstacle> {
+/// An obstacle for `object` at its estimated pose, kept `estimate_margin` clear of.
+fn obstacle(
+    object: &KnownObject,
+    geometry: &ObjectGeometry<'_>,
+    options: &ReconfigureOptions,
+) -> Option<Obstacle> {
     let body = geometry.bodies.get(&object.object_id)?;
     let mesh = geometry.meshes.get(&object.object_id.0)?;
-    Some(Obstacle::new(
-        format!("object {}", object.object_id.0),
-        object.pose,
-        body.shape.clone(),
-        bounding_radius(mesh),
-    ))
+    Some(
+        Obstacle::new(
+            format!("object {}", object.object_id.0),
+            object.pose,
+            body.shape.clone(),
+            bounding_radius(mesh),
+        )
+        .with_margin(options.estimate_margin),
+    )
 }
 
 fn vertex(p: &[f32; 3]) -> Point3<f64> {
@@ -330,20 +341,22 @@ fn plan(
     // box): the others at their poses, and the clutter nobody labeled.
     let to_target = target.pose.inverse();
     let target_box = mesh.bounds();
-    let clutter = occupancy.and_then(|o| {
-        o.obstacle(|c| {
-            let p = to_target * c;
-            target_box.as_ref().is_some_and(|b| {
-                (0..3).all(|k| p[k] >= b.min[k] - o.voxel && p[k] <= b.max[k] + o.voxel)
+    let clutter = occupancy
+        .and_then(|o| {
+            o.obstacle(|c| {
+                let p = to_target * c;
+                target_box.as_ref().is_some_and(|b| {
+                    (0..3).all(|k| p[k] >= b.min[k] - o.voxel && p[k] <= b.max[k] + o.voxel)
+                })
             })
         })
-    });
+        .map(|o| o.with_margin(options.estimate_margin));
     let around: Vec<Obstacle> = others
         .iter()
-        .filter_map(|o| obstacle(o, geometry))
+        .filter_map(|o| obstacle(o, geometry, options))
         .chain(clutter)
         .collect();
-    let with_target = obstacle(target, geometry).into_iter();
+    let with_target = obstacle(target, geometry, options).into_iter();
     let worlds = GraspWorlds {
         clear: Arc::new(cell.collision.with(
             &cell.robot,
