@@ -180,7 +180,8 @@ fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
     };
     let options = OccupancyOptions::default();
     let occupancy = Occupancy::observed(&frames.iter().collect::<Vec<_>>(), &surface, &options);
-    assert!(!occupancy.centres.is_empty());
+    let centres = occupancy.centres(|_| false);
+    assert!(!centres.is_empty());
     // Every object on the surface has occupied voxels inside its box; every voxel is near
     // some object (the table and the sensor's noise leave none).
     let near =
@@ -201,11 +202,10 @@ fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
         .collect();
     assert!(!on_surface.is_empty());
     for o in &on_surface {
-        let inside = occupancy.centres.iter().filter(|c| near(c, o, 0.0)).count();
+        let inside = centres.iter().filter(|c| near(c, o, 0.0)).count();
         assert!(inside > 0, "object {} has no occupied voxel", o.object_id);
     }
-    let stray: Vec<_> = occupancy
-        .centres
+    let stray: Vec<_> = centres
         .iter()
         .filter(|c| {
             !world
@@ -219,7 +219,19 @@ fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
         "{} voxels far from every object: {stray:?}",
         stray.len()
     );
-    // The obstacle leaves out what the filter explains.
+    // Leaving out one object's points leaves its neighbours' voxels.
+    let first = &on_surface[0];
+    let without = occupancy.centres(|p| near(p, first, 0.008));
+    assert!(without.len() < centres.len());
+    for o in on_surface.iter().skip(1) {
+        let own = |c: &&nalgebra::Point3<f64>| near(c, o, 0.0);
+        assert_eq!(
+            without.iter().filter(own).count() > 0,
+            centres.iter().filter(own).count() > 0,
+            "object {} kept its voxels",
+            o.object_id
+        );
+    }
     assert!(occupancy.obstacle(|_| true).is_none());
     assert!(occupancy.obstacle(|_| false).is_some());
 }

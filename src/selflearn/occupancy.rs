@@ -1,8 +1,10 @@
 //! What the camera saw above the resting surface, as obstacles for pick-and-place: the
 //! labeled objects are known, but clutter holds objects nobody labeled, and the arm must not
-//! sweep through them. Every view's depth is back-projected into the world, the points above
-//! the surface are binned into voxels, and the voxels seen often enough become one compound
-//! obstacle — as an occupancy map does in a motion planner.
+//! sweep through them. Every view's depth is back-projected into the world; the points above
+//! the surface that the picked object does not explain are binned into voxels, and the
+//! voxels seen often enough become one compound obstacle — as an occupancy map does in a
+//! motion planner. Points, not voxels, are left out for the picked object, so that a
+//! neighbour a centimetre away stays an obstacle.
 
 use std::collections::HashMap;
 
@@ -39,25 +41,28 @@ impl Default for OccupancyOptions {
     }
 }
 
-/// Occupied voxels, by their centres in the world frame.
+/// What the camera saw above the surface: its points in the world frame, binned into voxels
+/// on demand (after the points some object explains are left out).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Occupancy {
     /// Voxel edge, m.
     pub voxel: f64,
-    /// Centres of the occupied voxels.
-    pub centres: Vec<Point3<f64>>,
+    /// Points per occupied voxel.
+    pub min_points: usize,
+    /// The points, in the world frame.
+    pub points: Vec<Point3<f64>>,
 }
 
 impl Occupancy {
-    /// The occupancy of what `frames` saw above `surface` (inside its extent, with a margin
-    /// of one voxel).
+    /// The points of `frames` above `surface` (inside its extent, with a margin of one
+    /// voxel).
     pub fn observed(
         frames: &[&RgbdFrame],
         surface: &SurfaceBounds,
         options: &OccupancyOptions,
     ) -> Occupancy {
         let to_surface = surface.pose.inverse();
-        let mut counts: HashMap<[i64; 3], usize> = HashMap::new();
+        let mut points = Vec::new();
         for frame in frames {
             let k = &frame.intrinsics;
             let to_m = k.depth_scale / 1000.0;
@@ -80,38 +85,48 @@ impl Occupancy {
                         && local.y.abs() <= surface.extent[1] / 2.0 + options.voxel
                         && local.z >= options.above_surface;
                     if inside {
-                        let key = world.coords.map(|c| (c / options.voxel).floor() as i64);
-                        *counts.entry([key.x, key.y, key.z]).or_default() += 1;
+                        points.push(world);
                     }
                 }
             }
         }
-        let mut centres: Vec<Point3<f64>> = counts
-            .into_iter()
-            .filter(|(_, n)| *n >= options.min_points)
-            .map(|(k, _)| {
-                Point3::from(
-                    Vector3::new(k[0] as f64, k[1] as f64, k[2] as f64).add_scalar(0.5)
-                        * options.voxel,
-                )
-            })
-            .collect();
-        // Hash order is not deterministic; the obstacle's parts are.
-        centres.sort_by(|a, b| {
-            (a.x, a.y, a.z)
-                .partial_cmp(&(b.x, b.y, b.z))
-                .unwrap_or(std::cmp::Ordering::Equal)
-        });
         Occupancy {
             voxel: options.voxel,
-            centres,
+            min_points: options.min_points,
+            points,
         }
     }
 
-    /// The occupied voxels as one obstacle, leaving out those for which `explained` is true
-    /// (the picked object's own surface, say); `None` when none is left.
+    /// Centres of the voxels holding at least `min_points` of the points that `explained`
+    /// does not claim, in a fixed order.
+    pub fn centres(&self, explained: impl Fn(&Point3<f64>) -> bool) -> Vec<Point3<f64>> {
+        let mut counts: HashMap<[i64; 3], usize> = HashMap::new();
+        for p in self.points.iter().filter(|p| !explained(p)) {
+            let key = p.coords.map(|c| (c / self.voxel).floor() as i64);
+            *counts.entry([key.x, key.y, key.z]).or_default() += 1;
+        }
+        let mut keys: Vec<[i64; 3]> = counts
+            .into_iter()
+            .filter(|(_, n)| *n >= self.min_points)
+            .map(|(k, _)| k)
+            .collect();
+        // Hash order is not deterministic; the obstacle's parts are.
+        keys.sort_unstable();
+        keys.into_iter()
+            .map(|k| {
+                Point3::from(
+                    Vector3::new(k[0] as f64, k[1] as f64, k[2] as f64).add_scalar(0.5)
+                        * self.voxel,
+                )
+            })
+            .collect()
+    }
+
+    /// The occupied voxels as one obstacle, from the points `explained` does not claim (the
+    /// picked object's own surface, say); `None` when no voxel is left.
     pub fn obstacle(&self, explained: impl Fn(&Point3<f64>) -> bool) -> Option<Obstacle> {
-        let kept: Vec<&Point3<f64>> = self.centres.iter().filter(|c| !explained(c)).collect();
+        let centres = self.centres(explained);
+        let kept: Vec<&Point3<f64>> = centres.iter().collect();
         if kept.is_empty() {
             return None;
         }

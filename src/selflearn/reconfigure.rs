@@ -49,6 +49,9 @@ pub struct ReconfigureOptions {
     /// Clearance kept from objects known only by estimate (the labeled objects' poses, the
     /// observed voxels), m. Default 5 mm: pose errors of that size do not touch them.
     pub estimate_margin: f64,
+    /// Observed points this close to the picked object's estimated box are its own, m.
+    /// Default 8 mm: the estimate's error and the sensor's noise.
+    pub target_margin: f64,
     /// Objects tried before the reconfiguration gives up (those without a reachable grasp
     /// and placement count too: a thin book lying flat cannot be grasped). Default 6.
     pub max_attempts: usize,
@@ -65,6 +68,7 @@ impl ReconfigureOptions {
             release_height: 0.005,
             placement_clearance: 0.02,
             estimate_margin: 0.005,
+            target_margin: 0.008,
             max_attempts: 6,
             gripper_timeout: Duration::from_secs(3),
         }
@@ -337,17 +341,18 @@ fn plan(
     ) else {
         return Err(AttemptOutcome::NoGrasp);
     };
-    // Everything seen but the target itself (its voxels, one voxel around its estimated
-    // box): the others at their poses, and the clutter nobody labeled.
+    // Everything seen but the target itself (the points within `target_margin` of its
+    // estimated box): the others at their poses, and the clutter nobody labeled.
     let to_target = target.pose.inverse();
     let target_box = mesh.bounds();
+    let m = options.target_margin;
     let clutter = occupancy
         .and_then(|o| {
             o.obstacle(|c| {
                 let p = to_target * c;
-                target_box.as_ref().is_some_and(|b| {
-                    (0..3).all(|k| p[k] >= b.min[k] - o.voxel && p[k] <= b.max[k] + o.voxel)
-                })
+                target_box
+                    .as_ref()
+                    .is_some_and(|b| (0..3).all(|k| p[k] >= b.min[k] - m && p[k] <= b.max[k] + m))
             })
         })
         .map(|o| o.with_margin(options.estimate_margin));
