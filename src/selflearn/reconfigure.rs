@@ -208,6 +208,11 @@ impl Reconfiguration {
 struct Plan {
     placement: String,
     release_pose: Isometry3<f64>,
+    motions: Motions,
+}
+
+/// The motions of a pick-and-place, in the order they run.
+struct Motions {
     to_pregrasp: JointTrajectory,
     approach: JointTrajectory,
     lift: JointTrajectory,
@@ -215,7 +220,7 @@ struct Plan {
     place: JointTrajectory,
     retreat: JointTrajectory,
     home: JointTrajectory,
-    /// Retreat after a missed grasp: back to the pre-grasp, then home.
+    /// After a missed grasp: back to the pre-grasp, then home.
     abort: (JointTrajectory, JointTrajectory),
 }
 
@@ -398,18 +403,11 @@ fn plan(
             };
             let poses = (&grasp, preplace.as_slice(), place.as_slice());
             match motions(cell, start, &worlds, &carrying, poses, options) {
-                Ok(m) => {
+                Ok(motions) => {
                     return Ok(Plan {
                         placement: placement.name.clone(),
                         release_pose,
-                        to_pregrasp: m.0,
-                        approach: m.1,
-                        lift: m.2,
-                        transfer: m.3,
-                        place: m.4,
-                        retreat: m.5,
-                        home: m.6,
-                        abort: m.7,
+                        motions,
                     });
                 }
                 Err(reason) => failure = Some(reason),
@@ -499,17 +497,6 @@ fn placement_joints(
     None
 }
 
-type Motions = (
-    JointTrajectory,
-    JointTrajectory,
-    JointTrajectory,
-    JointTrajectory,
-    JointTrajectory,
-    JointTrajectory,
-    JointTrajectory,
-    (JointTrajectory, JointTrajectory),
-);
-
 /// Every motion of the pick-and-place, planned from arm joints `start`, collision-checked.
 fn motions(
     cell: &Cell,
@@ -573,16 +560,16 @@ fn motions(
         "home after a missed grasp",
         cell.plan_move(&mut clear, abort_back.last_position(), &cell.home),
     )?;
-    Ok((
+    Ok(Motions {
         to_pregrasp,
         approach,
         lift,
         transfer,
-        placing,
+        place: placing,
         retreat,
         home,
-        (abort_back, abort_home),
-    ))
+        abort: (abort_back, abort_home),
+    })
 }
 
 /// Runs a planned pick-and-place.
@@ -623,22 +610,23 @@ fn execute(
             std::thread::sleep(Duration::from_millis(5));
         }
     };
+    let m = &plan.motions;
     let result = (|| {
         gripper(hands.gripper.max_width())?;
-        run(Phase::ToPregrasp, &plan.to_pregrasp)?;
-        run(Phase::Approach, &plan.approach)?;
+        run(Phase::ToPregrasp, &m.to_pregrasp)?;
+        run(Phase::Approach, &m.approach)?;
         if !gripper(0.0)? {
             gripper(hands.gripper.max_width())?;
-            run(Phase::Retreat, &plan.abort.0)?;
-            run(Phase::Home, &plan.abort.1)?;
+            run(Phase::Retreat, &m.abort.0)?;
+            run(Phase::Home, &m.abort.1)?;
             return Err(AttemptOutcome::GraspMissed);
         }
-        run(Phase::Lift, &plan.lift)?;
-        run(Phase::Transfer, &plan.transfer)?;
-        run(Phase::Place, &plan.place)?;
+        run(Phase::Lift, &m.lift)?;
+        run(Phase::Transfer, &m.transfer)?;
+        run(Phase::Place, &m.place)?;
         gripper(hands.gripper.max_width())?;
-        run(Phase::Retreat, &plan.retreat)?;
-        run(Phase::Home, &plan.home)?;
+        run(Phase::Retreat, &m.retreat)?;
+        run(Phase::Home, &m.home)?;
         Ok(())
     })();
     match result {
