@@ -26,6 +26,9 @@ pub struct OccupancyOptions {
     pub min_points: usize,
     /// Points less than this above the surface are the surface, m. Default 1 cm.
     pub above_surface: f64,
+    /// Points this far outside the surface's extent count too, m. Default 25 cm: objects
+    /// that rolled off the resting area lie on the table beside it, in the arm's way.
+    pub beyond_extent: f64,
     /// Every how many pixels (along each image axis) a point is taken. Default 4.
     pub pixel_step: usize,
 }
@@ -36,6 +39,7 @@ impl Default for OccupancyOptions {
             voxel: 0.02,
             min_points: 3,
             above_surface: 0.01,
+            beyond_extent: 0.25,
             pixel_step: 4,
         }
     }
@@ -54,8 +58,8 @@ pub struct Occupancy {
 }
 
 impl Occupancy {
-    /// The points of `frames` above `surface` (inside its extent, with a margin of one
-    /// voxel).
+    /// The points of `frames` above `surface` (inside its extent and up to
+    /// `beyond_extent` outside it).
     pub fn observed(
         frames: &[&RgbdFrame],
         surface: &SurfaceBounds,
@@ -81,8 +85,8 @@ impl Occupancy {
                     );
                     let world = frame.camera_pose * camera;
                     let local = to_surface * world;
-                    let inside = local.x.abs() <= surface.extent[0] / 2.0 + options.voxel
-                        && local.y.abs() <= surface.extent[1] / 2.0 + options.voxel
+                    let inside = local.x.abs() <= surface.extent[0] / 2.0 + options.beyond_extent
+                        && local.y.abs() <= surface.extent[1] / 2.0 + options.beyond_extent
                         && local.z >= options.above_surface;
                     if inside {
                         points.push(world);
