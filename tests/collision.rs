@@ -13,10 +13,10 @@ fn sim_cell() -> Cell {
     Cell::load(&repo().join("sim/cell.toml")).unwrap()
 }
 
-// Two configurations with the gripper 3–12 cm above the resting surface. The straight
-// joint-space motion between them drags the fingers through the table.
-const LOW_A: [f64; 6] = [2.0430, -1.4016, 2.6713, -1.0186, 1.2069, 2.7821];
-const LOW_B: [f64; 6] = [2.7273, -0.8747, 1.4496, 0.3116, 2.0246, -0.9266];
+// Two configurations with the open gripper's fingertips 1.7 and 3.3 cm above the resting
+// surface. The straight joint-space motion between them drags the fingers through the table.
+const LOW_A: [f64; 6] = [2.0430, -1.5430, 2.6482, -0.8541, 1.2069, 2.7821];
+const LOW_B: [f64; 6] = [2.7273, -0.8549, 1.4591, 0.2823, 2.0246, -0.9266];
 
 /// Lowest z reached by a fingertip (independent of the collision checker: plain FK).
 fn lowest_fingertip(cell: &Cell, arm_q: &[f64]) -> f64 {

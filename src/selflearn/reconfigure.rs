@@ -163,6 +163,9 @@ pub enum AttemptOutcome {
     NoGrasp,
     /// No free placement is reachable with the object in the gripper.
     NoPlacement,
+    /// Something rests on or over the object (seen above it): lifting it would drag or
+    /// topple that too.
+    Supporting,
     /// A motion could not be planned or executed.
     MotionFailed {
         /// Why.
@@ -375,6 +378,11 @@ fn plan(
         )),
         touching: Arc::new(cell.collision.with(&cell.robot, around.iter().cloned(), [])),
     };
+    if let Some(o) = occupancy
+        && supports_something(o, mesh, &target.pose, options)
+    {
+        return Err(AttemptOutcome::Supporting);
+    }
     let grasps = antipodal_grasps(mesh, &options.grasp);
     let mut placements: Vec<&crate::config::PlacementConfig> =
         cell.config.placements.iter().collect();
@@ -419,6 +427,38 @@ fn plan(
         (true, Some(reason)) => AttemptOutcome::MotionFailed { reason },
         (true, None) => AttemptOutcome::NoPlacement,
     })
+}
+
+/// Whether the camera saw something above the object at `pose` (over its footprint, from
+/// `target_margin` above its top to 30 cm): at least a voxel's worth of points.
+fn supports_something(
+    occupancy: &Occupancy,
+    mesh: &Mesh,
+    pose: &Isometry3<f64>,
+    options: &ReconfigureOptions,
+) -> bool {
+    let world: Vec<Point3<f64>> = mesh.positions.iter().map(|p| pose * vertex(p)).collect();
+    let (mut lo, mut hi) = (
+        Point3::from(Vector3::repeat(f64::INFINITY)),
+        Point3::from(Vector3::repeat(f64::NEG_INFINITY)),
+    );
+    for p in &world {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    let above = occupancy
+        .points
+        .iter()
+        .filter(|p| {
+            p.x >= lo.x
+                && p.x <= hi.x
+                && p.y >= lo.y
+                && p.y <= hi.y
+                && p.z > hi.z + options.target_margin
+                && p.z < hi.z + 0.3
+        })
+        .count();
+    above >= occupancy.min_points
 }
 
 /// The release pose of `target` over `placement` and the arm joints at the pre-place and
