@@ -686,3 +686,47 @@ fn move_along(arm: &dyn Arm, trajectory: &JointTrajectory) -> Result<(), String>
         .map_err(|e| e.to_string())?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::primitives::box_mesh;
+
+    fn occupancy(points: Vec<Point3<f64>>) -> Occupancy {
+        Occupancy {
+            voxel: 0.02,
+            min_points: 3,
+            points,
+        }
+    }
+
+    #[test]
+    fn an_object_with_something_seen_above_it_supports_it() {
+        // A 10 × 6 × 4 cm box resting on the table at (0.5, 0, 0.02).
+        let mesh = box_mesh([0.10, 0.06, 0.04], [0, 0, 0]);
+        let pose = Isometry3::translation(0.5, 0.0, 0.02);
+        let options = ReconfigureOptions::for_opening(0.14);
+        let grid = |x: f64, y: f64, z: f64| -> Vec<Point3<f64>> {
+            (0..4)
+                .map(|i| Point3::new(x + 0.005 * f64::from(i), y, z))
+                .collect()
+        };
+        // Its own top face does not count, nor what lies beside it.
+        let own = grid(0.49, 0.0, 0.04);
+        let beside = grid(0.60, 0.0, 0.08);
+        assert!(!supports_something(
+            &occupancy([own.clone(), beside.clone()].concat()),
+            &mesh,
+            &pose,
+            &options
+        ));
+        // Something resting on it does.
+        let on_top = grid(0.49, 0.01, 0.07);
+        assert!(supports_something(
+            &occupancy([own, beside, on_top].concat()),
+            &mesh,
+            &pose,
+            &options
+        ));
+    }
+}
