@@ -7,8 +7,7 @@ mod common;
 use std::sync::{Arc, RwLock};
 
 use common::builtin_world as fixture;
-use physcell::dataset::labels::{Listed, UNLABELED_CLASS};
-use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
+use physcell::dataset::labels::UNLABELED_CLASS;
 use physcell::detect::average_precision::iou;
 use physcell::detect::sim_mask::SimMaskDetector;
 use physcell::detect::{Detector, DetectorInput};
@@ -51,29 +50,7 @@ fn fused_views_give_labels_that_match_the_truth_in_every_view() {
     let shared_world = Arc::new(RwLock::new(world.clone()));
     let detector = SimMaskDetector::new(shared_world, 500);
 
-    let mut renderer = ImageRenderer::new();
-    let images: Vec<_> = f
-        .cell
-        .views
-        .iter()
-        .enumerate()
-        .map(|(i, view)| {
-            renderer
-                .render(
-                    &world,
-                    &view.camera_pose,
-                    &ImageSpec {
-                        camera: &f.cell.config.camera,
-                        domain: &f.cell.camera_domain,
-                        lighting: &lighting,
-                        albedo_gains: &[],
-                        sensor_seed: i as u64,
-                        listed: Listed::Seen,
-                    },
-                )
-                .unwrap()
-        })
-        .collect();
+    let images = common::render_views(&f.cell, &world, &lighting);
     let frames: Vec<_> = images
         .iter()
         .enumerate()

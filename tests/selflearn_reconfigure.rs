@@ -10,7 +10,8 @@ use physcell::daemon::backend::SimBackend;
 use physcell::robot::{Arm, Gripper};
 use physcell::selflearn::audit::TruthAudit;
 use physcell::selflearn::reconfigure::{
-    AttemptOutcome, Hands, KnownObject, KnownScene, ObjectGeometry, ReconfigureOptions, reconfigure,
+    AttemptOutcome, Hands, KnownObject, KnownScene, ObjectGeometry, Reconfiguration,
+    ReconfigureOptions, reconfigure,
 };
 use physcell::world::objects::ObjectId;
 
@@ -28,39 +29,46 @@ fn truth(backend: &SimBackend) -> Vec<KnownObject> {
         .collect()
 }
 
-#[test]
-fn an_object_is_carried_to_a_free_placement_without_collision() {
-    let f = common::builtin_world();
-    let cell = &f.cell;
-    let backend = SimBackend::start(cell, 4, 3).unwrap();
-    let known = truth(&backend);
-    let geometry = ObjectGeometry {
-        meshes: &backend.meshes,
-        bodies: &backend.bodies,
-    };
-    let hands = Hands {
-        arm: backend.arm.as_ref(),
-        gripper: backend.gripper.as_ref(),
-    };
-    let options = ReconfigureOptions::for_opening(backend.gripper.max_width());
+/// One reconfiguration of `backend`'s world knowing `known`, audited against the truth.
+fn pick_and_place(
+    cell: &physcell::cell::Cell,
+    backend: &SimBackend,
+    known: &[KnownObject],
+    seed: u64,
+) -> Reconfiguration {
     let mut audit = TruthAudit::new(
         cell,
         backend.scene.clone(),
         backend.hand.clone(),
         &backend.bodies,
     );
-    let result = reconfigure(
+    reconfigure(
         cell,
-        &hands,
+        &Hands {
+            arm: backend.arm.as_ref(),
+            gripper: backend.gripper.as_ref(),
+        },
         &KnownScene {
-            objects: &known,
+            objects: known,
             occupancy: None,
         },
-        &geometry,
-        &options,
-        &mut common::rng(1),
+        &ObjectGeometry {
+            meshes: &backend.meshes,
+            bodies: &backend.bodies,
+        },
+        &ReconfigureOptions::for_opening(backend.gripper.max_width()),
+        &mut common::rng(seed),
         &mut audit,
-    );
+    )
+}
+
+#[test]
+fn an_object_is_carried_to_a_free_placement_without_collision() {
+    let f = common::builtin_world();
+    let cell = &f.cell;
+    let backend = SimBackend::start(cell, 4, 3).unwrap();
+    let known = truth(&backend);
+    let result = pick_and_place(cell, &backend, &known, 1);
     eprintln!("{}", serde_json::to_string(&result).unwrap());
     let placed = result.placed().expect("one object placed");
     let AttemptOutcome::Placed { release_pose, .. } = &placed.outcome else {
@@ -103,33 +111,7 @@ fn a_grasp_from_a_wrong_pose_misses_and_leaves_the_object() {
         object_id: ObjectId(backend.scene.read().unwrap().objects[0].object_id),
         pose: Translation3::new(towards.x, towards.y, 0.0) * before,
     };
-    let geometry = ObjectGeometry {
-        meshes: &backend.meshes,
-        bodies: &backend.bodies,
-    };
-    let hands = Hands {
-        arm: backend.arm.as_ref(),
-        gripper: backend.gripper.as_ref(),
-    };
-    let options = ReconfigureOptions::for_opening(backend.gripper.max_width());
-    let mut audit = TruthAudit::new(
-        cell,
-        backend.scene.clone(),
-        backend.hand.clone(),
-        &backend.bodies,
-    );
-    let result = reconfigure(
-        cell,
-        &hands,
-        &KnownScene {
-            objects: &[wrong],
-            occupancy: None,
-        },
-        &geometry,
-        &options,
-        &mut common::rng(2),
-        &mut audit,
-    );
+    let result = pick_and_place(cell, &backend, &[wrong], 2);
     eprintln!("{}", serde_json::to_string(&result).unwrap());
     assert_eq!(result.attempts.len(), 1);
     assert_eq!(result.attempts[0].outcome, AttemptOutcome::GraspMissed);
@@ -140,8 +122,6 @@ fn a_grasp_from_a_wrong_pose_misses_and_leaves_the_object() {
 
 #[test]
 fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
-    use physcell::dataset::labels::Listed;
-    use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
     use physcell::selflearn::labeling::SurfaceBounds;
     use physcell::selflearn::occupancy::{Occupancy, OccupancyOptions};
     use physcell::world::scene::WorldLighting;
@@ -151,28 +131,10 @@ fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
     let backend = SimBackend::start(cell, 5, 7).unwrap();
     let world = backend.scene.read().unwrap().clone();
     let lighting = WorldLighting::constant(&cell.config.surface_pose);
-    let mut renderer = ImageRenderer::new();
-    let frames: Vec<_> = cell
-        .views
+    let frames: Vec<_> = common::render_views(cell, &world, &lighting)
         .iter()
         .enumerate()
-        .map(|(i, view)| {
-            renderer
-                .render(
-                    &world,
-                    &view.camera_pose,
-                    &ImageSpec {
-                        camera: &cell.config.camera,
-                        domain: &cell.camera_domain,
-                        lighting: &lighting,
-                        albedo_gains: &[],
-                        sensor_seed: i as u64,
-                        listed: Listed::Seen,
-                    },
-                )
-                .unwrap()
-                .to_frame(&cell.config.camera, i as u64)
-        })
+        .map(|(i, image)| image.to_frame(&cell.config.camera, i as u64))
         .collect();
     let surface = SurfaceBounds {
         pose: cell.config.surface_pose,

@@ -41,13 +41,29 @@ pub enum SelflearnCommand {
     Label(LabelArgs),
 }
 
+/// The simulated cell a session or a round runs on.
+#[derive(Debug, Args)]
+pub struct WorldArgs {
+    /// Cell description.
+    #[arg(long, default_value = "sim/cell.toml")]
+    cell: PathBuf,
+    /// Detector (default: the cell's `[daemon] detector`): `onnx:PATH` or `sim-mask`.
+    #[arg(long)]
+    detector: Option<String>,
+    /// Objects dropped in the simulated world at the start.
+    #[arg(long, default_value_t = 4)]
+    objects: usize,
+    /// Seed of the world, the sensor noise and the session's choices.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
 /// A session: the cell's daemon is started in-process and asked for it through its control
 /// service, as any client would.
 #[derive(Debug, Args)]
 pub struct SessionArgs {
-    /// Cell description.
-    #[arg(long, default_value = "sim/cell.toml")]
-    cell: PathBuf,
+    #[command(flatten)]
+    world: WorldArgs,
     /// Rounds (labeling, then a pick-and-place before the next).
     #[arg(long, default_value_t = 3)]
     rounds: usize,
@@ -55,15 +71,6 @@ pub struct SessionArgs {
     /// `detectors/`.
     #[arg(long, required = true)]
     out: Option<PathBuf>,
-    /// Detector (default: the cell's `[daemon] detector`): `onnx:PATH` or `sim-mask`.
-    #[arg(long)]
-    detector: Option<String>,
-    /// Objects dropped in the simulated world at the start.
-    #[arg(long, default_value_t = 4)]
-    objects: usize,
-    /// Seed of the world and of the session's choices.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
     /// Retrain the detector after every this many rounds (needs `--heldout`).
     #[arg(long)]
     retrain_every: Option<usize>,
@@ -89,18 +96,8 @@ pub struct SessionArgs {
 
 #[derive(Debug, Args)]
 pub struct LabelArgs {
-    /// Cell description.
-    #[arg(long, default_value = "sim/cell.toml")]
-    cell: PathBuf,
-    /// Detector (default: the cell's `[daemon] detector`): `onnx:PATH` or `sim-mask`.
-    #[arg(long)]
-    detector: Option<String>,
-    /// Objects dropped.
-    #[arg(long, default_value_t = 4)]
-    objects: usize,
-    /// Seed of the drop and the sensor noise.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    world: WorldArgs,
     /// Detections below this score are not fused.
     #[arg(long, default_value_t = 0.5)]
     min_score: f64,
@@ -130,11 +127,11 @@ fn session(args: SessionArgs) -> anyhow::Result<i32> {
     let out = args.out.clone().context("--out is required")?;
     let out = std::path::absolute(&out).unwrap_or(out);
     let options = DaemonOptions {
-        detector: args.detector.clone(),
+        detector: args.world.detector.clone(),
         recordings: Some(out.join("recordings")),
-        sim_objects: Some(args.objects),
-        seed: Some(args.seed),
-        ..DaemonOptions::new(args.cell.clone())
+        sim_objects: Some(args.world.objects),
+        seed: Some(args.world.seed),
+        ..DaemonOptions::new(args.world.cell.clone())
     };
     let daemon = Daemon::start(&options)?.serve_in_background()?;
     let result = drive_session(&daemon, &args, &out);
@@ -186,7 +183,7 @@ fn drive_session(
     let settings = json!({
         "rounds": args.rounds,
         "out": out,
-        "seed": args.seed,
+        "seed": args.world.seed,
         "retrain_every": args.retrain_every,
         "synthetic": args.synthetic.iter().map(absolute).collect::<Vec<_>>(),
         "heldout": args.heldout.as_ref().map(absolute),
@@ -246,15 +243,16 @@ fn on_first_ctrl_c(f: impl FnOnce() + Send + 'static) -> anyhow::Result<()> {
 
 fn label(args: LabelArgs) -> anyhow::Result<i32> {
     let started = Instant::now();
-    let cell = Cell::load(&args.cell)?;
-    let backend = SimBackend::start(&cell, args.objects, args.seed)?;
+    let cell = Cell::load(&args.world.cell)?;
+    let backend = SimBackend::start(&cell, args.world.objects, args.world.seed)?;
     let spec = args
+        .world
         .detector
         .clone()
         .unwrap_or(cell.config.daemon.detector.clone());
     let detector = open_live_detector(&spec, Some(backend.scene.clone()))
         .with_context(|| format!("detector {spec:?}"))?;
-    let mut camera = backend.camera(&cell, 30.0, args.seed);
+    let mut camera = backend.camera(&cell, 30.0, args.world.seed);
     let models = labeling_models(&backend.library)?;
     let scene = backend
         .scene
@@ -288,7 +286,7 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
         &cell,
         &args.out,
         &round,
-        json!({"seed": args.seed, "detector": spec}),
+        json!({"seed": args.world.seed, "detector": spec}),
     )?;
     let report = json!({
         "scene": dir.display().to_string(),

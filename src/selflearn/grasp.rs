@@ -169,32 +169,52 @@ pub fn plan_grasps<'a>(
     let ik = IkSolver::new(&cell.robot, cell.tool);
     let mut clear = CollisionChecker::new(cell.robot.clone(), worlds.clear.clone());
     let mut touching = CollisionChecker::new(cell.robot.clone(), worlds.touching.clone());
-    let home = cell.full_configuration(&cell.home);
     ranked
         .into_iter()
         .enumerate()
         .filter_map(move |(k, (_, grasp, tool))| {
             let pregrasp = backed_off(&tool, options.pregrasp_distance);
-            let ik_options = IkOptions::default().with_seed(k as u64);
-            let pre = ik.solve(&cell.robot, &pregrasp, &home, &ik_options, |q| {
-                clear.check(q).is_none()
-            });
-            if !pre.success {
-                return None;
-            }
-            let at = ik.solve(&cell.robot, &tool, &pre.q, &ik_options, |q| {
-                touching.check(q).is_none()
-            });
-            if !at.success {
-                return None;
-            }
+            let (pregrasp_joints, grasp_joints) = reach_in_two(
+                cell,
+                &ik,
+                (&pregrasp, &mut clear),
+                (&tool, &mut touching),
+                k as u64,
+            )?;
             Some(PlannedGrasp {
                 grasp: *grasp,
                 tool_pose: tool,
-                pregrasp_joints: cell.arm_joints(&pre.q),
-                grasp_joints: cell.arm_joints(&at.q),
+                pregrasp_joints,
+                grasp_joints,
             })
         })
+}
+
+/// Arm joints reaching `first` (IK from home) and then `second` (IK from the first
+/// solution), each collision-free in its own checker — a pose backed off and the pose
+/// itself; `None` when either is out of reach. `seed` varies the IK's restarts.
+pub fn reach_in_two(
+    cell: &Cell,
+    ik: &IkSolver,
+    first: (&Isometry3<f64>, &mut CollisionChecker),
+    second: (&Isometry3<f64>, &mut CollisionChecker),
+    seed: u64,
+) -> Option<(Vec<f64>, Vec<f64>)> {
+    let options = IkOptions::default().with_seed(seed);
+    let home = cell.full_configuration(&cell.home);
+    let (first_pose, first_checker) = first;
+    let a = ik.solve(&cell.robot, first_pose, &home, &options, |q| {
+        first_checker.check(q).is_none()
+    });
+    if !a.success {
+        return None;
+    }
+    let (second_pose, second_checker) = second;
+    let b = ik.solve(&cell.robot, second_pose, &a.q, &options, |q| {
+        second_checker.check(q).is_none()
+    });
+    b.success
+        .then(|| (cell.arm_joints(&a.q), cell.arm_joints(&b.q)))
 }
 
 /// `tool` moved `distance` back along its approach (tool −z).

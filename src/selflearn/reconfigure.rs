@@ -20,6 +20,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::grasp::{
     GraspOptions, GraspWorlds, PlannedGrasp, antipodal_grasps, backed_off, plan_grasps,
+    reach_in_two,
 };
 use super::occupancy::Occupancy;
 use crate::cell::Cell;
@@ -27,7 +28,7 @@ use crate::geometry::Mesh;
 use crate::geometry::mesh_ops::MeshOps;
 use crate::robot::collision::LinkShape;
 use crate::robot::{
-    Arm, CollisionChecker, CollisionModel, Gripper, IkOptions, IkSolver, JointTrajectory, Obstacle,
+    Arm, CollisionChecker, CollisionModel, Gripper, IkSolver, JointTrajectory, Obstacle,
 };
 use crate::world::PhysicsBody;
 use crate::world::objects::ObjectId;
@@ -483,7 +484,6 @@ fn placement_joints(
     let centre = Point3::from((bounds.min.coords + bounds.max.coords) / 2.0);
     let ik = IkSolver::new(&cell.robot, cell.tool);
     let mut checker = CollisionChecker::new(cell.robot.clone(), carrying.clone());
-    let home = cell.full_configuration(&cell.home);
     for (k, turn) in [0.0, 0.5, -0.5, 1.0].iter().enumerate() {
         let rotation =
             UnitQuaternion::from_axis_angle(&Vector3::z_axis(), turn * std::f64::consts::PI)
@@ -520,18 +520,16 @@ fn placement_joints(
             Translation3::from(tool.translation.vector + Vector3::z() * options.lift),
             tool.rotation,
         );
-        let ik_options = IkOptions::default().with_seed(100 + k as u64);
-        let pre = ik.solve(&cell.robot, &above, &home, &ik_options, |q| {
-            checker.check(q).is_none()
-        });
-        if !pre.success {
-            continue;
-        }
-        let at = ik.solve(&cell.robot, &tool, &pre.q, &ik_options, |q| {
-            checker.check(q).is_none()
-        });
-        if at.success {
-            return Some((release, cell.arm_joints(&pre.q), cell.arm_joints(&at.q)));
+        // The same checker for both: the object is in the gripper all the way down.
+        let mut second = checker.clone();
+        if let Some((pre, at)) = reach_in_two(
+            cell,
+            &ik,
+            (&above, &mut checker),
+            (&tool, &mut second),
+            100 + k as u64,
+        ) {
+            return Some((release, pre, at));
         }
     }
     None

@@ -137,6 +137,14 @@ pub enum SessionError {
     },
 }
 
+/// A [`SessionError::Files`] for `path`.
+fn files(path: &Path, e: &dyn std::fmt::Display) -> SessionError {
+    SessionError::Files {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
+}
+
 /// How a session ended.
 #[derive(Debug, Clone, Serialize)]
 pub struct SessionReport {
@@ -162,10 +170,6 @@ pub fn run_session(
     progress: &mut dyn FnMut(&RoundReport),
 ) -> Result<SessionReport, SessionError> {
     let started = Instant::now();
-    let files = |path: &Path, e: &dyn std::fmt::Display| SessionError::Files {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    };
     std::fs::create_dir_all(&settings.out).map_err(|e| files(&settings.out, &e))?;
     let journal_path = settings.out.join("session.jsonl");
     let mut journal = std::fs::OpenOptions::new()
@@ -300,10 +304,6 @@ pub fn append_round(
     round: &Round,
     provenance: Value,
 ) -> Result<PathBuf, SessionError> {
-    let files = |path: &Path, e: &dyn std::fmt::Display| SessionError::Files {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    };
     let split = out.join("train");
     std::fs::create_dir_all(&split).map_err(|e| files(&split, &e))?;
     if !out.join("models").join("models_info.json").exists() {

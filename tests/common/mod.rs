@@ -237,3 +237,35 @@ pub fn test_cell(tag: &str, frame_rate_hz: Option<f64>) -> TestCell {
         name,
     }
 }
+
+/// `world` rendered from each of `cell`'s views in the cell's camera domain under `lighting`
+/// (sensor noise seeded by the view's index), with its labels.
+pub fn render_views(
+    cell: &physcell::cell::Cell,
+    world: &physcell::world::scene::SimScene,
+    lighting: &physcell::world::scene::WorldLighting,
+) -> Vec<physcell::dataset::render_scene::LabeledImage> {
+    use physcell::dataset::labels::Listed;
+    use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
+    let mut renderer = ImageRenderer::new();
+    cell.views
+        .iter()
+        .enumerate()
+        .map(|(i, view)| {
+            renderer
+                .render(
+                    world,
+                    &view.camera_pose,
+                    &ImageSpec {
+                        camera: &cell.config.camera,
+                        domain: &cell.camera_domain,
+                        lighting,
+                        albedo_gains: &[],
+                        sensor_seed: i as u64,
+                        listed: Listed::Seen,
+                    },
+                )
+                .unwrap()
+        })
+        .collect()
+}
