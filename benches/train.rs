@@ -1,6 +1,6 @@
 //! The segmenter's training step (forward, backward, Adam) on a batch of 8 RGB-D inputs at
-//! 160×120 with 13 outputs (12 objects + background), width 16 — the shipped model's
-//! configuration — and its candle forward pass on one input.
+//! 128×96 with 13 outputs (12 objects + background), width 12, 5 scales — the shipped
+//! model's configuration — and its candle forward pass on one input.
 //!
 //! `cargo bench --bench train`.
 
@@ -18,11 +18,12 @@ use rand_chacha::ChaCha8Rng;
 const OUTPUTS: usize = 13;
 
 fn step(c: &mut Criterion) {
-    let (w, h, b) = (160usize, 120usize, 8usize);
+    let (w, h, b) = (128usize, 96usize, 8usize);
     let net = Segmenter::new(
         NetworkSpec {
             outputs: OUTPUTS,
-            width: 16,
+            width: 12,
+            scales: 5,
         },
         0,
     )
@@ -41,7 +42,7 @@ fn step(c: &mut Criterion) {
     let mut adam = Adam::new(1e-3);
     let mut g = c.benchmark_group("segmenter");
     g.sample_size(10).measurement_time(Duration::from_secs(20));
-    g.bench_function("train_step_b8_160x120", |bench| {
+    g.bench_function("train_step_b8_128x96", |bench| {
         bench.iter(|| {
             let loss = weighted_cross_entropy(&net.forward(&x).unwrap(), &y, &weights).unwrap();
             let grads = loss.backward().unwrap();
@@ -49,7 +50,7 @@ fn step(c: &mut Criterion) {
         })
     });
     let one = x.narrow(0, 0, 1).unwrap();
-    g.bench_function("candle_forward_b1_160x120", |bench| {
+    g.bench_function("candle_forward_b1_128x96", |bench| {
         bench.iter(|| black_box(net.forward(&one).unwrap()))
     });
     g.finish();

@@ -49,6 +49,8 @@ fn train(data: &str, out: &str, epochs: &str, resume: bool) -> Value {
         "32x24",
         "--width",
         "4",
+        "--scales",
+        "3",
         "--batch",
         "2",
         "--out",

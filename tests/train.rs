@@ -77,6 +77,7 @@ fn options(epochs: usize) -> TrainOptions {
         seed: 42,
         input: (32, 24),
         width: 8,
+        scales: 4,
         batch: 4,
         learning_rate: 1e-2,
         augmentation: Augmentation {

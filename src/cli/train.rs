@@ -9,7 +9,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use physcell::train::data::load_training_set;
-use physcell::train::{TrainOptions, checkpoint_paths, export_onnx, train};
+use physcell::train::network::{NetworkSpec, input_multiple};
+use physcell::train::{DEFAULT_SCALES, TrainOptions, checkpoint_paths, export_onnx, train};
 
 use super::progress::images_bar;
 
@@ -27,12 +28,16 @@ pub struct TrainArgs {
     /// Seed of initialisation, order and augmentation.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Network input `WxH` (multiples of 4); frames are reduced to it.
+    /// Network input `WxH` (multiples of 2^(scales − 1)); frames are reduced to it.
     #[arg(long, default_value = "128x96")]
     input: String,
-    /// Channels at full resolution (×2, ×4 at the coarser scales).
+    /// Channels at full resolution (doubled at each coarser scale, up to ×8).
     #[arg(long, default_value_t = 12)]
     width: usize,
+    /// Resolutions of the U-Net, each half the previous (2 to 6): more see more context
+    /// around each pixel.
+    #[arg(long, default_value_t = DEFAULT_SCALES)]
+    scales: usize,
     /// Images per step.
     #[arg(long, default_value_t = 8)]
     batch: usize,
@@ -69,12 +74,13 @@ fn keep_freed_memory() {
 
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     keep_freed_memory();
-    let input = parse_size(&args.input)?;
+    let input = parse_size(&args.input, args.scales)?;
     let options = TrainOptions {
         epochs: args.epochs,
         seed: args.seed,
         input,
         width: args.width,
+        scales: args.scales,
         batch: args.batch,
         learning_rate: args.learning_rate,
         ..TrainOptions::default()
@@ -139,12 +145,24 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     Ok(0)
 }
 
-fn parse_size(text: &str) -> anyhow::Result<(usize, usize)> {
+/// `WxH`, both positive multiples of what a network of `scales` needs.
+fn parse_size(text: &str, scales: usize) -> anyhow::Result<(usize, usize)> {
+    if !NetworkSpec::SCALES.contains(&scales) {
+        bail!(
+            "--scales {scales}: expected {} to {}",
+            NetworkSpec::SCALES.start(),
+            NetworkSpec::SCALES.end()
+        );
+    }
+    let multiple = input_multiple(scales);
     let parsed = text
         .split_once('x')
         .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)));
     match parsed {
-        Some((w, h)) if w > 0 && h > 0 && w % 4 == 0 && h % 4 == 0 => Ok((w, h)),
-        _ => bail!("--input {text:?}: expected WxH, both positive multiples of 4 (e.g. 128x96)"),
+        Some((w, h)) if w > 0 && h > 0 && w % multiple == 0 && h % multiple == 0 => Ok((w, h)),
+        _ => bail!(
+            "--input {text:?}: expected WxH, both positive multiples of {multiple} for \
+             {scales} scales (e.g. 128x96)"
+        ),
     }
 }

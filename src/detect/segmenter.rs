@@ -153,6 +153,11 @@ pub struct SegmenterOptions {
     pub min_component_pixels: usize,
     /// Instances scoring less are dropped.
     pub min_score: f64,
+    /// Components smaller than this fraction of a larger one of their class near them
+    /// ([`Component::near`]) are dropped: a segmenter unsure of part of an object leaves
+    /// stray pieces of its class around it, and a small piece scored by its mean
+    /// probability can outrank the object itself (EXPERIMENTS.md: +1.6 points of mAP).
+    pub min_fragment_fraction: f64,
 }
 
 impl Default for SegmenterOptions {
@@ -160,6 +165,7 @@ impl Default for SegmenterOptions {
         Self {
             min_component_pixels: 6,
             min_score: 0.3,
+            min_fragment_fraction: 0.5,
         }
     }
 }
@@ -197,7 +203,7 @@ pub fn instances_from_logits(
         probability[p] = 1.0 / sum;
     }
     let mut seen = vec![false; plane];
-    let mut instances = Vec::new();
+    let mut components: Vec<Component> = Vec::new();
     let mut stack = Vec::new();
     for start in 0..plane {
         if seen[start] || label[start] == 0 {
@@ -234,18 +240,25 @@ pub fn instances_from_logits(
         if score < options.min_score {
             continue;
         }
+        components.push(Component::new(class, component, score, width));
+    }
+    let mut instances = Vec::new();
+    for (i, c) in components.iter().enumerate() {
+        let fragment = components.iter().enumerate().any(|(j, other)| {
+            j != i
+                && other.class == c.class
+                && (c.pixels.len() as f64)
+                    < options.min_fragment_fraction * other.pixels.len() as f64
+                && c.near(other)
+        });
+        if fragment {
+            continue;
+        }
         let mut in_component = vec![false; plane];
-        for &p in &component {
+        for &p in &c.pixels {
             in_component[p] = true;
         }
-        let (x0, x1) = component
-            .iter()
-            .map(|p| p % width)
-            .fold((width, 0), |(a, b), x| (a.min(x), b.max(x)));
-        let (y0, y1) = component
-            .iter()
-            .map(|p| p / width)
-            .fold((height, 0), |(a, b), y| (a.min(y), b.max(y)));
+        let [x0, x1, y0, y1] = c.bounds;
         let window = (
             x0 * frame_width / width..((x1 + 1) * frame_width).div_ceil(width).min(frame_width),
             y0 * frame_height / height
@@ -261,13 +274,55 @@ pub fn instances_from_logits(
             continue;
         };
         instances.push(DetectedInstance {
-            object_id: classes.ids[usize::from(class) - 1],
-            score,
+            object_id: classes.ids[usize::from(c.class) - 1],
+            score: c.score,
             bbox,
             detection: Detection::Mask(mask),
         });
     }
     instances
+}
+
+/// One connected component of a class in the model's output.
+struct Component {
+    class: u16,
+    /// Model pixel indices.
+    pixels: Vec<usize>,
+    /// Mean probability of its class over it.
+    score: f64,
+    /// Inclusive model-pixel bounds `[x0, x1, y0, y1]`.
+    bounds: [usize; 4],
+}
+
+impl Component {
+    fn new(class: u16, pixels: Vec<usize>, score: f64, width: usize) -> Self {
+        let mut bounds = [usize::MAX, 0, usize::MAX, 0];
+        for &p in &pixels {
+            let (x, y) = (p % width, p / width);
+            bounds = [
+                bounds[0].min(x),
+                bounds[1].max(x),
+                bounds[2].min(y),
+                bounds[3].max(y),
+            ];
+        }
+        Self {
+            class,
+            pixels,
+            score,
+            bounds,
+        }
+    }
+
+    /// Whether this component's box meets `other`'s grown by half its sides: where the
+    /// pieces a segmenter leaves of a partly recognised object lie, and a second instance
+    /// of the object seldom does.
+    fn near(&self, other: &Self) -> bool {
+        let [ax0, ax1, ay0, ay1] = self.bounds;
+        let [bx0, bx1, by0, by1] = other.bounds;
+        let (mx, my) = ((bx1 - bx0 + 1).div_ceil(2), (by1 - by0 + 1).div_ceil(2));
+        ax0 <= bx1 + mx && bx0 <= ax1 + mx && ay0 <= by1 + my && by0 <= ay1 + my
+    }
 }
 
 /// A model-resolution mask at the frame's resolution: each frame pixel takes the model
@@ -365,6 +420,7 @@ mod tests {
         let options = SegmenterOptions {
             min_component_pixels: 2,
             min_score: 0.0,
+            min_fragment_fraction: 0.0,
         };
         let found = instances_from_logits(&logits, &classes, w, h, 8, 4, &options);
         assert_eq!(found.len(), 2);
@@ -379,6 +435,44 @@ mod tests {
             ..options
         };
         assert!(instances_from_logits(&logits, &classes, w, h, 8, 4, &strict).is_empty());
+    }
+
+    #[test]
+    fn small_pieces_beside_a_larger_component_of_their_class_are_dropped() {
+        // 20×10 output, one class: a 4×4 object at x 2..6 with a 2×1 piece of its class
+        // just right of it (x 7..9), and a 2×1 second instance far away (x 17..19).
+        let classes = Classes {
+            ids: vec![ObjectId(4)],
+            names: vec!["a".into()],
+        };
+        let (w, h) = (20, 10);
+        let mut logits = vec![0.0f32; 2 * w * h];
+        let mut paint = |xs: std::ops::Range<usize>, ys: std::ops::Range<usize>| {
+            for y in ys {
+                for x in xs.clone() {
+                    logits[w * h + y * w + x] = 5.0;
+                }
+            }
+        };
+        paint(2..6, 2..6);
+        paint(7..9, 3..4);
+        paint(17..19, 3..4);
+        let options = SegmenterOptions {
+            min_component_pixels: 2,
+            min_score: 0.0,
+            min_fragment_fraction: 0.5,
+        };
+        let found = instances_from_logits(&logits, &classes, w, h, w, h, &options);
+        let boxes: Vec<[u32; 4]> = found.iter().map(|i| i.bbox).collect();
+        assert_eq!(boxes, [[2, 2, 4, 4], [17, 3, 2, 1]]);
+        let keep_all = SegmenterOptions {
+            min_fragment_fraction: 0.0,
+            ..options
+        };
+        assert_eq!(
+            instances_from_logits(&logits, &classes, w, h, w, h, &keep_all).len(),
+            3
+        );
     }
 
     #[test]

@@ -11,6 +11,7 @@
 pub mod adam;
 pub mod augment;
 pub mod data;
+pub mod im2col;
 pub mod network;
 
 use std::collections::HashMap;
@@ -42,10 +43,12 @@ pub struct TrainOptions {
     pub epochs: usize,
     /// Seed of initialisation, order and augmentation.
     pub seed: u64,
-    /// Network input `(width, height)`, multiples of 4.
+    /// Network input `(width, height)`, multiples of 2^(scales − 1).
     pub input: (usize, usize),
     /// Channels at full resolution.
     pub width: usize,
+    /// Resolutions of the network ([`NetworkSpec::scales`]).
+    pub scales: usize,
     /// Images per step.
     pub batch: usize,
     /// Adam's initial step size (cosine-decayed over the epochs).
@@ -63,12 +66,21 @@ impl Default for TrainOptions {
             seed: 0,
             input: (128, 96),
             width: 12,
+            scales: DEFAULT_SCALES,
             batch: 8,
             learning_rate: 2e-3,
             augmentation: Augmentation::default(),
             normalization: Normalization::default(),
         }
     }
+}
+
+/// Resolutions of a network trained with default options.
+pub const DEFAULT_SCALES: usize = 5;
+
+/// The scales of networks made before they were a setting.
+fn first_scales() -> usize {
+    3
 }
 
 /// Where a model came from, stored in its metadata.
@@ -84,6 +96,9 @@ pub struct Provenance {
     pub input: (usize, usize),
     /// Channels at full resolution.
     pub width: usize,
+    /// Resolutions of the network (3 in models made before it was a setting).
+    #[serde(default = "first_scales")]
+    pub scales: usize,
     /// Images per step.
     pub batch: usize,
     /// Initial learning rate.
@@ -185,10 +200,24 @@ pub fn train(
     progress: &ProgressBar,
 ) -> Result<Trained, TrainError> {
     let (w, h) = options.input;
-    if w % 4 != 0 || h % 4 != 0 || w > set.width || h > set.height {
+    let spec = NetworkSpec {
+        outputs: set.classes.len() + 1,
+        width: options.width,
+        scales: options.scales,
+    };
+    if !NetworkSpec::SCALES.contains(&spec.scales) {
         return Err(TrainError::Options(format!(
-            "input {w}×{h}: must be multiples of 4 and at most the stored {}×{}",
-            set.width, set.height
+            "{} scales: must be {} to {}",
+            spec.scales,
+            NetworkSpec::SCALES.start(),
+            NetworkSpec::SCALES.end()
+        )));
+    }
+    let multiple = spec.input_multiple();
+    if w % multiple != 0 || h % multiple != 0 || w > set.width || h > set.height {
+        return Err(TrainError::Options(format!(
+            "input {w}×{h}: must be multiples of {multiple} ({} scales) and at most the stored {}×{}",
+            spec.scales, set.width, set.height
         )));
     }
     if options.batch == 0 || options.epochs == 0 || set.samples.is_empty() {
@@ -196,10 +225,6 @@ pub fn train(
             "batch, epochs and the training set must not be empty".into(),
         ));
     }
-    let spec = NetworkSpec {
-        outputs: set.classes.len() + 1,
-        width: options.width,
-    };
     let network = Segmenter::new(spec, options.seed)?;
     let mut adam = Adam::new(options.learning_rate);
     let mut provenance = Provenance {
@@ -212,6 +237,7 @@ pub fn train(
         seed: options.seed,
         input: options.input,
         width: options.width,
+        scales: options.scales,
         batch: options.batch,
         learning_rate: options.learning_rate,
         epoch_losses: Vec::new(),

@@ -9,6 +9,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::im2col::Im2Col;
 use crate::onnx::model_file::{Attribute, GraphBuilder};
 
 /// Shape of the network.
@@ -16,13 +17,38 @@ use crate::onnx::model_file::{Attribute, GraphBuilder};
 pub struct NetworkSpec {
     /// Output channels: classes + background.
     pub outputs: usize,
-    /// Channels at full resolution; ×2 and ×4 at the coarser scales.
+    /// Channels at full resolution; doubled at each coarser scale, up to ×8.
     pub width: usize,
+    /// Resolutions, each half the previous: the input's sides must be multiples of
+    /// 2^(scales − 1). More scales see more of the image around each pixel (the
+    /// receptive field roughly doubles with each), which an object's identity needs once it
+    /// is larger than a few dozen model pixels.
+    pub scales: usize,
+}
+
+impl NetworkSpec {
+    /// The fewest and most scales a network may have.
+    pub const SCALES: std::ops::RangeInclusive<usize> = 2..=6;
+
+    /// Channels at scale `s` (0 = full resolution).
+    fn channels(&self, s: usize) -> usize {
+        self.width << s.min(3)
+    }
+
+    /// What the input's sides must be multiples of.
+    pub fn input_multiple(&self) -> usize {
+        input_multiple(self.scales)
+    }
+}
+
+/// What the input's sides must be multiples of for a network of `scales` resolutions.
+pub fn input_multiple(scales: usize) -> usize {
+    1 << scales.saturating_sub(1)
 }
 
 /// One convolution (or transposed convolution) with bias.
 struct Layer {
-    name: &'static str,
+    name: String,
     weight: Var,
     bias: Var,
     kernel: usize,
@@ -32,10 +58,9 @@ struct Layer {
 }
 
 impl Layer {
-    /// The layer on `x`, as matrix products over shifted views of the input (im2col by
-    /// slicing) rather than candle's convolution kernels, whose CPU backward runs a direct
-    /// transposed-convolution loop: with `physcell train`'s allocator settings a training
-    /// run is 1.2–1.5× faster this way (BENCHMARKS.md). Same arithmetic as ONNX Conv /
+    /// The layer on `x`, as one matrix product over the unfolded input ([`Im2Col`]) rather
+    /// than candle's convolution kernels, whose CPU backward runs a direct
+    /// transposed-convolution loop (BENCHMARKS.md). Same arithmetic as ONNX Conv /
     /// ConvTranspose (tested).
     fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let (batch, cin, h, w) = x.dims4()?;
@@ -54,34 +79,20 @@ impl Layer {
             return y.broadcast_add(&bias);
         }
         let (k, stride, pad) = (self.kernel, self.stride, self.padding);
-        let padded = if pad > 0 {
-            x.pad_with_zeros(2, pad, pad)?.pad_with_zeros(3, pad, pad)?
-        } else {
-            x.clone()
-        };
         let (oh, ow) = (
             (h + 2 * pad - k) / stride + 1,
             (w + 2 * pad - k) / stride + 1,
         );
-        let mut columns = Vec::with_capacity(k * k);
-        for ky in 0..k {
-            for kx in 0..k {
-                let view = padded
-                    .narrow(2, ky, oh * stride)?
-                    .narrow(3, kx, ow * stride)?;
-                let view = if stride == 1 {
-                    view
-                } else {
-                    view.contiguous()?
-                        .reshape((batch, cin, oh, stride, ow, stride))?
-                        .narrow(3, 0, 1)?
-                        .narrow(5, 0, 1)?
-                        .reshape((batch, cin, oh, ow))?
-                };
-                columns.push(view);
-            }
-        }
-        let columns = Tensor::cat(&columns, 1)?.reshape((batch, k * k * cin, oh * ow))?;
+        let unfold = Im2Col {
+            kernel: k,
+            stride,
+            padding: pad,
+        };
+        let columns = if k == 1 && stride == 1 && pad == 0 {
+            x.reshape((batch, cin, h * w))?
+        } else {
+            unfold.columns(x)?
+        };
         let wm = self
             .weight
             .permute((0, 2, 3, 1))?
@@ -135,38 +146,55 @@ pub struct Segmenter {
     layers: Vec<Layer>,
 }
 
-/// Layer indices, in [`Segmenter::layers`] order.
-const E1: usize = 0;
-const E2: usize = 1;
-const E3: usize = 2;
-const E3B: usize = 3;
-const U2: usize = 4;
-const D2: usize = 5;
-const U1: usize = 6;
-const D1: usize = 7;
-const HEAD: usize = 8;
+/// Its layers, in [`Segmenter::layers`] order, for `scales` = S:
+/// - `e1`…`eS`: one 3×3 convolution per scale, stride 2 from the second on, and `eSb`, a
+///   second one at the coarsest scale;
+/// - `u{S-1}`…`u1`, each a 2×2 transposed convolution from scale s to s − 1, then
+///   `d{S-1}`…`d1`, a 3×3 convolution of it concatenated with the encoder's output there;
+/// - `head`, a 1×1 convolution to the logits.
+///
+/// With S = 3 this is the first shipped network's layout, layer for layer.
+fn layer_plan(spec: &NetworkSpec) -> Vec<(String, usize, usize, usize, usize, usize, bool)> {
+    let s_max = spec.scales - 1;
+    let c = |s| spec.channels(s);
+    // (name, in, out, kernel, stride, padding, transposed)
+    let mut plan = vec![("e1".to_owned(), 4, c(0), 3, 1, 1, false)];
+    for s in 1..=s_max {
+        plan.push((format!("e{}", s + 1), c(s - 1), c(s), 3, 2, 1, false));
+    }
+    plan.push((
+        format!("e{}b", s_max + 1),
+        c(s_max),
+        c(s_max),
+        3,
+        1,
+        1,
+        false,
+    ));
+    for s in (1..=s_max).rev() {
+        plan.push((format!("u{s}"), c(s), c(s - 1), 2, 2, 0, true));
+        plan.push((format!("d{s}"), 2 * c(s - 1), c(s - 1), 3, 1, 1, false));
+    }
+    plan.push(("head".to_owned(), c(0), spec.outputs, 1, 1, 0, false));
+    plan
+}
 
 impl Segmenter {
     /// A network with He-initialised weights drawn from `seed` (zero biases).
     ///
     /// # Errors
-    /// Tensor allocation failures.
+    /// A number of scales outside [`NetworkSpec::SCALES`]; tensor allocation failures.
     pub fn new(spec: NetworkSpec, seed: u64) -> candle_core::Result<Self> {
-        let w = spec.width;
-        // (name, in, out, kernel, stride, padding, transposed)
-        let plan: [(&'static str, usize, usize, usize, usize, usize, bool); 9] = [
-            ("e1", 4, w, 3, 1, 1, false),
-            ("e2", w, 2 * w, 3, 2, 1, false),
-            ("e3", 2 * w, 4 * w, 3, 2, 1, false),
-            ("e3b", 4 * w, 4 * w, 3, 1, 1, false),
-            ("u2", 4 * w, 2 * w, 2, 2, 0, true),
-            ("d2", 4 * w, 2 * w, 3, 1, 1, false),
-            ("u1", 2 * w, w, 2, 2, 0, true),
-            ("d1", 2 * w, w, 3, 1, 1, false),
-            ("head", w, spec.outputs, 1, 1, 0, false),
-        ];
+        if !NetworkSpec::SCALES.contains(&spec.scales) {
+            candle_core::bail!(
+                "{} scales: the segmenter has {} to {}",
+                spec.scales,
+                NetworkSpec::SCALES.start(),
+                NetworkSpec::SCALES.end()
+            );
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let layers = plan
+        let layers = layer_plan(&spec)
             .into_iter()
             .map(|(name, cin, cout, k, stride, padding, transposed)| {
                 let fan_in = (cin * k * k) as f64;
@@ -196,18 +224,25 @@ impl Segmenter {
     /// The logits of a batch.
     ///
     /// # Errors
-    /// Input dims that are not `[B, 4, H, W]` with H, W multiples of 4.
+    /// Input dims that are not `[B, 4, H, W]` with H, W multiples of
+    /// [`NetworkSpec::input_multiple`].
     pub fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let s_max = self.spec.scales - 1;
         let l = &self.layers;
-        let e1 = l[E1].forward(x)?.relu()?;
-        let e2 = l[E2].forward(&e1)?.relu()?;
-        let e3 = l[E3].forward(&e2)?.relu()?;
-        let e3 = l[E3B].forward(&e3)?.relu()?;
-        let u2 = l[U2].forward(&e3)?.relu()?;
-        let d2 = l[D2].forward(&Tensor::cat(&[&u2, &e2], 1)?)?.relu()?;
-        let u1 = l[U1].forward(&d2)?.relu()?;
-        let d1 = l[D1].forward(&Tensor::cat(&[&u1, &e1], 1)?)?.relu()?;
-        l[HEAD].forward(&d1)
+        // Encoder: e1…eS, then eSb.
+        let mut skips = Vec::with_capacity(s_max);
+        let mut v = l[0].forward(x)?.relu()?;
+        for layer in &l[1..=s_max] {
+            skips.push(v.clone());
+            v = layer.forward(&v)?.relu()?;
+        }
+        v = l[s_max + 1].forward(&v)?.relu()?;
+        // Decoder: (u, d) per scale, coarse to fine.
+        for (pair, skip) in l[s_max + 2..l.len() - 1].chunks(2).zip(skips.iter().rev()) {
+            let up = pair[0].forward(&v)?.relu()?;
+            v = pair[1].forward(&Tensor::cat(&[&up, skip], 1)?)?.relu()?;
+        }
+        l[l.len() - 1].forward(&v)
     }
 
     /// Every trainable tensor with a stable name (`e1.weight`, `e1.bias`, …), in layer order.
@@ -246,25 +281,24 @@ impl Segmenter {
         let concat = |g: &mut GraphBuilder, a: &str, b: &str| {
             g.node("Concat", &[a, b], vec![("axis", Attribute::Int(1))], None)
         };
-        let v = l[E1].export(&mut g, &x)?;
-        let e1 = relu(&mut g, v);
-        let v = l[E2].export(&mut g, &e1)?;
-        let e2 = relu(&mut g, v);
-        let v = l[E3].export(&mut g, &e2)?;
-        let e3 = relu(&mut g, v);
-        let v = l[E3B].export(&mut g, &e3)?;
-        let e3 = relu(&mut g, v);
-        let v = l[U2].export(&mut g, &e3)?;
-        let u2 = relu(&mut g, v);
-        let c2 = concat(&mut g, &u2, &e2);
-        let v = l[D2].export(&mut g, &c2)?;
-        let d2 = relu(&mut g, v);
-        let v = l[U1].export(&mut g, &d2)?;
-        let u1 = relu(&mut g, v);
-        let c1 = concat(&mut g, &u1, &e1);
-        let v = l[D1].export(&mut g, &c1)?;
-        let d1 = relu(&mut g, v);
-        let logits = l[HEAD].export(&mut g, &d1)?;
+        let s_max = self.spec.scales - 1;
+        let conv_relu = |g: &mut GraphBuilder, layer: &Layer, x: &str| {
+            let v = layer.export(g, x)?;
+            candle_core::Result::Ok(relu(g, v))
+        };
+        let mut skips = Vec::with_capacity(s_max);
+        let mut v = conv_relu(&mut g, &l[0], &x)?;
+        for layer in &l[1..=s_max] {
+            let next = conv_relu(&mut g, layer, &v)?;
+            skips.push(std::mem::replace(&mut v, next));
+        }
+        v = conv_relu(&mut g, &l[s_max + 1], &v)?;
+        for (pair, skip) in l[s_max + 2..l.len() - 1].chunks(2).zip(skips.iter().rev()) {
+            let up = conv_relu(&mut g, &pair[0], &v)?;
+            let joined = concat(&mut g, &up, skip);
+            v = conv_relu(&mut g, &pair[1], &joined)?;
+        }
+        let logits = l[l.len() - 1].export(&mut g, &v)?;
         g.output(
             &logits,
             "logits",
@@ -274,5 +308,56 @@ impl Segmenter {
             g.metadata(key, value);
         }
         Ok(g.finish("physcell train"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(scales: usize) -> NetworkSpec {
+        NetworkSpec {
+            outputs: 13,
+            width: 12,
+            scales,
+        }
+    }
+
+    #[test]
+    fn three_scales_are_the_first_shipped_layout() {
+        let plan = layer_plan(&spec(3));
+        let layout: Vec<(&str, usize, usize, usize, usize)> = plan
+            .iter()
+            .map(|(n, cin, cout, k, s, _, _)| (n.as_str(), *cin, *cout, *k, *s))
+            .collect();
+        assert_eq!(
+            layout,
+            [
+                ("e1", 4, 12, 3, 1),
+                ("e2", 12, 24, 3, 2),
+                ("e3", 24, 48, 3, 2),
+                ("e3b", 48, 48, 3, 1),
+                ("u2", 48, 24, 2, 2),
+                ("d2", 48, 24, 3, 1),
+                ("u1", 24, 12, 2, 2),
+                ("d1", 24, 12, 3, 1),
+                ("head", 12, 13, 1, 1),
+            ]
+        );
+    }
+
+    #[test]
+    fn every_scale_halves_the_resolution_and_the_output_keeps_the_input_size() {
+        for scales in NetworkSpec::SCALES {
+            let net = Segmenter::new(spec(scales), 0).unwrap();
+            let m = net.spec.input_multiple();
+            let x = Tensor::zeros((2, 4, 3 * m, 2 * m), DType::F32, &Device::Cpu).unwrap();
+            assert_eq!(net.forward(&x).unwrap().dims(), [2, 13, 3 * m, 2 * m]);
+            // Channels double down to the fourth scale and then stay.
+            let widest = layer_plan(&net.spec).iter().map(|l| l.2).max().unwrap();
+            assert_eq!(widest, 12 << (scales - 1).min(3));
+        }
+        let err = Segmenter::new(spec(7), 0).err().unwrap();
+        assert!(err.to_string().contains("7 scales"), "{err}");
     }
 }

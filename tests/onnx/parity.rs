@@ -41,6 +41,7 @@ fn network() -> Segmenter {
         NetworkSpec {
             outputs: 3,
             width: 4,
+            scales: 4,
         },
         7,
     )
