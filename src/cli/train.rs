@@ -9,7 +9,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use physcell::train::data::load_training_set;
-use physcell::train::network::{NetworkSpec, input_multiple};
+use physcell::train::network::NetworkSpec;
 use physcell::train::{DEFAULT_SCALES, TrainOptions, checkpoint_paths, export_onnx, train};
 
 use super::progress::images_bar;
@@ -147,14 +147,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
 
 /// `WxH`, both positive multiples of what a network of `scales` needs.
 fn parse_size(text: &str, scales: usize) -> anyhow::Result<(usize, usize)> {
-    if !NetworkSpec::SCALES.contains(&scales) {
-        bail!(
-            "--scales {scales}: expected {} to {}",
-            NetworkSpec::SCALES.start(),
-            NetworkSpec::SCALES.end()
-        );
-    }
-    let multiple = input_multiple(scales);
+    let multiple =
+        NetworkSpec::input_multiple(scales).map_err(|e| anyhow::anyhow!("--scales: {e}"))?;
     let parsed = text
         .split_once('x')
         .and_then(|(w, h)| Some((w.parse().ok()?, h.parse().ok()?)));

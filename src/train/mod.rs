@@ -205,15 +205,7 @@ pub fn train(
         width: options.width,
         scales: options.scales,
     };
-    if !NetworkSpec::SCALES.contains(&spec.scales) {
-        return Err(TrainError::Options(format!(
-            "{} scales: must be {} to {}",
-            spec.scales,
-            NetworkSpec::SCALES.start(),
-            NetworkSpec::SCALES.end()
-        )));
-    }
-    let multiple = spec.input_multiple();
+    let multiple = NetworkSpec::input_multiple(spec.scales).map_err(TrainError::Options)?;
     if w % multiple != 0 || h % multiple != 0 || w > set.width || h > set.height {
         return Err(TrainError::Options(format!(
             "input {w}×{h}: must be multiples of {multiple} ({} scales) and at most the stored {}×{}",

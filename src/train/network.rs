@@ -35,15 +35,21 @@ impl NetworkSpec {
         self.width << s.min(3)
     }
 
-    /// What the input's sides must be multiples of.
-    pub fn input_multiple(&self) -> usize {
-        input_multiple(self.scales)
+    /// What the input's sides must be multiples of (2^(scales − 1)).
+    ///
+    /// # Errors
+    /// A number of scales outside [`NetworkSpec::SCALES`], as a message naming it.
+    pub fn input_multiple(scales: usize) -> Result<usize, String> {
+        if Self::SCALES.contains(&scales) {
+            Ok(1 << (scales - 1))
+        } else {
+            Err(format!(
+                "{scales} scales: the segmenter has {} to {}",
+                Self::SCALES.start(),
+                Self::SCALES.end()
+            ))
+        }
     }
-}
-
-/// What the input's sides must be multiples of for a network of `scales` resolutions.
-pub fn input_multiple(scales: usize) -> usize {
-    1 << scales.saturating_sub(1)
 }
 
 /// One convolution (or transposed convolution) with bias.
@@ -185,14 +191,7 @@ impl Segmenter {
     /// # Errors
     /// A number of scales outside [`NetworkSpec::SCALES`]; tensor allocation failures.
     pub fn new(spec: NetworkSpec, seed: u64) -> candle_core::Result<Self> {
-        if !NetworkSpec::SCALES.contains(&spec.scales) {
-            candle_core::bail!(
-                "{} scales: the segmenter has {} to {}",
-                spec.scales,
-                NetworkSpec::SCALES.start(),
-                NetworkSpec::SCALES.end()
-            );
-        }
+        NetworkSpec::input_multiple(spec.scales).map_err(candle_core::Error::msg)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let layers = layer_plan(&spec)
             .into_iter()
@@ -225,7 +224,7 @@ impl Segmenter {
     ///
     /// # Errors
     /// Input dims that are not `[B, 4, H, W]` with H, W multiples of
-    /// [`NetworkSpec::input_multiple`].
+    /// [`NetworkSpec::input_multiple`] of its scales.
     pub fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         let s_max = self.spec.scales - 1;
         let l = &self.layers;
@@ -350,7 +349,7 @@ mod tests {
     fn every_scale_halves_the_resolution_and_the_output_keeps_the_input_size() {
         for scales in NetworkSpec::SCALES {
             let net = Segmenter::new(spec(scales), 0).unwrap();
-            let m = net.spec.input_multiple();
+            let m = NetworkSpec::input_multiple(scales).unwrap();
             let x = Tensor::zeros((2, 4, 3 * m, 2 * m), DType::F32, &Device::Cpu).unwrap();
             assert_eq!(net.forward(&x).unwrap().dims(), [2, 13, 3 * m, 2 * m]);
             // Channels double down to the fourth scale and then stay.
