@@ -11,6 +11,7 @@
 pub mod adam;
 pub mod augment;
 pub mod data;
+pub mod epilogue;
 pub mod im2col;
 pub mod network;
 

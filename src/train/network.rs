@@ -9,6 +9,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::epilogue::Epilogue;
 use super::im2col::Im2Col;
 use crate::onnx::model_file::{Attribute, GraphBuilder};
 
@@ -64,27 +65,31 @@ struct Layer {
 }
 
 impl Layer {
-    /// The layer on `x`, as one matrix product over the unfolded input ([`Im2Col`]) rather
-    /// than candle's convolution kernels, whose CPU backward runs a direct
-    /// transposed-convolution loop (BENCHMARKS.md). Same arithmetic as ONNX Conv /
-    /// ConvTranspose (tested).
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+    /// The layer on `x`, then a ReLU when `relu`: one matrix product over the unfolded input
+    /// ([`Im2Col`]) and one [`Epilogue`], rather than candle's convolution kernels, whose CPU
+    /// backward runs a direct transposed-convolution loop, and its elementwise operations
+    /// (BENCHMARKS.md). Same arithmetic as ONNX Conv / ConvTranspose and Relu (tested).
+    fn forward(&self, x: &Tensor, relu: bool) -> candle_core::Result<Tensor> {
         let (batch, cin, h, w) = x.dims4()?;
         let cout = self.bias.dims()[0];
-        let bias = self.bias.reshape((1, cout, 1, 1))?;
+        let k = self.kernel;
         if self.transposed {
-            // k = stride = 2, no padding: every input pixel writes its own 2×2 block.
-            let (k, weight) = (self.kernel, self.weight.as_tensor());
-            let wm = weight.permute((1, 2, 3, 0))?.reshape((cout * k * k, cin))?;
-            let y = wm.broadcast_matmul(&x.reshape((batch, cin, h * w))?)?;
-            let y = y
-                .reshape((batch, cout, k, k, h, w))?
-                .permute((0, 1, 4, 2, 5, 3))?
-                .contiguous()?
-                .reshape((batch, cout, h * k, w * k))?;
-            return y.broadcast_add(&bias);
+            // k = stride = 2, no padding: every input pixel writes its own k×k block, which
+            // the epilogue's pixel shuffle puts in place.
+            let wm = self
+                .weight
+                .permute((1, 2, 3, 0))?
+                .reshape((cout * k * k, cin))?;
+            let product = wm.broadcast_matmul(&x.reshape((batch, cin, h * w))?)?;
+            let epilogue = Epilogue {
+                factor: k,
+                height: h,
+                width: w,
+                relu,
+            };
+            return epilogue.apply(&product, &self.bias);
         }
-        let (k, stride, pad) = (self.kernel, self.stride, self.padding);
+        let (stride, pad) = (self.stride, self.padding);
         let (oh, ow) = (
             (h + 2 * pad - k) / stride + 1,
             (w + 2 * pad - k) / stride + 1,
@@ -103,9 +108,13 @@ impl Layer {
             .weight
             .permute((0, 2, 3, 1))?
             .reshape((cout, k * k * cin))?;
-        wm.broadcast_matmul(&columns)?
-            .reshape((batch, cout, oh, ow))?
-            .broadcast_add(&bias)
+        let epilogue = Epilogue {
+            factor: 1,
+            height: oh,
+            width: ow,
+            relu,
+        };
+        epilogue.apply(&wm.broadcast_matmul(&columns)?, &self.bias)
     }
 
     fn export(&self, g: &mut GraphBuilder, x: &str) -> candle_core::Result<String> {
@@ -230,18 +239,18 @@ impl Segmenter {
         let l = &self.layers;
         // Encoder: e1…eS, then eSb.
         let mut skips = Vec::with_capacity(s_max);
-        let mut v = l[0].forward(x)?.relu()?;
+        let mut v = l[0].forward(x, true)?;
         for layer in &l[1..=s_max] {
             skips.push(v.clone());
-            v = layer.forward(&v)?.relu()?;
+            v = layer.forward(&v, true)?;
         }
-        v = l[s_max + 1].forward(&v)?.relu()?;
+        v = l[s_max + 1].forward(&v, true)?;
         // Decoder: (u, d) per scale, coarse to fine.
         for (pair, skip) in l[s_max + 2..l.len() - 1].chunks(2).zip(skips.iter().rev()) {
-            let up = pair[0].forward(&v)?.relu()?;
-            v = pair[1].forward(&Tensor::cat(&[&up, skip], 1)?)?.relu()?;
+            let up = pair[0].forward(&v, true)?;
+            v = pair[1].forward(&Tensor::cat(&[&up, skip], 1)?, true)?;
         }
-        l[l.len() - 1].forward(&v)
+        l[l.len() - 1].forward(&v, false)
     }
 
     /// Every trainable tensor with a stable name (`e1.weight`, `e1.bias`, …), in layer order.
