@@ -24,6 +24,7 @@ fn step(c: &mut Criterion) {
             outputs: OUTPUTS,
             width: 12,
             scales: 5,
+            depth: 1,
         },
         0,
     )

@@ -10,7 +10,7 @@ use serde_json::json;
 
 use physcell::train::data::load_training_set;
 use physcell::train::network::NetworkSpec;
-use physcell::train::{DEFAULT_SCALES, TrainOptions, checkpoint_paths, export_onnx, train};
+use physcell::train::{DEFAULT_DEPTH, DEFAULT_SCALES, TrainOptions, checkpoint_paths, export_onnx, train};
 
 use super::progress::images_bar;
 
@@ -38,6 +38,9 @@ pub struct TrainArgs {
     /// around each pixel.
     #[arg(long, default_value_t = DEFAULT_SCALES)]
     scales: usize,
+    /// Convolutions per encoder and decoder block below full resolution (1 to 4).
+    #[arg(long, default_value_t = DEFAULT_DEPTH)]
+    depth: usize,
     /// Images per step.
     #[arg(long, default_value_t = 8)]
     batch: usize,
@@ -75,12 +78,14 @@ fn keep_freed_memory() {
 pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
     keep_freed_memory();
     let input = parse_size(&args.input, args.scales)?;
+    NetworkSpec::check_depth(args.depth).map_err(|e| anyhow::anyhow!("--depth: {e}"))?;
     let options = TrainOptions {
         epochs: args.epochs,
         seed: args.seed,
         input,
         width: args.width,
         scales: args.scales,
+        depth: args.depth,
         batch: args.batch,
         learning_rate: args.learning_rate,
         ..TrainOptions::default()

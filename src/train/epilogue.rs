@@ -12,9 +12,10 @@
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
-/// `[B, C·f·f, H·W]` (a matrix product's output, row `(c·f + dy)·f + dx` holding channel `c`
-/// at sub-pixel `(dy, dx)`) and a bias `[C]` → `[B, C, H·f, W·f]`:
-/// `out[b, c, y·f + dy, x·f + dx] = act(in[b, (c·f + dy)·f + dx, y·W + x] + bias[c])`,
+/// `[C·f·f, B·H·W]` (a matrix product's output over a batch's columns, [`super::im2col`]:
+/// row `(c·f + dy)·f + dx` holds channel `c` at sub-pixel `(dy, dx)` of image 0, then of
+/// image 1, …) and a bias `[C]` → `[B, C, H·f, W·f]`:
+/// `out[b, c, y·f + dy, x·f + dx] = act(in[(c·f + dy)·f + dx, (b·H + y)·W + x] + bias[c])`,
 /// with `act` the ReLU or the identity. `f` = 1 for a convolution, the kernel side for a
 /// transposed convolution whose stride equals its kernel.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -30,7 +31,7 @@ pub struct Epilogue {
 }
 
 impl Epilogue {
-    /// The epilogue on `product` `[B, C·f·f, H·W]` with `bias` `[C]`.
+    /// The epilogue on `product` `[C·f·f, B·H·W]` with `bias` `[C]`.
     ///
     /// # Errors
     /// Shapes that do not fit the factor and grid, or data that is not f32.
@@ -40,27 +41,28 @@ impl Epilogue {
 
     /// `(batch, channels)` of a product of `dims`, checked against the grid.
     fn batch_channels(&self, dims: &[usize]) -> candle_core::Result<(usize, usize)> {
-        let ff = self.factor * self.factor;
+        let (ff, plane) = (self.factor * self.factor, self.height * self.width);
         match *dims {
-            [b, rows, n] if ff > 0 && rows % ff == 0 && n == self.height * self.width => {
-                Ok((b, rows / ff))
+            [rows, n] if ff > 0 && plane > 0 && rows % ff == 0 && n % plane == 0 => {
+                Ok((n / plane, rows / ff))
             }
             _ => candle_core::bail!(
-                "epilogue: {dims:?} is not [B, C·{ff}, {}·{}]",
+                "epilogue: {dims:?} is not [C·{ff}, B·{}·{}]",
                 self.height,
                 self.width
             ),
         }
     }
 
-    /// For each output pixel of one channel plane, in output order, the index it comes from
-    /// in that channel's `f·f` input rows (laid out one after the other).
-    fn sources(&self) -> impl Iterator<Item = usize> + '_ {
-        let (f, h, w) = (self.factor, self.height, self.width);
-        (0..h * f).flat_map(move |oy| {
+    /// For each output pixel of one image's channel plane, in output order, the offset it
+    /// comes from in the product, from that image's part of the channel's first row; rows
+    /// are `row_length` apart.
+    fn sources(&self, row_length: usize) -> impl Iterator<Item = usize> + '_ {
+        let (f, w) = (self.factor, self.width);
+        (0..self.height * f).flat_map(move |oy| {
             (0..w * f).map(move |ox| {
                 let (y, dy, x, dx) = (oy / f, oy % f, ox / f, ox % f);
-                (dy * f + dx) * h * w + y * w + x
+                (dy * f + dx) * row_length + y * w + x
             })
         })
     }
@@ -97,21 +99,24 @@ impl CustomOp2 for Epilogue {
             candle_core::bail!("epilogue: {} biases for {channels} channels", bias.len());
         }
         let f = self.factor;
-        let plane = self.height * self.width * f * f;
-        let mut out = vec![0.0f32; batch * channels * plane];
-        out.par_chunks_mut(plane)
+        let (plane, out_plane) = (self.height * self.width, self.height * self.width * f * f);
+        let row_length = batch * plane;
+        let mut out = vec![0.0f32; batch * channels * out_plane];
+        // One output plane (image, channel) per task.
+        out.par_chunks_mut(out_plane)
             .enumerate()
             .for_each(|(bc, dst)| {
-                let b = bias[bc % channels];
-                let src = &input[bc * plane..][..plane];
+                let (b, c) = (bc / channels, bc % channels);
+                let bias = bias[c];
+                let first = c * f * f * row_length + b * plane;
                 let act = |v: f32| if self.relu { v.max(0.0) } else { v };
                 if f == 1 {
-                    for (d, s) in dst.iter_mut().zip(src) {
-                        *d = act(s + b);
+                    for (d, s) in dst.iter_mut().zip(&input[first..first + plane]) {
+                        *d = act(s + bias);
                     }
                 } else {
-                    for (d, i) in dst.iter_mut().zip(self.sources()) {
-                        *d = act(src[i] + b);
+                    for (d, i) in dst.iter_mut().zip(self.sources(row_length)) {
+                        *d = act(input[first + i] + bias);
                     }
                 }
             });
@@ -161,37 +166,45 @@ impl CustomOp2 for EpilogueGrad {
         let e = self.0;
         let grad = f32_data(s1, l1, "epilogue gradient")?;
         let out = f32_data(s2, l2, "epilogue output")?;
+        let &[batch, channels, _, _] = l1.dims() else {
+            candle_core::bail!("epilogue gradient: expected [B, C, H, W], got {:?}", l1.dims());
+        };
         let f = e.factor;
-        let plane = e.height * e.width * f * f;
-        if grad.len() != out.len() || grad.len() % plane != 0 {
+        let (plane, out_plane) = (e.height * e.width, e.height * e.width * f * f);
+        if grad.len() != out.len() || grad.len() != batch * channels * out_plane {
             candle_core::bail!("epilogue gradient: {:?} for {:?}", l1.dims(), l2.dims());
         }
-        let planes = grad.len() / plane;
-        let mut input = vec![0.0f32; grad.len()];
-        input
-            .par_chunks_mut(plane)
+        let row_length = batch * plane;
+        let mut product = vec![0.0f32; grad.len()];
+        // One channel's f·f rows per task: they are contiguous in the product.
+        product
+            .par_chunks_mut(f * f * row_length)
             .enumerate()
-            .for_each(|(bc, dst)| {
-                let (g, o) = (&grad[bc * plane..][..plane], &out[bc * plane..][..plane]);
+            .for_each(|(c, dst)| {
                 let pass = |g: f32, o: f32| if !e.relu || o > 0.0 { g } else { 0.0 };
-                if f == 1 {
-                    for ((d, &g), &o) in dst.iter_mut().zip(g).zip(o) {
-                        *d = pass(g, o);
-                    }
-                } else {
-                    for ((i, &g), &o) in e.sources().zip(g).zip(o) {
-                        dst[i] = pass(g, o);
+                for b in 0..batch {
+                    let at = (b * channels + c) * out_plane;
+                    let (g, o) = (&grad[at..][..out_plane], &out[at..][..out_plane]);
+                    if f == 1 {
+                        let dst = &mut dst[b * plane..][..plane];
+                        for ((d, &g), &o) in dst.iter_mut().zip(g).zip(o) {
+                            *d = pass(g, o);
+                        }
+                    } else {
+                        for ((i, &g), &o) in e.sources(row_length).zip(g).zip(o) {
+                            dst[b * plane + i] = pass(g, o);
+                        }
                     }
                 }
             });
         Ok((
-            CpuStorage::F32(input),
-            Shape::from((planes, f * f, e.height * e.width)),
+            CpuStorage::F32(product),
+            Shape::from((channels * f * f, row_length)),
         ))
     }
 }
 
-/// `[B, C·g, N]` → `[C]`: each channel's sum over the batch, its `g` rows and the pixels.
+/// `[C·g, N]` → `[C]`: each channel's sum over its `g` rows.
 struct ChannelSum {
     group: usize,
 }
@@ -207,27 +220,16 @@ impl CustomOp1 for ChannelSum {
         layout: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let data = f32_data(storage, layout, "channel sum")?;
-        let &[batch, rows, n] = layout.dims() else {
-            candle_core::bail!("channel sum: expected [B, C·g, N], got {:?}", layout.dims());
+        let &[rows, n] = layout.dims() else {
+            candle_core::bail!("channel sum: expected [C·g, N], got {:?}", layout.dims());
         };
-        let channels = rows / self.group;
-        let block = self.group * n;
-        let sums: Vec<f32> = (0..channels)
-            .into_par_iter()
-            .map(|c| {
-                (0..batch)
-                    .map(|b| {
-                        let start = (b * channels + c) * block;
-                        // f64: a plane holds up to ~10⁵ values of mixed sign.
-                        data[start..start + block]
-                            .iter()
-                            .map(|&v| f64::from(v))
-                            .sum::<f64>()
-                    })
-                    .sum::<f64>() as f32
-            })
+        let sums: Vec<f32> = data
+            .par_chunks(self.group * n)
+            .take(rows / self.group)
+            // f64: a channel sums up to ~10⁶ values of mixed sign.
+            .map(|block| block.iter().map(|&v| f64::from(v)).sum::<f64>() as f32)
             .collect();
-        Ok((CpuStorage::F32(sums), Shape::from(channels)))
+        Ok((CpuStorage::F32(sums), Shape::from(rows / self.group)))
     }
 }
 
@@ -248,13 +250,13 @@ mod tests {
 
     /// The same epilogue from candle's own operations.
     fn reference(product: &Tensor, bias: &Tensor, e: Epilogue) -> Tensor {
-        let (b, rows, _) = product.dims3().unwrap();
+        let (rows, n) = product.dims2().unwrap();
         let (f, h, w) = (e.factor, e.height, e.width);
-        let c = rows / (f * f);
+        let (b, c) = (n / (h * w), rows / (f * f));
         let y = product
-            .reshape((b, c, f, f, h, w))
+            .reshape((c, f, f, b, h, w))
             .unwrap()
-            .permute((0, 1, 4, 2, 5, 3))
+            .permute((3, 0, 4, 1, 5, 2))
             .unwrap()
             .contiguous()
             .unwrap()
@@ -274,7 +276,7 @@ mod tests {
                 width: 3,
                 relu,
             };
-            let product = Var::from_tensor(&random(&[2, 4 * factor * factor, 15], 1)).unwrap();
+            let product = Var::from_tensor(&random(&[4 * factor * factor, 2 * 15], 1)).unwrap();
             let bias = Var::from_tensor(&random(&[4], 2)).unwrap();
             let ours = e.apply(&product, &bias).unwrap();
             let theirs = reference(&product, &bias, e);
@@ -305,11 +307,11 @@ mod tests {
             relu: true,
         };
         let err = e
-            .apply(&random(&[1, 6, 4], 0), &random(&[1], 1))
+            .apply(&random(&[6, 4], 0), &random(&[1], 1))
             .unwrap_err();
-        assert!(err.to_string().contains("[B, C·4, 2·2]"), "{err}");
+        assert!(err.to_string().contains("[C·4, B·2·2]"), "{err}");
         let err = e
-            .apply(&random(&[1, 8, 4], 0), &random(&[3], 1))
+            .apply(&random(&[8, 4], 0), &random(&[3], 1))
             .unwrap_err();
         assert!(err.to_string().contains("3 biases"), "{err}");
     }

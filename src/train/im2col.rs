@@ -10,9 +10,10 @@
 use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
-/// `[B, C, H, W]` → `[B, k·k·C, OH·OW]`: row `(ky·k + kx)·C + c` of image `b` holds input
-/// channel `c` at the kernel tap `(ky, kx)` of every output pixel, zero where the tap falls
-/// in the padding.
+/// `[B, C, H, W]` → `[k·k·C, B·OH·OW]`: row `(ky·k + kx)·C + c` holds input channel `c` at
+/// the kernel tap `(ky, kx)` of every output pixel of image 0, then of image 1, …, zero
+/// where the tap falls in the padding. With the whole batch in one matrix a convolution is
+/// one plain matrix product, whose weight gradient needs no sum over the batch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Im2Col {
     /// Kernel side.
@@ -35,6 +36,15 @@ struct Geometry {
 }
 
 impl Im2Col {
+    /// The 1×1 unfolding: the batch's pixels as the columns of a `[C, B·H·W]` matrix.
+    pub fn pixels() -> Self {
+        Im2Col {
+            kernel: 1,
+            stride: 1,
+            padding: 0,
+        }
+    }
+
     /// The columns of `x` (`[B, C, H, W]`, any layout).
     ///
     /// # Errors
@@ -115,8 +125,8 @@ impl CustomOp1 for Im2Col {
         // One output row (tap, channel) of one image per task.
         out.par_chunks_mut(out_plane)
             .enumerate()
-            .for_each(|(row, dst)| {
-                let (b, r) = (row / (k * k * g.channels), row % (k * k * g.channels));
+            .for_each(|(segment, dst)| {
+                let (r, b) = (segment / g.batch, segment % g.batch);
                 let (tap, c) = (r / g.channels, r % g.channels);
                 let (ky, kx) = (tap / k, tap % k);
                 let src = &input[(b * g.channels + c) * plane..][..plane];
@@ -136,7 +146,7 @@ impl CustomOp1 for Im2Col {
                     }
                 }
             });
-        let shape = Shape::from((g.batch, k * k * g.channels, out_plane));
+        let shape = Shape::from((k * k * g.channels, g.batch * out_plane));
         Ok((CpuStorage::F32(out), shape))
     }
 
@@ -186,8 +196,8 @@ impl CustomOp1 for Col2Im {
                 let (bi, ci) = (bc / c, bc % c);
                 for tap in 0..k * k {
                     let (ky, kx) = (tap / k, tap % k);
-                    let row = (bi * k * k + tap) * c + ci;
-                    let src = &columns[row * out_plane..][..out_plane];
+                    let row = tap * c + ci;
+                    let src = &columns[(row * b + bi) * out_plane..][..out_plane];
                     let (x0, x1, ix0) = self.unfold.valid_span(kx, g.out_width, w);
                     let stride = self.unfold.stride;
                     for oy in 0..g.out_height {
@@ -234,22 +244,24 @@ mod tests {
             .unwrap()
             .reshape((cout, k * k * cin))
             .unwrap();
-        wm.broadcast_matmul(&unfold.columns(x).unwrap())
+        wm.matmul(&unfold.columns(x).unwrap())
             .unwrap()
-            .reshape((b, cout, oh, ow))
+            .reshape((cout, b, oh, ow))
+            .unwrap()
+            .permute((1, 0, 2, 3))
             .unwrap()
     }
 
     #[test]
     fn matches_candles_convolution_and_its_gradients() {
-        for (stride, padding) in [(1, 1), (2, 1), (1, 0)] {
+        for (kernel, stride, padding) in [(3, 1, 1), (3, 2, 1), (3, 1, 0), (1, 1, 0)] {
             let unfold = Im2Col {
-                kernel: 3,
+                kernel,
                 stride,
                 padding,
             };
             let x = Var::from_tensor(&random(&[2, 3, 9, 7], 1)).unwrap();
-            let w = Var::from_tensor(&random(&[4, 3, 3, 3], 2)).unwrap();
+            let w = Var::from_tensor(&random(&[4, 3, kernel, kernel], 2)).unwrap();
             let ours = conv(&x, &w, unfold);
             let theirs = x.conv2d(&w, padding, stride, 1, 1).unwrap();
             assert_eq!(ours.dims(), theirs.dims());
@@ -269,7 +281,7 @@ mod tests {
                 let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap();
                 assert!(
                     diff.to_scalar::<f32>().unwrap() < 1e-4,
-                    "gradient, stride {stride}, padding {padding}"
+                    "gradient, kernel {kernel}, stride {stride}, padding {padding}"
                 );
             }
         }

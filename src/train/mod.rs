@@ -50,6 +50,8 @@ pub struct TrainOptions {
     pub width: usize,
     /// Resolutions of the network ([`NetworkSpec::scales`]).
     pub scales: usize,
+    /// Convolutions per block ([`NetworkSpec::depth`]).
+    pub depth: usize,
     /// Images per step.
     pub batch: usize,
     /// Adam's initial step size (cosine-decayed over the epochs).
@@ -68,6 +70,7 @@ impl Default for TrainOptions {
             input: (128, 96),
             width: 12,
             scales: DEFAULT_SCALES,
+            depth: DEFAULT_DEPTH,
             batch: 8,
             learning_rate: 2e-3,
             augmentation: Augmentation::default(),
@@ -79,9 +82,17 @@ impl Default for TrainOptions {
 /// Resolutions of a network trained with default options.
 pub const DEFAULT_SCALES: usize = 5;
 
+/// Convolutions per block of a network trained with default options.
+pub const DEFAULT_DEPTH: usize = 1;
+
 /// The scales of networks made before they were a setting.
 fn first_scales() -> usize {
     3
+}
+
+/// The depth of networks made before it was a setting.
+fn first_depth() -> usize {
+    1
 }
 
 /// Where a model came from, stored in its metadata.
@@ -100,6 +111,9 @@ pub struct Provenance {
     /// Resolutions of the network (3 in models made before it was a setting).
     #[serde(default = "first_scales")]
     pub scales: usize,
+    /// Convolutions per block (1 in models made before it was a setting).
+    #[serde(default = "first_depth")]
+    pub depth: usize,
     /// Images per step.
     pub batch: usize,
     /// Initial learning rate.
@@ -205,7 +219,9 @@ pub fn train(
         outputs: set.classes.len() + 1,
         width: options.width,
         scales: options.scales,
+        depth: options.depth,
     };
+    NetworkSpec::check_depth(spec.depth).map_err(TrainError::Options)?;
     let multiple = NetworkSpec::input_multiple(spec.scales).map_err(TrainError::Options)?;
     if w % multiple != 0 || h % multiple != 0 || w > set.width || h > set.height {
         return Err(TrainError::Options(format!(
@@ -231,6 +247,7 @@ pub fn train(
         input: options.input,
         width: options.width,
         scales: options.scales,
+        depth: options.depth,
         batch: options.batch,
         learning_rate: options.learning_rate,
         epoch_losses: Vec::new(),

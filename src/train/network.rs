@@ -1,5 +1,5 @@
-//! The built-in segmenter network: a small U-Net of plain convolutions — three scales,
-//! stride-2 convolutions down, 2×2 transposed convolutions up, skip connections by
+//! The built-in segmenter network: a small U-Net of plain convolutions — two to six scales,
+//! one or more convolutions per block, stride-2 convolutions down, 2×2 transposed convolutions up, skip connections by
 //! concatenation, ReLU — chosen so that every operation has an exact ONNX counterpart
 //! (Conv, ConvTranspose, Relu, Concat) and the exported graph reproduces the trainer's
 //! outputs to float rounding.
@@ -25,6 +25,15 @@ pub struct NetworkSpec {
     /// receptive field roughly doubles with each), which an object's identity needs once it
     /// is larger than a few dozen model pixels.
     pub scales: usize,
+    /// 3×3 convolutions of each encoder and decoder block below full resolution (1 in
+    /// networks made before it was a setting). Deeper blocks add capacity where it is cheap:
+    /// a scale holds a quarter of the pixels of the one above it.
+    #[serde(default = "one_convolution")]
+    pub depth: usize,
+}
+
+fn one_convolution() -> usize {
+    1
 }
 
 impl NetworkSpec {
@@ -34,6 +43,25 @@ impl NetworkSpec {
     /// Channels at scale `s` (0 = full resolution).
     fn channels(&self, s: usize) -> usize {
         self.width << s.min(3)
+    }
+
+    /// The most convolutions per block.
+    pub const DEPTHS: std::ops::RangeInclusive<usize> = 1..=4;
+
+    /// Whether blocks of `depth` convolutions can be built.
+    ///
+    /// # Errors
+    /// A depth outside [`NetworkSpec::DEPTHS`], as a message naming it.
+    pub fn check_depth(depth: usize) -> Result<(), String> {
+        if Self::DEPTHS.contains(&depth) {
+            Ok(())
+        } else {
+            Err(format!(
+                "depth {depth}: blocks have {} to {} convolutions",
+                Self::DEPTHS.start(),
+                Self::DEPTHS.end()
+            ))
+        }
     }
 
     /// What the input's sides must be multiples of (2^(scales − 1)).
@@ -53,15 +81,34 @@ impl NetworkSpec {
     }
 }
 
+/// Where a layer sits in the U-Net, which says what the forward pass does around it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Role {
+    /// A convolution of the previous output.
+    Conv,
+    /// A stride-2 convolution to the next coarser scale; the previous output is kept as
+    /// that scale's skip connection.
+    Down,
+    /// A transposed convolution to the next finer scale.
+    Up,
+    /// A convolution of the previous output concatenated with the latest skip connection.
+    Join,
+    /// The last convolution, to the logits, without a ReLU.
+    Head,
+}
+
+/// A planned layer: `(name, role, in, out, kernel, stride, padding)`.
+type Planned = (String, Role, usize, usize, usize, usize, usize);
+
 /// One convolution (or transposed convolution) with bias.
 struct Layer {
     name: String,
+    role: Role,
     weight: Var,
     bias: Var,
     kernel: usize,
     stride: usize,
     padding: usize,
-    transposed: bool,
 }
 
 impl Layer {
@@ -70,51 +117,38 @@ impl Layer {
     /// backward runs a direct transposed-convolution loop, and its elementwise operations
     /// (BENCHMARKS.md). Same arithmetic as ONNX Conv / ConvTranspose and Relu (tested).
     fn forward(&self, x: &Tensor, relu: bool) -> candle_core::Result<Tensor> {
-        let (batch, cin, h, w) = x.dims4()?;
+        let (_, cin, h, w) = x.dims4()?;
         let cout = self.bias.dims()[0];
         let k = self.kernel;
-        if self.transposed {
-            // k = stride = 2, no padding: every input pixel writes its own k×k block, which
-            // the epilogue's pixel shuffle puts in place.
+        // The columns of a transposed convolution (k = stride = 2, no padding) are its input
+        // pixels: each writes its own k×k block, which the epilogue's pixel shuffle places.
+        let (unfold, weight, factor, grid) = if self.role == Role::Up {
             let wm = self
                 .weight
                 .permute((1, 2, 3, 0))?
                 .reshape((cout * k * k, cin))?;
-            let product = wm.broadcast_matmul(&x.reshape((batch, cin, h * w))?)?;
-            let epilogue = Epilogue {
-                factor: k,
-                height: h,
-                width: w,
-                relu,
-            };
-            return epilogue.apply(&product, &self.bias);
-        }
-        let (stride, pad) = (self.stride, self.padding);
-        let (oh, ow) = (
-            (h + 2 * pad - k) / stride + 1,
-            (w + 2 * pad - k) / stride + 1,
-        );
-        let unfold = Im2Col {
-            kernel: k,
-            stride,
-            padding: pad,
-        };
-        let columns = if k == 1 && stride == 1 && pad == 0 {
-            x.reshape((batch, cin, h * w))?
+            (Im2Col::pixels(), wm, k, (h, w))
         } else {
-            unfold.columns(x)?
+            let (stride, pad) = (self.stride, self.padding);
+            let wm = self
+                .weight
+                .permute((0, 2, 3, 1))?
+                .reshape((cout, k * k * cin))?;
+            let unfold = Im2Col {
+                kernel: k,
+                stride,
+                padding: pad,
+            };
+            let grid = ((h + 2 * pad - k) / stride + 1, (w + 2 * pad - k) / stride + 1);
+            (unfold, wm, 1, grid)
         };
-        let wm = self
-            .weight
-            .permute((0, 2, 3, 1))?
-            .reshape((cout, k * k * cin))?;
         let epilogue = Epilogue {
-            factor: 1,
-            height: oh,
-            width: ow,
+            factor,
+            height: grid.0,
+            width: grid.1,
             relu,
         };
-        epilogue.apply(&wm.broadcast_matmul(&columns)?, &self.bias)
+        epilogue.apply(&weight.matmul(&unfold.columns(x)?)?, &self.bias)
     }
 
     fn export(&self, g: &mut GraphBuilder, x: &str) -> candle_core::Result<String> {
@@ -136,7 +170,7 @@ impl Layer {
         let k = self.kernel as i64;
         let p = self.padding as i64;
         let s = self.stride as i64;
-        let op = if self.transposed {
+        let op = if self.role == Role::Up {
             "ConvTranspose"
         } else {
             "Conv"
@@ -161,36 +195,39 @@ pub struct Segmenter {
     layers: Vec<Layer>,
 }
 
-/// Its layers, in [`Segmenter::layers`] order, for `scales` = S:
-/// - `e1`…`eS`: one 3×3 convolution per scale, stride 2 from the second on, and `eSb`, a
-///   second one at the coarsest scale;
+/// Its layers, in [`Segmenter::layers`] order, for `scales` = S and `depth` = D:
+/// - `e1`…`eS`: one 3×3 convolution per scale, stride 2 from the second on, each but `e1`
+///   followed by D − 1 more (`e2_2`, `e2_3`, …), and `eSb`, one more at the coarsest scale;
 /// - `u{S-1}`…`u1`, each a 2×2 transposed convolution from scale s to s − 1, then
-///   `d{S-1}`…`d1`, a 3×3 convolution of it concatenated with the encoder's output there;
+///   `d{S-1}`…`d1`, a 3×3 convolution of it concatenated with the encoder's output there,
+///   each but `d1` followed by D − 1 more (`d2_2`, …);
 /// - `head`, a 1×1 convolution to the logits.
 ///
-/// With S = 3 this is the first shipped network's layout, layer for layer.
-fn layer_plan(spec: &NetworkSpec) -> Vec<(String, usize, usize, usize, usize, usize, bool)> {
+/// With S = 3 and D = 1 this is the first shipped network's layout, layer for layer.
+fn layer_plan(spec: &NetworkSpec) -> Vec<Planned> {
     let s_max = spec.scales - 1;
     let c = |s| spec.channels(s);
-    // (name, in, out, kernel, stride, padding, transposed)
-    let mut plan = vec![("e1".to_owned(), 4, c(0), 3, 1, 1, false)];
+    let repeats = |plan: &mut Vec<Planned>, name: String, s: usize| {
+        let extra = if s == 0 { 0 } else { spec.depth - 1 };
+        for j in 2..=extra + 1 {
+            plan.push((format!("{name}_{j}"), Role::Conv, c(s), c(s), 3, 1, 1));
+        }
+    };
+    let mut plan = vec![("e1".to_owned(), Role::Conv, 4, c(0), 3, 1, 1)];
     for s in 1..=s_max {
-        plan.push((format!("e{}", s + 1), c(s - 1), c(s), 3, 2, 1, false));
+        let name = format!("e{}", s + 1);
+        plan.push((name.clone(), Role::Down, c(s - 1), c(s), 3, 2, 1));
+        repeats(&mut plan, name, s);
     }
-    plan.push((
-        format!("e{}b", s_max + 1),
-        c(s_max),
-        c(s_max),
-        3,
-        1,
-        1,
-        false,
-    ));
+    let bottom = format!("e{}b", s_max + 1);
+    plan.push((bottom, Role::Conv, c(s_max), c(s_max), 3, 1, 1));
     for s in (1..=s_max).rev() {
-        plan.push((format!("u{s}"), c(s), c(s - 1), 2, 2, 0, true));
-        plan.push((format!("d{s}"), 2 * c(s - 1), c(s - 1), 3, 1, 1, false));
+        plan.push((format!("u{s}"), Role::Up, c(s), c(s - 1), 2, 2, 0));
+        let name = format!("d{s}");
+        plan.push((name.clone(), Role::Join, 2 * c(s - 1), c(s - 1), 3, 1, 1));
+        repeats(&mut plan, name, s - 1);
     }
-    plan.push(("head".to_owned(), c(0), spec.outputs, 1, 1, 0, false));
+    plan.push(("head".to_owned(), Role::Head, c(0), spec.outputs, 1, 1, 0));
     plan
 }
 
@@ -201,10 +238,12 @@ impl Segmenter {
     /// A number of scales outside [`NetworkSpec::SCALES`]; tensor allocation failures.
     pub fn new(spec: NetworkSpec, seed: u64) -> candle_core::Result<Self> {
         NetworkSpec::input_multiple(spec.scales).map_err(candle_core::Error::msg)?;
+        NetworkSpec::check_depth(spec.depth).map_err(candle_core::Error::msg)?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let layers = layer_plan(&spec)
             .into_iter()
-            .map(|(name, cin, cout, k, stride, padding, transposed)| {
+            .map(|(name, role, cin, cout, k, stride, padding)| {
+                let transposed = role == Role::Up;
                 let fan_in = (cin * k * k) as f64;
                 let bound = (6.0 / fan_in).sqrt() as f32;
                 let dims = if transposed {
@@ -217,12 +256,12 @@ impl Segmenter {
                     .collect();
                 Ok(Layer {
                     name,
+                    role,
                     weight: Var::from_tensor(&Tensor::from_vec(values, dims, &Device::Cpu)?)?,
                     bias: Var::zeros(cout, DType::F32, &Device::Cpu)?,
                     kernel: k,
                     stride,
                     padding,
-                    transposed,
                 })
             })
             .collect::<candle_core::Result<Vec<_>>>()?;
@@ -235,22 +274,39 @@ impl Segmenter {
     /// Input dims that are not `[B, 4, H, W]` with H, W multiples of
     /// [`NetworkSpec::input_multiple`] of its scales.
     pub fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        let s_max = self.spec.scales - 1;
-        let l = &self.layers;
-        // Encoder: e1…eS, then eSb.
-        let mut skips = Vec::with_capacity(s_max);
-        let mut v = l[0].forward(x, true)?;
-        for layer in &l[1..=s_max] {
-            skips.push(v.clone());
-            v = layer.forward(&v, true)?;
+        self.walk(
+            x.clone(),
+            |layer, v, relu| layer.forward(v, relu),
+            |a, b| Tensor::cat(&[a, b], 1),
+        )
+    }
+
+    /// The network's data flow over values of any kind: `conv(layer, input, relu)` runs
+    /// a layer and `concat(a, b)` joins channels, in the order of [`layer_plan`]'s roles.
+    /// The forward pass and the ONNX export both walk it, so they cannot disagree.
+    fn walk<V: Clone, E>(
+        &self,
+        input: V,
+        mut conv: impl FnMut(&Layer, &V, bool) -> Result<V, E>,
+        mut concat: impl FnMut(&V, &V) -> Result<V, E>,
+    ) -> Result<V, E> {
+        let mut skips = Vec::with_capacity(self.spec.scales);
+        let mut v = input;
+        for layer in &self.layers {
+            v = match layer.role {
+                Role::Conv | Role::Up => conv(layer, &v, true)?,
+                Role::Down => {
+                    skips.push(v.clone());
+                    conv(layer, &v, true)?
+                }
+                Role::Join => {
+                    let skip = skips.pop().expect("a skip for every join (layer_plan)");
+                    conv(layer, &concat(&v, &skip)?, true)?
+                }
+                Role::Head => conv(layer, &v, false)?,
+            };
         }
-        v = l[s_max + 1].forward(&v, true)?;
-        // Decoder: (u, d) per scale, coarse to fine.
-        for (pair, skip) in l[s_max + 2..l.len() - 1].chunks(2).zip(skips.iter().rev()) {
-            let up = pair[0].forward(&v, true)?;
-            v = pair[1].forward(&Tensor::cat(&[&up, skip], 1)?, true)?;
-        }
-        l[l.len() - 1].forward(&v, false)
+        Ok(v)
     }
 
     /// Every trainable tensor with a stable name (`e1.weight`, `e1.bias`, …), in layer order.
@@ -282,31 +338,30 @@ impl Segmenter {
         height: usize,
         metadata: &[(&str, String)],
     ) -> candle_core::Result<Vec<u8>> {
-        let mut g = GraphBuilder::new("physcell_segmenter");
-        let x = g.input("rgbd", &[1, 4, height as i64, width as i64]);
-        let l = &self.layers;
-        let relu = |g: &mut GraphBuilder, v: String| g.node("Relu", &[&v], Vec::new(), None);
-        let concat = |g: &mut GraphBuilder, a: &str, b: &str| {
-            g.node("Concat", &[a, b], vec![("axis", Attribute::Int(1))], None)
-        };
-        let s_max = self.spec.scales - 1;
-        let conv_relu = |g: &mut GraphBuilder, layer: &Layer, x: &str| {
-            let v = layer.export(g, x)?;
-            candle_core::Result::Ok(relu(g, v))
-        };
-        let mut skips = Vec::with_capacity(s_max);
-        let mut v = conv_relu(&mut g, &l[0], &x)?;
-        for layer in &l[1..=s_max] {
-            let next = conv_relu(&mut g, layer, &v)?;
-            skips.push(std::mem::replace(&mut v, next));
-        }
-        v = conv_relu(&mut g, &l[s_max + 1], &v)?;
-        for (pair, skip) in l[s_max + 2..l.len() - 1].chunks(2).zip(skips.iter().rev()) {
-            let up = conv_relu(&mut g, &pair[0], &v)?;
-            let joined = concat(&mut g, &up, skip);
-            v = conv_relu(&mut g, &pair[1], &joined)?;
-        }
-        let logits = l[l.len() - 1].export(&mut g, &v)?;
+        let mut builder = GraphBuilder::new("physcell_segmenter");
+        let x = builder.input("rgbd", &[1, 4, height as i64, width as i64]);
+        // Both closures of the walk add nodes.
+        let g = std::cell::RefCell::new(builder);
+        let logits = self.walk(
+            x,
+            |layer, v, relu| {
+                let y = layer.export(&mut g.borrow_mut(), v)?;
+                candle_core::Result::Ok(if relu {
+                    g.borrow_mut().node("Relu", &[&y], Vec::new(), None)
+                } else {
+                    y
+                })
+            },
+            |a, b| {
+                candle_core::Result::Ok(g.borrow_mut().node(
+                    "Concat",
+                    &[a, b],
+                    vec![("axis", Attribute::Int(1))],
+                    None,
+                ))
+            },
+        )?;
+        let mut g = g.into_inner();
         g.output(
             &logits,
             "logits",
@@ -328,6 +383,7 @@ mod tests {
             outputs: 13,
             width: 12,
             scales,
+            depth: 1,
         }
     }
 
@@ -336,7 +392,7 @@ mod tests {
         let plan = layer_plan(&spec(3));
         let layout: Vec<(&str, usize, usize, usize, usize)> = plan
             .iter()
-            .map(|(n, cin, cout, k, s, _, _)| (n.as_str(), *cin, *cout, *k, *s))
+            .map(|(n, _, cin, cout, k, s, _)| (n.as_str(), *cin, *cout, *k, *s))
             .collect();
         assert_eq!(
             layout,
@@ -355,6 +411,26 @@ mod tests {
     }
 
     #[test]
+    fn deeper_blocks_repeat_convolutions_below_full_resolution() {
+        let deep = NetworkSpec {
+            depth: 2,
+            ..spec(3)
+        };
+        let names: Vec<String> = layer_plan(&deep).into_iter().map(|l| l.0).collect();
+        assert_eq!(
+            names,
+            ["e1", "e2", "e2_2", "e3", "e3_2", "e3b", "u2", "d2", "d2_2", "u1", "d1", "head"]
+        );
+        let net = Segmenter::new(deep, 0).unwrap();
+        let x = Tensor::zeros((1, 4, 8, 12), DType::F32, &Device::Cpu).unwrap();
+        assert_eq!(net.forward(&x).unwrap().dims(), [1, 13, 8, 12]);
+        let err = Segmenter::new(NetworkSpec { depth: 0, ..deep }, 0)
+            .err()
+            .unwrap();
+        assert!(err.to_string().contains("depth 0"), "{err}");
+    }
+
+    #[test]
     fn every_scale_halves_the_resolution_and_the_output_keeps_the_input_size() {
         for scales in NetworkSpec::SCALES {
             let net = Segmenter::new(spec(scales), 0).unwrap();
@@ -362,7 +438,7 @@ mod tests {
             let x = Tensor::zeros((2, 4, 3 * m, 2 * m), DType::F32, &Device::Cpu).unwrap();
             assert_eq!(net.forward(&x).unwrap().dims(), [2, 13, 3 * m, 2 * m]);
             // Channels double down to the fourth scale and then stay.
-            let widest = layer_plan(&net.spec).iter().map(|l| l.2).max().unwrap();
+            let widest = layer_plan(&net.spec).iter().map(|l| l.3).max().unwrap();
             assert_eq!(widest, 12 << (scales - 1).min(3));
         }
         let err = Segmenter::new(spec(7), 0).err().unwrap();

@@ -42,6 +42,7 @@ fn network() -> Segmenter {
             outputs: 3,
             width: 4,
             scales: 4,
+            depth: 2,
         },
         7,
     )
