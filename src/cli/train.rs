@@ -10,7 +10,9 @@ use serde_json::json;
 
 use physcell::train::data::load_training_set;
 use physcell::train::network::NetworkSpec;
-use physcell::train::{DEFAULT_DEPTH, DEFAULT_SCALES, TrainOptions, checkpoint_paths, export_onnx, train};
+use physcell::train::{
+    DEFAULT_DEPTH, DEFAULT_SCALES, TrainOptions, checkpoint_paths, export_onnx, train,
+};
 
 use super::progress::images_bar;
 

@@ -167,7 +167,10 @@ impl CustomOp2 for EpilogueGrad {
         let grad = f32_data(s1, l1, "epilogue gradient")?;
         let out = f32_data(s2, l2, "epilogue output")?;
         let &[batch, channels, _, _] = l1.dims() else {
-            candle_core::bail!("epilogue gradient: expected [B, C, H, W], got {:?}", l1.dims());
+            candle_core::bail!(
+                "epilogue gradient: expected [B, C, H, W], got {:?}",
+                l1.dims()
+            );
         };
         let f = e.factor;
         let (plane, out_plane) = (e.height * e.width, e.height * e.width * f * f);
@@ -306,13 +309,9 @@ mod tests {
             width: 2,
             relu: true,
         };
-        let err = e
-            .apply(&random(&[6, 4], 0), &random(&[1], 1))
-            .unwrap_err();
+        let err = e.apply(&random(&[6, 4], 0), &random(&[1], 1)).unwrap_err();
         assert!(err.to_string().contains("[C·4, B·2·2]"), "{err}");
-        let err = e
-            .apply(&random(&[8, 4], 0), &random(&[3], 1))
-            .unwrap_err();
+        let err = e.apply(&random(&[8, 4], 0), &random(&[3], 1)).unwrap_err();
         assert!(err.to_string().contains("3 biases"), "{err}");
     }
 }

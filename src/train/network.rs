@@ -139,7 +139,10 @@ impl Layer {
                 stride,
                 padding: pad,
             };
-            let grid = ((h + 2 * pad - k) / stride + 1, (w + 2 * pad - k) / stride + 1);
+            let grid = (
+                (h + 2 * pad - k) / stride + 1,
+                (w + 2 * pad - k) / stride + 1,
+            );
             (unfold, wm, 1, grid)
         };
         let epilogue = Epilogue {
@@ -419,7 +422,9 @@ mod tests {
         let names: Vec<String> = layer_plan(&deep).into_iter().map(|l| l.0).collect();
         assert_eq!(
             names,
-            ["e1", "e2", "e2_2", "e3", "e3_2", "e3b", "u2", "d2", "d2_2", "u1", "d1", "head"]
+            [
+                "e1", "e2", "e2_2", "e3", "e3_2", "e3b", "u2", "d2", "d2_2", "u1", "d1", "head"
+            ]
         );
         let net = Segmenter::new(deep, 0).unwrap();
         let x = Tensor::zeros((1, 4, 8, 12), DType::F32, &Device::Cpu).unwrap();
