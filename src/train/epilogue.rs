@@ -12,6 +12,8 @@
 use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
+use super::im2col::f32_data;
+
 /// `[C·f·f, B·H·W]` (a matrix product's output over a batch's columns, [`super::im2col`]:
 /// row `(c·f + dy)·f + dx` holds channel `c` at sub-pixel `(dy, dx)` of image 0, then of
 /// image 1, …) and a bias `[C]` → `[B, C, H·f, W·f]`:
@@ -68,18 +70,6 @@ impl Epilogue {
     }
 }
 
-/// Contiguous f32 data of a storage, or an error naming `op`.
-fn f32_data<'a>(
-    storage: &'a CpuStorage,
-    layout: &Layout,
-    op: &str,
-) -> candle_core::Result<&'a [f32]> {
-    let (CpuStorage::F32(data), Some((start, end))) = (storage, layout.contiguous_offsets()) else {
-        candle_core::bail!("{op}: expected contiguous f32");
-    };
-    Ok(&data[start..end])
-}
-
 impl CustomOp2 for Epilogue {
     fn name(&self) -> &'static str {
         "conv-epilogue"
@@ -110,6 +100,7 @@ impl CustomOp2 for Epilogue {
                 let bias = bias[c];
                 let first = c * f * f * row_length + b * plane;
                 let act = |v: f32| if self.relu { v.max(0.0) } else { v };
+                // f = 1 maps pixels to themselves: one contiguous run, the common case.
                 if f == 1 {
                     for (d, s) in dst.iter_mut().zip(&input[first..first + plane]) {
                         *d = act(s + bias);
@@ -138,8 +129,8 @@ impl CustomOp2 for Epilogue {
     ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>)> {
         let grad_product = grad_res
             .contiguous()?
-            .apply_op2_no_bwd(&res.contiguous()?, &EpilogueGrad(*self))?
-            .reshape(product.shape())?;
+            .apply_op2_no_bwd(&res.contiguous()?, &EpilogueGrad(*self))?;
+        debug_assert_eq!(grad_product.dims(), product.dims());
         let grad_bias = grad_product.apply_op1_no_bwd(&ChannelSum {
             group: self.factor * self.factor,
         })?;

@@ -95,8 +95,9 @@ impl Im2Col {
     }
 }
 
-/// Contiguous f32 data of a storage, or an error naming `op`.
-fn f32_data<'a>(
+/// Contiguous f32 data of a storage, or an error naming `op` (shared by the trainer's
+/// custom operations).
+pub(super) fn f32_data<'a>(
     storage: &'a CpuStorage,
     layout: &Layout,
     op: &str,

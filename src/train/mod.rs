@@ -90,11 +90,6 @@ fn first_scales() -> usize {
     3
 }
 
-/// The depth of networks made before it was a setting.
-fn first_depth() -> usize {
-    1
-}
-
 /// Where a model came from, stored in its metadata.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Provenance {
@@ -112,7 +107,7 @@ pub struct Provenance {
     #[serde(default = "first_scales")]
     pub scales: usize,
     /// Convolutions per block (1 in models made before it was a setting).
-    #[serde(default = "first_depth")]
+    #[serde(default = "network::first_depth")]
     pub depth: usize,
     /// Images per step.
     pub batch: usize,

@@ -1,6 +1,6 @@
 //! The built-in segmenter network: a small U-Net of plain convolutions — two to six scales,
-//! one or more convolutions per block, stride-2 convolutions down, 2×2 transposed convolutions up, skip connections by
-//! concatenation, ReLU — chosen so that every operation has an exact ONNX counterpart
+//! one or more convolutions per block, stride-2 convolutions down, 2×2 transposed
+//! convolutions up, skip connections by concatenation, ReLU — chosen so that every operation has an exact ONNX counterpart
 //! (Conv, ConvTranspose, Relu, Concat) and the exported graph reproduces the trainer's
 //! outputs to float rounding.
 
@@ -28,11 +28,12 @@ pub struct NetworkSpec {
     /// 3×3 convolutions of each encoder and decoder block below full resolution (1 in
     /// networks made before it was a setting). Deeper blocks add capacity where it is cheap:
     /// a scale holds a quarter of the pixels of the one above it.
-    #[serde(default = "one_convolution")]
+    #[serde(default = "first_depth")]
     pub depth: usize,
 }
 
-fn one_convolution() -> usize {
+/// The depth of networks made before it was a setting.
+pub(super) fn first_depth() -> usize {
     1
 }
 
@@ -211,8 +212,8 @@ fn layer_plan(spec: &NetworkSpec) -> Vec<Planned> {
     let s_max = spec.scales - 1;
     let c = |s| spec.channels(s);
     let repeats = |plan: &mut Vec<Planned>, name: String, s: usize| {
-        let extra = if s == 0 { 0 } else { spec.depth - 1 };
-        for j in 2..=extra + 1 {
+        let depth = if s == 0 { 1 } else { spec.depth };
+        for j in 2..=depth {
             plan.push((format!("{name}_{j}"), Role::Conv, c(s), c(s), 3, 1, 1));
         }
     };
