@@ -7,16 +7,14 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
 use serde::Deserialize;
 use serde_json::{Value, json};
 
 use super::perception::Perception;
 use super::{DaemonError, Shared, lock};
-use crate::camera::{Camera, CameraError, RgbdFrame};
+use crate::camera::Camera;
 use crate::cell::Cell;
-use crate::config::CameraIntrinsics;
 use crate::detect::Detector;
 use crate::detect::sim_mask::open_live_detector;
 use crate::pose::hypotheses::PoseModel;
@@ -32,9 +30,6 @@ use crate::selflearn::session::{RoundReport, SessionCell, SessionSettings, run_s
 use crate::train::TrainOptions;
 use crate::world::objects::ObjectId;
 use crate::world::scene::SimScene;
-
-/// How long a capture waits for a fresh frame.
-const FRAME_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// A placed object that settles farther than this from where it was released did not land
 /// as planned, m.
@@ -177,11 +172,8 @@ pub fn start(
             .name("self-learning".into())
             .spawn(move || {
                 let _motion = motion;
-                let mut camera = DaemonCamera {
-                    shared: shared.clone(),
-                    intrinsics: shared.cell.config.camera.clone(),
-                };
-                let result = run_session(&mut cell, &mut camera, &settings, &stop, &mut |r| {
+                let mut camera = still_camera(&shared, settings.seed);
+                let result = run_session(&mut cell, camera.as_mut(), &settings, &stop, &mut |r| {
                     lock(&progress).add(r);
                 });
                 let ended = match result {
@@ -287,28 +279,16 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
     })
 }
 
-/// The wrist camera as the daemon's capture thread delivers it: the first frame captured
-/// after the call.
-struct DaemonCamera {
-    shared: Arc<Shared>,
-    intrinsics: CameraIntrinsics,
-}
-
-impl Camera for DaemonCamera {
-    fn intrinsics(&self) -> &CameraIntrinsics {
-        &self.intrinsics
-    }
-
-    fn capture(&mut self) -> Result<RgbdFrame, CameraError> {
-        // The frame after the next: the next one may have started before the arm stopped.
-        let wanted = self.shared.latest_frame_id().map_or(0, |id| id + 2);
-        self.shared
-            .frame_at_least(wanted, FRAME_TIMEOUT)
-            .map(|f| (*f).clone())
-            .ok_or_else(|| {
-                CameraError::Capture(format!("no frame from the camera within {FRAME_TIMEOUT:?}"))
-            })
-    }
+/// The session's own view of the wrist camera: the simulated world seen from the arm's live
+/// pose, its noise drawn from the session's seed and its own frame count.
+///
+/// Not the daemon's stream: which stream frame follows a capture request depends on the
+/// wall clock, and with it the frame's noise, so a session reading the stream would label
+/// differently on a slower machine. The stream and its recording go on meanwhile.
+fn still_camera(shared: &Shared, seed: u64) -> Box<dyn Camera> {
+    shared
+        .backend
+        .camera(&shared.cell, shared.cell.config.daemon.frame_rate_hz, seed)
 }
 
 /// The daemon's simulated cell as a session sees it.
