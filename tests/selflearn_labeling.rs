@@ -1,6 +1,7 @@
 //! Multi-view self-labeling on the built-in cell: detections of several views fused per
 //! object, registered, and projected back into every view give boxes that match the
-//! simulator's truth — also in a view whose detections were all withheld.
+//! simulator's truth — also in a view whose detections were all withheld; a look-alike named
+//! in place of the real object is dropped by the class check.
 
 mod common;
 
@@ -15,8 +16,11 @@ use physcell::pose::hypotheses::PoseModel;
 use physcell::pose::super4pcs::Super4pcsOptions;
 use physcell::render::Renderer;
 use physcell::selflearn::labeling::{
-    LabelingOptions, SurfaceBounds, ViewDetections, fuse_views, project_labels, register_fused,
+    LabelingOptions, Rivals, SelfLabel, SurfaceBounds, ViewDetections, best_explained,
+    depth_agreement_over, fuse_views, project_labels, register_fused,
 };
+use physcell::selflearn::round::labeling_models;
+use physcell::world::objects::ObjectId;
 use physcell::world::PhysicsWorld;
 use physcell::world::drop::{DropSpec, random_drop, sim_scene};
 use physcell::world::scene::WorldLighting;
@@ -242,4 +246,130 @@ fn a_labeling_round_appends_a_valid_bop_scene_with_its_provenance() {
     assert_eq!(meta["self_labeled"], true);
     assert_eq!(meta["views"].as_array().unwrap().len(), 5);
     assert!(meta["labels"][0]["confidence"].as_f64().unwrap() >= 0.6);
+}
+
+#[test]
+fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
+    let f = fixture();
+    let supports = f.cell.supports();
+    let mut physics = PhysicsWorld::new(&supports, f.cell.physics_options());
+    let spec = DropSpec {
+        surface_pose: f.cell.config.surface_pose,
+        extent: f.cell.config.surface.extent,
+        drop_height: 0.15,
+    };
+    let placements = random_drop(&f.set, &mut physics, &spec, 4, &mut common::rng(5)).unwrap();
+    let lighting = WorldLighting::constant(&spec.surface_pose);
+    let world = sim_scene(&f.set, &placements, &supports, lighting.clone());
+    let detector = SimMaskDetector::new(Arc::new(RwLock::new(world.clone())), 500);
+    let images = common::render_views(&f.cell, &world, &lighting);
+    let frames: Vec<_> = images
+        .iter()
+        .enumerate()
+        .map(|(i, im)| im.to_frame(&f.cell.config.camera, i as u64))
+        .collect();
+    let detections: Vec<_> = frames
+        .iter()
+        .map(|frame| {
+            detector
+                .detect(&DetectorInput {
+                    frame,
+                    annotated: None,
+                })
+                .unwrap()
+        })
+        .collect();
+    let views: Vec<ViewDetections<'_>> = frames
+        .iter()
+        .zip(&detections)
+        .map(|(frame, detections)| ViewDetections { frame, detections })
+        .collect();
+    let surface = SurfaceBounds {
+        pose: f.cell.config.surface_pose,
+        extent: f.cell.config.surface.extent,
+    };
+    let options = LabelingOptions::default();
+    let fused = fuse_views(&views, &surface, &options);
+    let models = labeling_models(&f.library).unwrap();
+    let labels: Vec<SelfLabel> = fused
+        .iter()
+        .filter_map(|(id, object)| register_fused(&models[id], object, &options))
+        .collect();
+    assert!(labels.len() >= 2, "{} labels", labels.len());
+    let frame_refs: Vec<_> = frames.iter().collect();
+    let mesh = |id: ObjectId| f.set.meshes.get(&id).map(|m| m.as_ref());
+    let rivals = Rivals {
+        models: &models,
+        mesh,
+        supports: &world.supports,
+    };
+    let mut render = Renderer::new();
+
+    // The true classes: most of them explain their views best.
+    let kept = best_explained(
+        &mut render,
+        &frame_refs,
+        &fused,
+        labels.clone(),
+        &rivals,
+        &options,
+    )
+    .unwrap();
+    eprintln!("{} of {} true labels kept", kept.len(), labels.len());
+    assert!(
+        kept.len() * 2 >= labels.len(),
+        "{} of {} true labels kept",
+        kept.len(),
+        labels.len()
+    );
+
+    // The hardest look-alike of the first object: an object not in the world whose model,
+    // fitted to that object's cloud, passes the LCP and depth checks with the best score.
+    let in_world: Vec<u32> = world.objects.iter().map(|o| o.object_id).collect();
+    let real = labels[0];
+    let cloud = &fused[&real.object_id];
+    let look_alike = models
+        .iter()
+        .filter(|(id, _)| !in_world.contains(&id.0))
+        .filter_map(|(id, _)| {
+            let mut wrong = labels.clone();
+            wrong[0] = SelfLabel {
+                object_id: *id,
+                ..register_fused(&models[id], cloud, &options)?
+            };
+            let (agree, compared) = depth_agreement_over(
+                &mut render,
+                &frame_refs,
+                &wrong,
+                mesh,
+                &world.supports,
+                options.agreement_distance,
+            )
+            .unwrap()[0];
+            let agreement = agree as f64 / compared.max(1) as f64;
+            (agreement >= options.min_depth_agreement)
+                .then_some((wrong[0].confidence * agreement, wrong))
+        })
+        .max_by(|a, b| a.0.total_cmp(&b.0));
+    let (_, wrong) = look_alike.expect("some look-alike passes the LCP and depth checks");
+    let named = wrong[0].object_id;
+    // The detector named it in every view where it saw the real object.
+    let mut fused_wrong = fused.clone();
+    let cloud = fused_wrong.remove(&real.object_id).unwrap();
+    fused_wrong.insert(named, cloud);
+    let kept = best_explained(
+        &mut render,
+        &frame_refs,
+        &fused_wrong,
+        wrong.clone(),
+        &rivals,
+        &options,
+    )
+    .unwrap();
+    assert!(
+        kept.iter().all(|l| l.object_id != named),
+        "object {} labeled as {} (not in the world {in_world:?})",
+        real.object_id.0,
+        named.0
+    );
 }

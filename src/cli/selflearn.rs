@@ -107,6 +107,10 @@ pub struct LabelArgs {
     /// Objects detected in fewer views are not labeled.
     #[arg(long, default_value_t = 2)]
     min_views: usize,
+    /// Keep a label even when another object's model explains its views better (the
+    /// ablation of the class check).
+    #[arg(long)]
+    no_class_check: bool,
     /// Dataset root (created with its `models/` when new).
     #[arg(long)]
     out: PathBuf,
@@ -268,6 +272,7 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
         min_detection_score: args.min_score,
         min_confidence: args.min_confidence,
         min_views: args.min_views,
+        class_check: !args.no_class_check,
         ..LabelingOptions::default()
     };
     let round = label_round(
@@ -292,7 +297,8 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
         "scene": dir.display().to_string(),
         "detections_per_view": round.views.iter().map(|v| v.2.len()).collect::<Vec<_>>(),
         "objects_in_world": scene.objects.len(),
-        "fused": round.fused, "registered": round.registered, "labeled_objects": round.labels.len(),
+        "fused": round.fused, "registered": round.registered, "agreeing": round.agreeing,
+        "labeled_objects": round.labels.len(),
         "labels": kept, "box_iou_50_fraction": if kept > 0 { json!(good as f64 / kept as f64) } else { json!(null) },
         "mean_mask_iou": if kept > 0 { json!(mean_mask) } else { json!(null) },
         "seconds": started.elapsed().as_secs_f64(),

@@ -67,6 +67,10 @@ pub struct LabelingOptions {
     pub min_depth_agreement: f64,
     /// See `min_depth_agreement`, m. Default 1 cm.
     pub agreement_distance: f64,
+    /// A label is kept only when no other object's model, registered to the same fused
+    /// cloud, explains the views better (see [`best_explained`]). Default on: it is what
+    /// catches a look-alike the detector names in several views.
+    pub class_check: bool,
     /// A pixel whose observed depth is this much nearer than every rendered label and support
     /// shows an unlabeled object (see [`project_labels`]), m. Default 1.5 cm: clear of the
     /// sensor's noise at working distance.
@@ -88,6 +92,7 @@ impl Default for LabelingOptions {
             min_confidence: 0.6,
             min_depth_agreement: 0.6,
             agreement_distance: 0.01,
+            class_check: true,
             unexplained_margin: 0.015,
             icp: IcpOptions::default(),
         }
@@ -295,6 +300,121 @@ pub fn depth_agreement<'m>(
         }
     }
     Ok(counts)
+}
+
+/// [`depth_agreement`] summed over `frames`: `(agreeing, compared)` per label, in order.
+///
+/// # Errors
+/// A pose the renderer refuses.
+pub fn depth_agreement_over<'m>(
+    renderer: &mut Renderer,
+    frames: &[&RgbdFrame],
+    labels: &[SelfLabel],
+    mesh: impl Fn(ObjectId) -> Option<&'m Mesh> + Copy,
+    supports: &[(std::sync::Arc<Mesh>, Isometry3<f64>)],
+    distance: f64,
+) -> Result<Vec<(u64, u64)>, RenderError> {
+    let mut totals = vec![(0u64, 0u64); labels.len()];
+    for frame in frames {
+        let counts = depth_agreement(renderer, frame, labels, mesh, supports, distance)?;
+        for (t, c) in totals.iter_mut().zip(counts) {
+            t.0 += c.0;
+            t.1 += c.1;
+        }
+    }
+    Ok(totals)
+}
+
+/// What [`best_explained`] compares a label's object with.
+pub struct Rivals<'a, 'm, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy> {
+    /// Every object that could be there, by id (registered to the label's fused cloud).
+    pub models: &'a BTreeMap<ObjectId, PoseModel>,
+    /// Render meshes by id.
+    pub mesh: M,
+    /// Static geometry that hides objects, `T_world_mesh`.
+    pub supports: &'a [(std::sync::Arc<Mesh>, Isometry3<f64>)],
+}
+
+/// The labels whose object explains the views best. Each label's object is scored by its
+/// LCP on the fused cloud times its depth agreement over `frames` (the fraction of its
+/// rendered pixels the observed depth confirms, the other labels rendered beside it); every
+/// other object's model is registered to the same cloud and scored the same way, and the
+/// label is dropped when one of them scores higher.
+///
+/// Why both factors: the LCP alone favours a model larger than the object (it covers every
+/// observed point and more), the depth agreement alone one that is smaller (all of it lies
+/// on the observed surface). A look-alike that the detector names in several views passes
+/// either check on its own, but seldom fits as well as the object that is really there.
+///
+/// # Errors
+/// A pose the renderer refuses.
+pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
+    renderer: &mut Renderer,
+    frames: &[&RgbdFrame],
+    fused: &BTreeMap<ObjectId, FusedObject>,
+    labels: Vec<SelfLabel>,
+    rivals: &Rivals<'_, 'm, M>,
+    options: &LabelingOptions,
+) -> Result<Vec<SelfLabel>, RenderError> {
+    use rayon::prelude::*;
+    let distance = options.agreement_distance;
+    let score = |label: &SelfLabel, (agree, compared): (u64, u64)| {
+        label.confidence * agree as f64 / compared.max(1) as f64
+    };
+    let own = depth_agreement_over(
+        renderer,
+        frames,
+        &labels,
+        rivals.mesh,
+        rivals.supports,
+        distance,
+    )?;
+    let mut kept = Vec::with_capacity(labels.len());
+    for (i, label) in labels.iter().enumerate() {
+        let own_score = score(label, own[i]);
+        let Some(object) = fused.get(&label.object_id) else {
+            continue;
+        };
+        // A rival's depth agreement is at most 1, so one whose LCP does not beat the label's
+        // score cannot win and is not rendered.
+        let fits: Vec<SelfLabel> = rivals
+            .models
+            .par_iter()
+            .filter(|(id, _)| **id != label.object_id)
+            .filter_map(|(id, model)| {
+                let mut workspace = IcpWorkspace::default();
+                let fit =
+                    single_object_pose(model, &object.cloud, &options.icp, &mut workspace).ok()??;
+                (fit.lcp > own_score).then_some(SelfLabel {
+                    object_id: *id,
+                    pose: fit.pose,
+                    confidence: fit.lcp,
+                    views_fused: label.views_fused,
+                })
+            })
+            .collect();
+        let mut beaten = false;
+        for rival in fits {
+            let mut scene = labels.clone();
+            scene[i] = rival;
+            let counts = depth_agreement_over(
+                renderer,
+                frames,
+                &scene,
+                rivals.mesh,
+                rivals.supports,
+                distance,
+            )?;
+            if score(&rival, counts[i]) > own_score {
+                beaten = true;
+                break;
+            }
+        }
+        if !beaten {
+            kept.push(*label);
+        }
+    }
+    Ok(kept)
 }
 
 /// Step 5: the labels of `labels` in a frame seen from `camera_pose`: each object rendered

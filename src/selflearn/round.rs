@@ -6,8 +6,8 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use super::labeling::{
-    LabelingOptions, SelfLabel, SurfaceBounds, ViewDetections, depth_agreement, fuse_views,
-    project_labels, register_fused,
+    LabelingOptions, Rivals, SelfLabel, SurfaceBounds, ViewDetections, best_explained,
+    depth_agreement_over, fuse_views, project_labels, register_fused,
 };
 use crate::camera::{Camera, RgbdFrame};
 use crate::cell::Cell;
@@ -61,6 +61,8 @@ pub struct Round {
     pub fused: usize,
     /// Of those, registered with enough LCP (before the depth check).
     pub registered: usize,
+    /// Of those, agreeing with the observed depth (before the class check).
+    pub agreeing: usize,
     /// The confident registrations.
     pub labels: Vec<SelfLabel>,
     /// The labeled images, one per view (instance ids in `labels` order from 1).
@@ -157,7 +159,19 @@ pub fn label_round(
         .collect();
     let registered_count = registered.len();
     let mut renderer = Renderer::new();
-    let labels = agreeing_with_depth(&mut renderer, &views, registered, assets, options)?;
+    let frames: Vec<&RgbdFrame> = views.iter().map(|(_, frame, _)| frame).collect();
+    let labels = agreeing_with_depth(&mut renderer, &frames, registered, assets, options)?;
+    let agreeing = labels.len();
+    let labels = if options.class_check {
+        let rivals = Rivals {
+            models: assets.models,
+            mesh: |id: ObjectId| assets.meshes.get(&id.0).map(|m| m.as_ref()),
+            supports: assets.supports,
+        };
+        best_explained(&mut renderer, &frames, &fused, labels, &rivals, options)?
+    } else {
+        labels
+    };
     let images = views
         .iter()
         .map(|(_, frame, _)| {
@@ -179,6 +193,7 @@ pub fn label_round(
     Ok(Round {
         fused: fused.len(),
         registered: registered_count,
+        agreeing,
         views,
         labels,
         images,
@@ -189,26 +204,19 @@ pub fn label_round(
 /// [`LabelingOptions::min_depth_agreement`]).
 fn agreeing_with_depth(
     renderer: &mut Renderer,
-    views: &[(String, RgbdFrame, Vec<DetectedInstance>)],
+    frames: &[&RgbdFrame],
     labels: Vec<SelfLabel>,
     assets: &RoundAssets<'_>,
     options: &LabelingOptions,
 ) -> Result<Vec<SelfLabel>, RoundError> {
-    let mut totals = vec![(0u64, 0u64); labels.len()];
-    for (_, frame, _) in views {
-        let counts = depth_agreement(
-            renderer,
-            frame,
-            &labels,
-            |id| assets.meshes.get(&id.0).map(|m| m.as_ref()),
-            assets.supports,
-            options.agreement_distance,
-        )?;
-        for (t, c) in totals.iter_mut().zip(counts) {
-            t.0 += c.0;
-            t.1 += c.1;
-        }
-    }
+    let totals = depth_agreement_over(
+        renderer,
+        frames,
+        &labels,
+        |id| assets.meshes.get(&id.0).map(|m| m.as_ref()),
+        assets.supports,
+        options.agreement_distance,
+    )?;
     Ok(labels
         .into_iter()
         .zip(totals)
