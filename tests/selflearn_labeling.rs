@@ -20,9 +20,9 @@ use physcell::selflearn::labeling::{
     depth_agreement_over, fuse_views, project_labels, register_fused,
 };
 use physcell::selflearn::round::labeling_models;
-use physcell::world::objects::ObjectId;
 use physcell::world::PhysicsWorld;
 use physcell::world::drop::{DropSpec, random_drop, sim_scene};
+use physcell::world::objects::ObjectId;
 use physcell::world::scene::WorldLighting;
 
 fn mask_iou(a: &[u8], b: &[u8]) -> f64 {

@@ -383,8 +383,8 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
             .filter(|(id, _)| **id != label.object_id)
             .filter_map(|(id, model)| {
                 let mut workspace = IcpWorkspace::default();
-                let fit =
-                    single_object_pose(model, &object.cloud, &options.icp, &mut workspace).ok()??;
+                let fit = single_object_pose(model, &object.cloud, &options.icp, &mut workspace)
+                    .ok()??;
                 (fit.lcp > own_score).then_some(SelfLabel {
                     object_id: *id,
                     pose: fit.pose,
