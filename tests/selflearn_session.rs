@@ -31,7 +31,7 @@ fn a_session_labels_rearranges_and_records_every_round() {
         "--objects",
         "4",
         "--seed",
-        "3",
+        "6",
         "--out",
         dir,
         "--json",
