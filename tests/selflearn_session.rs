@@ -87,8 +87,10 @@ fn a_session_labels_rearranges_and_records_every_round() {
     assert_eq!(code, 0, "{stdout}{err}");
 }
 
+/// Generous: a stop waits for the step under way, and a labeling step (with the class check's
+/// registrations) can take minutes on 2 cores while the other session tests run.
 fn call(client: &ControlClient, command: Command) -> (bool, Value) {
-    let reply = client.call(&command, Duration::from_secs(120)).unwrap();
+    let reply = client.call(&command, Duration::from_secs(400)).unwrap();
     (reply.ok, reply.body)
 }
 
