@@ -8,10 +8,12 @@ mod common;
 use std::sync::{Arc, RwLock};
 
 use common::builtin_world as fixture;
+use physcell::camera::RgbdFrame;
 use physcell::dataset::labels::UNLABELED_CLASS;
+use physcell::dataset::render_scene::LabeledImage;
 use physcell::detect::average_precision::iou;
 use physcell::detect::sim_mask::SimMaskDetector;
-use physcell::detect::{Detector, DetectorInput};
+use physcell::detect::{DetectedInstance, Detector, DetectorInput};
 use physcell::pose::hypotheses::PoseModel;
 use physcell::pose::super4pcs::Super4pcsOptions;
 use physcell::render::Renderer;
@@ -23,6 +25,7 @@ use physcell::selflearn::round::labeling_models;
 use physcell::world::PhysicsWorld;
 use physcell::world::drop::{DropSpec, random_drop, sim_scene};
 use physcell::world::objects::ObjectId;
+use physcell::world::scene::SimScene;
 use physcell::world::scene::WorldLighting;
 
 fn mask_iou(a: &[u8], b: &[u8]) -> f64 {
@@ -38,8 +41,16 @@ fn mask_iou(a: &[u8], b: &[u8]) -> f64 {
     }
 }
 
-#[test]
-fn fused_views_give_labels_that_match_the_truth_in_every_view() {
+/// A drop of 4 objects (seed 5) on the built-in cell, seen from each of its views, with the
+/// simulator's visible masks as the detections of every view.
+struct Observed {
+    world: SimScene,
+    images: Vec<LabeledImage>,
+    frames: Vec<RgbdFrame>,
+    detections: Vec<Vec<DetectedInstance>>,
+}
+
+fn observed_drop() -> Observed {
     let f = fixture();
     let supports = f.cell.supports();
     let mut physics = PhysicsWorld::new(&supports, f.cell.physics_options());
@@ -51,32 +62,43 @@ fn fused_views_give_labels_that_match_the_truth_in_every_view() {
     let placements = random_drop(&f.set, &mut physics, &spec, 4, &mut common::rng(5)).unwrap();
     let lighting = WorldLighting::constant(&spec.surface_pose);
     let world = sim_scene(&f.set, &placements, &supports, lighting.clone());
-    let shared_world = Arc::new(RwLock::new(world.clone()));
-    let detector = SimMaskDetector::new(shared_world, 500);
-
+    let detector = SimMaskDetector::new(Arc::new(RwLock::new(world.clone())), 500);
     let images = common::render_views(&f.cell, &world, &lighting);
-    let frames: Vec<_> = images
+    let frames: Vec<RgbdFrame> = images
         .iter()
         .enumerate()
         .map(|(i, im)| im.to_frame(&f.cell.config.camera, i as u64))
         .collect();
-    // The detector "fails" in the first view: none of its detections are given.
-    let detections: Vec<_> = frames
+    let detections = frames
         .iter()
-        .enumerate()
-        .map(|(i, frame)| {
-            if i == 0 {
-                Vec::new()
-            } else {
-                detector
-                    .detect(&DetectorInput {
-                        frame,
-                        annotated: None,
-                    })
-                    .unwrap()
-            }
+        .map(|frame| {
+            detector
+                .detect(&DetectorInput {
+                    frame,
+                    annotated: None,
+                })
+                .unwrap()
         })
         .collect();
+    Observed {
+        world,
+        images,
+        frames,
+        detections,
+    }
+}
+
+#[test]
+fn fused_views_give_labels_that_match_the_truth_in_every_view() {
+    let f = fixture();
+    let Observed {
+        world,
+        images,
+        frames,
+        mut detections,
+    } = observed_drop();
+    // The detector "fails" in the first view: none of its detections are given.
+    detections[0].clear();
     let views: Vec<ViewDetections<'_>> = frames
         .iter()
         .zip(&detections)
@@ -251,34 +273,12 @@ fn a_labeling_round_appends_a_valid_bop_scene_with_its_provenance() {
 #[test]
 fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
     let f = fixture();
-    let supports = f.cell.supports();
-    let mut physics = PhysicsWorld::new(&supports, f.cell.physics_options());
-    let spec = DropSpec {
-        surface_pose: f.cell.config.surface_pose,
-        extent: f.cell.config.surface.extent,
-        drop_height: 0.15,
-    };
-    let placements = random_drop(&f.set, &mut physics, &spec, 4, &mut common::rng(5)).unwrap();
-    let lighting = WorldLighting::constant(&spec.surface_pose);
-    let world = sim_scene(&f.set, &placements, &supports, lighting.clone());
-    let detector = SimMaskDetector::new(Arc::new(RwLock::new(world.clone())), 500);
-    let images = common::render_views(&f.cell, &world, &lighting);
-    let frames: Vec<_> = images
-        .iter()
-        .enumerate()
-        .map(|(i, im)| im.to_frame(&f.cell.config.camera, i as u64))
-        .collect();
-    let detections: Vec<_> = frames
-        .iter()
-        .map(|frame| {
-            detector
-                .detect(&DetectorInput {
-                    frame,
-                    annotated: None,
-                })
-                .unwrap()
-        })
-        .collect();
+    let Observed {
+        world,
+        frames,
+        detections,
+        ..
+    } = observed_drop();
     let views: Vec<ViewDetections<'_>> = frames
         .iter()
         .zip(&detections)
