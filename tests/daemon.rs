@@ -220,12 +220,18 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
             .as_u64()
             .unwrap()
     };
+    // Frames keep coming: 15 more within 10 s (half a second at the camera's rate; the
+    // slack is for a loaded machine, where a rate would be a timing test).
     let before = frames_now();
-    std::thread::sleep(Duration::from_secs(1));
-    let after = frames_now();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let mut after = before;
+    while after < before + 15 && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(250));
+        after = frames_now();
+    }
     assert!(
         after >= before + 15,
-        "camera stalled after a subscriber died: {before} → {after}"
+        "camera stalled after a subscriber died: {before} → {after} in 10 s"
     );
 
     let python = python_with_clients();

@@ -529,13 +529,16 @@ struct PairFeatures {
     beta: f64,
 }
 
-/// Dense grid over the model's bounding box holding the first set's invariant points.
+/// Dense grid over the model's bounding box holding the first set's invariant points, each
+/// stored in cell order beside its index (the scan for a query then reads memory in order,
+/// not a gather over the whole set).
 struct InvariantGrid {
     origin: Point3<f64>,
     cell: f64,
     dims: [usize; 3],
     start: Vec<u32>,
     entries: Vec<u32>,
+    points: Vec<Point3<f64>>,
     cell_of: Vec<u32>,
 }
 
@@ -553,6 +556,7 @@ impl InvariantGrid {
             dims,
             start: vec![0; dims[0] * dims[1] * dims[2] + 1],
             entries: Vec::new(),
+            points: Vec::new(),
             cell_of: Vec::new(),
         }
     }
@@ -566,7 +570,7 @@ impl InvariantGrid {
         (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
     }
 
-    /// Counting sort of `points` into cells.
+    /// Counting sort of `points` into cells (stable: a cell keeps its points in input order).
     fn fill(&mut self, points: &[Point3<f64>]) {
         self.start.iter_mut().for_each(|s| *s = 0);
         self.cell_of.clear();
@@ -580,23 +584,33 @@ impl InvariantGrid {
         }
         self.entries.clear();
         self.entries.resize(points.len(), 0);
+        self.points.clear();
+        self.points.resize(points.len(), Point3::origin());
         let mut next = self.start.clone();
         for (i, &c) in self.cell_of.iter().enumerate() {
             let slot = &mut next[c as usize];
             self.entries[*slot as usize] = i as u32;
+            self.points[*slot as usize] = points[i];
             *slot += 1;
         }
     }
 
-    /// Calls `f` with every entry in the 27 cells around `p`.
-    fn for_each_near(&self, p: &Point3<f64>, mut f: impl FnMut(usize)) {
+    /// Calls `f` with the index of every point within `radius2.sqrt()` of `p` (`radius` at
+    /// most a cell), in the order of a scan of the 27 cells around `p`, x fastest. A cell
+    /// row's three x-neighbours are consecutive in cell order, so each row is one run.
+    fn for_each_within(&self, p: &Point3<f64>, radius2: f64, mut f: impl FnMut(usize)) {
         let c = self.coords(p);
         let range = |a: usize| c[a].saturating_sub(1)..=(c[a] + 1).min(self.dims[a] - 1);
+        let (x0, x1) = (c[0].saturating_sub(1), (c[0] + 1).min(self.dims[0] - 1));
         for z in range(2) {
             for y in range(1) {
-                for x in range(0) {
-                    let k = self.flat([x, y, z]);
-                    for &e in &self.entries[self.start[k] as usize..self.start[k + 1] as usize] {
+                let first = self.start[self.flat([x0, y, z])] as usize;
+                let last = self.start[self.flat([x1, y, z]) + 1] as usize;
+                for (q, &e) in self.points[first..last]
+                    .iter()
+                    .zip(&self.entries[first..last])
+                {
+                    if (q - p).norm_squared() <= radius2 {
                         f(e as usize);
                     }
                 }
@@ -1134,10 +1148,9 @@ impl<'a> Run<'a> {
             let e2 = qc + (qd - qc) * base.r2;
             let dir2 = (qd - qc).normalize();
             hits.clear();
-            self.grid.for_each_near(&e2, |k| {
+            self.grid.for_each_within(&e2, eps2, |k| {
                 let (a, b) = first[k];
-                if (e1[k] - e2).norm_squared() <= eps2
-                    && a != c
+                if a != c
                     && a != d
                     && b != c
                     && b != d
