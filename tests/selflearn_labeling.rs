@@ -27,6 +27,7 @@ use physcell::world::drop::{DropSpec, random_drop, sim_scene};
 use physcell::world::objects::ObjectId;
 use physcell::world::scene::SimScene;
 use physcell::world::scene::WorldLighting;
+use std::sync::atomic::AtomicBool;
 
 fn mask_iou(a: &[u8], b: &[u8]) -> f64 {
     let (mut inter, mut union) = (0u64, 0u64);
@@ -313,7 +314,9 @@ fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
         labels.clone(),
         &rivals,
         &options,
+        &AtomicBool::new(false),
     )
+    .unwrap()
     .unwrap();
     eprintln!("{} of {} true labels kept", kept.len(), labels.len());
     assert!(
@@ -322,6 +325,18 @@ fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
         kept.len(),
         labels.len()
     );
+    // A stop request ends the check with no verdict, not a partial one.
+    let stopped = best_explained(
+        &mut render,
+        &frame_refs,
+        &fused,
+        labels.clone(),
+        &rivals,
+        &options,
+        &AtomicBool::new(true),
+    )
+    .unwrap();
+    assert!(stopped.is_none(), "a stopped check returned labels");
 
     // The hardest look-alike of the first object: an object not in the world whose model,
     // fitted to that object's cloud, passes the LCP and depth checks with the best score.
@@ -364,7 +379,9 @@ fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
         wrong.clone(),
         &rivals,
         &options,
+        &AtomicBool::new(false),
     )
+    .unwrap()
     .unwrap();
     assert!(
         kept.iter().all(|l| l.object_id != named),

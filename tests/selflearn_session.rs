@@ -87,10 +87,11 @@ fn a_session_labels_rearranges_and_records_every_round() {
     assert_eq!(code, 0, "{stdout}{err}");
 }
 
-/// Generous: a stop waits for the step under way, and a labeling step (with the class check's
-/// registrations) can take minutes on 2 cores while the other session tests run.
+/// A control call. A stop is answered once the session has ended at its next step: within
+/// a labeling round, the next view or registration; otherwise the end of the pick-and-place
+/// under way. The limit leaves room for a loaded 2-core machine.
 fn call(client: &ControlClient, command: Command) -> (bool, Value) {
-    let reply = client.call(&command, Duration::from_secs(400)).unwrap();
+    let reply = client.call(&command, Duration::from_secs(120)).unwrap();
     (reply.ok, reply.body)
 }
 

@@ -282,6 +282,7 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
         detector.as_ref(),
         &assets,
         &options,
+        &std::sync::atomic::AtomicBool::new(false),
     )?;
     let graded = grade_round(&round, &scene, &assets, options.unexplained_margin)?;
     let kept = graded.labels;

@@ -7,6 +7,7 @@
 //! confident detection of an object is used.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::{Isometry3, Point3};
 
@@ -346,6 +347,9 @@ pub struct Rivals<'a, 'm, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy> {
 /// on the observed surface). A look-alike that the detector names in several views passes
 /// either check on its own, but seldom fits as well as the object that is really there.
 ///
+/// The check registers every rival and takes most of a round; `stop` set (by a session's
+/// stop request) ends it before the next registration, and it returns `None`.
+///
 /// # Errors
 /// A pose the renderer refuses.
 pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
@@ -355,7 +359,8 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
     labels: Vec<SelfLabel>,
     rivals: &Rivals<'_, 'm, M>,
     options: &LabelingOptions,
-) -> Result<Vec<SelfLabel>, RenderError> {
+    stop: &AtomicBool,
+) -> Result<Option<Vec<SelfLabel>>, RenderError> {
     use rayon::prelude::*;
     let distance = options.agreement_distance;
     let score = |label: &SelfLabel, (agree, compared): (u64, u64)| {
@@ -380,7 +385,7 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
         let fits: Vec<SelfLabel> = rivals
             .models
             .par_iter()
-            .filter(|(id, _)| **id != label.object_id)
+            .filter(|(id, _)| **id != label.object_id && !stop.load(Ordering::Relaxed))
             .filter_map(|(id, model)| {
                 let mut workspace = IcpWorkspace::default();
                 let fit = single_object_pose(model, &object.cloud, &options.icp, &mut workspace)
@@ -393,6 +398,9 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
                 })
             })
             .collect();
+        if stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
         let mut beaten = false;
         for rival in fits {
             let mut scene = labels.clone();
@@ -414,7 +422,7 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
             kept.push(*label);
         }
     }
-    Ok(kept)
+    Ok(Some(kept))
 }
 
 /// Step 5: the labels of `labels` in a frame seen from `camera_pose`: each object rendered

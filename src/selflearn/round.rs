@@ -3,6 +3,7 @@
 //! register, and project the confident poses back into every view as labeled images.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use super::labeling::{
@@ -51,6 +52,9 @@ pub enum RoundError {
     /// Projecting the labels failed.
     #[error("projecting labels: {0}")]
     Render(#[from] crate::render::RenderError),
+    /// A stop request ended the round before it finished; it labeled nothing.
+    #[error("stopped before the round finished")]
+    Stopped,
 }
 
 /// What a round gives.
@@ -102,10 +106,12 @@ pub fn labeling_models(
         .collect()
 }
 
-/// Runs one round: every view of `cell`, in order, with `arm` and `camera`.
+/// Runs one round: every view of `cell`, in order, with `arm` and `camera`. `stop` set
+/// ends it at its next step (after a view, a registration, or a rival's in the class
+/// check) with [`RoundError::Stopped`].
 ///
 /// # Errors
-/// A view that cannot be reached, a failed capture, detection or projection.
+/// A view that cannot be reached, a failed capture, detection or projection; a stop.
 pub fn label_round(
     cell: &Cell,
     arm: &dyn Arm,
@@ -113,10 +119,15 @@ pub fn label_round(
     detector: &dyn Detector,
     assets: &RoundAssets<'_>,
     options: &LabelingOptions,
+    stop: &AtomicBool,
 ) -> Result<Round, RoundError> {
+    let stopped = || stop.load(Ordering::Relaxed);
     let mut planner = cell.planner();
     let mut views = Vec::new();
     for view in &cell.views {
+        if stopped() {
+            return Err(RoundError::Stopped);
+        }
         let fail = |reason: String| RoundError::Motion {
             view: view.name.clone(),
             reason,
@@ -155,8 +166,12 @@ pub fn label_round(
     let fused = fuse_views(&observed, &surface, options);
     let registered: Vec<SelfLabel> = fused
         .iter()
+        .take_while(|_| !stopped())
         .filter_map(|(id, object)| register_fused(assets.models.get(id)?, object, options))
         .collect();
+    if stopped() {
+        return Err(RoundError::Stopped);
+    }
     let registered_count = registered.len();
     let mut renderer = Renderer::new();
     let frames: Vec<&RgbdFrame> = views.iter().map(|(_, frame, _)| frame).collect();
@@ -168,7 +183,16 @@ pub fn label_round(
             mesh: |id: ObjectId| assets.meshes.get(&id.0).map(|m| m.as_ref()),
             supports: assets.supports,
         };
-        best_explained(&mut renderer, &frames, &fused, labels, &rivals, options)?
+        best_explained(
+            &mut renderer,
+            &frames,
+            &fused,
+            labels,
+            &rivals,
+            options,
+            stop,
+        )?
+        .ok_or(RoundError::Stopped)?
     } else {
         labels
     };

@@ -187,7 +187,9 @@ pub fn run_session(
         cell.round_started(round);
         let result = one_round(cell, camera, settings, round, stop, &mut rng, &mut in_use);
         cell.round_finished(round);
-        let report = result?;
+        let Some(report) = result? else {
+            break;
+        };
         let line = serde_json::to_string(&report).map_err(|e| files(&journal_path, &e))?;
         writeln!(journal, "{line}")
             .and_then(|()| journal.flush())
@@ -210,18 +212,22 @@ fn one_round(
     stop: &AtomicBool,
     rng: &mut ChaCha8Rng,
     in_use: &mut Option<ModelScore>,
-) -> Result<RoundReport, SessionError> {
+) -> Result<Option<RoundReport>, SessionError> {
     let labeling_started = Instant::now();
     let detector = cell.detector().describe();
-    let labeled = label_round(
+    let labeled = match label_round(
         cell.cell(),
         cell.hands().arm,
         camera,
         cell.detector(),
         &cell.assets(),
         &settings.labeling,
-    )
-    .map_err(|source| SessionError::Round { round, source })?;
+        stop,
+    ) {
+        Ok(labeled) => labeled,
+        Err(RoundError::Stopped) => return Ok(None),
+        Err(source) => return Err(SessionError::Round { round, source }),
+    };
     let grade = cell.grade(&labeled, &settings.labeling);
     let scene = append_round(
         cell.cell(),
@@ -275,7 +281,7 @@ fn one_round(
         }
         _ => None,
     };
-    Ok(RoundReport {
+    Ok(Some(RoundReport {
         round,
         scene,
         detections_per_view: labeled.views.iter().map(|v| v.2.len()).collect(),
@@ -288,7 +294,7 @@ fn one_round(
         placed_as_planned,
         retrained,
         detector,
-    })
+    }))
 }
 
 /// Appends `round`'s labeled images to the BOP dataset at `out` (as the next scene of its
