@@ -12,10 +12,11 @@ use physcell::detect::segmenter::ReducedImage;
 use physcell::detect::{Detector, DetectorInput};
 use physcell::train::augment::Augmentation;
 use physcell::train::data::{Sample, TrainingSet};
-use physcell::train::{TrainOptions, checkpoint_paths, export_onnx, train};
+use physcell::train::{TrainError, TrainOptions, checkpoint_paths, export_onnx, train};
 use physcell::world::objects::ObjectId;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use std::sync::atomic::AtomicBool;
 
 const COLOURS: [[u8; 3]; 2] = [[200, 40, 40], [40, 40, 200]];
 
@@ -97,6 +98,11 @@ fn iou(a: [u32; 4], b: [usize; 4]) -> f64 {
     inter / (a[2] as f64 * a[3] as f64 + (b[2] * b[3]) as f64 - inter)
 }
 
+/// No stop request.
+fn go() -> AtomicBool {
+    AtomicBool::new(false)
+}
+
 #[test]
 fn a_trained_segmenter_finds_the_objects_it_learned() {
     assert!(physcell::onnx::prefer("tract"));
@@ -104,7 +110,7 @@ fn a_trained_segmenter_finds_the_objects_it_learned() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("model.onnx");
     let opts = options(30);
-    let trained = train(&set, &opts, &out, false, &ProgressBar::hidden()).unwrap();
+    let trained = train(&set, &opts, &out, false, &go(), &ProgressBar::hidden()).unwrap();
     let losses = &trained.provenance.epoch_losses;
     assert!(
         losses.last().unwrap() < &(losses[0] * 0.3),
@@ -161,11 +167,20 @@ fn a_resumed_run_ends_with_the_same_model() {
     let straight = dir.path().join("straight.onnx");
     let resumed = dir.path().join("resumed.onnx");
     let hidden = ProgressBar::hidden();
-    let full = train(&set, &options(3), &straight, false, &hidden).unwrap();
-    let first = train(&set, &options(1), &resumed, false, &hidden).unwrap();
+    let full = train(&set, &options(3), &straight, false, &go(), &hidden).unwrap();
+    let first = train(&set, &options(1), &resumed, false, &go(), &hidden).unwrap();
     assert_eq!(first.epochs_run, 1);
     assert!(checkpoint_paths(&resumed).0.exists());
-    let rest = train(&set, &options(3), &resumed, true, &hidden).unwrap();
+    // A stop request ends a run before its next step, and the checkpoint keeps what was done.
+    let stop = AtomicBool::new(true);
+    let err = train(&set, &options(3), &resumed, true, &stop, &hidden)
+        .err()
+        .unwrap();
+    assert!(
+        matches!(err, TrainError::Stopped { epochs_done: 1 }),
+        "{err}"
+    );
+    let rest = train(&set, &options(3), &resumed, true, &go(), &hidden).unwrap();
     assert_eq!(rest.epochs_run, 2, "resumed after the first epoch");
     assert_eq!(
         export_onnx(&full, &set, &options(3)).unwrap(),
@@ -177,7 +192,7 @@ fn a_resumed_run_ends_with_the_same_model() {
         seed: 1,
         ..options(3)
     };
-    let err = train(&set, &other, &resumed, true, &hidden)
+    let err = train(&set, &other, &resumed, true, &go(), &hidden)
         .err()
         .unwrap()
         .to_string();

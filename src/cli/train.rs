@@ -112,7 +112,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         )
         .expect("valid progress template"),
     );
-    let trained = train(&set, &options, &args.out, args.resume, &bar)?;
+    // Ctrl-C ends the process; the last epoch's checkpoint stays for `--resume`.
+    let never = std::sync::atomic::AtomicBool::new(false);
+    let trained = train(&set, &options, &args.out, args.resume, &never, &bar)?;
     bar.finish_and_clear();
     let bytes = export_onnx(&trained, &set, &options)?;
     let tmp = args.out.with_extension("onnx.partial");

@@ -119,15 +119,17 @@ pub fn score(model: &Path, settings: &RetrainSettings) -> Result<ModelScore, Ret
 
 /// Trains a model on the synthetic datasets and `self_labeled` (a BOP dataset's `train`
 /// split), writes it to `out` with its evaluation beside it (`out` with `.json`), and
-/// compares it with `previous`.
+/// compares it with `previous`. `stop` set ends the training before its next step.
 ///
 /// # Errors
-/// Reading, training, exporting or scoring fails; nothing replaces the model in use then.
+/// Reading, training, exporting or scoring fails, or a stop; nothing replaces the model in
+/// use then.
 pub fn retrain(
     settings: &RetrainSettings,
     self_labeled: &Path,
     out: &Path,
     previous: ModelScore,
+    stop: &std::sync::atomic::AtomicBool,
     progress: &ProgressBar,
 ) -> Result<Retrained, RetrainError> {
     let started = Instant::now();
@@ -143,7 +145,7 @@ pub fn retrain(
         .iter()
         .find(|(root, _)| root == self_labeled)
         .map_or(0, |(_, n)| *n);
-    let trained = train(&set, &settings.train, out, false, progress)?;
+    let trained = train(&set, &settings.train, out, false, stop, progress)?;
     let bytes = export_onnx(&trained, &set, &settings.train)?;
     let write = |path: &Path, bytes: &[u8]| {
         let partial = path.with_extension("partial");

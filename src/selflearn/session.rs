@@ -277,7 +277,7 @@ fn one_round(
         (Some(every), Some(retrain_settings))
             if every > 0 && (round + 1).is_multiple_of(every) && !stop.load(Ordering::Relaxed) =>
         {
-            retrain_now(cell, settings, retrain_settings, round, in_use)
+            retrain_now(cell, settings, retrain_settings, round, stop, in_use)
         }
         _ => None,
     };
@@ -348,6 +348,7 @@ fn retrain_now(
     settings: &SessionSettings,
     retrain_settings: &RetrainSettings,
     round: usize,
+    stop: &AtomicBool,
     in_use: &mut Option<ModelScore>,
 ) -> Option<Retrained> {
     let Some(current) = cell.detector_model() else {
@@ -376,6 +377,7 @@ fn retrain_now(
         &settings.out,
         &model,
         previous.clone(),
+        stop,
         &indicatif::ProgressBar::hidden(),
     ) {
         Ok(r) => r,

@@ -17,6 +17,7 @@ pub mod network;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use candle_core::{DType, Device, Tensor};
 use indicatif::ProgressBar;
@@ -142,6 +143,12 @@ pub enum TrainError {
     /// Options that cannot work.
     #[error("{0}")]
     Options(String),
+    /// A stop request ended the run between two steps.
+    #[error("stopped after {epochs_done} epochs; the checkpoint holds them")]
+    Stopped {
+        /// Epochs finished (and checkpointed) before the stop.
+        epochs_done: usize,
+    },
 }
 
 /// The checkpoint files of a model written to `out`: `<out>.checkpoint.json` and
@@ -198,15 +205,18 @@ pub fn class_weights(set: &TrainingSet) -> Vec<f32> {
 }
 
 /// Trains on `set`, checkpointing next to `out`; with `resume`, continues from the
-/// checkpoint there when it exists and was made with the same settings.
+/// checkpoint there when it exists and was made with the same settings. `stop` set ends the
+/// run before its next step (a self-learning session's stop request must not wait for a
+/// whole training).
 ///
 /// # Errors
-/// Options that cannot work, a checkpoint of other settings, tensor failures.
+/// Options that cannot work, a checkpoint of other settings, tensor failures; a stop.
 pub fn train(
     set: &TrainingSet,
     options: &TrainOptions,
     out: &Path,
     resume: bool,
+    stop: &AtomicBool,
     progress: &ProgressBar,
 ) -> Result<Trained, TrainError> {
     let (w, h) = options.input;
@@ -284,6 +294,9 @@ pub fn train(
         )));
         let mut loss_sum = 0.0;
         for chunk in order.chunks(options.batch) {
+            if stop.load(Ordering::Relaxed) {
+                return Err(TrainError::Stopped { epochs_done: epoch });
+            }
             let draws: Vec<(Vec<f32>, Vec<u8>)> = chunk
                 .par_iter()
                 .map(|&i| {
