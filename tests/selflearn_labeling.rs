@@ -306,18 +306,21 @@ fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
     };
     let mut render = Renderer::new();
 
+    // The class check of the true labels, with or without a stop request.
+    let mut check_true_labels = |stop: bool| {
+        best_explained(
+            &mut render,
+            &frame_refs,
+            &fused,
+            labels.clone(),
+            &rivals,
+            &options,
+            &AtomicBool::new(stop),
+        )
+        .unwrap()
+    };
     // The true classes: most of them explain their views best.
-    let kept = best_explained(
-        &mut render,
-        &frame_refs,
-        &fused,
-        labels.clone(),
-        &rivals,
-        &options,
-        &AtomicBool::new(false),
-    )
-    .unwrap()
-    .unwrap();
+    let kept = check_true_labels(false).unwrap();
     eprintln!("{} of {} true labels kept", kept.len(), labels.len());
     assert!(
         kept.len() * 2 >= labels.len(),
@@ -326,17 +329,10 @@ fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
         labels.len()
     );
     // A stop request ends the check with no verdict, not a partial one.
-    let stopped = best_explained(
-        &mut render,
-        &frame_refs,
-        &fused,
-        labels.clone(),
-        &rivals,
-        &options,
-        &AtomicBool::new(true),
-    )
-    .unwrap();
-    assert!(stopped.is_none(), "a stopped check returned labels");
+    assert!(
+        check_true_labels(true).is_none(),
+        "a stopped check returned labels"
+    );
 
     // The hardest look-alike of the first object: an object not in the world whose model,
     // fitted to that object's cloud, passes the LCP and depth checks with the best score.
