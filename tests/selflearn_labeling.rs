@@ -227,6 +227,88 @@ fn fused_views_give_labels_that_match_the_truth_in_every_view() {
     );
 }
 
+/// The baseball alone on the table, seen from every view of the cell with sensor noise, its
+/// simulator masks as the detections: (fused cloud, its pose model, the true pose).
+fn observed_baseball() -> (
+    physcell::selflearn::labeling::FusedObject,
+    PoseModel,
+    nalgebra::Isometry3<f64>,
+) {
+    let f = fixture();
+    let ball = f.library.by_name("rawlings_baseball").unwrap();
+    let mesh = &f.set.meshes[&ball.id];
+    let lowest = mesh.positions.iter().map(|p| p[2]).fold(f32::MAX, f32::min);
+    let pose = f.cell.config.surface_pose
+        * nalgebra::Isometry3::translation(0.03, -0.05, -f64::from(lowest));
+    let placements = [physcell::world::drop::Placement {
+        object_id: ball.id,
+        pose,
+        resting: true,
+    }];
+    let lighting = WorldLighting::constant(&f.cell.config.surface_pose);
+    let world = sim_scene(&f.set, &placements, &f.cell.supports(), lighting.clone());
+    let detector = SimMaskDetector::new(Arc::new(RwLock::new(world.clone())), 500);
+    let frames: Vec<RgbdFrame> = common::render_views(&f.cell, &world, &lighting)
+        .iter()
+        .enumerate()
+        .map(|(i, im)| im.to_frame(&f.cell.config.camera, i as u64))
+        .collect();
+    let detections: Vec<Vec<DetectedInstance>> = frames
+        .iter()
+        .map(|frame| {
+            let input = DetectorInput {
+                frame,
+                annotated: None,
+            };
+            detector.detect(&input).unwrap()
+        })
+        .collect();
+    let views: Vec<ViewDetections<'_>> = frames
+        .iter()
+        .zip(&detections)
+        .map(|(frame, detections)| ViewDetections { frame, detections })
+        .collect();
+    let surface = SurfaceBounds {
+        pose: f.cell.config.surface_pose,
+        extent: f.cell.config.surface.extent,
+    };
+    let mut fused = fuse_views(&views, &surface, &LabelingOptions::default());
+    let matcher = Super4pcsOptions {
+        time_budget: None,
+        max_bases: Some(200),
+        ..Super4pcsOptions::for_object_diameter(ball.diameter)
+    };
+    let model = PoseModel::from_object(ball, Some(matcher)).unwrap();
+    (fused.remove(&ball.id).unwrap(), model, pose)
+}
+
+#[test]
+fn a_small_round_object_is_labeled_although_its_fused_cloud_is_noisier_than_its_delta() {
+    // The matcher's δ scales with the object: 2.3 mm for the 7 cm baseball, below the noise
+    // of a cloud fused from five noisy views. The confidence counts points within 5 mm.
+    let (fused, model, truth) = observed_baseball();
+    let options = LabelingOptions::default();
+    let label = register_fused(&model, &fused, &options).expect("the baseball is labeled");
+    let off = (label.pose.translation.vector - truth.translation.vector).norm();
+    eprintln!(
+        "baseball: {} points from {} views, confidence {:.3}, {:.1} mm off",
+        fused.cloud.len(),
+        fused.views.len(),
+        label.confidence,
+        off * 1000.0
+    );
+    assert!(off <= 0.005, "baseball centre {:.1} mm off", off * 1000.0);
+    // With the matcher's own δ the same fit explains too little of the cloud to be kept.
+    let strict = LabelingOptions {
+        confidence_distance: 0.0,
+        ..options
+    };
+    assert!(
+        register_fused(&model, &fused, &strict).is_none(),
+        "the δ-scaled confidence alone would keep it"
+    );
+}
+
 #[test]
 fn a_labeling_round_appends_a_valid_bop_scene_with_its_provenance() {
     let out = tempfile::tempdir().unwrap();

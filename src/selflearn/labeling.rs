@@ -18,6 +18,7 @@ use crate::geometry::Mesh;
 use crate::pose::cloud::PointCloud;
 use crate::pose::hypotheses::{PoseModel, single_object_pose};
 use crate::pose::icp::{IcpOptions, IcpWorkspace};
+use crate::pose::lcp::lcp;
 use crate::pose::segment::{SegmentOptions, extract_segment, surface_plane};
 use crate::render::{Instance, RenderError, Renderer};
 use crate::world::objects::ObjectId;
@@ -59,9 +60,15 @@ pub struct LabelingOptions {
     /// Points farther than this outside the surface's extent, or below it, are removed, m.
     /// Default 1 cm.
     pub surface_margin: f64,
-    /// A registration is kept when its LCP (fraction of fused points the posed model
-    /// explains) reaches this. Default 0.6.
+    /// A registration is kept when its confidence (the fraction of fused points the refined
+    /// pose explains, see `confidence_distance`) reaches this. Default 0.6.
     pub min_confidence: f64,
+    /// A fused point is explained when it lies within this distance of the posed model, or
+    /// within the matcher's δ where that is larger, m. Default 5 mm (the paper's δ): the
+    /// fused cloud's noise (ICP inlier RMS 2.4–5.3 mm measured, 3 mm voxels) is the same
+    /// for every object, while the matcher's δ shrinks with the object (2.3 mm for the
+    /// baseball).
+    pub confidence_distance: f64,
     /// …and when, over every view, this fraction of its rendered visible pixels with a depth
     /// return agree with the observed depth within `agreement_distance`. Default 0.6: a
     /// wrong model fitted to a misdetected blob sticks out of the real object's depth.
@@ -91,6 +98,7 @@ impl Default for LabelingOptions {
             outlier_std_ratio: 1.5,
             surface_margin: 0.01,
             min_confidence: 0.6,
+            confidence_distance: 0.005,
             min_depth_agreement: 0.6,
             agreement_distance: 0.01,
             class_check: true,
@@ -116,7 +124,7 @@ pub struct SelfLabel {
     pub object_id: ObjectId,
     /// `T_world_object`.
     pub pose: Isometry3<f64>,
-    /// LCP of the registration on the fused cloud, [0, 1].
+    /// Confidence of the registration on the fused cloud, [0, 1] (see `LabelingOptions::confidence_distance`).
     pub confidence: f64,
     /// Views whose detections were fused.
     pub views_fused: usize,
@@ -211,23 +219,64 @@ fn clean(
 
 /// Step 4: registers `model` to the fused cloud (Super4PCS' best candidate, trimmed ICP);
 /// `None` when fewer than `options.min_views` views saw the object, nothing matches, or the
-/// LCP is below `options.min_confidence`.
+/// confidence is below `options.min_confidence`.
 pub fn register_fused(
     model: &PoseModel,
     fused: &FusedObject,
     options: &LabelingOptions,
 ) -> Option<SelfLabel> {
+    let id = model.object_id.0;
     if fused.views.len() < options.min_views {
+        tracing::debug!(
+            "object {id}: detected in {} views, fewer than {}",
+            fused.views.len(),
+            options.min_views
+        );
         return None;
     }
-    let mut workspace = IcpWorkspace::default();
-    let single = single_object_pose(model, &fused.cloud, &options.icp, &mut workspace).ok()??;
-    (single.lcp >= options.min_confidence).then_some(SelfLabel {
+    let Some((pose, confidence)) = confident_fit(model, &fused.cloud, options) else {
+        return None;
+    };
+    tracing::debug!(
+        "object {id}: registered on {} fused points from {} views, confidence {confidence:.3}",
+        fused.cloud.len(),
+        fused.views.len(),
+    );
+    (confidence >= options.min_confidence).then_some(SelfLabel {
         object_id: model.object_id,
-        pose: single.pose,
-        confidence: single.lcp,
+        pose,
+        confidence,
         views_fused: fused.views.len(),
     })
+}
+
+/// `model` registered to a fused `cloud` (Super4PCS' best candidate, trimmed ICP) and the
+/// registration's confidence: the fraction of the whole cloud that the refined pose explains
+/// within the larger of the matcher's δ and [`LabelingOptions::confidence_distance`].
+///
+/// Why not the matcher's own LCP: it is measured on a 300-point sample before ICP, with a δ
+/// scaled to the object's size, and the fused cloud's noise does not shrink with the object.
+/// Measured on the baseball (δ 2.3 mm): ICP's inlier RMS 2.7–2.9 mm on a correct fit, LCP
+/// 0.52–0.59, so it was never labeled; its δ-scaled LCP fell further after ICP.
+fn confident_fit(
+    model: &PoseModel,
+    cloud: &PointCloud,
+    options: &LabelingOptions,
+) -> Option<(Isometry3<f64>, f64)> {
+    let mut workspace = IcpWorkspace::default();
+    let single = match single_object_pose(model, cloud, &options.icp, &mut workspace) {
+        Ok(Some(single)) => single,
+        outcome => {
+            tracing::debug!(
+                "object {}: no registration on the fused cloud ({outcome:?})",
+                model.object_id.0
+            );
+            return None;
+        }
+    };
+    let delta = model.matcher.delta.max(options.confidence_distance);
+    let confidence = lcp(model.index.tree(), &cloud.points, &single.pose, delta);
+    Some((single.pose, confidence))
 }
 
 /// Renders the depth and instance ids of `labels` (instance `i + 1` for `labels[i]`; those
@@ -337,7 +386,7 @@ pub struct Rivals<'a, 'm, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy> {
 }
 
 /// The labels whose object explains the views best. Each label's object is scored by its
-/// LCP on the fused cloud times its depth agreement over `frames` (the fraction of its
+/// confidence on the fused cloud times its depth agreement over `frames` (the fraction of its
 /// rendered pixels the observed depth confirms, the other labels rendered beside it); every
 /// other object's model is registered to the same cloud and scored the same way, and the
 /// label is dropped when one of them scores higher.
@@ -380,20 +429,18 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
         let Some(object) = fused.get(&label.object_id) else {
             continue;
         };
-        // A rival's depth agreement is at most 1, so one whose LCP does not beat the label's
+        // A rival's depth agreement is at most 1, so one whose confidence does not beat the label's
         // score cannot win and is not rendered.
         let fits: Vec<SelfLabel> = rivals
             .models
             .par_iter()
             .filter(|(id, _)| **id != label.object_id && !stop.load(Ordering::Relaxed))
             .filter_map(|(id, model)| {
-                let mut workspace = IcpWorkspace::default();
-                let fit = single_object_pose(model, &object.cloud, &options.icp, &mut workspace)
-                    .ok()??;
-                (fit.lcp > own_score).then_some(SelfLabel {
+                let (pose, confidence) = confident_fit(model, &object.cloud, options)?;
+                (confidence > own_score).then_some(SelfLabel {
                     object_id: *id,
-                    pose: fit.pose,
-                    confidence: fit.lcp,
+                    pose,
+                    confidence,
                     views_fused: label.views_fused,
                 })
             })
@@ -414,6 +461,12 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
                 distance,
             )?;
             if score(&rival, counts[i]) > own_score {
+                tracing::debug!(
+                    "object {}: dropped, object {} explains its views better ({:.3} > {own_score:.3})",
+                    label.object_id.0,
+                    rival.object_id.0,
+                    score(&rival, counts[i])
+                );
                 beaten = true;
                 break;
             }

@@ -63,7 +63,7 @@ pub struct Round {
     pub views: Vec<(String, RgbdFrame, Vec<DetectedInstance>)>,
     /// Objects whose fused cloud survived cleaning.
     pub fused: usize,
-    /// Of those, registered with enough LCP (before the depth check).
+    /// Of those, registered with enough confidence (before the depth check).
     pub registered: usize,
     /// Of those, agreeing with the observed depth (before the class check).
     pub agreeing: usize,
@@ -244,8 +244,15 @@ fn agreeing_with_depth(
     Ok(labels
         .into_iter()
         .zip(totals)
-        .filter(|(_, (agree, compared))| {
-            *compared > 0 && *agree as f64 >= options.min_depth_agreement * *compared as f64
+        .filter(|(label, (agree, compared))| {
+            let kept =
+                *compared > 0 && *agree as f64 >= options.min_depth_agreement * *compared as f64;
+            tracing::debug!(
+                "object {}: depth agrees on {agree} of {compared} rendered pixels{}",
+                label.object_id.0,
+                if kept { "" } else { ", dropped" }
+            );
+            kept
         })
         .map(|(l, _)| l)
         .collect())
