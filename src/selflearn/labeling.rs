@@ -234,9 +234,7 @@ pub fn register_fused(
         );
         return None;
     }
-    let Some((pose, confidence)) = confident_fit(model, &fused.cloud, options) else {
-        return None;
-    };
+    let (pose, confidence) = confident_fit(model, &fused.cloud, options)?;
     tracing::debug!(
         "object {id}: registered on {} fused points from {} views, confidence {confidence:.3}",
         fused.cloud.len(),
