@@ -101,7 +101,8 @@ pub struct LabelArgs {
     /// Detections below this score are not fused.
     #[arg(long, default_value_t = 0.5)]
     min_score: f64,
-    /// Registrations below this LCP are not labeled.
+    /// Registrations below this confidence (the fraction of the fused cloud the refined pose
+    /// explains within 5 mm, or the matcher's δ where larger) are not labeled.
     #[arg(long, default_value_t = 0.6)]
     min_confidence: f64,
     /// Objects detected in fewer views are not labeled.
