@@ -16,7 +16,7 @@ use crate::dataset::labels::{ImageLabels, LabelInstance, Listed, UNLABELED_CLASS
 use crate::detect::DetectedInstance;
 use crate::geometry::Mesh;
 use crate::pose::cloud::PointCloud;
-use crate::pose::hypotheses::{PoseModel, single_object_pose};
+use crate::pose::hypotheses::{HypothesesError, PoseModel, single_object_pose};
 use crate::pose::icp::{IcpOptions, IcpWorkspace};
 use crate::pose::lcp::lcp;
 use crate::pose::segment::{SegmentOptions, extract_segment, surface_plane};
@@ -124,7 +124,8 @@ pub struct SelfLabel {
     pub object_id: ObjectId,
     /// `T_world_object`.
     pub pose: Isometry3<f64>,
-    /// Confidence of the registration on the fused cloud, [0, 1] (see `LabelingOptions::confidence_distance`).
+    /// Confidence of the registration on the fused cloud, [0, 1] (see
+    /// [`LabelingOptions::confidence_distance`]).
     pub confidence: f64,
     /// Views whose detections were fused.
     pub views_fused: usize,
@@ -234,7 +235,13 @@ pub fn register_fused(
         );
         return None;
     }
-    let (pose, confidence) = confident_fit(model, &fused.cloud, options)?;
+    let (pose, confidence) = match confident_fit(model, &fused.cloud, options) {
+        Ok(Some(fit)) => fit,
+        outcome => {
+            tracing::debug!("object {id}: no registration on the fused cloud ({outcome:?})");
+            return None;
+        }
+    };
     tracing::debug!(
         "object {id}: registered on {} fused points from {} views, confidence {confidence:.3}",
         fused.cloud.len(),
@@ -260,21 +267,14 @@ fn confident_fit(
     model: &PoseModel,
     cloud: &PointCloud,
     options: &LabelingOptions,
-) -> Option<(Isometry3<f64>, f64)> {
+) -> Result<Option<(Isometry3<f64>, f64)>, HypothesesError> {
     let mut workspace = IcpWorkspace::default();
-    let single = match single_object_pose(model, cloud, &options.icp, &mut workspace) {
-        Ok(Some(single)) => single,
-        outcome => {
-            tracing::debug!(
-                "object {}: no registration on the fused cloud ({outcome:?})",
-                model.object_id.0
-            );
-            return None;
-        }
+    let Some(single) = single_object_pose(model, cloud, &options.icp, &mut workspace)? else {
+        return Ok(None);
     };
     let delta = model.matcher.delta.max(options.confidence_distance);
     let confidence = lcp(model.index.tree(), &cloud.points, &single.pose, delta);
-    Some((single.pose, confidence))
+    Ok(Some((single.pose, confidence)))
 }
 
 /// Renders the depth and instance ids of `labels` (instance `i + 1` for `labels[i]`; those
@@ -427,14 +427,14 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
         let Some(object) = fused.get(&label.object_id) else {
             continue;
         };
-        // A rival's depth agreement is at most 1, so one whose confidence does not beat the label's
-        // score cannot win and is not rendered.
+        // A rival's depth agreement is at most 1, so one whose confidence does not beat the
+        // label's score cannot win and is not rendered.
         let fits: Vec<SelfLabel> = rivals
             .models
             .par_iter()
             .filter(|(id, _)| **id != label.object_id && !stop.load(Ordering::Relaxed))
             .filter_map(|(id, model)| {
-                let (pose, confidence) = confident_fit(model, &object.cloud, options)?;
+                let (pose, confidence) = confident_fit(model, &object.cloud, options).ok()??;
                 (confidence > own_score).then_some(SelfLabel {
                     object_id: *id,
                     pose,
