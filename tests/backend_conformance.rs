@@ -22,6 +22,13 @@ fn sim_arm_executes_trajectories() {
 }
 
 #[test]
+fn sim_arm_is_busy_from_execute_to_rest() {
+    let (cell, mut generator) = setup();
+    let arm = cell.spawn_sim_arm().unwrap();
+    conformance::arm_is_busy_from_execute_to_rest(&arm, &mut generator, 50, 1e-4);
+}
+
+#[test]
 fn sim_arm_rejects_bad_commands() {
     let (cell, mut generator) = setup();
     let arm = cell.spawn_sim_arm().unwrap();

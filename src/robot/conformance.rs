@@ -42,6 +42,37 @@ pub fn arm_executes_trajectories(
     }
 }
 
+/// Stays busy from `execute` until the move is done, also for many short moves in a row:
+/// each wait for rest returns at the move's target. A status published by the control loop
+/// between `execute` and the loop taking the command must not read as rest (a wait would
+/// return at once, before the arm moved).
+pub fn arm_is_busy_from_execute_to_rest(
+    arm: &dyn Arm,
+    generator: &mut TrajectoryGenerator,
+    moves: usize,
+    tolerance: f64,
+) {
+    let start = arm.state().positions().to_vec();
+    let target: Vec<f64> = start.iter().map(|q| q + 0.002).collect();
+    for m in 0..moves {
+        let (from, to) = if m % 2 == 0 {
+            (&start, &target)
+        } else {
+            (&target, &start)
+        };
+        let trajectory = generator.point_to_point(from, to).expect("trajectory");
+        let timeout = Duration::from_secs_f64(trajectory.duration() * 3.0 + 2.0);
+        arm.execute(trajectory).expect("execute accepted");
+        let end = arm.wait_until_at_rest(timeout).expect("arm comes to rest");
+        for (i, (a, b)) in end.positions().iter().zip(to.iter()).enumerate() {
+            assert!(
+                (a - b).abs() <= tolerance,
+                "move {m}: at rest with joint {i} at {a}, target {b}"
+            );
+        }
+    }
+}
+
 /// Refuses bad commands without moving: wrong joint count, NaN, a trajectory that does not
 /// start at the arm's position.
 pub fn arm_rejects_bad_commands(arm: &dyn Arm, generator: &mut TrajectoryGenerator) {

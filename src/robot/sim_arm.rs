@@ -267,9 +267,14 @@ impl Arm for SimArm {
             return Err(ArmError::Disconnected);
         }
         // Mark busy now so that a caller polling right after `execute` does not see the old
-        // `Idle` state before the loop's next tick.
-        lock(&self.shared.state).status = ArmStatus::Executing;
+        // `Idle` state before the loop's next tick. The command is sent under the same lock:
+        // `publish` checks for a pending command under it, and in between it would put the
+        // loop's old `Idle` back (seen under load: a wait returned at once and the next move
+        // found the arm executing).
+        let mut state = lock(&self.shared.state);
+        state.status = ArmStatus::Executing;
         self.send(Command::Execute(trajectory));
+        drop(state);
         Ok(())
     }
 
