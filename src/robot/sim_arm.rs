@@ -353,7 +353,7 @@ impl Controller {
             tracing::debug!("control loop runs without real-time priority (no permission)");
         }
         let period = Duration::from_secs_f64(self.dt);
-        let mut next = Instant::now() + period;
+        let mut due = Instant::now();
         let mut last_wake: Option<Instant> = None;
         while !self.shared.shutdown.load(Ordering::Acquire) {
             let now = Instant::now();
@@ -362,15 +362,27 @@ impl Controller {
                 lock(&self.shared.jitter).record(deviation);
             }
             last_wake = Some(now);
+            // Woken late (a loaded machine): also run the ticks that fell due meanwhile, up
+            // to MAX_CATCH_UP_TICKS, so that a move takes its duration in wall time as on a
+            // real controller. One tick per wake slowed moves several-fold under load, and
+            // waits sized to a move's duration timed out (5 of 200 labeling rounds).
+            let late = (now.saturating_duration_since(due).as_secs_f64() / self.dt) as u64;
+            // Half the watchdog at most: a burst must not read as a silent servo stream.
+            let ticks = 1 + late.min(MAX_CATCH_UP_TICKS.min(self.watchdog_ticks / 2));
             self.take_command();
-            self.step();
+            for k in 0..ticks {
+                if k > 0 {
+                    self.tick += 1;
+                }
+                self.step();
+            }
             self.publish();
             self.tick += 1;
-            sleep_until(next);
-            next += period;
-            if next + period < Instant::now() {
-                next = Instant::now() + period; // overrun: do not try to catch up in a burst
+            due += period * ticks as u32;
+            if due + period < Instant::now() {
+                due = Instant::now(); // further behind than the catch-up: drop those ticks
             }
+            sleep_until(due);
         }
     }
 
@@ -549,6 +561,9 @@ impl Controller {
         s.tick = self.tick;
     }
 }
+
+/// Most missed ticks a late wake of the control loop runs at once (50 ms at 500 Hz).
+const MAX_CATCH_UP_TICKS: u64 = 25;
 
 fn sleep_until(deadline: Instant) {
     let now = Instant::now();
