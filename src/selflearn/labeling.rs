@@ -435,6 +435,12 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
             .filter(|(id, _)| **id != label.object_id && !stop.load(Ordering::Relaxed))
             .filter_map(|(id, model)| {
                 let (pose, confidence) = confident_fit(model, &object.cloud, options).ok()??;
+                tracing::debug!(
+                    "object {}: rival {} fits its cloud with confidence {confidence:.3} \
+                     (the object scores {own_score:.3})",
+                    label.object_id.0,
+                    id.0
+                );
                 (confidence > own_score).then_some(SelfLabel {
                     object_id: *id,
                     pose,
@@ -458,12 +464,17 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
                 rivals.supports,
                 distance,
             )?;
-            if score(&rival, counts[i]) > own_score {
+            let rival_score = score(&rival, counts[i]);
+            tracing::debug!(
+                "object {}: rival {} scores {rival_score:.3} (the object {own_score:.3})",
+                label.object_id.0,
+                rival.object_id.0
+            );
+            if rival_score > own_score {
                 tracing::debug!(
-                    "object {}: dropped, object {} explains its views better ({:.3} > {own_score:.3})",
+                    "object {}: dropped, object {} explains its views better",
                     label.object_id.0,
-                    rival.object_id.0,
-                    score(&rival, counts[i])
+                    rival.object_id.0
                 );
                 beaten = true;
                 break;
