@@ -5,6 +5,7 @@
 
 mod common;
 
+use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
 
 use common::builtin_world as fixture;
@@ -15,13 +16,12 @@ use physcell::detect::average_precision::iou;
 use physcell::detect::sim_mask::SimMaskDetector;
 use physcell::detect::{DetectedInstance, Detector, DetectorInput};
 use physcell::pose::hypotheses::PoseModel;
-use physcell::pose::super4pcs::Super4pcsOptions;
 use physcell::render::Renderer;
 use physcell::selflearn::labeling::{
-    LabelingOptions, Rivals, SelfLabel, SurfaceBounds, ViewDetections, best_explained,
+    FusedObject, LabelingOptions, Rivals, SelfLabel, SurfaceBounds, ViewDetections, best_explained,
     depth_agreement_over, fuse_views, project_labels, register_fused,
 };
-use physcell::selflearn::round::labeling_models;
+use physcell::selflearn::round::{labeling_model, labeling_models};
 use physcell::world::PhysicsWorld;
 use physcell::world::drop::{DropSpec, random_drop, sim_scene};
 use physcell::world::objects::ObjectId;
@@ -42,8 +42,8 @@ fn mask_iou(a: &[u8], b: &[u8]) -> f64 {
     }
 }
 
-/// A drop of 4 objects (seed 5) on the built-in cell, seen from each of its views, with the
-/// simulator's visible masks as the detections of every view.
+/// A world seen from each view of the built-in cell, with the simulator's visible masks as
+/// the detections of every view.
 struct Observed {
     world: SimScene,
     images: Vec<LabeledImage>,
@@ -51,6 +51,7 @@ struct Observed {
     detections: Vec<Vec<DetectedInstance>>,
 }
 
+/// A drop of 4 objects (seed 5), observed (see [`observe`]).
 fn observed_drop() -> Observed {
     let f = fixture();
     let supports = f.cell.supports();
@@ -61,10 +62,20 @@ fn observed_drop() -> Observed {
         drop_height: 0.15,
     };
     let placements = random_drop(&f.set, &mut physics, &spec, 4, &mut common::rng(5)).unwrap();
-    let lighting = WorldLighting::constant(&spec.surface_pose);
-    let world = sim_scene(&f.set, &placements, &supports, lighting.clone());
+    observe(sim_scene(
+        &f.set,
+        &placements,
+        &supports,
+        WorldLighting::constant(&spec.surface_pose),
+    ))
+}
+
+/// `world` seen from each view of the built-in cell with sensor noise, the simulator's
+/// visible masks as the detections of every view.
+fn observe(world: SimScene) -> Observed {
+    let f = fixture();
     let detector = SimMaskDetector::new(Arc::new(RwLock::new(world.clone())), 500);
-    let images = common::render_views(&f.cell, &world, &lighting);
+    let images = common::render_views(&f.cell, &world, &world.lighting);
     let frames: Vec<RgbdFrame> = images
         .iter()
         .enumerate()
@@ -89,6 +100,25 @@ fn observed_drop() -> Observed {
     }
 }
 
+/// Step 3 on the built-in cell: the detections of each frame fused per object.
+fn fuse(
+    frames: &[RgbdFrame],
+    detections: &[Vec<DetectedInstance>],
+    options: &LabelingOptions,
+) -> BTreeMap<ObjectId, FusedObject> {
+    let f = fixture();
+    let views: Vec<ViewDetections<'_>> = frames
+        .iter()
+        .zip(detections)
+        .map(|(frame, detections)| ViewDetections { frame, detections })
+        .collect();
+    let surface = SurfaceBounds {
+        pose: f.cell.config.surface_pose,
+        extent: f.cell.config.surface.extent,
+    };
+    fuse_views(&views, &surface, options)
+}
+
 #[test]
 fn fused_views_give_labels_that_match_the_truth_in_every_view() {
     let f = fixture();
@@ -100,37 +130,13 @@ fn fused_views_give_labels_that_match_the_truth_in_every_view() {
     } = observed_drop();
     // The detector "fails" in the first view: none of its detections are given.
     detections[0].clear();
-    let views: Vec<ViewDetections<'_>> = frames
-        .iter()
-        .zip(&detections)
-        .map(|(frame, detections)| ViewDetections { frame, detections })
-        .collect();
-    let surface = SurfaceBounds {
-        pose: f.cell.config.surface_pose,
-        extent: f.cell.config.surface.extent,
-    };
     let options = LabelingOptions::default();
-    let fused = fuse_views(&views, &surface, &options);
+    let fused = fuse(&frames, &detections, &options);
     assert!(!fused.is_empty());
-    let matcher = Super4pcsOptions {
-        time_budget: None,
-        max_bases: Some(200),
-        ..Super4pcsOptions::default()
-    };
     let labels: Vec<_> = fused
         .iter()
         .filter_map(|(id, object)| {
-            let model = PoseModel::from_object(
-                f.library.get(*id).unwrap(),
-                Some(Super4pcsOptions {
-                    delta: Super4pcsOptions::for_object_diameter(
-                        f.library.get(*id).unwrap().diameter,
-                    )
-                    .delta,
-                    ..matcher.clone()
-                }),
-            )
-            .unwrap();
+            let model = labeling_model(f.library.get(*id).unwrap()).unwrap();
             register_fused(&model, object, &options)
         })
         .collect();
@@ -229,11 +235,7 @@ fn fused_views_give_labels_that_match_the_truth_in_every_view() {
 
 /// The baseball alone on the table, seen from every view of the cell with sensor noise, its
 /// simulator masks as the detections: (fused cloud, its pose model, the true pose).
-fn observed_baseball() -> (
-    physcell::selflearn::labeling::FusedObject,
-    PoseModel,
-    nalgebra::Isometry3<f64>,
-) {
+fn observed_baseball() -> (FusedObject, PoseModel, nalgebra::Isometry3<f64>) {
     let f = fixture();
     let ball = f.library.by_name("rawlings_baseball").unwrap();
     let mesh = &f.set.meshes[&ball.id];
@@ -246,39 +248,13 @@ fn observed_baseball() -> (
         resting: true,
     }];
     let lighting = WorldLighting::constant(&f.cell.config.surface_pose);
-    let world = sim_scene(&f.set, &placements, &f.cell.supports(), lighting.clone());
-    let detector = SimMaskDetector::new(Arc::new(RwLock::new(world.clone())), 500);
-    let frames: Vec<RgbdFrame> = common::render_views(&f.cell, &world, &lighting)
-        .iter()
-        .enumerate()
-        .map(|(i, im)| im.to_frame(&f.cell.config.camera, i as u64))
-        .collect();
-    let detections: Vec<Vec<DetectedInstance>> = frames
-        .iter()
-        .map(|frame| {
-            let input = DetectorInput {
-                frame,
-                annotated: None,
-            };
-            detector.detect(&input).unwrap()
-        })
-        .collect();
-    let views: Vec<ViewDetections<'_>> = frames
-        .iter()
-        .zip(&detections)
-        .map(|(frame, detections)| ViewDetections { frame, detections })
-        .collect();
-    let surface = SurfaceBounds {
-        pose: f.cell.config.surface_pose,
-        extent: f.cell.config.surface.extent,
-    };
-    let mut fused = fuse_views(&views, &surface, &LabelingOptions::default());
-    let matcher = Super4pcsOptions {
-        time_budget: None,
-        max_bases: Some(200),
-        ..Super4pcsOptions::for_object_diameter(ball.diameter)
-    };
-    let model = PoseModel::from_object(ball, Some(matcher)).unwrap();
+    let observed = observe(sim_scene(&f.set, &placements, &f.cell.supports(), lighting));
+    let mut fused = fuse(
+        &observed.frames,
+        &observed.detections,
+        &LabelingOptions::default(),
+    );
+    let model = labeling_model(ball).unwrap();
     (fused.remove(&ball.id).unwrap(), model, pose)
 }
 
@@ -362,17 +338,8 @@ fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
         detections,
         ..
     } = observed_drop();
-    let views: Vec<ViewDetections<'_>> = frames
-        .iter()
-        .zip(&detections)
-        .map(|(frame, detections)| ViewDetections { frame, detections })
-        .collect();
-    let surface = SurfaceBounds {
-        pose: f.cell.config.surface_pose,
-        extent: f.cell.config.surface.extent,
-    };
     let options = LabelingOptions::default();
-    let fused = fuse_views(&views, &surface, &options);
+    let fused = fuse(&frames, &detections, &options);
     let models = labeling_models(&f.library).unwrap();
     let labels: Vec<SelfLabel> = fused
         .iter()

@@ -83,8 +83,8 @@ pub struct RoundAssets<'a> {
     pub supports: &'a [(std::sync::Arc<Mesh>, nalgebra::Isometry3<f64>)],
 }
 
-/// Matching models of every object of `library` for registering fused clouds, with a fixed
-/// matcher budget (so that labeling is deterministic), built in parallel.
+/// Matching models of every object of `library` for registering fused clouds (see
+/// [`labeling_model`]), built in parallel.
 ///
 /// # Errors
 /// An object whose model cannot be prepared.
@@ -95,15 +95,24 @@ pub fn labeling_models(
     library
         .objects()
         .par_iter()
-        .map(|o| {
-            let matcher = crate::pose::super4pcs::Super4pcsOptions {
-                time_budget: None,
-                max_bases: Some(200),
-                ..crate::pose::super4pcs::Super4pcsOptions::for_object_diameter(o.diameter)
-            };
-            Ok((o.id, PoseModel::from_object(o, Some(matcher))?))
-        })
+        .map(|o| Ok((o.id, labeling_model(o)?)))
         .collect()
+}
+
+/// The matching model of `object` for registering fused clouds: δ scaled to its size and a
+/// fixed matcher budget, so that labeling is deterministic.
+///
+/// # Errors
+/// A model that cannot be prepared.
+pub fn labeling_model(
+    object: &crate::world::objects::ObjectModel,
+) -> Result<PoseModel, crate::pose::hypotheses::HypothesesError> {
+    let matcher = crate::pose::super4pcs::Super4pcsOptions {
+        time_budget: None,
+        max_bases: Some(200),
+        ..crate::pose::super4pcs::Super4pcsOptions::for_object_diameter(object.diameter)
+    };
+    PoseModel::from_object(object, Some(matcher))
 }
 
 /// Runs one round: every view of `cell`, in order, with `arm` and `camera`. `stop` set
