@@ -198,3 +198,127 @@ fn a_resumed_run_ends_with_the_same_model() {
         .to_string();
     assert!(err.contains("checkpoint") && err.contains("other"), "{err}");
 }
+
+/// Every parameter's values, in order.
+fn weights(trained: &physcell::train::Trained) -> Vec<Vec<f32>> {
+    trained
+        .network
+        .parameters()
+        .iter()
+        .map(|(_, v)| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
+        .collect()
+}
+
+#[test]
+fn a_run_started_from_a_model_continues_from_its_weights() {
+    let set = synthetic_set(8);
+    let dir = tempfile::tempdir().unwrap();
+    let hidden = ProgressBar::hidden();
+    let base = dir.path().join("base.onnx");
+    let trained = train(&set, &options(6), &base, false, &go(), &hidden).unwrap();
+    std::fs::write(&base, export_onnx(&trained, &set, &options(6)).unwrap()).unwrap();
+    // With a zero step size the run keeps the model's weights exactly: all were read.
+    let frozen = TrainOptions {
+        init: Some(base.clone()),
+        learning_rate: 0.0,
+        ..options(1)
+    };
+    let kept = train(
+        &set,
+        &frozen,
+        &dir.path().join("kept.onnx"),
+        false,
+        &go(),
+        &hidden,
+    )
+    .unwrap();
+    assert_eq!(weights(&kept), weights(&trained));
+    assert_eq!(
+        kept.provenance.init.as_deref(),
+        Some(base.display().to_string().as_str())
+    );
+    // Fine-tuning starts where the model's training ended, far below a fresh start.
+    let scratch = train(
+        &set,
+        &options(1),
+        &dir.path().join("s.onnx"),
+        false,
+        &go(),
+        &hidden,
+    )
+    .unwrap()
+    .provenance
+    .epoch_losses[0];
+    let tuned = TrainOptions {
+        init: Some(base.clone()),
+        ..options(1)
+    };
+    let tuned = train(
+        &set,
+        &tuned,
+        &dir.path().join("t.onnx"),
+        false,
+        &go(),
+        &hidden,
+    )
+    .unwrap();
+    let first = tuned.provenance.epoch_losses[0];
+    let last = *trained.provenance.epoch_losses.last().unwrap();
+    assert!(
+        first < scratch * 0.5 && first < last * 1.5,
+        "fine-tuning's first loss {first:.3}; the model ended at {last:.3}, scratch starts at \
+         {scratch:.3}"
+    );
+}
+
+#[test]
+fn a_model_that_does_not_fit_the_run_is_refused_as_a_start() {
+    let set = synthetic_set(4);
+    let dir = tempfile::tempdir().unwrap();
+    let hidden = ProgressBar::hidden();
+    let base = dir.path().join("base.onnx");
+    let trained = train(&set, &options(1), &base, false, &go(), &hidden).unwrap();
+    std::fs::write(&base, export_onnx(&trained, &set, &options(1)).unwrap()).unwrap();
+    let start = |set: &TrainingSet, init: &std::path::Path, width: usize| {
+        let opts = TrainOptions {
+            init: Some(init.to_path_buf()),
+            width,
+            ..options(1)
+        };
+        train(
+            set,
+            &opts,
+            &dir.path().join("out.onnx"),
+            false,
+            &go(),
+            &hidden,
+        )
+        .err()
+        .expect("refused")
+        .to_string()
+    };
+    let mut swapped = synthetic_set(4);
+    swapped.classes.ids.reverse();
+    swapped.classes.names.reverse();
+    let err = start(&swapped, &base, 8);
+    assert!(
+        err.contains("base.onnx") && err.contains("classes"),
+        "{err}"
+    );
+    let err = start(&set, &base, 10);
+    assert!(
+        err.contains("e1.weight") && err.contains("--width"),
+        "{err}"
+    );
+    let missing = dir.path().join("missing.onnx");
+    let err = start(&set, &missing, 8);
+    assert!(err.contains("missing.onnx"), "{err}");
+    let truncated = dir.path().join("truncated.onnx");
+    let bytes = std::fs::read(&base).unwrap();
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let err = start(&set, &truncated, 8);
+    assert!(
+        err.contains("truncated.onnx") && err.contains("not an ONNX model"),
+        "{err}"
+    );
+}

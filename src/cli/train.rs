@@ -49,6 +49,11 @@ pub struct TrainArgs {
     /// Adam's initial learning rate (cosine-decayed).
     #[arg(long, default_value_t = 2e-3)]
     learning_rate: f64,
+    /// Start from this model's weights (one `physcell train` exported, of the same classes
+    /// and network settings) instead of random ones: fine-tuning. Use a lower
+    /// `--learning-rate` than from scratch.
+    #[arg(long, value_name = "MODEL")]
+    init: Option<PathBuf>,
     /// Continue from `<out>.checkpoint.*` when present.
     #[arg(long)]
     resume: bool,
@@ -90,6 +95,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         depth: args.depth,
         batch: args.batch,
         learning_rate: args.learning_rate,
+        init: args.init,
         ..TrainOptions::default()
     };
     // Stored a quarter larger than the input, so random crops keep most of the view.

@@ -107,6 +107,42 @@ pub fn summarize(bytes: &[u8]) -> Result<ModelSummary, String> {
     })
 }
 
+/// Every f32 initializer of a model held in memory: name, dims and values (from
+/// `raw_data`, little-endian, or `float_data`, whichever the writer used).
+///
+/// # Errors
+/// Bytes that do not decode, a model without a graph, or a tensor whose data does not
+/// hold its dims.
+pub fn read_float_initializers(bytes: &[u8]) -> Result<Vec<(String, Vec<i64>, Vec<f32>)>, String> {
+    let model = pb::ModelProto::decode(bytes).map_err(|e| e.to_string())?;
+    let graph = model.graph.ok_or("no graph")?;
+    graph
+        .initializer
+        .into_iter()
+        .filter(|t| t.data_type == pb::tensor_proto::DataType::Float as i32)
+        .map(|t| {
+            let values: Vec<f32> = if t.raw_data.is_empty() {
+                t.float_data
+            } else {
+                t.raw_data
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect()
+            };
+            let count: i64 = t.dims.iter().product();
+            if usize::try_from(count).ok() != Some(values.len()) {
+                return Err(format!(
+                    "initializer {:?}: dims {:?} but {} values",
+                    t.name,
+                    t.dims,
+                    values.len()
+                ));
+            }
+            Ok((t.name, t.dims, values))
+        })
+        .collect()
+}
+
 /// Builds an ONNX graph of f32 tensors node by node, in topological order.
 pub struct GraphBuilder {
     graph: pb::GraphProto,

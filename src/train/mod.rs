@@ -4,7 +4,8 @@
 //!
 //! A run is seeded end to end — weight initialisation, shuffling, augmentation — and writes
 //! a checkpoint (weights and optimiser state) after every epoch, so an interrupted run
-//! resumes where it stopped and ends with the same model.
+//! resumes where it stopped and ends with the same model. A run starts from random weights
+//! or from those of a model it exported before ([`init`], fine-tuning).
 //!
 //! [`SEGMENTER_CONTRACT`]: crate::detect::contract::SEGMENTER_CONTRACT
 
@@ -13,6 +14,7 @@ pub mod augment;
 pub mod data;
 pub mod epilogue;
 pub mod im2col;
+pub mod init;
 pub mod network;
 
 use std::collections::HashMap;
@@ -61,6 +63,8 @@ pub struct TrainOptions {
     pub augmentation: Augmentation,
     /// Input scaling.
     pub normalization: Normalization,
+    /// Start from this model's weights instead of random ones (fine-tuning; [`init`]).
+    pub init: Option<PathBuf>,
 }
 
 impl Default for TrainOptions {
@@ -76,6 +80,7 @@ impl Default for TrainOptions {
             learning_rate: 2e-3,
             augmentation: Augmentation::default(),
             normalization: Normalization::default(),
+            init: None,
         }
     }
 }
@@ -114,6 +119,9 @@ pub struct Provenance {
     pub batch: usize,
     /// Initial learning rate.
     pub learning_rate: f64,
+    /// The model whose weights the run started from (random weights when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<String>,
     /// Mean training loss of each epoch.
     pub epoch_losses: Vec<f64>,
 }
@@ -138,6 +146,14 @@ pub enum TrainError {
         /// The file.
         path: PathBuf,
         /// What is wrong.
+        message: String,
+    },
+    /// The model to start from ([`TrainOptions::init`]).
+    #[error("starting weights {path}: {message}")]
+    Init {
+        /// The model.
+        path: PathBuf,
+        /// What is wrong with it.
         message: String,
     },
     /// Options that cannot work.
@@ -240,6 +256,9 @@ pub fn train(
         ));
     }
     let network = Segmenter::new(spec, options.seed)?;
+    if let Some(model) = &options.init {
+        init::load_initial_weights(&network, model, &set.classes, options)?;
+    }
     let mut adam = Adam::new(options.learning_rate);
     let mut provenance = Provenance {
         datasets: set
@@ -255,6 +274,7 @@ pub fn train(
         depth: options.depth,
         batch: options.batch,
         learning_rate: options.learning_rate,
+        init: options.init.as_ref().map(|p| p.display().to_string()),
         epoch_losses: Vec::new(),
     };
     let (state_path, tensors_path) = checkpoint_paths(out);
