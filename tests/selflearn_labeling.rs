@@ -435,3 +435,114 @@ fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
         named.0
     );
 }
+
+/// The joke book lying flat alone on the table, seen from every view, detected in every
+/// view as the pencils, and only where its top lies in a pencil-box-sized patch off its
+/// centre (as a detector segments part of a large flat object): (world, frames,
+/// detections).
+fn book_seen_in_part_as_pencils() -> (SimScene, Vec<RgbdFrame>, Vec<Vec<DetectedInstance>>) {
+    let f = fixture();
+    let book = f.library.by_name("laugh_out_loud_joke_book").unwrap();
+    let pencils = f.library.by_name("ticonderoga_12_pencils").unwrap();
+    let mesh = &f.set.meshes[&book.id];
+    // Its 10 mm thickness is the model's y: turned to lie on its largest face.
+    let lowest = mesh.positions.iter().map(|p| p[1]).fold(f32::MAX, f32::min);
+    let pose = f.cell.config.surface_pose
+        * nalgebra::Isometry3::translation(0.02, 0.0, -f64::from(lowest))
+        * nalgebra::Isometry3::rotation(nalgebra::Vector3::x() * std::f64::consts::FRAC_PI_2);
+    let placements = [physcell::world::drop::Placement {
+        object_id: book.id,
+        pose,
+        resting: true,
+    }];
+    let lighting = WorldLighting::constant(&f.cell.config.surface_pose);
+    let observed = observe(sim_scene(&f.set, &placements, &f.cell.supports(), lighting));
+    // The patch of its top, in the book's frame (x by z): 4 × 12 cm, next to one corner.
+    let lo = mesh
+        .positions
+        .iter()
+        .fold([f32::MAX; 2], |lo, p| [lo[0].min(p[0]), lo[1].min(p[2])]);
+    let (x0, z0) = (f64::from(lo[0]) + 0.01, f64::from(lo[1]) + 0.01);
+    let in_patch = |p: nalgebra::Point3<f64>| {
+        let q = pose.inverse() * p;
+        (x0..x0 + 0.04).contains(&q.x) && (z0..z0 + 0.12).contains(&q.z)
+    };
+    let detections = observed
+        .frames
+        .iter()
+        .zip(&observed.detections)
+        .map(|(frame, found)| {
+            let k = &frame.intrinsics;
+            found
+                .iter()
+                .filter_map(|d| {
+                    let physcell::pose::segment::Detection::Mask(mask) = &d.detection else {
+                        return None;
+                    };
+                    let width = k.width as usize;
+                    let patch: Vec<bool> = mask
+                        .iter()
+                        .enumerate()
+                        .map(|(p, &m)| {
+                            let z = f64::from(frame.depth[p]) * k.depth_scale / 1000.0;
+                            let (u, v) = ((p % width) as f64 + 0.5, (p / width) as f64 + 0.5);
+                            let camera = nalgebra::Point3::new(
+                                (u - k.cx) * z / k.fx,
+                                (v - k.cy) * z / k.fy,
+                                z,
+                            );
+                            m && z > 0.0 && in_patch(frame.camera_pose * camera)
+                        })
+                        .collect();
+                    (patch.iter().filter(|&&m| m).count() > 200).then(|| DetectedInstance {
+                        object_id: pencils.id,
+                        detection: physcell::pose::segment::Detection::Mask(patch),
+                        ..d.clone()
+                    })
+                })
+                .collect()
+        })
+        .collect();
+    (observed.world, observed.frames, detections)
+}
+
+#[test]
+fn a_flat_object_seen_in_part_and_named_as_another_is_dropped_by_the_class_check() {
+    // The pencils' box (larger than the book) explains the patch of the book's top as well
+    // as the book does; the book's model could slide anywhere the patch stays on its top.
+    // The views' depth tells them apart: the pencils' box overhangs the book.
+    let f = fixture();
+    let (world, frames, detections) = book_seen_in_part_as_pencils();
+    let options = LabelingOptions::default();
+    let fused = fuse(&frames, &detections, &options);
+    let models = labeling_models(&f.library).unwrap();
+    let pencils = f.library.by_name("ticonderoga_12_pencils").unwrap().id;
+    let label = register_fused(&models[&pencils], &fused[&pencils], &options)
+        .expect("the pencils' box explains the patch");
+    let frame_refs: Vec<_> = frames.iter().collect();
+    let rivals = Rivals {
+        models: &models,
+        mesh: |id: ObjectId| f.set.meshes.get(&id).map(|m| m.as_ref()),
+        supports: &world.supports,
+    };
+    let check = |options: &LabelingOptions| {
+        best_explained(
+            &mut Renderer::new(),
+            &frame_refs,
+            &fused,
+            vec![label],
+            &rivals,
+            options,
+            &AtomicBool::new(false),
+        )
+        .unwrap()
+        .unwrap()
+    };
+    eprintln!(
+        "pencils on {} fused points from {} views, confidence {:.3}",
+        fused[&pencils].cloud.len(),
+        fused[&pencils].views.len(),
+        label.confidence
+    );
+    assert!(check(&options).is_empty(), "the pencils label was kept");
+}

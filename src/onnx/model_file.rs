@@ -107,13 +107,24 @@ pub fn summarize(bytes: &[u8]) -> Result<ModelSummary, String> {
     })
 }
 
-/// Every f32 initializer of a model held in memory: name, dims and values (from
-/// `raw_data`, little-endian, or `float_data`, whichever the writer used).
+/// An f32 initializer of a model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FloatTensor {
+    /// Its name in the graph.
+    pub name: String,
+    /// Its dims.
+    pub dims: Vec<i64>,
+    /// Its values, row-major.
+    pub values: Vec<f32>,
+}
+
+/// Every f32 initializer of a model held in memory (values from `raw_data`, little-endian,
+/// or `float_data`, whichever the writer used).
 ///
 /// # Errors
 /// Bytes that do not decode, a model without a graph, or a tensor whose data does not
 /// hold its dims.
-pub fn read_float_initializers(bytes: &[u8]) -> Result<Vec<(String, Vec<i64>, Vec<f32>)>, String> {
+pub fn read_float_initializers(bytes: &[u8]) -> Result<Vec<FloatTensor>, String> {
     let model = pb::ModelProto::decode(bytes).map_err(|e| e.to_string())?;
     let graph = model.graph.ok_or("no graph")?;
     graph
@@ -138,7 +149,11 @@ pub fn read_float_initializers(bytes: &[u8]) -> Result<Vec<(String, Vec<i64>, Ve
                     values.len()
                 ));
             }
-            Ok((t.name, t.dims, values))
+            Ok(FloatTensor {
+                name: t.name,
+                dims: t.dims,
+                values,
+            })
         })
         .collect()
 }

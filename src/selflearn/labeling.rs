@@ -16,8 +16,9 @@ use crate::dataset::labels::{ImageLabels, LabelInstance, Listed, UNLABELED_CLASS
 use crate::detect::DetectedInstance;
 use crate::geometry::Mesh;
 use crate::pose::cloud::PointCloud;
-use crate::pose::hypotheses::{HypothesesError, PoseModel, single_object_pose};
-use crate::pose::icp::{IcpOptions, IcpWorkspace};
+use crate::pose::cluster::ClusterOptions;
+use crate::pose::hypotheses::{HypothesesError, PoseModel, object_hypotheses, single_object_pose};
+use crate::pose::icp::{IcpOptions, IcpWorkspace, trimmed_icp};
 use crate::pose::lcp::lcp;
 use crate::pose::segment::{SegmentOptions, extract_segment, surface_plane};
 use crate::render::{Instance, RenderError, Renderer};
@@ -79,6 +80,11 @@ pub struct LabelingOptions {
     /// cloud, explains the views better (see [`best_explained`]). Default on: it is what
     /// catches a look-alike the detector names in several views.
     pub class_check: bool,
+    /// Poses of each model the class check scores: its best this many Super4PCS hypotheses
+    /// (clustered), each refined by ICP. Default 5: a flat or partly seen object fits its
+    /// cloud equally well in several places, and only the depth of the views tells them
+    /// apart.
+    pub class_check_fits: usize,
     /// A pixel whose observed depth is this much nearer than every rendered label and support
     /// shows an unlabeled object (see [`project_labels`]), m. Default 1.5 cm: clear of the
     /// sensor's noise at working distance.
@@ -102,6 +108,7 @@ impl Default for LabelingOptions {
             min_depth_agreement: 0.6,
             agreement_distance: 0.01,
             class_check: true,
+            class_check_fits: 5,
             unexplained_margin: 0.015,
             icp: IcpOptions::default(),
         }
@@ -277,6 +284,38 @@ fn confident_fit(
     Ok(Some((single.pose, confidence)))
 }
 
+/// A pose of a model on a fused cloud, `T_world_object`, and its confidence.
+type Fit = (Isometry3<f64>, f64);
+
+/// The poses of `model` on a fused `cloud` the class check scores, with their confidences
+/// (as [`confident_fit`]'s): its best `options.class_check_fits` clustered Super4PCS
+/// hypotheses, each refined by trimmed ICP.
+fn candidate_fits(
+    model: &PoseModel,
+    cloud: &PointCloud,
+    options: &LabelingOptions,
+) -> Result<Vec<Fit>, HypothesesError> {
+    let found = object_hypotheses(model, cloud, &ClusterOptions::default())?;
+    let mut workspace = IcpWorkspace::default();
+    let delta = model.matcher.delta.max(options.confidence_distance);
+    found
+        .hypotheses
+        .iter()
+        .take(options.class_check_fits)
+        .map(|h| {
+            let refined = trimmed_icp(
+                &model.index,
+                &cloud.points,
+                &h.pose,
+                &options.icp,
+                &mut workspace,
+            )?;
+            let confidence = lcp(model.index.tree(), &cloud.points, &refined.transform, delta);
+            Ok((refined.transform, confidence))
+        })
+        .collect()
+}
+
 /// Renders the depth and instance ids of `labels` (instance `i + 1` for `labels[i]`; those
 /// without a mesh left out) and of `supports` from `frame`'s camera; returns the labels'
 /// instances in that camera.
@@ -383,16 +422,20 @@ pub struct Rivals<'a, 'm, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy> {
     pub supports: &'a [(std::sync::Arc<Mesh>, Isometry3<f64>)],
 }
 
-/// The labels whose object explains the views best. Each label's object is scored by its
-/// confidence on the fused cloud times its depth agreement over `frames` (the fraction of its
-/// rendered pixels the observed depth confirms, the other labels rendered beside it); every
-/// other object's model is registered to the same cloud and scored the same way, and the
-/// label is dropped when one of them scores higher.
+/// The labels whose object explains the views best. A pose is scored by its confidence on
+/// the fused cloud times its depth agreement over `frames` (the fraction of its rendered
+/// pixels the observed depth confirms, the other labels rendered beside it). Each label's
+/// object and every other object's model are fitted to the label's cloud in several poses
+/// ([`LabelingOptions::class_check_fits`]); the label is dropped when another object's best
+/// pose scores higher than its own object's best, and otherwise kept at that best pose.
 ///
 /// Why both factors: the LCP alone favours a model larger than the object (it covers every
 /// observed point and more), the depth agreement alone one that is smaller (all of it lies
 /// on the observed surface). A look-alike that the detector names in several views passes
 /// either check on its own, but seldom fits as well as the object that is really there.
+/// Why several poses: a flat object seen in part (a book lying down) explains every point
+/// of its cloud wherever it slides in the plane, and the matcher's best LCP picks one of
+/// those poses at random; only the views' depth tells where it really lies.
 ///
 /// The check registers every rival and takes most of a round; `stop` set (by a session's
 /// stop request) ends it before the next registration, and it returns `None`.
@@ -409,82 +452,102 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
     stop: &AtomicBool,
 ) -> Result<Option<Vec<SelfLabel>>, RenderError> {
     use rayon::prelude::*;
-    let distance = options.agreement_distance;
-    let score = |label: &SelfLabel, (agree, compared): (u64, u64)| {
-        label.confidence * agree as f64 / compared.max(1) as f64
-    };
-    let own = depth_agreement_over(
-        renderer,
-        frames,
-        &labels,
-        rivals.mesh,
-        rivals.supports,
-        distance,
-    )?;
+    let mut scene = labels.clone();
     let mut kept = Vec::with_capacity(labels.len());
     for (i, label) in labels.iter().enumerate() {
-        let own_score = score(label, own[i]);
         let Some(object) = fused.get(&label.object_id) else {
             continue;
         };
-        // A rival's depth agreement is at most 1, so one whose confidence does not beat the
-        // label's score cannot win and is not rendered.
-        let fits: Vec<SelfLabel> = rivals
+        // Every model's poses on this cloud, the label's own object's first.
+        let fits: Vec<(ObjectId, Vec<Fit>)> = rivals
             .models
             .par_iter()
-            .filter(|(id, _)| **id != label.object_id && !stop.load(Ordering::Relaxed))
+            .filter(|_| !stop.load(Ordering::Relaxed))
             .filter_map(|(id, model)| {
-                let (pose, confidence) = confident_fit(model, &object.cloud, options).ok()??;
-                tracing::debug!(
-                    "object {}: rival {} fits its cloud with confidence {confidence:.3} \
-                     (the object scores {own_score:.3})",
-                    label.object_id.0,
-                    id.0
-                );
-                (confidence > own_score).then_some(SelfLabel {
-                    object_id: *id,
-                    pose,
-                    confidence,
-                    views_fused: label.views_fused,
-                })
+                let fits = candidate_fits(model, &object.cloud, options).ok()?;
+                Some((*id, fits))
             })
             .collect();
         if stop.load(Ordering::Relaxed) {
             return Ok(None);
         }
-        let mut beaten = false;
-        for rival in fits {
-            let mut scene = labels.clone();
-            scene[i] = rival;
-            let counts = depth_agreement_over(
-                renderer,
-                frames,
-                &scene,
-                rivals.mesh,
-                rivals.supports,
-                distance,
-            )?;
-            let rival_score = score(&rival, counts[i]);
-            tracing::debug!(
-                "object {}: rival {} scores {rival_score:.3} (the object {own_score:.3})",
-                label.object_id.0,
-                rival.object_id.0
-            );
-            if rival_score > own_score {
-                tracing::debug!(
-                    "object {}: dropped, object {} explains its views better",
-                    label.object_id.0,
-                    rival.object_id.0
-                );
-                beaten = true;
-                break;
+        let mut best_of = |id: ObjectId,
+                           poses: &[Fit],
+                           floor: f64|
+         -> Result<Option<(SelfLabel, f64)>, RenderError> {
+            let mut best: Option<(SelfLabel, f64)> = None;
+            for &(pose, confidence) in poses {
+                // The depth agreement is at most 1: a pose whose confidence does not beat
+                // the floor cannot win and is not rendered.
+                if confidence <= floor.max(best.map_or(0.0, |b| b.1)) {
+                    continue;
+                }
+                scene[i] = SelfLabel {
+                    object_id: id,
+                    pose,
+                    confidence,
+                    views_fused: label.views_fused,
+                };
+                let score = explained_score(renderer, frames, &scene, i, rivals, options)?;
+                if score > floor && best.is_none_or(|b| score > b.1) {
+                    best = Some((scene[i], score));
+                }
             }
+            Ok(best)
+        };
+        let mut own_poses = vec![(label.pose, label.confidence)];
+        if let Some((_, poses)) = fits.iter().find(|(id, _)| *id == label.object_id) {
+            own_poses.extend(poses.iter().copied());
         }
+        let (own, own_score) = best_of(label.object_id, &own_poses, 0.0)?.unwrap_or((*label, 0.0));
+        tracing::debug!(
+            "object {}: scores {own_score:.3} at its best of {} poses (confidence {:.3})",
+            label.object_id.0,
+            own_poses.len(),
+            own.confidence
+        );
+        let mut beaten = false;
+        for (id, poses) in fits.iter().filter(|(id, _)| *id != label.object_id) {
+            let Some((_, rival_score)) = best_of(*id, poses, own_score)? else {
+                continue;
+            };
+            tracing::debug!(
+                "object {}: dropped, object {} explains its views better ({rival_score:.3})",
+                label.object_id.0,
+                id.0
+            );
+            beaten = true;
+            break;
+        }
+        // Later labels are scored beside this one's best pose; a dropped one too, since
+        // something is there and hides what lies behind it.
+        scene[i] = own;
         if !beaten {
-            kept.push(*label);
+            kept.push(own);
         }
     }
     Ok(Some(kept))
+}
+
+/// The score of `scene[i]`: its confidence times its depth agreement over `frames`, the
+/// rest of `scene` rendered beside it.
+fn explained_score<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy>(
+    renderer: &mut Renderer,
+    frames: &[&RgbdFrame],
+    scene: &[SelfLabel],
+    i: usize,
+    rivals: &Rivals<'_, 'm, M>,
+    options: &LabelingOptions,
+) -> Result<f64, RenderError> {
+    let (agree, compared) = depth_agreement_over(
+        renderer,
+        frames,
+        scene,
+        rivals.mesh,
+        rivals.supports,
+        options.agreement_distance,
+    )?[i];
+    Ok(scene[i].confidence * agree as f64 / compared.max(1) as f64)
 }
 
 /// Step 5: the labels of `labels` in a frame seen from `camera_pose`: each object rendered

@@ -15,7 +15,7 @@ use candle_core::{Device, Tensor};
 use super::network::Segmenter;
 use super::{TrainError, TrainOptions};
 use crate::detect::contract::{Classes, Contract};
-use crate::onnx::model_file::{read_float_initializers, read_model};
+use crate::onnx::model_file::{FloatTensor, read_float_initializers, read_model};
 
 /// Sets every parameter of `network` from the ONNX model at `path`.
 ///
@@ -87,11 +87,14 @@ pub fn load_initial_weights(
     Ok(())
 }
 
+/// A parameter's dims and values.
+type ParameterValues = (Vec<usize>, Vec<f32>);
+
 /// The model's float initializers by parameter name: the exporter names each
 /// `<parameter>_<n>` (`e1.weight_1`), so the suffix after the last `_` is dropped.
-fn parameter_tensors(bytes: &[u8]) -> Result<HashMap<String, (Vec<usize>, Vec<f32>)>, String> {
+fn parameter_tensors(bytes: &[u8]) -> Result<HashMap<String, ParameterValues>, String> {
     let mut by_parameter = HashMap::new();
-    for (name, dims, values) in read_float_initializers(bytes)? {
+    for FloatTensor { name, dims, values } in read_float_initializers(bytes)? {
         let parameter = name.rsplit_once('_').map_or(name.as_str(), |(p, _)| p);
         let dims = dims
             .iter()
