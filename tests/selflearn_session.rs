@@ -224,6 +224,7 @@ fn a_session_retrains_scores_and_swaps_only_a_better_model() {
         &heldout,
         "--epochs",
         "1",
+        "--fine-tune",
         "--no-record",
         "--out",
         &out,
@@ -261,4 +262,15 @@ fn a_session_retrains_scores_and_swaps_only_a_better_model() {
     assert_eq!(retrained["swapped"], better, "{retrained}");
     let in_use = summary["detector"].as_str().unwrap();
     assert_eq!(in_use == model.to_str().unwrap(), better, "{summary}");
+    // Fine-tuned: it started from the detector the session began with.
+    let (_, written) = physcell::onnx::model_file::read_model(&model).unwrap();
+    let provenance: Value =
+        serde_json::from_str(&written.metadata[physcell::train::KEY_PROVENANCE]).unwrap();
+    let started = std::path::Path::new(provenance["init"].as_str().unwrap());
+    assert_eq!(
+        started.file_name().unwrap(),
+        "segmenter.onnx",
+        "{provenance}"
+    );
+    assert_eq!(provenance["learning_rate"], 5e-4, "{provenance}");
 }

@@ -83,6 +83,12 @@ pub struct SessionArgs {
     /// Training epochs of a retraining.
     #[arg(long, default_value_t = 5)]
     epochs: usize,
+    /// Retrain from the weights of the detector in use (fine-tuning) rather than random ones.
+    #[arg(long)]
+    fine_tune: bool,
+    /// Adam's initial learning rate of a retraining [default: 2e-3, or 5e-4 with --fine-tune].
+    #[arg(long)]
+    learning_rate: Option<f64>,
     /// Score on at most this many held-out images.
     #[arg(long)]
     max_eval_images: Option<usize>,
@@ -193,6 +199,8 @@ fn drive_session(
         "synthetic": args.synthetic.iter().map(absolute).collect::<Vec<_>>(),
         "heldout": args.heldout.as_ref().map(absolute),
         "epochs": args.epochs,
+        "fine_tune": args.fine_tune,
+        "learning_rate": args.learning_rate,
         "max_eval_images": args.max_eval_images,
         "record": !args.no_record,
     });

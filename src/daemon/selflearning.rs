@@ -56,12 +56,22 @@ pub struct SessionRequest {
     /// Training epochs. Default 5.
     #[serde(default = "default_epochs")]
     pub epochs: usize,
+    /// Retrain from the weights of the model in use rather than random ones. Default false.
+    #[serde(default)]
+    pub fine_tune: bool,
+    /// Adam's initial learning rate. Default 2e-3, or 5e-4 with `fine_tune`.
+    pub learning_rate: Option<f64>,
     /// Held-out images scored (all by default).
     pub max_eval_images: Option<usize>,
     /// Record every round to `OUT/recordings/round-NNN.mcap`. Default true.
     #[serde(default = "default_true")]
     pub record: bool,
 }
+
+/// Adam's initial learning rate of a fine-tuning retraining: a quarter of a fresh
+/// training's, so that the model in use is adapted rather than overwritten (EXPERIMENTS.md,
+/// "Fine-tuning").
+const FINE_TUNE_LEARNING_RATE: f64 = 5e-4;
 
 fn default_rounds() -> usize {
     3
@@ -260,8 +270,14 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
             train: TrainOptions {
                 epochs: request.epochs,
                 seed: request.seed.unwrap_or(shared.cell.config.daemon.seed),
+                learning_rate: request.learning_rate.unwrap_or(if request.fine_tune {
+                    FINE_TUNE_LEARNING_RATE
+                } else {
+                    TrainOptions::default().learning_rate
+                }),
                 ..TrainOptions::default()
             },
+            fine_tune: request.fine_tune,
         }),
     };
     let opening = {

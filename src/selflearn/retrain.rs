@@ -26,6 +26,9 @@ pub struct RetrainSettings {
     pub max_eval_images: Option<usize>,
     /// The trainer's settings.
     pub train: TrainOptions,
+    /// Start from the weights of the model in use (fine-tuning; its classes and network
+    /// must be the training's) rather than from random ones.
+    pub fine_tune: bool,
 }
 
 /// Why a retraining failed (the model in use stays).
@@ -145,8 +148,12 @@ pub fn retrain(
         .iter()
         .find(|(root, _)| root == self_labeled)
         .map_or(0, |(_, n)| *n);
-    let trained = train(&set, &settings.train, out, false, stop, progress)?;
-    let bytes = export_onnx(&trained, &set, &settings.train)?;
+    let options = TrainOptions {
+        init: settings.fine_tune.then(|| previous.model.clone()),
+        ..settings.train.clone()
+    };
+    let trained = train(&set, &options, out, false, stop, progress)?;
+    let bytes = export_onnx(&trained, &set, &options)?;
     let write = |path: &Path, bytes: &[u8]| {
         let partial = path.with_extension("partial");
         std::fs::write(&partial, bytes)
