@@ -69,8 +69,9 @@ pub struct SessionRequest {
 }
 
 /// Adam's initial learning rate of a fine-tuning retraining: a quarter of a fresh
-/// training's, so that the model in use is adapted rather than overwritten (EXPERIMENTS.md,
-/// "Fine-tuning").
+/// training's, so that the model in use is adapted rather than overwritten. Measured: it
+/// gains no more from self-labels than from more synthetic steps (EXPERIMENTS.md, session
+/// 13), so sessions retrain from scratch unless asked.
 const FINE_TUNE_LEARNING_RATE: f64 = 5e-4;
 
 fn default_rounds() -> usize {
