@@ -70,8 +70,8 @@ pub struct SessionRequest {
 
 /// Adam's initial learning rate of a fine-tuning retraining: a quarter of a fresh
 /// training's, so that the model in use is adapted rather than overwritten. Measured: it
-/// gains no more from self-labels than from more synthetic steps (EXPERIMENTS.md, session
-/// 13), so sessions retrain from scratch unless asked.
+/// gains no more from self-labels than from more synthetic steps (EXPERIMENTS.md, the
+/// session-13 section), so sessions retrain from scratch unless asked.
 const FINE_TUNE_LEARNING_RATE: f64 = 5e-4;
 
 fn default_rounds() -> usize {
