@@ -100,6 +100,19 @@ fn observe(world: SimScene) -> Observed {
     }
 }
 
+/// One object resting alone at `pose` on the built-in cell's table, observed (see
+/// [`observe`]).
+fn observe_alone(object_id: ObjectId, pose: nalgebra::Isometry3<f64>) -> Observed {
+    let f = fixture();
+    let placements = [physcell::world::drop::Placement {
+        object_id,
+        pose,
+        resting: true,
+    }];
+    let lighting = WorldLighting::constant(&f.cell.config.surface_pose);
+    observe(sim_scene(&f.set, &placements, &f.cell.supports(), lighting))
+}
+
 /// Step 3 on the built-in cell: the detections of each frame fused per object.
 fn fuse(
     frames: &[RgbdFrame],
@@ -242,13 +255,7 @@ fn observed_baseball() -> (FusedObject, PoseModel, nalgebra::Isometry3<f64>) {
     let lowest = mesh.positions.iter().map(|p| p[2]).fold(f32::MAX, f32::min);
     let pose = f.cell.config.surface_pose
         * nalgebra::Isometry3::translation(0.03, -0.05, -f64::from(lowest));
-    let placements = [physcell::world::drop::Placement {
-        object_id: ball.id,
-        pose,
-        resting: true,
-    }];
-    let lighting = WorldLighting::constant(&f.cell.config.surface_pose);
-    let observed = observe(sim_scene(&f.set, &placements, &f.cell.supports(), lighting));
+    let observed = observe_alone(ball.id, pose);
     let mut fused = fuse(
         &observed.frames,
         &observed.detections,
@@ -450,13 +457,7 @@ fn book_seen_in_part_as_pencils() -> (SimScene, Vec<RgbdFrame>, Vec<Vec<Detected
     let pose = f.cell.config.surface_pose
         * nalgebra::Isometry3::translation(0.02, 0.0, -f64::from(lowest))
         * nalgebra::Isometry3::rotation(nalgebra::Vector3::x() * std::f64::consts::FRAC_PI_2);
-    let placements = [physcell::world::drop::Placement {
-        object_id: book.id,
-        pose,
-        resting: true,
-    }];
-    let lighting = WorldLighting::constant(&f.cell.config.surface_pose);
-    let observed = observe(sim_scene(&f.set, &placements, &f.cell.supports(), lighting));
+    let observed = observe_alone(book.id, pose);
     // The patch of its top, in the book's frame (x by z): 4 × 12 cm, next to one corner.
     let lo = mesh
         .positions

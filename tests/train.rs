@@ -223,45 +223,22 @@ fn a_run_started_from_a_model_continues_from_its_weights() {
         learning_rate: 0.0,
         ..options(1)
     };
-    let kept = train(
-        &set,
-        &frozen,
-        &dir.path().join("kept.onnx"),
-        false,
-        &go(),
-        &hidden,
-    )
-    .unwrap();
+    let run = |opts: &TrainOptions, name: &str| {
+        train(&set, opts, &dir.path().join(name), false, &go(), &hidden).unwrap()
+    };
+    let kept = run(&frozen, "kept.onnx");
     assert_eq!(weights(&kept), weights(&trained));
     assert_eq!(
         kept.provenance.init.as_deref(),
         Some(base.display().to_string().as_str())
     );
     // Fine-tuning starts where the model's training ended, far below a fresh start.
-    let scratch = train(
-        &set,
-        &options(1),
-        &dir.path().join("s.onnx"),
-        false,
-        &go(),
-        &hidden,
-    )
-    .unwrap()
-    .provenance
-    .epoch_losses[0];
+    let scratch = run(&options(1), "s.onnx").provenance.epoch_losses[0];
     let tuned = TrainOptions {
         init: Some(base.clone()),
         ..options(1)
     };
-    let tuned = train(
-        &set,
-        &tuned,
-        &dir.path().join("t.onnx"),
-        false,
-        &go(),
-        &hidden,
-    )
-    .unwrap();
+    let tuned = run(&tuned, "t.onnx");
     let first = tuned.provenance.epoch_losses[0];
     let last = *trained.provenance.epoch_losses.last().unwrap();
     assert!(
