@@ -105,18 +105,34 @@ fn go() -> AtomicBool {
 
 #[test]
 fn a_trained_segmenter_finds_the_objects_it_learned() {
+    finds_the_objects_after_training(&options(30));
+}
+
+/// Batch normalisation trains with each batch's statistics; the exported model must find
+/// the objects with the statistics folded into its convolutions.
+#[test]
+fn a_segmenter_trained_with_batch_normalisation_finds_the_objects_through_its_export() {
+    finds_the_objects_after_training(&TrainOptions {
+        batch_norm: true,
+        ..options(30)
+    });
+}
+
+/// Trains on coloured boxes with `opts`, exports, and finds both boxes of a new scene
+/// through the ONNX detector.
+fn finds_the_objects_after_training(opts: &TrainOptions) {
     assert!(physcell::onnx::prefer("tract"));
     let set = synthetic_set(24);
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("model.onnx");
-    let opts = options(30);
-    let trained = train(&set, &opts, &out, false, &go(), &ProgressBar::hidden()).unwrap();
+    let trained = train(&set, opts, &out, false, &go(), &ProgressBar::hidden()).unwrap();
+    assert_eq!(trained.provenance.batch_norm, opts.batch_norm);
     let losses = &trained.provenance.epoch_losses;
     assert!(
         losses.last().unwrap() < &(losses[0] * 0.3),
         "the loss did not fall: {losses:?}"
     );
-    std::fs::write(&out, export_onnx(&trained, &set, &opts).unwrap()).unwrap();
+    std::fs::write(&out, export_onnx(&trained, &set, opts).unwrap()).unwrap();
     let detector = OnnxDetector::load(&out).unwrap();
     // A new scene at 4× the input resolution, as a camera frame.
     let (small, _, boxes) = scene(32, 24, &mut ChaCha8Rng::seed_from_u64(99));
@@ -162,6 +178,21 @@ fn a_trained_segmenter_finds_the_objects_it_learned() {
 
 #[test]
 fn a_resumed_run_ends_with_the_same_model() {
+    resumed_run_ends_with_the_same_model(false);
+}
+
+/// The checkpoint holds the normalisation's scales and shifts, and the statistics folded
+/// at export are drawn the same way after a resume.
+#[test]
+fn a_resumed_run_with_batch_normalisation_ends_with_the_same_model() {
+    resumed_run_ends_with_the_same_model(true);
+}
+
+fn resumed_run_ends_with_the_same_model(batch_norm: bool) {
+    let options = |epochs| TrainOptions {
+        batch_norm,
+        ..options(epochs)
+    };
     let set = synthetic_set(8);
     let dir = tempfile::tempdir().unwrap();
     let straight = dir.path().join("straight.onnx");
@@ -296,6 +327,28 @@ fn a_model_that_does_not_fit_the_run_is_refused_as_a_start() {
     let err = start(&set, &truncated, 8);
     assert!(
         err.contains("truncated.onnx") && err.contains("not an ONNX model"),
+        "{err}"
+    );
+    // An exported model's normalisation is folded into its weights: it cannot start a
+    // normalised network.
+    let normalised = TrainOptions {
+        init: Some(base.clone()),
+        batch_norm: true,
+        ..options(1)
+    };
+    let err = train(
+        &set,
+        &normalised,
+        &dir.path().join("bn.onnx"),
+        false,
+        &go(),
+        &hidden,
+    )
+    .err()
+    .expect("refused")
+    .to_string();
+    assert!(
+        err.contains("--init") && err.contains("--batch-norm"),
         "{err}"
     );
 }

@@ -43,6 +43,10 @@ pub struct TrainArgs {
     /// Convolutions per encoder and decoder block below full resolution (1 to 4).
     #[arg(long, default_value_t = DEFAULT_DEPTH)]
     depth: usize,
+    /// Batch-normalise every convolution but the head in training; the exported model has
+    /// the statistics folded into its convolutions.
+    #[arg(long)]
+    batch_norm: bool,
     /// Images per step.
     #[arg(long, default_value_t = 8)]
     batch: usize,
@@ -93,6 +97,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<i32> {
         width: args.width,
         scales: args.scales,
         depth: args.depth,
+        batch_norm: args.batch_norm,
         batch: args.batch,
         learning_rate: args.learning_rate,
         init: args.init,

@@ -11,10 +11,12 @@
 
 pub mod adam;
 pub mod augment;
+pub mod batchnorm;
 pub mod data;
 pub mod epilogue;
 pub mod im2col;
 pub mod init;
+pub mod loss;
 pub mod network;
 
 use std::collections::HashMap;
@@ -35,6 +37,7 @@ use crate::detect::contract::{
 use adam::Adam;
 use augment::{Augmentation, augmented};
 use data::TrainingSet;
+pub use loss::weighted_cross_entropy;
 use network::{NetworkSpec, Segmenter};
 
 /// Metadata key of the training provenance (JSON [`Provenance`]).
@@ -55,6 +58,9 @@ pub struct TrainOptions {
     pub scales: usize,
     /// Convolutions per block ([`NetworkSpec::depth`]).
     pub depth: usize,
+    /// Batch normalisation after every convolution but the head ([`batchnorm`]), folded
+    /// into the exported model.
+    pub batch_norm: bool,
     /// Images per step.
     pub batch: usize,
     /// Adam's initial step size (cosine-decayed over the epochs).
@@ -76,6 +82,7 @@ impl Default for TrainOptions {
             width: 12,
             scales: DEFAULT_SCALES,
             depth: DEFAULT_DEPTH,
+            batch_norm: false,
             batch: 8,
             learning_rate: 2e-3,
             augmentation: Augmentation::default(),
@@ -115,6 +122,9 @@ pub struct Provenance {
     /// Convolutions per block (1 in models made before it was a setting).
     #[serde(default = "network::first_depth")]
     pub depth: usize,
+    /// Trained with batch normalisation (folded into the exported weights).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub batch_norm: bool,
     /// Images per step.
     pub batch: usize,
     /// Initial learning rate.
@@ -241,6 +251,7 @@ pub fn train(
         width: options.width,
         scales: options.scales,
         depth: options.depth,
+        batch_norm: options.batch_norm,
     };
     NetworkSpec::check_depth(spec.depth).map_err(TrainError::Options)?;
     let multiple = NetworkSpec::input_multiple(spec.scales).map_err(TrainError::Options)?;
@@ -257,6 +268,13 @@ pub fn train(
     }
     let network = Segmenter::new(spec, options.seed)?;
     if let Some(model) = &options.init {
+        if options.batch_norm {
+            return Err(TrainError::Options(
+                "--init with batch normalisation: an exported model holds its statistics folded \
+                 into its convolutions, so it starts a run without --batch-norm"
+                    .into(),
+            ));
+        }
         init::load_initial_weights(&network, model, &set.classes, options)?;
     }
     let mut adam = Adam::new(options.learning_rate);
@@ -272,6 +290,7 @@ pub fn train(
         width: options.width,
         scales: options.scales,
         depth: options.depth,
+        batch_norm: options.batch_norm,
         batch: options.batch,
         learning_rate: options.learning_rate,
         init: options.init.as_ref().map(|p| p.display().to_string()),
@@ -317,20 +336,7 @@ pub fn train(
             if stop.load(Ordering::Relaxed) {
                 return Err(TrainError::Stopped { epochs_done: epoch });
             }
-            let draws: Vec<(Vec<f32>, Vec<u8>)> = chunk
-                .par_iter()
-                .map(|&i| {
-                    let mut rng =
-                        ChaCha8Rng::seed_from_u64(mix(options.seed, epoch as u64, i as u64 + 1));
-                    augmented(
-                        &set.samples[i],
-                        options.input,
-                        &options.normalization,
-                        &options.augmentation,
-                        &mut rng,
-                    )
-                })
-                .collect();
+            let draws = augmented_batch(set, options, epoch as u64, chunk);
             let (x, y) = batch_tensors(&draws, w, h)?;
             let loss = weighted_cross_entropy(&network.forward(&x)?, &y, &weights)?;
             let grads = loss.backward()?;
@@ -357,11 +363,64 @@ pub fn train(
             },
         )?;
     }
+    let network = if options.batch_norm {
+        folded_for_export(&network, set, options)?
+    } else {
+        network
+    };
     Ok(Trained {
         network,
         provenance,
         epochs_run: options.epochs - first_epoch,
     })
+}
+
+/// Images whose statistics the exported model normalises with ([`folded_for_export`]).
+pub const CALIBRATION_IMAGES: usize = 256;
+
+/// The trained `network` with its normalisation folded in, by each layer's statistics over
+/// [`CALIBRATION_IMAGES`] training images drawn and augmented as in one more epoch: the
+/// images a training batch sees, so the statistics are those the weights were fitted
+/// under.
+fn folded_for_export(
+    network: &Segmenter,
+    set: &TrainingSet,
+    options: &TrainOptions,
+) -> Result<Segmenter, TrainError> {
+    let (w, h) = options.input;
+    let epoch = options.epochs as u64;
+    let mut order: Vec<usize> = (0..set.samples.len()).collect();
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(options.seed, epoch, 0)));
+    order.truncate(CALIBRATION_IMAGES);
+    let mut moments = network.empty_moments();
+    for chunk in order.chunks(options.batch) {
+        let draws = augmented_batch(set, options, epoch, chunk);
+        let (x, _) = batch_tensors(&draws, w, h)?;
+        network.gather_moments(&x, &mut moments)?;
+    }
+    Ok(network.folded(&moments)?)
+}
+
+/// The augmented training inputs and labels of the samples `chunk` in `epoch`.
+fn augmented_batch(
+    set: &TrainingSet,
+    options: &TrainOptions,
+    epoch: u64,
+    chunk: &[usize],
+) -> Vec<(Vec<f32>, Vec<u8>)> {
+    chunk
+        .par_iter()
+        .map(|&i| {
+            let mut rng = ChaCha8Rng::seed_from_u64(mix(options.seed, epoch, i as u64 + 1));
+            augmented(
+                &set.samples[i],
+                options.input,
+                &options.normalization,
+                &options.augmentation,
+                &mut rng,
+            )
+        })
+        .collect()
 }
 
 /// The ONNX model of a trained network, with its contract and provenance metadata.
@@ -388,45 +447,6 @@ pub fn export_onnx(
         ),
     ];
     Ok(trained.network.to_onnx(w, h, &metadata)?)
-}
-
-/// Per-pixel cross-entropy of `logits` `[B, C, H, W]` against `labels` `[B, H, W]` (u32),
-/// each pixel weighted by its class's weight, normalised by the total weight. A label of
-/// `C` or more (an ignored pixel) weighs 0.
-///
-/// # Errors
-/// Mismatched shapes.
-pub fn weighted_cross_entropy(
-    logits: &Tensor,
-    labels: &Tensor,
-    weights: &Tensor,
-) -> candle_core::Result<Tensor> {
-    let classes = logits.dim(1)?;
-    let log_p = candle_nn::ops::log_softmax(logits, 1)?;
-    // Ignored pixels gather class 0 and take the appended zero weight.
-    let ignored = labels.ge(classes as u32)?;
-    let gather_at = ignored.where_cond(&labels.zeros_like()?, labels)?;
-    let weight_at = ignored.where_cond(
-        &Tensor::full(classes as u32, labels.shape(), labels.device())?,
-        labels,
-    )?;
-    let picked = log_p.gather(&gather_at.unsqueeze(1)?, 1)?.squeeze(1)?;
-    let padded = Tensor::cat(
-        &[
-            weights,
-            &Tensor::zeros(1, weights.dtype(), weights.device())?,
-        ],
-        0,
-    )?;
-    let w = padded
-        .index_select(&weight_at.flatten_all()?, 0)?
-        .reshape(picked.shape())?;
-    let total = w.sum_all()?.to_scalar::<f32>()?;
-    if total <= 0.0 {
-        // Nothing to learn from in this batch.
-        return (picked * 0.0)?.sum_all();
-    }
-    ((picked * &w)?.sum_all()? / f64::from(total))?.neg()
 }
 
 fn batch_tensors(

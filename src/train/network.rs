@@ -2,13 +2,15 @@
 //! one or more convolutions per block, stride-2 convolutions down, 2×2 transposed
 //! convolutions up, skip connections by concatenation, ReLU — chosen so that every operation has an exact ONNX counterpart
 //! (Conv, ConvTranspose, Relu, Concat) and the exported graph reproduces the trainer's
-//! outputs to float rounding.
+//! outputs to float rounding. Batch normalisation, when trained with it, is folded into the
+//! convolutions before export ([`Segmenter::folded`]), so the graph stays the same.
 
 use candle_core::{DType, Device, Tensor, Var};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::batchnorm::{BatchNorm, ChannelMoments, EPSILON};
 use super::epilogue::Epilogue;
 use super::im2col::Im2Col;
 use crate::onnx::model_file::{Attribute, GraphBuilder};
@@ -30,6 +32,11 @@ pub struct NetworkSpec {
     /// a scale holds a quarter of the pixels of the one above it.
     #[serde(default = "first_depth")]
     pub depth: usize,
+    /// Whether every convolution but the head is followed by batch normalisation in
+    /// training ([`super::batchnorm`]); false in networks made before it was a setting and
+    /// in folded networks, which carry it in their weights.
+    #[serde(default)]
+    pub batch_norm: bool,
 }
 
 /// The depth of networks made before it was a setting.
@@ -101,15 +108,24 @@ enum Role {
 /// A planned layer: `(name, role, in, out, kernel, stride, padding)`.
 type Planned = (String, Role, usize, usize, usize, usize, usize);
 
-/// One convolution (or transposed convolution) with bias.
+/// One convolution (or transposed convolution) with bias, batch-normalised when `norm` is
+/// set.
 struct Layer {
     name: String,
     role: Role,
     weight: Var,
+    /// Not trained under normalisation, which subtracts it again: it stays zero there.
     bias: Var,
+    norm: Option<Norm>,
     kernel: usize,
     stride: usize,
     padding: usize,
+}
+
+/// A normalised layer's per-channel scale (`gamma`) and shift (`beta`).
+struct Norm {
+    gamma: Var,
+    beta: Var,
 }
 
 impl Layer {
@@ -117,7 +133,13 @@ impl Layer {
     /// ([`Im2Col`]) and one [`Epilogue`], rather than candle's convolution kernels, whose CPU
     /// backward runs a direct transposed-convolution loop, and its elementwise operations
     /// (BENCHMARKS.md). Same arithmetic as ONNX Conv / ConvTranspose and Relu (tested).
-    fn forward(&self, x: &Tensor, relu: bool) -> candle_core::Result<Tensor> {
+    /// A normalised layer adds its output before normalisation to `moments` when given.
+    fn forward(
+        &self,
+        x: &Tensor,
+        relu: bool,
+        moments: Option<&mut ChannelMoments>,
+    ) -> candle_core::Result<Tensor> {
         let (_, cin, h, w) = x.dims4()?;
         let cout = self.bias.dims()[0];
         let k = self.kernel;
@@ -150,9 +172,74 @@ impl Layer {
             factor,
             height: grid.0,
             width: grid.1,
-            relu,
+            relu: relu && self.norm.is_none(),
         };
-        epilogue.apply(&weight.matmul(&unfold.columns(x)?)?, &self.bias)
+        let y = epilogue.apply(&weight.matmul(&unfold.columns(x)?)?, &self.bias)?;
+        let Some(norm) = &self.norm else {
+            return Ok(y);
+        };
+        if let Some(moments) = moments {
+            moments.add(&y)?;
+        }
+        BatchNorm { relu }.apply(&y, &norm.gamma, &norm.beta)
+    }
+
+    /// This layer with its normalisation by `moments` folded into its weights and bias:
+    /// `scale = gamma / sqrt(var + ε)` per output channel multiplies the weights, and the
+    /// bias becomes `(bias − mean) · scale + beta`.
+    fn folded(&self, moments: &ChannelMoments) -> candle_core::Result<Layer> {
+        let Some(norm) = &self.norm else {
+            candle_core::bail!("layer {}: not normalised", self.name);
+        };
+        let stats = moments.mean_variance();
+        let gamma = norm.gamma.to_vec1::<f32>()?;
+        let beta = norm.beta.to_vec1::<f32>()?;
+        let bias = self.bias.to_vec1::<f32>()?;
+        if stats.len() != bias.len() {
+            candle_core::bail!(
+                "layer {}: statistics of {} channels for {}",
+                self.name,
+                stats.len(),
+                bias.len()
+            );
+        }
+        let scale: Vec<f64> = stats
+            .iter()
+            .zip(&gamma)
+            .map(|(&(_, var), &g)| f64::from(g) / (var + EPSILON).sqrt())
+            .collect();
+        let folded_bias: Vec<f32> = stats
+            .iter()
+            .zip(&scale)
+            .zip(bias.iter().zip(&beta))
+            .map(|((&(mean, _), &s), (&b, &beta))| {
+                ((f64::from(b) - mean) * s + f64::from(beta)) as f32
+            })
+            .collect();
+        // Output channels are the first axis of a convolution's weight, the second of a
+        // transposed convolution's.
+        let dims = self.weight.dims().to_vec();
+        let (outer, channels, inner) = if self.role == Role::Up {
+            (dims[0], dims[1], dims[2] * dims[3])
+        } else {
+            (1, dims[0], dims[1] * dims[2] * dims[3])
+        };
+        let mut weight = self.weight.flatten_all()?.to_vec1::<f32>()?;
+        for (i, w) in weight.iter_mut().enumerate() {
+            let c = (i / inner) % channels;
+            *w = (f64::from(*w) * scale[c]) as f32;
+        }
+        debug_assert_eq!(weight.len(), outer * channels * inner);
+        Ok(Layer {
+            name: self.name.clone(),
+            role: self.role,
+            weight: Var::from_tensor(&Tensor::from_vec(weight, dims, &Device::Cpu)?)?,
+            bias: Var::from_tensor(&Tensor::new(folded_bias, &Device::Cpu)?)?,
+            norm: None,
+            kernel: self.kernel,
+            stride: self.stride,
+            padding: self.padding,
+        })
     }
 
     fn export(&self, g: &mut GraphBuilder, x: &str) -> candle_core::Result<String> {
@@ -258,11 +345,20 @@ impl Segmenter {
                 let values: Vec<f32> = (0..cin * cout * k * k)
                     .map(|_| rng.random_range(-bound..bound))
                     .collect();
+                let norm = if spec.batch_norm && role != Role::Head {
+                    Some(Norm {
+                        gamma: Var::ones(cout, DType::F32, &Device::Cpu)?,
+                        beta: Var::zeros(cout, DType::F32, &Device::Cpu)?,
+                    })
+                } else {
+                    None
+                };
                 Ok(Layer {
                     name,
                     role,
                     weight: Var::from_tensor(&Tensor::from_vec(values, dims, &Device::Cpu)?)?,
                     bias: Var::zeros(cout, DType::F32, &Device::Cpu)?,
+                    norm,
                     kernel: k,
                     stride,
                     padding,
@@ -280,9 +376,82 @@ impl Segmenter {
     pub fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         self.walk(
             x.clone(),
-            |layer, v, relu| layer.forward(v, relu),
+            |layer, v, relu| layer.forward(v, relu, None),
             |a, b| Tensor::cat(&[a, b], 1),
         )
+    }
+
+    /// Adds the output statistics of every layer on the batch `x` to `moments` (one per
+    /// layer, in [`Segmenter::parameters`] order; those of layers without normalisation
+    /// stay empty), normalising with the batch's own statistics as in training.
+    ///
+    /// # Errors
+    /// As [`Segmenter::forward`]; `moments` not one per layer.
+    pub fn gather_moments(
+        &self,
+        x: &Tensor,
+        moments: &mut [ChannelMoments],
+    ) -> candle_core::Result<()> {
+        if moments.len() != self.layers.len() {
+            candle_core::bail!(
+                "{} statistics for {} layers",
+                moments.len(),
+                self.layers.len()
+            );
+        }
+        let mut next = moments.iter_mut();
+        self.walk(
+            x.clone(),
+            |layer, v, relu| layer.forward(v, relu, next.next()),
+            |a, b| Tensor::cat(&[a, b], 1),
+        )?;
+        Ok(())
+    }
+
+    /// Empty statistics, one per layer, for [`Segmenter::gather_moments`].
+    pub fn empty_moments(&self) -> Vec<ChannelMoments> {
+        vec![ChannelMoments::default(); self.layers.len()]
+    }
+
+    /// The plain network that computes what this one does when each layer normalises with
+    /// `moments` (from [`Segmenter::gather_moments`]) instead of a batch's statistics: the
+    /// network to export. A network without normalisation is copied as it is.
+    ///
+    /// # Errors
+    /// `moments` not one per layer, or of other channels.
+    pub fn folded(&self, moments: &[ChannelMoments]) -> candle_core::Result<Segmenter> {
+        if moments.len() != self.layers.len() {
+            candle_core::bail!(
+                "{} statistics for {} layers",
+                moments.len(),
+                self.layers.len()
+            );
+        }
+        let layers = self
+            .layers
+            .iter()
+            .zip(moments)
+            .map(|(layer, m)| match layer.norm {
+                Some(_) => layer.folded(m),
+                None => Ok(Layer {
+                    name: layer.name.clone(),
+                    role: layer.role,
+                    weight: Var::from_tensor(&layer.weight.as_tensor().copy()?)?,
+                    bias: Var::from_tensor(&layer.bias.as_tensor().copy()?)?,
+                    norm: None,
+                    kernel: layer.kernel,
+                    stride: layer.stride,
+                    padding: layer.padding,
+                }),
+            })
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        Ok(Segmenter {
+            spec: NetworkSpec {
+                batch_norm: false,
+                ..self.spec
+            },
+            layers,
+        })
     }
 
     /// The network's data flow over values of any kind: `conv(layer, input, relu)` runs
@@ -313,15 +482,21 @@ impl Segmenter {
         Ok(v)
     }
 
-    /// Every trainable tensor with a stable name (`e1.weight`, `e1.bias`, …), in layer order.
+    /// Every trainable tensor with a stable name (`e1.weight`, `e1.bias`, …; a normalised
+    /// layer's `e1.gamma` and `e1.beta` in place of its bias), in layer order.
     pub fn parameters(&self) -> Vec<(String, &Var)> {
         self.layers
             .iter()
             .flat_map(|l| {
-                [
-                    (format!("{}.weight", l.name), &l.weight),
-                    (format!("{}.bias", l.name), &l.bias),
-                ]
+                let weight = (format!("{}.weight", l.name), &l.weight);
+                match &l.norm {
+                    None => vec![weight, (format!("{}.bias", l.name), &l.bias)],
+                    Some(norm) => vec![
+                        weight,
+                        (format!("{}.gamma", l.name), &norm.gamma),
+                        (format!("{}.beta", l.name), &norm.beta),
+                    ],
+                }
             })
             .collect()
     }
@@ -335,13 +510,17 @@ impl Segmenter {
     /// output `logits`; `metadata` is written as `metadata_props`.
     ///
     /// # Errors
-    /// Tensor read-back failures.
+    /// A network still normalising by batch ([`Segmenter::folded`] comes first); tensor
+    /// read-back failures.
     pub fn to_onnx(
         &self,
         width: usize,
         height: usize,
         metadata: &[(&str, String)],
     ) -> candle_core::Result<Vec<u8>> {
+        if self.layers.iter().any(|l| l.norm.is_some()) {
+            candle_core::bail!("batch normalisation must be folded before export");
+        }
         let mut builder = GraphBuilder::new("physcell_segmenter");
         let x = builder.input("rgbd", &[1, 4, height as i64, width as i64]);
         // Both closures of the walk add nodes.
@@ -388,6 +567,7 @@ mod tests {
             width: 12,
             scales,
             depth: 1,
+            batch_norm: false,
         }
     }
 
@@ -434,6 +614,57 @@ mod tests {
             .err()
             .unwrap();
         assert!(err.to_string().contains("depth 0"), "{err}");
+    }
+
+    #[test]
+    fn the_folded_network_computes_what_normalisation_by_its_statistics_does() {
+        let net = Segmenter::new(
+            NetworkSpec {
+                batch_norm: true,
+                depth: 2,
+                ..spec(3)
+            },
+            3,
+        )
+        .unwrap();
+        // Scales and shifts away from their start, so that folding them is exercised.
+        for (name, var) in net.parameters() {
+            if name.ends_with(".gamma") || name.ends_with(".beta") {
+                let n = var.elem_count();
+                let values: Vec<f32> = (0..n).map(|i| 0.5 + (i % 5) as f32 * 0.3).collect();
+                var.set(&Tensor::new(values, &Device::Cpu).unwrap())
+                    .unwrap();
+            }
+        }
+        let names: Vec<String> = net.parameters().into_iter().map(|p| p.0).collect();
+        assert!(names.contains(&"e1.gamma".to_owned()) && !names.contains(&"e1.bias".to_owned()));
+        assert!(
+            names.contains(&"head.bias".to_owned()),
+            "the head is not normalised"
+        );
+        let values: Vec<f32> = (0..2 * 4 * 8 * 12)
+            .map(|i| ((i * 37 % 101) as f32 / 50.0) - 1.0)
+            .collect();
+        let x = Tensor::from_vec(values, (2, 4, 8, 12), &Device::Cpu).unwrap();
+        let err = net.to_onnx(12, 8, &[]).unwrap_err();
+        assert!(err.to_string().contains("folded"), "{err}");
+        // Statistics of this one batch are the batch's own: the folded network must give
+        // the training forward pass's output.
+        let mut moments = net.empty_moments();
+        net.gather_moments(&x, &mut moments).unwrap();
+        let folded = net.folded(&moments).unwrap();
+        assert!(!folded.spec.batch_norm);
+        let (trained, plain) = (net.forward(&x).unwrap(), folded.forward(&x).unwrap());
+        let diff = (&trained - &plain)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert!(diff < 1e-3, "folded output differs by {diff}");
+        folded.to_onnx(12, 8, &[]).unwrap();
     }
 
     #[test]

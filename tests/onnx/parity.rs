@@ -43,6 +43,7 @@ fn network() -> Segmenter {
             width: 4,
             scales: 4,
             depth: 2,
+            batch_norm: false,
         },
         7,
     )
