@@ -197,6 +197,15 @@ pub struct TestCell {
     pub name: String,
 }
 
+/// A daemon keeps its lock file when it stops (unlinking a lock file another process may
+/// be opening would let two daemons run); a test's cell name is used once, so its lock file
+/// goes with the cell.
+impl Drop for TestCell {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(physcell::daemon::lock::lock_path(&self.name));
+    }
+}
+
 /// The built-in cell named `test-TAG-PID`, its camera at `frame_rate_hz` when given.
 pub fn test_cell(tag: &str, frame_rate_hz: Option<f64>) -> TestCell {
     let dir = tempfile::tempdir().unwrap();
