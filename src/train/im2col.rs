@@ -6,12 +6,8 @@
 //! those and the page faults of their allocations were about half of a training step
 //! (BENCHMARKS.md). Here the forward pass writes every column once and the backward pass
 //! accumulates every column once.
-//!
-//! The product of a weight matrix with the columns ([`Im2Col::product`]) has its own
-//! gradient too: through candle's matmul the columns' gradient — k² times the input's size —
-//! would be zero-filled and added to before col2im folds it back.
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp3, Layout, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 /// `[B, C, H, W]` → `[k·k·C, B·OH·OW]`: row `(ky·k + kx)·C + c` holds input channel `c` at
@@ -55,18 +51,6 @@ impl Im2Col {
     /// An input that is not four-dimensional f32 or smaller than the kernel.
     pub fn columns(&self, x: &Tensor) -> candle_core::Result<Tensor> {
         x.contiguous()?.apply_op1(*self)
-    }
-
-    /// `weight` `[M, k·k·C]` times the columns of `x`: a convolution's matrix product
-    /// `[M, B·OH·OW]`, its gradients for `x` and `weight` computed without a gradient for
-    /// the columns themselves.
-    ///
-    /// # Errors
-    /// As [`Im2Col::columns`]; a weight whose width is not the columns' height.
-    pub fn product(&self, weight: &Tensor, x: &Tensor) -> candle_core::Result<Tensor> {
-        let x = x.contiguous()?;
-        let value = weight.detach().matmul(&self.columns(&x.detach())?)?;
-        value.apply_op3(&x, weight, UnfoldedProduct(*self))
     }
 
     fn geometry(&self, dims: &[usize]) -> candle_core::Result<Geometry> {
@@ -181,50 +165,6 @@ impl CustomOp1 for Im2Col {
     }
 }
 
-/// The gradient side of [`Im2Col::product`]: its forward pass passes on the product computed
-/// without gradients (`arg1`); its backward pass gives the input (`arg2`) and the weight
-/// (`arg3`) theirs, unfolding the input again rather than keeping its columns.
-struct UnfoldedProduct(Im2Col);
-
-impl CustomOp3 for UnfoldedProduct {
-    fn name(&self) -> &'static str {
-        "unfolded-product"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        _: &CpuStorage,
-        _: &Layout,
-        _: &CpuStorage,
-        _: &Layout,
-    ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let value = f32_data(s1, l1, "unfolded product")?;
-        Ok((CpuStorage::F32(value.to_vec()), l1.shape().clone()))
-    }
-
-    fn bwd(
-        &self,
-        _value: &Tensor,
-        x: &Tensor,
-        weight: &Tensor,
-        _res: &Tensor,
-        grad_res: &Tensor,
-    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let columns = x.detach().apply_op1_no_bwd(&self.0)?;
-        let d_weight = grad_res.matmul(&columns.t()?)?;
-        drop(columns);
-        let d_columns = weight.detach().t()?.matmul(grad_res)?;
-        let col2im = Col2Im {
-            unfold: self.0,
-            input_dims: x.dims4()?,
-        };
-        let d_x = d_columns.contiguous()?.apply_op1_no_bwd(&col2im)?;
-        Ok((None, Some(d_x), Some(d_weight)))
-    }
-}
-
 /// The adjoint of [`Im2Col`]: columns summed back onto the input positions they came from.
 struct Col2Im {
     unfold: Im2Col,
@@ -305,8 +245,7 @@ mod tests {
             .unwrap()
             .reshape((cout, k * k * cin))
             .unwrap();
-        unfold
-            .product(&wm, x)
+        wm.matmul(&unfold.columns(x).unwrap())
             .unwrap()
             .reshape((cout, b, oh, ow))
             .unwrap()

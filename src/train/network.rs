@@ -130,7 +130,7 @@ struct Norm {
 
 impl Layer {
     /// The layer on `x`, then a ReLU when `relu`: one matrix product over the unfolded input
-    /// ([`Im2Col::product`]) and one [`Epilogue`], rather than candle's convolution kernels, whose CPU
+    /// ([`Im2Col`]) and one [`Epilogue`], rather than candle's convolution kernels, whose CPU
     /// backward runs a direct transposed-convolution loop, and its elementwise operations
     /// (BENCHMARKS.md). Same arithmetic as ONNX Conv / ConvTranspose and Relu (tested).
     /// A normalised layer adds its output before normalisation to `moments` when given.
@@ -174,7 +174,7 @@ impl Layer {
             width: grid.1,
             relu: relu && self.norm.is_none(),
         };
-        let y = epilogue.apply(&unfold.product(&weight, x)?, &self.bias)?;
+        let y = epilogue.apply(&weight.matmul(&unfold.columns(x)?)?, &self.bias)?;
         let Some(norm) = &self.norm else {
             return Ok(y);
         };
