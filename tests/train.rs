@@ -287,15 +287,10 @@ fn a_model_that_does_not_fit_the_run_is_refused_as_a_start() {
     let base = dir.path().join("base.onnx");
     let trained = train(&set, &options(1), &base, false, &go(), &hidden).unwrap();
     std::fs::write(&base, export_onnx(&trained, &set, &options(1)).unwrap()).unwrap();
-    let start = |set: &TrainingSet, init: &std::path::Path, width: usize| {
-        let opts = TrainOptions {
-            init: Some(init.to_path_buf()),
-            width,
-            ..options(1)
-        };
+    let refusal = |set: &TrainingSet, opts: &TrainOptions| {
         train(
             set,
-            &opts,
+            opts,
             &dir.path().join("out.onnx"),
             false,
             &go(),
@@ -304,6 +299,14 @@ fn a_model_that_does_not_fit_the_run_is_refused_as_a_start() {
         .err()
         .expect("refused")
         .to_string()
+    };
+    let start = |set: &TrainingSet, init: &std::path::Path, width: usize| {
+        let opts = TrainOptions {
+            init: Some(init.to_path_buf()),
+            width,
+            ..options(1)
+        };
+        refusal(set, &opts)
     };
     let mut swapped = synthetic_set(4);
     swapped.classes.ids.reverse();
@@ -336,17 +339,7 @@ fn a_model_that_does_not_fit_the_run_is_refused_as_a_start() {
         batch_norm: true,
         ..options(1)
     };
-    let err = train(
-        &set,
-        &normalised,
-        &dir.path().join("bn.onnx"),
-        false,
-        &go(),
-        &hidden,
-    )
-    .err()
-    .expect("refused")
-    .to_string();
+    let err = refusal(&set, &normalised);
     assert!(
         err.contains("--init") && err.contains("--batch-norm"),
         "{err}"

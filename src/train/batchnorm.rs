@@ -251,39 +251,24 @@ impl ChannelMoments {
 
 #[cfg(test)]
 mod tests {
-    use candle_core::{Device, Var};
-    use rand::{RngExt, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
+    use candle_core::Var;
 
+    use super::super::test_tensors::{max_difference, random};
     use super::*;
-
-    fn random(dims: &[usize], seed: u64, low: f32, high: f32) -> Tensor {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let n = dims.iter().product();
-        let values: Vec<f32> = (0..n).map(|_| rng.random_range(low..high)).collect();
-        Tensor::from_vec(values, dims, &Device::Cpu).unwrap()
-    }
 
     /// The same normalisation from candle's own operations.
     fn reference(x: &Tensor, gamma: &Tensor, beta: &Tensor, relu: bool) -> Tensor {
         let c = gamma.dims()[0];
-        let mean = x
-            .mean_keepdim(3)
-            .unwrap()
-            .mean_keepdim(2)
-            .unwrap()
-            .mean_keepdim(0)
-            .unwrap();
-        let centred = x.broadcast_sub(&mean).unwrap();
-        let var = centred
-            .sqr()
-            .unwrap()
-            .mean_keepdim(3)
-            .unwrap()
-            .mean_keepdim(2)
-            .unwrap()
-            .mean_keepdim(0)
-            .unwrap();
+        let channel_mean = |t: &Tensor| {
+            t.mean_keepdim(3)
+                .unwrap()
+                .mean_keepdim(2)
+                .unwrap()
+                .mean_keepdim(0)
+                .unwrap()
+        };
+        let centred = x.broadcast_sub(&channel_mean(x)).unwrap();
+        let var = channel_mean(&centred.sqr().unwrap());
         let y = centred
             .broadcast_div(&(var + EPSILON).unwrap().sqrt().unwrap())
             .unwrap()
@@ -294,24 +279,13 @@ mod tests {
         if relu { y.relu().unwrap() } else { y }
     }
 
-    fn max_difference(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    }
-
     #[test]
     fn matches_candles_operations_and_their_gradients() {
         for relu in [true, false] {
             // Off-centre, unit-less inputs: the normalisation must remove both.
-            let x = Var::from_tensor(&random(&[3, 4, 5, 6], 1, -2.0, 7.0)).unwrap();
-            let gamma = Var::from_tensor(&random(&[4], 2, 0.5, 2.0)).unwrap();
-            let beta = Var::from_tensor(&random(&[4], 3, -0.5, 0.5)).unwrap();
+            let x = Var::from_tensor(&random(&[3, 4, 5, 6], 1, -2.0..7.0)).unwrap();
+            let gamma = Var::from_tensor(&random(&[4], 2, 0.5..2.0)).unwrap();
+            let beta = Var::from_tensor(&random(&[4], 3, -0.5..0.5)).unwrap();
             let op = BatchNorm { relu };
             let ours = op.apply(&x, &gamma, &beta).unwrap();
             let theirs = reference(&x, &gamma, &beta, relu);
@@ -319,7 +293,7 @@ mod tests {
                 max_difference(&ours, &theirs) < 1e-5,
                 "forward, relu {relu}"
             );
-            let r = random(ours.dims(), 4, -1.0, 1.0);
+            let r = random(ours.dims(), 4, -1.0..1.0);
             let grads = |t: &Tensor| (t * &r).unwrap().sum_all().unwrap().backward().unwrap();
             let (g_ours, g_theirs) = (grads(&ours), grads(&theirs));
             for (v, what) in [(&x, "input"), (&gamma, "scale"), (&beta, "shift")] {
@@ -332,8 +306,8 @@ mod tests {
     #[test]
     fn moments_over_batches_are_those_of_all_their_values() {
         let (a, b) = (
-            random(&[2, 3, 4, 4], 5, -1.0, 3.0),
-            random(&[1, 3, 4, 4], 6, 0.0, 9.0),
+            random(&[2, 3, 4, 4], 5, -1.0..3.0),
+            random(&[1, 3, 4, 4], 6, 0.0..9.0),
         );
         let mut moments = ChannelMoments::default();
         moments.add(&a).unwrap();
@@ -345,16 +319,16 @@ mod tests {
             assert!((1.0 / (var + EPSILON).sqrt() - f64::from(s)).abs() < 1e-4);
         }
         let err = moments
-            .add(&random(&[1, 2, 4, 4], 7, 0.0, 1.0))
+            .add(&random(&[1, 2, 4, 4], 7, 0.0..1.0))
             .unwrap_err();
         assert!(err.to_string().contains("2 channels after 3"), "{err}");
     }
 
     #[test]
     fn rejects_parameters_of_other_channels() {
-        let x = random(&[1, 3, 2, 2], 0, 0.0, 1.0);
+        let x = random(&[1, 3, 2, 2], 0, 0.0..1.0);
         let err = BatchNorm { relu: true }
-            .apply(&x, &random(&[2], 1, 0.0, 1.0), &random(&[3], 2, 0.0, 1.0))
+            .apply(&x, &random(&[2], 1, 0.0..1.0), &random(&[3], 2, 0.0..1.0))
             .unwrap_err();
         assert!(
             err.to_string()

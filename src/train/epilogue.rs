@@ -229,18 +229,10 @@ impl CustomOp1 for ChannelSum {
 
 #[cfg(test)]
 mod tests {
-    use candle_core::{Device, Var};
-    use rand::{RngExt, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
+    use candle_core::Var;
 
+    use super::super::test_tensors::{max_difference, random};
     use super::*;
-
-    fn random(dims: &[usize], seed: u64) -> Tensor {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let n = dims.iter().product();
-        let values: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-        Tensor::from_vec(values, dims, &Device::Cpu).unwrap()
-    }
 
     /// The same epilogue from candle's own operations.
     fn reference(product: &Tensor, bias: &Tensor, e: Epilogue) -> Tensor {
@@ -270,22 +262,21 @@ mod tests {
                 width: 3,
                 relu,
             };
-            let product = Var::from_tensor(&random(&[4 * factor * factor, 2 * 15], 1)).unwrap();
-            let bias = Var::from_tensor(&random(&[4], 2)).unwrap();
+            let product =
+                Var::from_tensor(&random(&[4 * factor * factor, 2 * 15], 1, -1.0..1.0)).unwrap();
+            let bias = Var::from_tensor(&random(&[4], 2, -1.0..1.0)).unwrap();
             let ours = e.apply(&product, &bias).unwrap();
             let theirs = reference(&product, &bias, e);
             assert_eq!(ours.dims(), theirs.dims());
-            let diff = (&ours - &theirs).unwrap().abs().unwrap().max_all().unwrap();
-            assert!(diff.to_scalar::<f32>().unwrap() < 1e-6, "forward");
-            let r = random(ours.dims(), 3);
+            assert!(max_difference(&ours, &theirs) < 1e-6, "forward");
+            let r = random(ours.dims(), 3, -1.0..1.0);
             let grads = |t: &Tensor| (t * &r).unwrap().sum_all().unwrap().backward().unwrap();
             let (g_ours, g_theirs) = (grads(&ours), grads(&theirs));
             for v in [&product, &bias] {
                 let a = g_ours.get(v).unwrap();
                 let b = g_theirs.get(v).unwrap();
-                let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap();
                 assert!(
-                    diff.to_scalar::<f32>().unwrap() < 1e-5,
+                    max_difference(a, b) < 1e-5,
                     "gradient, factor {factor}, relu {relu}"
                 );
             }
@@ -300,9 +291,13 @@ mod tests {
             width: 2,
             relu: true,
         };
-        let err = e.apply(&random(&[6, 4], 0), &random(&[1], 1)).unwrap_err();
+        let err = e
+            .apply(&random(&[6, 4], 0, -1.0..1.0), &random(&[1], 1, -1.0..1.0))
+            .unwrap_err();
         assert!(err.to_string().contains("[C·4, B·2·2]"), "{err}");
-        let err = e.apply(&random(&[8, 4], 0), &random(&[3], 1)).unwrap_err();
+        let err = e
+            .apply(&random(&[8, 4], 0, -1.0..1.0), &random(&[3], 1, -1.0..1.0))
+            .unwrap_err();
         assert!(err.to_string().contains("3 biases"), "{err}");
     }
 }

@@ -219,18 +219,10 @@ impl CustomOp1 for Col2Im {
 
 #[cfg(test)]
 mod tests {
-    use candle_core::{Device, Var};
-    use rand::{RngExt, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
+    use candle_core::Var;
 
+    use super::super::test_tensors::{max_difference, random};
     use super::*;
-
-    fn random(dims: &[usize], seed: u64) -> Tensor {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let n = dims.iter().product();
-        let values: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-        Tensor::from_vec(values, dims, &Device::Cpu).unwrap()
-    }
 
     /// A convolution as im2col + matmul, with the weight laid out `(cout, ky, kx, cin)`.
     fn conv(x: &Tensor, w: &Tensor, unfold: Im2Col) -> Tensor {
@@ -261,14 +253,13 @@ mod tests {
                 stride,
                 padding,
             };
-            let x = Var::from_tensor(&random(&[2, 3, 9, 7], 1)).unwrap();
-            let w = Var::from_tensor(&random(&[4, 3, kernel, kernel], 2)).unwrap();
+            let x = Var::from_tensor(&random(&[2, 3, 9, 7], 1, -1.0..1.0)).unwrap();
+            let w = Var::from_tensor(&random(&[4, 3, kernel, kernel], 2, -1.0..1.0)).unwrap();
             let ours = conv(&x, &w, unfold);
             let theirs = x.conv2d(&w, padding, stride, 1, 1).unwrap();
             assert_eq!(ours.dims(), theirs.dims());
-            let r = random(ours.dims(), 3);
-            let diff = (&ours - &theirs).unwrap().abs().unwrap().max_all().unwrap();
-            assert!(diff.to_scalar::<f32>().unwrap() < 1e-5, "forward");
+            let r = random(ours.dims(), 3, -1.0..1.0);
+            assert!(max_difference(&ours, &theirs) < 1e-5, "forward");
             let g_ours = (&ours * &r).unwrap().sum_all().unwrap().backward().unwrap();
             let g_theirs = (&theirs * &r)
                 .unwrap()
@@ -279,9 +270,8 @@ mod tests {
             for v in [&x, &w] {
                 let a = g_ours.get(v).unwrap();
                 let b = g_theirs.get(v).unwrap();
-                let diff = (a - b).unwrap().abs().unwrap().max_all().unwrap();
                 assert!(
-                    diff.to_scalar::<f32>().unwrap() < 1e-4,
+                    max_difference(a, b) < 1e-4,
                     "gradient, kernel {kernel}, stride {stride}, padding {padding}"
                 );
             }
@@ -295,9 +285,11 @@ mod tests {
             stride: 1,
             padding: 0,
         };
-        let err = unfold.columns(&random(&[1, 1, 2, 5], 0)).unwrap_err();
+        let err = unfold
+            .columns(&random(&[1, 1, 2, 5], 0, -1.0..1.0))
+            .unwrap_err();
         assert!(err.to_string().contains("2×5"), "{err}");
-        let err = unfold.columns(&random(&[3, 5], 0)).unwrap_err();
+        let err = unfold.columns(&random(&[3, 5], 0, -1.0..1.0)).unwrap_err();
         assert!(err.to_string().contains("[B, C, H, W]"), "{err}");
     }
 }

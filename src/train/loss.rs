@@ -162,6 +162,7 @@ mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
+    use super::super::test_tensors::max_difference;
     use super::*;
 
     /// The loss from candle's own operations (the trainer's first implementation).
@@ -227,14 +228,7 @@ mod tests {
         );
         assert!((a - e).abs() < 1e-5, "{a} vs {e}");
         let (g_ours, g_theirs) = (ours.backward().unwrap(), theirs.backward().unwrap());
-        let diff = (g_ours.get(&logits).unwrap() - g_theirs.get(&logits).unwrap())
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let diff = max_difference(g_ours.get(&logits).unwrap(), g_theirs.get(&logits).unwrap());
         assert!(diff < 1e-6, "gradient differs by {diff}");
     }
 

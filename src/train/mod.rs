@@ -18,6 +18,8 @@ pub mod im2col;
 pub mod init;
 pub mod loss;
 pub mod network;
+#[cfg(test)]
+mod test_tensors;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -325,12 +327,7 @@ pub fn train(
         adam.learning_rate = options.learning_rate
             * 0.5
             * (1.0 + (std::f64::consts::PI * epoch as f64 / options.epochs as f64).cos());
-        let mut order: Vec<usize> = (0..set.samples.len()).collect();
-        order.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(
-            options.seed,
-            epoch as u64,
-            0,
-        )));
+        let order = epoch_order(set, options.seed, epoch as u64);
         let mut loss_sum = 0.0;
         for chunk in order.chunks(options.batch) {
             if stop.load(Ordering::Relaxed) {
@@ -389,8 +386,7 @@ fn folded_for_export(
 ) -> Result<Segmenter, TrainError> {
     let (w, h) = options.input;
     let epoch = options.epochs as u64;
-    let mut order: Vec<usize> = (0..set.samples.len()).collect();
-    order.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(options.seed, epoch, 0)));
+    let mut order = epoch_order(set, options.seed, epoch);
     order.truncate(CALIBRATION_IMAGES);
     let mut moments = network.empty_moments();
     for chunk in order.chunks(options.batch) {
@@ -399,6 +395,13 @@ fn folded_for_export(
         network.gather_moments(&x, &mut moments)?;
     }
     Ok(network.folded(&moments)?)
+}
+
+/// The order in which `epoch` of run `seed` visits the samples.
+fn epoch_order(set: &TrainingSet, seed: u64, epoch: u64) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..set.samples.len()).collect();
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(mix(seed, epoch, 0)));
+    order
 }
 
 /// The augmented training inputs and labels of the samples `chunk` in `epoch`.

@@ -219,17 +219,16 @@ impl Layer {
         // Output channels are the first axis of a convolution's weight, the second of a
         // transposed convolution's.
         let dims = self.weight.dims().to_vec();
-        let (outer, channels, inner) = if self.role == Role::Up {
-            (dims[0], dims[1], dims[2] * dims[3])
+        let (channels, inner) = if self.role == Role::Up {
+            (dims[1], dims[2] * dims[3])
         } else {
-            (1, dims[0], dims[1] * dims[2] * dims[3])
+            (dims[0], dims[1] * dims[2] * dims[3])
         };
         let mut weight = self.weight.flatten_all()?.to_vec1::<f32>()?;
         for (i, w) in weight.iter_mut().enumerate() {
             let c = (i / inner) % channels;
             *w = (f64::from(*w) * scale[c]) as f32;
         }
-        debug_assert_eq!(weight.len(), outer * channels * inner);
         Ok(Layer {
             name: self.name.clone(),
             role: self.role,
@@ -559,6 +558,7 @@ impl Segmenter {
 
 #[cfg(test)]
 mod tests {
+    use super::super::test_tensors::max_difference;
     use super::*;
 
     fn spec(scales: usize) -> NetworkSpec {
@@ -655,14 +655,7 @@ mod tests {
         let folded = net.folded(&moments).unwrap();
         assert!(!folded.spec.batch_norm);
         let (trained, plain) = (net.forward(&x).unwrap(), folded.forward(&x).unwrap());
-        let diff = (&trained - &plain)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let diff = max_difference(&trained, &plain);
         assert!(diff < 1e-3, "folded output differs by {diff}");
         folded.to_onnx(12, 8, &[]).unwrap();
     }
