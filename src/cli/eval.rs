@@ -9,7 +9,9 @@ use super::progress::images_bar;
 
 use physcell::dataset::bop::write_atomic;
 use physcell::dataset::reader::BopDataset;
-use physcell::eval::{EvalJob, EvalOptions, EvalReport, SymmetrySource, markdown_table};
+use physcell::eval::{
+    EvalJob, EvalOptions, EvalReport, SymmetrySource, instances_csv, markdown_table,
+};
 
 #[derive(Debug, Args)]
 pub struct EvalArgs {
@@ -28,6 +30,9 @@ pub struct EvalArgs {
     /// Write the paper's Table 4 layout (markdown) to this file.
     #[arg(long)]
     markdown: Option<PathBuf>,
+    /// Write every matched instance's errors (degrees, cm, VSD, visible fraction) as CSV.
+    #[arg(long)]
+    instances: Option<PathBuf>,
     /// Write one overlay PNG per image with estimates into this folder.
     #[arg(long)]
     overlays: Option<PathBuf>,
@@ -69,6 +74,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
     if let Some(path) = &args.markdown {
         write_atomic(path, table.as_bytes())?;
     }
+    if let Some(path) = &args.instances {
+        write_atomic(path, instances_csv(&evaluation.scores).as_bytes())?;
+    }
     if args.json {
         println!("{}", serde_json::to_string(&report)?);
     } else {
@@ -86,9 +94,10 @@ fn print_summary(r: &EvalReport) {
         r.method, r.images, r.instances, r.matched, r.missed, r.false_positives
     );
     println!(
-        "rotation {}° (roll/pitch/yaw {}°), translation {} cm, ADD-S {} cm, VSD {} (recall {} at θ = {})",
+        "rotation {}° (roll/pitch/yaw {}°, median {}°), translation {} cm, ADD-S {} cm, VSD {} (recall {} at θ = {})",
         f(o.rotation_deg),
         f(o.rotation_rpy_deg),
+        f(o.rotation_rpy_median_deg),
         f(o.translation_cm),
         f(o.add_s_cm),
         f(o.vsd_error),

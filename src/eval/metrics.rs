@@ -40,6 +40,9 @@ pub struct PoseErrors {
 #[derive(Debug)]
 pub struct ScoringModel {
     symmetries: Symmetries,
+    /// Every rotation about `centre` is a symmetry (a ball): [`Symmetries`] holds at most one
+    /// continuous axis, so this case is its own.
+    any_rotation: bool,
     centre: Point3<f64>,
     samples: Vec<Point3<f64>>,
     tree: PointTree,
@@ -91,10 +94,19 @@ impl ScoringModel {
             .map_or_else(Point3::origin, |b| b.center());
         Ok(ScoringModel {
             symmetries: object.symmetries.clone(),
+            any_rotation: false,
             centre,
             samples,
             tree,
         })
+    }
+
+    /// The same model with every rotation about its centre a symmetry (a ball without
+    /// markings, or a ball judged on its shape): rotation errors are zero and the translation
+    /// error is the distance between the centres.
+    pub fn with_any_rotation(mut self) -> Self {
+        self.any_rotation = true;
+        self
     }
 
     /// The model-frame centre translation errors are measured at.
@@ -104,6 +116,14 @@ impl ScoringModel {
 
     /// All errors of `estimate` against `truth` (both `T_camera_model`).
     pub fn errors(&self, estimate: &Isometry3<f64>, truth: &Isometry3<f64>) -> PoseErrors {
+        if self.any_rotation {
+            return PoseErrors {
+                rotation: 0.0,
+                rotation_rpy: 0.0,
+                translation: (estimate * self.centre - truth * self.centre).norm(),
+                add_s: self.add_s(estimate, truth),
+            };
+        }
         let closest = self.symmetries.closest_equivalent(truth, estimate);
         let relative = closest.pose.rotation.inverse() * estimate.rotation;
         PoseErrors {
@@ -285,5 +305,23 @@ mod tests {
         }
         .rotation_distance(&tilted.rotation, &truth.rotation);
         assert!((e.rotation - d).abs() < 1e-9 && (d - 0.2).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_model_with_any_rotation_scores_the_centre_only() {
+        // A cube off its origin: centre (0.1, 0, 0).
+        let mesh = cuboid([0.03, 0.03, 0.03], [0.1, 0.0, 0.0]);
+        let ball = ScoringModel::new(&object(mesh, Symmetries::none()))
+            .unwrap()
+            .with_any_rotation();
+        let truth = Isometry3::translation(0.0, 0.0, 0.7);
+        // Turned about its centre and moved 1 cm: no rotation error, 1 cm translation.
+        let about_centre = Translation3::new(0.1, 0.0, 0.0)
+            * rotation(Vector3::new(1.0, 1.0, 0.0), 0.9)
+            * Translation3::new(-0.1, 0.0, 0.0);
+        let estimate = Isometry3::translation(0.01, 0.0, 0.0) * truth * about_centre;
+        let e = ball.errors(&estimate, &truth);
+        assert_eq!((e.rotation, e.rotation_rpy), (0.0, 0.0));
+        assert!((e.translation - 0.01).abs() < 1e-9, "{e:?}");
     }
 }

@@ -17,5 +17,5 @@ pub mod report;
 pub mod run;
 pub mod vsd;
 
-pub use report::{EvalReport, InstanceScore, Summary, markdown_table};
+pub use report::{EvalReport, InstanceScore, Summary, instances_csv, markdown_table};
 pub use run::{EvalError, EvalJob, EvalOptions, Evaluation, SHAPE_TOLERANCE, SymmetrySource};

@@ -29,6 +29,8 @@ pub struct InstanceScore {
     pub errors: PoseErrors,
     /// VSD error in [0, 1].
     pub vsd: f64,
+    /// The instance's visible fraction (`scene_gt_info.json`), when the dataset gives it.
+    pub visib_fract: Option<f64>,
     /// The scene's dependency category, when its `scene_meta.json` names one.
     pub category: Option<String>,
 }
@@ -49,6 +51,9 @@ pub struct Summary {
     pub rotation_deg: Option<f64>,
     /// Mean of the paper's roll/pitch/yaw rotation error, degrees.
     pub rotation_rpy_deg: Option<f64>,
+    /// Median of the roll/pitch/yaw rotation error, degrees: with a minority of large errors
+    /// (flips, wrong hypotheses) the mean says little about the typical estimate.
+    pub rotation_rpy_median_deg: Option<f64>,
     /// Mean translation error of the object's centre, cm.
     pub translation_cm: Option<f64>,
     /// Mean ADD-S, cm.
@@ -164,11 +169,58 @@ fn summarise(
         false_positives,
         rotation_deg: mean(&|s| s.errors.rotation.to_degrees()),
         rotation_rpy_deg: mean(&|s| s.errors.rotation_rpy.to_degrees()),
+        rotation_rpy_median_deg: median(scores.iter().map(|s| s.errors.rotation_rpy.to_degrees())),
         translation_cm: mean(&|s| s.errors.translation * 100.0),
         add_s_cm: mean(&|s| s.errors.add_s * 100.0),
         vsd_error: mean(&|s| s.vsd),
         vsd_recall: mean(&|s| f64::from(u8::from(s.vsd < vsd_threshold))),
     }
+}
+
+/// The median of `values`, `None` when there are none (the mean of the middle two for an even
+/// count).
+fn median(values: impl Iterator<Item = f64>) -> Option<f64> {
+    let mut v: Vec<f64> = values.collect();
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    })
+}
+
+/// Header of [`instances_csv`].
+pub const INSTANCES_CSV_HEADER: &str = "scene_id,im_id,obj_id,gt_index,category,visib_fract,\
+score,rotation_deg,rotation_rpy_deg,translation_cm,add_s_cm,vsd";
+
+/// Every matched instance as one CSV row (degrees, centimetres), for looking at the errors
+/// behind the means: which objects, which visibilities, which scenes.
+pub fn instances_csv(scores: &[InstanceScore]) -> String {
+    let mut out = String::from(INSTANCES_CSV_HEADER);
+    out.push('\n');
+    for s in scores {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{:.6},{:.4},{:.4},{:.4},{:.4},{:.4}",
+            s.scene_id,
+            s.im_id,
+            s.obj_id,
+            s.gt_index,
+            s.category.as_deref().unwrap_or(""),
+            s.visib_fract.map_or(String::new(), |v| format!("{v:.4}")),
+            s.score,
+            s.errors.rotation.to_degrees(),
+            s.errors.rotation_rpy.to_degrees(),
+            s.errors.translation * 100.0,
+            s.errors.add_s * 100.0,
+            s.vsd,
+        );
+    }
+    out
 }
 
 /// The paper's column titles for our category names; other categories keep their name.
@@ -255,8 +307,26 @@ mod tests {
                 add_s: translation_cm / 200.0,
             },
             vsd,
+            visib_fract: Some(0.5),
             category: Some(category.into()),
         }
+    }
+
+    #[test]
+    fn instances_csv_has_a_row_per_instance_in_readable_units() {
+        let csv = instances_csv(&[score("independent", 4.0, 3.0, 0.25)]);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[0], INSTANCES_CSV_HEADER);
+        assert_eq!(
+            lines[1],
+            "0,0,1,0,independent,0.5000,1.000000,4.0000,2.0000,3.0000,1.5000,0.2500"
+        );
+        assert_eq!(lines.len(), 2);
+        assert_eq!(
+            lines[0].split(',').count(),
+            lines[1].split(',').count(),
+            "one value per column"
+        );
     }
 
     #[test]
@@ -283,6 +353,9 @@ mod tests {
         assert!((ind.add_s_cm.unwrap() - 1.0).abs() < 1e-9);
         assert!((ind.vsd_recall.unwrap() - 0.5).abs() < 1e-9);
         assert!((r.overall.rotation_deg.unwrap() - 4.0).abs() < 1e-9);
+        // roll/pitch/yaw is half the geodesic in `score`: 1, 2, 3 -> median 2; 1, 2 -> 1.5.
+        assert!((r.overall.rotation_rpy_median_deg.unwrap() - 2.0).abs() < 1e-9);
+        assert!((ind.rotation_rpy_median_deg.unwrap() - 1.5).abs() < 1e-9);
         let three = &r.categories["three_dependency"];
         assert_eq!((three.instances, three.missed), (2, 1));
         assert_eq!(r.categories.len(), 2);

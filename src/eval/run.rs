@@ -222,11 +222,18 @@ impl EvalJob {
             .map(|o| {
                 let model = match options.symmetries {
                     SymmetrySource::Declared => ScoringModel::new(o)?,
-                    SymmetrySource::Shape => ScoringModel::new(&ObjectModel {
-                        symmetries: shape_symmetries(&o.mesh, SHAPE_TOLERANCE)
-                            .joined_with(&o.symmetries),
-                        ..o.clone()
-                    })?,
+                    SymmetrySource::Shape => {
+                        let shape = shape_symmetries(&o.mesh, SHAPE_TOLERANCE);
+                        let model = ScoringModel::new(&ObjectModel {
+                            symmetries: shape.joined_with(&o.symmetries),
+                            ..o.clone()
+                        })?;
+                        if shape.sphere_centre.is_some() {
+                            model.with_any_rotation()
+                        } else {
+                            model
+                        }
+                    }
                 };
                 Ok((o.id, model))
             })
@@ -424,6 +431,7 @@ impl EvalJob {
                     score: estimate.score,
                     errors: model.errors(&estimate.pose, &truth),
                     vsd,
+                    visib_fract: infos.and_then(|i| i.get(k)).map(|i| i.visib_fract),
                     category: scene.category.clone(),
                 });
             }

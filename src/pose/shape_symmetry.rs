@@ -7,8 +7,8 @@
 //!
 //! Candidates are turns about the three axes of the mesh's bounding box through its centre:
 //! quarter, half and three-quarter turns, and 10° steps for axes of revolution (a turn passes
-//! when every sampled surface point lands within `tolerance` of the surface, plus the
-//! reference sampling's spacing).
+//! when every sampled surface point lands within `tolerance` of the tangent plane of the
+//! nearest of a denser set of surface samples).
 
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
@@ -81,8 +81,13 @@ pub fn shape_symmetries(mesh: &Mesh, tolerance: f64) -> ShapeSymmetries {
         return found;
     };
     let centre = nalgebra::center(&bounds.min, &bounds.max);
-    // A surface point lies within about one sample spacing of the nearest reference sample.
-    let reach = tolerance + (mesh.surface_area() / REFERENCE_POINTS as f64).sqrt();
+    // Random samples leave gaps of a few spacings, so a moved point passes when it lies within
+    // `tolerance` of the tangent plane of any reference sample within a few spacings (its own
+    // face's samples are among them, also near an edge): measured on the coffee can (6000
+    // samples over 630 cm², ~3.2 mm apart), a test against the nearest sample's position
+    // within tolerance + one spacing failed a true 10° turn about the can's axis.
+    let spacing = (mesh.surface_area() / REFERENCE_POINTS as f64).sqrt();
+    let reach = tolerance + 3.0 * spacing;
     let about = |axis: Vector3<f64>, angle: f64| {
         Translation3::from(centre.coords)
             * UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(axis), angle)
@@ -91,7 +96,12 @@ pub fn shape_symmetries(mesh: &Mesh, tolerance: f64) -> ShapeSymmetries {
     let maps_onto_itself = |s: &Isometry3<f64>| {
         tested.iter().all(|p| {
             let q: Point3<f64> = s * p.position;
-            tree.nearest_within(&q, reach).is_some()
+            let mut near_plane = false;
+            tree.for_each_within(&q, reach, |n| {
+                let r = &reference[n.index];
+                near_plane |= (q - r.position).dot(&r.normal).abs() <= tolerance;
+            });
+            near_plane
         })
     };
     let mut revolution_axes = 0;
@@ -167,5 +177,32 @@ mod tests {
         let truth = Isometry3::translation(0.0, 0.0, 0.5);
         let (r, t) = error_up_to(&(truth * half_turn), &truth, &shape_symmetries(&b, 0.002));
         assert!(r < 1e-9 && t < 1e-9, "{r} {t}");
+    }
+
+    #[test]
+    fn the_built_in_round_objects_are_surfaces_of_revolution_and_the_others_not() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sim/objects");
+        let library = crate::world::objects::ObjectLibrary::load(&dir).unwrap();
+        let round = [
+            "folgers_classic_roast_coffee",
+            "dasani_water_bottle",
+            "scotch_duct_tape",
+            "rawlings_baseball",
+        ];
+        for object in library.objects() {
+            let s = shape_symmetries(&object.mesh, 0.002);
+            let name = object.name.as_str();
+            assert_eq!(
+                s.revolution.is_some(),
+                round.contains(&name),
+                "{name}: {} motions",
+                s.motions.len()
+            );
+            assert_eq!(
+                s.sphere_centre.is_some(),
+                name == "rawlings_baseball",
+                "{name}"
+            );
+        }
     }
 }
