@@ -442,6 +442,7 @@ fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
         v["expansions_per_second"].as_f64().unwrap() > 0.0,
         "{stdout}"
     );
+    let instances = dir.path().join("instances.csv");
     let (code, stdout, err) = physcell(&[
         "eval",
         "--scenes",
@@ -452,12 +453,22 @@ fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
         "shape",
         "--max-images",
         "1",
+        "--instances",
+        instances.to_str().unwrap(),
         "--json",
     ]);
     assert_eq!(code, 0, "{err}");
     let v = json(&stdout);
     assert_eq!(v["images"], 1, "only the images estimated: {stdout}");
     assert!(v["matched"].as_u64().unwrap() >= 1, "{stdout}");
+    // One CSV row per matched instance, under the header.
+    let rows = std::fs::read_to_string(&instances).unwrap();
+    assert_eq!(
+        rows.lines().count() as u64,
+        1 + v["matched"].as_u64().unwrap(),
+        "{rows}"
+    );
+    assert!(rows.starts_with(physcell::eval::report::INSTANCES_CSV_HEADER));
     assert_eq!(
         v["missed"].as_u64().unwrap() + v["matched"].as_u64().unwrap(),
         v["instances"].as_u64().unwrap()

@@ -2,7 +2,8 @@
 //! hypotheses per object, all but one far off, MCTS finds and refines the right one for every
 //! object; the result is the same for a seed whatever the number of threads; physics keeps
 //! the objects out of the table; budgets and small trees stop the search; bad options are
-//! refused.
+//! refused; the score credits an object only for its own detection's pixels; box detections
+//! get second hypotheses from the points the other objects leave.
 
 mod common;
 
@@ -13,10 +14,12 @@ use physcell::camera::RgbdFrame;
 use physcell::dataset::eval_scenes::{EvalOptions, EvaluationJob};
 use physcell::dataset::generate::DatasetSource;
 use physcell::dataset::reader::BopDataset;
+use physcell::detect::DetectedInstance;
 use physcell::geometry::uniform_rotation;
 use physcell::pose::hypotheses::PoseModel;
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, frame_surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
+use physcell::search::pipeline::{Assets, EstimateOptions, prepare_image};
 use physcell::search::problem::{Observation, SearchObject, observed_pixels};
 use physcell::search::{SceneEstimate, SearchError, SearchMethod, SearchOptions, search_scene};
 use physcell::world::arrangement::{ArrangeOptions, SceneCategory};
@@ -342,4 +345,121 @@ fn options_out_of_range_are_refused() {
         let e = search_scene(&observation, &[], SearchMethod::Mcts, &bad).unwrap_err();
         assert!(matches!(e, SearchError::Options { .. }), "{e}");
     }
+}
+
+/// The score credits an object only for pixels its own detection observes: object 0 placed at
+/// its true pose, but with object 1's mask as its detection, explains none of its detection's
+/// pixels. The paper's score (`owned_pixels: false`) credits it for the pixels it covers all
+/// the same.
+#[test]
+fn an_object_is_not_credited_for_pixels_another_detection_observes() {
+    let view = three_dependency_view();
+    let f = common::builtin_world();
+    let surface = frame_surface_plane(&view.frame, &SegmentOptions::default())
+        .unwrap()
+        .expect("the table fills the view");
+    let (id, truth, _) = &view.instances[0];
+    let wrong = Detection::Mask(view.instances[1].2.clone());
+    let (pixels, roi) = observed_pixels(&view.frame, &wrong, Some(&surface), 0.005).unwrap();
+    let segment_options = SegmentOptions {
+        surface: Some(surface),
+        ..SegmentOptions::default()
+    };
+    let segment = extract_segment(&view.frame, &wrong, &segment_options).unwrap();
+    let object = SearchObject {
+        object_id: *id,
+        mesh: &f.set.meshes[id],
+        model: &view.models[0],
+        body: &f.set.bodies[id],
+        segment: segment.cloud.points,
+        pixels,
+        roi,
+        hypotheses: vec![(*truth, 1.0)],
+    };
+    let observation = Observation::new(&view.frame, Some(&surface));
+    let score = |owned_pixels| {
+        let options = SearchOptions {
+            owned_pixels,
+            physics: None,
+            icp: physcell::pose::icp::IcpOptions {
+                max_iterations: 0,
+                ..SearchOptions::default().icp
+            },
+            ..SearchOptions::default()
+        };
+        let found = search_scene(
+            &observation,
+            std::slice::from_ref(&object),
+            SearchMethod::Mcts,
+            &options,
+        )
+        .unwrap();
+        found.estimates[0].score
+    };
+    let (owned, paper) = (score(true), score(false));
+    assert!(owned < 0.05, "owned pixels: {owned}");
+    assert!(paper > 0.3, "the paper's score: {paper}");
+}
+
+/// Box detections of the stacked view get second hypotheses from the points the other
+/// objects' best hypotheses leave unexplained: the first ones are kept as they were, and at
+/// least one box (one holds another object's points) gets more.
+#[test]
+fn box_detections_get_second_hypotheses_from_the_points_others_leave() {
+    let view = three_dependency_view();
+    let f = common::builtin_world();
+    let cache =
+        physcell::world::ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
+    let matcher = physcell::pose::super4pcs::Super4pcsOptions::deterministic(120, 0);
+    let assets = Assets::new(&f.library, &cache, &matcher).unwrap();
+    let width = view.frame.intrinsics.width as usize;
+    let detections: Vec<DetectedInstance> = view
+        .instances
+        .iter()
+        .map(|(id, _, mask)| {
+            let (xs, ys): (Vec<usize>, Vec<usize>) = (0..mask.len())
+                .filter(|&i| mask[i])
+                .map(|i| (i % width, i / width))
+                .unzip();
+            let (x0, y0) = (*xs.iter().min().unwrap(), *ys.iter().min().unwrap());
+            let (x1, y1) = (*xs.iter().max().unwrap(), *ys.iter().max().unwrap());
+            let bbox = [x0, y0, x1 - x0 + 1, y1 - y0 + 1].map(|v| v as u32);
+            DetectedInstance {
+                object_id: *id,
+                score: 1.0,
+                bbox,
+                detection: Detection::Box(bbox),
+            }
+        })
+        .collect();
+    let hypotheses = |peel_boxes| {
+        let options = EstimateOptions {
+            peel_boxes,
+            ..EstimateOptions::default()
+        };
+        let image = prepare_image(&view.frame, &detections, &assets, &options).unwrap();
+        image
+            .detection_of
+            .iter()
+            .zip(&image.objects)
+            .map(|(&d, o)| (d, o.hypotheses.clone()))
+            .collect::<Vec<_>>()
+    };
+    let (once, peeled) = (hypotheses(false), hypotheses(true));
+    assert_eq!(once.len(), peeled.len());
+    let mut more = 0;
+    for ((d, first), (d2, with_second)) in once.iter().zip(&peeled) {
+        assert_eq!(d, d2);
+        assert_eq!(
+            first[..],
+            with_second[..first.len()],
+            "detection {d}: first ones kept"
+        );
+        more += usize::from(with_second.len() > first.len());
+    }
+    assert!(
+        more >= 1,
+        "{:?}",
+        peeled.iter().map(|(_, h)| h.len()).collect::<Vec<_>>()
+    );
 }

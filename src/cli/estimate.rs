@@ -30,12 +30,12 @@ pub enum MethodArg {
     Single,
 }
 
-/// Physics settle during the search.
+/// A stage of the method switched on or off (for ablations).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Toggle {
-    /// Settle each placed object (the paper's method).
+    /// Enabled.
     On,
-    /// Skip the settle (ablation: unmodelled supports such as bin walls break it).
+    /// Disabled.
     Off,
 }
 
@@ -62,9 +62,19 @@ pub struct EstimateArgs {
     /// UCB exploration constant α (rewards are fractions of pixels, see the docs).
     #[arg(long, default_value_t = 0.4)]
     exploration: f64,
-    /// Physics settle in the search.
+    /// Physics settle of each placed object in the search (the paper's method); `off` is the
+    /// ablation (unmodelled supports such as bin walls break the settle).
     #[arg(long, value_enum, default_value = "on")]
     physics: Toggle,
+    /// The search's render score credits an object only for pixels its own detection
+    /// observes; `off` is the paper's score.
+    #[arg(long, value_enum, default_value = "on")]
+    owned_pixels: Toggle,
+    /// Box detections are matched a second time on the points the other detections' best
+    /// hypotheses leave unexplained; `off` matches each box once.
+    #[arg(long, value_enum, default_value = "on")]
+    peel_boxes: Toggle,
+
     /// Physics steps (1/240 s) of each settle: enough to resolve contacts, not to let a
     /// misplaced object slide away.
     #[arg(long, default_value_t = 120)]
@@ -120,6 +130,8 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
     options.search.max_expansions = Some(args.budget_expansions);
     options.search.seed = args.seed;
     options.search.exploration = args.exploration;
+    options.search.owned_pixels = args.owned_pixels == Toggle::On;
+    options.peel_boxes = args.peel_boxes == Toggle::On;
     match (args.physics, options.search.physics.as_mut()) {
         (Toggle::Off, _) => options.search.physics = None,
         (Toggle::On, Some(physics)) => physics.settle_max_steps = args.settle_steps,

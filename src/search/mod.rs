@@ -54,6 +54,10 @@ pub struct SearchOptions {
     pub exploration: f64,
     /// ε of the render score: depths closer than this agree, m. Default 5 mm (the paper's).
     pub depth_tolerance: f64,
+    /// A rendered pixel agrees only where the detection of the object rendered there
+    /// observes it (see [`score`]). Off is the paper's score, which credits an object placed
+    /// over another object's pixels as much as that object. Default on.
+    pub owned_pixels: bool,
     /// A segment point within this distance of a placed object's surface is explained by it
     /// and left out of the next object's ICP, m. Default 5 mm (the matcher's δ).
     pub explained_distance: f64,
@@ -88,6 +92,7 @@ impl Default for SearchOptions {
         SearchOptions {
             exploration: 0.4,
             depth_tolerance: 0.005,
+            owned_pixels: true,
             explained_distance: 0.005,
             icp: IcpOptions {
                 max_iterations: 15,

@@ -1,7 +1,8 @@
 //! The whole estimate for one RGB-D image (the paper's pipeline after detection): the
 //! resting surface from the depth, a segment per detection, pose hypotheses per segment
-//! (Alg. 2), then the scene search (Alg. 3–5) — or the single-object baseline, which keeps
-//! each segment's best-LCP candidate refined by ICP.
+//! (Alg. 2; a box detection is matched a second time on the points the other detections'
+//! best hypotheses leave unexplained), then the scene search (Alg. 3–5) — or the
+//! single-object baseline, which keeps each segment's best-LCP candidate refined by ICP.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
@@ -15,6 +16,7 @@ use super::{SearchError, SearchMethod, SearchOptions, search_scene};
 use crate::camera::RgbdFrame;
 use crate::detect::DetectedInstance;
 use crate::geometry::Mesh;
+use crate::pose::cloud::PointCloud;
 use crate::pose::cluster::ClusterOptions;
 use crate::pose::hypotheses::{
     HypothesesError, PoseModel, object_hypotheses_with, single_object_pose_with,
@@ -142,6 +144,9 @@ pub struct EstimateOptions {
     /// and with a box segment's 2–4 k points ICP was 43 % of a whole search (measured; the
     /// search became 4× faster); the render score, not the point count, judges the scene.
     pub search_points: usize,
+    /// Box detections get second hypotheses from their points that the other detections'
+    /// best hypotheses leave unexplained ([`peel_boxes`]). Default on.
+    pub peel_boxes: bool,
 }
 
 impl Default for EstimateOptions {
@@ -153,6 +158,7 @@ impl Default for EstimateOptions {
             search: SearchOptions::default(),
             single_icp: IcpOptions::default(),
             search_points: 500,
+            peel_boxes: true,
         }
     }
 }
@@ -189,10 +195,13 @@ pub struct ImageEstimate {
 /// A detection left without an estimate: its index and why.
 pub type Skipped = (usize, String);
 
+/// Hypotheses of one object: poses with their best LCP, best first.
+type Hypotheses = Vec<(Isometry3<f64>, f64)>;
+
 /// One detection's segment and hypotheses, before the search.
 struct Prepared {
-    segment: Vec<nalgebra::Point3<f64>>,
-    hypotheses: Vec<(Isometry3<f64>, f64)>,
+    segment: PointCloud,
+    hypotheses: Hypotheses,
     single: Option<(Isometry3<f64>, f64)>,
 }
 
@@ -225,8 +234,11 @@ pub fn prepare_image<'a>(
     let PreparedDetections {
         objects,
         surface,
-        prepared,
+        mut prepared,
     } = prepare_detections(frame, detections, assets, Method::Mcts, options)?;
+    if options.peel_boxes {
+        peel_boxes(detections, &objects, &mut prepared, options);
+    }
     let mut image = PreparedImage {
         observation: Observation::new(frame, surface.as_ref()),
         objects: Vec::new(),
@@ -263,7 +275,7 @@ pub fn prepare_image<'a>(
             mesh: &o.mesh,
             model: &o.model,
             body: &o.body,
-            segment: strided(p.segment, options.search_points),
+            segment: strided(p.segment.points, options.search_points),
             pixels,
             roi,
             hypotheses: p.hypotheses,
@@ -446,7 +458,7 @@ fn prepare(
         Detection::Mask(_) => &[&model.matcher],
     };
     let mut prepared = Prepared {
-        segment: Vec::new(),
+        segment: PointCloud::new(Vec::new()),
         hypotheses: Vec::new(),
         single: None,
     };
@@ -474,6 +486,78 @@ fn prepare(
             }
         }
     }
-    prepared.segment = segment.cloud.points;
+    prepared.segment = segment.cloud;
     Ok(prepared)
+}
+
+/// Segment points farther than this from every other object's best hypothesis are what
+/// [`peel_boxes`] matches again, m: twice the matcher's δ for a 15 cm object, since
+/// hypotheses are not yet refined.
+const PEEL_DISTANCE: f64 = 0.01;
+/// Other objects' hypotheses explaining less than this fraction of their own segment are too
+/// unsure to peel with.
+const PEEL_MIN_LCP: f64 = 0.4;
+/// A box is matched again only when peeling removed at least this fraction of its points
+/// (else the second match would repeat the first).
+const PEEL_MIN_REMOVED: f64 = 0.15;
+
+/// Second hypotheses for box detections: each box's points that the other detections' best
+/// hypotheses do not explain are matched again, and those hypotheses join the first ones.
+///
+/// A box around a stacked or occluded object holds mostly other objects' points, and its
+/// first match sees them all; once the objects in front are roughly placed, what is left is
+/// mostly the occluded object's visible part.
+fn peel_boxes(
+    detections: &[DetectedInstance],
+    objects: &[&ObjectAssets],
+    prepared: &mut [Result<Prepared, String>],
+    options: &EstimateOptions,
+) {
+    let others: Vec<Option<(usize, Isometry3<f64>)>> = prepared
+        .iter()
+        .enumerate()
+        .map(|(j, p)| {
+            let p = p.as_ref().ok()?;
+            let &(pose, lcp) = p.hypotheses.first()?;
+            (lcp >= PEEL_MIN_LCP).then_some((j, pose.inverse()))
+        })
+        .collect();
+    let peeled: Vec<Option<Hypotheses>> = prepared
+        .par_iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let p = p.as_ref().ok()?;
+            if !matches!(detections[i].detection, Detection::Box(_)) || p.hypotheses.is_empty() {
+                return None;
+            }
+            let keep: Vec<usize> = (0..p.segment.len())
+                .filter(|&k| {
+                    !others.iter().flatten().any(|(j, model_from_camera)| {
+                        *j != i
+                            && objects[*j]
+                                .model
+                                .index
+                                .nearest_within(
+                                    &(model_from_camera * p.segment.points[k]),
+                                    PEEL_DISTANCE,
+                                )
+                                .is_some()
+                    })
+                })
+                .collect();
+            let removed = 1.0 - keep.len() as f64 / p.segment.len().max(1) as f64;
+            if removed < PEEL_MIN_REMOVED {
+                return None;
+            }
+            let model = &objects[i].model;
+            let rest = p.segment.select(&keep);
+            let h = object_hypotheses_with(model, &model.matcher, &rest, &options.cluster).ok()?;
+            Some(h.hypotheses.iter().map(|x| (x.pose, x.best_lcp)).collect())
+        })
+        .collect();
+    for (p, extra) in prepared.iter_mut().zip(peeled) {
+        if let (Ok(p), Some(extra)) = (p, extra) {
+            p.hypotheses.extend(extra);
+        }
+    }
 }

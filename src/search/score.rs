@@ -5,6 +5,10 @@
 //! ε. The score is the fraction of agreeing pixels, in [0, 1]; the paper counted them, which
 //! ties its exploration constant to the image size (see [`super::SearchOptions::exploration`]).
 //!
+//! With [`super::SearchOptions::owned_pixels`] a rendered pixel agrees only where the
+//! detection of the object rendered there observes it: an object placed over another
+//! object's pixels is not credited for explaining them.
+//!
 //! Only a region of interest is rendered and scanned: the tree's detection boxes and the
 //! projected bounding boxes of the placed objects, which contain every pixel of both sets.
 
@@ -18,8 +22,12 @@ use crate::render::{Instance, Intrinsics, Roi};
 /// The observed side of a tree's score, built once per tree.
 #[derive(Debug, Clone)]
 pub struct TreePixels {
-    /// Row-major, the image's size: observed off-surface pixel of one of the tree's objects.
-    observed: Vec<bool>,
+    /// Row-major, the image's size: which of the tree's objects observe each pixel (bit `k`
+    /// for the tree's `k`-th object; 0: none). Off-surface pixels of a detection only.
+    owners: Vec<u64>,
+    /// The owner bit of each object of the context (0 for objects outside the tree, and for
+    /// every object when the tree has more than 64: then any owner counts).
+    bit: Vec<u64>,
     /// Union of the tree's detection boxes.
     roi: Roi,
 }
@@ -28,17 +36,25 @@ impl TreePixels {
     /// The observed pixels and boxes of the objects `tree` (indices into `context.objects`).
     pub fn new(context: &SearchContext<'_>, tree: &[usize]) -> Self {
         let k = &context.observation.intrinsics;
-        let mut observed = vec![false; (k.width * k.height) as usize];
+        let mut owners = vec![0u64; (k.width * k.height) as usize];
+        let mut bit = vec![0u64; context.objects.len()];
         let mut roi: Option<Roi> = None;
-        for &i in tree {
+        for (n, &i) in tree.iter().enumerate() {
             let object = &context.objects[i];
+            let own = if tree.len() <= 64 {
+                1u64 << n
+            } else {
+                u64::MAX
+            };
+            bit[i] = own;
             for &p in &object.pixels {
-                observed[p as usize] = true;
+                owners[p as usize] |= own;
             }
             roi = Some(roi.map_or(object.roi, |r| r.union(&object.roi)));
         }
         TreePixels {
-            observed,
+            owners,
+            bit,
             roi: roi.unwrap_or(Roi {
                 x0: 0,
                 y0: 0,
@@ -46,6 +62,14 @@ impl TreePixels {
                 y1: 1,
             }),
         }
+    }
+
+    /// Whether a pixel rendered by `object` (index into the context's objects) may agree:
+    /// always, unless ownership is asked for; then only where `object`'s own detection
+    /// observes the pixel.
+    #[inline]
+    fn may_agree(&self, pixel: usize, object: usize, owned_only: bool) -> bool {
+        !owned_only || self.owners[pixel] & self.bit[object] != 0
     }
 }
 
@@ -88,18 +112,24 @@ pub fn render_score<'a>(
 ) -> Result<f64, SearchError> {
     let roi = render_placed(context, workspace, tree, placed)?;
     let epsilon = context.options.depth_tolerance as f32;
+    let owned_only = context.options.owned_pixels;
     let width = context.observation.intrinsics.width as usize;
-    let rendered = workspace.renderer.depth();
+    let (rendered, ids) = (workspace.renderer.depth(), workspace.renderer.ids());
     let observed = &context.observation.depth;
     let (mut considered, mut agreeing) = (0u32, 0u32);
     for y in roi.y0 as usize..roi.y1 as usize {
         let row = y * width;
         for i in row + roi.x0 as usize..row + roi.x1 as usize {
             let r = rendered[i];
-            if r > 0.0 || tree.observed[i] {
+            if r > 0.0 || tree.owners[i] != 0 {
                 considered += 1;
                 let o = observed[i];
-                agreeing += u32::from(r > 0.0 && o > 0.0 && (r - o).abs() < epsilon);
+                agreeing += u32::from(
+                    r > 0.0
+                        && o > 0.0
+                        && (r - o).abs() < epsilon
+                        && tree.may_agree(i, placed[usize::from(ids[i] - 1)].object, owned_only),
+                );
             }
         }
     }
@@ -124,6 +154,7 @@ pub fn object_scores<'a>(
 ) -> Result<Vec<f64>, SearchError> {
     let roi = render_placed(context, workspace, tree, placed)?;
     let epsilon = context.options.depth_tolerance as f32;
+    let owned_only = context.options.owned_pixels;
     let width = context.observation.intrinsics.width as usize;
     let (rendered, ids) = (workspace.renderer.depth(), workspace.renderer.ids());
     let observed = &context.observation.depth;
@@ -135,7 +166,11 @@ pub fn object_scores<'a>(
                 let n = usize::from(ids[i] - 1);
                 considered[n] += 1;
                 let (r, o) = (rendered[i], observed[i]);
-                agreeing[n] += u32::from(o > 0.0 && (r - o).abs() < epsilon);
+                agreeing[n] += u32::from(
+                    o > 0.0
+                        && (r - o).abs() < epsilon
+                        && tree.may_agree(i, placed[n].object, owned_only),
+                );
             }
         }
     }
