@@ -347,10 +347,10 @@ fn options_out_of_range_are_refused() {
     }
 }
 
-/// The score credits an object only for pixels its own detection observes: object 0 placed at
-/// its true pose, but with object 1's mask as its detection, explains none of its detection's
-/// pixels. The paper's score (`owned_pixels: false`) credits it for the pixels it covers all
-/// the same.
+/// The score does not credit an object for pixels another detection observes: objects 0 and
+/// 1 placed at their true poses, but each with the other's mask as its detection, explain
+/// none of their detections' pixels. The paper's score (`owned_pixels: false`) credits them
+/// for the pixels they cover all the same.
 #[test]
 fn an_object_is_not_credited_for_pixels_another_detection_observes() {
     let view = three_dependency_view();
@@ -358,26 +358,32 @@ fn an_object_is_not_credited_for_pixels_another_detection_observes() {
     let surface = frame_surface_plane(&view.frame, &SegmentOptions::default())
         .unwrap()
         .expect("the table fills the view");
-    let (id, truth, _) = &view.instances[0];
-    let wrong = Detection::Mask(view.instances[1].2.clone());
-    let (pixels, roi) = observed_pixels(&view.frame, &wrong, Some(&surface), 0.005).unwrap();
     let segment_options = SegmentOptions {
         surface: Some(surface),
         ..SegmentOptions::default()
     };
-    let segment = extract_segment(&view.frame, &wrong, &segment_options).unwrap();
-    let object = SearchObject {
-        object_id: *id,
-        mesh: &f.set.meshes[id],
-        model: &view.models[0],
-        body: &f.set.bodies[id],
-        segment: segment.cloud.points,
-        pixels,
-        roi,
-        hypotheses: vec![(*truth, 1.0)],
-    };
+    let objects: Vec<SearchObject<'_>> = [(0, 1), (1, 0)]
+        .iter()
+        .map(|&(k, mask_of)| {
+            let (id, truth, _) = &view.instances[k];
+            let swapped = Detection::Mask(view.instances[mask_of].2.clone());
+            let (pixels, roi) =
+                observed_pixels(&view.frame, &swapped, Some(&surface), 0.005).unwrap();
+            let segment = extract_segment(&view.frame, &swapped, &segment_options).unwrap();
+            SearchObject {
+                object_id: *id,
+                mesh: &f.set.meshes[id],
+                model: &view.models[k],
+                body: &f.set.bodies[id],
+                segment: segment.cloud.points,
+                pixels,
+                roi,
+                hypotheses: vec![(*truth, 1.0)],
+            }
+        })
+        .collect();
     let observation = Observation::new(&view.frame, Some(&surface));
-    let score = |owned_pixels| {
+    let scores = |owned_pixels| {
         let options = SearchOptions {
             owned_pixels,
             physics: None,
@@ -387,18 +393,15 @@ fn an_object_is_not_credited_for_pixels_another_detection_observes() {
             },
             ..SearchOptions::default()
         };
-        let found = search_scene(
-            &observation,
-            std::slice::from_ref(&object),
-            SearchMethod::Mcts,
-            &options,
-        )
-        .unwrap();
-        found.estimates[0].score
+        let found = search_scene(&observation, &objects, SearchMethod::Mcts, &options).unwrap();
+        assert_eq!(found.trees.len(), 1, "both objects in one tree");
+        found.estimates.iter().map(|e| e.score).collect::<Vec<_>>()
     };
-    let (owned, paper) = (score(true), score(false));
-    assert!(owned < 0.05, "owned pixels: {owned}");
-    assert!(paper > 0.3, "the paper's score: {paper}");
+    let (owned, paper) = (scores(true), scores(false));
+    for (o, p) in owned.iter().zip(&paper) {
+        assert!(*o < 0.1, "owned pixels: {owned:?}");
+        assert!(*p > 0.3, "the paper's score: {paper:?}");
+    }
 }
 
 /// Box detections of the stacked view get second hypotheses from the points the other

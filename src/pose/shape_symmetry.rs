@@ -203,6 +203,13 @@ mod tests {
                 name == "rawlings_baseball",
                 "{name}"
             );
+            if let Some((axis, _)) = s.revolution
+                && name != "rawlings_baseball"
+            {
+                // Round shapes are built about their model z.
+                assert!(axis.z.abs() > 0.999, "{name}: axis {axis:?}");
+                println!("{name}: {} motions", s.motions.len());
+            }
         }
     }
 }

@@ -5,9 +5,9 @@
 //! ε. The score is the fraction of agreeing pixels, in [0, 1]; the paper counted them, which
 //! ties its exploration constant to the image size (see [`super::SearchOptions::exploration`]).
 //!
-//! With [`super::SearchOptions::owned_pixels`] a rendered pixel agrees only where the
-//! detection of the object rendered there observes it: an object placed over another
-//! object's pixels is not credited for explaining them.
+//! With [`super::SearchOptions::owned_pixels`] a rendered pixel does not agree where other
+//! detections observe it and the detection of the object rendered there does not: an object
+//! placed over another object's pixels is not credited for explaining them.
 //!
 //! Only a region of interest is rendered and scanned: the tree's detection boxes and the
 //! projected bounding boxes of the placed objects, which contain every pixel of both sets.
@@ -65,11 +65,13 @@ impl TreePixels {
     }
 
     /// Whether a pixel rendered by `object` (index into the context's objects) may agree:
-    /// always, unless ownership is asked for; then only where `object`'s own detection
-    /// observes the pixel.
+    /// always, unless ownership is asked for; then not where other detections of the tree
+    /// observe the pixel and `object`'s own does not. Pixels no detection observes (the
+    /// band along the resting surface, outside every box) agree as in the paper's score.
     #[inline]
     fn may_agree(&self, pixel: usize, object: usize, owned_only: bool) -> bool {
-        !owned_only || self.owners[pixel] & self.bit[object] != 0
+        let owners = self.owners[pixel];
+        !owned_only || owners == 0 || owners & self.bit[object] != 0
     }
 }
 
