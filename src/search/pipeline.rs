@@ -513,15 +513,25 @@ fn peel_boxes(
     prepared: &mut [Result<Prepared, String>],
     options: &EstimateOptions,
 ) {
-    let others: Vec<Option<(usize, Isometry3<f64>)>> = prepared
+    // (detection, model_from_camera) of every confident best hypothesis.
+    let others: Vec<(usize, Isometry3<f64>)> = prepared
         .iter()
         .enumerate()
-        .map(|(j, p)| {
-            let p = p.as_ref().ok()?;
-            let &(pose, lcp) = p.hypotheses.first()?;
+        .filter_map(|(j, p)| {
+            let &(pose, lcp) = p.as_ref().ok()?.hypotheses.first()?;
             (lcp >= PEEL_MIN_LCP).then_some((j, pose.inverse()))
         })
         .collect();
+    let explained_by_another = |i: usize, point: &nalgebra::Point3<f64>| {
+        others.iter().any(|(j, model_from_camera)| {
+            *j != i
+                && objects[*j]
+                    .model
+                    .index
+                    .nearest_within(&(model_from_camera * point), PEEL_DISTANCE)
+                    .is_some()
+        })
+    };
     let peeled: Vec<Option<Hypotheses>> = prepared
         .par_iter()
         .enumerate()
@@ -531,19 +541,7 @@ fn peel_boxes(
                 return None;
             }
             let keep: Vec<usize> = (0..p.segment.len())
-                .filter(|&k| {
-                    !others.iter().flatten().any(|(j, model_from_camera)| {
-                        *j != i
-                            && objects[*j]
-                                .model
-                                .index
-                                .nearest_within(
-                                    &(model_from_camera * p.segment.points[k]),
-                                    PEEL_DISTANCE,
-                                )
-                                .is_some()
-                    })
-                })
+                .filter(|&k| !explained_by_another(i, &p.segment.points[k]))
                 .collect();
             let removed = 1.0 - keep.len() as f64 / p.segment.len().max(1) as f64;
             if removed < PEEL_MIN_REMOVED {
