@@ -17,6 +17,7 @@ use physcell::dataset::reader::BopDataset;
 use physcell::detect::DetectedInstance;
 use physcell::geometry::uniform_rotation;
 use physcell::pose::hypotheses::PoseModel;
+use physcell::pose::plane::Plane;
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, frame_surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
 use physcell::search::pipeline::{Assets, EstimateOptions, prepare_image};
@@ -123,35 +124,49 @@ fn hypotheses(truth: &Isometry3<f64>, rng: &mut ChaCha8Rng) -> Vec<(Isometry3<f6
     h
 }
 
-fn search(view: &View, options: &SearchOptions, method: SearchMethod) -> SceneEstimate {
-    let f = common::builtin_world();
-    let surface = frame_surface_plane(&view.frame, &SegmentOptions::default())
+/// The resting surface of the view (the table fills it).
+fn table(view: &View) -> Plane {
+    frame_surface_plane(&view.frame, &SegmentOptions::default())
         .unwrap()
-        .expect("the table fills the view");
+        .expect("the table fills the view")
+}
+
+/// Instance `k` of the view as a search object seen through `detection`.
+fn search_object<'a>(
+    view: &'a View,
+    k: usize,
+    detection: &Detection,
+    surface: &Plane,
+    hypotheses: Vec<(Isometry3<f64>, f64)>,
+) -> SearchObject<'a> {
+    let f = common::builtin_world();
+    let id = &view.instances[k].0;
     let segment_options = SegmentOptions {
-        surface: Some(surface),
+        surface: Some(*surface),
         ..SegmentOptions::default()
     };
+    let segment = extract_segment(&view.frame, detection, &segment_options).unwrap();
+    let (pixels, roi) = observed_pixels(&view.frame, detection, Some(surface), 0.005).unwrap();
+    SearchObject {
+        object_id: *id,
+        mesh: &f.set.meshes[id],
+        model: &view.models[k],
+        body: &f.set.bodies[id],
+        segment: segment.cloud.points,
+        pixels,
+        roi,
+        hypotheses,
+    }
+}
+
+fn search(view: &View, options: &SearchOptions, method: SearchMethod) -> SceneEstimate {
+    let surface = table(view);
     let mut rng = ChaCha8Rng::seed_from_u64(9);
-    let objects: Vec<SearchObject<'_>> = view
-        .instances
-        .iter()
-        .zip(&view.models)
-        .map(|((id, truth, mask), model)| {
+    let objects: Vec<SearchObject<'_>> = (0..view.instances.len())
+        .map(|k| {
+            let (_, truth, mask) = &view.instances[k];
             let detection = Detection::Mask(mask.clone());
-            let segment = extract_segment(&view.frame, &detection, &segment_options).unwrap();
-            let (pixels, roi) =
-                observed_pixels(&view.frame, &detection, Some(&surface), 0.005).unwrap();
-            SearchObject {
-                object_id: *id,
-                mesh: &f.set.meshes[id],
-                model,
-                body: &f.set.bodies[id],
-                segment: segment.cloud.points,
-                pixels,
-                roi,
-                hypotheses: hypotheses(truth, &mut rng),
-            }
+            search_object(view, k, &detection, &surface, hypotheses(truth, &mut rng))
         })
         .collect();
     let observation = Observation::new(&view.frame, Some(&surface));
@@ -354,32 +369,18 @@ fn options_out_of_range_are_refused() {
 #[test]
 fn an_object_is_not_credited_for_pixels_another_detection_observes() {
     let view = three_dependency_view();
-    let f = common::builtin_world();
-    let surface = frame_surface_plane(&view.frame, &SegmentOptions::default())
-        .unwrap()
-        .expect("the table fills the view");
-    let segment_options = SegmentOptions {
-        surface: Some(surface),
-        ..SegmentOptions::default()
-    };
+    let surface = table(view);
     let objects: Vec<SearchObject<'_>> = [(0, 1), (1, 0)]
         .iter()
         .map(|&(k, mask_of)| {
-            let (id, truth, _) = &view.instances[k];
             let swapped = Detection::Mask(view.instances[mask_of].2.clone());
-            let (pixels, roi) =
-                observed_pixels(&view.frame, &swapped, Some(&surface), 0.005).unwrap();
-            let segment = extract_segment(&view.frame, &swapped, &segment_options).unwrap();
-            SearchObject {
-                object_id: *id,
-                mesh: &f.set.meshes[id],
-                model: &view.models[k],
-                body: &f.set.bodies[id],
-                segment: segment.cloud.points,
-                pixels,
-                roi,
-                hypotheses: vec![(*truth, 1.0)],
-            }
+            search_object(
+                view,
+                k,
+                &swapped,
+                &surface,
+                vec![(view.instances[k].1, 1.0)],
+            )
         })
         .collect();
     let observation = Observation::new(&view.frame, Some(&surface));

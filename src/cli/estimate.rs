@@ -66,15 +66,14 @@ pub struct EstimateArgs {
     /// ablation (unmodelled supports such as bin walls break the settle).
     #[arg(long, value_enum, default_value = "on")]
     physics: Toggle,
-    /// The search's render score credits an object only for pixels its own detection
-    /// observes; `off` is the paper's score.
+    /// The search's render score does not credit an object for pixels only other detections
+    /// observe; `off` is the paper's score.
     #[arg(long, value_enum, default_value = "on")]
     owned_pixels: Toggle,
     /// Box detections are matched a second time on the points the other detections' best
     /// hypotheses leave unexplained; `off` matches each box once.
     #[arg(long, value_enum, default_value = "on")]
     peel_boxes: Toggle,
-
     /// Physics steps (1/240 s) of each settle: enough to resolve contacts, not to let a
     /// misplaced object slide away.
     #[arg(long, default_value_t = 120)]

@@ -208,7 +208,6 @@ mod tests {
             {
                 // Round shapes are built about their model z.
                 assert!(axis.z.abs() > 0.999, "{name}: axis {axis:?}");
-                println!("{name}: {} motions", s.motions.len());
             }
         }
     }

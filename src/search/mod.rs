@@ -54,9 +54,10 @@ pub struct SearchOptions {
     pub exploration: f64,
     /// ε of the render score: depths closer than this agree, m. Default 5 mm (the paper's).
     pub depth_tolerance: f64,
-    /// A rendered pixel agrees only where the detection of the object rendered there
-    /// observes it (see [`score`]). Off is the paper's score, which credits an object placed
-    /// over another object's pixels as much as that object. Default on.
+    /// A rendered pixel does not agree where other detections of the tree observe it and the
+    /// detection of the object rendered there does not (see [`score`]). Off is the paper's
+    /// score, which credits an object placed over another object's pixels as much as that
+    /// object. Default on.
     pub owned_pixels: bool,
     /// A segment point within this distance of a placed object's surface is explained by it
     /// and left out of the next object's ICP, m. Default 5 mm (the matcher's δ).

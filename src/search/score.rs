@@ -25,15 +25,17 @@ pub struct TreePixels {
     /// Row-major, the image's size: which of the tree's objects observe each pixel (bit `k`
     /// for the tree's `k`-th object; 0: none). Off-surface pixels of a detection only.
     owners: Vec<u64>,
-    /// The owner bit of each object of the context (0 for objects outside the tree, and for
-    /// every object when the tree has more than 64: then any owner counts).
+    /// The owner bits each object of the context may agree on: its own bit; every bit when
+    /// ownership is off or the tree has more than 64 objects (then any owner counts); 0 for
+    /// objects outside the tree.
     bit: Vec<u64>,
     /// Union of the tree's detection boxes.
     roi: Roi,
 }
 
 impl TreePixels {
-    /// The observed pixels and boxes of the objects `tree` (indices into `context.objects`).
+    /// The observed pixels and boxes of the objects `tree` (indices into `context.objects`),
+    /// and what each may agree on under the options' `owned_pixels`.
     pub fn new(context: &SearchContext<'_>, tree: &[usize]) -> Self {
         let k = &context.observation.intrinsics;
         let mut owners = vec![0u64; (k.width * k.height) as usize];
@@ -46,7 +48,11 @@ impl TreePixels {
             } else {
                 u64::MAX
             };
-            bit[i] = own;
+            bit[i] = if context.options.owned_pixels {
+                own
+            } else {
+                u64::MAX
+            };
             for &p in &object.pixels {
                 owners[p as usize] |= own;
             }
@@ -65,13 +71,13 @@ impl TreePixels {
     }
 
     /// Whether a pixel rendered by `object` (index into the context's objects) may agree:
-    /// always, unless ownership is asked for; then not where other detections of the tree
-    /// observe the pixel and `object`'s own does not. Pixels no detection observes (the
-    /// band along the resting surface, outside every box) agree as in the paper's score.
+    /// not where other detections of the tree observe the pixel and `object`'s own does not
+    /// (with ownership on). Pixels no detection observes (the band along the resting surface,
+    /// outside every box) agree as in the paper's score.
     #[inline]
-    fn may_agree(&self, pixel: usize, object: usize, owned_only: bool) -> bool {
+    fn may_agree(&self, pixel: usize, object: usize) -> bool {
         let owners = self.owners[pixel];
-        !owned_only || owners == 0 || owners & self.bit[object] != 0
+        owners == 0 || owners & self.bit[object] != 0
     }
 }
 
@@ -114,7 +120,6 @@ pub fn render_score<'a>(
 ) -> Result<f64, SearchError> {
     let roi = render_placed(context, workspace, tree, placed)?;
     let epsilon = context.options.depth_tolerance as f32;
-    let owned_only = context.options.owned_pixels;
     let width = context.observation.intrinsics.width as usize;
     let (rendered, ids) = (workspace.renderer.depth(), workspace.renderer.ids());
     let observed = &context.observation.depth;
@@ -130,7 +135,7 @@ pub fn render_score<'a>(
                     r > 0.0
                         && o > 0.0
                         && (r - o).abs() < epsilon
-                        && tree.may_agree(i, placed[usize::from(ids[i] - 1)].object, owned_only),
+                        && tree.may_agree(i, placed[usize::from(ids[i] - 1)].object),
                 );
             }
         }
@@ -156,7 +161,6 @@ pub fn object_scores<'a>(
 ) -> Result<Vec<f64>, SearchError> {
     let roi = render_placed(context, workspace, tree, placed)?;
     let epsilon = context.options.depth_tolerance as f32;
-    let owned_only = context.options.owned_pixels;
     let width = context.observation.intrinsics.width as usize;
     let (rendered, ids) = (workspace.renderer.depth(), workspace.renderer.ids());
     let observed = &context.observation.depth;
@@ -169,9 +173,7 @@ pub fn object_scores<'a>(
                 considered[n] += 1;
                 let (r, o) = (rendered[i], observed[i]);
                 agreeing[n] += u32::from(
-                    o > 0.0
-                        && (r - o).abs() < epsilon
-                        && tree.may_agree(i, placed[n].object, owned_only),
+                    o > 0.0 && (r - o).abs() < epsilon && tree.may_agree(i, placed[n].object),
                 );
             }
         }
