@@ -414,6 +414,7 @@ fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
     ]);
     assert_eq!(code, 0, "{err}");
     let csv = dir.path().join("mcts.csv");
+    let hypotheses = dir.path().join("hypotheses.csv");
     let (code, stdout, err) = physcell(&[
         "estimate",
         "--scenes",
@@ -430,12 +431,23 @@ fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
         "40",
         "--out",
         csv.to_str().unwrap(),
+        "--hypotheses",
+        hypotheses.to_str().unwrap(),
         "--json",
     ]);
     assert_eq!(code, 0, "{err}");
     let v = json(&stdout);
     assert_eq!(v["images"], 1, "{stdout}");
     let rows = physcell::dataset::results::read_results(&csv).unwrap();
+    let candidates = physcell::dataset::results::read_results(&hypotheses).unwrap();
+    // Each estimated object had hypotheses; every one is written.
+    for r in &rows {
+        assert!(
+            candidates.iter().any(|c| c.obj_id == r.obj_id),
+            "{candidates:?}"
+        );
+    }
+    assert!(candidates.len() > rows.len());
     assert_eq!(v["instances"].as_u64().unwrap(), rows.len() as u64);
     assert!(!rows.is_empty() && rows.iter().all(|r| r.im_id == 0 && r.time > 0.0));
     assert!(
@@ -473,6 +485,24 @@ fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
         v["missed"].as_u64().unwrap() + v["matched"].as_u64().unwrap(),
         v["instances"].as_u64().unwrap()
     );
+    // Each instance takes its closest hypothesis: the matches are those of the estimates, and
+    // the hypotheses not taken are alternatives, not false positives.
+    let (code, stdout, err) = physcell(&[
+        "eval",
+        "--scenes",
+        out,
+        "--results",
+        hypotheses.to_str().unwrap(),
+        "--matching",
+        "closest",
+        "--max-images",
+        "1",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let closest = json(&stdout);
+    assert_eq!(closest["matched"], v["matched"], "{stdout}");
+    assert_eq!(closest["false_positives"], 0, "{stdout}");
     // Bad detectors are named.
     for (detector, message) in [
         ("onnx:model.onnx", "model.onnx: No such file"),

@@ -2,8 +2,9 @@
 //! hypotheses per object, all but one far off, MCTS finds and refines the right one for every
 //! object; the result is the same for a seed whatever the number of threads; physics keeps
 //! the objects out of the table; budgets and small trees stop the search; bad options are
-//! refused; the score credits an object only for its own detection's pixels; box detections
-//! get second hypotheses from the points the other objects leave.
+//! refused; the score credits an object only for its own detection's pixels and does not
+//! charge it for depth the sensor did not return; box detections get second hypotheses from
+//! the points the other objects leave.
 
 mod common;
 
@@ -20,8 +21,10 @@ use physcell::pose::hypotheses::PoseModel;
 use physcell::pose::plane::Plane;
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, frame_surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
+use physcell::search::expand::{Placed, SearchContext, Workspace};
 use physcell::search::pipeline::{Assets, EstimateOptions, prepare_image};
 use physcell::search::problem::{Observation, SearchObject, observed_pixels};
+use physcell::search::score::{TreePixels, render_score};
 use physcell::search::{SceneEstimate, SearchError, SearchMethod, SearchOptions, search_scene};
 use physcell::world::arrangement::{ArrangeOptions, SceneCategory};
 use physcell::world::objects::ObjectId;
@@ -403,6 +406,108 @@ fn an_object_is_not_credited_for_pixels_another_detection_observes() {
         assert!(*o < 0.1, "owned pixels: {owned:?}");
         assert!(*p > 0.3, "the paper's score: {paper:?}");
     }
+}
+
+/// The same with the other detection in another tree: its pixels are not free for an object
+/// rendered over them either.
+#[test]
+fn detections_of_other_trees_own_their_pixels() {
+    let view = three_dependency_view();
+    let surface = table(view);
+    let objects: Vec<SearchObject<'_>> = [(0, 1), (1, 0)]
+        .iter()
+        .map(|&(k, mask_of)| {
+            let swapped = Detection::Mask(view.instances[mask_of].2.clone());
+            search_object(
+                view,
+                k,
+                &swapped,
+                &surface,
+                vec![(view.instances[k].1, 1.0)],
+            )
+        })
+        .collect();
+    let observation = Observation::new(&view.frame, Some(&surface));
+    let placed = [Placed {
+        object: 0,
+        pose: view.instances[0].1,
+    }];
+    let score = |owned_pixels| {
+        let options = SearchOptions {
+            owned_pixels,
+            ..SearchOptions::default()
+        };
+        let context = SearchContext {
+            observation: &observation,
+            objects: &objects,
+            options: &options,
+        };
+        let mut workspace = Workspace::new(&context);
+        // Object 0 searched as a tree of its own; object 1's detection covers where it is.
+        let pixels = TreePixels::new(&context, &[0]);
+        render_score(&context, &mut workspace, &pixels, &placed).unwrap()
+    };
+    let (owned, paper) = (score(true), score(false));
+    assert!(owned < 0.1, "owned pixels: {owned}");
+    assert!(paper > 0.3, "the paper's score: {paper}");
+}
+
+/// Depth the sensor did not return is no evidence against a pose: with a third of an object's
+/// visible pixels turned into holes (as grazing faces and depth edges are), the true scene
+/// scores as it did on the whole depth image.
+#[test]
+fn the_true_scene_is_not_charged_for_missing_depth() {
+    let view = three_dependency_view();
+    let surface = table(view);
+    let width = view.frame.intrinsics.width as usize;
+    let mask = &view.instances[0].2;
+    let rows: Vec<usize> = (0..mask.len())
+        .filter(|&i| mask[i])
+        .map(|i| i / width)
+        .collect();
+    let cut = rows[0] + (rows[rows.len() - 1] - rows[0]) / 3;
+    let mut holed = view.frame.clone();
+    for (i, _) in mask
+        .iter()
+        .enumerate()
+        .filter(|(i, m)| **m && i / width < cut)
+    {
+        holed.depth[i] = 0;
+    }
+    let score = |frame: &RgbdFrame| {
+        let objects: Vec<SearchObject<'_>> = (0..view.instances.len())
+            .map(|k| {
+                let (_, truth, mask) = &view.instances[k];
+                let detection = Detection::Mask(mask.clone());
+                let mut object = search_object(view, k, &detection, &surface, vec![(*truth, 1.0)]);
+                (object.pixels, object.roi) =
+                    observed_pixels(frame, &detection, Some(&surface), 0.005).unwrap();
+                object
+            })
+            .collect();
+        let observation = Observation::new(frame, Some(&surface));
+        let options = SearchOptions::default();
+        let context = SearchContext {
+            observation: &observation,
+            objects: &objects,
+            options: &options,
+        };
+        let mut workspace = Workspace::new(&context);
+        let pixels = TreePixels::new(&context, &[0, 1, 2]);
+        let placed: Vec<Placed> = (0..view.instances.len())
+            .map(|object| Placed {
+                object,
+                pose: view.instances[object].1,
+            })
+            .collect();
+        render_score(&context, &mut workspace, &pixels, &placed).unwrap()
+    };
+    let (whole, with_holes) = (score(&view.frame), score(&holed));
+    assert!(whole > 0.8, "true scene on the whole depth: {whole}");
+    assert!(
+        (whole - with_holes).abs() < 0.02,
+        "whole {whole}, with holes {with_holes}"
+    );
 }
 
 /// Box detections of the stacked view get second hypotheses from the points the other

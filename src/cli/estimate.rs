@@ -14,7 +14,9 @@ use physcell::dataset::reader::BopDataset;
 use physcell::dataset::results::{ResultRow, write_results};
 use physcell::detect::{AnnotatedImage, DetectorInput, DetectorSpec};
 use physcell::pose::super4pcs::Super4pcsOptions;
-use physcell::search::pipeline::{Assets, EstimateOptions, Method, estimate_image};
+use physcell::search::pipeline::{
+    Assets, EstimateOptions, InstanceEstimate, Method, estimate_image,
+};
 use physcell::world::ConvexCache;
 
 use super::progress::scenes_bar;
@@ -97,6 +99,10 @@ pub struct EstimateArgs {
     /// Results CSV to write.
     #[arg(long)]
     out: PathBuf,
+    /// Also write every hypothesis the search started from (BOP results CSV, score = LCP),
+    /// for `eval --matching closest`: were good poses among them at all?
+    #[arg(long)]
+    hypotheses: Option<PathBuf>,
     /// Print a JSON summary.
     #[arg(long)]
     json: bool,
@@ -150,7 +156,8 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
         );
     }
     let bar = scenes_bar(scene_ids.len());
-    let (mut rows, mut images, mut expansions) = (Vec::new(), 0usize, 0usize);
+    let (mut rows, mut candidates, mut images, mut expansions) =
+        (Vec::new(), Vec::new(), 0usize, 0usize);
     let (mut seconds, mut search_seconds, mut skipped) = (0.0, 0.0, 0usize);
     for scene in scene_ids {
         let reader = data.open_scene(&args.split, scene)?;
@@ -177,14 +184,16 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
                 tracing::debug!("scene {scene} image {im} detection {i}: no estimate ({why})");
             }
             skipped += estimate.skipped.len();
-            rows.extend(estimate.estimates.iter().map(|e| ResultRow {
+            let row = |e: &InstanceEstimate| ResultRow {
                 scene_id: scene,
                 im_id: im,
                 obj_id: e.object_id.0,
                 score: e.score,
                 pose: e.pose,
                 time,
-            }));
+            };
+            rows.extend(estimate.estimates.iter().map(row));
+            candidates.extend(estimate.candidates.iter().map(row));
             images += 1;
             seconds += time;
             search_seconds += estimate.search_time.as_secs_f64();
@@ -194,6 +203,9 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
     }
     bar.finish_and_clear();
     write_results(&args.out, &rows)?;
+    if let Some(path) = &args.hypotheses {
+        write_results(path, &candidates)?;
+    }
     let per_image = seconds / images.max(1) as f64;
     let rate = if search_seconds > 0.0 {
         expansions as f64 / search_seconds

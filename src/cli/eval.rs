@@ -10,7 +10,7 @@ use super::progress::images_bar;
 use physcell::dataset::bop::write_atomic;
 use physcell::dataset::reader::BopDataset;
 use physcell::eval::{
-    EvalJob, EvalOptions, EvalReport, SymmetrySource, instances_csv, markdown_table,
+    EvalJob, EvalOptions, EvalReport, MatchingRule, SymmetrySource, instances_csv, markdown_table,
 };
 
 #[derive(Debug, Args)]
@@ -43,6 +43,11 @@ pub struct EvalArgs {
     /// Only the first N images of each scene (as `estimate --max-images N` ran).
     #[arg(long)]
     max_images: Option<usize>,
+    /// How estimates are matched to instances: `one-to-one` (BOP: in score order) or
+    /// `closest` (each instance its nearest estimate; on `estimate --hypotheses` output, the
+    /// best the candidates allow).
+    #[arg(long, value_enum, default_value = "one-to-one")]
+    matching: MatchingArg,
     /// The method's name in the table (default: the results file's stem).
     #[arg(long)]
     method_name: Option<String>,
@@ -55,6 +60,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
     options.symmetries = match args.symmetries {
         SymmetryArg::Declared => SymmetrySource::Declared,
         SymmetryArg::Shape => SymmetrySource::Shape,
+    };
+    options.matching = match args.matching {
+        MatchingArg::OneToOne => MatchingRule::OneToOne,
+        MatchingArg::Closest => MatchingRule::Closest,
     };
     if let Some(dir) = &args.overlays {
         options = options.with_overlays(dir);
@@ -113,4 +122,13 @@ enum SymmetryArg {
     Declared,
     /// Also the mesh's shape symmetries.
     Shape,
+}
+
+/// `--matching`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum MatchingArg {
+    /// In score order, each estimate its nearest free instance.
+    OneToOne,
+    /// Each instance its nearest estimate.
+    Closest,
 }

@@ -49,6 +49,35 @@ pub fn match_one_to_one(
     matching
 }
 
+/// Matches every instance to the estimate closest to it, whatever its score, an estimate
+/// serving as many instances as it is closest to: the best any choice among the estimates
+/// could score. Given all of a method's candidates (`estimate --hypotheses`), it says whether
+/// a good pose was among them at all, that is, whether the candidates or the choice limit
+/// the accuracy. Estimates no instance takes are alternatives, not false positives; an
+/// instance is missed only when there is no estimate. Ties go to the earlier estimate and a
+/// NaN cost never wins, as in [`match_one_to_one`].
+pub fn match_closest(
+    estimates: usize,
+    instances: usize,
+    mut cost: impl FnMut(usize, usize) -> f64,
+) -> Matching {
+    let mut matching = Matching::default();
+    for g in 0..instances {
+        let mut best: Option<(usize, f64)> = None;
+        for e in 0..estimates {
+            let c = cost(e, g);
+            if best.is_none_or(|(_, b)| c < b || (b.is_nan() && !c.is_nan())) {
+                best = Some((e, c));
+            }
+        }
+        match best {
+            Some((e, _)) => matching.pairs.push((e, g)),
+            None => matching.missed.push(g),
+        }
+    }
+    matching
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -91,5 +120,17 @@ mod tests {
         // Every estimate still gets an instance; a real cost beats NaN.
         assert_eq!(m.pairs.len(), 2);
         assert!(m.pairs.iter().any(|&(_, g)| g == 1));
+    }
+
+    #[test]
+    fn closest_matching_ignores_scores_and_shares_estimates() {
+        let at = [0.1f64, 0.9, 3.0];
+        let inst = [0.0, 0.2, 1.0];
+        let m = match_closest(3, 3, |e, g| (at[e] - inst[g]).abs());
+        // 0.1 serves both instances near it; 3.0 is nobody's and is not a false positive.
+        assert_eq!(m.pairs, vec![(0, 0), (0, 1), (1, 2)]);
+        assert!(m.missed.is_empty() && m.false_positives.is_empty());
+        let m = match_closest(0, 2, |_, _| 0.0);
+        assert_eq!(m.missed, vec![0, 1]);
     }
 }

@@ -18,4 +18,6 @@ pub mod run;
 pub mod vsd;
 
 pub use report::{EvalReport, InstanceScore, Summary, instances_csv, markdown_table};
-pub use run::{EvalError, EvalJob, EvalOptions, Evaluation, SHAPE_TOLERANCE, SymmetrySource};
+pub use run::{
+    EvalError, EvalJob, EvalOptions, Evaluation, MatchingRule, SHAPE_TOLERANCE, SymmetrySource,
+};

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 
-use super::matching::match_one_to_one;
+use super::matching::{match_closest, match_one_to_one};
 use super::metrics::{ScoringModel, ScoringModelError};
 use super::overlay::{draw_overlay, write_overlay};
 use super::report::{EvalReport, InstanceScore, Unmatched};
@@ -49,6 +49,20 @@ pub struct EvalOptions {
     /// Only the first this many images of each scene (in id order), as `estimate
     /// --max-images` ran; `None` for all.
     pub max_images: Option<usize>,
+    /// How estimates are matched to instances. Default [`MatchingRule::OneToOne`].
+    pub matching: MatchingRule,
+}
+
+/// How estimates are matched to annotated instances of their object.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MatchingRule {
+    /// The BOP rule ([`match_one_to_one`]): in order of score, each estimate takes its
+    /// nearest free instance. What a method's results are scored with.
+    #[default]
+    OneToOne,
+    /// Each instance takes its nearest estimate whatever the scores ([`match_closest`]): run
+    /// on all of a method's candidates, the best that choosing among them could score.
+    Closest,
 }
 
 /// Where the symmetries that errors are taken up to come from.
@@ -73,6 +87,7 @@ impl Default for EvalOptions {
             overlays: None,
             symmetries: SymmetrySource::Declared,
             max_images: None,
+            matching: MatchingRule::OneToOne,
         }
     }
 }
@@ -396,10 +411,14 @@ impl EvalJob {
                 outcome.missed += instances.iter().filter(|&&k| counts(k)).count();
                 continue;
             };
-            let scores: Vec<f64> = mine.iter().map(|e| e.score).collect();
-            let matching = match_one_to_one(&scores, instances.len(), |e, g| {
-                model.add_s(&mine[e].pose, &gts[instances[g]].pose())
-            });
+            let cost = |e: usize, g: usize| model.add_s(&mine[e].pose, &gts[instances[g]].pose());
+            let matching = match self.options.matching {
+                MatchingRule::OneToOne => {
+                    let scores: Vec<f64> = mine.iter().map(|e| e.score).collect();
+                    match_one_to_one(&scores, instances.len(), cost)
+                }
+                MatchingRule::Closest => match_closest(mine.len(), instances.len(), cost),
+            };
             outcome.false_positives += matching.false_positives.len();
             outcome.missed += matching
                 .missed

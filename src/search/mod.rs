@@ -54,8 +54,8 @@ pub struct SearchOptions {
     pub exploration: f64,
     /// ε of the render score: depths closer than this agree, m. Default 5 mm (the paper's).
     pub depth_tolerance: f64,
-    /// A rendered pixel does not agree where other detections of the tree observe it and the
-    /// detection of the object rendered there does not (see [`score`]). Off is the paper's
+    /// A rendered pixel does not agree where other detections observe it and the detection of
+    /// the object rendered there does not (see [`score`]). Off is the paper's
     /// score, which credits an object placed over another object's pixels as much as that
     /// object. Default on.
     pub owned_pixels: bool,

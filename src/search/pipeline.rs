@@ -184,6 +184,10 @@ pub struct ImageEstimate {
     pub estimates: Vec<InstanceEstimate>,
     /// Detections without an estimate and why (too few points, no candidate).
     pub skipped: Vec<Skipped>,
+    /// The hypotheses each detection entered the search with, score = their LCP (empty for
+    /// `single`): with [`crate::eval::MatchingRule::Closest`] they say whether a good pose was
+    /// among them.
+    pub candidates: Vec<InstanceEstimate>,
     /// Search expansions (0 for `single`).
     pub expansions: usize,
     /// Seconds in hypotheses (matching and clustering) and in the search.
@@ -391,6 +395,7 @@ pub fn estimate_image(
         return Ok(ImageEstimate {
             estimates,
             skipped,
+            candidates: Vec::new(),
             expansions: 0,
             hypothesis_time: started.elapsed(),
             search_time: Duration::ZERO,
@@ -418,9 +423,25 @@ pub fn estimate_image(
         })
         .collect();
     estimates.sort_by_key(|e| e.detection);
+    let candidates = image
+        .objects
+        .iter()
+        .zip(&image.detection_of)
+        .flat_map(|(o, &detection)| {
+            o.hypotheses
+                .iter()
+                .map(move |&(pose, lcp)| InstanceEstimate {
+                    detection,
+                    object_id: o.object_id,
+                    pose,
+                    score: lcp,
+                })
+        })
+        .collect();
     Ok(ImageEstimate {
         estimates,
         skipped: image.skipped,
+        candidates,
         expansions: found.expansions(),
         hypothesis_time,
         search_time: started.elapsed() - hypothesis_time,

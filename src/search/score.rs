@@ -1,13 +1,22 @@
 //! The render score of a scene hypothesis (the paper's `C(I_D, T_1:N)`): the tree's objects
 //! rendered at their poses, compared with the observed depth pixel by pixel, over the pixels
 //! that matter — those the tree's detections observe off the resting surface and those its
-//! objects cover in the render. A pixel agrees when both depths exist and differ by less than
-//! ε. The score is the fraction of agreeing pixels, in [0, 1]; the paper counted them, which
-//! ties its exploration constant to the image size (see [`super::SearchOptions::exploration`]).
+//! objects cover in the render where the sensor returned a depth. A pixel agrees when the
+//! depths differ by less than ε. The score is the fraction of agreeing pixels, in [0, 1]; the
+//! paper counted them, which ties its exploration constant to the image size (see
+//! [`super::SearchOptions::exploration`]).
+//!
+//! A rendered pixel without an observed depth is left out rather than counted against the
+//! pose: depth sensors return nothing on faces seen at grazing angles and along depth edges,
+//! so the truth renders into holes as often as a wrong pose does. Counted as disagreeing, the
+//! holes favoured poses turned to hide the faces the sensor could not see (measured: a fully
+//! visible soap whose side and top faces had no returns scored 0.60 at its true pose and 0.71
+//! turned by 39°).
 //!
 //! With [`super::SearchOptions::owned_pixels`] a rendered pixel does not agree where other
-//! detections observe it and the detection of the object rendered there does not: an object
-//! placed over another object's pixels is not credited for explaining them.
+//! detections observe it — the tree's or another tree's — and the detection of the object
+//! rendered there does not: an object placed over another object's pixels is not credited
+//! for explaining them.
 //!
 //! Only a region of interest is rendered and scanned: the tree's detection boxes and the
 //! projected bounding boxes of the placed objects, which contain every pixel of both sets.
@@ -22,16 +31,22 @@ use crate::render::{Instance, Intrinsics, Roi};
 /// The observed side of a tree's score, built once per tree.
 #[derive(Debug, Clone)]
 pub struct TreePixels {
-    /// Row-major, the image's size: which of the tree's objects observe each pixel (bit `k`
-    /// for the tree's `k`-th object; 0: none). Off-surface pixels of a detection only.
+    /// Row-major, the image's size: which detections observe each pixel (bit `k` for the
+    /// tree's `k`-th object, [`OUTSIDE_TREE`] for any detection of another tree; 0: none).
+    /// Off-surface pixels of a detection only.
     owners: Vec<u64>,
-    /// The owner bits each object of the context may agree on: its own bit; every bit when
-    /// ownership is off or the tree has more than 64 objects (then any owner counts); 0 for
-    /// objects outside the tree.
+    /// The owner bits each object of the context may agree on: its own bit; every bit but
+    /// [`OUTSIDE_TREE`] when the tree has more objects than bits (then any of the tree's
+    /// owners counts); every bit when ownership is off; 0 for objects outside the tree.
     bit: Vec<u64>,
     /// Union of the tree's detection boxes.
     roi: Roi,
 }
+
+/// The owner bit of pixels that detections outside the tree observe. They count for the
+/// ownership rule only: they are not the tree's pixels, so an object rendered elsewhere does
+/// not lose them.
+const OUTSIDE_TREE: u64 = 1 << 63;
 
 impl TreePixels {
     /// The observed pixels and boxes of the objects `tree` (indices into `context.objects`),
@@ -41,13 +56,16 @@ impl TreePixels {
         let mut owners = vec![0u64; (k.width * k.height) as usize];
         let mut bit = vec![0u64; context.objects.len()];
         let mut roi: Option<Roi> = None;
+        for (i, object) in context.objects.iter().enumerate() {
+            if !tree.contains(&i) {
+                for &p in &object.pixels {
+                    owners[p as usize] |= OUTSIDE_TREE;
+                }
+            }
+        }
         for (n, &i) in tree.iter().enumerate() {
             let object = &context.objects[i];
-            let own = if tree.len() <= 64 {
-                1u64 << n
-            } else {
-                u64::MAX
-            };
+            let own = if n < 63 { 1u64 << n } else { !OUTSIDE_TREE };
             bit[i] = if context.options.owned_pixels {
                 own
             } else {
@@ -71,7 +89,7 @@ impl TreePixels {
     }
 
     /// Whether a pixel rendered by `object` (index into the context's objects) may agree:
-    /// not where other detections of the tree observe the pixel and `object`'s own does not
+    /// not where other detections observe the pixel and `object`'s own does not
     /// (with ownership on). Pixels no detection observes (the band along the resting surface,
     /// outside every box) agree as in the paper's score.
     #[inline]
@@ -127,13 +145,11 @@ pub fn render_score<'a>(
     for y in roi.y0 as usize..roi.y1 as usize {
         let row = y * width;
         for i in row + roi.x0 as usize..row + roi.x1 as usize {
-            let r = rendered[i];
-            if r > 0.0 || tree.owners[i] != 0 {
+            let (r, o) = (rendered[i], observed[i]);
+            if (r > 0.0 && o > 0.0) || tree.owners[i] & !OUTSIDE_TREE != 0 {
                 considered += 1;
-                let o = observed[i];
                 agreeing += u32::from(
                     r > 0.0
-                        && o > 0.0
                         && (r - o).abs() < epsilon
                         && tree.may_agree(i, placed[usize::from(ids[i] - 1)].object),
                 );
@@ -149,7 +165,7 @@ pub fn render_score<'a>(
 
 /// Per placed object, the same agreement over its own pixels: those its detection observes
 /// (unless another placed object is rendered in front there) and those it covers in the
-/// render. The confidence reported with each estimate.
+/// render where the sensor returned a depth. The confidence reported with each estimate.
 ///
 /// # Errors
 /// As [`render_score`].
@@ -168,13 +184,12 @@ pub fn object_scores<'a>(
     let mut agreeing = vec![0u32; placed.len()];
     for y in roi.y0 as usize..roi.y1 as usize {
         for i in y * width + roi.x0 as usize..y * width + roi.x1 as usize {
-            if ids[i] > 0 {
+            let (r, o) = (rendered[i], observed[i]);
+            if ids[i] > 0 && o > 0.0 {
                 let n = usize::from(ids[i] - 1);
                 considered[n] += 1;
-                let (r, o) = (rendered[i], observed[i]);
-                agreeing[n] += u32::from(
-                    o > 0.0 && (r - o).abs() < epsilon && tree.may_agree(i, placed[n].object),
-                );
+                agreeing[n] +=
+                    u32::from((r - o).abs() < epsilon && tree.may_agree(i, placed[n].object));
             }
         }
     }
