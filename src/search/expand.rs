@@ -23,6 +23,14 @@ pub const MIN_ICP_POINTS: usize = 30;
 /// Lowest trim ratio of an expansion's ICP: below it too few points hold the pose.
 pub const MIN_TRIM_RATIO: f64 = 0.3;
 
+/// The settled pose is kept only if it explains (within the options' `explained_distance`)
+/// no less than this fraction fewer of the unexplained points than ICP's pose: the settle is
+/// there to make the scene physically consistent, not to move an object off its data. A
+/// support the search lacks (an undetected slab under a box) or one placed a little wrong
+/// tilts or drops the object by millimetres, which the fraction shows and the settle limits
+/// (`max_settle_shift`, `max_settle_turn`) do not.
+pub const SETTLE_FIT_SLACK: f64 = 0.02;
+
 /// An object placed in a state: its index in the search's objects and `T_camera_model`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Placed {
@@ -122,10 +130,38 @@ pub fn expand<'a>(
         let shift = (settled.pose.translation.vector - before.translation.vector).norm();
         let turn = settled.pose.rotation.angle_to(&before.rotation);
         if shift <= options.max_settle_shift && turn <= options.max_settle_turn {
-            pose = world_from_camera.inverse() * settled.pose;
+            let settled = world_from_camera.inverse() * settled.pose;
+            let radius = options.explained_distance;
+            if explained_fraction(object, &workspace.points, &settled, radius)
+                >= explained_fraction(object, &workspace.points, &pose, radius)
+                    - SETTLE_FIT_SLACK
+            {
+                pose = settled;
+            }
         }
     }
     Ok(pose)
+}
+
+/// Fraction of `points` within `radius` of the model's surface at `pose`.
+fn explained_fraction(
+    object: &SearchObject<'_>,
+    points: &[Point3<f64>],
+    pose: &Isometry3<f64>,
+    radius: f64,
+) -> f64 {
+    let model_from_camera = pose.inverse();
+    let near = points
+        .iter()
+        .filter(|p| {
+            object
+                .model
+                .index
+                .nearest_within(&(model_from_camera * *p), radius)
+                .is_some()
+        })
+        .count();
+    near as f64 / points.len().max(1) as f64
 }
 
 /// Fraction of `points` with a model point within ICP's correspondence reach at
@@ -140,18 +176,7 @@ fn overlap(
     hypothesis: &Isometry3<f64>,
     icp: &IcpOptions,
 ) -> f64 {
-    let model_from_camera = hypothesis.inverse();
-    let near = points
-        .iter()
-        .filter(|p| {
-            object
-                .model
-                .index
-                .nearest_within(&(model_from_camera * *p), icp.max_correspondence_distance)
-                .is_some()
-        })
-        .count();
-    near as f64 / points.len().max(1) as f64
+    explained_fraction(object, points, hypothesis, icp.max_correspondence_distance)
 }
 
 /// Fills `workspace.points` with the points of `segment` that no placed object explains (no
