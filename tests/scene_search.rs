@@ -21,7 +21,7 @@ use physcell::pose::hypotheses::PoseModel;
 use physcell::pose::plane::Plane;
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, frame_surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
-use physcell::search::expand::{Placed, SearchContext, Workspace};
+use physcell::search::expand::{Placed, SearchContext, Workspace, expand};
 use physcell::search::pipeline::{Assets, EstimateOptions, prepare_image};
 use physcell::search::problem::{Observation, SearchObject, observed_pixels};
 use physcell::search::score::{TreePixels, render_score};
@@ -507,6 +507,79 @@ fn the_true_scene_is_not_charged_for_missing_depth() {
     assert!(
         (whole - with_holes).abs() < 0.02,
         "whole {whole}, with holes {with_holes}"
+    );
+}
+
+/// The settle makes the scene physically consistent without moving an object off its data:
+/// the stack's bottom object, hypothesised 4 mm above the table, is settled onto it; with the
+/// table modelled 8 mm too low (as when an undetected slab lies under it) it keeps the pose
+/// its points give instead of dropping.
+#[test]
+fn the_settle_is_kept_only_where_it_fits_the_points() {
+    let view = three_dependency_view();
+    let f = common::builtin_world();
+    let surface = table(view);
+    let base = Observation::new(&view.frame, Some(&surface));
+    let world_from_camera = base.world_from_camera;
+    let height_of_lowest_point = |k: usize| {
+        let (id, truth, _) = &view.instances[k];
+        f.set.meshes[id]
+            .positions
+            .iter()
+            .map(|p| (world_from_camera * truth * nalgebra::Point3::from(p.map(f64::from))).z)
+            .fold(f64::MAX, f64::min)
+    };
+    let k = (0..view.instances.len())
+        .min_by(|&a, &b| height_of_lowest_point(a).total_cmp(&height_of_lowest_point(b)))
+        .unwrap();
+    assert!(
+        height_of_lowest_point(k).abs() < 0.003,
+        "instance {k} rests on the table"
+    );
+    let truth = view.instances[k].1;
+    let raised = |dz: f64| {
+        world_from_camera.inverse() * Translation3::new(0.0, 0.0, dz) * world_from_camera * truth
+    };
+    let detection = Detection::Mask(view.instances[k].2.clone());
+    let objects = [search_object(
+        view,
+        k,
+        &detection,
+        &surface,
+        vec![(truth, 1.0)],
+    )];
+    let options = SearchOptions {
+        icp: physcell::pose::icp::IcpOptions {
+            max_iterations: 0,
+            ..SearchOptions::default().icp
+        },
+        ..SearchOptions::default()
+    };
+    let settle = |table_height: f64, hypothesis: Isometry3<f64>| {
+        let mut observation = base.clone();
+        observation.supports = vec![physcell::world::Support::Table {
+            pose: Isometry3::translation(0.0, 0.0, table_height),
+            extent: [4.0, 4.0],
+            thickness: 0.05,
+        }];
+        let context = SearchContext {
+            observation: &observation,
+            objects: &objects,
+            options: &options,
+        };
+        let mut workspace = Workspace::new(&context);
+        let pose = expand(&context, &mut workspace, &[], 0, &hypothesis).unwrap();
+        (pose.translation.vector - truth.translation.vector).norm()
+    };
+    let onto_the_table = settle(0.0, raised(0.004));
+    assert!(
+        onto_the_table < 0.002,
+        "settled {onto_the_table} m from the truth"
+    );
+    let kept = settle(-0.008, truth);
+    assert!(
+        kept < 0.0005,
+        "dropped {kept} m onto a support that is not there"
     );
 }
 

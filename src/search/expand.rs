@@ -1,8 +1,9 @@
 //! The expansion of a search state (the paper's Alg. 4): the next object's segment loses the
 //! points that objects already placed explain, its hypothesis is refined by trimmed ICP
-//! against what is left (trimmed to the hypothesis' overlap with it), and it is settled by physics against the fixed earlier objects and
-//! the resting surface — unless the settle carries it away, which means it lacked a support
-//! the search does not know about (see [`SearchOptions::max_settle_shift`]).
+//! against what is left (trimmed to the hypothesis' overlap with it), and it is settled by
+//! physics against the fixed earlier objects and the resting surface — unless the settle
+//! carries it away, which means it lacked a support the search does not know about (see
+//! [`SearchOptions::max_settle_shift`]), or moves it off its points ([`SETTLE_FIT_SLACK`]).
 //!
 //! Everything an expansion needs lives in a [`Workspace`] (one per thread), so repeated
 //! expansions allocate nothing in this crate once the buffers have grown; the settle runs in
@@ -23,13 +24,15 @@ pub const MIN_ICP_POINTS: usize = 30;
 /// Lowest trim ratio of an expansion's ICP: below it too few points hold the pose.
 pub const MIN_TRIM_RATIO: f64 = 0.3;
 
-/// The settled pose is kept only if it explains (within the options' `explained_distance`)
-/// no less than this fraction fewer of the unexplained points than ICP's pose: the settle is
-/// there to make the scene physically consistent, not to move an object off its data. A
-/// support the search lacks (an undetected slab under a box) or one placed a little wrong
-/// tilts or drops the object by millimetres, which the fraction shows and the settle limits
-/// (`max_settle_shift`, `max_settle_turn`) do not.
-pub const SETTLE_FIT_SLACK: f64 = 0.02;
+/// The settled pose is kept only if the fraction of the unexplained points it explains
+/// (within the options' `explained_distance`) is at most this much below that of ICP's pose:
+/// the settle is there to make the scene physically consistent, not to move an object off
+/// its data. A support the search lacks (an undetected slab under a box) or one placed a
+/// little wrong tilts or drops the object by millimetres, which this shows and the settle
+/// limits (`max_settle_shift`, `max_settle_turn`) do not. Measured on the 84-image Table-4
+/// set with ground-truth boxes (EXPERIMENTS.md): MCTS 4.13° → 3.12° mean rotation error;
+/// slack 0 and 0.02 gave 3.45° and 3.17°.
+pub const SETTLE_FIT_SLACK: f64 = 0.05;
 
 /// An object placed in a state: its index in the search's objects and `T_camera_model`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -133,8 +136,7 @@ pub fn expand<'a>(
             let settled = world_from_camera.inverse() * settled.pose;
             let radius = options.explained_distance;
             if explained_fraction(object, &workspace.points, &settled, radius)
-                >= explained_fraction(object, &workspace.points, &pose, radius)
-                    - SETTLE_FIT_SLACK
+                >= explained_fraction(object, &workspace.points, &pose, radius) - SETTLE_FIT_SLACK
             {
                 pose = settled;
             }
