@@ -35,9 +35,10 @@ pub struct TreePixels {
     /// tree's `k`-th object, [`OUTSIDE_TREE`] for any detection of another tree; 0: none).
     /// Off-surface pixels of a detection only.
     owners: Vec<u64>,
-    /// The owner bits each object of the context may agree on: its own bit; every bit but
-    /// [`OUTSIDE_TREE`] when the tree has more objects than bits (then any of the tree's
-    /// owners counts); every bit when ownership is off; 0 for objects outside the tree.
+    /// The owner bits each object of the context may agree on: its own bit; for the tree's
+    /// objects past the 63rd, which share every bit but [`OUTSIDE_TREE`], any of the tree's
+    /// owners (ownership is not enforced against them); every bit when ownership is off; 0
+    /// for objects outside the tree.
     bit: Vec<u64>,
     /// Union of the tree's detection boxes.
     roi: Roi,
