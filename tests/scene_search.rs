@@ -162,6 +162,36 @@ fn search_object<'a>(
     }
 }
 
+/// Instances 0 and 1 at their true poses, each seen through the other's visible mask.
+fn swapped_mask_objects<'a>(view: &'a View, surface: &Plane) -> Vec<SearchObject<'a>> {
+    [(0, 1), (1, 0)]
+        .iter()
+        .map(|&(k, mask_of)| {
+            let swapped = Detection::Mask(view.instances[mask_of].2.clone());
+            search_object(view, k, &swapped, surface, vec![(view.instances[k].1, 1.0)])
+        })
+        .collect()
+}
+
+/// The render score of `placed` as the search scores the tree `tree` (indices into
+/// `objects`).
+fn tree_score(
+    observation: &Observation,
+    objects: &[SearchObject<'_>],
+    options: &SearchOptions,
+    tree: &[usize],
+    placed: &[Placed],
+) -> f64 {
+    let context = SearchContext {
+        observation,
+        objects,
+        options,
+    };
+    let mut workspace = Workspace::new(&context);
+    let pixels = TreePixels::new(&context, tree);
+    render_score(&context, &mut workspace, &pixels, placed).unwrap()
+}
+
 fn search(view: &View, options: &SearchOptions, method: SearchMethod) -> SceneEstimate {
     let surface = table(view);
     let mut rng = ChaCha8Rng::seed_from_u64(9);
@@ -373,19 +403,7 @@ fn options_out_of_range_are_refused() {
 fn an_object_is_not_credited_for_pixels_another_detection_observes() {
     let view = three_dependency_view();
     let surface = table(view);
-    let objects: Vec<SearchObject<'_>> = [(0, 1), (1, 0)]
-        .iter()
-        .map(|&(k, mask_of)| {
-            let swapped = Detection::Mask(view.instances[mask_of].2.clone());
-            search_object(
-                view,
-                k,
-                &swapped,
-                &surface,
-                vec![(view.instances[k].1, 1.0)],
-            )
-        })
-        .collect();
+    let objects = swapped_mask_objects(view, &surface);
     let observation = Observation::new(&view.frame, Some(&surface));
     let scores = |owned_pixels| {
         let options = SearchOptions {
@@ -414,38 +432,19 @@ fn an_object_is_not_credited_for_pixels_another_detection_observes() {
 fn detections_of_other_trees_own_their_pixels() {
     let view = three_dependency_view();
     let surface = table(view);
-    let objects: Vec<SearchObject<'_>> = [(0, 1), (1, 0)]
-        .iter()
-        .map(|&(k, mask_of)| {
-            let swapped = Detection::Mask(view.instances[mask_of].2.clone());
-            search_object(
-                view,
-                k,
-                &swapped,
-                &surface,
-                vec![(view.instances[k].1, 1.0)],
-            )
-        })
-        .collect();
+    let objects = swapped_mask_objects(view, &surface);
     let observation = Observation::new(&view.frame, Some(&surface));
     let placed = [Placed {
         object: 0,
         pose: view.instances[0].1,
     }];
+    // Object 0 searched as a tree of its own; object 1's detection covers where it is.
     let score = |owned_pixels| {
         let options = SearchOptions {
             owned_pixels,
             ..SearchOptions::default()
         };
-        let context = SearchContext {
-            observation: &observation,
-            objects: &objects,
-            options: &options,
-        };
-        let mut workspace = Workspace::new(&context);
-        // Object 0 searched as a tree of its own; object 1's detection covers where it is.
-        let pixels = TreePixels::new(&context, &[0]);
-        render_score(&context, &mut workspace, &pixels, &placed).unwrap()
+        tree_score(&observation, &objects, &options, &[0], &placed)
     };
     let (owned, paper) = (score(true), score(false));
     assert!(owned < 0.1, "owned pixels: {owned}");
@@ -485,22 +484,15 @@ fn the_true_scene_is_not_charged_for_missing_depth() {
                 object
             })
             .collect();
-        let observation = Observation::new(frame, Some(&surface));
-        let options = SearchOptions::default();
-        let context = SearchContext {
-            observation: &observation,
-            objects: &objects,
-            options: &options,
-        };
-        let mut workspace = Workspace::new(&context);
-        let pixels = TreePixels::new(&context, &[0, 1, 2]);
         let placed: Vec<Placed> = (0..view.instances.len())
             .map(|object| Placed {
                 object,
                 pose: view.instances[object].1,
             })
             .collect();
-        render_score(&context, &mut workspace, &pixels, &placed).unwrap()
+        let observation = Observation::new(frame, Some(&surface));
+        let options = SearchOptions::default();
+        tree_score(&observation, &objects, &options, &[0, 1, 2], &placed)
     };
     let (whole, with_holes) = (score(&view.frame), score(&holed));
     assert!(whole > 0.8, "true scene on the whole depth: {whole}");

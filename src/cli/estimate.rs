@@ -193,7 +193,9 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
                 time,
             };
             rows.extend(estimate.estimates.iter().map(row));
-            candidates.extend(estimate.candidates.iter().map(row));
+            if args.hypotheses.is_some() {
+                candidates.extend(estimate.candidates.iter().map(row));
+            }
             images += 1;
             seconds += time;
             search_seconds += estimate.search_time.as_secs_f64();

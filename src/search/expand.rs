@@ -104,8 +104,19 @@ pub fn expand<'a>(
     let mut pose = *hypothesis;
     if workspace.points.len() >= MIN_ICP_POINTS {
         let icp = IcpOptions {
-            trim_ratio: overlap(object, &workspace.points, hypothesis, &options.icp)
-                .clamp(MIN_TRIM_RATIO, options.icp.trim_ratio),
+            // Trimmed to the hypothesis' overlap with the points, the fraction Chetverikov's
+            // trimmed ICP should keep. A box segment holds other objects' points — half or
+            // more around a stacked object — and trimming a fixed 20 % let them pull ICP off
+            // the object (measured on 42 generated scenes with ground-truth boxes: trimming to
+            // this overlap took the MCTS mean translation error from 1.20 to 0.82 cm, 2.60 to
+            // 1.43 cm on three-object stacks).
+            trim_ratio: explained_fraction(
+                object,
+                &workspace.points,
+                hypothesis,
+                options.icp.max_correspondence_distance,
+            )
+            .clamp(MIN_TRIM_RATIO, options.icp.trim_ratio),
             ..options.icp.clone()
         };
         pose = trimmed_icp(
@@ -164,21 +175,6 @@ fn explained_fraction(
         })
         .count();
     near as f64 / points.len().max(1) as f64
-}
-
-/// Fraction of `points` with a model point within ICP's correspondence reach at
-/// `hypothesis`: the overlap Chetverikov's trimmed ICP should keep. A box segment holds
-/// other objects' points — half or more around a stacked object — and trimming a fixed 20 %
-/// let them pull ICP off the object (measured on 42 generated scenes with ground-truth
-/// boxes: trimming to this overlap took the MCTS mean translation error from 1.20 to
-/// 0.82 cm, 2.60 to 1.43 cm on three-object stacks).
-fn overlap(
-    object: &SearchObject<'_>,
-    points: &[Point3<f64>],
-    hypothesis: &Isometry3<f64>,
-    icp: &IcpOptions,
-) -> f64 {
-    explained_fraction(object, points, hypothesis, icp.max_correspondence_distance)
 }
 
 /// Fills `workspace.points` with the points of `segment` that no placed object explains (no
