@@ -16,6 +16,7 @@ use physcell::dataset::eval_scenes::{EvalOptions, EvaluationJob};
 use physcell::dataset::generate::DatasetSource;
 use physcell::dataset::reader::BopDataset;
 use physcell::detect::DetectedInstance;
+use physcell::geometry::mesh_ops::MeshOps;
 use physcell::geometry::uniform_rotation;
 use physcell::pose::hypotheses::PoseModel;
 use physcell::pose::plane::Plane;
@@ -192,6 +193,28 @@ fn tree_score(
     render_score(&context, &mut workspace, &pixels, placed).unwrap()
 }
 
+/// The instance of the view whose lowest point is lowest in the world frame: the one resting
+/// on the table (checked).
+fn resting_instance(view: &View, world_from_camera: &Isometry3<f64>) -> usize {
+    let f = common::builtin_world();
+    let height_of_lowest_point = |k: usize| {
+        let (id, truth, _) = &view.instances[k];
+        f.set.meshes[id]
+            .positions
+            .iter()
+            .map(|p| (world_from_camera * truth * nalgebra::Point3::from(p.map(f64::from))).z)
+            .fold(f64::MAX, f64::min)
+    };
+    let k = (0..view.instances.len())
+        .min_by(|&a, &b| height_of_lowest_point(a).total_cmp(&height_of_lowest_point(b)))
+        .unwrap();
+    assert!(
+        height_of_lowest_point(k).abs() < 0.003,
+        "instance {k} rests on the table"
+    );
+    k
+}
+
 fn search(view: &View, options: &SearchOptions, method: SearchMethod) -> SceneEstimate {
     let surface = table(view);
     let mut rng = ChaCha8Rng::seed_from_u64(9);
@@ -228,11 +251,8 @@ fn mcts_finds_and_refines_the_right_hypothesis_of_every_object() {
     // The dependency graph put the three objects in one tree.
     assert_eq!(found.trees.len(), 1, "{:?}", found.trees);
     let tree = &found.trees[0];
-    assert!(
-        tree.expansions >= 250 && tree.expansions < 250 + 2 * 3,
-        "{}",
-        tree.expansions
-    );
+    let searched = tree.expansions - tree.polish_expansions;
+    assert!(searched >= 250 && searched < 250 + 2 * 3, "{searched}");
     assert!(
         tree.anytime.windows(2).all(|w| w[0].1 <= w[1].1),
         "the anytime best never gets worse"
@@ -316,7 +336,7 @@ fn settled_objects_do_not_go_through_the_table_and_the_ablation_skips_the_settle
         SearchMethod::Heuristic,
     );
     assert_eq!(free.estimates.len(), 3);
-    assert!(free.trees[0].expansions <= 40 + 3);
+    assert!(free.trees[0].expansions - free.trees[0].polish_expansions <= 40 + 3);
 }
 
 #[test]
@@ -361,7 +381,8 @@ fn a_small_tree_is_searched_exhaustively_and_the_search_stops() {
     )
     .unwrap();
     assert_eq!(
-        found.trees[0].expansions, 4,
+        found.trees[0].expansions - found.trees[0].polish_expansions,
+        4,
         "each hypothesis once, then stop"
     );
     assert_eq!(found.trees[0].iterations, 4);
@@ -408,6 +429,7 @@ fn an_object_is_not_credited_for_pixels_another_detection_observes() {
     let scores = |owned_pixels| {
         let options = SearchOptions {
             owned_pixels,
+            polish: false,
             physics: None,
             icp: physcell::pose::icp::IcpOptions {
                 max_iterations: 0,
@@ -509,25 +531,10 @@ fn the_true_scene_is_not_charged_for_missing_depth() {
 #[test]
 fn the_settle_is_kept_only_where_it_fits_the_points() {
     let view = three_dependency_view();
-    let f = common::builtin_world();
     let surface = table(view);
     let base = Observation::new(&view.frame, Some(&surface));
     let world_from_camera = base.world_from_camera;
-    let height_of_lowest_point = |k: usize| {
-        let (id, truth, _) = &view.instances[k];
-        f.set.meshes[id]
-            .positions
-            .iter()
-            .map(|p| (world_from_camera * truth * nalgebra::Point3::from(p.map(f64::from))).z)
-            .fold(f64::MAX, f64::min)
-    };
-    let k = (0..view.instances.len())
-        .min_by(|&a, &b| height_of_lowest_point(a).total_cmp(&height_of_lowest_point(b)))
-        .unwrap();
-    assert!(
-        height_of_lowest_point(k).abs() < 0.003,
-        "instance {k} rests on the table"
-    );
+    let k = resting_instance(view, &world_from_camera);
     let truth = view.instances[k].1;
     let raised = |dz: f64| {
         world_from_camera.inverse() * Translation3::new(0.0, 0.0, dz) * world_from_camera * truth
@@ -635,5 +642,111 @@ fn box_detections_get_second_hypotheses_from_the_points_others_leave() {
         more >= 1,
         "{:?}",
         peeled.iter().map(|(_, h)| h.len()).collect::<Vec<_>>()
+    );
+}
+
+/// The resting instance's only hypothesis is the truth turned a quarter turn about a model
+/// axis, the others' are their truths. For a turn that the search alone keeps (ICP and the
+/// settle cannot undo it), the polish turns the object back.
+#[test]
+fn the_polish_turns_an_object_back_by_a_quarter_turn_no_hypothesis_had() {
+    let view = three_dependency_view();
+    let f = common::builtin_world();
+    let surface = table(view);
+    let observation = Observation::new(&view.frame, Some(&surface));
+    let k = resting_instance(view, &observation.world_from_camera);
+    let (id, truth, _) = &view.instances[k];
+    let shape = shape_symmetries(&f.library.get(*id).unwrap().mesh, 0.002);
+    let centre = f.set.meshes[id].bounds().unwrap().center().coords;
+    let error = |turned: Isometry3<f64>, polish: bool| {
+        let objects: Vec<SearchObject<'_>> = (0..view.instances.len())
+            .map(|j| {
+                let detection = Detection::Mask(view.instances[j].2.clone());
+                let hypothesis = if j == k { turned } else { view.instances[j].1 };
+                search_object(view, j, &detection, &surface, vec![(hypothesis, 1.0)])
+            })
+            .collect();
+        let options = SearchOptions {
+            polish,
+            ..SearchOptions::default()
+        };
+        let found = search_scene(&observation, &objects, SearchMethod::Mcts, &options).unwrap();
+        let e = found.estimates.iter().find(|e| e.object == k).unwrap();
+        error_up_to(&e.pose, truth, &shape)
+    };
+    let mut kept_by_the_search = 0;
+    for axis in [Vector3::x_axis(), Vector3::y_axis(), Vector3::z_axis()] {
+        for quarter in [1.0, -1.0] {
+            let turned = truth
+                * Translation3::from(centre)
+                * UnitQuaternion::from_axis_angle(&axis, quarter * std::f64::consts::FRAC_PI_2)
+                * Translation3::from(-centre);
+            let (unpolished, _) = error(turned, false);
+            let (r, t) = error(turned, true);
+            if unpolished < 30f64.to_radians() {
+                continue;
+            }
+            kept_by_the_search += 1;
+            assert!(
+                r < 3f64.to_radians() && t < 0.004,
+                "polished: {:.1}° {:.1} mm",
+                r.to_degrees(),
+                t * 1000.0
+            );
+        }
+    }
+    assert!(kept_by_the_search > 0, "the search alone undid every turn");
+}
+
+/// Without ICP and the settle, nothing but the polish moves an object: one shifted 1.3 cm
+/// along the table and turned 5° about gravity is slid and turned back by its pattern search.
+#[test]
+fn the_polish_slides_an_object_back_along_the_surface() {
+    let view = three_dependency_view();
+    let surface = table(view);
+    let observation = Observation::new(&view.frame, Some(&surface));
+    let world_from_camera = observation.world_from_camera;
+    let k = resting_instance(view, &world_from_camera);
+    let truth = view.instances[k].1;
+    let moved = world_from_camera.inverse()
+        * Isometry3::from_parts(
+            Translation3::new(0.011, -0.007, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 5f64.to_radians()),
+        )
+        * world_from_camera
+        * truth;
+    let detection = Detection::Mask(view.instances[k].2.clone());
+    let objects = [search_object(
+        view,
+        k,
+        &detection,
+        &surface,
+        vec![(moved, 1.0)],
+    )];
+    let error = |polish: bool| {
+        let options = SearchOptions {
+            polish,
+            physics: None,
+            icp: physcell::pose::icp::IcpOptions {
+                max_iterations: 0,
+                ..SearchOptions::default().icp
+            },
+            ..SearchOptions::default()
+        };
+        let found = search_scene(&observation, &objects, SearchMethod::Mcts, &options).unwrap();
+        let pose = found.estimates[0].pose;
+        (
+            pose.rotation.angle_to(&truth.rotation),
+            (pose.translation.vector - truth.translation.vector).norm(),
+        )
+    };
+    let (_, unpolished) = error(false);
+    assert!(unpolished > 0.01, "{unpolished} m");
+    let (r, t) = error(true);
+    assert!(
+        r < 1.5f64.to_radians() && t < 0.002,
+        "polished: {:.2}° {:.2} mm",
+        r.to_degrees(),
+        t * 1000.0
     );
 }

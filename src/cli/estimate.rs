@@ -72,6 +72,10 @@ pub struct EstimateArgs {
     /// observe; `off` is the paper's score.
     #[arg(long, value_enum, default_value = "on")]
     owned_pixels: Toggle,
+    /// The best scene of each tree is polished by the render score (quarter turns, shifts
+    /// along the surface); `off` keeps the search's scene as it is.
+    #[arg(long, value_enum, default_value = "on")]
+    polish: Toggle,
     /// Box detections are matched a second time on the points the other detections' best
     /// hypotheses leave unexplained; `off` matches each box once.
     #[arg(long, value_enum, default_value = "on")]
@@ -137,6 +141,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
     options.search.exploration = args.exploration;
     options.search.owned_pixels = args.owned_pixels == Toggle::On;
     options.peel_boxes = args.peel_boxes == Toggle::On;
+    options.search.polish = args.polish == Toggle::On;
     match (args.physics, options.search.physics.as_mut()) {
         (Toggle::Off, _) => options.search.physics = None,
         (Toggle::On, Some(physics)) => physics.settle_max_steps = args.settle_steps,

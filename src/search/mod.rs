@@ -9,6 +9,7 @@
 //! | one expansion (Alg. 4) | [`expand::expand`] |
 //! | the render score | [`score::render_score`] |
 //! | MCTS over one tree (Alg. 5) / the depth-first heuristic | [`mcts::search_tree`] / [`heuristic::search_tree`] |
+//! | a local polish of each tree's best scene | [`polish::polish_scene`] |
 //! | all of it for a scene | [`search_scene`] |
 //!
 //! Poses are `T_camera_model`; the physics runs in the gravity frame of
@@ -19,6 +20,7 @@ pub mod expand;
 pub mod heuristic;
 pub mod mcts;
 pub mod pipeline;
+pub mod polish;
 pub mod problem;
 pub mod score;
 
@@ -76,6 +78,10 @@ pub struct SearchOptions {
     pub max_settle_shift: f64,
     /// See `max_settle_shift`, radians. Default 15°.
     pub max_settle_turn: f64,
+    /// Each tree's best scene is polished ([`polish`]): quarter and half turns of each object,
+    /// re-expanded, and shifts along the surface, kept where the render score rises. Its
+    /// expansions come on top of `max_expansions`. Default on.
+    pub polish: bool,
     /// Expansions per tree; `None` for no cap. Default 250 (the paper's).
     pub max_expansions: Option<usize>,
     /// Wall-clock budget per tree; `None` for none (default; a time budget makes the result
@@ -102,6 +108,7 @@ impl Default for SearchOptions {
             physics: Some(PhysicsOptions::default()),
             max_settle_shift: 0.015,
             max_settle_turn: 15f64.to_radians(),
+            polish: true,
             max_expansions: Some(250),
             time_budget: None,
             batch: 2,
@@ -172,8 +179,12 @@ pub struct TreeSearch {
     pub reward: f64,
     /// Expansions performed.
     pub expansions: usize,
-    /// Complete scenes scored.
+    /// Complete scenes scored by the search (not counting the polish's).
     pub iterations: usize,
+    /// Moves the polish kept (0 without it).
+    pub polish_moves: usize,
+    /// Expansions of the polish, included in `expansions`.
+    pub polish_expansions: usize,
     /// Best reward after each batch: `(expansions so far, best reward)`.
     pub anytime: Vec<(usize, f64)>,
     /// Wall-clock seconds.
@@ -188,6 +199,8 @@ impl TreeSearch {
             reward: 0.0,
             expansions: 0,
             iterations: 0,
+            polish_moves: 0,
+            polish_expansions: 0,
             anytime: Vec::new(),
             seconds: 0.0,
         }
@@ -266,12 +279,15 @@ pub fn search_scene(
     let mut workspace = Workspace::new(&context);
     for (t, local) in dependency_trees(&footprints).trees.iter().enumerate() {
         let order: Vec<usize> = local.iter().map(|&k| searchable[k]).collect();
-        let search = match method {
+        let mut search = match method {
             SearchMethod::Mcts => mcts::search_tree(&context, &order, t)?,
             SearchMethod::Heuristic => heuristic::search_tree(&context, &order)?,
         };
         if !search.placed.is_empty() {
             let pixels = TreePixels::new(&context, &order);
+            if options.polish {
+                polish_best_scene(&context, &mut workspace, &pixels, &mut search)?;
+            }
             let scores = object_scores(&context, &mut workspace, &pixels, &search.placed)?;
             estimates.extend(
                 search
@@ -289,6 +305,25 @@ pub fn search_scene(
     }
     estimates.sort_by_key(|e| e.object);
     Ok(SceneEstimate { estimates, trees })
+}
+
+/// Replaces `search`'s best scene by its polish, counting the polish's expansions and time.
+fn polish_best_scene<'a>(
+    context: &SearchContext<'a>,
+    workspace: &mut Workspace<'a>,
+    pixels: &TreePixels,
+    search: &mut TreeSearch,
+) -> Result<(), SearchError> {
+    let started = Instant::now();
+    let expansions = workspace.expansions;
+    let polished = polish::polish_scene(context, workspace, pixels, &search.placed, search.reward)?;
+    search.placed = polished.placed;
+    search.reward = polished.reward;
+    search.polish_moves = polished.moves;
+    search.polish_expansions = workspace.expansions - expansions;
+    search.expansions += search.polish_expansions;
+    search.seconds += started.elapsed().as_secs_f64();
+    Ok(())
 }
 
 /// A seed for stream `stream` of `seed` (SplitMix64 finaliser): nearby inputs give unrelated
