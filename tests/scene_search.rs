@@ -252,7 +252,7 @@ fn mcts_finds_and_refines_the_right_hypothesis_of_every_object() {
     assert_eq!(found.trees.len(), 1, "{:?}", found.trees);
     let tree = &found.trees[0];
     let searched = tree.expansions - tree.polish_expansions;
-    assert!(searched >= 250 && searched < 250 + 2 * 3, "{searched}");
+    assert!((250..250 + 2 * 3).contains(&searched), "{searched}");
     assert!(
         tree.anytime.windows(2).all(|w| w[0].1 <= w[1].1),
         "the anytime best never gets worse"
