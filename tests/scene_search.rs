@@ -163,6 +163,26 @@ fn search_object<'a>(
     }
 }
 
+/// Instance `k` of the view seen through its visible mask, `hypothesis` its only hypothesis.
+fn masked_object<'a>(
+    view: &'a View,
+    k: usize,
+    surface: &Plane,
+    hypothesis: Isometry3<f64>,
+) -> SearchObject<'a> {
+    let detection = Detection::Mask(view.instances[k].2.clone());
+    search_object(view, k, &detection, surface, vec![(hypothesis, 1.0)])
+}
+
+/// The search's ICP with no iterations: expansions keep their hypotheses' poses (up to the
+/// settle).
+fn icp_off() -> physcell::pose::icp::IcpOptions {
+    physcell::pose::icp::IcpOptions {
+        max_iterations: 0,
+        ..SearchOptions::default().icp
+    }
+}
+
 /// Instances 0 and 1 at their true poses, each seen through the other's visible mask.
 fn swapped_mask_objects<'a>(view: &'a View, surface: &Plane) -> Vec<SearchObject<'a>> {
     [(0, 1), (1, 0)]
@@ -431,10 +451,7 @@ fn an_object_is_not_credited_for_pixels_another_detection_observes() {
             owned_pixels,
             polish: false,
             physics: None,
-            icp: physcell::pose::icp::IcpOptions {
-                max_iterations: 0,
-                ..SearchOptions::default().icp
-            },
+            icp: icp_off(),
             ..SearchOptions::default()
         };
         let found = search_scene(&observation, &objects, SearchMethod::Mcts, &options).unwrap();
@@ -539,19 +556,9 @@ fn the_settle_is_kept_only_where_it_fits_the_points() {
     let raised = |dz: f64| {
         world_from_camera.inverse() * Translation3::new(0.0, 0.0, dz) * world_from_camera * truth
     };
-    let detection = Detection::Mask(view.instances[k].2.clone());
-    let objects = [search_object(
-        view,
-        k,
-        &detection,
-        &surface,
-        vec![(truth, 1.0)],
-    )];
+    let objects = [masked_object(view, k, &surface, truth)];
     let options = SearchOptions {
-        icp: physcell::pose::icp::IcpOptions {
-            max_iterations: 0,
-            ..SearchOptions::default().icp
-        },
+        icp: icp_off(),
         ..SearchOptions::default()
     };
     let settle = |table_height: f64, hypothesis: Isometry3<f64>| {
@@ -661,9 +668,12 @@ fn the_polish_turns_an_object_back_by_a_quarter_turn_no_hypothesis_had() {
     let error = |turned: Isometry3<f64>, polish: bool| {
         let objects: Vec<SearchObject<'_>> = (0..view.instances.len())
             .map(|j| {
-                let detection = Detection::Mask(view.instances[j].2.clone());
-                let hypothesis = if j == k { turned } else { view.instances[j].1 };
-                search_object(view, j, &detection, &surface, vec![(hypothesis, 1.0)])
+                masked_object(
+                    view,
+                    j,
+                    &surface,
+                    if j == k { turned } else { view.instances[j].1 },
+                )
             })
             .collect();
         let options = SearchOptions {
@@ -715,22 +725,12 @@ fn the_polish_slides_an_object_back_along_the_surface() {
         )
         * world_from_camera
         * truth;
-    let detection = Detection::Mask(view.instances[k].2.clone());
-    let objects = [search_object(
-        view,
-        k,
-        &detection,
-        &surface,
-        vec![(moved, 1.0)],
-    )];
+    let objects = [masked_object(view, k, &surface, moved)];
     let error = |polish: bool| {
         let options = SearchOptions {
             polish,
             physics: None,
-            icp: physcell::pose::icp::IcpOptions {
-                max_iterations: 0,
-                ..SearchOptions::default().icp
-            },
+            icp: icp_off(),
             ..SearchOptions::default()
         };
         let found = search_scene(&observation, &objects, SearchMethod::Mcts, &options).unwrap();

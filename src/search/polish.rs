@@ -71,10 +71,10 @@ pub fn polish_scene<'a>(
     };
     let mut trial = Vec::with_capacity(placed.len());
     for n in 0..placed.len() {
+        // The mesh's bounds scan every vertex: once per object, not once per move.
+        let centre = model_centre(context, placed[n].object);
         for turn in box_turns() {
-            let current = best.placed[n];
-            let centre = model_centre(context, current.object);
-            let hypothesis = current.pose
+            let hypothesis = best.placed[n].pose
                 * Translation3::from(centre.coords)
                 * turn
                 * Translation3::from(-centre.coords);
@@ -95,16 +95,16 @@ pub fn polish_scene<'a>(
                 let mut gained = None;
                 for step in surface_moves(shift, angle) {
                     trial.clone_from(&best.placed);
-                    trial[n].pose = moved(context, &trial[n], &step);
+                    trial[n].pose = moved(context, &trial[n].pose, &centre, &step);
                     let score = render_score(context, workspace, pixels, &trial)?;
                     if score > gained.map_or(best.reward + MIN_GAIN, |(_, s)| s) {
                         gained = Some((trial[n].pose, score));
                     }
                 }
                 let Some((pose, score)) = gained else { break };
-                trial.clone_from(&best.placed);
-                trial[n].pose = pose;
-                best.keep_if_better(&trial, score);
+                best.placed[n].pose = pose;
+                best.reward = score;
+                best.moves += 1;
             }
         }
     }
@@ -179,11 +179,16 @@ fn surface_moves(shift: f64, angle: f64) -> [SurfaceMove; 6] {
     ]
 }
 
-/// `placed`'s pose after `step`, the turn about the vertical through the object's centre.
-fn moved(context: &SearchContext<'_>, placed: &Placed, step: &SurfaceMove) -> Isometry3<f64> {
+/// `pose` after `step`, the turn about the vertical through `centre` (model frame).
+fn moved(
+    context: &SearchContext<'_>,
+    pose: &Isometry3<f64>,
+    centre: &Point3<f64>,
+    step: &SurfaceMove,
+) -> Isometry3<f64> {
     let world_from_camera = context.observation.world_from_camera;
-    let world = world_from_camera * placed.pose;
-    let centre = world * model_centre(context, placed.object);
+    let world = world_from_camera * pose;
+    let centre = world * centre;
     let turned = Translation3::from(centre.coords + step.shift)
         * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), step.turn)
         * Translation3::from(-centre.coords)
