@@ -44,6 +44,7 @@ fn bench(c: &mut Criterion) {
                     depth: black_box(&depth),
                     instance: &ids,
                     rgb: &rgb,
+                    object_of_instance: &[],
                 },
                 7,
                 &mut raw,

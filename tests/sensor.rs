@@ -3,7 +3,7 @@
 
 mod common;
 
-use physcell::camera::{CleanImages, Domain, apply_sensor_model};
+use physcell::camera::{CleanImages, Domain, apply_sensor_model, object_of_instance};
 use physcell::config::load_camera;
 
 fn domain(name: &str) -> Domain {
@@ -30,6 +30,7 @@ fn flat_stats(d: &Domain, z: f32, seed: u64) -> (f64, f64, f64) {
             depth: &depth,
             instance: &ids,
             rgb: &rgb,
+            object_of_instance: &[],
         },
         seed,
         &mut raw,
@@ -92,6 +93,7 @@ fn far_side_of_depth_edges_and_grazing_surfaces_lose_returns() {
             depth: &depth,
             instance: &ids,
             rgb: &rgb,
+            object_of_instance: &[],
         },
         3,
         &mut raw,
@@ -132,6 +134,7 @@ fn far_side_of_depth_edges_and_grazing_surfaces_lose_returns() {
             depth: &plane,
             instance: &ids,
             rgb: &rgb,
+            object_of_instance: &[],
         },
         4,
         &mut raw,
@@ -195,6 +198,7 @@ fn real_domain_differs_measurably_from_synthetic() {
                 depth: &depth,
                 instance: &ids,
                 rgb: &rgb,
+                object_of_instance: &[],
             },
             9,
             &mut raw,
@@ -242,4 +246,45 @@ fn bad_domain_values_are_named() {
         e.ends_with("bad.toml: depth.random_dropout = 1.5: must be a probability in [0, 1]"),
         "{e}"
     );
+}
+
+/// The `real` domain's colour mismatch belongs to the object, as a real object's printed
+/// colours do: the same object gets the same colours in whatever instance slot a scene gives
+/// it, and two objects get different ones.
+#[test]
+fn the_colour_shift_follows_the_object_not_its_instance_slot() {
+    let cam = camera();
+    let n = (cam.width * cam.height) as usize;
+    let mut d = domain("real");
+    d.rgb.noise_sigma = 0.0;
+    d.rgb.exposure = [1.0, 1.0];
+    d.rgb.white_balance = [1.0, 1.0];
+    assert!(d.rgb.texture_shift > 0.0);
+    let depth = vec![0.6f32; n];
+    // Instance 1 in the first half of the pixels, instance 2 in the second.
+    let ids: Vec<u16> = (0..n).map(|i| if i < n / 2 { 1 } else { 2 }).collect();
+    let rgb = vec![128u8; n * 3];
+    let render = |lookup: &[u32]| {
+        let (mut raw, mut out) = (vec![0u16; n], vec![0u8; n * 3]);
+        apply_sensor_model(
+            &d,
+            &cam,
+            CleanImages {
+                depth: &depth,
+                instance: &ids,
+                rgb: &rgb,
+                object_of_instance: lookup,
+            },
+            9,
+            &mut raw,
+            &mut out,
+        );
+        let colour = |pixel: usize| [out[pixel * 3], out[pixel * 3 + 1], out[pixel * 3 + 2]];
+        (colour(0), colour(n - 1))
+    };
+    let (first_5, second_7) = render(&object_of_instance([(1, 5), (2, 7)]));
+    let (first_7, second_5) = render(&object_of_instance([(1, 7), (2, 5)]));
+    assert_eq!(first_5, second_5, "object 5 in either slot");
+    assert_eq!(first_7, second_7, "object 7 in either slot");
+    assert_ne!(first_5, first_7, "two objects, two colour shifts");
 }

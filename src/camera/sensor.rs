@@ -18,12 +18,32 @@ pub struct CleanImages<'a> {
     pub instance: &'a [u16],
     /// RGB8, row-major.
     pub rgb: &'a [u8],
+    /// The library object id of each instance id (`object_of_instance[instance]`; see
+    /// [`object_of_instance`]). The colour shift follows the object, not the slot its
+    /// instance happens to have in a scene: a real camera sees the same printed colours
+    /// wherever the object lies. Instances beyond it (the supports) share one shift.
+    pub object_of_instance: &'a [u32],
+}
+
+/// The lookup [`CleanImages::object_of_instance`] wants, from `(instance, object id)` pairs;
+/// 0 where no instance is listed.
+pub fn object_of_instance(instances: impl IntoIterator<Item = (u16, u32)>) -> Vec<u32> {
+    let mut lookup = Vec::new();
+    for (instance, object) in instances {
+        let i = usize::from(instance);
+        if lookup.len() <= i {
+            lookup.resize(i + 1, 0);
+        }
+        lookup[i] = object;
+    }
+    lookup
 }
 
 /// Applies `domain`'s sensor model to `clean`, writing raw depth (depth_mm = value ×
 /// `camera.depth_scale`, 0 = no return) and RGB into the output buffers. `seed` makes the
-/// noise of one frame; the per-object colour shift depends on the object id only, so that an
-/// object looks the same in every frame.
+/// noise of one frame; the per-object colour shift depends on the object's library id only
+/// (through `clean.object_of_instance`), so that an object looks the same in every frame and
+/// every scene.
 pub fn apply_sensor_model(
     domain: &Domain,
     camera: &CameraIntrinsics,
@@ -92,7 +112,7 @@ pub fn apply_sensor_model(
         let factors = match run {
             Some((run_id, f)) if run_id == id => f,
             _ => {
-                let s = object_colour_shift(id, r.texture_shift);
+                let s = colour_shift(shift_key(id, clean.object_of_instance), r.texture_shift);
                 let f = [0, 1, 2].map(|c| (1.0 + s[c]) as f32 * gain[c]);
                 run = Some((id, f));
                 f
@@ -114,12 +134,28 @@ fn sample_range(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
     }
 }
 
-/// A fixed per-object colour shift in [−amplitude, amplitude]³ (0 for the background).
-fn object_colour_shift(id: u16, amplitude: f64) -> [f64; 3] {
-    if id == 0 || amplitude == 0.0 {
-        return [0.0; 3];
+/// Seed of the colour shift of the supports (table, bin, shelf) and of instances the lookup
+/// does not name: one colour mismatch for all of them.
+const UNNAMED_SHIFT_KEY: u64 = 1 << 32;
+
+/// Which colour shift instance `id` gets: its object's library id, [`UNNAMED_SHIFT_KEY`]
+/// where the lookup names none; `None` for the background.
+fn shift_key(id: u16, object_of_instance: &[u32]) -> Option<u64> {
+    if id == 0 {
+        return None;
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_c010_0000 + id as u64);
+    Some(match object_of_instance.get(usize::from(id)) {
+        Some(&object) if object != 0 => u64::from(object),
+        _ => UNNAMED_SHIFT_KEY,
+    })
+}
+
+/// A fixed colour shift per key in [−amplitude, amplitude]³ (0 for the background).
+fn colour_shift(key: Option<u64>, amplitude: f64) -> [f64; 3] {
+    let Some(key) = key.filter(|_| amplitude != 0.0) else {
+        return [0.0; 3];
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_c010_0000 + key);
     [0, 1, 2].map(|_| rng.random_range(-amplitude..amplitude))
 }
 

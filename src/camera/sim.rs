@@ -7,7 +7,7 @@ use nalgebra::Isometry3;
 
 use super::domain::Domain;
 use super::frame::{Camera, CameraError, CaptureInfo, FrameBuffers, RgbdFrame, check_buffers};
-use super::sensor::{CleanImages, apply_sensor_model};
+use super::sensor::{CleanImages, apply_sensor_model, object_of_instance};
 use crate::config::CameraIntrinsics;
 use crate::render::{Instance, Intrinsics, Renderer};
 use crate::world::scene::{SUPPORT_INSTANCE, SimScene};
@@ -33,6 +33,9 @@ pub fn render_intrinsics(c: &CameraIntrinsics) -> Intrinsics {
 pub struct SimCamera {
     intrinsics: CameraIntrinsics,
     renderer: Renderer,
+    /// The library object id of each instance id in the last render (see
+    /// [`CleanImages::object_of_instance`]).
+    object_of_instance: Vec<u32>,
     scene: Arc<RwLock<SimScene>>,
     pose: PoseSource,
     domain: Domain,
@@ -55,6 +58,7 @@ impl SimCamera {
         SimCamera {
             intrinsics,
             renderer: Renderer::new(),
+            object_of_instance: Vec::new(),
             scene,
             pose,
             domain,
@@ -82,6 +86,8 @@ impl SimCamera {
         for o in &scene.objects {
             instances.push(Instance::new(&o.mesh, to_cam * o.pose, o.instance));
         }
+        self.object_of_instance =
+            object_of_instance(scene.objects.iter().map(|o| (o.instance, o.object_id)));
         for (mesh, pose) in &scene.supports {
             instances.push(Instance::new(mesh, to_cam * pose, SUPPORT_INSTANCE));
         }
@@ -116,6 +122,7 @@ impl Camera for SimCamera {
             depth: self.renderer.depth(),
             instance: self.renderer.ids(),
             rgb: self.renderer.rgb().expect("render_rgb produced colour"),
+            object_of_instance: &self.object_of_instance,
         };
         let frame_seed = self.seed ^ self.next_frame.wrapping_mul(0x9e37_79b9_7f4a_7c15);
         apply_sensor_model(

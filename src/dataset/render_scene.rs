@@ -6,7 +6,9 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::labels::{ImageLabels, LabelInstance, Listed, label_image, projected_roi};
-use crate::camera::{CleanImages, Domain, RgbdFrame, apply_sensor_model, render_intrinsics};
+use crate::camera::{
+    CleanImages, Domain, RgbdFrame, apply_sensor_model, object_of_instance, render_intrinsics,
+};
 use crate::config::CameraIntrinsics;
 use crate::render::{Instance, RenderError, Renderer};
 use crate::world::scene::{PlacedObject, SUPPORT_INSTANCE, SimScene, WorldLighting};
@@ -191,6 +193,8 @@ impl ImageRenderer {
         apply_albedo_gains(&mut self.rgb, &self.ids, spec.albedo_gains);
         let n = self.ids.len();
         let (mut depth, mut rgb) = (vec![0u16; n], vec![0u8; n * 3]);
+        let object_of_instance =
+            object_of_instance(objects.iter().map(|o| (o.instance, o.object_id)));
         apply_sensor_model(
             spec.domain,
             spec.camera,
@@ -198,6 +202,7 @@ impl ImageRenderer {
                 depth: &self.depth,
                 instance: &self.ids,
                 rgb: &self.rgb,
+                object_of_instance: &object_of_instance,
             },
             spec.sensor_seed,
             &mut depth,
