@@ -14,6 +14,19 @@ fn camera() -> physcell::config::CameraIntrinsics {
     load_camera(&common::repo().join("calib/sim-cell/camera.toml")).unwrap()
 }
 
+/// The sensor model's raw depth and RGB for `clean`.
+fn sense(
+    d: &Domain,
+    cam: &physcell::config::CameraIntrinsics,
+    clean: CleanImages<'_>,
+    seed: u64,
+) -> (Vec<u16>, Vec<u8>) {
+    let n = clean.depth.len();
+    let (mut raw, mut out) = (vec![0u16; n], vec![0u8; n * 3]);
+    apply_sensor_model(d, cam, clean, seed, &mut raw, &mut out);
+    (raw, out)
+}
+
 /// Runs the model on a constant-depth image and returns (mean, std) of the depth error, m,
 /// and the fraction of missing pixels.
 fn flat_stats(d: &Domain, z: f32, seed: u64) -> (f64, f64, f64) {
@@ -22,8 +35,7 @@ fn flat_stats(d: &Domain, z: f32, seed: u64) -> (f64, f64, f64) {
     let depth = vec![z; n];
     let ids = vec![1u16; n];
     let rgb = vec![128u8; n * 3];
-    let (mut raw, mut out) = (vec![0u16; n], vec![0u8; n * 3]);
-    apply_sensor_model(
+    let (raw, _) = sense(
         d,
         &cam,
         CleanImages {
@@ -33,8 +45,6 @@ fn flat_stats(d: &Domain, z: f32, seed: u64) -> (f64, f64, f64) {
             object_of_instance: &[],
         },
         seed,
-        &mut raw,
-        &mut out,
     );
     let errs: Vec<f64> = raw
         .iter()
@@ -85,8 +95,7 @@ fn far_side_of_depth_edges_and_grazing_surfaces_lose_returns() {
         .collect();
     let ids = vec![1u16; w * h];
     let rgb = vec![100u8; w * h * 3];
-    let (mut raw, mut out) = (vec![0u16; w * h], vec![0u8; w * h * 3]);
-    apply_sensor_model(
+    let (raw, _) = sense(
         &d,
         &cam,
         CleanImages {
@@ -96,8 +105,6 @@ fn far_side_of_depth_edges_and_grazing_surfaces_lose_returns() {
             object_of_instance: &[],
         },
         3,
-        &mut raw,
-        &mut out,
     );
     let far_edge_lost =
         (1..h - 1).filter(|y| raw[y * w + w / 2] == 0).count() as f64 / (h - 2) as f64;
@@ -127,7 +134,7 @@ fn far_side_of_depth_edges_and_grazing_surfaces_lose_returns() {
             }
         })
         .collect();
-    apply_sensor_model(
+    let (raw, _) = sense(
         &d,
         &cam,
         CleanImages {
@@ -137,8 +144,6 @@ fn far_side_of_depth_edges_and_grazing_surfaces_lose_returns() {
             object_of_instance: &[],
         },
         4,
-        &mut raw,
-        &mut out,
     );
     let row = h / 2;
     let yn = cam.pixel_ray(0.0, row as f64).1;
@@ -190,8 +195,7 @@ fn real_domain_differs_measurably_from_synthetic() {
     let ids: Vec<u16> = depth.iter().map(|&z| if z < 0.5 { 1 } else { 0 }).collect();
     let rgb: Vec<u8> = (0..n * 3).map(|i| ((i * 37) % 200 + 20) as u8).collect();
     let run = |d: &Domain| {
-        let (mut raw, mut out) = (vec![0u16; n], vec![0u8; n * 3]);
-        apply_sensor_model(
+        let (raw, out) = sense(
             d,
             &cam,
             CleanImages {
@@ -201,8 +205,6 @@ fn real_domain_differs_measurably_from_synthetic() {
                 object_of_instance: &[],
             },
             9,
-            &mut raw,
-            &mut out,
         );
         (raw, out)
     };
@@ -265,8 +267,7 @@ fn the_colour_shift_follows_the_object_not_its_instance_slot() {
     let ids: Vec<u16> = (0..n).map(|i| if i < n / 2 { 1 } else { 2 }).collect();
     let rgb = vec![128u8; n * 3];
     let render = |lookup: &[u32]| {
-        let (mut raw, mut out) = (vec![0u16; n], vec![0u8; n * 3]);
-        apply_sensor_model(
+        let (_, out) = sense(
             &d,
             &cam,
             CleanImages {
@@ -276,8 +277,6 @@ fn the_colour_shift_follows_the_object_not_its_instance_slot() {
                 object_of_instance: lookup,
             },
             9,
-            &mut raw,
-            &mut out,
         );
         let colour = |pixel: usize| [out[pixel * 3], out[pixel * 3 + 1], out[pixel * 3 + 2]];
         (colour(0), colour(n - 1))
