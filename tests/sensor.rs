@@ -195,7 +195,7 @@ fn real_domain_differs_measurably_from_synthetic() {
     let ids: Vec<u16> = depth.iter().map(|&z| if z < 0.5 { 1 } else { 0 }).collect();
     let rgb: Vec<u8> = (0..n * 3).map(|i| ((i * 37) % 200 + 20) as u8).collect();
     let run = |d: &Domain| {
-        let (raw, out) = sense(
+        sense(
             d,
             &cam,
             CleanImages {
@@ -205,8 +205,7 @@ fn real_domain_differs_measurably_from_synthetic() {
                 object_of_instance: &[],
             },
             9,
-        );
-        (raw, out)
+        )
     };
     let (syn_d, syn_rgb) = run(&domain("synthetic"));
     let (real_d, real_rgb) = run(&domain("real"));
