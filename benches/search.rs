@@ -44,6 +44,7 @@ fn bench(c: &mut Criterion) {
         seed: 3,
         arrange: ArrangeOptions::default(),
         drop_height: 0.15,
+        world_pose: true,
     };
     EvaluationJob::prepare(dir.path(), source, options)
         .unwrap()

@@ -410,12 +410,7 @@ impl Cell {
 
     /// Everything objects can rest on or hit: the resting surface and the static obstacles.
     pub fn supports(&self) -> Vec<Support> {
-        std::iter::once(self.support())
-            .chain(self.config.obstacles.iter().map(|o| Support::Block {
-                pose: o.pose(),
-                size: o.size,
-            }))
-            .collect()
+        cell_supports(&self.config)
     }
 
     /// The simulated gripper (stroke and speed from the URDF finger joint; two fingers).
@@ -423,6 +418,17 @@ impl Cell {
         let v = &self.robot.variables[self.gripper_variable];
         SimGripper::new(2.0 * v.upper, 2.0 * v.max_velocity)
     }
+}
+
+/// Everything objects of a cell file can rest on or hit: the resting surface and the static
+/// obstacles (see [`Cell::supports`]).
+pub fn cell_supports(config: &CellConfig) -> Vec<Support> {
+    std::iter::once(support_of(config))
+        .chain(config.obstacles.iter().map(|o| Support::Block {
+            pose: o.pose(),
+            size: o.size,
+        }))
+        .collect()
 }
 
 /// The configured resting surface as boxes of a support.

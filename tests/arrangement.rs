@@ -17,6 +17,7 @@ use physcell::world::arrangement::{
 use physcell::world::dependency::{DependencyGraph, DependencyOptions};
 use physcell::world::drop::{DropSpec, ObjectSet, Release, ReleaseError, release_objects};
 use physcell::world::objects::ObjectId;
+use physcell::world::packing::packable;
 use physcell::world::{PhysicsBody, PhysicsOptions, PhysicsWorld, Support, box_body};
 
 /// The bin variant of the built-in cell.
@@ -35,7 +36,7 @@ fn spec(cell: &Cell) -> DropSpec {
 
 fn scene(category: SceneCategory, seed: u64, options: &ArrangeOptions) -> Arrangement {
     let f = fixture();
-    let cell = if category == SceneCategory::Bin {
+    let cell = if category.in_bin() {
         bin_cell()
     } else {
         &f.cell
@@ -184,6 +185,73 @@ fn a_bin_scene_packs_instances_of_one_object_inside_its_walls() {
     );
     check_bin(&a, 5);
     assert_eq!(a.placements[0].object_id, tape);
+}
+
+#[test]
+fn a_densely_packed_bin_stands_10_to_20_boxes_and_cylinders_side_by_side_in_layers() {
+    let f = fixture();
+    let packable = packable(&f.set);
+    let names: Vec<&str> = packable
+        .iter()
+        .map(|id| f.library.get(*id).unwrap().name.as_str())
+        .collect();
+    // Boxes and cans pack; the ball, the tape roll and the necked bottles do not.
+    assert!(names.contains(&"kleenex_tissue_box") && names.contains(&"jane_eyre_dvd"));
+    assert!(!names.contains(&"rawlings_baseball") && !names.contains(&"scotch_duct_tape"));
+    let mut options = ArrangeOptions::default();
+    options.pack.wall_height = bin_cell().config.surface.wall_height.unwrap();
+    for seed in 0..3 {
+        let a = scene(SceneCategory::DenselyPacked, seed, &options);
+        let n = a.placements.len();
+        assert!((10..=20).contains(&n), "seed {seed}: {n} instances");
+        let kinds: std::collections::BTreeSet<ObjectId> =
+            a.placements.iter().map(|p| p.object_id).collect();
+        assert!((1..=3).contains(&kinds.len()) && kinds.iter().all(|k| packable.contains(k)));
+        check_packed(&a);
+        // Packed, not scattered: most instances touch a neighbour of their own layer.
+        let touching = (0..n)
+            .filter(|&i| {
+                (0..n).any(|j| {
+                    let (pi, pj) = (&a.placements[i], &a.placements[j]);
+                    i != j
+                        && physcell::world::separation(
+                            &f.set.bodies[&pi.object_id],
+                            &pi.pose,
+                            &f.set.bodies[&pj.object_id],
+                            &pj.pose,
+                        )
+                        .is_some_and(|d| d < 0.008)
+                })
+            })
+            .count();
+        assert!(
+            touching * 10 >= n * 9,
+            "seed {seed}: {touching} of {n} touch"
+        );
+    }
+    // The same seed, the same bin.
+    let again = scene(SceneCategory::DenselyPacked, 1, &options);
+    assert_eq!(again, scene(SceneCategory::DenselyPacked, 1, &options));
+}
+
+/// Every instance resting inside the walls and listed once in the dependency order.
+fn check_packed(a: &Arrangement) {
+    let f = fixture();
+    let to_bin = bin_cell().config.surface_pose.inverse();
+    let [ex, ey] = bin_cell().config.surface.extent;
+    for p in &a.placements {
+        assert!(p.resting);
+        for v in &f.set.meshes[&p.object_id].positions {
+            let q = to_bin * p.pose * Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
+            assert!(
+                q.x.abs() <= ex / 2.0 + 0.003 && q.y.abs() <= ey / 2.0 + 0.003 && q.z > -0.003,
+                "vertex at {q:?} outside the bin"
+            );
+        }
+    }
+    let mut order: Vec<usize> = a.dependency_order.concat();
+    order.sort();
+    assert_eq!(order, (0..a.placements.len()).collect::<Vec<_>>());
 }
 
 #[test]

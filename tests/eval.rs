@@ -37,6 +37,7 @@ fn eval_set() -> &'static Path {
             seed: 11,
             arrange: ArrangeOptions::default(),
             drop_height: 0.15,
+            world_pose: true,
         };
         let job = EvaluationJob::prepare(&dir, source, options).unwrap();
         job.run(&|_| {}, &AtomicBool::new(false)).unwrap();

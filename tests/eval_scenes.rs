@@ -29,6 +29,7 @@ fn each_category_gets_its_support_order_and_every_object_in_every_image() {
         seed: 11,
         arrange: ArrangeOptions::default(),
         drop_height: 0.15,
+        world_pose: true,
     };
     let job = EvaluationJob::prepare(dir.path(), source, options).unwrap();
     assert_eq!(job.pending(), &[0, 1, 2]);

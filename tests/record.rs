@@ -64,6 +64,7 @@ fn frame(k: u64) -> RgbdFrame {
 fn estimate(frame_id: u64) -> EstimateRecord {
     let pose = Isometry3::new(Vector3::new(0.6, 0.1, 0.02), Vector3::new(0.0, 0.0, 0.7));
     EstimateRecord {
+        dropped: Vec::new(),
         estimate_id: 1,
         camera: "wrist".into(),
         frame_id,

@@ -57,6 +57,7 @@ fn three_dependency_view() -> &'static View {
             seed: 5,
             arrange: ArrangeOptions::default(),
             drop_height: 0.15,
+            world_pose: true,
         };
         EvaluationJob::prepare(dir.path(), source, options)
             .unwrap()
@@ -130,9 +131,7 @@ fn hypotheses(truth: &Isometry3<f64>, rng: &mut ChaCha8Rng) -> Vec<(Isometry3<f6
 
 /// The resting surface of the view (the table fills it).
 fn table(view: &View) -> Plane {
-    frame_surface_plane(&view.frame, &SegmentOptions::default())
-        .unwrap()
-        .expect("the table fills the view")
+    frame_surface_plane(&view.frame, &SegmentOptions::default()).expect("the table fills the view")
 }
 
 /// Instance `k` of the view as a search object seen through `detection`.
@@ -316,9 +315,7 @@ fn the_same_seed_gives_the_same_scene_on_one_thread_and_on_two() {
 fn settled_objects_do_not_go_through_the_table_and_the_ablation_skips_the_settle() {
     let view = three_dependency_view();
     let f = common::builtin_world();
-    let surface = frame_surface_plane(&view.frame, &SegmentOptions::default())
-        .unwrap()
-        .unwrap();
+    let surface = frame_surface_plane(&view.frame, &SegmentOptions::default()).unwrap();
     let world_from_camera = physcell::search::problem::gravity_frame(&surface);
     let lowest = |found: &SceneEstimate| {
         found
@@ -364,9 +361,7 @@ fn a_small_tree_is_searched_exhaustively_and_the_search_stops() {
     let view = three_dependency_view();
     let f = common::builtin_world();
     let (id, truth, mask) = &view.instances[0];
-    let surface = frame_surface_plane(&view.frame, &SegmentOptions::default())
-        .unwrap()
-        .unwrap();
+    let surface = frame_surface_plane(&view.frame, &SegmentOptions::default()).unwrap();
     let detection = Detection::Mask(mask.clone());
     let segment = extract_segment(
         &view.frame,
@@ -749,4 +744,79 @@ fn the_polish_slides_an_object_back_along_the_surface() {
         r.to_degrees(),
         t * 1000.0
     );
+}
+
+/// Every detection ends as an estimate or a reason: a mask of ten pixels and a mask of the
+/// wrong size have no segment, and the real objects are estimated.
+#[test]
+fn every_detection_ends_as_an_estimate_or_a_reason() {
+    use physcell::search::pipeline::{DropReason, Method, estimate_image};
+    let view = three_dependency_view();
+    let f = common::builtin_world();
+    let cache =
+        physcell::world::ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
+    let matcher = physcell::pose::super4pcs::Super4pcsOptions::deterministic(120, 0);
+    let assets = Assets::new(&f.library, &cache, &matcher).unwrap();
+    let n = view.frame.depth.len();
+    let mut detections: Vec<DetectedInstance> = view
+        .instances
+        .iter()
+        .map(|(id, _, mask)| DetectedInstance {
+            object_id: *id,
+            score: 1.0,
+            bbox: [0, 0, 1, 1],
+            detection: Detection::Mask(mask.clone()),
+        })
+        .collect();
+    // Ten pixels: too few points for a segment.
+    let mut tiny = vec![false; n];
+    for p in tiny.iter_mut().skip(n / 2).take(10) {
+        *p = true;
+    }
+    let id = view.instances[0].0;
+    let extra = |detection| DetectedInstance {
+        object_id: id,
+        score: 0.5,
+        bbox: [0, 0, 1, 1],
+        detection,
+    };
+    detections.push(extra(Detection::Mask(tiny)));
+    detections.push(extra(Detection::Mask(vec![true; 7])));
+    for method in [Method::Single, Method::Mcts] {
+        let mut options = EstimateOptions {
+            method,
+            ..EstimateOptions::default()
+        };
+        options.search.max_expansions = Some(30);
+        options.search.polish = false;
+        let estimate = estimate_image(&view.frame, &detections, &assets, &options).unwrap();
+        let mut accounted: Vec<usize> = estimate
+            .estimates
+            .iter()
+            .map(|e| e.detection)
+            .chain(estimate.dropped.iter().map(|d| d.detection))
+            .collect();
+        accounted.sort_unstable();
+        assert_eq!(
+            accounted,
+            (0..detections.len()).collect::<Vec<_>>(),
+            "{method:?}"
+        );
+        let reason = |i: usize| {
+            estimate
+                .dropped
+                .iter()
+                .find(|d| d.detection == i)
+                .map(|d| d.reason)
+        };
+        assert_eq!(reason(3), Some(DropReason::NoSegment), "{method:?}");
+        assert_eq!(reason(4), Some(DropReason::NoSegment), "{method:?}");
+        assert_eq!(
+            estimate.estimates.len(),
+            3,
+            "{method:?}: {:?}",
+            estimate.dropped
+        );
+        assert!(estimate.surface.plane.is_some(), "the table is found");
+    }
 }

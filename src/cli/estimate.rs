@@ -7,15 +7,17 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
-use serde_json::json;
+use nalgebra::Isometry3;
+use serde_json::{Value, json};
 
 use physcell::dataset::models::load_bop_objects;
 use physcell::dataset::reader::BopDataset;
 use physcell::dataset::results::{ResultRow, write_results};
-use physcell::detect::{AnnotatedImage, DetectorInput, DetectorSpec};
+use physcell::detect::{AnnotatedImage, DetectedInstance, DetectorInput, DetectorSpec};
 use physcell::pose::super4pcs::Super4pcsOptions;
+use physcell::pose::surface::{CalibratedSurface, SurfaceMode};
 use physcell::search::pipeline::{
-    Assets, EstimateOptions, InstanceEstimate, Method, estimate_image,
+    Assets, DropReason, EstimateOptions, ImageEstimate, InstanceEstimate, Method, estimate_image,
 };
 use physcell::world::ConvexCache;
 
@@ -30,6 +32,18 @@ pub enum MethodArg {
     Heuristic,
     /// One object at a time: Super4PCS best LCP + ICP.
     Single,
+}
+
+/// Where the resting surface comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SurfaceArg {
+    /// Found in the depth off the detections (perpendicular to the world's z when the
+    /// image has a world pose).
+    Auto,
+    /// The world's z = 0 plane through each image's camera pose (`cam_R_w2c`, `cam_t_w2c`).
+    Calibrated,
+    /// No resting surface (objects fill the view): nothing removed, no physics.
+    None,
 }
 
 /// A stage of the method switched on or off (for ablations).
@@ -64,8 +78,14 @@ pub struct EstimateArgs {
     /// UCB exploration constant α (rewards are fractions of pixels, see the docs).
     #[arg(long, default_value_t = 0.4)]
     exploration: f64,
-    /// Physics settle of each placed object in the search (the paper's method); `off` is the
-    /// ablation (unmodelled supports such as bin walls break the settle).
+    /// Where the resting surface comes from: `auto` finds the support (the bin floor or the
+    /// table, not the largest plane) and bin walls in the depth off the detections;
+    /// `calibrated` takes the world's z = 0 plane from the images' camera poses; `none`
+    /// removes nothing and runs without physics.
+    #[arg(long, value_enum, default_value = "auto")]
+    surface: SurfaceArg,
+    /// Physics settle of each placed object in the search (the paper's method), against the
+    /// support and the walls found; `off` is the ablation.
     #[arg(long, value_enum, default_value = "on")]
     physics: Toggle,
     /// The search's render score does not credit an object for pixels only other detections
@@ -134,6 +154,11 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
             MethodArg::Heuristic => Method::Heuristic,
             MethodArg::Single => Method::Single,
         },
+        surface: match args.surface {
+            SurfaceArg::Auto => SurfaceMode::Auto,
+            SurfaceArg::Calibrated => SurfaceMode::Calibrated(CalibratedSurface::world_floor()),
+            SurfaceArg::None => SurfaceMode::None,
+        },
         ..EstimateOptions::default()
     };
     options.search.max_expansions = Some(args.budget_expansions);
@@ -163,7 +188,8 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
     let bar = scenes_bar(scene_ids.len());
     let (mut rows, mut candidates, mut images, mut expansions) =
         (Vec::new(), Vec::new(), 0usize, 0usize);
-    let (mut seconds, mut search_seconds, mut skipped) = (0.0, 0.0, 0usize);
+    let (mut seconds, mut search_seconds) = (0.0, 0.0);
+    let mut tally = DropTally::default();
     for scene in scene_ids {
         let reader = data.open_scene(&args.split, scene)?;
         let ims: Vec<u32> = reader
@@ -172,6 +198,14 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
             .collect();
         for im in ims {
             let frame = reader.load_frame(im)?;
+            if args.surface == SurfaceArg::Calibrated && frame.camera_pose == Isometry3::identity()
+            {
+                bail!(
+                    "{}: scene {scene} image {im} has no world pose (identity cam_R_w2c, zero \
+                     cam_t_w2c): --surface calibrated needs one; use --surface auto",
+                    args.scenes.display()
+                );
+            }
             let detections = detector
                 .detect(&DetectorInput {
                     frame: &frame,
@@ -185,10 +219,15 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
             let estimate = estimate_image(&frame, &detections, &assets, &options)
                 .with_context(|| format!("scene {scene} image {im}"))?;
             let time = started.elapsed().as_secs_f64();
-            for (i, why) in &estimate.skipped {
-                tracing::debug!("scene {scene} image {im} detection {i}: no estimate ({why})");
+            for d in &estimate.dropped {
+                tracing::debug!(
+                    "scene {scene} image {im} detection {}: no estimate ({}: {})",
+                    d.detection,
+                    d.reason.as_str(),
+                    d.detail
+                );
             }
-            skipped += estimate.skipped.len();
+            tally.add(scene, im, &detections, &estimate, time);
             let row = |e: &InstanceEstimate| ResultRow {
                 scene_id: scene,
                 im_id: im,
@@ -223,16 +262,94 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
         println!(
             "{}",
             json!({"images": images, "instances": rows.len(), "seconds_per_image": per_image,
-                   "expansions_per_second": rate})
+                   "expansions_per_second": rate, "detections": tally.detections,
+                   "estimated": tally.estimated, "dropped": tally.counts_json(),
+                   "per_image": tally.per_image})
         );
     } else {
         println!(
-            "{images} images, {} instances ({skipped} detections without an estimate: no \
-             segment or no candidate; RUST_LOG=physcell=debug names them), {per_image:.2} s per image, \
-             {rate:.0} expansions/s in the search → {}",
-            rows.len(),
+            "{images} images, {} detections, {} estimated, {} without an estimate ({}; \
+             RUST_LOG=physcell=debug names them), {per_image:.2} s per image, {rate:.0} \
+             expansions/s in the search → {}",
+            tally.detections,
+            tally.estimated,
+            tally.detections - tally.estimated,
+            tally.counts_text(),
             args.out.display()
         );
     }
     Ok(0)
+}
+
+/// Every detection's outcome: counts over the run and one record per image, so that `eval
+/// --estimate FILE` can say why each missed instance was missed.
+#[derive(Default)]
+struct DropTally {
+    detections: usize,
+    estimated: usize,
+    counts: std::collections::BTreeMap<DropReason, usize>,
+    per_image: Vec<Value>,
+}
+
+impl DropTally {
+    fn add(
+        &mut self,
+        scene: u32,
+        im: u32,
+        detections: &[DetectedInstance],
+        estimate: &ImageEstimate,
+        seconds: f64,
+    ) {
+        self.detections += detections.len();
+        self.estimated += estimate.estimates.len();
+        for d in &estimate.dropped {
+            *self.counts.entry(d.reason).or_default() += 1;
+        }
+        let dropped: Vec<Value> = estimate
+            .dropped
+            .iter()
+            .map(|d| {
+                let det = &detections[d.detection];
+                json!({"detection": d.detection, "obj_id": det.object_id.0, "bbox": det.bbox,
+                       "reason": d.reason.as_str(), "detail": d.detail})
+            })
+            .collect();
+        self.per_image.push(json!({
+            "scene_id": scene, "im_id": im, "detections": detections.len(),
+            "estimated": estimate.estimates.len(), "dropped": dropped,
+            "boxes": detections.iter().map(|d| {
+                let [x, y, w, h] = d.bbox;
+                [d.object_id.0, x, y, w, h]
+            }).collect::<Vec<_>>(),
+            "surface": estimate.surface.source.as_str(), "walls": estimate.surface.walls,
+            "seconds": seconds,
+        }));
+    }
+
+    /// `{reason: count}` with every reason listed.
+    fn counts_json(&self) -> Value {
+        DropReason::ALL
+            .iter()
+            .map(|r| {
+                (
+                    r.as_str().to_owned(),
+                    json!(self.counts.get(r).copied().unwrap_or(0)),
+                )
+            })
+            .collect::<serde_json::Map<_, _>>()
+            .into()
+    }
+
+    fn counts_text(&self) -> String {
+        let parts: Vec<String> = self
+            .counts
+            .iter()
+            .map(|(r, n)| format!("{n} {}", r.as_str()))
+            .collect();
+        if parts.is_empty() {
+            "none dropped".into()
+        } else {
+            parts.join(", ")
+        }
+    }
 }

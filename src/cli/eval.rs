@@ -9,6 +9,10 @@ use super::progress::images_bar;
 
 use physcell::dataset::bop::write_atomic;
 use physcell::dataset::reader::BopDataset;
+use physcell::eval::missed::read_estimate_detections;
+use physcell::eval::report::{
+    MISSED_ROTATION_DEG, MISSED_TRANSLATION_CM, SUCCESS_ROTATION_DEG, SUCCESS_TRANSLATION_CM,
+};
 use physcell::eval::{
     EvalJob, EvalOptions, EvalReport, MatchingRule, SymmetrySource, instances_csv, markdown_table,
 };
@@ -48,6 +52,10 @@ pub struct EvalArgs {
     /// best the candidates allow).
     #[arg(long, value_enum, default_value = "one-to-one")]
     matching: MatchingArg,
+    /// The JSON `physcell estimate --json` printed for these results: missed instances are
+    /// then counted by why their detection got no estimate.
+    #[arg(long)]
+    estimate: Option<PathBuf>,
     /// The method's name in the table (default: the results file's stem).
     #[arg(long)]
     method_name: Option<String>,
@@ -67,6 +75,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<i32> {
     };
     if let Some(dir) = &args.overlays {
         options = options.with_overlays(dir);
+    }
+    if let Some(path) = &args.estimate {
+        options.detections = Some(read_estimate_detections(path)?);
     }
     let threshold = options.vsd.threshold;
     let job = EvalJob::prepare(&dataset, &args.results, options)?;
@@ -113,6 +124,21 @@ fn print_summary(r: &EvalReport) {
         f(o.vsd_recall),
         r.vsd_threshold
     );
+    println!(
+        "counting missed instances as failures ({MISSED_ROTATION_DEG}° / {MISSED_TRANSLATION_CM} cm): rotation {}° (roll/pitch/yaw {}°), translation {} cm; success {} (within {SUCCESS_ROTATION_DEG}° / {SUCCESS_TRANSLATION_CM} cm)",
+        f(o.rotation_deg_counting_missed),
+        f(o.rotation_rpy_deg_counting_missed),
+        f(o.translation_cm_counting_missed),
+        f(o.success_rate),
+    );
+    if !r.missed_by_reason.is_empty() {
+        let reasons: Vec<String> = r
+            .missed_by_reason
+            .iter()
+            .map(|(why, n)| format!("{n} {why}"))
+            .collect();
+        println!("missed: {}", reasons.join(", "));
+    }
 }
 
 /// `--symmetries`.

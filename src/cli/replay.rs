@@ -55,7 +55,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
         &detector,
         &library,
         None,
-        settings(method, session.budget_expansions, session.seed),
+        settings(&config, method, session.budget_expansions, session.seed),
     )?;
     let estimates = recording.estimates()?;
     let truncated = recording.truncated();

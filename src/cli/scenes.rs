@@ -37,9 +37,18 @@ pub enum ScenesCommand {
         /// Instances per bin scene.
         #[arg(long, default_value_t = 8)]
         bin_instances: usize,
-        /// The object bins are filled with (name; default: a random one per scene).
+        /// The object bins are filled with (name; default: a random one per scene). For
+        /// `densely_packed`, the only object packed.
         #[arg(long)]
         bin_object: Option<String>,
+        /// Instances per `densely_packed` bin: a range `MIN-MAX`, drawn per scene.
+        #[arg(long, default_value = "10-20", value_parser = parse_range)]
+        packed_instances: [usize; 2],
+        /// Write identity camera poses (`cam_R_w2c`, `cam_t_w2c`): the world pose unknown,
+        /// as in real images without a calibrated arm. The ground truth stays in the camera
+        /// frame.
+        #[arg(long)]
+        no_world_pose: bool,
         /// Seed.
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -59,6 +68,8 @@ pub fn run(command: ScenesCommand) -> anyhow::Result<i32> {
         categories,
         bin_instances,
         bin_object,
+        packed_instances,
+        no_world_pose,
         seed,
         out,
         json,
@@ -76,10 +87,24 @@ pub fn run(command: ScenesCommand) -> anyhow::Result<i32> {
     } else {
         categories
     };
+    if categories.iter().any(|c| c.in_bin()) && cell.config.surface.kind != SurfaceKind::Bin {
+        bail!(
+            "{}: categories bin and densely_packed need a cell whose surface is a bin (such as \
+             sim/bin-cell.toml)",
+            cell.config.path.display()
+        );
+    }
     let mut arrange = ArrangeOptions::default().with_bin_instances(bin_instances);
+    arrange.pack.instances = packed_instances;
+    if let Some(height) = cell.config.surface.wall_height {
+        arrange.pack.wall_height = height;
+    }
     if let Some(name) = &bin_object {
         match library.by_name(name) {
-            Some(o) => arrange = arrange.with_bin_object(o.id),
+            Some(o) => {
+                arrange = arrange.with_bin_object(o.id);
+                arrange.pack.objects = Some(vec![o.id]);
+            }
             None => bail!(
                 "--bin-object: no object {name:?} in {}",
                 cell.config.objects_dir.display()
@@ -99,6 +124,7 @@ pub fn run(command: ScenesCommand) -> anyhow::Result<i32> {
         seed,
         arrange,
         drop_height: 0.15,
+        world_pose: !no_world_pose,
     };
     let job = EvaluationJob::prepare(&out, source, options)?;
     report(&job, &out, json)
@@ -130,4 +156,21 @@ fn report(job: &EvaluationJob<'_>, out: &Path, json: bool) -> anyhow::Result<i32
         );
     }
     Ok(0)
+}
+
+/// `MIN-MAX` (or one number) as an inclusive range.
+fn parse_range(text: &str) -> Result<[usize; 2], String> {
+    let parse = |t: &str| {
+        t.trim()
+            .parse::<usize>()
+            .map_err(|e| format!("{t:?}: {e} (expected MIN-MAX, e.g. 10-20)"))
+    };
+    let range = match text.split_once('-') {
+        Some((lo, hi)) => [parse(lo)?, parse(hi)?],
+        None => [parse(text)?; 2],
+    };
+    if range[0] == 0 || range[0] > range[1] {
+        return Err(format!("{text:?}: MIN must be at least 1 and at most MAX"));
+    }
+    Ok(range)
 }

@@ -339,7 +339,12 @@ impl Daemon {
         let perception = perception::Perception::new(
             &detector,
             &backend,
-            perception::settings(options.method, options.budget_expansions, config.seed),
+            perception::settings(
+                &cell.config,
+                options.method,
+                options.budget_expansions,
+                config.seed,
+            ),
         )?;
         let camera = backend.camera(&cell, config.frame_rate_hz, config.seed);
         let frames = node.frame_publisher(

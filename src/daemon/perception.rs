@@ -9,6 +9,8 @@ use serde_json::{Value, json};
 use super::DaemonError;
 use super::backend::SimBackend;
 use crate::camera::RgbdFrame;
+use crate::cell::cell_supports;
+use crate::config::CellConfig;
 use crate::detect::sim_mask::open_live_detector;
 use crate::detect::{DetectedInstance, Detector, DetectorInput};
 use crate::ipc::frames::unix_ns;
@@ -16,9 +18,11 @@ use crate::ipc::layout::{MAX_POSES, PoseArrayV1, PoseEstimateV1, TransformV1, po
 use crate::ipc::services::SamplePublisher;
 use crate::pose::shape_symmetry::{ShapeSymmetries, error_up_to, shape_symmetries};
 use crate::pose::super4pcs::Super4pcsOptions;
-use crate::record::{DetectionRecord, EstimateRecord, ObjectPoseRecord, PoseRecord};
+use crate::pose::surface::{CalibratedSurface, SurfaceMode};
+use crate::record::{DetectionRecord, DroppedRecord, EstimateRecord, ObjectPoseRecord, PoseRecord};
 use crate::search::pipeline::{Assets, EstimateOptions, Method, estimate_image};
 use crate::world::ConvexCache;
+use crate::world::Support;
 use crate::world::objects::{ObjectId, ObjectLibrary};
 use crate::world::scene::SimScene;
 
@@ -26,10 +30,24 @@ use crate::world::scene::SimScene;
 pub const CONFIDENT_SCORE: f64 = 0.5;
 
 /// The pipeline settings of the daemon's estimates: a fixed amount of matching work (no
-/// wall-clock budgets), so that the same frame and seed give the same poses on replay.
-pub fn settings(method: Method, budget_expansions: usize, seed: u64) -> EstimateOptions {
+/// wall-clock budgets), so that the same frame and seed give the same poses on replay; the
+/// resting surface and its colliders from the cell's calibration (`config`).
+pub fn settings(
+    config: &CellConfig,
+    method: Method,
+    budget_expansions: usize,
+    seed: u64,
+) -> EstimateOptions {
+    let colliders = cell_supports(config)
+        .iter()
+        .flat_map(Support::boxes)
+        .collect();
     let mut options = EstimateOptions {
         method,
+        surface: SurfaceMode::Calibrated(CalibratedSurface {
+            surface_pose: config.surface_pose,
+            colliders,
+        }),
         ..EstimateOptions::default()
     };
     options.search.max_expansions = Some(budget_expansions);
@@ -164,6 +182,16 @@ impl Perceiver {
                 })
                 .collect(),
             objects,
+            dropped: estimate
+                .dropped
+                .iter()
+                .map(|d| DroppedRecord {
+                    detection: d.detection,
+                    object_id: detections[d.detection].object_id.0,
+                    reason: d.reason.as_str().into(),
+                    detail: d.detail.clone(),
+                })
+                .collect(),
         };
         Ok(Perceived { detections, record })
     }
@@ -244,6 +272,7 @@ impl Perception {
                 "rotation_xyzw": o.world.rotation_xyzw,
                 "sim_truth_error": err,
             })).collect::<Vec<_>>(),
+            "dropped": record.dropped,
         });
         Ok((record, reply))
     }

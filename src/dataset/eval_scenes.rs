@@ -45,6 +45,9 @@ pub struct EvalOptions {
     pub arrange: ArrangeOptions,
     /// Release height above the surface, m.
     pub drop_height: f64,
+    /// Whether `scene_camera.json` carries the camera's world pose; without it the poses are
+    /// identity (as real images without a calibrated arm).
+    pub world_pose: bool,
 }
 
 /// `dataset_info.json` of an evaluation set; a run resumes a folder only with equal values.
@@ -62,6 +65,12 @@ pub struct EvalInfo {
     pub per_category: u32,
     /// Instances per bin scene.
     pub bin_instances: usize,
+    /// Instances per densely packed bin, inclusive range.
+    #[serde(default = "default_packed_instances")]
+    pub packed_instances: [usize; 2],
+    /// Whether camera poses are written (see [`EvalOptions::world_pose`]).
+    #[serde(default = "default_world_pose")]
+    pub world_pose: bool,
     /// Cell name.
     pub cell: String,
     /// Sensor domain name.
@@ -72,6 +81,14 @@ pub struct EvalInfo {
     pub obj_ids: Vec<u32>,
     /// Split folder holding the scenes.
     pub split: String,
+}
+
+fn default_packed_instances() -> [usize; 2] {
+    crate::world::packing::PackOptions::default().instances
+}
+
+fn default_world_pose() -> bool {
+    true
 }
 
 /// `scene_meta.json` of an evaluation scene: what the scene was made to show, for scoring
@@ -99,12 +116,25 @@ pub struct SceneMetaObject {
     pub name: String,
 }
 
-/// Reads `<scene_dir>/scene_meta.json`; `None` when the scene has none (datasets other tools
-/// made).
+/// What scoring needs of a `scene_meta.json`, whoever wrote it: other tools' files (such as
+/// `pybullet_val`'s) carry other fields, lack physcell's own (`attempts`, `objects`) or have
+/// `"seed": null`, and none of that is an error.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+pub struct SceneCategoryMeta {
+    /// The category name.
+    pub category: String,
+    /// Support layers, lowest first, as gt indices (empty when the file has none).
+    #[serde(default)]
+    pub dependency_order: Vec<Vec<usize>>,
+}
+
+/// Reads `<scene_dir>/scene_meta.json` as a [`SceneCategoryMeta`]; `None` when the scene has
+/// none (datasets other tools made).
 ///
 /// # Errors
-/// The file exists but cannot be read or is not a [`SceneMeta`] (line and column named).
-pub fn read_scene_meta(scene_dir: &Path) -> Result<Option<SceneMeta>, BopError> {
+/// The file exists but cannot be read, is not JSON or has no string `category` (line and
+/// column named).
+pub fn read_scene_meta(scene_dir: &Path) -> Result<Option<SceneCategoryMeta>, BopError> {
     let path = scene_dir.join("scene_meta.json");
     let text = match std::fs::read_to_string(&path) {
         Ok(text) => text,
@@ -161,6 +191,8 @@ impl<'a> EvaluationJob<'a> {
                 .collect(),
             per_category: options.per_category,
             bin_instances: options.arrange.bin_instances,
+            packed_instances: options.arrange.pack.instances,
+            world_pose: options.world_pose,
             cell: cell.config.name.clone(),
             domain: source.domain.name.clone(),
             views: cell.views.iter().map(|v| v.name.clone()).collect(),
@@ -275,7 +307,7 @@ impl<'a> EvaluationJob<'a> {
             arrangement.placements.len(),
             &mut rng,
         );
-        let rendered = self
+        let mut rendered = self
             .source
             .cell
             .views
@@ -294,6 +326,11 @@ impl<'a> EvaluationJob<'a> {
                     .map_err(|source| GenerateError::Render { scene, source })
             })
             .collect::<Result<Vec<_>, _>>()?;
+        if !self.options.world_pose {
+            for image in &mut rendered {
+                image.camera_pose = nalgebra::Isometry3::identity();
+            }
+        }
         let library = self.source.library;
         let meta = SceneMeta {
             category: category.as_str().into(),
@@ -315,5 +352,47 @@ impl<'a> EvaluationJob<'a> {
             images: rendered,
             meta: Some(serde_json::to_value(&meta).expect("plain data serialises")),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn meta_in(
+        text: &str,
+    ) -> (
+        tempfile::TempDir,
+        Result<Option<SceneCategoryMeta>, BopError>,
+    ) {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("scene_meta.json"), text).unwrap();
+        let meta = read_scene_meta(dir.path());
+        (dir, meta)
+    }
+
+    #[test]
+    fn other_tools_scene_meta_files_are_read_for_what_scoring_needs() {
+        // pybullet_val's fields: no `attempts` or `objects` of ours, other fields, seed null.
+        let (_dir, meta) = meta_in(
+            r#"{"category": "two_dependency", "dependency_order": [[0, 2], [1]],
+                "generator": "pybullet", "seed": null, "depends_on": {"1": [0]}}"#,
+        );
+        let meta = meta.unwrap().unwrap();
+        assert_eq!(meta.category, "two_dependency");
+        assert_eq!(meta.dependency_order, vec![vec![0, 2], vec![1]]);
+        // No dependency order: empty, not an error.
+        let (_dir, meta) = meta_in(r#"{"category": "densely_packed"}"#);
+        assert!(meta.unwrap().unwrap().dependency_order.is_empty());
+        // No scene_meta.json: no category.
+        let empty = tempfile::tempdir().unwrap();
+        assert_eq!(read_scene_meta(empty.path()).unwrap(), None);
+        // A file without a category is refused, naming the file.
+        let (_dir, meta) = meta_in(r#"{"seed": 3}"#);
+        let e = meta.unwrap_err().to_string();
+        assert!(
+            e.contains("scene_meta.json") && e.contains("category"),
+            "{e}"
+        );
     }
 }

@@ -48,6 +48,18 @@ pub struct ScoringModel {
     tree: PointTree,
 }
 
+/// Whether the continuous symmetries generate every rotation: two non-parallel axes do (a
+/// ball, which BOP files can only declare as continuous symmetries about two or three axes
+/// through its centre, as `pybullet_val`'s `models_info.json` does).
+fn spans_every_rotation(symmetries: &Symmetries) -> bool {
+    let axes = &symmetries.continuous;
+    axes.iter().enumerate().any(|(i, a)| {
+        axes[i + 1..]
+            .iter()
+            .any(|b| a.axis.cross(&b.axis).norm() > 1e-6)
+    })
+}
+
 /// Why a model cannot be scored against.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[non_exhaustive]
@@ -94,7 +106,7 @@ impl ScoringModel {
             .map_or_else(Point3::origin, |b| b.center());
         Ok(ScoringModel {
             symmetries: object.symmetries.clone(),
-            any_rotation: false,
+            any_rotation: spans_every_rotation(&object.symmetries),
             centre,
             samples,
             tree,
@@ -323,5 +335,30 @@ mod tests {
         let e = ball.errors(&estimate, &truth);
         assert_eq!((e.rotation, e.rotation_rpy), (0.0, 0.0));
         assert!((e.translation - 0.01).abs() < 1e-9, "{e:?}");
+        // Declared as continuous symmetries about x, y and z through the centre (as BOP
+        // files must declare a ball): the same.
+        let about = |axis: Vector3<f64>| ContinuousSymmetry {
+            axis: nalgebra::Unit::new_normalize(axis),
+            offset: Vector3::new(0.1, 0.0, 0.0),
+        };
+        let declared = Symmetries {
+            discrete: vec![],
+            continuous: vec![
+                about(Vector3::x()),
+                about(Vector3::y()),
+                about(Vector3::z()),
+            ],
+        };
+        let mesh = cuboid([0.03, 0.03, 0.03], [0.1, 0.0, 0.0]);
+        let ball = ScoringModel::new(&object(mesh, declared)).unwrap();
+        assert_eq!(ball.errors(&estimate, &truth), e);
+        // One axis alone is a can, not a ball.
+        let can = Symmetries {
+            discrete: vec![],
+            continuous: vec![about(Vector3::z())],
+        };
+        let mesh = cuboid([0.03, 0.03, 0.03], [0.1, 0.0, 0.0]);
+        let can = ScoringModel::new(&object(mesh, can)).unwrap();
+        assert!(can.errors(&estimate, &truth).rotation > 0.1);
     }
 }

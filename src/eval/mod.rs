@@ -12,6 +12,7 @@
 
 pub mod matching;
 pub mod metrics;
+pub mod missed;
 pub mod overlay;
 pub mod report;
 pub mod run;

@@ -63,7 +63,32 @@ pub struct Summary {
     /// Fraction of matched instances with a VSD error below the threshold. Missed instances
     /// are not in it (they are counted in `missed`).
     pub vsd_recall: Option<f64>,
+    /// Median geodesic rotation error, degrees.
+    pub rotation_median_deg: Option<f64>,
+    /// Fraction of all instances (missed ones count as failures) estimated within
+    /// [`SUCCESS_ROTATION_DEG`] (geodesic) and [`SUCCESS_TRANSLATION_CM`].
+    pub success_rate: Option<f64>,
+    /// Mean geodesic rotation error over all instances, a missed one counted as
+    /// [`MISSED_ROTATION_DEG`].
+    pub rotation_deg_counting_missed: Option<f64>,
+    /// The roll/pitch/yaw mean the same way.
+    pub rotation_rpy_deg_counting_missed: Option<f64>,
+    /// Mean translation error over all instances, a missed one counted as
+    /// [`MISSED_TRANSLATION_CM`].
+    pub translation_cm_counting_missed: Option<f64>,
 }
+
+/// An estimate within this geodesic rotation error (degrees) and [`SUCCESS_TRANSLATION_CM`] is
+/// a success (the paper's and the pose-hypothesis tables' threshold).
+pub const SUCCESS_ROTATION_DEG: f64 = 10.0;
+/// See [`SUCCESS_ROTATION_DEG`], cm.
+pub const SUCCESS_TRANSLATION_CM: f64 = 2.0;
+/// The rotation error a missed instance counts as in the means "counting missed", degrees:
+/// the mean error of a rotation drawn at random is larger still, so a miss is never cheaper
+/// than a guess.
+pub const MISSED_ROTATION_DEG: f64 = 90.0;
+/// The translation error a missed instance counts as, cm.
+pub const MISSED_TRANSLATION_CM: f64 = 10.0;
 
 /// A whole evaluation's report.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -86,6 +111,9 @@ pub struct EvalReport {
     pub categories: BTreeMap<String, Summary>,
     /// Every instance.
     pub overall: Summary,
+    /// Missed instances by why their detection got no estimate (from the estimate's JSON,
+    /// see [`Unmatched::missed_reasons`]); empty when it was not given.
+    pub missed_by_reason: BTreeMap<String, usize>,
 }
 
 /// Counts that are not per-instance scores: one entry per missed instance or false positive,
@@ -96,6 +124,10 @@ pub struct Unmatched {
     pub missed: Vec<Option<String>>,
     /// Category of each false positive.
     pub false_positives: Vec<Option<String>>,
+    /// Why each missed instance was missed, when the estimate said which detections it
+    /// dropped: the dropped detection's reason, `estimated, matched to another instance`, or
+    /// `not detected`.
+    pub missed_reasons: BTreeMap<String, usize>,
 }
 
 impl EvalReport {
@@ -149,6 +181,7 @@ impl EvalReport {
             vsd_threshold,
             categories,
             overall,
+            missed_by_reason: unmatched.missed_reasons.clone(),
         }
     }
 }
@@ -162,6 +195,18 @@ fn summarise(
     let mean = |f: &dyn Fn(&InstanceScore) -> f64| {
         (!scores.is_empty()).then(|| scores.iter().map(|s| f(s)).sum::<f64>() / scores.len() as f64)
     };
+    let instances = scores.len() + missed;
+    // Over every instance, a missed one counted as `missed_value`.
+    let mean_counting_missed = |f: &dyn Fn(&InstanceScore) -> f64, missed_value: f64| {
+        (instances > 0).then(|| {
+            (scores.iter().map(|s| f(s)).sum::<f64>() + missed as f64 * missed_value)
+                / instances as f64
+        })
+    };
+    let succeeded = |s: &InstanceScore| {
+        s.errors.rotation.to_degrees() <= SUCCESS_ROTATION_DEG
+            && s.errors.translation * 100.0 <= SUCCESS_TRANSLATION_CM
+    };
     Summary {
         instances: scores.len() + missed,
         matched: scores.len(),
@@ -174,6 +219,20 @@ fn summarise(
         add_s_cm: mean(&|s| s.errors.add_s * 100.0),
         vsd_error: mean(&|s| s.vsd),
         vsd_recall: mean(&|s| f64::from(u8::from(s.vsd < vsd_threshold))),
+        rotation_median_deg: median(scores.iter().map(|s| s.errors.rotation.to_degrees())),
+        success_rate: mean_counting_missed(&|s| f64::from(u8::from(succeeded(s))), 0.0),
+        rotation_deg_counting_missed: mean_counting_missed(
+            &|s| s.errors.rotation.to_degrees(),
+            MISSED_ROTATION_DEG,
+        ),
+        rotation_rpy_deg_counting_missed: mean_counting_missed(
+            &|s| s.errors.rotation_rpy.to_degrees(),
+            MISSED_ROTATION_DEG,
+        ),
+        translation_cm_counting_missed: mean_counting_missed(
+            &|s| s.errors.translation * 100.0,
+            MISSED_TRANSLATION_CM,
+        ),
     }
 }
 
@@ -330,6 +389,31 @@ mod tests {
     }
 
     #[test]
+    fn a_missed_instance_counts_as_a_failure_and_as_the_missed_errors() {
+        // 2° / 1 cm succeeds, 12° / 1 cm fails on rotation, 2° / 3 cm on translation; one
+        // instance is missed.
+        let scores = [
+            score("packed", 2.0, 1.0, 0.1),
+            score("packed", 12.0, 1.0, 0.1),
+            score("packed", 2.0, 3.0, 0.1),
+        ];
+        let unmatched = Unmatched {
+            missed: vec![Some("packed".into())],
+            ..Unmatched::default()
+        };
+        let r = EvalReport::new("mcts", 1, &scores, &unmatched, 0.3);
+        let o = &r.overall;
+        assert!((o.success_rate.unwrap() - 0.25).abs() < 1e-12);
+        let rotation = (2.0 + 12.0 + 2.0 + MISSED_ROTATION_DEG) / 4.0;
+        assert!((o.rotation_deg_counting_missed.unwrap() - rotation).abs() < 1e-9);
+        let rpy = (1.0 + 6.0 + 1.0 + MISSED_ROTATION_DEG) / 4.0;
+        assert!((o.rotation_rpy_deg_counting_missed.unwrap() - rpy).abs() < 1e-9);
+        let translation = (1.0 + 1.0 + 3.0 + MISSED_TRANSLATION_CM) / 4.0;
+        assert!((o.translation_cm_counting_missed.unwrap() - translation).abs() < 1e-9);
+        assert!((o.rotation_median_deg.unwrap() - 2.0).abs() < 1e-9);
+    }
+
+    #[test]
     fn means_per_category_and_overall() {
         let scores = [
             score("independent", 2.0, 1.0, 0.1),
@@ -339,6 +423,7 @@ mod tests {
         let unmatched = Unmatched {
             missed: vec![Some("three_dependency".into())],
             false_positives: vec![Some("independent".into()), None],
+            ..Unmatched::default()
         };
         let r = EvalReport::new("mcts", 2, &scores, &unmatched, 0.3);
         assert_eq!(
@@ -384,7 +469,7 @@ mod tests {
     fn without_categories_only_all_and_no_scores_read_as_dashes() {
         let unmatched = Unmatched {
             missed: vec![None, None],
-            false_positives: vec![],
+            ..Unmatched::default()
         };
         let r = EvalReport::new("single", 1, &[], &unmatched, 0.3);
         assert!(r.categories.is_empty());

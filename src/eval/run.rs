@@ -14,6 +14,7 @@ use rayon::prelude::*;
 
 use super::matching::{match_closest, match_one_to_one};
 use super::metrics::{ScoringModel, ScoringModelError};
+use super::missed::EstimateDetections;
 use super::overlay::{draw_overlay, write_overlay};
 use super::report::{EvalReport, InstanceScore, Unmatched};
 use super::vsd::{VsdOptions, VsdWorkspace};
@@ -51,6 +52,9 @@ pub struct EvalOptions {
     pub max_images: Option<usize>,
     /// How estimates are matched to instances. Default [`MatchingRule::OneToOne`].
     pub matching: MatchingRule,
+    /// The estimate's account of its detections (`estimate --json`), to say why each missed
+    /// instance was missed; `None` leaves the reasons out.
+    pub detections: Option<EstimateDetections>,
 }
 
 /// How estimates are matched to annotated instances of their object.
@@ -88,6 +92,7 @@ impl Default for EvalOptions {
             symmetries: SymmetrySource::Declared,
             max_images: None,
             matching: MatchingRule::OneToOne,
+            detections: None,
         }
     }
 }
@@ -202,6 +207,8 @@ struct ImageOutcome {
     scores: Vec<InstanceScore>,
     missed: usize,
     false_positives: usize,
+    /// Why each missed instance was missed (with [`EvalOptions::detections`]).
+    missed_reasons: Vec<String>,
 }
 
 /// A worker's reusable state.
@@ -360,6 +367,9 @@ impl EvalJob {
                 category.clone(),
                 outcome.false_positives,
             ));
+            for reason in outcome.missed_reasons {
+                *u.missed_reasons.entry(reason).or_default() += 1;
+            }
         }
         Ok(evaluation)
     }
@@ -383,8 +393,26 @@ impl EvalJob {
             .get(&(scene.id, im_id))
             .map_or(&[][..], Vec::as_slice);
         let mut outcome = ImageOutcome::default();
+        let detections = self
+            .options
+            .detections
+            .as_ref()
+            .map(|d| d.get(&(scene.id, im_id)).cloned().unwrap_or_default());
+        let miss = |outcome: &mut ImageOutcome, k: usize| {
+            outcome.missed += 1;
+            if let Some(d) = &detections {
+                let bbox = infos
+                    .and_then(|i| i.get(k))
+                    .map_or([0; 4], |i| i.bbox_visib);
+                outcome
+                    .missed_reasons
+                    .push(d.reason_missed(gts[k].obj_id, bbox).to_owned());
+            }
+        };
         if estimates.is_empty() {
-            outcome.missed = (0..gts.len()).filter(|&k| counts(k)).count();
+            for k in (0..gts.len()).filter(|&k| counts(k)) {
+                miss(&mut outcome, k);
+            }
             return Ok(outcome);
         }
         let frame = scene.reader.load_frame(im_id)?;
@@ -408,7 +436,9 @@ impl EvalJob {
             // Every estimate's object has a model (checked by `prepare`); an annotated object
             // without one can only be missed.
             let Some((object, model)) = self.object(obj_id) else {
-                outcome.missed += instances.iter().filter(|&&k| counts(k)).count();
+                for &k in instances.iter().filter(|&&k| counts(k)) {
+                    miss(&mut outcome, k);
+                }
                 continue;
             };
             let cost = |e: usize, g: usize| model.add_s(&mine[e].pose, &gts[instances[g]].pose());
@@ -420,11 +450,9 @@ impl EvalJob {
                 MatchingRule::Closest => match_closest(mine.len(), instances.len(), cost),
             };
             outcome.false_positives += matching.false_positives.len();
-            outcome.missed += matching
-                .missed
-                .iter()
-                .filter(|&&g| counts(instances[g]))
-                .count();
+            for &g in matching.missed.iter().filter(|&&g| counts(instances[g])) {
+                miss(&mut outcome, instances[g]);
+            }
             for &(e, g) in &matching.pairs {
                 let k = instances[g];
                 if !counts(k) {

@@ -55,3 +55,4 @@ pub mod rigid;
 pub mod segment;
 pub mod shape_symmetry;
 pub mod super4pcs;
+pub mod surface;

@@ -9,7 +9,8 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use thiserror::Error;
 
 use super::cloud::{CloudError, PointCloud};
-use super::plane::{Plane, PlaneFitError, RansacPlaneOptions, fit_plane_ransac};
+use super::plane::{Plane, PlaneFitError};
+use super::surface::{SurfaceMode, SurfaceOptions, find_surface};
 use crate::camera::RgbdFrame;
 
 /// What the detector says about one object in a frame.
@@ -24,19 +25,14 @@ pub enum Detection {
 /// Options of [`extract_segment`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentOptions {
-    /// The resting surface in the camera frame, when the calibration knows it (see
-    /// [`surface_plane`]); otherwise the dominant plane of the whole frame is fitted by
-    /// RANSAC — the surface around the objects, not a face of the detected object, which can
-    /// fill a mask — and used when it holds at least `min_plane_fraction` of the frame's
-    /// points.
+    /// The resting surface in the camera frame, when the caller knows it (a calibration, see
+    /// [`surface_plane`], or [`find_surface`] run once for a frame's detections); otherwise
+    /// it is found by [`find_surface`] off this detection's pixels with `fit`.
     pub surface: Option<Plane>,
     /// Points closer to the surface than this, or behind it, are removed, m. Default 5 mm.
     pub surface_distance: f64,
-    /// A fitted plane is used only when it holds this fraction of the frame's points.
-    /// Default 0.3: the surface a camera looks down on fills far more.
-    pub min_plane_fraction: f64,
-    /// RANSAC options of the fitted plane.
-    pub ransac: RansacPlaneOptions,
+    /// How the surface is found when `surface` is `None`.
+    pub fit: SurfaceOptions,
     /// Voxel size of the downsampling, m. Default 2.5 mm (half the matcher's δ).
     pub voxel_size: f64,
     /// Neighbours of the normal estimate. Default 20.
@@ -53,8 +49,7 @@ impl Default for SegmentOptions {
         SegmentOptions {
             surface: None,
             surface_distance: 0.005,
-            min_plane_fraction: 0.3,
-            ransac: RansacPlaneOptions::default(),
+            fit: SurfaceOptions::default(),
             voxel_size: 0.0025,
             normal_neighbours: 20,
             outlier_neighbours: 16,
@@ -156,17 +151,21 @@ pub fn extract_segment(
     let mut cloud = PointCloud::new(points);
     let surface = match &options.surface {
         Some(plane) => Some(*plane),
-        None => frame_surface_plane(frame, options)?,
+        None => find_surface(frame, &[detection], &SurfaceMode::Auto, &options.fit).plane,
     };
     if let Some(plane) = &surface {
-        // The plane's normal may face either way: objects are on the camera's side.
-        let toward_camera = plane.signed_distance(&Point3::origin()).signum();
         let keep: Vec<usize> = (0..cloud.len())
-            .filter(|&i| {
-                toward_camera * plane.signed_distance(&cloud.points[i]) > options.surface_distance
-            })
+            .filter(|&i| off_surface(plane, &cloud.points[i], options.surface_distance))
             .collect();
-        cloud = cloud.select(&keep);
+        if keep_mask_whole(detection, keep.len(), cloud.len()) {
+            tracing::debug!(
+                "surface would remove {} of the mask's {} points: kept whole",
+                cloud.len() - keep.len(),
+                cloud.len()
+            );
+        } else {
+            cloud = cloud.select(&keep);
+        }
         enough("surface removal", cloud.len())?;
     }
     let mut cloud = cloud.voxel_downsample(options.voxel_size)?;
@@ -197,34 +196,23 @@ pub fn surface_plane(camera_pose: &Isometry3<f64>, surface_pose: &Isometry3<f64>
     Plane { normal, offset }
 }
 
-/// The resting surface estimated from the depth alone: the dominant plane of every 4th pixel
-/// of every 4th row, if it holds `options.min_plane_fraction` of them. What
-/// [`extract_segment`] uses when `options.surface` is `None`; a caller segmenting several
-/// detections of one frame fits it once and passes it as `options.surface`.
-///
-/// # Errors
-/// Too few depth returns, or the RANSAC fit refused them.
-pub fn frame_surface_plane(
-    frame: &RgbdFrame,
-    options: &SegmentOptions,
-) -> Result<Option<Plane>, SegmentError> {
-    let k = &frame.intrinsics;
-    let mut points = Vec::new();
-    for y in (0..k.height).step_by(4) {
-        for x in (0..k.width).step_by(4) {
-            if let Some(z) = frame.depth_m(x, y) {
-                let (xn, yn) = k.pixel_ray(x as f64, y as f64);
-                points.push(Point3::new(xn * z, yn * z, z));
-            }
-        }
-    }
-    enough("frame sampling for the surface plane", points.len())?;
-    let cloud = PointCloud::new(points);
-    let fit = fit_plane_ransac(&cloud, &options.ransac)?;
-    Ok(
-        (fit.inliers.len() as f64 >= options.min_plane_fraction * cloud.len() as f64)
-            .then_some(fit.plane),
-    )
+/// The resting surface estimated from the depth alone, for a frame whose detections are not
+/// known: [`find_surface`] with no detections and `options.fit`.
+pub fn frame_surface_plane(frame: &RgbdFrame, options: &SegmentOptions) -> Option<Plane> {
+    find_surface(frame, &[], &SurfaceMode::Auto, &options.fit).plane
+}
+
+/// Whether `p` lies farther than `distance` from `plane` on the camera's side (the plane's
+/// positive side, see [`Plane`]).
+pub fn off_surface(plane: &Plane, p: &Point3<f64>, distance: f64) -> bool {
+    plane.signed_distance(p) > distance
+}
+
+/// A mask says its pixels are the object's: when the surface would take more than half of
+/// them, the surface is wrong there (coplanar neighbours, a flat object), so none are taken.
+/// A box holds whatever lies in it, the surface included, so its points are always taken.
+pub fn keep_mask_whole(detection: &Detection, kept: usize, total: usize) -> bool {
+    matches!(detection, Detection::Mask(_)) && 2 * kept < total
 }
 
 fn enough(stage: &'static str, found: usize) -> Result<(), SegmentError> {

@@ -188,6 +188,23 @@ pub struct EstimateRecord {
     pub detections: Vec<DetectionRecord>,
     /// The estimates.
     pub objects: Vec<ObjectPoseRecord>,
+    /// Detections without an estimate and why (absent in recordings before it existed).
+    #[serde(default)]
+    pub dropped: Vec<DroppedRecord>,
+}
+
+/// A detection the estimate left out.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DroppedRecord {
+    /// Its index in the estimate's `detections`.
+    pub detection: usize,
+    /// Its object.
+    pub object_id: u32,
+    /// Why, as `estimate --json` names it (`no segment`, `no candidate`, `outside the frame`,
+    /// `rejected by search`).
+    pub reason: String,
+    /// What the stage said.
+    pub detail: String,
 }
 
 /// Per-frame facts on `/camera/<id>/frame` that the images do not carry.

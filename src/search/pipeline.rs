@@ -22,10 +22,9 @@ use crate::pose::hypotheses::{
     HypothesesError, PoseModel, object_hypotheses_with, single_object_pose_with,
 };
 use crate::pose::icp::{IcpOptions, IcpWorkspace};
-use crate::pose::segment::{
-    Detection, SegmentError, SegmentOptions, extract_segment, frame_surface_plane,
-};
+use crate::pose::segment::{Detection, SegmentOptions, extract_segment};
 use crate::pose::super4pcs::Super4pcsOptions;
+use crate::pose::surface::{FrameSurface, SurfaceMode, find_surface};
 use crate::world::drop::{ObjectSet, ObjectSetError};
 use crate::world::objects::{ObjectId, ObjectLibrary};
 use crate::world::{ConvexCache, PhysicsBody};
@@ -77,9 +76,6 @@ pub enum PipelineError {
     /// The search failed.
     #[error(transparent)]
     Search(#[from] SearchError),
-    /// The frame's surface plane could not be estimated.
-    #[error("surface plane: {0}")]
-    Surface(SegmentError),
 }
 
 impl Assets {
@@ -131,7 +127,9 @@ impl Assets {
 pub struct EstimateOptions {
     /// The method.
     pub method: Method,
-    /// Segment extraction (its `surface` is filled per frame).
+    /// Where the resting surface comes from. Default [`SurfaceMode::Auto`].
+    pub surface: SurfaceMode,
+    /// Segment extraction (its `surface` is filled per frame; its `fit` finds the surface).
     pub segment: SegmentOptions,
     /// Hypothesis clustering (about 25 per object by default).
     pub cluster: ClusterOptions,
@@ -153,6 +151,7 @@ impl Default for EstimateOptions {
     fn default() -> Self {
         EstimateOptions {
             method: Method::Mcts,
+            surface: SurfaceMode::Auto,
             segment: SegmentOptions::default(),
             cluster: ClusterOptions::default(),
             search: SearchOptions::default(),
@@ -182,8 +181,10 @@ pub struct InstanceEstimate {
 pub struct ImageEstimate {
     /// One per detection that could be estimated, in detection order.
     pub estimates: Vec<InstanceEstimate>,
-    /// Detections without an estimate and why (too few points, no candidate).
-    pub skipped: Vec<Skipped>,
+    /// Detections without an estimate and why: every detection is in `estimates` or here.
+    pub dropped: Vec<Dropped>,
+    /// The resting surface the estimate used.
+    pub surface: FrameSurface,
     /// The hypotheses each detection entered the search with, score = their LCP (empty for
     /// `single`): with [`crate::eval::MatchingRule::Closest`] they say whether a good pose was
     /// among them.
@@ -196,8 +197,59 @@ pub struct ImageEstimate {
     pub search_time: Duration,
 }
 
-/// A detection left without an estimate: its index and why.
-pub type Skipped = (usize, String);
+/// Why a detection was left without an estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum DropReason {
+    /// Too few points were left of it (no depth, all of it on the surface, outliers).
+    NoSegment,
+    /// The matcher found no candidate pose that explains enough of its points.
+    NoCandidate,
+    /// Its box or mask does not fit the frame.
+    OutsideFrame,
+    /// The search completed no scene of its dependency tree.
+    RejectedBySearch,
+}
+
+impl DropReason {
+    /// Every reason, in the order outputs list them.
+    pub const ALL: [DropReason; 4] = [
+        DropReason::NoSegment,
+        DropReason::NoCandidate,
+        DropReason::OutsideFrame,
+        DropReason::RejectedBySearch,
+    ];
+
+    /// The reason's name in outputs (`estimate --json`, `eval`, the daemon's estimates).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            DropReason::NoSegment => "no segment",
+            DropReason::NoCandidate => "no candidate",
+            DropReason::OutsideFrame => "outside the frame",
+            DropReason::RejectedBySearch => "rejected by search",
+        }
+    }
+}
+
+/// A detection left without an estimate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Dropped {
+    /// Its index among the detections.
+    pub detection: usize,
+    /// Why.
+    pub reason: DropReason,
+    /// What the stage said.
+    pub detail: String,
+}
+
+impl Dropped {
+    fn new(detection: usize, (reason, detail): (DropReason, String)) -> Self {
+        Dropped {
+            detection,
+            reason,
+            detail,
+        }
+    }
+}
 
 /// Hypotheses of one object: poses with their best LCP, best first.
 type Hypotheses = Vec<(Isometry3<f64>, f64)>;
@@ -219,9 +271,9 @@ pub struct PreparedImage<'a> {
     /// The detection index of each object.
     pub detection_of: Vec<usize>,
     /// Detections left out and why.
-    pub skipped: Vec<Skipped>,
-    /// Whether a resting surface was found (physics needs one).
-    pub has_surface: bool,
+    pub dropped: Vec<Dropped>,
+    /// The resting surface (physics needs its plane).
+    pub surface: FrameSurface,
 }
 
 /// Segments and hypotheses of every detection of `frame` (in parallel), and the observation
@@ -244,33 +296,37 @@ pub fn prepare_image<'a>(
         peel_boxes(detections, &objects, &mut prepared, options);
     }
     let mut image = PreparedImage {
-        observation: Observation::new(frame, surface.as_ref()),
+        observation: Observation::from_surface(frame, &surface),
         objects: Vec::new(),
         detection_of: Vec::new(),
-        skipped: Vec::new(),
-        has_surface: surface.is_some(),
+        dropped: Vec::new(),
+        surface,
     };
     for (i, p) in prepared.into_iter().enumerate() {
         let p = match p {
             Ok(p) if !p.hypotheses.is_empty() => p,
             Ok(_) => {
-                image.skipped.push((i, "no candidate".to_owned()));
+                image.dropped.push(Dropped::new(i, no_candidate()));
                 continue;
             }
             Err(why) => {
-                image.skipped.push((i, why));
+                image.dropped.push(Dropped::new(i, why));
                 continue;
             }
         };
         let Some((pixels, roi)) = observed_pixels(
             frame,
             &detections[i].detection,
-            surface.as_ref(),
+            image.surface.plane.as_ref(),
             options.segment.surface_distance,
         ) else {
-            image
-                .skipped
-                .push((i, "detection outside the frame".to_owned()));
+            image.dropped.push(Dropped::new(
+                i,
+                (
+                    DropReason::OutsideFrame,
+                    "no pixel of it in the frame".into(),
+                ),
+            ));
             continue;
         };
         let o = objects[i];
@@ -299,8 +355,8 @@ fn strided(points: Vec<nalgebra::Point3<f64>>, n: usize) -> Vec<nalgebra::Point3
 }
 
 /// The per-detection work shared by the search and the baseline: each detection's assets,
-/// the frame's surface plane (fitted once), and every detection prepared for `method` in
-/// parallel.
+/// the frame's resting surface (found once, off every detection), and every detection
+/// prepared for `method` in parallel.
 fn prepare_detections<'a>(
     frame: &RgbdFrame,
     detections: &[DetectedInstance],
@@ -309,9 +365,15 @@ fn prepare_detections<'a>(
     options: &EstimateOptions,
 ) -> Result<PreparedDetections<'a>, PipelineError> {
     let objects = assets_of(detections, assets)?;
-    let surface = frame_surface_plane(frame, &options.segment).map_err(PipelineError::Surface)?;
+    let of_detections: Vec<&Detection> = detections.iter().map(|d| &d.detection).collect();
+    let surface = find_surface(
+        frame,
+        &of_detections,
+        &options.surface,
+        &options.segment.fit,
+    );
     let segment_options = SegmentOptions {
-        surface,
+        surface: surface.plane,
         ..options.segment.clone()
     };
     let prepared = detections
@@ -329,8 +391,8 @@ fn prepare_detections<'a>(
 /// What [`prepare_detections`] returns.
 struct PreparedDetections<'a> {
     objects: Vec<&'a ObjectAssets>,
-    surface: Option<crate::pose::plane::Plane>,
-    prepared: Vec<Result<Prepared, String>>,
+    surface: FrameSurface,
+    prepared: Vec<Result<Prepared, (DropReason, String)>>,
 }
 
 fn assets_of<'a>(
@@ -355,9 +417,11 @@ fn estimate_single(
     detections: &[DetectedInstance],
     assets: &Assets,
     options: &EstimateOptions,
-) -> Result<(Vec<InstanceEstimate>, Vec<Skipped>), PipelineError> {
-    let prepared = prepare_detections(frame, detections, assets, Method::Single, options)?.prepared;
-    let (mut estimates, mut skipped) = (Vec::new(), Vec::new());
+) -> Result<(Vec<InstanceEstimate>, Vec<Dropped>, FrameSurface), PipelineError> {
+    let PreparedDetections {
+        prepared, surface, ..
+    } = prepare_detections(frame, detections, assets, Method::Single, options)?;
+    let (mut estimates, mut dropped) = (Vec::new(), Vec::new());
     for (i, p) in prepared.into_iter().enumerate() {
         match p {
             Ok(Prepared {
@@ -369,17 +433,24 @@ fn estimate_single(
                 pose,
                 score: lcp,
             }),
-            Ok(_) => skipped.push((i, "no candidate".to_owned())),
-            Err(why) => skipped.push((i, why)),
+            Ok(_) => dropped.push(Dropped::new(i, no_candidate())),
+            Err(why) => dropped.push(Dropped::new(i, why)),
         }
     }
-    Ok((estimates, skipped))
+    Ok((estimates, dropped, surface))
+}
+
+fn no_candidate() -> (DropReason, String) {
+    (
+        DropReason::NoCandidate,
+        "no candidate explains enough of its points".into(),
+    )
 }
 
 /// Estimates the poses of `detections` in `frame`.
 ///
-/// Gravity is taken normal to the dominant plane of the depth (the resting surface); when no
-/// plane holds enough of the image the search runs without physics.
+/// The resting surface and gravity come from `options.surface` (see
+/// [`crate::pose::surface`]); without a support the search runs without physics.
 ///
 /// # Errors
 /// An unknown object, or a stage refusing its input.
@@ -391,10 +462,11 @@ pub fn estimate_image(
 ) -> Result<ImageEstimate, PipelineError> {
     let started = Instant::now();
     if options.method == Method::Single {
-        let (estimates, skipped) = estimate_single(frame, detections, assets, options)?;
+        let (estimates, dropped, surface) = estimate_single(frame, detections, assets, options)?;
         return Ok(ImageEstimate {
             estimates,
-            skipped,
+            dropped,
+            surface,
             candidates: Vec::new(),
             expansions: 0,
             hypothesis_time: started.elapsed(),
@@ -404,7 +476,7 @@ pub fn estimate_image(
     let image = prepare_image(frame, detections, assets, options)?;
     let hypothesis_time = started.elapsed();
     let mut search = options.search.clone();
-    if !image.has_surface {
+    if !image.surface.supports_physics() {
         search.physics = None;
     }
     let method = match options.method {
@@ -423,6 +495,19 @@ pub fn estimate_image(
         })
         .collect();
     estimates.sort_by_key(|e| e.detection);
+    let mut dropped = image.dropped.clone();
+    dropped.extend(
+        image
+            .detection_of
+            .iter()
+            .filter(|&&d| !estimates.iter().any(|e| e.detection == d))
+            .map(|&d| Dropped {
+                detection: d,
+                reason: DropReason::RejectedBySearch,
+                detail: "no scene of its dependency tree was completed".into(),
+            }),
+    );
+    dropped.sort_by_key(|d| d.detection);
     let candidates = image
         .objects
         .iter()
@@ -440,7 +525,8 @@ pub fn estimate_image(
         .collect();
     Ok(ImageEstimate {
         estimates,
-        skipped: image.skipped,
+        dropped,
+        surface: image.surface,
         candidates,
         expansions: found.expansions(),
         hypothesis_time,
@@ -448,16 +534,19 @@ pub fn estimate_image(
     })
 }
 
-/// Base width, as a fraction of the model's diameter, of the second matching attempt on a box
+/// Base width, as a fraction of the model's diameter, of the second matching attempt on a
 /// detection that gave no candidate. A box around an occluded or stacked object holds mostly
 /// other objects' points, and bases as wide as 0.7 diameters almost always straddle two
 /// objects (measured on generated three-object stacks: half of the boxes gave no congruent
-/// set at all); bases half as wide fit on the object's visible part.
+/// set at all); bases half as wide fit on the object's visible part. A mask of a packed
+/// product often shows one face only, narrower than 0.7 diameters (a soap bar's top, 9 × 6
+/// cm, of a 10 cm diameter): 10 of 302 masks of a packed-bin development set had no
+/// candidate with wide bases alone.
 pub const LOCAL_BASE_FRACTION: f64 = 0.35;
 
 /// Segment and hypotheses (or the single-object answer) of one detection; `Err` with the
-/// reason when it yields none. A box detection without candidates is matched a second time
-/// with local bases ([`LOCAL_BASE_FRACTION`]).
+/// reason when it yields none. A detection without candidates is matched a second time with
+/// local bases ([`LOCAL_BASE_FRACTION`]).
 fn prepare(
     frame: &RgbdFrame,
     detection: &DetectedInstance,
@@ -465,19 +554,17 @@ fn prepare(
     segment_options: &SegmentOptions,
     method: Method,
     options: &EstimateOptions,
-) -> Result<Prepared, String> {
+) -> Result<Prepared, (DropReason, String)> {
     let segment = extract_segment(frame, &detection.detection, segment_options)
-        .map_err(|e| format!("segment: {e}"))?;
+        .map_err(|e| (DropReason::NoSegment, e.to_string()))?;
+    let unmatched = |e: HypothesesError| (DropReason::NoCandidate, e.to_string());
     let model = &object.model;
     let local = Super4pcsOptions {
         base_diameter_fraction: LOCAL_BASE_FRACTION,
         seed: model.matcher.seed.wrapping_add(1),
         ..model.matcher.clone()
     };
-    let attempts: &[&Super4pcsOptions] = match detection.detection {
-        Detection::Box(_) => &[&model.matcher, &local],
-        Detection::Mask(_) => &[&model.matcher],
-    };
+    let attempts = [&model.matcher, &local];
     let mut prepared = Prepared {
         segment: PointCloud::new(Vec::new()),
         hypotheses: Vec::new(),
@@ -493,14 +580,14 @@ fn prepare(
                 &options.single_icp,
                 &mut workspace,
             )
-            .map_err(|e| e.to_string())?
+            .map_err(unmatched)?
             .map(|s| (s.pose, s.lcp));
             if prepared.single.is_some() {
                 break;
             }
         } else {
             let h = object_hypotheses_with(model, matcher, &segment.cloud, &options.cluster)
-                .map_err(|e| e.to_string())?;
+                .map_err(unmatched)?;
             prepared.hypotheses = h.hypotheses.iter().map(|x| (x.pose, x.best_lcp)).collect();
             if !prepared.hypotheses.is_empty() {
                 break;
@@ -531,7 +618,7 @@ const PEEL_MIN_REMOVED: f64 = 0.15;
 fn peel_boxes(
     detections: &[DetectedInstance],
     objects: &[&ObjectAssets],
-    prepared: &mut [Result<Prepared, String>],
+    prepared: &mut [Result<Prepared, (DropReason, String)>],
     options: &EstimateOptions,
 ) {
     // (detection, model_from_camera) of every confident best hypothesis.

@@ -8,7 +8,8 @@ use crate::camera::RgbdFrame;
 use crate::geometry::Mesh;
 use crate::pose::hypotheses::PoseModel;
 use crate::pose::plane::Plane;
-use crate::pose::segment::Detection;
+use crate::pose::segment::{Detection, keep_mask_whole, off_surface};
+use crate::pose::surface::FrameSurface;
 use crate::render::{Intrinsics, Roi};
 use crate::world::objects::ObjectId;
 use crate::world::{PhysicsBody, Support};
@@ -51,6 +52,39 @@ impl Observation {
             world_from_camera,
             supports,
         }
+    }
+}
+
+impl Observation {
+    /// The observation of `frame` with its found or calibrated `surface`: gravity along the
+    /// support's normal, the support a 4 m × 4 m slab (unless calibrated colliders stand for
+    /// it) and the fitted walls or calibrated supports as static colliders. Without a support
+    /// the world frame's z is against `surface.gravity` through the camera, with nothing to
+    /// rest on (the search must then run without physics).
+    pub fn from_surface(frame: &RgbdFrame, surface: &FrameSurface) -> Self {
+        let mut observation = Observation::new(frame, surface.plane.as_ref());
+        if surface.plane.is_none() {
+            let level = Plane {
+                normal: -surface.gravity,
+                offset: 0.0,
+            };
+            observation.world_from_camera = gravity_frame(&level);
+            return observation;
+        }
+        if !surface.colliders.is_empty() {
+            let calibrated = surface.source == crate::pose::surface::SurfaceSource::Calibrated;
+            if calibrated {
+                observation.supports.clear();
+            }
+            let world_from_camera = observation.world_from_camera;
+            observation
+                .supports
+                .extend(surface.colliders.iter().map(|(pose, size)| Support::Block {
+                    pose: world_from_camera * pose,
+                    size: *size,
+                }));
+        }
+        observation
     }
 }
 
@@ -132,7 +166,7 @@ pub fn observed_pixels(
         Detection::Box(_) => true,
         Detection::Mask(mask) => mask[(y * w + x) as usize],
     };
-    let mut pixels = Vec::new();
+    let (mut returns, mut pixels) = (Vec::new(), Vec::new());
     for y in y0..y1 {
         for x in x0..x1 {
             if !inside(x, y) {
@@ -141,14 +175,18 @@ pub fn observed_pixels(
             let Some(z) = frame.depth_m(x, y) else {
                 continue;
             };
-            let off_surface = surface.is_none_or(|plane| {
+            returns.push(y * w + x);
+            let off = surface.is_none_or(|plane| {
                 let (xn, yn) = k.pixel_ray(x as f64, y as f64);
-                plane.signed_distance(&Point3::new(xn * z, yn * z, z)) > surface_distance
+                off_surface(plane, &Point3::new(xn * z, yn * z, z), surface_distance)
             });
-            if off_surface {
+            if off {
                 pixels.push(y * w + x);
             }
         }
+    }
+    if keep_mask_whole(detection, pixels.len(), returns.len()) {
+        pixels = returns;
     }
     Some((pixels, Roi { x0, y0, x1, y1 }))
 }

@@ -21,6 +21,7 @@ use super::drop::{
     DropSpec, ObjectSet, Placement, Release, ReleaseError, random_subset, release_objects,
 };
 use super::objects::ObjectId;
+use super::packing::{PackOptions, pack_bin};
 use super::physics::{PhysicsBody, PhysicsError, PhysicsWorld, separation};
 use crate::geometry::to_glam_pose;
 
@@ -33,8 +34,11 @@ pub enum SceneCategory {
     TwoDependency,
     /// Three objects in a stack or chain: the second on the first, the third on the second.
     ThreeDependency,
-    /// Several instances of one object densely packed in a bin (industrial bin picking).
+    /// Several instances of one object dropped into a bin (industrial bin picking).
     Bin,
+    /// 10–20 instances of one to three box or cylinder objects packed side by side in
+    /// layers in a bin, as a warehouse tote holds products (see [`super::packing`]).
+    DenselyPacked,
 }
 
 impl SceneCategory {
@@ -46,12 +50,18 @@ impl SceneCategory {
     ];
 
     /// Every category.
-    pub const ALL: [SceneCategory; 4] = [
+    pub const ALL: [SceneCategory; 5] = [
         SceneCategory::Independent,
         SceneCategory::TwoDependency,
         SceneCategory::ThreeDependency,
         SceneCategory::Bin,
+        SceneCategory::DenselyPacked,
     ];
+
+    /// Whether scenes of the category are made in a bin.
+    pub fn in_bin(self) -> bool {
+        matches!(self, SceneCategory::Bin | SceneCategory::DenselyPacked)
+    }
 
     /// The name used in files and on the command line.
     pub fn as_str(self) -> &'static str {
@@ -60,6 +70,7 @@ impl SceneCategory {
             SceneCategory::TwoDependency => "two_dependency",
             SceneCategory::ThreeDependency => "three_dependency",
             SceneCategory::Bin => "bin",
+            SceneCategory::DenselyPacked => "densely_packed",
         }
     }
 }
@@ -73,7 +84,8 @@ impl std::fmt::Display for SceneCategory {
 /// A category name that is none of [`SceneCategory::as_str`]'s.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error(
-    "unknown scene category {0:?} (expected independent, two_dependency, three_dependency or bin)"
+    "unknown scene category {0:?} (expected independent, two_dependency, three_dependency, bin \
+     or densely_packed)"
 )]
 pub struct UnknownCategory(pub String);
 
@@ -114,6 +126,8 @@ pub struct ArrangeOptions {
     pub bin_instances: usize,
     /// The bin's object; `None` draws one per scene.
     pub bin_object: Option<ObjectId>,
+    /// How densely packed bins are filled.
+    pub pack: PackOptions,
 }
 
 impl Default for ArrangeOptions {
@@ -127,6 +141,7 @@ impl Default for ArrangeOptions {
             contact_distance: 0.002,
             bin_instances: 8,
             bin_object: None,
+            pack: PackOptions::default(),
         }
     }
 }
@@ -243,7 +258,7 @@ pub fn arrange(
 ) -> Result<Arrangement, ArrangeError> {
     check_options(options)?;
     let needed = match category {
-        SceneCategory::Bin => 1,
+        SceneCategory::Bin | SceneCategory::DenselyPacked => 1,
         _ => TABLE_TOP_OBJECTS,
     };
     if set.ids.len() < needed {
@@ -266,6 +281,7 @@ pub fn arrange(
             SceneCategory::TwoDependency => proposer.two_dependency(physics, rng)?,
             SceneCategory::ThreeDependency => proposer.three_dependency(physics, rng)?,
             SceneCategory::Bin => Some(proposer.bin(physics, rng)?),
+            SceneCategory::DenselyPacked => pack_bin(set, physics, spec, &options.pack, rng)?,
         };
         let Some(placements) = proposal else {
             continue;
@@ -547,7 +563,7 @@ impl Proposer<'_> {
                 c != a && !(touch(c, a)? || touch(c, b)?)
             }
             SceneCategory::ThreeDependency => shape == [1, 1, 1],
-            SceneCategory::Bin => {
+            SceneCategory::Bin | SceneCategory::DenselyPacked => {
                 // Inside the walls, not just centred over the floor: nothing overhangs a rim.
                 let to_bin = self.spec.surface_pose.inverse();
                 let [hx, hy] = self

@@ -286,6 +286,42 @@ fn release(
         let pose = spec.surface_pose * Isometry3::from_parts(Translation3::new(x, y, z), rotation);
         input.push((r.object_id, body, pose));
     }
+    drop_bodies(physics, spec, &input)
+}
+
+/// Releases objects at the given world poses (in a caller's arrangement, such as a packed
+/// bin's grid) and lets them settle: [`release_objects`] for poses chosen elsewhere.
+///
+/// # Errors
+/// An object the set lacks, or a pose the physics refuses.
+pub fn release_at_poses(
+    set: &ObjectSet,
+    physics: &mut PhysicsWorld,
+    spec: &DropSpec,
+    poses: &[(ObjectId, Isometry3<f64>)],
+) -> Result<Vec<Placement>, ReleaseError> {
+    let input = poses
+        .iter()
+        .enumerate()
+        .map(|(index, &(id, pose))| {
+            let body = set
+                .bodies
+                .get(&id)
+                .ok_or(ReleaseError::UnknownObject { index, id })?;
+            Ok((id, body, pose))
+        })
+        .collect::<Result<Vec<_>, ReleaseError>>()?;
+    drop_bodies(physics, spec, &input)
+}
+
+/// Drops `input` together and reports where each came to rest; resting means at rest and
+/// over the extent.
+fn drop_bodies(
+    physics: &mut PhysicsWorld,
+    spec: &DropSpec,
+    input: &[(ObjectId, &PhysicsBody, Isometry3<f64>)],
+) -> Result<Vec<Placement>, ReleaseError> {
+    let to_surface = spec.surface_pose.inverse();
     let bodies: Vec<(&PhysicsBody, Isometry3<f64>)> =
         input.iter().map(|(_, b, p)| (*b, *p)).collect();
     let outcome = physics.drop_objects(&bodies)?;

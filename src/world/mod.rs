@@ -7,6 +7,7 @@ pub mod dependency;
 pub mod drop;
 pub mod hand;
 pub mod objects;
+pub mod packing;
 pub mod physics;
 pub mod scene;
 
