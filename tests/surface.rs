@@ -47,8 +47,8 @@ struct Aabb {
 /// Where the ray through `(xn, yn, 1)` first enters `b` (slab method), as a depth z.
 fn hit(b: &Aabb, d: [f64; 3]) -> Option<f64> {
     let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
-    for k in 0..3 {
-        let (a, c) = (b.lo[k] / d[k], b.hi[k] / d[k]);
+    for ((lo, hi), dk) in b.lo.iter().zip(&b.hi).zip(&d) {
+        let (a, c) = (lo / dk, hi / dk);
         t0 = t0.max(a.min(c));
         t1 = t1.min(a.max(c));
     }
