@@ -158,6 +158,11 @@ impl Default for SurfaceOptions {
     }
 }
 
+/// A fitted plane takes the samples within this many inlier bands of it out of the next fits.
+/// Three (15 mm at the default band) holds a RealSense-class sensor's noise tails at 1 m, and
+/// still leaves a tote's floor and the table around it (2 cm or more apart) two planes.
+const TAIL_BANDS: f64 = 3.0;
+
 /// One plane fitted to the frame's background samples.
 struct FittedPlane {
     plane: Plane,
@@ -334,20 +339,17 @@ fn fit_planes(samples: &Samples, options: &SurfaceOptions) -> Vec<FittedPlane> {
         if fit.inliers.len() < min_samples {
             break;
         }
-        let mut inlier = vec![false; rest.len()];
-        for &j in &fit.inliers {
-            inlier[j] = true;
-        }
-        let (on, off): (Vec<_>, Vec<_>) = rest
-            .into_iter()
-            .zip(inlier)
-            .partition(|(_, is_inlier)| *is_inlier);
         planes.push(FittedPlane {
             plane: fit.plane,
-            points: on.iter().map(|((p, _), _)| *p).collect(),
-            pixels: on.iter().map(|((_, px), _)| *px).collect(),
+            points: fit.inliers.iter().map(|&j| rest[j].0).collect(),
+            pixels: fit.inliers.iter().map(|&j| rest[j].1).collect(),
         });
-        rest = off.into_iter().map(|(s, _)| s).collect();
+        // The plane's noise tails go with it: left behind, the returns just outside its band
+        // form a "plane" of their own a few millimetres farther (measured on the `real`
+        // domain's tables: such a ghost, 6–8 mm below the table, became the farthest plane,
+        // and the table stayed in the box detections' segments).
+        let band = TAIL_BANDS * options.ransac.distance_threshold;
+        rest.retain(|(p, _)| fit.plane.signed_distance(p).abs() > band);
     }
     planes
 }
