@@ -348,3 +348,52 @@ fn boxes_filling_the_view_leave_no_support_and_gravity_from_their_faces() {
     let observation = Observation::from_surface(&frame, &none);
     assert!(observation.supports.is_empty());
 }
+
+#[test]
+fn a_noisy_table_is_found_where_it_is_not_at_its_noise_tail() {
+    use rand::{RngExt, SeedableRng};
+    // One box on a table seen from above with 3 mm Gaussian depth noise (a RealSense at
+    // ~1 m): the returns just outside the inlier band must not become a "plane" of their
+    // own below the table and be taken for the support.
+    let (mut frame, masks) = packed_bin(&Layout {
+        walls: false,
+        empty: Vec::new(),
+        ..tote(1, 1, [0.11, 0.11])
+    });
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let scale = frame.intrinsics.depth_scale;
+    for d in frame.depth.iter_mut() {
+        let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-12), rng.random());
+        let noise_mm = 3.0 * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+        *d = ((*d as f64 * scale + noise_mm) / scale).round() as u16;
+    }
+    let boxes: Vec<Detection> = masks
+        .iter()
+        .map(|m| {
+            let w = W as usize;
+            let xs: Vec<usize> = (0..m.len()).filter(|&i| m[i]).collect();
+            let (x0, x1) = (
+                xs.iter().map(|i| i % w).min().unwrap(),
+                xs.iter().map(|i| i % w).max().unwrap(),
+            );
+            let (y0, y1) = (
+                xs.iter().map(|i| i / w).min().unwrap(),
+                xs.iter().map(|i| i / w).max().unwrap(),
+            );
+            Detection::Box([x0, y0, x1 - x0 + 1, y1 - y0 + 1].map(|v| v as u32))
+        })
+        .collect();
+    let refs: Vec<&Detection> = boxes.iter().collect();
+    let surface = find_surface(
+        &frame,
+        &refs,
+        &SurfaceMode::Auto,
+        &SurfaceOptions::default(),
+    );
+    let plane = surface.plane.expect("the table");
+    assert!(
+        (plane.offset - FLOOR_DEPTH).abs() < 0.002,
+        "support {:.4} m from the camera, the table is at {FLOOR_DEPTH}",
+        plane.offset
+    );
+}
