@@ -354,6 +354,88 @@ fn scenes_generate_packs_a_bin_with_one_object() {
 }
 
 #[test]
+fn a_packed_tote_without_a_world_pose_refuses_a_calibrated_surface_and_is_estimated_by_auto() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().to_str().unwrap();
+    let (code, _, err) = physcell(&[
+        "scenes",
+        "generate",
+        "--cell",
+        "sim/bin-cell.toml",
+        "--categories",
+        "densely_packed",
+        "--per-category",
+        "1",
+        "--bin-object",
+        "dove_beauty_bar",
+        "--packed-instances",
+        "10-12",
+        "--no-world-pose",
+        "--seed",
+        "4",
+        "--out",
+        out,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let scene = dir.path().join("test/000000");
+    let meta: Value =
+        serde_json::from_slice(&std::fs::read(scene.join("scene_meta.json")).unwrap()).unwrap();
+    assert_eq!(meta["category"], "densely_packed");
+    let n = meta["objects"].as_array().unwrap().len();
+    assert!((10..=12).contains(&n), "{n} instances");
+    let cameras: Value =
+        serde_json::from_slice(&std::fs::read(scene.join("scene_camera.json")).unwrap()).unwrap();
+    assert_eq!(
+        cameras["0"]["cam_t_w2c"],
+        serde_json::json!([0.0, 0.0, 0.0]),
+        "no world pose"
+    );
+    let results = dir.path().join("r.csv");
+    let estimate = |surface: &str| {
+        physcell(&[
+            "estimate",
+            "--scenes",
+            out,
+            "--method",
+            "single",
+            "--detector",
+            "gt-mask",
+            "--surface",
+            surface,
+            "--max-images",
+            "1",
+            "--match-bases",
+            "60",
+            "--out",
+            results.to_str().unwrap(),
+            "--json",
+        ])
+    };
+    let (code, _, err) = estimate("calibrated");
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("no world pose") && err.contains("--surface auto"),
+        "{err}"
+    );
+    let (code, stdout, err) = estimate("auto");
+    assert_eq!(code, 0, "{err}");
+    let v: Value = serde_json::from_str(stdout.trim()).unwrap();
+    let dropped: u64 = v["dropped"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|c| c.as_u64().unwrap())
+        .sum();
+    assert_eq!(
+        v["detections"].as_u64().unwrap(),
+        v["estimated"].as_u64().unwrap() + dropped,
+        "every detection is estimated or dropped with a reason: {stdout}"
+    );
+    assert!(v["estimated"].as_u64().unwrap() >= 8, "{stdout}");
+    assert_eq!(v["per_image"][0]["surface"], "fitted", "{stdout}");
+}
+
+#[test]
 fn pose_evaluate_scores_the_single_baseline_and_writes_bop_results() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().to_str().unwrap();
