@@ -184,6 +184,17 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
     let objects = estimate["objects"].as_array().unwrap();
     assert!(!objects.is_empty(), "{estimate}");
     assert_eq!(estimate["moved"]["view"], "top");
+    // Every detection is an object or dropped with its reason.
+    let dropped = estimate["dropped"].as_array().unwrap();
+    assert_eq!(
+        estimate["detections"].as_u64().unwrap() as usize,
+        objects.len() + dropped.len(),
+        "{estimate}"
+    );
+    assert!(
+        dropped.iter().all(|d| d["reason"].is_string()),
+        "{estimate}"
+    );
 
     // The pose service holds that estimate, as the reply gave it.
     let (code, poses, err) = client(&cell.path, &["poses"]);
