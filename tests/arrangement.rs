@@ -234,7 +234,8 @@ fn a_densely_packed_bin_stands_10_to_20_boxes_and_cylinders_side_by_side_in_laye
     assert_eq!(again, scene(SceneCategory::DenselyPacked, 1, &options));
 }
 
-/// Every instance resting inside the walls and listed once in the dependency order.
+/// Every instance resting with every mesh vertex inside the walls (±3 mm of contact slop)
+/// and above the floor, and listed once in the dependency order.
 fn check_packed(a: &Arrangement) {
     let f = fixture();
     let to_bin = bin_cell().config.surface_pose.inverse();
@@ -273,27 +274,10 @@ fn the_bin_cell_views_look_into_the_bin() {
 }
 
 fn check_bin(a: &Arrangement, instances: usize) {
-    let f = fixture();
     assert_eq!(a.placements.len(), instances);
     let id = a.placements[0].object_id;
-    assert!(a.placements.iter().all(|p| p.object_id == id && p.resting));
-    // Every mesh vertex inside the walls (±3 mm of contact slop) and above the floor.
-    let to_bin = bin_cell().config.surface_pose.inverse();
-    let [ex, ey] = bin_cell().config.surface.extent;
-    let mesh = &f.set.meshes[&id];
-    for p in &a.placements {
-        for v in &mesh.positions {
-            let q = to_bin * p.pose * Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
-            assert!(
-                q.x.abs() <= ex / 2.0 + 0.003 && q.y.abs() <= ey / 2.0 + 0.003 && q.z > -0.003,
-                "vertex at {q:?} outside the bin"
-            );
-        }
-    }
-    // The dependency order lists every instance once.
-    let mut order: Vec<usize> = a.dependency_order.concat();
-    order.sort();
-    assert_eq!(order, (0..instances).collect::<Vec<_>>());
+    assert!(a.placements.iter().all(|p| p.object_id == id));
+    check_packed(a);
 }
 
 #[test]

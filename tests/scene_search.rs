@@ -96,6 +96,14 @@ fn three_dependency_view() -> &'static View {
     })
 }
 
+/// The built-in library's matching models and bodies, with a fixed 120-base matcher.
+fn library_assets() -> Assets {
+    let cache =
+        physcell::world::ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
+    let matcher = physcell::pose::super4pcs::Super4pcsOptions::deterministic(120, 0);
+    Assets::new(&common::builtin_world().library, &cache, &matcher).unwrap()
+}
+
 /// 25 hypotheses: the truth moved by 3° and 6 mm (ICP's and the settle's job), and 24 far off — turned by at
 /// least 30° or shifted by 2–4 cm — shuffled, with random LCPs.
 fn hypotheses(truth: &Isometry3<f64>, rng: &mut ChaCha8Rng) -> Vec<(Isometry3<f64>, f64)> {
@@ -590,11 +598,7 @@ fn the_settle_is_kept_only_where_it_fits_the_points() {
 #[test]
 fn box_detections_get_second_hypotheses_from_the_points_others_leave() {
     let view = three_dependency_view();
-    let f = common::builtin_world();
-    let cache =
-        physcell::world::ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
-    let matcher = physcell::pose::super4pcs::Super4pcsOptions::deterministic(120, 0);
-    let assets = Assets::new(&f.library, &cache, &matcher).unwrap();
+    let assets = library_assets();
     let width = view.frame.intrinsics.width as usize;
     let detections: Vec<DetectedInstance> = view
         .instances
@@ -752,11 +756,7 @@ fn the_polish_slides_an_object_back_along_the_surface() {
 fn every_detection_ends_as_an_estimate_or_a_reason() {
     use physcell::search::pipeline::{DropReason, Method, estimate_image};
     let view = three_dependency_view();
-    let f = common::builtin_world();
-    let cache =
-        physcell::world::ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
-    let matcher = physcell::pose::super4pcs::Super4pcsOptions::deterministic(120, 0);
-    let assets = Assets::new(&f.library, &cache, &matcher).unwrap();
+    let assets = library_assets();
     let n = view.frame.depth.len();
     let mut detections: Vec<DetectedInstance> = view
         .instances

@@ -9,7 +9,7 @@ use physcell::camera::RgbdFrame;
 use physcell::config::{CameraIntrinsics, Distortion};
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment};
 use physcell::pose::surface::{
-    CalibratedSurface, SurfaceMode, SurfaceOptions, SurfaceSource, find_surface,
+    CalibratedSurface, FrameSurface, SurfaceMode, SurfaceOptions, SurfaceSource, find_surface,
 };
 use physcell::search::problem::Observation;
 use physcell::world::Support;
@@ -168,6 +168,12 @@ fn packed_bin(layout: &Layout) -> (RgbdFrame, Vec<Vec<bool>>) {
     (frame, masks)
 }
 
+/// [`find_surface`] of `frame` with `detections` and the default options.
+fn surface_of(frame: &RgbdFrame, detections: &[Detection], mode: &SurfaceMode) -> FrameSurface {
+    let refs: Vec<&Detection> = detections.iter().collect();
+    find_surface(frame, &refs, mode, &SurfaceOptions::default())
+}
+
 fn detections(masks: &[Vec<bool>]) -> Vec<Detection> {
     masks.iter().cloned().map(Detection::Mask).collect()
 }
@@ -184,13 +190,7 @@ fn the_support_of_a_packed_bin_is_its_floor_not_the_box_tops() {
         "the box tops are the largest plane ({covered} px)"
     );
     let dets = detections(&masks);
-    let refs: Vec<&Detection> = dets.iter().collect();
-    let surface = find_surface(
-        &frame,
-        &refs,
-        &SurfaceMode::Auto,
-        &SurfaceOptions::default(),
-    );
+    let surface = surface_of(&frame, &dets, &SurfaceMode::Auto);
     assert_eq!(surface.source, SurfaceSource::Fitted);
     let plane = surface.plane.expect("the floor shows between the boxes");
     assert!(
@@ -257,13 +257,12 @@ fn a_calibrated_surface_is_taken_as_given_with_its_colliders() {
     let down = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
     frame.camera_pose = Isometry3::from_parts(Translation3::new(0.0, 0.0, FLOOR_DEPTH), down);
     let dets = detections(&masks);
-    let refs: Vec<&Detection> = dets.iter().collect();
     let wall = (Isometry3::translation(0.26, 0.0, 0.075), [0.02, 0.4, 0.15]);
     let mode = SurfaceMode::Calibrated(CalibratedSurface {
         surface_pose: Isometry3::identity(),
         colliders: vec![wall],
     });
-    let surface = find_surface(&frame, &refs, &mode, &SurfaceOptions::default());
+    let surface = surface_of(&frame, &dets, &mode);
     assert_eq!(surface.source, SurfaceSource::Calibrated);
     let plane = surface.plane.unwrap();
     assert!((plane.offset - FLOOR_DEPTH).abs() < 1e-9);
@@ -286,13 +285,7 @@ fn with_a_world_pose_the_support_is_perpendicular_to_gravity() {
         * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 30f64.to_radians());
     frame.camera_pose = Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), tilt);
     let dets = detections(&masks);
-    let refs: Vec<&Detection> = dets.iter().collect();
-    let surface = find_surface(
-        &frame,
-        &refs,
-        &SurfaceMode::Auto,
-        &SurfaceOptions::default(),
-    );
+    let surface = surface_of(&frame, &dets, &SurfaceMode::Auto);
     assert_eq!(surface.source, SurfaceSource::None);
     let expected = frame.camera_pose.inverse().rotation * -Vector3::z();
     assert!((surface.gravity.into_inner() - expected).norm() < 1e-9);
@@ -301,12 +294,7 @@ fn with_a_world_pose_the_support_is_perpendicular_to_gravity() {
         Translation3::new(0.0, 0.0, 1.0),
         UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
     );
-    let surface = find_surface(
-        &frame,
-        &refs,
-        &SurfaceMode::Auto,
-        &SurfaceOptions::default(),
-    );
+    let surface = surface_of(&frame, &dets, &SurfaceMode::Auto);
     assert!((surface.plane.unwrap().offset - FLOOR_DEPTH).abs() < 0.003);
 }
 
@@ -323,13 +311,7 @@ fn boxes_filling_the_view_leave_no_support_and_gravity_from_their_faces() {
         .filter(|&i| !masks.iter().any(|m| m[i]))
         .count();
     let dets = detections(&masks);
-    let refs: Vec<&Detection> = dets.iter().collect();
-    let surface = find_surface(
-        &frame,
-        &refs,
-        &SurfaceMode::Auto,
-        &SurfaceOptions::default(),
-    );
+    let surface = surface_of(&frame, &dets, &SurfaceMode::Auto);
     assert_eq!(
         surface.source,
         SurfaceSource::None,
@@ -338,12 +320,7 @@ fn boxes_filling_the_view_leave_no_support_and_gravity_from_their_faces() {
     // The box tops face the camera: gravity is along the view.
     assert!(surface.gravity.z > 0.99, "gravity {:?}", surface.gravity);
     // `none` asked for: the same, and nothing is removed from a segment.
-    let none = find_surface(
-        &frame,
-        &refs,
-        &SurfaceMode::None,
-        &SurfaceOptions::default(),
-    );
+    let none = surface_of(&frame, &dets, &SurfaceMode::None);
     assert_eq!(none.plane, None);
     let observation = Observation::from_surface(&frame, &none);
     assert!(observation.supports.is_empty());
@@ -367,29 +344,15 @@ fn a_noisy_table_is_found_where_it_is_not_at_its_noise_tail() {
         let noise_mm = 3.0 * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
         *d = ((*d as f64 * scale + noise_mm) / scale).round() as u16;
     }
-    let boxes: Vec<Detection> = masks
+    // The mask's box: it holds the table around the box too.
+    let dets: Vec<Detection> = masks
         .iter()
         .map(|m| {
-            let w = W as usize;
-            let xs: Vec<usize> = (0..m.len()).filter(|&i| m[i]).collect();
-            let (x0, x1) = (
-                xs.iter().map(|i| i % w).min().unwrap(),
-                xs.iter().map(|i| i % w).max().unwrap(),
-            );
-            let (y0, y1) = (
-                xs.iter().map(|i| i / w).min().unwrap(),
-                xs.iter().map(|i| i / w).max().unwrap(),
-            );
-            Detection::Box([x0, y0, x1 - x0 + 1, y1 - y0 + 1].map(|v| v as u32))
+            let [x0, y0, x1, y1] = Detection::Mask(m.clone()).pixel_bounds(W, H).unwrap();
+            Detection::Box([x0, y0, x1 - x0, y1 - y0])
         })
         .collect();
-    let refs: Vec<&Detection> = boxes.iter().collect();
-    let surface = find_surface(
-        &frame,
-        &refs,
-        &SurfaceMode::Auto,
-        &SurfaceOptions::default(),
-    );
+    let surface = surface_of(&frame, &dets, &SurfaceMode::Auto);
     let plane = surface.plane.expect("the table");
     assert!(
         (plane.offset - FLOOR_DEPTH).abs() < 0.002,

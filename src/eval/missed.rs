@@ -8,6 +8,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use crate::dataset::bop::BopError;
+use crate::detect::average_precision::iou;
 
 /// The reason of a missed instance that no detection of its object overlaps.
 pub const NOT_DETECTED: &str = "not detected";
@@ -98,7 +99,7 @@ impl ImageDetections {
             .iter()
             .enumerate()
             .filter(|(_, (o, _))| *o == obj_id)
-            .map(|(i, (_, b))| (i, box_iou(b, &bbox_visib)))
+            .map(|(i, (_, b))| (i, iou(b.map(i64::from), bbox_visib)))
             .filter(|&(_, iou)| iou >= MIN_DETECTION_IOU)
             .max_by(|a, b| a.1.total_cmp(&b.1));
         match best {
@@ -109,18 +110,6 @@ impl ImageDetections {
                 .map_or(ESTIMATED_ELSEWHERE, String::as_str),
         }
     }
-}
-
-fn box_iou(a: &[u32; 4], b: &[i64; 4]) -> f64 {
-    let a = [a[0] as f64, a[1] as f64, a[2] as f64, a[3] as f64];
-    let b = [b[0] as f64, b[1] as f64, b[2] as f64, b[3] as f64];
-    let w = (a[0] + a[2]).min(b[0] + b[2]) - a[0].max(b[0]);
-    let h = (a[1] + a[3]).min(b[1] + b[3]) - a[1].max(b[1]);
-    if w <= 0.0 || h <= 0.0 {
-        return 0.0;
-    }
-    let inter = w * h;
-    inter / (a[2] * a[3] + b[2] * b[3] - inter)
 }
 
 #[cfg(test)]

@@ -209,7 +209,11 @@ pub fn find_surface(
         SurfaceMode::Auto => {
             let samples = sample(frame, detections, options.sample_step);
             let planes = fit_planes(&samples, options);
-            let boxes = detection_boxes(detections, frame.intrinsics.width);
+            let k = &frame.intrinsics;
+            let boxes: Vec<[u32; 4]> = detections
+                .iter()
+                .filter_map(|d| d.pixel_bounds(k.width, k.height))
+                .collect();
             match choose_support(&planes, &samples, &boxes, world_gravity, options) {
                 Some(k) => {
                     let plane = planes[k].plane;
@@ -425,30 +429,6 @@ fn beside_detections(plane: &FittedPlane, boxes: &[[u32; 4]], options: &SurfaceO
         })
         .count();
     2 * beside >= boxes.len()
-}
-
-/// `[x0, y0, x1, y1]` of each detection in a `width`-pixel-wide frame (a mask's bounding
-/// box); empty masks are left out.
-fn detection_boxes(detections: &[&Detection], width: u32) -> Vec<[u32; 4]> {
-    detections
-        .iter()
-        .filter_map(|d| match d {
-            Detection::Box([x, y, w, h]) => Some([*x, *y, x + w, y + h]),
-            Detection::Mask(mask) => {
-                let mut b: Option<[u32; 4]> = None;
-                for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
-                    let (x, y) = (i as u32 % width, i as u32 / width);
-                    b = Some(match b {
-                        None => [x, y, x + 1, y + 1],
-                        Some([x0, y0, x1, y1]) => {
-                            [x0.min(x), y0.min(y), x1.max(x + 1), y1.max(y + 1)]
-                        }
-                    });
-                }
-                b
-            }
-        })
-        .collect()
 }
 
 fn is_wall(wall: &Plane, support: &Plane, options: &SurfaceOptions) -> bool {

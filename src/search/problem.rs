@@ -140,28 +140,7 @@ pub fn observed_pixels(
 ) -> Option<(Vec<u32>, Roi)> {
     let k = &frame.intrinsics;
     let (w, h) = (k.width, k.height);
-    let (x0, y0, x1, y1) = match detection {
-        Detection::Box([x, y, bw, bh]) => {
-            if *bw == 0 || *bh == 0 || x + bw > w || y + bh > h {
-                return None;
-            }
-            (*x, *y, x + bw, y + bh)
-        }
-        Detection::Mask(mask) => {
-            if mask.len() != (w * h) as usize {
-                return None;
-            }
-            let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0, 0);
-            for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
-                let (x, y) = (i as u32 % w, i as u32 / w);
-                (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x + 1), y1.max(y + 1));
-            }
-            (x0, y0, x1, y1)
-        }
-    };
-    if x0 >= x1 || y0 >= y1 {
-        return None;
-    }
+    let [x0, y0, x1, y1] = detection.pixel_bounds(w, h)?;
     let inside = |x: u32, y: u32| match detection {
         Detection::Box(_) => true,
         Detection::Mask(mask) => mask[(y * w + x) as usize],
