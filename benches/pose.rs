@@ -124,10 +124,10 @@ fn scoring(c: &mut Criterion) {
         .collect();
     let wrong = Isometry3::new(Vector3::new(0.03, 0.0, 0.0), Vector3::new(0.0, 0.0, 1.0)) * v.truth;
     g.bench_function("300_points_true_pose", |b| {
-        b.iter(|| black_box(lcp(m.tree(), &seg, &v.truth, 0.005)))
+        b.iter(|| black_box(lcp(&m, &seg, &v.truth, 0.005)))
     });
     g.bench_function("300_points_wrong_pose", |b| {
-        b.iter(|| black_box(lcp(m.tree(), &seg, &wrong, 0.005)))
+        b.iter(|| black_box(lcp(&m, &seg, &wrong, 0.005)))
     });
     g.finish();
 

@@ -38,7 +38,7 @@ fn icp_and_lcp_do_not_allocate_after_warm_up() {
     for k in 0..20 {
         let s = Isometry3::translation(0.0005 * k as f64, 0.0, 0.0) * start;
         let r = trimmed_icp(&m, &scene[..scene.len() - k], &s, &options, &mut ws).unwrap();
-        score += lcp(m.tree(), scene, &r.transform, 0.005);
+        score += lcp(&m, scene, &r.transform, 0.005);
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     assert_eq!(

@@ -2,19 +2,22 @@
 //! explains within δ. Super4PCS verifies every candidate with it, and the scene search reuses
 //! it to score hypotheses.
 //!
-//! The tree is over the model in the model frame and is built once per object; each segment
-//! point is moved into the model frame by the inverse pose instead of moving the model, so
-//! scoring a pose never rebuilds anything and does not allocate.
+//! The model's index (its closest-point grid, exact within δ) is in the model frame and is built
+//! once per object; each segment point is moved into the model frame by the inverse pose
+//! instead of moving the model, so scoring a pose never rebuilds anything and does not
+//! allocate. The grid answers in a cell lookup and a scan of a handful of points, where the
+//! k-d tree it replaced here descended a tree: the k-d tree queries were 47 % of a whole
+//! `estimate --method mcts` on `pybullet_val` (perf, 2026-12-24).
 
 use nalgebra::{Isometry3, Point3};
 
-use super::kdtree::PointTree;
+use super::model::ModelIndex;
 
 /// Fraction in `[0, 1]` of `segment_points` (camera frame) that have a model point within
 /// `delta` once the model is placed at `pose` (`T_camera_model`). An empty segment scores 0;
 /// a non-finite or negative `delta` scores 0 (no point can be within it).
 pub fn lcp(
-    model_tree: &PointTree,
+    model: &ModelIndex,
     segment_points: &[Point3<f64>],
     pose: &Isometry3<f64>,
     delta: f64,
@@ -22,7 +25,7 @@ pub fn lcp(
     if segment_points.is_empty() {
         return 0.0;
     }
-    lcp_count(model_tree, segment_points, pose, delta, 0)
+    lcp_count(model, segment_points, pose, delta, 0)
         .map_or(0.0, |c| c as f64 / segment_points.len() as f64)
 }
 
@@ -30,7 +33,7 @@ pub fn lcp(
 /// than `min_count` can still be reached. The early exit is exact: a `Some` count is the full
 /// count, and `None` proves the count is below `min_count`.
 pub(crate) fn lcp_count(
-    model_tree: &PointTree,
+    model: &ModelIndex,
     segment_points: &[Point3<f64>],
     pose: &Isometry3<f64>,
     delta: f64,
@@ -47,7 +50,7 @@ pub(crate) fn lcp_count(
     let mut misses = 0;
     for p in segment_points {
         let q = inverse * p;
-        if model_tree.nearest_within(&q, delta).is_some() {
+        if model.nearest_within(&q, delta).is_some() {
             hits += 1;
         } else {
             misses += 1;
@@ -66,17 +69,19 @@ mod tests {
 
     #[test]
     fn lcp_counts_points_within_delta() {
-        let model: Vec<Point3<f64>> = (0..100)
+        let points: Vec<Point3<f64>> = (0..100)
             .map(|i| Point3::new(i as f64 * 0.001, 0.0, 0.0))
             .collect();
-        let tree = PointTree::new(&model).unwrap();
+        let normals = vec![Vector3::z(); points.len()];
+        let cloud = crate::pose::cloud::PointCloud::with_normals(points.clone(), normals).unwrap();
+        let model = ModelIndex::new(&cloud).unwrap();
         let pose = Isometry3::new(Vector3::new(0.0, 0.0, 0.6), Vector3::new(0.0, 0.3, 0.0));
-        let mut seg: Vec<Point3<f64>> = model.iter().take(30).map(|p| pose * p).collect();
+        let mut seg: Vec<Point3<f64>> = points.iter().take(30).map(|p| pose * p).collect();
         seg.extend((0..10).map(|i| Point3::new(1.0, i as f64, 0.0)));
-        assert!((lcp(&tree, &seg, &pose, 0.002) - 0.75).abs() < 1e-12);
-        assert_eq!(lcp_count(&tree, &seg, &pose, 0.002, 31), None);
-        assert_eq!(lcp_count(&tree, &seg, &pose, 0.002, 30), Some(30));
-        assert_eq!(lcp(&tree, &[], &pose, 0.002), 0.0);
-        assert_eq!(lcp(&tree, &seg, &pose, f64::NAN), 0.0);
+        assert!((lcp(&model, &seg, &pose, 0.002) - 0.75).abs() < 1e-12);
+        assert_eq!(lcp_count(&model, &seg, &pose, 0.002, 31), None);
+        assert_eq!(lcp_count(&model, &seg, &pose, 0.002, 30), Some(30));
+        assert_eq!(lcp(&model, &[], &pose, 0.002), 0.0);
+        assert_eq!(lcp(&model, &seg, &pose, f64::NAN), 0.0);
     }
 }

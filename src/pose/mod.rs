@@ -30,7 +30,7 @@
 //! let model = ModelIndex::new(&PointCloud::with_normals(pts.clone(), vec![Vector3::z(); 400])?)?;
 //! let truth = Isometry3::translation(0.0, 0.0, 0.6);
 //! let seen: Vec<Point3<f64>> = pts.iter().map(|p| truth * p).collect();
-//! assert_eq!(lcp::lcp(model.tree(), &seen, &truth, 0.005), 1.0);
+//! assert_eq!(lcp::lcp(&model, &seen, &truth, 0.005), 1.0);
 //!
 //! let start = Isometry3::translation(0.0, 0.0, 0.605);
 //! let mut ws = icp::IcpWorkspace::new();

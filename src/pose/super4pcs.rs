@@ -1231,7 +1231,7 @@ impl<'a> Run<'a> {
             self.stats_verified += 1;
             verified += 1;
             if let Some(count) = lcp_count(
-                self.model.tree(),
+                self.model,
                 &self.sample.points,
                 pose,
                 self.options.delta,

@@ -280,7 +280,7 @@ fn confident_fit(
         return Ok(None);
     };
     let delta = model.matcher.delta.max(options.confidence_distance);
-    let confidence = lcp(model.index.tree(), &cloud.points, &single.pose, delta);
+    let confidence = lcp(&model.index, &cloud.points, &single.pose, delta);
     Ok(Some((single.pose, confidence)))
 }
 
@@ -310,7 +310,7 @@ fn candidate_fits(
                 &options.icp,
                 &mut workspace,
             )?;
-            let confidence = lcp(model.index.tree(), &cloud.points, &refined.transform, delta);
+            let confidence = lcp(&model.index, &cloud.points, &refined.transform, delta);
             Ok((refined.transform, confidence))
         })
         .collect()
