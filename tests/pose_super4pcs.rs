@@ -17,12 +17,16 @@ use physcell::pose::super4pcs::{
 };
 
 /// The deterministic configuration of the rate tests (the `candidates=2000` row of
-/// RESULTS.md): no wall-clock budget, stop at 2000 candidates or 3000 bases.
+/// RESULTS.md): no wall-clock budget, stop at 2000 candidates or 3000 bases. Without the
+/// early stop: these rates are the matcher's at a fixed candidate count. With it (fewer
+/// candidates), measured on 2026-12-24: the L-prism's 5° coverage falls from 38/40 to 36/40,
+/// its 10° rates stay at 38/40.
 fn test_options(seed: u64) -> Super4pcsOptions {
     Super4pcsOptions {
         time_budget: None,
         max_bases: Some(3000),
         max_candidates: 2000,
+        early_stop: None,
         seed,
         ..Super4pcsOptions::default()
     }
@@ -117,6 +121,53 @@ fn same_seed_and_caps_give_identical_candidates() {
     assert_ne!(a.candidates, other.candidates, "the seed must matter");
 }
 
+/// Bases run on every core, yet the candidates are those of one thread, bit for bit.
+#[test]
+fn candidates_do_not_depend_on_the_thread_count() {
+    let m = ModelIndex::new(&model(Shape::LPrism)).unwrap();
+    let v = view(Shape::LPrism, 21, ViewSpec::default());
+    let opts = Super4pcsOptions::deterministic(120, 5);
+    let table = PairTable::new(&m, opts.model_spacing()).unwrap();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| match_segment(&m, &table, &v.segment, &opts).unwrap())
+    };
+    let (one, three) = (run(1), run(3));
+    assert!(!one.candidates.is_empty());
+    assert_eq!(one.candidates, three.candidates);
+    assert_eq!(one.stats.bases_tried, three.stats.bases_tried);
+    assert_eq!(one.stats.congruent_sets, three.stats.congruent_sets);
+}
+
+/// Once the best LCP stops rising the run ends early, after at least `min_bases` and at
+/// least twice the bases its best took; without the rule it tries them all.
+#[test]
+fn a_converged_run_stops_early() {
+    let m = ModelIndex::new(&model(Shape::NotchedBox)).unwrap();
+    let v = view(Shape::NotchedBox, 3, ViewSpec::default());
+    let on = Super4pcsOptions::deterministic(400, 0);
+    let rule = on.early_stop.expect("early stop is on by default");
+    let table = PairTable::new(&m, on.model_spacing()).unwrap();
+    let early = match_segment(&m, &table, &v.segment, &on).unwrap();
+    assert_eq!(early.stats.stop, StopReason::Converged);
+    assert!(early.stats.bases_tried >= rule.min_bases && early.stats.bases_tried < 400);
+    let all = Super4pcsOptions {
+        early_stop: None,
+        ..on.clone()
+    };
+    let full = match_segment(&m, &table, &v.segment, &all).unwrap();
+    assert_eq!(full.stats.bases_tried, 400);
+    assert_eq!(full.stats.stop, StopReason::MaxBases);
+    // The early run's candidates are the full run's first ones (the same bases, in order).
+    assert_eq!(
+        early.candidates[..],
+        full.candidates[..early.candidates.len()]
+    );
+}
+
 /// Caps and the budget end a run and say why.
 #[test]
 fn caps_and_budget_stop_the_run() {
@@ -137,6 +188,7 @@ fn caps_and_budget_stop_the_run() {
     let timed = Super4pcsOptions {
         time_budget: Some(Duration::from_millis(30)),
         max_bases: Some(usize::MAX),
+        early_stop: None,
         ..Super4pcsOptions::default()
     };
     let r = match_segment(&m, &table, &v.segment, &timed).unwrap();

@@ -11,6 +11,7 @@ use physcell::record::{
     DetectionRecord, EstimateRecord, JointStatesRecord, ObjectPoseRecord, PoseRecord, RecordError,
     Recorder, RecorderOptions, Recording, SessionInfo,
 };
+use physcell::search::stage_times::StageTimes;
 
 fn session() -> SessionInfo {
     SessionInfo {
@@ -65,6 +66,11 @@ fn estimate(frame_id: u64) -> EstimateRecord {
     let pose = Isometry3::new(Vector3::new(0.6, 0.1, 0.02), Vector3::new(0.0, 0.0, 0.7));
     EstimateRecord {
         dropped: Vec::new(),
+        stages: StageTimes {
+            detect: 0.05,
+            hypotheses: 0.3,
+            ..StageTimes::default()
+        },
         estimate_id: 1,
         camera: "wrist".into(),
         frame_id,

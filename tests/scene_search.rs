@@ -98,9 +98,14 @@ fn three_dependency_view() -> &'static View {
 
 /// The built-in library's matching models and bodies, with a fixed 120-base matcher.
 fn library_assets() -> Assets {
+    library_assets_with_bases(120)
+}
+
+/// The library's assets with a matcher of at most `bases` bases per segment.
+fn library_assets_with_bases(bases: usize) -> Assets {
     let cache =
         physcell::world::ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
-    let matcher = physcell::pose::super4pcs::Super4pcsOptions::deterministic(120, 0);
+    let matcher = physcell::pose::super4pcs::Super4pcsOptions::deterministic(bases, 0);
     Assets::new(&common::builtin_world().library, &cache, &matcher).unwrap()
 }
 
@@ -303,7 +308,10 @@ fn the_same_seed_gives_the_same_scene_on_one_thread_and_on_two() {
     };
     // Everything but the wall-clock time.
     let timeless = |mut s: SceneEstimate| {
-        s.trees.iter_mut().for_each(|t| t.seconds = 0.0);
+        s.trees.iter_mut().for_each(|t| {
+            t.seconds = 0.0;
+            t.polish_seconds = 0.0;
+        });
         s
     };
     let one = timeless(on(1));
@@ -598,7 +606,9 @@ fn the_settle_is_kept_only_where_it_fits_the_points() {
 #[test]
 fn box_detections_get_second_hypotheses_from_the_points_others_leave() {
     let view = three_dependency_view();
-    let assets = library_assets();
+    // The CLI's and the daemon's bases: with 120, one of the three boxes gets no candidate
+    // at all (measured), and the peel has nothing to add.
+    let assets = library_assets_with_bases(200);
     let width = view.frame.intrinsics.width as usize;
     let detections: Vec<DetectedInstance> = view
         .instances

@@ -63,6 +63,36 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Seconds per stage of `estimate` (mean and p95 per image) on a fixed set of BOP scenes,
+    /// with the machine's core count: where a cell's cycle time goes.
+    Estimate {
+        /// BOP scenes (default: another simulator's 18 images of 3 objects).
+        #[arg(long, default_value = "../shared/data/pybullet_val")]
+        scenes: PathBuf,
+        /// Method (`single`, `heuristic`, `mcts`).
+        #[arg(long, default_value = "mcts")]
+        method: String,
+        /// Detector (`gt-bbox`, `gt-mask`, `onnx:PATH`).
+        #[arg(long, default_value = "gt-bbox")]
+        detector: String,
+        /// At most this many images per scene.
+        #[arg(long)]
+        max_images: Option<usize>,
+        /// `on` (default) or `off`: the matcher's early stop (`estimate --early-stop`).
+        #[arg(long, default_value = "on")]
+        early_stop: String,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// `estimate`'s arguments, parsed from a command line (the bench runs `estimate` as a user
+/// would).
+#[derive(clap::Parser)]
+struct EstimateCommand {
+    #[command(flatten)]
+    args: super::estimate::EstimateArgs,
 }
 
 pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
@@ -85,7 +115,62 @@ pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
             out,
             json,
         } => super::bench_ipc::record(&cell, seconds, estimate_every, &out, json),
+        BenchCommand::Estimate {
+            scenes,
+            method,
+            detector,
+            max_images,
+            early_stop,
+            json,
+        } => {
+            let out = std::env::temp_dir().join(format!(
+                "physcell-bench-estimate-{}.csv",
+                std::process::id()
+            ));
+            let mut line: Vec<String> = [
+                "estimate",
+                "--scenes",
+                &scenes.to_string_lossy(),
+                "--method",
+                &method,
+                "--detector",
+                &detector,
+                "--early-stop",
+                &early_stop,
+                "--out",
+                &out.to_string_lossy(),
+            ]
+            .map(String::from)
+            .to_vec();
+            if let Some(n) = max_images {
+                line.extend(["--max-images".into(), n.to_string()]);
+            }
+            let command = <EstimateCommand as clap::Parser>::try_parse_from(line)?;
+            let summary = super::estimate::estimate_set(&command.args);
+            let _ = std::fs::remove_file(&out);
+            let summary = summary?;
+            let report = json!({
+                "scenes": scenes, "method": method, "detector": detector,
+                "early_stop": early_stop, "cores": num_cpus(),
+                "threads": summary["threads"], "images": summary["images"],
+                "detections": summary["detections"], "estimated": summary["estimated"],
+                "seconds_per_image": summary["seconds_per_image"],
+                "hypotheses_seconds_per_object": summary["hypotheses_seconds_per_object"],
+                "stages": summary["stages"],
+            });
+            if json {
+                println!("{report}");
+            } else {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            }
+            Ok(0)
+        }
     }
+}
+
+/// Cores the machine offers this process.
+fn num_cpus() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
 }
 
 fn control(cell_path: &std::path::Path, seconds: f64, json_out: bool) -> anyhow::Result<i32> {

@@ -14,11 +14,12 @@ use physcell::dataset::models::load_bop_objects;
 use physcell::dataset::reader::BopDataset;
 use physcell::dataset::results::{ResultRow, write_results};
 use physcell::detect::{AnnotatedImage, DetectedInstance, DetectorInput, DetectorSpec};
-use physcell::pose::super4pcs::Super4pcsOptions;
+use physcell::pose::super4pcs::{EarlyStop, Super4pcsOptions};
 use physcell::pose::surface::{CalibratedSurface, SurfaceMode};
 use physcell::search::pipeline::{
     Assets, DropReason, EstimateOptions, ImageEstimate, InstanceEstimate, Method, estimate_image,
 };
+use physcell::search::stage_times::StageSummary;
 use physcell::world::ConvexCache;
 
 use super::progress::scenes_bar;
@@ -104,9 +105,14 @@ pub struct EstimateArgs {
     /// misplaced object slide away.
     #[arg(long, default_value_t = 120)]
     settle_steps: usize,
-    /// Super4PCS bases per segment (a fixed count, so results do not depend on the machine).
+    /// Super4PCS bases per segment, at most (a fixed count, so results do not depend on the
+    /// machine).
     #[arg(long, default_value_t = 200)]
     match_bases: usize,
+    /// `on` stops matching a segment once its best LCP has converged (README "Speed");
+    /// `off` tries all `--match-bases` bases.
+    #[arg(long, value_enum, default_value = "on")]
+    early_stop: Toggle,
     /// Candidates explaining less than this fraction of the segment are dropped. A box holds
     /// other objects' points too, so an occluded object may be a small part of it.
     #[arg(long, default_value_t = 0.25)]
@@ -133,6 +139,32 @@ pub struct EstimateArgs {
 }
 
 pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
+    let summary = estimate_set(&args)?;
+    if args.json {
+        println!("{summary}");
+    } else {
+        println!(
+            "{} images, {} detections, {} estimated, {} without an estimate ({}; \
+             RUST_LOG=physcell=debug names them), {:.2} s per image ({:.2} s p95), {:.0} \
+             expansions/s in the search → {}",
+            summary["images"],
+            summary["detections"],
+            summary["estimated"],
+            summary["detections"].as_u64().unwrap_or(0)
+                - summary["estimated"].as_u64().unwrap_or(0),
+            summary["dropped_text"].as_str().unwrap_or(""),
+            summary["seconds_per_image"].as_f64().unwrap_or(0.0),
+            summary["stages"]["total"]["p95"].as_f64().unwrap_or(0.0),
+            summary["expansions_per_second"].as_f64().unwrap_or(0.0),
+            args.out.display()
+        );
+    }
+    Ok(0)
+}
+
+/// Runs the estimate over the set `args` names, writes its results CSV (and hypotheses),
+/// and returns the summary `--json` prints.
+pub fn estimate_set(args: &EstimateArgs) -> anyhow::Result<Value> {
     let detector = args
         .detector
         .parse::<DetectorSpec>()?
@@ -145,6 +177,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
         time_budget: None,
         max_bases: Some(args.match_bases),
         min_lcp: args.min_lcp,
+        early_stop: (args.early_stop == Toggle::On).then(EarlyStop::default),
         ..Super4pcsOptions::default()
     };
     let assets = Assets::new(&library, &ConvexCache::default_location(), &matcher)?;
@@ -189,6 +222,8 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
     let (mut rows, mut candidates, mut images, mut expansions) =
         (Vec::new(), Vec::new(), 0usize, 0usize);
     let (mut seconds, mut search_seconds) = (0.0, 0.0);
+    let mut stages = StageSummary::default();
+    let mut hypothesis_seconds_per_object = Vec::new();
     let mut tally = DropTally::default();
     for scene in scene_ids {
         let reader = data.open_scene(&args.split, scene)?;
@@ -206,6 +241,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
                     args.scenes.display()
                 );
             }
+            let detect_started = Instant::now();
             let detections = detector
                 .detect(&DetectorInput {
                     frame: &frame,
@@ -215,10 +251,17 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
                     }),
                 })
                 .with_context(|| format!("scene {scene} image {im}: detector"))?;
+            let detect_seconds = detect_started.elapsed().as_secs_f64();
             let started = Instant::now();
-            let estimate = estimate_image(&frame, &detections, &assets, &options)
+            let mut estimate = estimate_image(&frame, &detections, &assets, &options)
                 .with_context(|| format!("scene {scene} image {im}"))?;
             let time = started.elapsed().as_secs_f64();
+            estimate.times.detect = detect_seconds;
+            stages.add(estimate.times);
+            if !detections.is_empty() {
+                hypothesis_seconds_per_object
+                    .push(estimate.times.hypotheses / detections.len() as f64);
+            }
             for d in &estimate.dropped {
                 tracing::debug!(
                     "scene {scene} image {im} detection {}: no estimate ({}: {})",
@@ -242,7 +285,7 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
             }
             images += 1;
             seconds += time;
-            search_seconds += estimate.search_time.as_secs_f64();
+            search_seconds += estimate.times.search + estimate.times.polish;
             expansions += estimate.expansions;
         }
         bar.inc(1);
@@ -258,27 +301,16 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
     } else {
         0.0
     };
-    if args.json {
-        println!(
-            "{}",
-            json!({"images": images, "instances": rows.len(), "seconds_per_image": per_image,
-                   "expansions_per_second": rate, "detections": tally.detections,
-                   "estimated": tally.estimated, "dropped": tally.counts_json(),
-                   "per_image": tally.per_image})
-        );
-    } else {
-        println!(
-            "{images} images, {} detections, {} estimated, {} without an estimate ({}; \
-             RUST_LOG=physcell=debug names them), {per_image:.2} s per image, {rate:.0} \
-             expansions/s in the search → {}",
-            tally.detections,
-            tally.estimated,
-            tally.detections - tally.estimated,
-            tally.counts_text(),
-            args.out.display()
-        );
-    }
-    Ok(0)
+    Ok(
+        json!({"images": images, "instances": rows.len(), "seconds_per_image": per_image,
+              "expansions_per_second": rate, "detections": tally.detections,
+              "estimated": tally.estimated, "dropped": tally.counts_json(),
+              "dropped_text": tally.counts_text(),
+              "stages": stages.to_json(),
+              "hypotheses_seconds_per_object": mean(&hypothesis_seconds_per_object),
+              "threads": rayon::current_num_threads(),
+              "per_image": tally.per_image}),
+    )
 }
 
 /// Every detection's outcome: counts over the run and one record per image, so that `eval
@@ -322,7 +354,7 @@ impl DropTally {
                 [d.object_id.0, x, y, w, h]
             }).collect::<Vec<_>>(),
             "surface": estimate.surface.source.as_str(), "walls": estimate.surface.walls,
-            "seconds": seconds,
+            "seconds": seconds, "stages": estimate.times.to_json(),
         }));
     }
 
@@ -352,4 +384,8 @@ impl DropTally {
             parts.join(", ")
         }
     }
+}
+
+fn mean(values: &[f64]) -> f64 {
+    values.iter().sum::<f64>() / values.len().max(1) as f64
 }

@@ -177,6 +177,7 @@ fn estimate_now(shared: &Shared, perception: &Mutex<Perception>) -> Result<Value
         "estimate_id": record.estimate_id,
         "frame_id": record.frame_id,
         "seconds": record.seconds,
+        "stages": record.stages.to_json(),
         "objects": record.objects.len(),
     }));
     shared.record(RecordItem::Estimate(unix_ns(), record));

@@ -147,8 +147,10 @@ impl Perceiver {
                 annotated: None,
             })
             .map_err(|e| DaemonError::Perception(format!("detector: {e}")))?;
-        let estimate = estimate_image(frame, &detections, &self.assets, &self.options)
+        let detect_seconds = started.elapsed().as_secs_f64();
+        let mut estimate = estimate_image(frame, &detections, &self.assets, &self.options)
             .map_err(|e| DaemonError::Perception(e.to_string()))?;
+        estimate.times.detect = detect_seconds;
         let mut instances: BTreeMap<u32, u32> = BTreeMap::new();
         let objects = estimate
             .estimates
@@ -192,6 +194,7 @@ impl Perceiver {
                     detail: d.detail.clone(),
                 })
                 .collect(),
+            stages: estimate.times,
         };
         Ok(Perceived { detections, record })
     }
@@ -273,6 +276,7 @@ impl Perception {
                 "sim_truth_error": err,
             })).collect::<Vec<_>>(),
             "dropped": record.dropped,
+            "stages": record.stages.to_json(),
         });
         Ok((record, reply))
     }

@@ -1,6 +1,9 @@
 //! Rigid-transform helpers: the closed-form fit of corresponding points and rotation distances.
 
-use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Point3, Quaternion, Rotation3, Translation3, UnitQuaternion,
+    Vector3, Vector4,
+};
 
 /// A rigid transform fitted to correspondences, with its residual.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -11,9 +14,14 @@ pub struct RigidFit {
     pub rms: f64,
 }
 
-/// Least-squares rigid transform with `transform * from[i] ≈ to[i]` (Kabsch 1976 / Umeyama
-/// 1991 without scale: SVD of the cross-covariance, with the reflection fix). Closed-form and
-/// exact for noise-free data; used on the 4 correspondences of a congruent set.
+/// Least-squares rigid transform with `transform * from[i] ≈ to[i]`: the rotation is the
+/// largest eigenvector of Horn's (1987) quaternion matrix, found as Theobald's (2005) QCP
+/// does — Newton's method on its characteristic polynomial, then a null vector from 3 × 3
+/// minors — with the SVD of the cross-covariance (Kabsch 1976 / Umeyama 1991 without scale)
+/// as the fallback where the eigenvalue is not simple. Closed-form and exact for noise-free
+/// data; used on the 4 correspondences of every congruent set, where nalgebra's 3 × 3 SVD
+/// was 28 % of a whole `estimate` (perf on `pybullet_val`, 2026-12-24) and QCP is a few
+/// hundred flops.
 ///
 /// Returns `None` if the slices differ in length, hold fewer than 3 points, or the points are
 /// collinear (the rotation about their line is then undetermined).
@@ -25,15 +33,102 @@ pub fn fit_rigid(from: &[Point3<f64>], to: &[Point3<f64>]) -> Option<RigidFit> {
     let cf = from.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
     let ct = to.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
     let mut h = Matrix3::zeros();
-    let mut spread = 0.0;
+    let (mut spread, mut spread_to) = (0.0, 0.0);
     for (f, t) in from.iter().zip(to) {
-        let df = f.coords - cf;
-        h += df * (t.coords - ct).transpose();
+        let (df, dt) = (f.coords - cf, t.coords - ct);
+        h += df * dt.transpose();
         spread += df.norm_squared();
+        spread_to += dt.norm_squared();
     }
     if spread <= 0.0 {
         return None;
     }
+    let rotation = match qcp_rotation(&h, 0.5 * (spread + spread_to)) {
+        Some(r) => r,
+        None => kabsch_rotation(&h, spread)?,
+    };
+    let translation = ct - rotation * cf;
+    let transform = Isometry3::from_parts(Translation3::from(translation), rotation);
+    let sq: f64 = from
+        .iter()
+        .zip(to)
+        .map(|(f, t)| (transform * f - t).norm_squared())
+        .sum();
+    Some(RigidFit {
+        transform,
+        rms: (sq / n).sqrt(),
+    })
+}
+
+/// The rotation maximising `Σ (R a_i) · b_i` for the cross-covariance `h = Σ a_i b_iᵀ` by
+/// QCP; `upper` = `(Σ|a_i|² + Σ|b_i|²) / 2` bounds the largest eigenvalue from above (Newton
+/// starts there and descends onto it). `None` when the eigenvalue is not simple (collinear
+/// or degenerate input), for the SVD to decide.
+fn qcp_rotation(h: &Matrix3<f64>, upper: f64) -> Option<UnitQuaternion<f64>> {
+    let s = |i: usize, j: usize| h[(i, j)];
+    // Horn's symmetric, traceless 4 × 4 matrix; its largest eigenvector is (w, x, y, z).
+    let m = Matrix4::new(
+        s(0, 0) + s(1, 1) + s(2, 2),
+        s(1, 2) - s(2, 1),
+        s(2, 0) - s(0, 2),
+        s(0, 1) - s(1, 0),
+        s(1, 2) - s(2, 1),
+        s(0, 0) - s(1, 1) - s(2, 2),
+        s(0, 1) + s(1, 0),
+        s(2, 0) + s(0, 2),
+        s(2, 0) - s(0, 2),
+        s(0, 1) + s(1, 0),
+        -s(0, 0) + s(1, 1) - s(2, 2),
+        s(1, 2) + s(2, 1),
+        s(0, 1) - s(1, 0),
+        s(2, 0) + s(0, 2),
+        s(1, 2) + s(2, 1),
+        -s(0, 0) - s(1, 1) + s(2, 2),
+    );
+    // det(m − λI) = λ⁴ + c2 λ² + c1 λ + c0 (traceless: Newton's identities).
+    let m2 = m * m;
+    let c2 = -0.5 * m2.trace();
+    let c1 = -(m2 * m).trace() / 3.0;
+    let c0 = m.determinant();
+    let mut lambda = upper;
+    for _ in 0..50 {
+        let p = ((lambda * lambda + c2) * lambda + c1) * lambda + c0;
+        let dp = (4.0 * lambda * lambda + 2.0 * c2) * lambda + c1;
+        if dp == 0.0 {
+            break;
+        }
+        let step = p / dp;
+        lambda -= step;
+        if step.abs() <= 1e-13 * upper.max(f64::MIN_POSITIVE) {
+            break;
+        }
+    }
+    let a = m - Matrix4::identity() * lambda;
+    // A null vector of `a`: the generalised cross product of three of its rows (the cofactors
+    // along the fourth), from whichever three give the largest.
+    const OTHERS: [[usize; 3]; 4] = [[1, 2, 3], [0, 2, 3], [0, 1, 3], [0, 1, 2]];
+    let mut best = Vector4::zeros();
+    for rows in OTHERS {
+        let minor = |col: usize| {
+            let c = OTHERS[col];
+            Matrix3::from_fn(|i, j| a[(rows[i], c[j])]).determinant()
+        };
+        let v = Vector4::new(minor(0), -minor(1), minor(2), -minor(3));
+        if v.norm_squared() > best.norm_squared() {
+            best = v;
+        }
+    }
+    // Cofactors scale as λ³: below this the eigenvalue is (numerically) repeated.
+    if !(best.norm() > 1e-12 * upper.powi(3)) {
+        return None;
+    }
+    let q = Quaternion::new(best[0], best[1], best[2], best[3]);
+    Some(UnitQuaternion::from_quaternion(q))
+}
+
+/// Kabsch's rotation from the SVD of `h` (with the reflection fix); `None` for collinear
+/// input (the two smallest singular values vanish relative to `spread`).
+fn kabsch_rotation(h: &Matrix3<f64>, spread: f64) -> Option<UnitQuaternion<f64>> {
     let svd = h.svd(true, true);
     let (u, v_t) = (svd.u?, svd.v_t?);
     // Collinear input: the two smallest singular values vanish and the fit is ambiguous.
@@ -46,18 +141,9 @@ pub fn fit_rigid(from: &[Point3<f64>], to: &[Point3<f64>]) -> Option<RigidFit> {
     let d = (v * u.transpose()).determinant().signum();
     let correction = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, d));
     let r = v * correction * u.transpose();
-    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
-    let translation = ct - rotation * cf;
-    let transform = Isometry3::from_parts(Translation3::from(translation), rotation);
-    let sq: f64 = from
-        .iter()
-        .zip(to)
-        .map(|(f, t)| (transform * f - t).norm_squared())
-        .sum();
-    Some(RigidFit {
-        transform,
-        rms: (sq / n).sqrt(),
-    })
+    Some(UnitQuaternion::from_rotation_matrix(
+        &Rotation3::from_matrix_unchecked(r),
+    ))
 }
 
 /// Geodesic distance on SO(3): the angle in radians, in `[0, π]`, of the rotation taking `a`
@@ -108,6 +194,36 @@ mod tests {
                 .determinant()
                 > 0.0
         );
+    }
+
+    #[test]
+    fn qcp_agrees_with_the_svd_on_noisy_correspondences() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..500 {
+            let n = rng.random_range(3..12);
+            let from: Vec<Point3<f64>> = (0..n)
+                .map(|_| Point3::from(Vector3::from_fn(|_, _| rng.random_range(-0.1..0.1))))
+                .collect();
+            let axis = Vector3::from_fn(|_, _| rng.random_range(-3.0..3.0));
+            let truth = Isometry3::new(Vector3::new(0.1, -0.2, 0.6), axis);
+            let to: Vec<_> = from
+                .iter()
+                .map(|p| truth * p + Vector3::from_fn(|_, _| rng.random_range(-0.003..0.003)))
+                .collect();
+            let fit = fit_rigid(&from, &to).unwrap();
+            let (cf, ct) = (centroid(&from), centroid(&to));
+            let h = from.iter().zip(&to).fold(Matrix3::zeros(), |h, (f, t)| {
+                h + (f.coords - cf) * (t.coords - ct).transpose()
+            });
+            let spread = from.iter().map(|f| (f.coords - cf).norm_squared()).sum();
+            let kabsch = kabsch_rotation(&h, spread).unwrap();
+            assert!(fit.transform.rotation.angle_to(&kabsch) < 1e-7);
+        }
+    }
+
+    fn centroid(p: &[Point3<f64>]) -> Vector3<f64> {
+        p.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / p.len() as f64
     }
 
     #[test]

@@ -22,13 +22,15 @@
 //!    match costs O(|pairs| + |sets|), Super4PCS' output-sensitive bound, without its
 //!    hypersphere rasterisation.
 //! 5. Sets whose 4 cross distances disagree with the base's by more than ε are dropped; the
-//!    rest give a pose by a closed-form fit of the 4 correspondences ([`fit_rigid`], SVD
-//!    Kabsch); fits with RMS above ε or normals off by more than the normal tolerance are
+//!    rest give a pose by a closed-form fit of the 4 correspondences ([`fit_rigid`], QCP);
+//!    fits with RMS above ε or normals off by more than the normal tolerance are
 //!    dropped.
 //! 6. A base's fits are verified best-fitting first, one per pose cell (ε in translation,
 //!    ~4.6° in rotation: the same placement matched to neighbouring model samples), at most
 //!    `max_verified_per_base`, by [LCP](super::lcp) over the sampled segment against the full
-//!    model's k-d tree, and kept if they reach `min_lcp`.
+//!    model's closest-point grid, and kept if they reach `min_lcp`.
+//! 7. The run stops after `max_bases` bases, or earlier once the best LCP has converged
+//!    ([`EarlyStop`]).
 //!
 //! # The pair index
 //! Super4PCS finds the pairs at a distance in O(n) per query by rasterising spheres into a
@@ -40,18 +42,24 @@
 //! memory of the table (24 bytes a pair: 600 samples → 4 MB), bounded by
 //! [`PairTable::MAX_SAMPLES`].
 //!
-//! # Determinism
-//! With `time_budget: None` the run stops on `max_bases` or `max_candidates` only, and the same
-//! seed gives the same candidates, bit for bit. A wall-clock budget makes the number of bases
+//! # Determinism and threads
+//! Bases are matched in batches of [`BASE_BATCH`] on every core (rayon); each base draws from
+//! its own random stream (the seed's ChaCha stream number is the base's index) and batches are
+//! merged in base order, so the candidates do not depend on the thread count or on which
+//! thread ran which base. With `time_budget: None` the run stops on `max_bases`,
+//! `max_candidates` or [`EarlyStop`] only, and the same seed gives the same candidates, bit
+//! for bit. A wall-clock budget makes the number of bases
 //! tried depend on the machine's speed and load, so the candidate list then varies between
 //! runs (each candidate found is still exactly reproducible from the seed).
 
 use std::collections::HashSet;
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use thiserror::Error;
 
 use super::cloud::{CloudError, PointCloud, bounding_box, voxel_keys};
@@ -108,8 +116,11 @@ pub struct Super4pcsOptions {
     /// Poses verified per base, best-fitting first. A base on a planar or symmetric patch is
     /// congruent to a continuum of placements (measured with ε = 2δ: one base on the cylinder
     /// gave 15 200 sets in 2 600 distinct pose cells); the paper's code verifies them all,
-    /// which lets one base eat the budget. Default 200 (50 and 1000 gave the same rates on
-    /// 20 views per shape; 200 keeps more candidates).
+    /// which lets one base eat the budget. Default 50: 50 and 1000 gave the same rates on 20
+    /// views per shape; against 200 on whole scenes (MCTS, gt-bbox, 200 bases), 50 gave
+    /// 10.4° instead of 12.8° on a physcell development set and 3.51° instead of 3.94° on
+    /// `pybullet_val` (EXPERIMENTS.md, "Interactive speed"): one base's many near-equal poses
+    /// no longer crowd the other bases' out of the clustering.
     pub max_verified_per_base: usize,
     /// Stop once this many candidates are kept. Default 20 000 (the paper keeps "approximately
     /// 20,000" per object).
@@ -119,8 +130,46 @@ pub struct Super4pcsOptions {
     /// Fewest segment points (after sampling) worth matching. Default 30 (the paper's code
     /// returns a default pose at or below 30 points; we return an error instead).
     pub min_segment_points: usize,
+    /// Stop before `max_bases` once the best LCP has converged (see [`EarlyStop`]). `None`
+    /// tries every base.
+    pub early_stop: Option<EarlyStop>,
     /// Seed of every random choice.
     pub seed: u64,
+}
+
+/// When a run stops before `max_bases`: once the best LCP has not risen by `min_gain` for as
+/// many bases as it took to reach it, and at least `min_bases` were tried.
+///
+/// Measured on `pybullet_val` (86 runs of 200 bases, gt-bbox): the best LCP came within 0.02
+/// of its final value by base 40 in 80 runs and by base 10 in 66, while the run went on to
+/// 180 bases on average — most of the hypothesis time bought nothing. A run whose best keeps
+/// rising keeps going (the rule only looks back), so a hard segment still gets its bases.
+/// The rule reads the bases in order, so it stops at the same base whatever the thread count.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EarlyStop {
+    /// Fewest bases tried before stopping. Default 32.
+    pub min_bases: usize,
+    /// A rise of the best LCP smaller than this does not count as progress. Default 0.01
+    /// (3 points of a 300-point sample).
+    pub min_gain: f64,
+}
+
+impl Default for EarlyStop {
+    fn default() -> Self {
+        EarlyStop {
+            min_bases: 32,
+            min_gain: 0.01,
+        }
+    }
+}
+
+impl EarlyStop {
+    /// Whether a run that has tried `tried` bases, and last made progress at base
+    /// `progress_at` (1-based, 0 for never), should stop. A run without a candidate yet
+    /// never has: it tries every base.
+    fn converged(&self, tried: usize, progress_at: usize) -> bool {
+        progress_at > 0 && tried >= self.min_bases && tried - progress_at >= progress_at
+    }
 }
 
 impl Default for Super4pcsOptions {
@@ -135,10 +184,11 @@ impl Default for Super4pcsOptions {
             base_diameter_fraction: 0.7,
             time_budget: Some(Duration::from_secs(1)),
             max_bases: None,
-            max_verified_per_base: 200,
+            max_verified_per_base: 50,
             max_candidates: 20_000,
             base_trials: 1000,
             min_segment_points: 30,
+            early_stop: Some(EarlyStop::default()),
             seed: 0,
         }
     }
@@ -207,6 +257,8 @@ pub enum StopReason {
     MaxCandidates,
     /// `max_bases` bases were tried.
     MaxBases,
+    /// The best LCP had converged ([`EarlyStop`]).
+    Converged,
 }
 
 /// Counters of a run, for tuning and for RESULTS.md.
@@ -648,47 +700,110 @@ pub fn match_segment(
         });
     }
     let sample = sample_segment(segment, options)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
-    let mut run = Run::new(model, table, &sample, options);
-    let bases = options.bases();
     let deadline = options.time_budget.map(|b| started + b);
-    let mut stop = StopReason::MaxBases;
-    while run.stats_bases_tried < bases {
-        if deadline.is_some_and(|d| Instant::now() >= d) {
-            stop = StopReason::TimeBudget;
-            break;
-        }
-        if run.candidates.len() >= options.max_candidates {
-            stop = StopReason::MaxCandidates;
-            break;
-        }
-        run.stats_bases_tried += 1;
-        let Some(base) = draw_base(&sample, run.max_base_diameter, run.eps, options, &mut rng)
-        else {
-            run.stats_bases_rejected += 1;
-            continue;
-        };
-        if let Some(reason) = run.try_base(&base, deadline, &mut rng) {
-            stop = reason;
-            break;
-        }
-    }
-    if stop == StopReason::MaxBases && run.candidates.len() >= options.max_candidates {
-        stop = StopReason::MaxCandidates;
-    }
+    let context = RunContext::new(model, table, &sample, options, deadline);
+    let mut merged = Merged::default();
+    let stop = merged.run(&context, options.bases());
     Ok(MatchResult {
         stats: MatchStats {
             sample_size: sample.points.len(),
-            bases_tried: run.stats_bases_tried,
-            bases_rejected: run.stats_bases_rejected,
-            congruent_sets: run.stats_sets,
-            duplicates: run.stats_duplicates,
-            verified: run.stats_verified,
+            bases_tried: merged.bases_tried,
+            bases_rejected: merged.bases_rejected,
+            congruent_sets: merged.sets,
+            duplicates: merged.duplicates,
+            verified: merged.verified,
             elapsed: started.elapsed(),
             stop,
         },
-        candidates: run.candidates,
+        candidates: merged.candidates,
     })
+}
+
+/// Bases matched at once, in parallel. Their outcomes are merged in base order and each base
+/// draws from its own random stream, so a run's candidates do not depend on the thread count;
+/// a batch is the most a converged or capped run computes in vain.
+const BASE_BATCH: usize = 8;
+
+/// The candidates and counters of the bases merged so far, in base order.
+#[derive(Default)]
+struct Merged {
+    candidates: Vec<Candidate>,
+    bases_tried: usize,
+    bases_rejected: usize,
+    sets: usize,
+    duplicates: usize,
+    verified: usize,
+    best_lcp: f64,
+    /// The base (1-based) after which the best LCP last rose by `EarlyStop::min_gain`.
+    progress_at: usize,
+}
+
+impl Merged {
+    /// Matches bases `0..bases` in batches until a cap, the budget or convergence stops it.
+    fn run(&mut self, context: &RunContext<'_>, bases: usize) -> StopReason {
+        let pool = Mutex::new(Vec::new());
+        let mut next = 0;
+        while next < bases {
+            if context.deadline.is_some_and(|d| Instant::now() >= d) {
+                return StopReason::TimeBudget;
+            }
+            let batch = next..(next + BASE_BATCH).min(bases);
+            next = batch.end;
+            let outcomes: Vec<BaseOutcome> = batch
+                .into_par_iter()
+                .map(|b| {
+                    let mut scratch = pool
+                        .lock()
+                        .ok()
+                        .and_then(|mut p| p.pop())
+                        .unwrap_or_else(|| Scratch::new(context));
+                    let outcome = context.try_base(b, &mut scratch);
+                    if let Ok(mut p) = pool.lock() {
+                        p.push(scratch);
+                    }
+                    outcome
+                })
+                .collect();
+            for outcome in outcomes {
+                if let Some(stop) = self.merge(outcome, context.options) {
+                    return stop;
+                }
+            }
+        }
+        if self.candidates.len() >= context.options.max_candidates {
+            StopReason::MaxCandidates
+        } else {
+            StopReason::MaxBases
+        }
+    }
+
+    /// Adds one base's outcome; `Some` when the run must stop after it.
+    fn merge(&mut self, outcome: BaseOutcome, options: &Super4pcsOptions) -> Option<StopReason> {
+        self.bases_tried += 1;
+        self.bases_rejected += usize::from(outcome.rejected);
+        self.sets += outcome.sets;
+        self.duplicates += outcome.duplicates;
+        self.verified += outcome.verified;
+        let room = options.max_candidates - self.candidates.len();
+        let capped = outcome.candidates.len() >= room;
+        for c in outcome.candidates.into_iter().take(room) {
+            if c.lcp >= self.best_lcp + options.early_stop.map_or(0.0, |e| e.min_gain) {
+                self.progress_at = self.bases_tried;
+            }
+            self.best_lcp = self.best_lcp.max(c.lcp);
+            self.candidates.push(c);
+        }
+        if outcome.timed_out {
+            return Some(StopReason::TimeBudget);
+        }
+        if capped {
+            return Some(StopReason::MaxCandidates);
+        }
+        options
+            .early_stop
+            .filter(|e| e.converged(self.bases_tried, self.progress_at))
+            .map(|_| StopReason::Converged)
+    }
 }
 
 fn validate_options(o: &Super4pcsOptions) -> Result<(), MatchError> {
@@ -974,8 +1089,8 @@ fn segment_closest(
     (gap, s, t)
 }
 
-/// State of one matching run.
-struct Run<'a> {
+/// What every base of one matching run reads.
+struct RunContext<'a> {
     model: &'a ModelIndex,
     table: &'a PairTable,
     sample: &'a Sample,
@@ -983,6 +1098,11 @@ struct Run<'a> {
     eps: f64,
     max_base_diameter: f64,
     min_count: usize,
+    deadline: Option<Instant>,
+}
+
+/// One worker's buffers, reused from base to base.
+struct Scratch {
     grid: InvariantGrid,
     first: Vec<(u32, u32)>,
     second: Vec<(u32, u32)>,
@@ -991,31 +1111,12 @@ struct Run<'a> {
     hits: Vec<usize>,
     fits: Vec<(f64, Isometry3<f64>)>,
     seen: HashSet<[i64; 7]>,
-    candidates: Vec<Candidate>,
-    stats_bases_tried: usize,
-    stats_bases_rejected: usize,
-    stats_sets: usize,
-    stats_verified: usize,
-    stats_duplicates: usize,
 }
 
-impl<'a> Run<'a> {
-    fn new(
-        model: &'a ModelIndex,
-        table: &'a PairTable,
-        sample: &'a Sample,
-        options: &'a Super4pcsOptions,
-    ) -> Self {
-        let eps = options.epsilon();
-        Self {
-            model,
-            table,
-            sample,
-            options,
-            eps,
-            max_base_diameter: options.base_diameter_fraction * model.diameter(),
-            min_count: (options.min_lcp * sample.points.len() as f64).ceil() as usize,
-            grid: InvariantGrid::new(table.lo, table.hi, eps),
+impl Scratch {
+    fn new(context: &RunContext<'_>) -> Self {
+        Scratch {
+            grid: InvariantGrid::new(context.table.lo, context.table.hi, context.eps),
             first: Vec::new(),
             second: Vec::new(),
             e1: Vec::new(),
@@ -1023,13 +1124,84 @@ impl<'a> Run<'a> {
             hits: Vec::new(),
             fits: Vec::new(),
             seen: HashSet::new(),
-            candidates: Vec::new(),
-            stats_bases_tried: 0,
-            stats_bases_rejected: 0,
-            stats_sets: 0,
-            stats_verified: 0,
-            stats_duplicates: 0,
         }
+    }
+}
+
+/// What one base gave.
+#[derive(Default)]
+struct BaseOutcome {
+    /// No valid base was drawn.
+    rejected: bool,
+    sets: usize,
+    duplicates: usize,
+    verified: usize,
+    /// Verified candidates, best-fitting first.
+    candidates: Vec<Candidate>,
+    /// The budget ran out in the middle of the base.
+    timed_out: bool,
+}
+
+impl<'a> RunContext<'a> {
+    fn new(
+        model: &'a ModelIndex,
+        table: &'a PairTable,
+        sample: &'a Sample,
+        options: &'a Super4pcsOptions,
+        deadline: Option<Instant>,
+    ) -> Self {
+        RunContext {
+            model,
+            table,
+            sample,
+            options,
+            eps: options.epsilon(),
+            max_base_diameter: options.base_diameter_fraction * model.diameter(),
+            min_count: (options.min_lcp * sample.points.len() as f64).ceil() as usize,
+            deadline,
+        }
+    }
+
+    fn timed_out(&self) -> bool {
+        self.deadline.is_some_and(|t| Instant::now() >= t)
+    }
+
+    /// Draws base number `b` from its own random stream and matches it.
+    fn try_base(&self, b: usize, scratch: &mut Scratch) -> BaseOutcome {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.options.seed);
+        rng.set_stream(b as u64);
+        let Some(base) = draw_base(
+            self.sample,
+            self.max_base_diameter,
+            self.eps,
+            self.options,
+            &mut rng,
+        ) else {
+            return BaseOutcome {
+                rejected: true,
+                ..BaseOutcome::default()
+            };
+        };
+        let mut outcome = BaseOutcome::default();
+        let [i0, i1, i2, i3] = base.idx;
+        let mut first = std::mem::take(&mut scratch.first);
+        let mut second = std::mem::take(&mut scratch.second);
+        self.collect_pairs(i0, i1, &mut first);
+        self.collect_pairs(i2, i3, &mut second);
+        // The table is in length order, which is nearly spatial order; shuffled, a fit queue
+        // cut short by FIT_QUEUE_FACTOR samples the base's sets evenly.
+        for k in (1..second.len()).rev() {
+            second.swap(k, rng.random_range(0..=k));
+        }
+        if !first.is_empty() && !second.is_empty() {
+            self.match_sets(&base, &first, &second, scratch, &mut outcome);
+            if !outcome.timed_out {
+                self.verify_fits(scratch, &mut outcome);
+            }
+        }
+        scratch.first = first;
+        scratch.second = second;
+        outcome
     }
 
     /// Features of the base pair `(a, b)` (segment sample indices).
@@ -1073,40 +1245,15 @@ impl<'a> Run<'a> {
         }
     }
 
-    /// Finds, fits and verifies the congruent sets of one base. Returns a stop reason if a cap
-    /// or the budget was hit in the middle.
-    fn try_base(
-        &mut self,
-        base: &Base,
-        deadline: Option<Instant>,
-        rng: &mut ChaCha8Rng,
-    ) -> Option<StopReason> {
-        let [i0, i1, i2, i3] = base.idx;
-        let mut first = std::mem::take(&mut self.first);
-        let mut second = std::mem::take(&mut self.second);
-        self.collect_pairs(i0, i1, &mut first);
-        self.collect_pairs(i2, i3, &mut second);
-        // The table is in length order, which is nearly spatial order; shuffled, a fit queue
-        // cut short by FIT_QUEUE_FACTOR samples the base's sets evenly.
-        for k in (1..second.len()).rev() {
-            second.swap(k, rng.random_range(0..=k));
-        }
-        let mut stop = None;
-        if !first.is_empty() && !second.is_empty() {
-            stop = self.match_sets(base, &first, &second, deadline);
-        }
-        self.first = first;
-        self.second = second;
-        stop
-    }
-
+    /// Finds the congruent sets of `base` and queues the fits that pass their tests.
     fn match_sets(
-        &mut self,
+        &self,
         base: &Base,
         first: &[(u32, u32)],
         second: &[(u32, u32)],
-        deadline: Option<Instant>,
-    ) -> Option<StopReason> {
+        scratch: &mut Scratch,
+        outcome: &mut BaseOutcome,
+    ) {
         let q = &self.table.samples;
         let bp = base.idx.map(|k| self.sample.points[k]);
         let base_angle = angle(&(bp[1] - bp[0]).normalize(), &(bp[3] - bp[2]).normalize());
@@ -1122,9 +1269,14 @@ impl<'a> Run<'a> {
             cross[i * 4 + j] = (bp[i] - bp[j]).norm();
         }
 
-        let mut e1 = std::mem::take(&mut self.e1);
-        let mut dir1 = std::mem::take(&mut self.dir1);
-        let mut hits = std::mem::take(&mut self.hits);
+        let Scratch {
+            grid,
+            e1,
+            dir1,
+            hits,
+            fits,
+            ..
+        } = scratch;
         e1.clear();
         dir1.clear();
         for &(a, b) in first {
@@ -1132,23 +1284,22 @@ impl<'a> Run<'a> {
             e1.push(qa + (qb - qa) * base.r1);
             dir1.push((qb - qa).normalize());
         }
-        self.grid.fill(&e1);
-        let mut stop = None;
-        self.fits.clear();
+        grid.fill(e1);
+        fits.clear();
         let queue_limit = FIT_QUEUE_FACTOR * self.options.max_verified_per_base;
         for (n, &(c, d)) in second.iter().enumerate() {
-            if self.fits.len() >= queue_limit {
+            if fits.len() >= queue_limit {
                 break;
             }
-            if n % 32 == 31 && deadline.is_some_and(|t| Instant::now() >= t) {
-                stop = Some(StopReason::TimeBudget);
+            if n % 32 == 31 && self.timed_out() {
+                outcome.timed_out = true;
                 break;
             }
             let (qc, qd) = (q[c as usize], q[d as usize]);
             let e2 = qc + (qd - qc) * base.r2;
             let dir2 = (qd - qc).normalize();
             hits.clear();
-            self.grid.for_each_within(&e2, eps2, |k| {
+            grid.for_each_within(&e2, eps2, |k| {
                 let (a, b) = first[k];
                 if a != c
                     && a != d
@@ -1159,9 +1310,9 @@ impl<'a> Run<'a> {
                     hits.push(k);
                 }
             });
-            for &k in &hits {
+            for &k in hits.iter() {
                 let (a, b) = first[k];
-                self.stats_sets += 1;
+                outcome.sets += 1;
                 let set = [a as usize, b as usize, c as usize, d as usize];
                 // The 4 cross distances are rigid invariants that the pair and invariant-point
                 // tests leave loose; holding them to the same ε as the pair lengths is ~20×
@@ -1169,31 +1320,25 @@ impl<'a> Run<'a> {
                 let cross_ok = [(0, 2), (0, 3), (1, 2), (1, 3)].iter().all(|&(i, j)| {
                     ((q[set[i]] - q[set[j]]).norm() - cross[i * 4 + j]).abs() <= self.eps
                 });
-                if cross_ok {
-                    self.fit_set(set, &bp, &base.idx);
+                if cross_ok && let Some(fit) = self.fit_set(set, &bp, &base.idx) {
+                    fits.push(fit);
                 }
             }
         }
-        self.e1 = e1;
-        self.dir1 = dir1;
-        self.hits = hits;
-        stop.or_else(|| self.verify_fits(deadline))
     }
 
-    /// Fits the pose of one congruent set and queues it if its fit and normals agree.
+    /// The pose of one congruent set, if its fit and normals agree: `(rms, pose)`.
     fn fit_set(
-        &mut self,
+        &self,
         model_idx: [usize; 4],
         base_pts: &[Point3<f64>; 4],
         base_idx: &[usize; 4],
-    ) {
+    ) -> Option<(f64, Isometry3<f64>)> {
         let q = &self.table.samples;
         let from = model_idx.map(|k| q[k]);
-        let Some(fit) = fit_rigid(&from, base_pts) else {
-            return;
-        };
+        let fit = fit_rigid(&from, base_pts)?;
         if fit.rms > self.eps {
-            return;
+            return None;
         }
         if let (Some(tol), Some(sn)) = (self.options.max_normal_difference, &self.sample.normals) {
             let cos_tol = tol.cos();
@@ -1202,34 +1347,31 @@ impl<'a> Run<'a> {
                 nm.dot(&sn[base_idx[k]]) >= cos_tol
             });
             if !ok {
-                return;
+                return None;
             }
         }
-        self.fits.push((fit.rms, fit.transform));
+        Some((fit.rms, fit.transform))
     }
 
     /// Verifies the base's queued fits, best fit first, one per pose cell (see [`pose_key`]).
-    fn verify_fits(&mut self, deadline: Option<Instant>) -> Option<StopReason> {
-        let mut fits = std::mem::take(&mut self.fits);
+    fn verify_fits(&self, scratch: &mut Scratch, outcome: &mut BaseOutcome) {
+        let Scratch { fits, seen, .. } = scratch;
         // Stable: equal residuals keep discovery order, so runs are reproducible.
         fits.sort_by(|a, b| a.0.total_cmp(&b.0));
-        self.seen.clear();
-        let mut stop = None;
-        let mut verified = 0;
+        seen.clear();
         for (n, (_, pose)) in fits.iter().enumerate() {
-            if verified >= self.options.max_verified_per_base {
+            if outcome.verified >= self.options.max_verified_per_base {
                 break;
             }
-            if n % 16 == 15 && deadline.is_some_and(|t| Instant::now() >= t) {
-                stop = Some(StopReason::TimeBudget);
+            if n % 16 == 15 && self.timed_out() {
+                outcome.timed_out = true;
                 break;
             }
-            if !self.seen.insert(pose_key(pose, self.eps)) {
-                self.stats_duplicates += 1;
+            if !seen.insert(pose_key(pose, self.eps)) {
+                outcome.duplicates += 1;
                 continue;
             }
-            self.stats_verified += 1;
-            verified += 1;
+            outcome.verified += 1;
             if let Some(count) = lcp_count(
                 self.model,
                 &self.sample.points,
@@ -1237,17 +1379,11 @@ impl<'a> Run<'a> {
                 self.options.delta,
                 self.min_count,
             ) {
-                self.candidates.push(Candidate {
+                outcome.candidates.push(Candidate {
                     pose: *pose,
                     lcp: count as f64 / self.sample.points.len() as f64,
                 });
-                if self.candidates.len() >= self.options.max_candidates {
-                    stop = Some(StopReason::MaxCandidates);
-                    break;
-                }
             }
         }
-        self.fits = fits;
-        stop
     }
 }

@@ -23,6 +23,8 @@ pub mod writer;
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
+use crate::search::stage_times::StageTimes;
+
 pub use reader::{RecordedFrame, Recording};
 pub use writer::{Recorder, RecorderOptions};
 
@@ -191,6 +193,9 @@ pub struct EstimateRecord {
     /// Detections without an estimate and why (absent in recordings before it existed).
     #[serde(default)]
     pub dropped: Vec<DroppedRecord>,
+    /// Seconds per stage (absent, all zero, in recordings before it existed).
+    #[serde(default)]
+    pub stages: StageTimes,
 }
 
 /// A detection the estimate left out.

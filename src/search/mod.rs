@@ -23,6 +23,7 @@ pub mod pipeline;
 pub mod polish;
 pub mod problem;
 pub mod score;
+pub mod stage_times;
 
 use std::time::{Duration, Instant};
 
@@ -185,6 +186,8 @@ pub struct TreeSearch {
     pub polish_moves: usize,
     /// Expansions of the polish, included in `expansions`.
     pub polish_expansions: usize,
+    /// Wall-clock seconds of the polish, included in `seconds`.
+    pub polish_seconds: f64,
     /// Best reward after each batch: `(expansions so far, best reward)`.
     pub anytime: Vec<(usize, f64)>,
     /// Wall-clock seconds.
@@ -201,6 +204,7 @@ impl TreeSearch {
             iterations: 0,
             polish_moves: 0,
             polish_expansions: 0,
+            polish_seconds: 0.0,
             anytime: Vec::new(),
             seconds: 0.0,
         }
@@ -322,7 +326,8 @@ fn polish_best_scene<'a>(
     search.polish_moves = polished.moves;
     search.polish_expansions = workspace.expansions - expansions;
     search.expansions += search.polish_expansions;
-    search.seconds += started.elapsed().as_secs_f64();
+    search.polish_seconds = started.elapsed().as_secs_f64();
+    search.seconds += search.polish_seconds;
     Ok(())
 }
 

@@ -5,13 +5,14 @@
 //! single-object baseline, which keeps each segment's best-LCP candidate refined by ICP.
 
 use std::collections::BTreeMap;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use nalgebra::Isometry3;
 use rayon::prelude::*;
 use thiserror::Error;
 
 use super::problem::{Observation, SearchObject, observed_pixels};
+use super::stage_times::StageTimes;
 use super::{SearchError, SearchMethod, SearchOptions, search_scene};
 use crate::camera::RgbdFrame;
 use crate::detect::DetectedInstance;
@@ -191,10 +192,8 @@ pub struct ImageEstimate {
     pub candidates: Vec<InstanceEstimate>,
     /// Search expansions (0 for `single`).
     pub expansions: usize,
-    /// Seconds in hypotheses (matching and clustering) and in the search.
-    pub hypothesis_time: Duration,
-    /// See `hypothesis_time`.
-    pub search_time: Duration,
+    /// Seconds per stage (`detect` is 0: the pipeline starts from detections).
+    pub times: StageTimes,
 }
 
 /// Why a detection was left without an estimate.
@@ -274,6 +273,8 @@ pub struct PreparedImage<'a> {
     pub dropped: Vec<Dropped>,
     /// The resting surface (physics needs its plane).
     pub surface: FrameSurface,
+    /// Seconds of the surface, segment and hypothesis stages.
+    pub times: StageTimes,
 }
 
 /// Segments and hypotheses of every detection of `frame` (in parallel), and the observation
@@ -291,9 +292,12 @@ pub fn prepare_image<'a>(
         objects,
         surface,
         mut prepared,
+        mut times,
     } = prepare_detections(frame, detections, assets, Method::Mcts, options)?;
     if options.peel_boxes {
+        let started = Instant::now();
         peel_boxes(detections, &objects, &mut prepared, options);
+        times.hypotheses += started.elapsed().as_secs_f64();
     }
     let mut image = PreparedImage {
         observation: Observation::from_surface(frame, &surface),
@@ -301,6 +305,7 @@ pub fn prepare_image<'a>(
         detection_of: Vec::new(),
         dropped: Vec::new(),
         surface,
+        times,
     };
     for (i, p) in prepared.into_iter().enumerate() {
         let p = match p {
@@ -355,8 +360,8 @@ fn strided(points: Vec<nalgebra::Point3<f64>>, n: usize) -> Vec<nalgebra::Point3
 }
 
 /// The per-detection work shared by the search and the baseline: each detection's assets,
-/// the frame's resting surface (found once, off every detection), and every detection
-/// prepared for `method` in parallel.
+/// the frame's resting surface (found once, off every detection), every detection's segment
+/// and then its hypotheses for `method` (each stage over the detections in parallel).
 fn prepare_detections<'a>(
     frame: &RgbdFrame,
     detections: &[DetectedInstance],
@@ -366,26 +371,47 @@ fn prepare_detections<'a>(
 ) -> Result<PreparedDetections<'a>, PipelineError> {
     let objects = assets_of(detections, assets)?;
     let of_detections: Vec<&Detection> = detections.iter().map(|d| &d.detection).collect();
+    let mut times = StageTimes::default();
+    let mut started = Instant::now();
     let surface = find_surface(
         frame,
         &of_detections,
         &options.surface,
         &options.segment.fit,
     );
+    times.surface = lap(&mut started);
     let segment_options = SegmentOptions {
         surface: surface.plane,
         ..options.segment.clone()
     };
-    let prepared = detections
+    let segments: Vec<_> = detections
         .par_iter()
-        .zip(&objects)
-        .map(|(d, o)| prepare(frame, d, o, &segment_options, method, options))
+        .map(|d| {
+            extract_segment(frame, &d.detection, &segment_options)
+                .map_err(|e| (DropReason::NoSegment, e.to_string()))
+        })
         .collect();
+    times.segments = lap(&mut started);
+    let prepared = segments
+        .into_par_iter()
+        .zip(&objects)
+        .map(|(segment, o)| prepare(segment?.cloud, o, method, options))
+        .collect();
+    times.hypotheses = lap(&mut started);
     Ok(PreparedDetections {
         objects,
         surface,
         prepared,
+        times,
     })
+}
+
+/// Seconds since `started`, which restarts now.
+fn lap(started: &mut Instant) -> f64 {
+    let now = Instant::now();
+    let seconds = (now - *started).as_secs_f64();
+    *started = now;
+    seconds
 }
 
 /// What [`prepare_detections`] returns.
@@ -393,6 +419,7 @@ struct PreparedDetections<'a> {
     objects: Vec<&'a ObjectAssets>,
     surface: FrameSurface,
     prepared: Vec<Result<Prepared, (DropReason, String)>>,
+    times: StageTimes,
 }
 
 fn assets_of<'a>(
@@ -417,9 +444,20 @@ fn estimate_single(
     detections: &[DetectedInstance],
     assets: &Assets,
     options: &EstimateOptions,
-) -> Result<(Vec<InstanceEstimate>, Vec<Dropped>, FrameSurface), PipelineError> {
+) -> Result<
+    (
+        Vec<InstanceEstimate>,
+        Vec<Dropped>,
+        FrameSurface,
+        StageTimes,
+    ),
+    PipelineError,
+> {
     let PreparedDetections {
-        prepared, surface, ..
+        prepared,
+        surface,
+        times,
+        ..
     } = prepare_detections(frame, detections, assets, Method::Single, options)?;
     let (mut estimates, mut dropped) = (Vec::new(), Vec::new());
     for (i, p) in prepared.into_iter().enumerate() {
@@ -437,7 +475,7 @@ fn estimate_single(
             Err(why) => dropped.push(Dropped::new(i, why)),
         }
     }
-    Ok((estimates, dropped, surface))
+    Ok((estimates, dropped, surface, times))
 }
 
 fn no_candidate() -> (DropReason, String) {
@@ -460,21 +498,20 @@ pub fn estimate_image(
     assets: &Assets,
     options: &EstimateOptions,
 ) -> Result<ImageEstimate, PipelineError> {
-    let started = Instant::now();
     if options.method == Method::Single {
-        let (estimates, dropped, surface) = estimate_single(frame, detections, assets, options)?;
+        let (estimates, dropped, surface, times) =
+            estimate_single(frame, detections, assets, options)?;
         return Ok(ImageEstimate {
             estimates,
             dropped,
             surface,
             candidates: Vec::new(),
             expansions: 0,
-            hypothesis_time: started.elapsed(),
-            search_time: Duration::ZERO,
+            times,
         });
     }
     let image = prepare_image(frame, detections, assets, options)?;
-    let hypothesis_time = started.elapsed();
+    let started = Instant::now();
     let mut search = options.search.clone();
     if !image.surface.supports_physics() {
         search.physics = None;
@@ -484,6 +521,9 @@ pub fn estimate_image(
         _ => SearchMethod::Mcts,
     };
     let found = search_scene(&image.observation, &image.objects, method, &search)?;
+    let mut times = image.times;
+    times.polish = found.trees.iter().map(|t| t.polish_seconds).sum();
+    times.search = started.elapsed().as_secs_f64() - times.polish;
     let mut estimates: Vec<InstanceEstimate> = found
         .estimates
         .iter()
@@ -529,8 +569,7 @@ pub fn estimate_image(
         surface: image.surface,
         candidates,
         expansions: found.expansions(),
-        hypothesis_time,
-        search_time: started.elapsed() - hypothesis_time,
+        times,
     })
 }
 
@@ -544,19 +583,15 @@ pub fn estimate_image(
 /// candidate with wide bases alone.
 pub const LOCAL_BASE_FRACTION: f64 = 0.35;
 
-/// Segment and hypotheses (or the single-object answer) of one detection; `Err` with the
+/// Hypotheses (or the single-object answer) of one detection's segment; `Err` with the
 /// reason when it yields none. A detection without candidates is matched a second time with
 /// local bases ([`LOCAL_BASE_FRACTION`]).
 fn prepare(
-    frame: &RgbdFrame,
-    detection: &DetectedInstance,
+    segment: PointCloud,
     object: &ObjectAssets,
-    segment_options: &SegmentOptions,
     method: Method,
     options: &EstimateOptions,
 ) -> Result<Prepared, (DropReason, String)> {
-    let segment = extract_segment(frame, &detection.detection, segment_options)
-        .map_err(|e| (DropReason::NoSegment, e.to_string()))?;
     let unmatched = |e: HypothesesError| (DropReason::NoCandidate, e.to_string());
     let model = &object.model;
     let local = Super4pcsOptions {
@@ -576,7 +611,7 @@ fn prepare(
             prepared.single = single_object_pose_with(
                 model,
                 matcher,
-                &segment.cloud,
+                &segment,
                 &options.single_icp,
                 &mut workspace,
             )
@@ -586,7 +621,7 @@ fn prepare(
                 break;
             }
         } else {
-            let h = object_hypotheses_with(model, matcher, &segment.cloud, &options.cluster)
+            let h = object_hypotheses_with(model, matcher, &segment, &options.cluster)
                 .map_err(unmatched)?;
             prepared.hypotheses = h.hypotheses.iter().map(|x| (x.pose, x.best_lcp)).collect();
             if !prepared.hypotheses.is_empty() {
@@ -594,7 +629,7 @@ fn prepare(
             }
         }
     }
-    prepared.segment = segment.cloud;
+    prepared.segment = segment;
     Ok(prepared)
 }
 
