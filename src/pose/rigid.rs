@@ -119,7 +119,8 @@ fn qcp_rotation(h: &Matrix3<f64>, upper: f64) -> Option<UnitQuaternion<f64>> {
         }
     }
     // Cofactors scale as λ³: below this the eigenvalue is (numerically) repeated.
-    if !(best.norm() > 1e-12 * upper.powi(3)) {
+    let norm = best.norm();
+    if norm.is_nan() || norm <= 1e-12 * upper.powi(3) {
         return None;
     }
     let q = Quaternion::new(best[0], best[1], best[2], best[3]);
