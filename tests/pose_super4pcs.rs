@@ -13,14 +13,13 @@ use physcell::pose::cluster::{ClusterOptions, cluster_candidates};
 use physcell::pose::model::ModelIndex;
 use physcell::pose::report::{hypothesis_report, pose_error};
 use physcell::pose::super4pcs::{
-    MatchError, PairTable, StopReason, Super4pcsOptions, match_segment,
+    EarlyStop, MatchError, PairTable, StopReason, Super4pcsOptions, match_segment,
 };
 
 /// The deterministic configuration of the rate tests (the `candidates=2000` row of
-/// RESULTS.md): no wall-clock budget, stop at 2000 candidates or 3000 bases. Without the
-/// early stop: these rates are the matcher's at a fixed candidate count. With it (fewer
-/// candidates), measured on 2026-12-24: the L-prism's 5° coverage falls from 38/40 to 36/40,
-/// its 10° rates stay at 38/40.
+/// RESULTS.md): no wall-clock budget, stop at 2000 candidates or 3000 bases, no early stop
+/// (with it, measured on 2026-12-24: the L-prism's 5° coverage falls from 38/40 to 36/40,
+/// its 10° rates stay at 38/40).
 fn test_options(seed: u64) -> Super4pcsOptions {
     Super4pcsOptions {
         time_budget: None,
@@ -148,8 +147,11 @@ fn candidates_do_not_depend_on_the_thread_count() {
 fn a_converged_run_stops_early() {
     let m = ModelIndex::new(&model(Shape::NotchedBox)).unwrap();
     let v = view(Shape::NotchedBox, 3, ViewSpec::default());
-    let on = Super4pcsOptions::deterministic(400, 0);
-    let rule = on.early_stop.expect("early stop is on by default");
+    let rule = EarlyStop::default();
+    let on = Super4pcsOptions {
+        early_stop: Some(rule),
+        ..Super4pcsOptions::deterministic(400, 0)
+    };
     let table = PairTable::new(&m, on.model_spacing()).unwrap();
     let early = match_segment(&m, &table, &v.segment, &on).unwrap();
     assert_eq!(early.stats.stop, StopReason::Converged);

@@ -78,8 +78,8 @@ pub enum BenchCommand {
         /// At most this many images per scene.
         #[arg(long)]
         max_images: Option<usize>,
-        /// `on` (default) or `off`: the matcher's early stop (`estimate --early-stop`).
-        #[arg(long, default_value = "on")]
+        /// `on` or `off` (default): the matcher's early stop (`estimate --early-stop`).
+        #[arg(long, default_value = "off")]
         early_stop: String,
         /// Print JSON.
         #[arg(long)]

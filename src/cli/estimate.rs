@@ -109,9 +109,9 @@ pub struct EstimateArgs {
     /// machine).
     #[arg(long, default_value_t = 200)]
     match_bases: usize,
-    /// `on` stops matching a segment once its best LCP has converged (README "Speed");
-    /// `off` tries all `--match-bases` bases.
-    #[arg(long, value_enum, default_value = "on")]
+    /// `on` stops matching a segment once its best LCP has converged: 2.7× faster, less
+    /// accurate on stacks (README "Speed"); `off` tries all `--match-bases` bases.
+    #[arg(long, value_enum, default_value = "off")]
     early_stop: Toggle,
     /// Candidates explaining less than this fraction of the segment are dropped. A box holds
     /// other objects' points too, so an occluded object may be a small part of it.

@@ -130,8 +130,11 @@ pub struct Super4pcsOptions {
     /// Fewest segment points (after sampling) worth matching. Default 30 (the paper's code
     /// returns a default pose at or below 30 points; we return an error instead).
     pub min_segment_points: usize,
-    /// Stop before `max_bases` once the best LCP has converged (see [`EarlyStop`]). `None`
-    /// tries every base.
+    /// Stop before `max_bases` once the best LCP has converged (see [`EarlyStop`]). Default
+    /// `None`: every base is tried. The early stop is 2.7× faster on whole scenes but loses
+    /// near-true hypotheses of stacked objects (measured, EXPERIMENTS.md "Interactive
+    /// speed": three-object stacks 4.6° → 7.4° on a physcell set, one more object flipped of
+    /// 54 on `pybullet_val`), so it is the fast mode, not the default.
     pub early_stop: Option<EarlyStop>,
     /// Seed of every random choice.
     pub seed: u64,
@@ -142,8 +145,10 @@ pub struct Super4pcsOptions {
 ///
 /// Measured on `pybullet_val` (86 runs of 200 bases, gt-bbox): the best LCP came within 0.02
 /// of its final value by base 40 in 80 runs and by base 10 in 66, while the run went on to
-/// 180 bases on average — most of the hypothesis time bought nothing. A run whose best keeps
-/// rising keeps going (the rule only looks back), so a hard segment still gets its bases.
+/// 180 bases on average. A run whose best keeps rising keeps going (the rule only looks
+/// back), and one without a candidate tries every base. But the best LCP is not all the
+/// search needs: the later bases add the other poses among which it finds an occluded
+/// object's, and stacks lose accuracy without them (see [`Super4pcsOptions::early_stop`]).
 /// The rule reads the bases in order, so it stops at the same base whatever the thread count.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EarlyStop {
@@ -188,7 +193,7 @@ impl Default for Super4pcsOptions {
             max_candidates: 20_000,
             base_trials: 1000,
             min_segment_points: 30,
-            early_stop: Some(EarlyStop::default()),
+            early_stop: None,
             seed: 0,
         }
     }
