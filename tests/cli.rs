@@ -536,6 +536,52 @@ fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
         v["expansions_per_second"].as_f64().unwrap() > 0.0,
         "{stdout}"
     );
+    // Stage times: the pipeline's stages add up to no more than the image's estimate, the
+    // matching and the search took time, and the one image's figures are the summary's.
+    let image = &v["per_image"][0];
+    let stage = |name: &str| image["stages"][name].as_f64().unwrap();
+    for name in physcell::search::stage_times::StageTimes::NAMES {
+        assert!(stage(name) >= 0.0, "{name}: {stdout}");
+        assert_eq!(
+            v["stages"][name]["mean"].as_f64(),
+            Some(stage(name)),
+            "{name}"
+        );
+        assert_eq!(
+            v["stages"][name]["p95"].as_f64(),
+            Some(stage(name)),
+            "{name}"
+        );
+    }
+    assert!(
+        stage("hypotheses") > 0.0 && stage("search") > 0.0,
+        "{stdout}"
+    );
+    let pipeline: f64 = ["surface", "segments", "hypotheses", "search", "polish"]
+        .iter()
+        .map(|n| stage(n))
+        .sum();
+    assert!(
+        pipeline <= image["seconds"].as_f64().unwrap() + 1e-6,
+        "{stdout}"
+    );
+    let (code, stdout, err) = physcell(&[
+        "bench",
+        "estimate",
+        "--scenes",
+        out,
+        "--max-images",
+        "1",
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let bench = json(&stdout);
+    assert_eq!(bench["images"], 1, "{stdout}");
+    assert!(bench["cores"].as_u64().unwrap() >= 1, "{stdout}");
+    assert!(
+        bench["stages"]["hypotheses"]["p95"].as_f64().unwrap() > 0.0,
+        "{stdout}"
+    );
     let instances = dir.path().join("instances.csv");
     let (code, stdout, err) = physcell(&[
         "eval",
