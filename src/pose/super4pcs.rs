@@ -116,11 +116,11 @@ pub struct Super4pcsOptions {
     /// Poses verified per base, best-fitting first. A base on a planar or symmetric patch is
     /// congruent to a continuum of placements (measured with ε = 2δ: one base on the cylinder
     /// gave 15 200 sets in 2 600 distinct pose cells); the paper's code verifies them all,
-    /// which lets one base eat the budget. Default 50: 50 and 1000 gave the same rates on 20
-    /// views per shape; against 200 on whole scenes (MCTS, gt-bbox, 200 bases), 50 gave
-    /// 10.4° instead of 12.8° on a physcell development set and 3.51° instead of 3.94° on
-    /// `pybullet_val` (EXPERIMENTS.md, "Interactive speed"): one base's many near-equal poses
-    /// no longer crowd the other bases' out of the clustering.
+    /// which lets one base eat the budget. Default 200 (50 and 1000 gave the same rates on
+    /// 20 views per shape). On whole scenes 50 is better with boxes (10.4° instead of 12.8°
+    /// on a physcell development set, 3.51° instead of 3.94° on `pybullet_val`) but worse
+    /// with masks (the Table-4 set, and the demo's hypotheses of a joke book 21.8 mm off
+    /// instead of within 20 mm), so 200 stays (EXPERIMENTS.md, "Interactive speed").
     pub max_verified_per_base: usize,
     /// Stop once this many candidates are kept. Default 20 000 (the paper keeps "approximately
     /// 20,000" per object).
@@ -189,7 +189,7 @@ impl Default for Super4pcsOptions {
             base_diameter_fraction: 0.7,
             time_budget: Some(Duration::from_secs(1)),
             max_bases: None,
-            max_verified_per_base: 50,
+            max_verified_per_base: 200,
             max_candidates: 20_000,
             base_trials: 1000,
             min_segment_points: 30,
