@@ -109,7 +109,7 @@ pub struct EstimateArgs {
     /// machine).
     #[arg(long, default_value_t = 200)]
     match_bases: usize,
-    /// `on` stops matching a segment once its best LCP has converged: 2.7× faster, less
+    /// `on` stops matching a segment once its best LCP has converged: 1.6–2.7× faster, less
     /// accurate on stacks (README "Speed"); `off` tries all `--match-bases` bases.
     #[arg(long, value_enum, default_value = "off")]
     early_stop: Toggle,

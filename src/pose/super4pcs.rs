@@ -131,10 +131,10 @@ pub struct Super4pcsOptions {
     /// returns a default pose at or below 30 points; we return an error instead).
     pub min_segment_points: usize,
     /// Stop before `max_bases` once the best LCP has converged (see [`EarlyStop`]). Default
-    /// `None`: every base is tried. The early stop is 2.7× faster on whole scenes but loses
-    /// near-true hypotheses of stacked objects (measured, EXPERIMENTS.md "Interactive
-    /// speed": three-object stacks 4.6° → 7.4° on a physcell set, one more object flipped of
-    /// 54 on `pybullet_val`), so it is the fast mode, not the default.
+    /// `None`: every base is tried. The early stop makes whole estimates 1.6–2.7× faster but
+    /// loses near-true hypotheses of stacked objects (measured, EXPERIMENTS.md "Interactive
+    /// speed": three-object stacks 4.6° → 7.4° on a physcell set, one more object flipped
+    /// of 54 on `pybullet_val`), so it is the fast mode, not the default.
     pub early_stop: Option<EarlyStop>,
     /// Seed of every random choice.
     pub seed: u64,
