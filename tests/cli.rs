@@ -10,6 +10,12 @@ fn json(stdout: &str) -> Value {
     serde_json::from_str(stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {stdout}"))
 }
 
+/// A JSON file a command wrote.
+fn read_json(path: &std::path::Path) -> Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap())
+        .unwrap_or_else(|e| panic!("{}: not JSON ({e})", path.display()))
+}
+
 #[test]
 fn fk_json_prints_link_and_row_major_matrix() {
     let (code, out, err) = physcell(&[
@@ -336,8 +342,7 @@ fn scenes_generate_packs_a_bin_with_one_object() {
     ]);
     assert_eq!(code, 0, "{err}");
     let scene = dir.path().join("test/000000");
-    let meta: Value =
-        serde_json::from_slice(&std::fs::read(scene.join("scene_meta.json")).unwrap()).unwrap();
+    let meta: Value = read_json(&scene.join("scene_meta.json"));
     assert_eq!(meta["category"], "bin");
     let objects = meta["objects"].as_array().unwrap();
     assert_eq!(objects.len(), 5);
@@ -378,13 +383,11 @@ fn a_packed_tote_without_a_world_pose_refuses_a_calibrated_surface_and_is_estima
     ]);
     assert_eq!(code, 0, "{err}");
     let scene = dir.path().join("test/000000");
-    let meta: Value =
-        serde_json::from_slice(&std::fs::read(scene.join("scene_meta.json")).unwrap()).unwrap();
+    let meta: Value = read_json(&scene.join("scene_meta.json"));
     assert_eq!(meta["category"], "densely_packed");
     let n = meta["objects"].as_array().unwrap().len();
     assert!((10..=12).contains(&n), "{n} instances");
-    let cameras: Value =
-        serde_json::from_slice(&std::fs::read(scene.join("scene_camera.json")).unwrap()).unwrap();
+    let cameras: Value = read_json(&scene.join("scene_camera.json"));
     assert_eq!(
         cameras["0"]["cam_t_w2c"],
         serde_json::json!([0.0, 0.0, 0.0]),

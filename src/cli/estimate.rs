@@ -19,7 +19,7 @@ use physcell::pose::surface::{CalibratedSurface, SurfaceMode};
 use physcell::search::pipeline::{
     Assets, DropReason, EstimateOptions, ImageEstimate, InstanceEstimate, Method, estimate_image,
 };
-use physcell::search::stage_times::StageSummary;
+use physcell::search::stage_times::{StageSummary, mean};
 use physcell::world::ConvexCache;
 
 use super::progress::scenes_bar;
@@ -384,8 +384,4 @@ impl DropTally {
             parts.join(", ")
         }
     }
-}
-
-fn mean(values: &[f64]) -> f64 {
-    values.iter().sum::<f64>() / values.len().max(1) as f64
 }

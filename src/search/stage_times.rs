@@ -77,16 +77,6 @@ impl StageSummary {
         self.images.push(times);
     }
 
-    /// Images added.
-    pub fn len(&self) -> usize {
-        self.images.len()
-    }
-
-    /// Whether none was added.
-    pub fn is_empty(&self) -> bool {
-        self.images.is_empty()
-    }
-
     /// `{"detect": {"mean": s, "p95": s}, …, "total": {…}}` (zeros without images).
     pub fn to_json(&self) -> Value {
         let column = |f: &dyn Fn(&StageTimes) -> f64| {
@@ -102,12 +92,9 @@ impl StageSummary {
     }
 }
 
-fn mean(values: &[f64]) -> f64 {
-    if values.is_empty() {
-        0.0
-    } else {
-        values.iter().sum::<f64>() / values.len() as f64
-    }
+/// The mean; 0 without values.
+pub fn mean(values: &[f64]) -> f64 {
+    values.iter().sum::<f64>() / values.len().max(1) as f64
 }
 
 /// The `q`-quantile by the nearest-rank rule (the smallest value with at least `q` of the
