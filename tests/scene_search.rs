@@ -717,6 +717,62 @@ fn the_polish_turns_an_object_back_by_a_quarter_turn_no_hypothesis_had() {
     assert!(kept_by_the_search > 0, "the search alone undid every turn");
 }
 
+/// The polish scores its trials on several workspaces at once and judges them in the
+/// one-at-a-time order: with one workspace and with three it keeps the same moves on a scene
+/// whose resting instance is turned a quarter turn and shifted 6 mm, and they raise its score.
+#[test]
+fn the_polish_on_three_workspaces_keeps_what_it_keeps_on_one() {
+    use physcell::search::polish::polish_scene;
+    let view = three_dependency_view();
+    let f = common::builtin_world();
+    let surface = table(view);
+    let observation = Observation::new(&view.frame, Some(&surface));
+    let k = resting_instance(view, &observation.world_from_camera);
+    let truth = view.instances[k].1;
+    let centre = f.set.meshes[&view.instances[k].0]
+        .bounds()
+        .unwrap()
+        .center()
+        .coords;
+    let disturbed = truth
+        * Translation3::from(centre)
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2)
+        * Translation3::from(-centre)
+        * Translation3::new(0.006, 0.0, 0.0);
+    let objects: Vec<SearchObject<'_>> = (0..view.instances.len())
+        .map(|j| masked_object(view, j, &surface, view.instances[j].1))
+        .collect();
+    let options = SearchOptions::default();
+    let context = SearchContext {
+        observation: &observation,
+        objects: &objects,
+        options: &options,
+    };
+    let order: Vec<usize> = (0..objects.len()).collect();
+    let pixels = TreePixels::new(&context, &order);
+    let placed: Vec<Placed> = order
+        .iter()
+        .map(|&j| Placed {
+            object: j,
+            pose: if j == k {
+                disturbed
+            } else {
+                view.instances[j].1
+            },
+        })
+        .collect();
+    let polish_on = |workspaces: usize| {
+        let mut w: Vec<Workspace> = (0..workspaces).map(|_| Workspace::new(&context)).collect();
+        let reward = render_score(&context, &mut w[0], &pixels, &placed).unwrap();
+        let polished = polish_scene(&context, &mut w, &pixels, &placed, reward).unwrap();
+        (polished, reward)
+    };
+    let (one, start) = polish_on(1);
+    let (three, _) = polish_on(3);
+    assert_eq!(one, three);
+    assert!(one.moves > 0 && one.reward > start, "{one:?} from {start}");
+}
+
 /// Without ICP and the settle, nothing but the polish moves an object: one shifted 1.3 cm
 /// along the table and turned 5° about gravity is slid and turned back by its pattern search.
 #[test]

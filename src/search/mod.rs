@@ -280,7 +280,10 @@ pub fn search_scene(
         .collect();
     let mut trees = Vec::new();
     let mut estimates = Vec::new();
-    let mut workspace = Workspace::new(&context);
+    // The polish scores its trials on one workspace per rollout slot of the search.
+    let mut workspaces: Vec<Workspace> = (0..options.batch)
+        .map(|_| Workspace::new(&context))
+        .collect();
     for (t, local) in dependency_trees(&footprints).trees.iter().enumerate() {
         let order: Vec<usize> = local.iter().map(|&k| searchable[k]).collect();
         let mut search = match method {
@@ -290,9 +293,9 @@ pub fn search_scene(
         if !search.placed.is_empty() {
             let pixels = TreePixels::new(&context, &order);
             if options.polish {
-                polish_best_scene(&context, &mut workspace, &pixels, &mut search)?;
+                polish_best_scene(&context, &mut workspaces, &pixels, &mut search)?;
             }
-            let scores = object_scores(&context, &mut workspace, &pixels, &search.placed)?;
+            let scores = object_scores(&context, &mut workspaces[0], &pixels, &search.placed)?;
             estimates.extend(
                 search
                     .placed
@@ -314,17 +317,19 @@ pub fn search_scene(
 /// Replaces `search`'s best scene by its polish, counting the polish's expansions and time.
 fn polish_best_scene<'a>(
     context: &SearchContext<'a>,
-    workspace: &mut Workspace<'a>,
+    workspaces: &mut [Workspace<'a>],
     pixels: &TreePixels,
     search: &mut TreeSearch,
 ) -> Result<(), SearchError> {
     let started = Instant::now();
-    let expansions = workspace.expansions;
-    let polished = polish::polish_scene(context, workspace, pixels, &search.placed, search.reward)?;
+    let expansions = |w: &[Workspace<'a>]| w.iter().map(|w| w.expansions).sum::<usize>();
+    let before = expansions(workspaces);
+    let polished =
+        polish::polish_scene(context, workspaces, pixels, &search.placed, search.reward)?;
     search.placed = polished.placed;
     search.reward = polished.reward;
     search.polish_moves = polished.moves;
-    search.polish_expansions = workspace.expansions - expansions;
+    search.polish_expansions = expansions(workspaces) - before;
     search.expansions += search.polish_expansions;
     search.polish_seconds = started.elapsed().as_secs_f64();
     search.seconds += search.polish_seconds;

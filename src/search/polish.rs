@@ -19,6 +19,7 @@
 //! polish never lowers the search's reward. It is deterministic.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rayon::prelude::*;
 
 use super::SearchError;
 use super::expand::{Placed, SearchContext, Workspace, expand};
@@ -53,13 +54,20 @@ pub struct Polished {
 }
 
 /// Polishes the complete tree state `placed`, whose render score is `reward` (see the module
-/// doc). Expansions are counted in `workspace`.
+/// doc). Expansions are counted in the `workspaces`.
+///
+/// The trials run on the workspaces in parallel, trial `k` of a round on workspace `k`, and
+/// are judged in the order the one-at-a-time polish would judge them: a turn kept ends its
+/// round, and the turns after it are tried again from the new pose. So the result is the
+/// sequential polish's, whatever the number of workspaces or threads (every expansion starts
+/// from a fresh physics world, see [`crate::world::PhysicsWorld`]); only the expansion count
+/// grows by the turns tried after a kept one.
 ///
 /// # Errors
 /// Expansion and scoring errors.
 pub fn polish_scene<'a>(
     context: &SearchContext<'a>,
-    workspace: &mut Workspace<'a>,
+    workspaces: &mut [Workspace<'a>],
     pixels: &TreePixels,
     placed: &[Placed],
     reward: f64,
@@ -69,56 +77,96 @@ pub fn polish_scene<'a>(
         reward,
         moves: 0,
     };
-    let mut trial = Vec::with_capacity(placed.len());
+    let width = workspaces.len().max(1);
+    let turns: Vec<UnitQuaternion<f64>> = box_turns().collect();
     for n in 0..placed.len() {
         // The mesh's bounds scan every vertex: once per object, not once per move.
         let centre = model_centre(context, placed[n].object);
-        for turn in box_turns() {
-            let hypothesis = best.placed[n].pose
-                * Translation3::from(centre.coords)
-                * turn
-                * Translation3::from(-centre.coords);
-            trial.clear();
-            trial.extend_from_slice(&best.placed[..n]);
-            reexpand(
-                context,
-                workspace,
-                &mut trial,
-                &best.placed[n..],
-                hypothesis,
-            )?;
-            let score = render_score(context, workspace, pixels, &trial)?;
-            best.keep_if_better(&trial, score);
+        let mut next = 0;
+        while next < turns.len() {
+            let round = &turns[next..(next + width).min(turns.len())];
+            let trials = score_trials(workspaces, round, |workspace, turn| {
+                let hypothesis = best.placed[n].pose
+                    * Translation3::from(centre.coords)
+                    * turn
+                    * Translation3::from(-centre.coords);
+                let mut trial = best.placed[..n].to_vec();
+                reexpand(
+                    context,
+                    workspace,
+                    &mut trial,
+                    &best.placed[n..],
+                    hypothesis,
+                )?;
+                let score = render_score(context, workspace, pixels, &trial)?;
+                Ok((trial, score))
+            })?;
+            match trials.iter().position(|(_, s)| *s > best.reward + MIN_GAIN) {
+                Some(k) => {
+                    let (trial, score) = &trials[k];
+                    best.keep(trial, *score);
+                    next += k + 1;
+                }
+                None => next += round.len(),
+            }
         }
         for &(shift, angle) in &STEPS {
             for _ in 0..MOVES_PER_STEP {
-                let mut gained = None;
-                for step in surface_moves(shift, angle) {
-                    trial.clone_from(&best.placed);
-                    trial[n].pose = moved(context, &trial[n].pose, &centre, &step);
+                let steps = surface_moves(shift, angle);
+                let trials = score_trials(workspaces, &steps, |workspace, step| {
+                    let mut trial = best.placed.clone();
+                    trial[n].pose = moved(context, &trial[n].pose, &centre, step);
                     let score = render_score(context, workspace, pixels, &trial)?;
-                    if score > gained.map_or(best.reward + MIN_GAIN, |(_, s)| s) {
-                        gained = Some((trial[n].pose, score));
+                    Ok((trial, score))
+                })?;
+                // The first of the largest gains, as the one-at-a-time scan kept it.
+                let mut gained: Option<&(Vec<Placed>, f64)> = None;
+                for t in &trials {
+                    if t.1 > gained.map_or(best.reward + MIN_GAIN, |g| g.1) {
+                        gained = Some(t);
                     }
                 }
-                let Some((pose, score)) = gained else { break };
-                best.placed[n].pose = pose;
-                best.reward = score;
-                best.moves += 1;
+                let Some((trial, score)) = gained else { break };
+                best.keep(trial, *score);
             }
         }
     }
     Ok(best)
 }
 
+/// A trial scene and its render score.
+type Trial = (Vec<Placed>, f64);
+
+/// Scores every item on the workspaces in parallel, item `k` on workspace `k % len` (a fixed
+/// assignment, so the work does not depend on the thread count); the trials in item order.
+fn score_trials<'a, T: Sync>(
+    workspaces: &mut [Workspace<'a>],
+    items: &[T],
+    score: impl Fn(&mut Workspace<'a>, &T) -> Result<Trial, SearchError> + Sync,
+) -> Result<Vec<Trial>, SearchError> {
+    let width = workspaces.len();
+    let per_workspace: Vec<Vec<(usize, Result<Trial, SearchError>)>> = workspaces
+        .par_iter_mut()
+        .enumerate()
+        .map(|(w, workspace)| {
+            (w..items.len())
+                .step_by(width)
+                .map(|k| (k, score(workspace, &items[k])))
+                .collect()
+        })
+        .collect();
+    let mut trials: Vec<(usize, Result<Trial, SearchError>)> =
+        per_workspace.into_iter().flatten().collect();
+    trials.sort_by_key(|(k, _)| *k);
+    trials.into_iter().map(|(_, t)| t).collect()
+}
+
 impl Polished {
-    fn keep_if_better(&mut self, trial: &[Placed], score: f64) {
-        if score > self.reward + MIN_GAIN {
-            self.placed.clear();
-            self.placed.extend_from_slice(trial);
-            self.reward = score;
-            self.moves += 1;
-        }
+    fn keep(&mut self, trial: &[Placed], score: f64) {
+        self.placed.clear();
+        self.placed.extend_from_slice(trial);
+        self.reward = score;
+        self.moves += 1;
     }
 }
 
