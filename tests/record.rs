@@ -15,6 +15,7 @@ use physcell::search::stage_times::StageTimes;
 
 fn session() -> SessionInfo {
     SessionInfo {
+        estimate_budget_s: Some(1.5),
         physcell_version: "test".into(),
         cell: "test-cell".into(),
         cell_file: "sim/cell.toml".into(),

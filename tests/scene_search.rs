@@ -764,7 +764,7 @@ fn the_polish_on_three_workspaces_keeps_what_it_keeps_on_one() {
     let polish_on = |workspaces: usize| {
         let mut w: Vec<Workspace> = (0..workspaces).map(|_| Workspace::new(&context)).collect();
         let reward = render_score(&context, &mut w[0], &pixels, &placed).unwrap();
-        let polished = polish_scene(&context, &mut w, &pixels, &placed, reward).unwrap();
+        let polished = polish_scene(&context, &mut w, &pixels, &placed, reward, None).unwrap();
         (polished, reward)
     };
     let (one, start) = polish_on(1);

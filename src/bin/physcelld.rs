@@ -30,6 +30,10 @@ struct Args {
     /// Folder for recordings, overriding the cell's `[daemon] recordings`.
     #[arg(long)]
     recordings: Option<PathBuf>,
+    /// The anytime mode, overriding the cell's `[daemon] estimate_budget_s`: each estimate
+    /// publishes the best scene found within this many seconds.
+    #[arg(long, value_name = "SECONDS")]
+    estimate_budget: Option<f64>,
 }
 
 /// As in `physcell`: freed memory is kept for reuse (renders and estimates allocate and
@@ -72,6 +76,7 @@ fn main() -> anyhow::Result<()> {
             method,
             budget_expansions: args.budget_expansions,
             recordings: args.recordings,
+            estimate_budget_s: args.estimate_budget,
             ..DaemonOptions::new(args.config.clone())
         };
         let daemon = tokio::task::spawn_blocking(move || Daemon::start(&options))

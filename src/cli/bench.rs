@@ -63,6 +63,10 @@ pub enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// The daemon's estimate latency (frame captured → poses published) p50/p95 over a number
+    /// of estimates, with a recording and status clients beside them; the camera's rate, the
+    /// recording's dropped frames and each daemon thread's CPU share.
+    Daemon(super::bench_daemon::DaemonBenchArgs),
     /// Seconds per stage of `estimate` (mean and p95 per image) on a fixed set of BOP scenes,
     /// with the machine's core count: where a cell's cycle time goes.
     Estimate {
@@ -108,6 +112,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
             json,
         } => ik(&cell, targets, json),
         BenchCommand::Ipc { samples, json } => super::bench_ipc::ipc(samples, json),
+        BenchCommand::Daemon(args) => super::bench_daemon::daemon(&args),
         BenchCommand::Record {
             cell,
             seconds,

@@ -3,7 +3,7 @@
 //! without a cell description.
 
 use std::path::PathBuf;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::{Args, ValueEnum};
@@ -113,6 +113,11 @@ pub struct EstimateArgs {
     /// accurate on stacks (README "Speed"); `off` tries all `--match-bases` bases.
     #[arg(long, value_enum, default_value = "off")]
     early_stop: Toggle,
+    /// The anytime mode: each image's estimate returns the best scene found within this many
+    /// seconds from the detections (the detector's time counts against it); without it, a
+    /// fixed amount of work (deterministic, the default).
+    #[arg(long, value_name = "SECONDS", value_parser = parse_budget)]
+    budget: Option<f64>,
     /// Candidates explaining less than this fraction of the segment are dropped. A box holds
     /// other objects' points too, so an occluded object may be a small part of it.
     #[arg(long, default_value_t = 0.25)]
@@ -136,6 +141,14 @@ pub struct EstimateArgs {
     /// Print a JSON summary.
     #[arg(long)]
     json: bool,
+}
+
+/// A positive, finite number of seconds.
+fn parse_budget(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 => Ok(s),
+        _ => Err(format!("{text:?} is not a positive number of seconds")),
+    }
 }
 
 pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
@@ -252,6 +265,9 @@ pub fn estimate_set(args: &EstimateArgs) -> anyhow::Result<Value> {
                 })
                 .with_context(|| format!("scene {scene} image {im}: detector"))?;
             let detect_seconds = detect_started.elapsed().as_secs_f64();
+            options.budget = args
+                .budget
+                .map(|b| Duration::from_secs_f64(b).saturating_sub(detect_started.elapsed()));
             let started = Instant::now();
             let mut estimate = estimate_image(&frame, &detections, &assets, &options)
                 .with_context(|| format!("scene {scene} image {im}"))?;
@@ -309,6 +325,8 @@ pub fn estimate_set(args: &EstimateArgs) -> anyhow::Result<Value> {
               "stages": stages.to_json(),
               "hypotheses_seconds_per_object": mean(&hypothesis_seconds_per_object),
               "threads": rayon::current_num_threads(),
+              "budget_s": args.budget,
+              "budget_cuts": {"matching": tally.matching_cut, "search_images": tally.search_cut},
               "per_image": tally.per_image}),
     )
 }
@@ -321,6 +339,10 @@ struct DropTally {
     estimated: usize,
     counts: std::collections::BTreeMap<DropReason, usize>,
     per_image: Vec<Value>,
+    /// Detections whose matching the anytime budget stopped.
+    matching_cut: usize,
+    /// Images whose search the anytime budget stopped.
+    search_cut: usize,
 }
 
 impl DropTally {
@@ -334,6 +356,8 @@ impl DropTally {
     ) {
         self.detections += detections.len();
         self.estimated += estimate.estimates.len();
+        self.matching_cut += estimate.budget_cuts.matching;
+        self.search_cut += usize::from(estimate.budget_cuts.search);
         for d in &estimate.dropped {
             *self.counts.entry(d.reason).or_default() += 1;
         }
@@ -355,6 +379,7 @@ impl DropTally {
             }).collect::<Vec<_>>(),
             "surface": estimate.surface.source.as_str(), "walls": estimate.surface.walls,
             "seconds": seconds, "stages": estimate.times.to_json(),
+            "budget_cuts": estimate.budget_cuts,
         }));
     }
 

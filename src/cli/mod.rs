@@ -2,6 +2,7 @@
 
 mod args;
 mod bench;
+mod bench_daemon;
 mod bench_ipc;
 mod client;
 mod dataset;

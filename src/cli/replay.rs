@@ -94,11 +94,18 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
             serde_json::to_string_pretty(&json!({
                 "file": args.file.display().to_string(), "detector": detector,
                 "method": session.method, "seed": session.seed,
+                "recorded_budget_s": session.estimate_budget_s,
                 "truncated": truncated, "estimates": rows.len(), "reproduced": reproduced,
                 "rows": rows,
             }))?
         );
     } else {
+        if let Some(budget) = session.estimate_budget_s {
+            println!(
+                "note: the daemon estimated in the anytime mode ({budget} s per estimate); \
+                 replay runs the deterministic mode, so poses may differ"
+            );
+        }
         if let Some(why) = &truncated {
             println!("note: the recording ends early ({why}); replaying what it holds");
         }

@@ -245,6 +245,11 @@ pub struct DaemonConfig {
     /// runs at the control rate).
     #[serde(default = "default_record_joint_rate")]
     pub record_joint_rate_hz: f64,
+    /// The anytime mode: each estimate publishes the best scene found within this many
+    /// seconds from the frame (detection included). Absent (default): the deterministic
+    /// mode, a fixed amount of work per estimate, which replay reproduces exactly.
+    #[serde(default)]
+    pub estimate_budget_s: Option<f64>,
 }
 
 impl Default for DaemonConfig {
@@ -258,6 +263,7 @@ impl Default for DaemonConfig {
             sim_objects: default_sim_objects(),
             seed: 0,
             record_joint_rate_hz: default_record_joint_rate(),
+            estimate_budget_s: None,
         }
     }
 }
@@ -465,6 +471,9 @@ fn validate_daemon(path: &Path, mut d: DaemonConfig) -> Result<DaemonConfig, Con
         ));
     }
     c.positive("daemon.record_joint_rate_hz", d.record_joint_rate_hz)?;
+    if let Some(budget) = d.estimate_budget_s {
+        c.positive("daemon.estimate_budget_s", budget)?;
+    }
     let camera_ok = !d.camera_id.is_empty()
         && d.camera_id
             .chars()

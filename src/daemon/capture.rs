@@ -32,14 +32,15 @@ pub fn spawn(
                 let started = Instant::now();
                 match capture_one(camera.as_mut(), &publisher, shared.frame_wanted()) {
                     Ok((id, copy)) => {
-                        shared.health.capture(started.elapsed().as_secs_f64());
+                        let captured = Instant::now();
+                        shared.health.capture((captured - started).as_secs_f64());
                         shared.published(id);
                         if let Some(frame) = copy {
                             let frame = Arc::new(frame);
                             if shared.is_recording() {
                                 shared.record(RecordItem::Frame(unix_ns(), frame.clone()));
                             }
-                            shared.set_latest(frame);
+                            shared.set_latest(frame, captured);
                         }
                     }
                     Err(e) => {

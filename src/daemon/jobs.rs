@@ -166,18 +166,23 @@ fn move_to_view(shared: &Shared, name: &str) -> Result<Value, DaemonError> {
 fn estimate_now(shared: &Shared, perception: &Mutex<Perception>) -> Result<Value, DaemonError> {
     // The frame after the next: the next one may have started rendering before the call.
     let wanted = shared.latest_frame_id().map_or(0, |id| id + 2);
-    let frame = shared
+    let (frame, captured) = shared
         .frame_at_least(wanted, FRAME_TIMEOUT)
         .ok_or_else(|| {
             DaemonError::Backend(format!("no frame from the camera within {FRAME_TIMEOUT:?}"))
         })?;
-    let (record, reply) =
+    let (record, mut reply) =
         lock(perception).estimate(&shared.camera_id, &frame, &shared.backend, &shared.poses)?;
+    // Frame captured → poses published: what a cell waiting to pick waits for.
+    let latency = captured.elapsed().as_secs_f64();
+    reply["latency_s"] = json!(latency);
     shared.health.estimated(json!({
         "estimate_id": record.estimate_id,
         "frame_id": record.frame_id,
         "seconds": record.seconds,
+        "latency_s": latency,
         "stages": record.stages.to_json(),
+        "budget_cuts": record.budget_cuts,
         "objects": record.objects.len(),
     }));
     shared.record(RecordItem::Estimate(unix_ns(), record));

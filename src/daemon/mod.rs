@@ -39,7 +39,7 @@ use crate::camera::RgbdFrame;
 use crate::cell::{Cell, CellError};
 use crate::ipc::{IpcError, ServiceNames};
 use crate::record::{RecordError, SessionInfo};
-use crate::search::pipeline::Method;
+use crate::search::pipeline::{EstimateOptions, Method};
 
 pub use lock::InstanceLock;
 
@@ -105,6 +105,8 @@ pub struct DaemonOptions {
     pub sim_objects: Option<usize>,
     /// Overrides the cell's `[daemon] seed`.
     pub seed: Option<u64>,
+    /// Overrides the cell's `[daemon] estimate_budget_s` (the anytime mode), s.
+    pub estimate_budget_s: Option<f64>,
 }
 
 impl DaemonOptions {
@@ -118,6 +120,7 @@ impl DaemonOptions {
             recordings: None,
             sim_objects: None,
             seed: None,
+            estimate_budget_s: None,
         }
     }
 }
@@ -153,8 +156,9 @@ pub struct Shared {
     pub backend: backend::SimBackend,
     /// Id + 1 of the latest frame published (0: none yet).
     latest_id: AtomicU64,
-    /// The latest frame copied for in-process consumers (see [`Shared::frame_wanted`]).
-    latest: Mutex<Option<Arc<RgbdFrame>>>,
+    /// The latest frame copied for in-process consumers (see [`Shared::frame_wanted`]), and
+    /// when its capture ended.
+    latest: Mutex<Option<(Arc<RgbdFrame>, Instant)>>,
     new_frame: Condvar,
     /// Estimates waiting in [`Shared::frame_at_least`].
     waiters: AtomicUsize,
@@ -189,9 +193,9 @@ impl Shared {
         self.waiters.load(Ordering::Acquire) > 0 || self.is_recording()
     }
 
-    /// Stores `frame` as the latest and wakes those waiting for one.
-    pub fn set_latest(&self, frame: Arc<RgbdFrame>) {
-        *lock(&self.latest) = Some(frame);
+    /// Stores `frame`, captured at `captured`, as the latest and wakes those waiting for one.
+    pub fn set_latest(&self, frame: Arc<RgbdFrame>, captured: Instant) {
+        *lock(&self.latest) = Some((frame, captured));
         self.new_frame.notify_all();
     }
 
@@ -200,8 +204,13 @@ impl Shared {
         self.latest_id.load(Ordering::Acquire).checked_sub(1)
     }
 
-    /// Waits until a frame with id ≥ `min_id` arrives (`None` after `timeout` or shutdown).
-    pub fn frame_at_least(&self, min_id: u64, timeout: Duration) -> Option<Arc<RgbdFrame>> {
+    /// Waits until a frame with id ≥ `min_id` arrives (`None` after `timeout` or shutdown);
+    /// the frame and when its capture ended.
+    pub fn frame_at_least(
+        &self,
+        min_id: u64,
+        timeout: Duration,
+    ) -> Option<(Arc<RgbdFrame>, Instant)> {
         /// Counts the caller as waiting while it is in the function.
         struct Waiting<'a>(&'a AtomicUsize);
         impl Drop for Waiting<'_> {
@@ -214,7 +223,7 @@ impl Shared {
         let deadline = Instant::now() + timeout;
         let mut latest = lock(&self.latest);
         loop {
-            if let Some(f) = latest.as_ref().filter(|f| f.frame_id >= min_id) {
+            if let Some(f) = latest.as_ref().filter(|(f, _)| f.frame_id >= min_id) {
                 return Some(f.clone());
             }
             let left = deadline.checked_duration_since(Instant::now())?;
@@ -323,6 +332,15 @@ impl Daemon {
         let mut config = cell.config.daemon.clone();
         config.sim_objects = options.sim_objects.unwrap_or(config.sim_objects);
         config.seed = options.seed.unwrap_or(config.seed);
+        config.estimate_budget_s = options.estimate_budget_s.or(config.estimate_budget_s);
+        if let Some(b) = config
+            .estimate_budget_s
+            .filter(|b| !(b.is_finite() && *b > 0.0))
+        {
+            return Err(DaemonError::Refused(format!(
+                "estimate budget {b} s: must be a positive number of seconds"
+            )));
+        }
         let backend = backend::SimBackend::start(&cell, config.sim_objects, config.seed)?;
         let detector = options.detector.clone().unwrap_or(config.detector.clone());
         let session = SessionInfo {
@@ -333,18 +351,22 @@ impl Daemon {
             method: method_name(options.method).into(),
             budget_expansions: options.budget_expansions,
             seed: config.seed,
+            estimate_budget_s: config.estimate_budget_s,
             cameras: vec![config.camera_id.clone()],
             start_unix_ns: 0,
         };
         let perception = perception::Perception::new(
             &detector,
             &backend,
-            perception::settings(
-                &cell.config,
-                options.method,
-                options.budget_expansions,
-                config.seed,
-            ),
+            EstimateOptions {
+                budget: config.estimate_budget_s.map(Duration::from_secs_f64),
+                ..perception::settings(
+                    &cell.config,
+                    options.method,
+                    options.budget_expansions,
+                    config.seed,
+                )
+            },
         )?;
         let camera = backend.camera(&cell, config.frame_rate_hz, config.seed);
         let frames = node.frame_publisher(

@@ -148,7 +148,15 @@ impl Perceiver {
             })
             .map_err(|e| DaemonError::Perception(format!("detector: {e}")))?;
         let detect_seconds = started.elapsed().as_secs_f64();
-        let mut estimate = estimate_image(frame, &detections, &self.assets, &self.options)
+        // The anytime budget runs from the frame's arrival: the detector's time counts.
+        let options = EstimateOptions {
+            budget: self
+                .options
+                .budget
+                .map(|b| b.saturating_sub(started.elapsed())),
+            ..self.options.clone()
+        };
+        let mut estimate = estimate_image(frame, &detections, &self.assets, &options)
             .map_err(|e| DaemonError::Perception(e.to_string()))?;
         estimate.times.detect = detect_seconds;
         let mut instances: BTreeMap<u32, u32> = BTreeMap::new();
@@ -195,6 +203,7 @@ impl Perceiver {
                 })
                 .collect(),
             stages: estimate.times,
+            budget_cuts: estimate.budget_cuts,
         };
         Ok(Perceived { detections, record })
     }
@@ -277,6 +286,8 @@ impl Perception {
             })).collect::<Vec<_>>(),
             "dropped": record.dropped,
             "stages": record.stages.to_json(),
+            "budget_s": self.perceiver.options.budget.map(|b| b.as_secs_f64()),
+            "budget_cuts": record.budget_cuts,
         });
         Ok((record, reply))
     }

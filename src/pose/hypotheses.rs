@@ -186,11 +186,11 @@ pub fn single_object_pose(
     icp: &IcpOptions,
     workspace: &mut IcpWorkspace,
 ) -> Result<Option<SinglePose>, HypothesesError> {
-    single_object_pose_with(model, &model.matcher, segment, icp, workspace)
+    Ok(single_object_pose_with(model, &model.matcher, segment, icp, workspace)?.0)
 }
 
 /// [`single_object_pose`] with other matcher options than the model's (see
-/// [`object_hypotheses_with`]).
+/// [`object_hypotheses_with`]), and the matcher's counters.
 ///
 /// # Errors
 /// As [`single_object_pose`].
@@ -200,15 +200,16 @@ pub fn single_object_pose_with(
     segment: &PointCloud,
     icp: &IcpOptions,
     workspace: &mut IcpWorkspace,
-) -> Result<Option<SinglePose>, HypothesesError> {
+) -> Result<(Option<SinglePose>, MatchStats), HypothesesError> {
     let matched = match_segment(&model.index, &model.table, segment, matcher)?;
     let Some(best) = matched.best() else {
-        return Ok(None);
+        return Ok((None, matched.stats));
     };
     let refined = trimmed_icp(&model.index, &segment.points, &best.pose, icp, workspace)?;
-    Ok(Some(SinglePose {
+    let single = SinglePose {
         pose: refined.transform,
         lcp: best.lcp,
         icp: refined,
-    }))
+    };
+    Ok((Some(single), matched.stats))
 }

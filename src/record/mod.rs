@@ -23,6 +23,7 @@ pub mod writer;
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
+use crate::search::pipeline::BudgetCuts;
 use crate::search::stage_times::StageTimes;
 
 pub use reader::{RecordedFrame, Recording};
@@ -109,6 +110,10 @@ pub struct SessionInfo {
     pub budget_expansions: usize,
     /// Search seed.
     pub seed: u64,
+    /// The anytime mode's budget per estimate, s (`[daemon] estimate_budget_s`); `None` for
+    /// the deterministic mode, the only one replay reproduces.
+    #[serde(default)]
+    pub estimate_budget_s: Option<f64>,
     /// Camera ids recorded.
     pub cameras: Vec<String>,
     /// Wall clock at the start, ns since the Unix epoch.
@@ -196,6 +201,10 @@ pub struct EstimateRecord {
     /// Seconds per stage (absent, all zero, in recordings before it existed).
     #[serde(default)]
     pub stages: StageTimes,
+    /// What the anytime mode's budget cut short (nothing in the deterministic mode and in
+    /// recordings before it existed).
+    #[serde(default)]
+    pub budget_cuts: BudgetCuts,
 }
 
 /// A detection the estimate left out.

@@ -119,7 +119,7 @@ pub fn expand<'a>(
             .clamp(MIN_TRIM_RATIO, options.icp.trim_ratio),
             ..options.icp.clone()
         };
-        pose = trimmed_icp(
+        let refined = trimmed_icp(
             &object.model.index,
             &workspace.points,
             &pose,
@@ -127,6 +127,14 @@ pub fn expand<'a>(
             &mut workspace.icp,
         )?
         .transform;
+        // ICP can run off along a direction no point constrains (a shift within one face,
+        // which its solve's damping answers): metres away for 3 of 758 estimates of a
+        // packed-bin set (2026-12-24). A refinement farther than the object's diameter from
+        // its hypothesis is not one.
+        let moved = (refined.translation.vector - pose.translation.vector).norm();
+        if moved <= object.model.index.diameter() {
+            pose = refined;
+        }
     }
     if options.physics.is_some() {
         let world_from_camera = context.observation.world_from_camera;

@@ -85,8 +85,11 @@ pub struct SearchOptions {
     pub polish: bool,
     /// Expansions per tree; `None` for no cap. Default 250 (the paper's).
     pub max_expansions: Option<usize>,
-    /// Wall-clock budget per tree; `None` for none (default; a time budget makes the result
-    /// depend on the machine).
+    /// Wall-clock budget of the whole scene search, every tree and its polish; `None` for
+    /// none (default; a time budget makes the result depend on the machine). Each tree gets
+    /// an equal share of what is left when it starts, [`TREE_SEARCH_SHARE`] of it for the
+    /// search and the rest for its polish; a tree's search stops on time only once it has a
+    /// complete scene, so that an anytime estimate always has one.
     pub time_budget: Option<Duration>,
     /// MCTS rollouts run in parallel per iteration (see [`mcts`]); part of what the result
     /// depends on. Default 2 (the machine's cores).
@@ -192,6 +195,8 @@ pub struct TreeSearch {
     pub anytime: Vec<(usize, f64)>,
     /// Wall-clock seconds.
     pub seconds: f64,
+    /// The time budget stopped the search or its polish before its expansion cap or its end.
+    pub out_of_time: bool,
 }
 
 impl TreeSearch {
@@ -207,12 +212,19 @@ impl TreeSearch {
             polish_seconds: 0.0,
             anytime: Vec::new(),
             seconds: 0.0,
+            out_of_time: false,
         }
     }
 
-    fn budget_spent(&self, options: &SearchOptions, started: Instant) -> bool {
-        options.max_expansions.is_some_and(|m| self.expansions >= m)
-            || options.time_budget.is_some_and(|t| started.elapsed() >= t)
+    fn budget_spent(&mut self, options: &SearchOptions, started: Instant) -> bool {
+        if options.max_expansions.is_some_and(|m| self.expansions >= m) {
+            return true;
+        }
+        let out_of_time = options
+            .time_budget
+            .is_some_and(|t| !self.placed.is_empty() && started.elapsed() >= t);
+        self.out_of_time |= out_of_time;
+        out_of_time
     }
 }
 
@@ -284,16 +296,31 @@ pub fn search_scene(
     let mut workspaces: Vec<Workspace> = (0..options.batch)
         .map(|_| Workspace::new(&context))
         .collect();
-    for (t, local) in dependency_trees(&footprints).trees.iter().enumerate() {
+    let started = Instant::now();
+    let dependency = dependency_trees(&footprints);
+    for (t, local) in dependency.trees.iter().enumerate() {
         let order: Vec<usize> = local.iter().map(|&k| searchable[k]).collect();
+        let tree_started = Instant::now();
+        let share = options.time_budget.map(|budget| {
+            budget.saturating_sub(started.elapsed()) / (dependency.trees.len() - t) as u32
+        });
+        let tree_options = SearchOptions {
+            time_budget: share.map(|s| s.mul_f64(TREE_SEARCH_SHARE)),
+            ..options.clone()
+        };
+        let tree_context = SearchContext {
+            options: &tree_options,
+            ..context
+        };
         let mut search = match method {
-            SearchMethod::Mcts => mcts::search_tree(&context, &order, t)?,
-            SearchMethod::Heuristic => heuristic::search_tree(&context, &order)?,
+            SearchMethod::Mcts => mcts::search_tree(&tree_context, &order, t)?,
+            SearchMethod::Heuristic => heuristic::search_tree(&tree_context, &order)?,
         };
         if !search.placed.is_empty() {
             let pixels = TreePixels::new(&context, &order);
             if options.polish {
-                polish_best_scene(&context, &mut workspaces, &pixels, &mut search)?;
+                let deadline = share.map(|s| tree_started + s);
+                polish_best_scene(&context, &mut workspaces, &pixels, &mut search, deadline)?;
             }
             let scores = object_scores(&context, &mut workspaces[0], &pixels, &search.placed)?;
             estimates.extend(
@@ -320,12 +347,20 @@ fn polish_best_scene<'a>(
     workspaces: &mut [Workspace<'a>],
     pixels: &TreePixels,
     search: &mut TreeSearch,
+    deadline: Option<Instant>,
 ) -> Result<(), SearchError> {
     let started = Instant::now();
     let expansions = |w: &[Workspace<'a>]| w.iter().map(|w| w.expansions).sum::<usize>();
     let before = expansions(workspaces);
-    let polished =
-        polish::polish_scene(context, workspaces, pixels, &search.placed, search.reward)?;
+    let polished = polish::polish_scene(
+        context,
+        workspaces,
+        pixels,
+        &search.placed,
+        search.reward,
+        deadline,
+    )?;
+    search.out_of_time |= polished.out_of_time;
     search.placed = polished.placed;
     search.reward = polished.reward;
     search.polish_moves = polished.moves;
@@ -335,6 +370,10 @@ fn polish_best_scene<'a>(
     search.seconds += search.polish_seconds;
     Ok(())
 }
+
+/// Share of a tree's time budget for its search; its polish may use the rest. The search
+/// explores, the polish only refines its best scene, so the search comes first.
+pub const TREE_SEARCH_SHARE: f64 = 0.6;
 
 /// A seed for stream `stream` of `seed` (SplitMix64 finaliser): nearby inputs give unrelated
 /// outputs, so per-tree and per-rollout generators do not overlap.

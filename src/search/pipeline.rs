@@ -5,7 +5,7 @@
 //! single-object baseline, which keeps each segment's best-LCP candidate refined by ICP.
 
 use std::collections::BTreeMap;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use nalgebra::Isometry3;
 use rayon::prelude::*;
@@ -24,7 +24,7 @@ use crate::pose::hypotheses::{
 };
 use crate::pose::icp::{IcpOptions, IcpWorkspace};
 use crate::pose::segment::{Detection, SegmentOptions, extract_segment};
-use crate::pose::super4pcs::Super4pcsOptions;
+use crate::pose::super4pcs::{StopReason, Super4pcsOptions};
 use crate::pose::surface::{FrameSurface, SurfaceMode, find_surface};
 use crate::world::drop::{ObjectSet, ObjectSetError};
 use crate::world::objects::{ObjectId, ObjectLibrary};
@@ -146,7 +146,20 @@ pub struct EstimateOptions {
     /// Box detections get second hypotheses from their points that the other detections'
     /// best hypotheses leave unexplained ([`peel_boxes`]). Default on.
     pub peel_boxes: bool,
+    /// The anytime mode: the estimate returns the best scene it has found within this
+    /// wall-clock time from its start; `None` (default) for the deterministic mode, a fixed
+    /// amount of work, which replay and evaluations need. [`MATCHING_SHARE`] of it goes to the
+    /// hypotheses, the rest to the search (see [`SearchOptions::time_budget`]).
+    pub budget: Option<Duration>,
 }
+
+/// Share of an anytime estimate's budget for the hypotheses of every detection. Each
+/// detection's matching gets an equal part of it, as many at a time as there are threads,
+/// and stops with the candidates it has or once its best LCP has converged ([`crate::pose::super4pcs::EarlyStop`]),
+/// whichever comes first, leaving the rest to the search. Chosen on a development set
+/// (EXPERIMENTS.md, "Anytime mode"): 0.35 with the early stop kept the deterministic
+/// mode's accuracy there, 0.5 and 0.35 without it lost 3–4 mm.
+pub const MATCHING_SHARE: f64 = 0.35;
 
 impl Default for EstimateOptions {
     fn default() -> Self {
@@ -159,6 +172,7 @@ impl Default for EstimateOptions {
             single_icp: IcpOptions::default(),
             search_points: 500,
             peel_boxes: true,
+            budget: None,
         }
     }
 }
@@ -194,6 +208,58 @@ pub struct ImageEstimate {
     pub expansions: usize,
     /// Seconds per stage (`detect` is 0: the pipeline starts from detections).
     pub times: StageTimes,
+    /// What the anytime mode's budget cut short (nothing in the deterministic mode).
+    pub budget_cuts: BudgetCuts,
+}
+
+/// What an anytime estimate's budget ([`EstimateOptions::budget`]) cut short.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+pub struct BudgetCuts {
+    /// Detections whose matching stopped on time, with the candidates it had.
+    pub matching: usize,
+    /// The scene search or its polish stopped on time, with the best scene it had.
+    pub search: bool,
+}
+
+/// The time an anytime estimate gives each detection's matching.
+#[derive(Debug, Clone, Copy)]
+struct MatchingBudget {
+    /// End of the hypothesis stage.
+    until: Instant,
+    /// Longest one detection's matching may run.
+    per_detection: Duration,
+}
+
+impl MatchingBudget {
+    /// [`MATCHING_SHARE`] of `budget` from `started`, split over `detections` matched as
+    /// many at a time as there are threads.
+    fn new(started: Instant, budget: Duration, detections: usize) -> Self {
+        let stage = budget.mul_f64(MATCHING_SHARE);
+        let rounds = detections
+            .div_ceil(rayon::current_num_threads().max(1))
+            .max(1);
+        MatchingBudget {
+            until: started + stage,
+            per_detection: stage / rounds as u32,
+        }
+    }
+
+    /// Whether the hypothesis stage's time is up.
+    fn spent(&self) -> bool {
+        Instant::now() >= self.until
+    }
+
+    /// `matcher` with a time budget of at most the detection's share, ending with the stage,
+    /// and the early stop.
+    fn limit(&self, matcher: &Super4pcsOptions) -> Super4pcsOptions {
+        let left = self.until.saturating_duration_since(Instant::now());
+        let budget = self.per_detection.min(left);
+        Super4pcsOptions {
+            time_budget: Some(matcher.time_budget.map_or(budget, |t| t.min(budget))),
+            early_stop: Some(matcher.early_stop.unwrap_or_default()),
+            ..matcher.clone()
+        }
+    }
 }
 
 /// Why a detection was left without an estimate.
@@ -258,6 +324,8 @@ struct Prepared {
     segment: PointCloud,
     hypotheses: Hypotheses,
     single: Option<(Isometry3<f64>, f64)>,
+    /// The anytime budget stopped its matching.
+    cut: bool,
 }
 
 /// An image ready for the scene search: its observation and one search object per detection
@@ -275,6 +343,8 @@ pub struct PreparedImage<'a> {
     pub surface: FrameSurface,
     /// Seconds of the surface, segment and hypothesis stages.
     pub times: StageTimes,
+    /// Detections whose matching the anytime budget stopped.
+    pub matching_cut: usize,
 }
 
 /// Segments and hypotheses of every detection of `frame` (in parallel), and the observation
@@ -293,12 +363,23 @@ pub fn prepare_image<'a>(
         surface,
         mut prepared,
         mut times,
+        matching_budget,
     } = prepare_detections(frame, detections, assets, Method::Mcts, options)?;
-    if options.peel_boxes {
+    if options.peel_boxes && !matching_budget.is_some_and(|b| b.spent()) {
         let started = Instant::now();
-        peel_boxes(detections, &objects, &mut prepared, options);
+        peel_boxes(
+            detections,
+            &objects,
+            &mut prepared,
+            options,
+            matching_budget.as_ref(),
+        );
         times.hypotheses += started.elapsed().as_secs_f64();
     }
+    let cut = prepared
+        .iter()
+        .filter(|p| p.as_ref().is_ok_and(|p| p.cut))
+        .count();
     let mut image = PreparedImage {
         observation: Observation::from_surface(frame, &surface),
         objects: Vec::new(),
@@ -306,12 +387,13 @@ pub fn prepare_image<'a>(
         dropped: Vec::new(),
         surface,
         times,
+        matching_cut: cut,
     };
     for (i, p) in prepared.into_iter().enumerate() {
         let p = match p {
             Ok(p) if !p.hypotheses.is_empty() => p,
-            Ok(_) => {
-                image.dropped.push(Dropped::new(i, no_candidate()));
+            Ok(p) => {
+                image.dropped.push(Dropped::new(i, no_candidate(p.cut)));
                 continue;
             }
             Err(why) => {
@@ -373,6 +455,7 @@ fn prepare_detections<'a>(
     let of_detections: Vec<&Detection> = detections.iter().map(|d| &d.detection).collect();
     let mut times = StageTimes::default();
     let mut started = Instant::now();
+    let pipeline_started = started;
     let surface = find_surface(
         frame,
         &of_detections,
@@ -392,10 +475,13 @@ fn prepare_detections<'a>(
         })
         .collect();
     times.segments = lap(&mut started);
+    let matching_budget = options
+        .budget
+        .map(|b| MatchingBudget::new(pipeline_started, b, detections.len()));
     let prepared = segments
         .into_par_iter()
         .zip(&objects)
-        .map(|(segment, o)| prepare(segment?.cloud, o, method, options))
+        .map(|(segment, o)| prepare(segment?.cloud, o, method, options, matching_budget.as_ref()))
         .collect();
     times.hypotheses = lap(&mut started);
     Ok(PreparedDetections {
@@ -403,6 +489,7 @@ fn prepare_detections<'a>(
         surface,
         prepared,
         times,
+        matching_budget,
     })
 }
 
@@ -420,6 +507,7 @@ struct PreparedDetections<'a> {
     surface: FrameSurface,
     prepared: Vec<Result<Prepared, (DropReason, String)>>,
     times: StageTimes,
+    matching_budget: Option<MatchingBudget>,
 }
 
 fn assets_of<'a>(
@@ -444,15 +532,7 @@ fn estimate_single(
     detections: &[DetectedInstance],
     assets: &Assets,
     options: &EstimateOptions,
-) -> Result<
-    (
-        Vec<InstanceEstimate>,
-        Vec<Dropped>,
-        FrameSurface,
-        StageTimes,
-    ),
-    PipelineError,
-> {
+) -> Result<ImageEstimate, PipelineError> {
     let PreparedDetections {
         prepared,
         surface,
@@ -460,7 +540,9 @@ fn estimate_single(
         ..
     } = prepare_detections(frame, detections, assets, Method::Single, options)?;
     let (mut estimates, mut dropped) = (Vec::new(), Vec::new());
+    let mut budget_cuts = BudgetCuts::default();
     for (i, p) in prepared.into_iter().enumerate() {
+        budget_cuts.matching += usize::from(p.as_ref().is_ok_and(|p| p.cut));
         match p {
             Ok(Prepared {
                 single: Some((pose, lcp)),
@@ -471,18 +553,28 @@ fn estimate_single(
                 pose,
                 score: lcp,
             }),
-            Ok(_) => dropped.push(Dropped::new(i, no_candidate())),
+            Ok(p) => dropped.push(Dropped::new(i, no_candidate(p.cut))),
             Err(why) => dropped.push(Dropped::new(i, why)),
         }
     }
-    Ok((estimates, dropped, surface, times))
+    Ok(ImageEstimate {
+        estimates,
+        dropped,
+        surface,
+        candidates: Vec::new(),
+        expansions: 0,
+        times,
+        budget_cuts,
+    })
 }
 
-fn no_candidate() -> (DropReason, String) {
-    (
-        DropReason::NoCandidate,
-        "no candidate explains enough of its points".into(),
-    )
+fn no_candidate(cut: bool) -> (DropReason, String) {
+    let detail = if cut {
+        "the time budget ran out before a candidate explained enough of its points"
+    } else {
+        "no candidate explains enough of its points"
+    };
+    (DropReason::NoCandidate, detail.into())
 }
 
 /// Estimates the poses of `detections` in `frame`.
@@ -499,22 +591,18 @@ pub fn estimate_image(
     options: &EstimateOptions,
 ) -> Result<ImageEstimate, PipelineError> {
     if options.method == Method::Single {
-        let (estimates, dropped, surface, times) =
-            estimate_single(frame, detections, assets, options)?;
-        return Ok(ImageEstimate {
-            estimates,
-            dropped,
-            surface,
-            candidates: Vec::new(),
-            expansions: 0,
-            times,
-        });
+        return estimate_single(frame, detections, assets, options);
     }
+    let pipeline_started = Instant::now();
     let image = prepare_image(frame, detections, assets, options)?;
     let started = Instant::now();
     let mut search = options.search.clone();
     if !image.surface.supports_physics() {
         search.physics = None;
+    }
+    if let Some(budget) = options.budget {
+        let left = budget.saturating_sub(pipeline_started.elapsed());
+        search.time_budget = Some(search.time_budget.map_or(left, |t| t.min(left)));
     }
     let method = match options.method {
         Method::Heuristic => SearchMethod::Heuristic,
@@ -570,6 +658,10 @@ pub fn estimate_image(
         candidates,
         expansions: found.expansions(),
         times,
+        budget_cuts: BudgetCuts {
+            matching: image.matching_cut,
+            search: found.trees.iter().any(|t| t.out_of_time),
+        },
     })
 }
 
@@ -591,6 +683,7 @@ fn prepare(
     object: &ObjectAssets,
     method: Method,
     options: &EstimateOptions,
+    budget: Option<&MatchingBudget>,
 ) -> Result<Prepared, (DropReason, String)> {
     let unmatched = |e: HypothesesError| (DropReason::NoCandidate, e.to_string());
     let model = &object.model;
@@ -604,19 +697,23 @@ fn prepare(
         segment: PointCloud::new(Vec::new()),
         hypotheses: Vec::new(),
         single: None,
+        cut: false,
     };
     for matcher in attempts {
+        let limited = budget.map(|b| b.limit(matcher));
+        let matcher = limited.as_ref().unwrap_or(matcher);
         if method == Method::Single {
             let mut workspace = IcpWorkspace::new();
-            prepared.single = single_object_pose_with(
+            let (single, stats) = single_object_pose_with(
                 model,
                 matcher,
                 &segment,
                 &options.single_icp,
                 &mut workspace,
             )
-            .map_err(unmatched)?
-            .map(|s| (s.pose, s.lcp));
+            .map_err(unmatched)?;
+            prepared.single = single.map(|s| (s.pose, s.lcp));
+            prepared.cut |= stats.stop == StopReason::TimeBudget;
             if prepared.single.is_some() {
                 break;
             }
@@ -624,6 +721,7 @@ fn prepare(
             let h = object_hypotheses_with(model, matcher, &segment, &options.cluster)
                 .map_err(unmatched)?;
             prepared.hypotheses = h.hypotheses.iter().map(|x| (x.pose, x.best_lcp)).collect();
+            prepared.cut |= h.stats.stop == StopReason::TimeBudget;
             if !prepared.hypotheses.is_empty() {
                 break;
             }
@@ -655,6 +753,7 @@ fn peel_boxes(
     objects: &[&ObjectAssets],
     prepared: &mut [Result<Prepared, (DropReason, String)>],
     options: &EstimateOptions,
+    budget: Option<&MatchingBudget>,
 ) {
     // (detection, model_from_camera) of every confident best hypothesis.
     let others: Vec<(usize, Isometry3<f64>)> = prepared
@@ -692,7 +791,9 @@ fn peel_boxes(
             }
             let model = &objects[i].model;
             let rest = p.segment.select(&keep);
-            let h = object_hypotheses_with(model, &model.matcher, &rest, &options.cluster).ok()?;
+            let limited = budget.map(|b| b.limit(&model.matcher));
+            let matcher = limited.as_ref().unwrap_or(&model.matcher);
+            let h = object_hypotheses_with(model, matcher, &rest, &options.cluster).ok()?;
             Some(h.hypotheses.iter().map(|x| (x.pose, x.best_lcp)).collect())
         })
         .collect();

@@ -20,6 +20,7 @@
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
+use std::time::Instant;
 
 use super::SearchError;
 use super::expand::{Placed, SearchContext, Workspace, expand};
@@ -51,6 +52,8 @@ pub struct Polished {
     pub reward: f64,
     /// Moves kept.
     pub moves: usize,
+    /// The deadline stopped it before it had tried every move.
+    pub out_of_time: bool,
 }
 
 /// Polishes the complete tree state `placed`, whose render score is `reward` (see the module
@@ -63,6 +66,8 @@ pub struct Polished {
 /// from a fresh physics world, see [`crate::world::PhysicsWorld`]); only the expansion count
 /// grows by the turns tried after a kept one.
 ///
+/// With a `deadline`, no new round of trials starts after it (the scene so far is returned).
+///
 /// # Errors
 /// Expansion and scoring errors.
 pub fn polish_scene<'a>(
@@ -71,12 +76,15 @@ pub fn polish_scene<'a>(
     pixels: &TreePixels,
     placed: &[Placed],
     reward: f64,
+    deadline: Option<Instant>,
 ) -> Result<Polished, SearchError> {
     let mut best = Polished {
         placed: placed.to_vec(),
         reward,
         moves: 0,
+        out_of_time: false,
     };
+    let late = || deadline.is_some_and(|d| Instant::now() >= d);
     let width = workspaces.len().max(1);
     let turns: Vec<UnitQuaternion<f64>> = box_turns().collect();
     for n in 0..placed.len() {
@@ -84,6 +92,10 @@ pub fn polish_scene<'a>(
         let centre = model_centre(context, placed[n].object);
         let mut next = 0;
         while next < turns.len() {
+            if late() {
+                best.out_of_time = true;
+                return Ok(best);
+            }
             let round = &turns[next..(next + width).min(turns.len())];
             let trials = score_trials(workspaces, round, |workspace, turn| {
                 let hypothesis = best.placed[n].pose
@@ -112,6 +124,10 @@ pub fn polish_scene<'a>(
         }
         for &(shift, angle) in &STEPS {
             for _ in 0..MOVES_PER_STEP {
+                if late() {
+                    best.out_of_time = true;
+                    return Ok(best);
+                }
                 let steps = surface_moves(shift, angle);
                 let trials = score_trials(workspaces, &steps, |workspace, step| {
                     let mut trial = best.placed.clone();
