@@ -26,5 +26,6 @@ pub mod render;
 pub mod robot;
 pub mod search;
 pub mod selflearn;
+pub mod thread_priority;
 pub mod train;
 pub mod world;

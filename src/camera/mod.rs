@@ -9,5 +9,7 @@ pub mod sim;
 
 pub use domain::Domain;
 pub use frame::{Camera, CameraError, CaptureInfo, FrameBuffers, RgbdFrame, check_buffers};
-pub use sensor::{CleanImages, apply_sensor_model, object_of_instance};
+pub use sensor::{
+    CleanImages, SensorGeometry, apply_sensor_model, apply_sensor_model_with, object_of_instance,
+};
 pub use sim::{PoseSource, SimCamera, render_intrinsics};

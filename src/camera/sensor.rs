@@ -52,49 +52,93 @@ pub fn apply_sensor_model(
     depth_out: &mut [u16],
     rgb_out: &mut [u8],
 ) {
+    let geometry = SensorGeometry::new(domain, camera, clean.depth);
+    apply_sensor_model_with(domain, camera, clean, &geometry, seed, depth_out, rgb_out);
+}
+
+/// What the sensor model reads of a clean depth image's geometry, per pixel: in range, on the
+/// far side of a depth edge, seen at a grazing angle. It depends on the clean depth alone, so
+/// a camera that sees the same clean image frame after frame (a still arm over a still world)
+/// computes it once and draws only the noise per frame ([`apply_sensor_model_with`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SensorGeometry {
+    flags: Vec<u8>,
+}
+
+const IN_RANGE: u8 = 1;
+const FAR_SIDE_OF_EDGE: u8 = 2;
+const GRAZING: u8 = 4;
+
+impl SensorGeometry {
+    /// The geometry of `depth` (the clean render's, m) under `domain`'s depth model.
+    pub fn new(domain: &Domain, camera: &CameraIntrinsics, depth: &[f32]) -> Self {
+        let (w, h) = (camera.width as usize, camera.height as usize);
+        let d = &domain.depth;
+        let cos_grazing = d.grazing_angle_deg.to_radians().cos();
+        let mut flags = vec![0u8; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let i = y * w + x;
+                let z = depth[i] as f64;
+                if z <= 0.0 || z < d.min_range || z > d.max_range {
+                    continue;
+                }
+                let mut f = IN_RANGE;
+                let threshold = d.discontinuity_threshold as f32;
+                if on_far_side_of_edge(depth, w, h, x, y, z as f32, threshold) {
+                    f |= FAR_SIDE_OF_EDGE;
+                }
+                if view_cosine(depth, camera, x, y, d.discontinuity_threshold)
+                    .is_some_and(|cos| cos < cos_grazing)
+                {
+                    f |= GRAZING;
+                }
+                flags[i] = f;
+            }
+        }
+        SensorGeometry { flags }
+    }
+}
+
+/// [`apply_sensor_model`] with the clean depth's [`SensorGeometry`] computed beforehand; the
+/// same output, bit for bit, for the same seed.
+pub fn apply_sensor_model_with(
+    domain: &Domain,
+    camera: &CameraIntrinsics,
+    clean: CleanImages<'_>,
+    geometry: &SensorGeometry,
+    seed: u64,
+    depth_out: &mut [u16],
+    rgb_out: &mut [u8],
+) {
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut gauss = Gaussian::default();
     let d = &domain.depth;
-    let cos_grazing = d.grazing_angle_deg.to_radians().cos();
     let to_raw = 1000.0 / camera.depth_scale;
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            let z = clean.depth[i] as f64;
-            depth_out[i] = 0;
-            if z <= 0.0 || z < d.min_range || z > d.max_range {
-                continue;
-            }
-            if rng.random::<f64>() < d.random_dropout {
-                continue;
-            }
-            if on_far_side_of_edge(
-                clean.depth,
-                w,
-                h,
-                x,
-                y,
-                z as f32,
-                d.discontinuity_threshold as f32,
-            ) && rng.random::<f64>() < d.discontinuity_dropout
-            {
-                continue;
-            }
-            if let Some(cos) = view_cosine(clean.depth, camera, x, y, d.discontinuity_threshold)
-                && cos < cos_grazing
-            {
-                continue;
-            }
-            let sigma = d.noise_a + d.noise_b * z * z;
-            let noisy = z + sigma * f64::from(gauss.sample(&mut rng));
-            let raw = (noisy * to_raw).round();
-            depth_out[i] = if raw >= 1.0 && raw <= u16::MAX as f64 {
-                raw as u16
-            } else {
-                0
-            };
+    for i in 0..w * h {
+        let z = clean.depth[i] as f64;
+        let f = geometry.flags[i];
+        depth_out[i] = 0;
+        // The random draws come in the order the checks ask for them: dropout, then the
+        // edge's dropout only on an edge.
+        if f & IN_RANGE == 0 || rng.random::<f64>() < d.random_dropout {
+            continue;
         }
+        if f & FAR_SIDE_OF_EDGE != 0 && rng.random::<f64>() < d.discontinuity_dropout {
+            continue;
+        }
+        if f & GRAZING != 0 {
+            continue;
+        }
+        let sigma = d.noise_a + d.noise_b * z * z;
+        let noisy = z + sigma * f64::from(gauss.sample(&mut rng));
+        let raw = (noisy * to_raw).round();
+        depth_out[i] = if raw >= 1.0 && raw <= u16::MAX as f64 {
+            raw as u16
+        } else {
+            0
+        };
     }
     let r = &domain.rgb;
     let exposure = sample_range(&mut rng, r.exposure);

@@ -7,10 +7,10 @@ use nalgebra::Isometry3;
 
 use super::domain::Domain;
 use super::frame::{Camera, CameraError, CaptureInfo, FrameBuffers, RgbdFrame, check_buffers};
-use super::sensor::{CleanImages, apply_sensor_model, object_of_instance};
+use super::sensor::{CleanImages, SensorGeometry, apply_sensor_model_with, object_of_instance};
 use crate::config::CameraIntrinsics;
 use crate::render::{Instance, Intrinsics, Renderer};
-use crate::world::scene::{SUPPORT_INSTANCE, SimScene};
+use crate::world::scene::{SUPPORT_INSTANCE, SimScene, WorldLighting};
 
 /// Where the camera is when a frame is captured.
 pub type PoseSource = Box<dyn FnMut() -> Result<Isometry3<f64>, CameraError> + Send>;
@@ -42,6 +42,43 @@ pub struct SimCamera {
     seed: u64,
     next_frame: u64,
     frame_period_ns: u64,
+    /// What the renderer's images show, so that an unchanged view is not rendered again.
+    view: Option<ViewKey>,
+    /// The sensor geometry of the renderer's depth, once computed.
+    geometry: Option<SensorGeometry>,
+}
+
+/// Everything a clean render depends on. A still arm over a still world (an estimate waiting
+/// on a frame, a recording of a resting bin) sees the same clean images frame after frame:
+/// rendering them and their sensor geometry again was 60 % of a capture's 31 ms
+/// (`physcell bench daemon`, perf), nearly a core at 30 Hz on a 2-core machine. Meshes are
+/// compared by address: the scene shares them.
+#[derive(Debug, Clone, PartialEq)]
+struct ViewKey {
+    camera_pose: Isometry3<f64>,
+    objects: Vec<(u16, u32, usize, Isometry3<f64>)>,
+    supports: Vec<(usize, Isometry3<f64>)>,
+    lighting: WorldLighting,
+}
+
+impl ViewKey {
+    fn new(scene: &SimScene, camera_pose: &Isometry3<f64>) -> Self {
+        let address = |m: &Arc<crate::geometry::Mesh>| Arc::as_ptr(m) as usize;
+        ViewKey {
+            camera_pose: *camera_pose,
+            objects: scene
+                .objects
+                .iter()
+                .map(|o| (o.instance, o.object_id, address(&o.mesh), o.pose))
+                .collect(),
+            supports: scene
+                .supports
+                .iter()
+                .map(|(m, p)| (address(m), *p))
+                .collect(),
+            lighting: scene.lighting.clone(),
+        }
+    }
 }
 
 impl SimCamera {
@@ -65,6 +102,8 @@ impl SimCamera {
             seed,
             next_frame: 0,
             frame_period_ns: (1e9 / fps) as u64,
+            view: None,
+            geometry: None,
         }
     }
 
@@ -74,12 +113,18 @@ impl SimCamera {
     }
 
     /// Renders the scene from `camera_pose` without sensor effects (RGB, depth, ids stay in the
-    /// renderer; see [`Self::last_clean`]).
+    /// renderer; see [`Self::last_clean`]); nothing when the last render showed the same view.
     pub fn render_clean(&mut self, camera_pose: &Isometry3<f64>) -> Result<(), CameraError> {
         let scene = self
             .scene
             .read()
             .map_err(|_| CameraError::Capture("scene lock poisoned".into()))?;
+        let key = ViewKey::new(&scene, camera_pose);
+        if self.view.as_ref() == Some(&key) {
+            return Ok(());
+        }
+        self.view = None;
+        self.geometry = None;
         let to_cam = camera_pose.inverse();
         let mut instances: Vec<Instance<'_>> =
             Vec::with_capacity(scene.objects.len() + scene.supports.len());
@@ -99,7 +144,9 @@ impl SimCamera {
                 &lighting,
                 None,
             )
-            .map_err(|e| CameraError::Capture(e.to_string()))
+            .map_err(|e| CameraError::Capture(e.to_string()))?;
+        self.view = Some(key);
+        Ok(())
     }
 }
 
@@ -124,11 +171,15 @@ impl Camera for SimCamera {
             rgb: self.renderer.rgb().expect("render_rgb produced colour"),
             object_of_instance: &self.object_of_instance,
         };
+        let geometry = self.geometry.get_or_insert_with(|| {
+            SensorGeometry::new(&self.domain, &self.intrinsics, clean.depth)
+        });
         let frame_seed = self.seed ^ self.next_frame.wrapping_mul(0x9e37_79b9_7f4a_7c15);
-        apply_sensor_model(
+        apply_sensor_model_with(
             &self.domain,
             &self.intrinsics,
             clean,
+            geometry,
             frame_seed,
             out.depth,
             out.rgb,

@@ -106,24 +106,28 @@ fn measure(args: &DaemonBenchArgs, recording: &std::path::Path) -> anyhow::Resul
     }
     let stop = Arc::new(AtomicBool::new(false));
     let status_calls = Arc::new(AtomicU64::new(0));
-    let clients: Vec<_> = (0..args.status_clients)
+    let clients: Vec<std::thread::JoinHandle<anyhow::Result<()>>> = (0..args.status_clients)
         .map(|_| {
             let (names, stop, calls) = (shared.names.clone(), stop.clone(), status_calls.clone());
-            std::thread::spawn(move || -> anyhow::Result<()> {
-                let client = ControlClient::connect_within(&names, Duration::from_secs(60))?;
-                while !stop.load(Ordering::Relaxed) {
-                    let reply = client.call(&Command::Status, Duration::from_secs(30))?;
-                    anyhow::ensure!(reply.ok, "status: {}", reply.body);
-                    calls.fetch_add(1, Ordering::Relaxed);
-                }
-                Ok(())
-            })
+            std::thread::Builder::new()
+                .name("status-client".into())
+                .spawn(move || -> anyhow::Result<()> {
+                    let client = ControlClient::connect_within(&names, Duration::from_secs(60))?;
+                    while !stop.load(Ordering::Relaxed) {
+                        let reply = client.call(&Command::Status, Duration::from_secs(30))?;
+                        anyhow::ensure!(reply.ok, "status: {}", reply.body);
+                        calls.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Ok(())
+                })
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
     let cpu_before = thread_cpu_seconds();
     let began = Instant::now();
     let (mut latency, mut seconds, mut camera_hz) = (Vec::new(), Vec::new(), Vec::new());
     let mut replies = Vec::new();
+    // The simulator's truth: each estimated object's error to its nearest true instance.
+    let (mut rotation_deg, mut translation_mm) = (Vec::new(), Vec::new());
     for i in 0..args.estimates {
         let view = shared.cell.views[i % shared.cell.views.len()].name.clone();
         let frames = shared.health.frames.load(Ordering::Relaxed);
@@ -138,6 +142,16 @@ fn measure(args: &DaemonBenchArgs, recording: &std::path::Path) -> anyhow::Resul
                 .context("reply without latency_s")?,
         );
         seconds.push(reply["seconds"].as_f64().unwrap_or(0.0));
+        for o in reply["objects"].as_array().into_iter().flatten() {
+            let error = &o["sim_truth_error"];
+            if let (Some(r), Some(t)) = (
+                error["rotation_deg"].as_f64(),
+                error["translation_mm"].as_f64(),
+            ) {
+                rotation_deg.push(r);
+                translation_mm.push(t);
+            }
+        }
         replies.push(json!({"latency_s": reply["latency_s"], "objects": reply["objects"].as_array().map_or(0, Vec::len),
                             "stages": reply["stages"], "budget_cuts": reply["budget_cuts"]}));
     }
@@ -171,10 +185,12 @@ fn measure(args: &DaemonBenchArgs, recording: &std::path::Path) -> anyhow::Resul
         "recording": args.record == Toggle::On,
         "latency_s": summary(&latency), "pipeline_s": summary(&seconds),
         "camera_hz": {"min": camera_hz.iter().copied().fold(f64::INFINITY, f64::min), "mean": mean(&camera_hz)},
+        "capture_ms": status["camera"]["capture_ms"],
         "status_calls_per_second": status_calls.load(Ordering::Relaxed) as f64 / wall,
         "dropped_frames": recorded.as_ref().map(|r| r["dropped_frames"].clone()),
         "frames_recorded": recorded.as_ref().map(|r| r["stats"]["frames"].clone()),
         "thread_cpu_share": share,
+        "sim_truth_error": {"objects": rotation_deg.len(), "rotation_deg": summary(&rotation_deg), "translation_mm": summary(&translation_mm)},
         "per_estimate": replies,
     }))
 }

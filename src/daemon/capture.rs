@@ -13,6 +13,11 @@ use crate::camera::{Camera, FrameBuffers, RgbdFrame};
 use crate::ipc::frames::{FramePublisher, unix_ns};
 use crate::ipc::layout::TransformV1;
 
+/// The capture thread's real-time priority, below the control loop's
+/// ([`crate::robot::sim_arm::CONTROL_PRIORITY`]): at normal priority, an estimate on every core
+/// and 8 status clients took the camera from 30 to 15–21 Hz (`physcell bench daemon`).
+pub const CAPTURE_PRIORITY: i32 = 40;
+
 /// Starts the thread.
 ///
 /// # Errors
@@ -27,6 +32,9 @@ pub fn spawn(
     std::thread::Builder::new()
         .name("capture".into())
         .spawn(move || {
+            if !crate::thread_priority::request_realtime(CAPTURE_PRIORITY) {
+                tracing::debug!("capture runs without real-time priority (no permission)");
+            }
             let mut pacer = Pacer::new(period);
             while !shared.stop.load(Ordering::Acquire) {
                 let started = Instant::now();

@@ -347,7 +347,7 @@ impl Controller {
     }
 
     fn run(mut self) {
-        let realtime = request_realtime_priority();
+        let realtime = crate::thread_priority::request_realtime(CONTROL_PRIORITY);
         self.shared.realtime.store(realtime, Ordering::Relaxed);
         if !realtime {
             tracing::debug!("control loop runs without real-time priority (no permission)");
@@ -565,19 +565,13 @@ impl Controller {
 /// Most missed ticks a late wake of the control loop runs at once (50 ms at 500 Hz).
 const MAX_CATCH_UP_TICKS: u64 = 25;
 
+/// The control loop's real-time priority: above the camera's
+/// ([`crate::daemon::capture::CAPTURE_PRIORITY`]), the arm never waits for a frame.
+pub const CONTROL_PRIORITY: i32 = 50;
+
 fn sleep_until(deadline: Instant) {
     let now = Instant::now();
     if deadline > now {
         std::thread::sleep(deadline - now);
     }
-}
-
-/// Asks the OS to run the calling thread with real-time (FIFO) priority, as controller
-/// threads of real arms run; without it a loaded machine wakes the loop up to milliseconds
-/// late. Needs root or CAP_SYS_NICE; returns false (and the loop runs at normal priority)
-/// where that is not granted.
-fn request_realtime_priority() -> bool {
-    let param = libc::sched_param { sched_priority: 50 };
-    // SAFETY: plain syscall on the current thread with a valid parameter struct.
-    unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) == 0 }
 }
