@@ -1,6 +1,5 @@
 //! Thread priorities: what a cell's threads ask of the OS so that the ones a cell cannot wait
-//! for (the control loop, the camera) run first and the ones that can (the recorder's
-//! compression) yield. Linux only, as the rest of the daemon.
+//! for (the control loop, the camera) run first. Linux only, as the rest of the daemon.
 
 /// Asks the OS to run the calling thread with real-time (FIFO) priority `priority` (1–99, the
 /// higher first), as controller and camera threads of real cells run; without it a loaded
@@ -12,16 +11,4 @@ pub fn request_realtime(priority: i32) -> bool {
     };
     // SAFETY: plain syscall on the current thread with a valid parameter struct.
     unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) == 0 }
-}
-
-/// Lowers the calling thread's priority by `nice` (0–19): the thread then gets the CPU only
-/// when the others leave it some. Any process may lower its own threads; returns false if
-/// the OS refused.
-pub fn lower(nice: i32) -> bool {
-    // SAFETY: gettid takes no arguments; setpriority on our own thread id with a valid
-    // niceness (Linux applies PRIO_PROCESS with a thread id to that thread alone).
-    unsafe {
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        libc::setpriority(libc::PRIO_PROCESS, tid, nice) == 0
-    }
 }

@@ -122,7 +122,13 @@ fn wrong_types_and_missing_keys_are_parse_errors() {
 
 #[test]
 fn out_of_range_values_are_named() {
-    let cases: [(&str, &str, &str, &str); 7] = [
+    let cases: [(&str, &str, &str, &str); 8] = [
+        (
+            "sim/cell.toml",
+            "record_joint_rate_hz = 50.0",
+            "record_joint_rate_hz = 50.0\nestimate_budget_s = 0",
+            "sim/cell.toml: daemon.estimate_budget_s = 0: must be > 0",
+        ),
         (
             "calib/sim-cell/camera.toml",
             "cx = 319.5",

@@ -72,6 +72,10 @@ fn estimate(frame_id: u64) -> EstimateRecord {
             hypotheses: 0.3,
             ..StageTimes::default()
         },
+        budget_cuts: physcell::search::pipeline::BudgetCuts {
+            matching: 2,
+            search: true,
+        },
         estimate_id: 1,
         camera: "wrist".into(),
         frame_id,

@@ -816,6 +816,19 @@ fn the_polish_slides_an_object_back_along_the_surface() {
     );
 }
 
+/// One detection per instance of `view`: its visible mask, score 1.
+fn mask_detections(view: &View) -> Vec<DetectedInstance> {
+    view.instances
+        .iter()
+        .map(|(id, _, mask)| DetectedInstance {
+            object_id: *id,
+            score: 1.0,
+            bbox: [0, 0, 1, 1],
+            detection: Detection::Mask(mask.clone()),
+        })
+        .collect()
+}
+
 /// Every detection ends as an estimate or a reason: a mask of ten pixels and a mask of the
 /// wrong size have no segment, and the real objects are estimated.
 #[test]
@@ -824,16 +837,7 @@ fn every_detection_ends_as_an_estimate_or_a_reason() {
     let view = three_dependency_view();
     let assets = library_assets();
     let n = view.frame.depth.len();
-    let mut detections: Vec<DetectedInstance> = view
-        .instances
-        .iter()
-        .map(|(id, _, mask)| DetectedInstance {
-            object_id: *id,
-            score: 1.0,
-            bbox: [0, 0, 1, 1],
-            detection: Detection::Mask(mask.clone()),
-        })
-        .collect();
+    let mut detections = mask_detections(view);
     // Ten pixels: too few points for a segment.
     let mut tiny = vec![false; n];
     for p in tiny.iter_mut().skip(n / 2).take(10) {
@@ -885,4 +889,38 @@ fn every_detection_ends_as_an_estimate_or_a_reason() {
         );
         assert!(estimate.surface.plane.is_some(), "the table is found");
     }
+}
+
+/// The anytime mode returns what it has when its budget ends: with a millisecond, the matching
+/// is cut and says so, every detection still ends as an estimate or a reason (a detection
+/// left without candidates says the time ran out), and the deterministic mode cuts nothing.
+#[test]
+fn an_anytime_estimate_reports_what_its_budget_cut() {
+    use physcell::search::pipeline::{BudgetCuts, DropReason, estimate_image};
+    let view = three_dependency_view();
+    let assets = library_assets();
+    let detections = mask_detections(view);
+    let mut options = EstimateOptions {
+        budget: Some(std::time::Duration::from_millis(1)),
+        ..EstimateOptions::default()
+    };
+    options.search.max_expansions = Some(30);
+    let hurried = estimate_image(&view.frame, &detections, &assets, &options).unwrap();
+    assert!(
+        hurried.budget_cuts.matching >= 1,
+        "{:?}",
+        hurried.budget_cuts
+    );
+    assert_eq!(
+        hurried.estimates.len() + hurried.dropped.len(),
+        detections.len()
+    );
+    for d in &hurried.dropped {
+        assert_eq!(d.reason, DropReason::NoCandidate);
+        assert!(d.detail.contains("time budget"), "{}", d.detail);
+    }
+    options.budget = None;
+    let steady = estimate_image(&view.frame, &detections, &assets, &options).unwrap();
+    assert_eq!(steady.budget_cuts, BudgetCuts::default());
+    assert_eq!(steady.estimates.len(), detections.len());
 }

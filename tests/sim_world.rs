@@ -167,3 +167,70 @@ fn simulated_camera_follows_the_simulated_arm() {
     assert_eq!((at_home.frame_id, at_top.frame_id), (0, 1));
     assert!(at_top.timestamp_ns > at_home.timestamp_ns);
 }
+
+/// A still camera over a still world renders its view once and draws only the noise per
+/// frame: its frames are those of a camera that renders every frame afresh (bit for bit),
+/// and a moved object is seen at once.
+#[test]
+fn a_still_view_is_rendered_once_and_gives_the_frames_a_fresh_render_gives() {
+    let f = fixture();
+    let dove = f.library.by_name("dove_beauty_bar").unwrap();
+    let extents = dove.mesh.bounds().unwrap().extents();
+    let at = |x: f64| {
+        f.cell.config.surface_pose
+            * Isometry3::from_parts(
+                Translation3::new(x, 0.0, extents[2] / 2.0),
+                Default::default(),
+            )
+    };
+    let scene_with = |x: f64| {
+        let placements = [Placement {
+            object_id: dove.id,
+            pose: at(x),
+            resting: true,
+        }];
+        Arc::new(RwLock::new(sim_scene(
+            &f.set,
+            &placements,
+            &[f.cell.support()],
+            WorldLighting::constant(&f.cell.config.surface_pose),
+        )))
+    };
+    let top = f.cell.view("top").unwrap().camera_pose;
+    let camera_over = |scene: Arc<RwLock<physcell::world::scene::SimScene>>| {
+        SimCamera::new(
+            f.cell.config.camera.clone(),
+            f.cell.camera_domain.clone(),
+            scene,
+            Box::new(move || Ok(top)),
+            7,
+            30.0,
+        )
+    };
+    // Camera `still` keeps its view; camera `fresh` renders another view between its
+    // frames, so it renders every frame afresh.
+    let still_scene = scene_with(0.0);
+    let mut still = camera_over(still_scene.clone());
+    let mut fresh = camera_over(scene_with(0.0));
+    let elsewhere = top * Translation3::new(0.05, 0.0, 0.0);
+    for _ in 0..3 {
+        let a = still.capture().unwrap();
+        fresh.render_clean(&elsewhere).unwrap();
+        let b = fresh.capture().unwrap();
+        assert!(a.rgb == b.rgb && a.depth == b.depth, "frame {}", a.frame_id);
+    }
+    // The still camera sees a move at once.
+    let before = still.capture().unwrap();
+    still_scene.write().unwrap().objects[0].pose = at(0.05);
+    let after = still.capture().unwrap();
+    let changed = before
+        .depth
+        .iter()
+        .zip(&after.depth)
+        .filter(|(p, q)| p.abs_diff(**q) > 5)
+        .count();
+    assert!(
+        changed > 1000,
+        "{changed} pixels changed after the object moved 5 cm"
+    );
+}

@@ -116,10 +116,13 @@ pub fn apply_sensor_model_with(
     let mut gauss = Gaussian::default();
     let d = &domain.depth;
     let to_raw = 1000.0 / camera.depth_scale;
-    for i in 0..w * h {
-        let z = clean.depth[i] as f64;
-        let f = geometry.flags[i];
-        depth_out[i] = 0;
+    let pixels = depth_out[..w * h]
+        .iter_mut()
+        .zip(&clean.depth[..w * h])
+        .zip(&geometry.flags);
+    for ((out, &z), &f) in pixels {
+        let z = f64::from(z);
+        *out = 0;
         // The random draws come in the order the checks ask for them: dropout, then the
         // edge's dropout only on an edge.
         if f & IN_RANGE == 0 || rng.random::<f64>() < d.random_dropout {
@@ -134,7 +137,7 @@ pub fn apply_sensor_model_with(
         let sigma = d.noise_a + d.noise_b * z * z;
         let noisy = z + sigma * f64::from(gauss.sample(&mut rng));
         let raw = (noisy * to_raw).round();
-        depth_out[i] = if raw >= 1.0 && raw <= u16::MAX as f64 {
+        *out = if raw >= 1.0 && raw <= u16::MAX as f64 {
             raw as u16
         } else {
             0

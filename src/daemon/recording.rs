@@ -43,11 +43,6 @@ struct Dropped {
     other: AtomicU64,
 }
 
-/// How far the recorder thread lowers its priority (`nice`): its zstd compression of 1.1 MB
-/// frames at 30 Hz yields to the estimate and the camera, its bounded queue absorbing the
-/// delay (frames are dropped and counted only when the queue is full).
-const RECORDER_NICENESS: i32 = 10;
-
 /// A recording being written.
 pub struct ActiveRecording {
     path: PathBuf,
@@ -97,8 +92,6 @@ impl ActiveRecording {
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
-                // Compression can wait (its queue holds the frames); the estimate cannot.
-                crate::thread_priority::lower(RECORDER_NICENESS);
                 for item in receiver {
                     match item {
                         RecordItem::Frame(t, frame) => recorder.frame(&camera, t, &frame)?,

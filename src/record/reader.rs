@@ -39,6 +39,9 @@ pub struct RecordedFrame {
     pub frame: RgbdFrame,
 }
 
+/// The magic an MCAP file begins and ends with.
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
 impl Recording {
     /// Opens `path` and checks it is a physcell recording.
     ///
@@ -118,6 +121,11 @@ impl Recording {
                     break;
                 }
             }
+        }
+        // A cut that falls between two records reads cleanly up to it: only the missing
+        // closing magic says the file ended early.
+        if end.is_none() && !self.data.ends_with(MCAP_MAGIC) {
+            end = Some("the file ends before its footer (cut between two records)".into());
         }
         let _ = self.truncation.set(end.clone());
         Ok(end)
