@@ -155,8 +155,9 @@ pub struct EstimateOptions {
 
 /// Share of an anytime estimate's budget for the hypotheses of every detection. Each
 /// detection's matching gets an equal part of it, as many at a time as there are threads,
-/// and stops with the candidates it has or once its best LCP has converged ([`crate::pose::super4pcs::EarlyStop`]),
-/// whichever comes first, leaving the rest to the search. Chosen on a development set
+/// and stops with the candidates it has or once its best LCP has converged
+/// ([`crate::pose::super4pcs::EarlyStop`]), whichever comes first, leaving the rest to the
+/// search. Chosen on a development set
 /// (EXPERIMENTS.md, "Anytime mode"): 0.35 with the early stop kept the deterministic
 /// mode's accuracy there, 0.5 and 0.35 without it lost 3–4 mm.
 pub const MATCHING_SHARE: f64 = 0.35;
@@ -376,10 +377,7 @@ pub fn prepare_image<'a>(
         );
         times.hypotheses += started.elapsed().as_secs_f64();
     }
-    let cut = prepared
-        .iter()
-        .filter(|p| p.as_ref().is_ok_and(|p| p.cut))
-        .count();
+    let cut = matching_cut(&prepared);
     let mut image = PreparedImage {
         observation: Observation::from_surface(frame, &surface),
         objects: Vec::new(),
@@ -540,9 +538,11 @@ fn estimate_single(
         ..
     } = prepare_detections(frame, detections, assets, Method::Single, options)?;
     let (mut estimates, mut dropped) = (Vec::new(), Vec::new());
-    let mut budget_cuts = BudgetCuts::default();
+    let budget_cuts = BudgetCuts {
+        matching: matching_cut(&prepared),
+        search: false,
+    };
     for (i, p) in prepared.into_iter().enumerate() {
-        budget_cuts.matching += usize::from(p.as_ref().is_ok_and(|p| p.cut));
         match p {
             Ok(Prepared {
                 single: Some((pose, lcp)),
@@ -566,6 +566,14 @@ fn estimate_single(
         times,
         budget_cuts,
     })
+}
+
+/// Detections whose matching the anytime budget stopped.
+fn matching_cut(prepared: &[Result<Prepared, (DropReason, String)>]) -> usize {
+    prepared
+        .iter()
+        .filter(|p| p.as_ref().is_ok_and(|p| p.cut))
+        .count()
 }
 
 fn no_candidate(cut: bool) -> (DropReason, String) {
