@@ -185,16 +185,7 @@ impl ClosestPointGrid {
     #[inline]
     pub fn nearest_within(&self, query: &Point3<f64>, radius: f64) -> Option<Neighbour> {
         debug_assert!(radius <= self.reach);
-        let f = (query - self.origin) * self.inv_cell;
-        // Outside the grid (or NaN): farther than `reach` from every point.
-        if !(f.x >= 0.0 && f.y >= 0.0 && f.z >= 0.0) {
-            return None;
-        }
-        let (i, j, k) = (f.x as usize, f.y as usize, f.z as usize);
-        if i >= self.dims[0] || j >= self.dims[1] || k >= self.dims[2] {
-            return None;
-        }
-        let cell = (k * self.dims[1] + j) * self.dims[0] + i;
+        let cell = self.cell_of(query)?;
         let range = self.offsets[cell] as usize..self.offsets[cell + 1] as usize;
         let mut best = Neighbour {
             index: usize::MAX,
@@ -214,6 +205,115 @@ impl ClosestPointGrid {
         }
         (best.index != usize::MAX).then_some(best)
     }
+
+    /// The cell of `query`, `None` outside the grid (or NaN): farther than `reach` from every
+    /// point.
+    #[inline]
+    fn cell_of(&self, query: &Point3<f64>) -> Option<usize> {
+        let f = (query - self.origin) * self.inv_cell;
+        if !(f.x >= 0.0 && f.y >= 0.0 && f.z >= 0.0) {
+            return None;
+        }
+        let (i, j, k) = (f.x as usize, f.y as usize, f.z as usize);
+        (i < self.dims[0] && j < self.dims[1] && k < self.dims[2])
+            .then(|| (k * self.dims[1] + j) * self.dims[0] + i)
+    }
+
+    /// Whether a point lies within `radius` of `query` (inclusive): the same answer as
+    /// `nearest_within(query, radius).is_some()`, for `radius ≤ reach`. With a `cover` made
+    /// for this `radius` most queries are answered by their cell alone; without one (or one
+    /// for another radius) the cell's list is scanned up to the first point within reach.
+    #[inline]
+    pub fn any_within(
+        &self,
+        query: &Point3<f64>,
+        radius: f64,
+        cover: Option<&RadiusCover>,
+    ) -> bool {
+        debug_assert!(radius <= self.reach);
+        let Some(cell) = self.cell_of(query) else {
+            return false;
+        };
+        match cover.filter(|c| c.radius == radius).map(|c| c.cells[cell]) {
+            Some(CellCover::All) => true,
+            Some(CellCover::None) => false,
+            Some(CellCover::Some) | None => {
+                let radius2 = radius * radius;
+                let range = self.offsets[cell] as usize..self.offsets[cell + 1] as usize;
+                self.candidates[range]
+                    .iter()
+                    .any(|&i| (self.points[i as usize] - query).norm_squared() <= radius2)
+            }
+        }
+    }
+
+    /// Which cells have a point within `radius` (`≤ reach`) of all their queries, of none, or
+    /// of some (see [`RadiusCover`]). Costs a pass over the cells' lists: ~ms for a model.
+    pub fn radius_cover(&self, radius: f64) -> RadiusCover {
+        debug_assert!(radius <= self.reach);
+        let half = self.cell / 2.0;
+        // Margins of 1e-9 relative: a query's cell is found by rounding, so a query may sit a
+        // rounding error outside the box it is looked up in; cells this close to the radius
+        // are scanned instead.
+        let all2 = radius * radius * (1.0 - 1e-9);
+        let none2 = radius * radius * (1.0 + 1e-9);
+        let mut cells = Vec::with_capacity(self.cell_count());
+        for k in 0..self.dims[2] {
+            for j in 0..self.dims[1] {
+                for i in 0..self.dims[0] {
+                    let cell = (k * self.dims[1] + j) * self.dims[0] + i;
+                    let centre = self.origin
+                        + Vector3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * self.cell;
+                    let list = &self.candidates
+                        [self.offsets[cell] as usize..self.offsets[cell + 1] as usize];
+                    let offsets = list.iter().map(|&p| self.points[p as usize] - centre);
+                    // The list holds the nearest point of every query in the cell (within
+                    // reach): one point whose farthest corner is within the radius covers
+                    // all of them; if every point is beyond the radius from the box, none.
+                    let cover = if offsets
+                        .clone()
+                        .any(|d| d.map(|v| v.abs() + half).norm_squared() <= all2)
+                    {
+                        CellCover::All
+                    } else if offsets.clone().all(|d| to_box2(&d, half) > none2) {
+                        CellCover::None
+                    } else {
+                        CellCover::Some
+                    };
+                    cells.push(cover);
+                }
+            }
+        }
+        RadiusCover { radius, cells }
+    }
+}
+
+/// Per cell of a [`ClosestPointGrid`], whether the queries in it have a point within a fixed
+/// radius: LCP asks that of every segment point of every candidate pose (20 % of a whole
+/// `estimate --method mcts` on `pybullet_val` went to scanning cell lists for it, perf), and
+/// most cells answer it for all their queries at once.
+#[derive(Debug, Clone)]
+pub struct RadiusCover {
+    radius: f64,
+    cells: Vec<CellCover>,
+}
+
+impl RadiusCover {
+    /// The radius it answers for.
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+}
+
+/// What one cell's queries have within a [`RadiusCover`]'s radius.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum CellCover {
+    /// A point, for every query in the cell.
+    All,
+    /// No point, for any query in the cell.
+    None,
+    /// It depends on the query: scan the cell's list.
+    Some,
 }
 
 /// Squared distance from `p` (relative to a box's centre) to the box of half-edge `half`.
@@ -319,10 +419,58 @@ mod tests {
         }
         for q in [Point3::new(0.3, 0.0, 0.0), Point3::new(0.0, -0.5, 2.0)] {
             assert_eq!(grid.nearest_within(&q, reach), None);
+            assert!(!grid.any_within(&q, reach, None));
         }
         assert_eq!(
             grid.nearest_within(&Point3::new(f64::NAN, 0.0, 0.0), reach),
             None
+        );
+    }
+
+    /// `any_within` answers as `nearest_within` does, with and without a cover, including
+    /// queries at exactly the radius from a point; a cover for another radius is not used.
+    #[test]
+    fn any_within_agrees_with_the_nearest_point_with_and_without_a_cover() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let pts = model(&mut rng);
+        let tree = PointTree::new(&pts).unwrap();
+        let grid = ClosestPointGrid::new(&pts, &tree, 0.015);
+        let radius = 0.005;
+        let cover = grid.radius_cover(radius);
+        let other = grid.radius_cover(0.002);
+        let mut queries: Vec<Point3<f64>> = (0..20_000)
+            .map(|_| {
+                Point3::new(
+                    rng.random_range(-0.08..0.09),
+                    rng.random_range(-0.05..0.05),
+                    rng.random_range(-0.04..0.04),
+                )
+            })
+            .collect();
+        queries.extend(
+            pts.iter()
+                .take(200)
+                .map(|p| p + Vector3::new(radius, 0.0, 0.0)),
+        );
+        let (mut hits, mut misses) = (0, 0);
+        for q in &queries {
+            let truth = grid.nearest_within(q, radius).is_some();
+            assert_eq!(grid.any_within(q, radius, Some(&cover)), truth, "{q:?}");
+            assert_eq!(grid.any_within(q, radius, Some(&other)), truth, "{q:?}");
+            assert_eq!(grid.any_within(q, radius, None), truth, "{q:?}");
+            if truth { hits += 1 } else { misses += 1 }
+        }
+        assert!(hits > 1000 && misses > 1000, "{hits} hits, {misses} misses");
+        // Most cells are decided without a scan.
+        let decided = cover
+            .cells
+            .iter()
+            .filter(|c| **c != CellCover::Some)
+            .count();
+        assert!(
+            decided * 2 > cover.cells.len(),
+            "{decided} of {}",
+            cover.cells.len()
         );
     }
 }

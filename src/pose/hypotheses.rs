@@ -86,9 +86,10 @@ impl PoseModel {
             samples.iter().map(|s| s.position).collect(),
             samples.iter().map(|s| s.normal).collect(),
         )?;
-        let index = ModelIndex::new(&cloud)?;
+        let mut index = ModelIndex::new(&cloud)?;
         let matcher =
             matcher.unwrap_or_else(|| Super4pcsOptions::for_object_diameter(object.diameter));
+        index.cover_lcp_distance(matcher.delta);
         let table = PairTable::new(&index, matcher.model_spacing())?;
         Ok(PoseModel {
             object_id: object.id,

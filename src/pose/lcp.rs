@@ -50,7 +50,7 @@ pub(crate) fn lcp_count(
     let mut misses = 0;
     for p in segment_points {
         let q = inverse * p;
-        if model.nearest_within(&q, delta).is_some() {
+        if model.any_within(&q, delta) {
             hits += 1;
         } else {
             misses += 1;

@@ -46,6 +46,7 @@ pub mod depth;
 pub mod grid;
 pub mod hypotheses;
 pub mod icp;
+mod invariant_grid;
 pub mod kdtree;
 pub mod lcp;
 pub mod model;

@@ -6,7 +6,7 @@ use nalgebra::{Point3, Vector3};
 use thiserror::Error;
 
 use super::cloud::{PointCloud, first_non_finite};
-use super::grid::ClosestPointGrid;
+use super::grid::{ClosestPointGrid, RadiusCover};
 use super::kdtree::{Neighbour, PointTree, TreeError};
 
 /// How far (metres) the closest-point grid answers exactly: the default ICP correspondence
@@ -59,6 +59,8 @@ pub struct ModelIndex {
     normals: Vec<Vector3<f64>>,
     tree: PointTree,
     grid: ClosestPointGrid,
+    /// The grid's cover of the LCP distance, once [`ModelIndex::cover_lcp_distance`] made it.
+    lcp_cover: Option<RadiusCover>,
     diameter: f64,
 }
 
@@ -97,6 +99,7 @@ impl ModelIndex {
         Ok(Self {
             grid: ClosestPointGrid::new(&model.points, &tree, GRID_REACH),
             tree,
+            lcp_cover: None,
             points: model.points.clone(),
             normals: normals.clone(),
             diameter,
@@ -134,6 +137,25 @@ impl ModelIndex {
         } else {
             self.tree.nearest_within(query, radius)
         }
+    }
+
+    /// Whether a model point lies within `radius` of `query` (model frame, inclusive): exact,
+    /// and answered from the cell alone for most queries at the radius
+    /// [`ModelIndex::cover_lcp_distance`] prepared.
+    #[inline]
+    pub fn any_within(&self, query: &Point3<f64>, radius: f64) -> bool {
+        if radius <= self.grid.reach() {
+            self.grid.any_within(query, radius, self.lcp_cover.as_ref())
+        } else {
+            self.tree.nearest_within(query, radius).is_some()
+        }
+    }
+
+    /// Prepares [`ModelIndex::any_within`] at `radius` (the matcher's δ, which LCP scores
+    /// every candidate with). A radius beyond the grid's reach is left to the k-d tree.
+    pub fn cover_lcp_distance(&mut self, radius: f64) {
+        self.lcp_cover =
+            (radius > 0.0 && radius <= self.grid.reach()).then(|| self.grid.radius_cover(radius));
     }
 
     /// Largest distance between two model points: exact for up to 4096 points, otherwise over

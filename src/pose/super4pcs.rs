@@ -63,6 +63,7 @@ use rayon::prelude::*;
 use thiserror::Error;
 
 use super::cloud::{CloudError, PointCloud, bounding_box, voxel_keys};
+use super::invariant_grid::InvariantGrid;
 use super::lcp::lcp_count;
 use super::model::ModelIndex;
 use super::rigid::fit_rigid;
@@ -586,96 +587,6 @@ struct PairFeatures {
     beta: f64,
 }
 
-/// Dense grid over the model's bounding box holding the first set's invariant points, each
-/// stored in cell order beside its index (the scan for a query then reads memory in order,
-/// not a gather over the whole set).
-struct InvariantGrid {
-    origin: Point3<f64>,
-    cell: f64,
-    dims: [usize; 3],
-    start: Vec<u32>,
-    entries: Vec<u32>,
-    points: Vec<Point3<f64>>,
-    cell_of: Vec<u32>,
-}
-
-impl InvariantGrid {
-    fn new(lo: Point3<f64>, hi: Point3<f64>, eps: f64) -> Self {
-        // Cells of at least ε so that the 27-cell neighbourhood covers an ε-ball; at most 96
-        // per axis so a tiny ε cannot blow the grid up.
-        let ext = hi - lo;
-        let cell = eps.max(ext.max() / 96.0);
-        let origin = lo - Vector3::repeat(cell);
-        let dims = [0, 1, 2].map(|a| (ext[a] / cell).ceil() as usize + 3);
-        Self {
-            origin,
-            cell,
-            dims,
-            start: vec![0; dims[0] * dims[1] * dims[2] + 1],
-            entries: Vec::new(),
-            points: Vec::new(),
-            cell_of: Vec::new(),
-        }
-    }
-
-    fn coords(&self, p: &Point3<f64>) -> [usize; 3] {
-        let r = (p - self.origin) / self.cell;
-        [0, 1, 2].map(|a| (r[a].max(0.0) as usize).min(self.dims[a] - 1))
-    }
-
-    fn flat(&self, c: [usize; 3]) -> usize {
-        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
-    }
-
-    /// Counting sort of `points` into cells (stable: a cell keeps its points in input order).
-    fn fill(&mut self, points: &[Point3<f64>]) {
-        self.start.iter_mut().for_each(|s| *s = 0);
-        self.cell_of.clear();
-        for p in points {
-            let c = self.flat(self.coords(p));
-            self.cell_of.push(c as u32);
-            self.start[c + 1] += 1;
-        }
-        for k in 1..self.start.len() {
-            self.start[k] += self.start[k - 1];
-        }
-        self.entries.clear();
-        self.entries.resize(points.len(), 0);
-        self.points.clear();
-        self.points.resize(points.len(), Point3::origin());
-        let mut next = self.start.clone();
-        for (i, &c) in self.cell_of.iter().enumerate() {
-            let slot = &mut next[c as usize];
-            self.entries[*slot as usize] = i as u32;
-            self.points[*slot as usize] = points[i];
-            *slot += 1;
-        }
-    }
-
-    /// Calls `f` with the index of every point within `radius2.sqrt()` of `p` (`radius` at
-    /// most a cell), in the order of a scan of the 27 cells around `p`, x fastest. A cell
-    /// row's three x-neighbours are consecutive in cell order, so each row is one run.
-    fn for_each_within(&self, p: &Point3<f64>, radius2: f64, mut f: impl FnMut(usize)) {
-        let c = self.coords(p);
-        let range = |a: usize| c[a].saturating_sub(1)..=(c[a] + 1).min(self.dims[a] - 1);
-        let (x0, x1) = (c[0].saturating_sub(1), (c[0] + 1).min(self.dims[0] - 1));
-        for z in range(2) {
-            for y in range(1) {
-                let first = self.start[self.flat([x0, y, z])] as usize;
-                let last = self.start[self.flat([x1, y, z]) + 1] as usize;
-                for (q, &e) in self.points[first..last]
-                    .iter()
-                    .zip(&self.entries[first..last])
-                {
-                    if (q - p).norm_squared() <= radius2 {
-                        f(e as usize);
-                    }
-                }
-            }
-        }
-    }
-}
-
 /// Sampled segment: points and (when normal tests are on) normals.
 struct Sample {
     points: Vec<Point3<f64>>,
@@ -1094,6 +1005,53 @@ fn segment_closest(
     (gap, s, t)
 }
 
+/// Slack of [`CrossNormals`]' cosine ranges against rounding.
+const COSINE_SLACK: f64 = 1e-9;
+
+/// The four point pairs across a base's two segments, `(0, 2), (0, 3), (1, 2), (1, 3)`.
+const CROSS_PAIRS: [(usize, usize); 4] = [(0, 2), (0, 3), (1, 2), (1, 3)];
+
+/// The cosine ranges the angles between a congruent set's model normals across the base's two
+/// segments must fall in, before its fit is computed.
+///
+/// A rotation keeps angles between normals, so if the fitted pose turns each model normal to
+/// within `tol` of its observed normal (the test [`RunContext::fit_set`] makes), the angle
+/// between two model normals is within `2 tol` of the angle between the two observed ones
+/// (the triangle inequality on the sphere). The pair tables already hold the normals within
+/// each segment to this; across segments nothing did: 84 % of the sets whose distances all
+/// agree failed the normal test only after their fit, and this test drops 46 % of them before
+/// it (measured on `pybullet_val`'s first scene). It drops no set the fit would keep.
+struct CrossNormals {
+    /// Per [`CROSS_PAIRS`] entry, the admitted range `(lo, hi)` of the normals' dot product.
+    cos: [(f64, f64); 4],
+}
+
+impl CrossNormals {
+    /// The ranges for a base with unit normals `observed` and the normal tolerance `tol`.
+    fn new(observed: [Vector3<f64>; 4], tol: f64) -> Self {
+        CrossNormals {
+            cos: CROSS_PAIRS.map(|(i, j)| {
+                let between = angle(&observed[i], &observed[j]);
+                let (lo, hi) = (between - 2.0 * tol, between + 2.0 * tol);
+                // The slack keeps rounding from refusing a set (two equal unit normals can
+                // have a dot product of 1 + 2⁻⁵²).
+                (
+                    hi.min(std::f64::consts::PI).cos() - COSINE_SLACK,
+                    lo.max(0.0).cos() + COSINE_SLACK,
+                )
+            }),
+        }
+    }
+
+    /// Whether the model normals of `set` can pass the fitted-normal test.
+    fn admit(&self, normals: &[Vector3<f64>], set: [usize; 4]) -> bool {
+        CROSS_PAIRS
+            .iter()
+            .zip(&self.cos)
+            .all(|(&(i, j), &(lo, hi))| (lo..=hi).contains(&normals[set[i]].dot(&normals[set[j]])))
+    }
+}
+
 /// What every base of one matching run reads.
 struct RunContext<'a> {
     model: &'a ModelIndex,
@@ -1268,11 +1226,11 @@ impl<'a> RunContext<'a> {
         // The angle test as a dot-product range (no acos in the inner loop).
         let cos_lo = (base_angle + angle_tol).min(std::f64::consts::PI).cos();
         let cos_hi = (base_angle - angle_tol).max(0.0).cos();
-        let eps2 = self.eps * self.eps;
         let mut cross = [0.0; 16];
-        for (i, j) in [(0, 2), (0, 3), (1, 2), (1, 3)] {
+        for (i, j) in CROSS_PAIRS {
             cross[i * 4 + j] = (bp[i] - bp[j]).norm();
         }
+        let cross_normals = self.cross_normal_ranges(&base.idx);
 
         let Scratch {
             grid,
@@ -1289,7 +1247,7 @@ impl<'a> RunContext<'a> {
             e1.push(qa + (qb - qa) * base.r1);
             dir1.push((qb - qa).normalize());
         }
-        grid.fill(e1);
+        grid.fill(e1, dir1);
         fits.clear();
         let queue_limit = FIT_QUEUE_FACTOR * self.options.max_verified_per_base;
         for (n, &(c, d)) in second.iter().enumerate() {
@@ -1304,13 +1262,13 @@ impl<'a> RunContext<'a> {
             let e2 = qc + (qd - qc) * base.r2;
             let dir2 = (qd - qc).normalize();
             hits.clear();
-            grid.for_each_within(&e2, eps2, |k| {
+            grid.for_each_within(&e2, self.eps, |k, dir1| {
                 let (a, b) = first[k];
                 if a != c
                     && a != d
                     && b != c
                     && b != d
-                    && (cos_lo..=cos_hi).contains(&dir1[k].dot(&dir2))
+                    && (cos_lo..=cos_hi).contains(&dir1.dot(&dir2))
                 {
                     hits.push(k);
                 }
@@ -1322,14 +1280,26 @@ impl<'a> RunContext<'a> {
                 // The 4 cross distances are rigid invariants that the pair and invariant-point
                 // tests leave loose; holding them to the same ε as the pair lengths is ~20×
                 // cheaper than the fit it saves.
-                let cross_ok = [(0, 2), (0, 3), (1, 2), (1, 3)].iter().all(|&(i, j)| {
+                let cross_ok = CROSS_PAIRS.iter().all(|&(i, j)| {
                     ((q[set[i]] - q[set[j]]).norm() - cross[i * 4 + j]).abs() <= self.eps
                 });
-                if cross_ok && let Some(fit) = self.fit_set(set, &bp, &base.idx) {
+                let normals_ok = cross_ok
+                    && cross_normals
+                        .as_ref()
+                        .is_none_or(|r| r.admit(&self.table.normals, set));
+                if normals_ok && let Some(fit) = self.fit_set(set, &bp, &base.idx) {
                     fits.push(fit);
                 }
             }
         }
+    }
+
+    /// The cross-pair normal angles a congruent set of the base `idx` must have, `None`
+    /// without normal tests (see [`CrossNormals`]).
+    fn cross_normal_ranges(&self, idx: &[usize; 4]) -> Option<CrossNormals> {
+        let tol = self.options.max_normal_difference?;
+        let n = self.sample.normals.as_ref()?;
+        Some(CrossNormals::new(idx.map(|k| n[k]), tol))
     }
 
     /// The pose of one congruent set, if its fit and normals agree: `(rms, pose)`.
@@ -1390,5 +1360,58 @@ impl<'a> RunContext<'a> {
                 });
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    fn unit(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+        loop {
+            let v = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            );
+            if let Some(u) = v.try_normalize(1e-3) {
+                return u;
+            }
+        }
+    }
+
+    /// Model normals that a rotation turns to within the tolerance of the observed ones are
+    /// always admitted (the test only drops sets the fitted-normal test would drop), equal
+    /// normals included; normals far from any rotation of the observed ones are not.
+    #[test]
+    fn cross_normals_admit_every_set_a_rotation_explains() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let tol = 20f64.to_radians();
+        let (mut admitted, mut refused) = (0, 0);
+        for trial in 0..20_000 {
+            let model = [0; 4].map(|_| unit(&mut rng));
+            let rotation = UnitQuaternion::from_scaled_axis(unit(&mut rng) * 2.0);
+            // Observed: each rotated model normal tilted by up to `tol`.
+            let observed = model.map(|n| {
+                let r = rotation * n;
+                // A turn about an axis perpendicular to `r` moves it by the full angle.
+                let axis = r.cross(&unit(&mut rng)).normalize();
+                UnitQuaternion::from_scaled_axis(axis * rng.random_range(0.0..tol * 0.999)) * r
+            });
+            let ranges = CrossNormals::new(observed, tol);
+            assert!(ranges.admit(&model, [0, 1, 2, 3]), "trial {trial}");
+            // Identical normals throughout: the rounding case.
+            let same = [model[0]; 4];
+            assert!(CrossNormals::new(same, tol).admit(&same, [0, 1, 2, 3]));
+            // Unrelated model normals are refused often.
+            let other = [0; 4].map(|_| unit(&mut rng));
+            if ranges.admit(&other, [0, 1, 2, 3]) {
+                admitted += 1;
+            } else {
+                refused += 1;
+            }
+        }
+        assert!(refused > admitted, "{refused} refused, {admitted} admitted");
     }
 }
