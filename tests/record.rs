@@ -1,11 +1,14 @@
 //! MCAP recordings: what is written reads back through the `mcap` crate with Foxglove's
-//! schemas, a file cut short reads up to its last chunk, and other files are refused.
+//! schemas, a file cut short reads up to its last chunk, other files are refused, and a writer
+//! that falls behind counts what it drops.
 
 use std::collections::BTreeMap;
+use std::sync::Arc;
 
 use nalgebra::{Isometry3, Vector3};
 use physcell::camera::RgbdFrame;
 use physcell::config::{CameraIntrinsics, Distortion};
+use physcell::daemon::recording::{ActiveRecording, RecordItem};
 use physcell::record::writer::RecordStats;
 use physcell::record::{
     DetectionRecord, EstimateRecord, JointStatesRecord, ObjectPoseRecord, PoseRecord, RecordError,
@@ -252,4 +255,31 @@ fn files_that_are_not_physcell_recordings_are_refused() {
         Recording::open(&missing),
         Err(RecordError::Io { .. })
     ));
+}
+
+/// A writer that falls behind drops what does not fit in its queue and counts it: every frame
+/// offered is either in the file or counted as dropped, and the file reads back whole.
+#[test]
+fn a_recording_that_falls_behind_counts_every_frame_it_drops() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("behind.mcap");
+    let recording =
+        ActiveRecording::start_with_queue(&path, &session(), Default::default(), 1).unwrap();
+    let offered = 300;
+    let t0 = session().start_unix_ns;
+    let frames: Vec<Arc<RgbdFrame>> = (0..offered).map(|k| Arc::new(frame(k))).collect();
+    // Offered in a few microseconds, far faster than one frame is compressed and written.
+    for (k, f) in (0..).zip(frames) {
+        recording.offer(RecordItem::Frame(t0 + k * 33_333_333, f));
+    }
+    let summary = recording.stop().unwrap();
+    assert!(summary.dropped_frames > 0, "nothing dropped: {summary:?}");
+    assert!(summary.stats.frames > 0, "nothing written: {summary:?}");
+    assert_eq!(summary.stats.frames + summary.dropped_frames, offered);
+    let read = Recording::open(&path).unwrap();
+    assert!(read.truncated().is_none());
+    assert_eq!(
+        read.frames("wrist", None).unwrap().len() as u64,
+        summary.stats.frames
+    );
 }

@@ -7,11 +7,12 @@ mod common;
 
 use nalgebra::{Isometry3, Translation3};
 use physcell::daemon::backend::SimBackend;
+use physcell::robot::motion::TrajectoryGenerator;
 use physcell::robot::{Arm, Gripper};
 use physcell::selflearn::audit::TruthAudit;
 use physcell::selflearn::reconfigure::{
-    AttemptOutcome, Hands, KnownObject, KnownScene, ObjectGeometry, Reconfiguration,
-    ReconfigureOptions, reconfigure,
+    AttemptOutcome, Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, Phase,
+    Reconfiguration, ReconfigureOptions, reconfigure,
 };
 use physcell::world::objects::ObjectId;
 
@@ -196,4 +197,56 @@ fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
     }
     assert!(occupancy.obstacle(|_| true).is_none());
     assert!(occupancy.obstacle(|_| false).is_some());
+}
+
+/// The audit is what backs "no collision" above, so it must see one: an object put where the
+/// gripper passes halfway through a motion is reported by name, in a phase that does not
+/// touch it and even when it is the target of a phase that does not touch it; back on the
+/// table, the same motion is clean.
+#[test]
+fn the_audit_reports_an_object_in_the_arms_way() {
+    let f = common::builtin_world();
+    let cell = &f.cell;
+    let backend = SimBackend::start(cell, 2, 7).unwrap();
+    let view = cell.views.first().expect("a view").joints.clone();
+    let motion = TrajectoryGenerator::new(cell.limits.clone(), cell.control_dt())
+        .point_to_point(&cell.home, &view)
+        .unwrap();
+    let halfway = motion.position(motion.len() / 2).to_vec();
+    let tool = cell.tool_pose(&halfway);
+    let (object_id, instance, on_table) = {
+        let scene = backend.scene.read().unwrap();
+        let o = &scene.objects[1];
+        (o.object_id, o.instance, o.pose)
+    };
+    let mut audit = TruthAudit::new(
+        cell,
+        backend.scene.clone(),
+        backend.hand.clone(),
+        &backend.bodies,
+    );
+    let other = ObjectId(backend.scene.read().unwrap().objects[0].object_id);
+    assert_eq!(audit.check(Phase::Transfer, other, &motion), None);
+
+    backend.scene.write().unwrap().objects[1].pose.translation = tool.translation;
+    let name = format!("object {object_id} (instance {instance})");
+    for (phase, target) in [
+        (Phase::Transfer, other),
+        (Phase::Home, other),
+        (Phase::Transfer, ObjectId(object_id)),
+    ] {
+        let hit = audit.check(phase, target, &motion);
+        assert!(
+            hit.as_deref().is_some_and(|h| h.contains(&name)),
+            "{phase:?}, target {target:?}: {hit:?}"
+        );
+    }
+    // A phase that touches its target lets the fingers meet it.
+    assert_eq!(
+        audit.check(Phase::Approach, ObjectId(object_id), &motion),
+        None
+    );
+
+    backend.scene.write().unwrap().objects[1].pose = on_table;
+    assert_eq!(audit.check(Phase::Transfer, other, &motion), None);
 }

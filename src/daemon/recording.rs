@@ -80,6 +80,20 @@ impl ActiveRecording {
         session: &SessionInfo,
         meshes: BTreeMap<u32, Arc<Mesh>>,
     ) -> Result<Self, DaemonError> {
+        Self::start_with_queue(path, session, meshes, QUEUE)
+    }
+
+    /// [`ActiveRecording::start`] with a queue of `queue` items (at least 1) instead of the
+    /// daemon's ~2 s: a short queue shows what a writer that falls behind does.
+    ///
+    /// # Errors
+    /// The file cannot be created.
+    pub fn start_with_queue(
+        path: &Path,
+        session: &SessionInfo,
+        meshes: BTreeMap<u32, Arc<Mesh>>,
+        queue: usize,
+    ) -> Result<Self, DaemonError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|source| DaemonError::Io {
                 path: dir.display().to_string(),
@@ -88,7 +102,7 @@ impl ActiveRecording {
         }
         let mut recorder = Recorder::create(path, session, &RecorderOptions::default())?;
         let camera = session.cameras.first().cloned().unwrap_or_default();
-        let (sender, receiver) = sync_channel::<RecordItem>(QUEUE);
+        let (sender, receiver) = sync_channel::<RecordItem>(queue.max(1));
         let thread = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
