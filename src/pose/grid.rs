@@ -298,13 +298,6 @@ pub struct RadiusCover {
     cells: Vec<CellCover>,
 }
 
-impl RadiusCover {
-    /// The radius it answers for.
-    pub fn radius(&self) -> f64 {
-        self.radius
-    }
-}
-
 /// What one cell's queries have within a [`RadiusCover`]'s radius.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum CellCover {

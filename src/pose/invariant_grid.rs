@@ -30,8 +30,10 @@ pub(super) struct InvariantGrid {
     index: Vec<u32>,
     points: Vec<Point3<f64>>,
     directions: Vec<Vector3<f64>>,
-    /// Scratch of [`InvariantGrid::fill`]: each input point's cell.
+    /// Scratch of [`InvariantGrid::fill`]: each input point's cell, and each cell's next
+    /// free entry (kept so that a fill per base does not allocate).
     cell_of: Vec<u32>,
+    next: Vec<u32>,
 }
 
 impl InvariantGrid {
@@ -53,6 +55,7 @@ impl InvariantGrid {
             points: Vec::new(),
             directions: Vec::new(),
             cell_of: Vec::new(),
+            next: Vec::new(),
         }
     }
 
@@ -84,9 +87,10 @@ impl InvariantGrid {
         self.index.resize(n, 0);
         self.points.resize(n, Point3::origin());
         self.directions.resize(n, Vector3::zeros());
-        let mut next = self.start.clone();
+        self.next.clear();
+        self.next.extend_from_slice(&self.start);
         for (i, &c) in self.cell_of.iter().enumerate() {
-            let slot = &mut next[c as usize];
+            let slot = &mut self.next[c as usize];
             let e = *slot as usize;
             self.index[e] = i as u32;
             self.points[e] = points[i];
