@@ -12,15 +12,15 @@ use physcell::dataset::eval_scenes::{EvalOptions, EvaluationJob};
 use physcell::dataset::generate::DatasetSource;
 use physcell::dataset::reader::BopDataset;
 use physcell::detect::oracle::{OracleKind, oracle_detections};
+use physcell::objects::ObjectLibrary;
+use physcell::physics::ConvexCache;
+use physcell::physics::ObjectSet;
 use physcell::pose::super4pcs::Super4pcsOptions;
 use physcell::search::expand::{Placed, SearchContext, Workspace, expand};
 use physcell::search::pipeline::{Assets, EstimateOptions, prepare_image};
 use physcell::search::score::{TreePixels, render_score};
 use physcell::search::{SearchMethod, search_scene};
-use physcell::world::ConvexCache;
-use physcell::world::arrangement::{ArrangeOptions, SceneCategory};
-use physcell::world::drop::ObjectSet;
-use physcell::world::objects::ObjectLibrary;
+use physcell::sim::arrangement::{ArrangeOptions, SceneCategory};
 
 fn repo() -> std::path::PathBuf {
     std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))

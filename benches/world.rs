@@ -4,7 +4,7 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use physcell::world::{PhysicsBody, PhysicsOptions, PhysicsWorld, Support, box_body};
+use physcell::physics::{PhysicsBody, PhysicsOptions, PhysicsWorld, Support, box_body};
 
 fn table() -> Support {
     Support::Table {
@@ -58,14 +58,14 @@ fn physics(c: &mut Criterion) {
 /// The same with the built-in objects' convex decompositions (what the search and the
 /// dataset generator simulate).
 fn library_physics(c: &mut Criterion) {
-    use physcell::world::drop::ObjectSet;
-    use physcell::world::objects::ObjectLibrary;
+    use physcell::objects::ObjectLibrary;
+    use physcell::physics::ObjectSet;
     let lib = ObjectLibrary::load(std::path::Path::new(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/sim/objects"
     )))
     .expect("library");
-    let set = ObjectSet::new(&lib, &physcell::world::ConvexCache::default_location())
+    let set = ObjectSet::new(&lib, &physcell::physics::ConvexCache::default_location())
         .expect("decompositions");
     let body = |name: &str| &set.bodies[&lib.by_name(name).expect("object").id];
     let mut world = PhysicsWorld::new(&[table()], PhysicsOptions::default());

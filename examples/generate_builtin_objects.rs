@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use physcell::world::objects::{BUILTIN_SEED, generate_builtin_library};
+use physcell::objects::{BUILTIN_SEED, generate_builtin_library};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::env::args()

@@ -9,15 +9,17 @@ use std::sync::Arc;
 
 use nalgebra::Isometry3;
 
-use crate::camera::{Domain, PoseSource};
 use crate::config::{CellConfig, ConfigError, SurfaceKind, load_cell_config};
+use crate::physics::ObjectSet;
+use crate::physics::{PhysicsOptions, PhysicsWorld, Support};
 use crate::robot::{
     Arm, CollisionChecker, CollisionModel, IkOptions, IkSolver, JointTrajectory, LinkId,
-    MotionLimits, MotionPlanner, Obstacle, PlanError, PlanOptions, RobotModel, SimArm,
-    SimArmOptions, SimGripper, TrajectoryGenerator, UrdfError, ValidatedUrdf, load_urdf,
+    MotionLimits, MotionPlanner, Obstacle, PlanError, PlanOptions, RobotModel, TrajectoryGenerator,
+    UrdfError, ValidatedUrdf, load_urdf,
 };
-use crate::world::drop::{DropSpec, ObjectSet, Placement, ReleaseError, random_drop};
-use crate::world::{PhysicsOptions, PhysicsWorld, Support};
+use crate::sim::drop::{DropSpec, Placement, ReleaseError, random_drop};
+use crate::sim::{Domain, PoseSource};
+use crate::sim::{SimArm, SimArmOptions, SimGripper};
 
 /// What went wrong loading a cell.
 #[derive(Debug, thiserror::Error)]
@@ -268,7 +270,7 @@ impl Cell {
     }
 
     /// Where the wrist camera is, read live from `arm`: FK of the flange for the arm's
-    /// current joints · the hand-eye calibration. Feeds a [`crate::camera::SimCamera`].
+    /// current joints · the hand-eye calibration. Feeds a [`crate::sim::SimCamera`].
     pub fn camera_pose_source(&self, arm: Arc<dyn Arm>) -> PoseSource {
         let robot = self.robot.clone();
         let (flange, hand_eye) = (self.flange, self.config.hand_eye);
@@ -284,7 +286,7 @@ impl Cell {
     }
 
     /// Where the tool centre point is, read live from `arm` (FK of the tool link).
-    pub fn tool_pose_source(&self, arm: Arc<dyn Arm>) -> crate::world::hand::ToolPose {
+    pub fn tool_pose_source(&self, arm: Arc<dyn Arm>) -> crate::sim::hand::ToolPose {
         let robot = self.robot.clone();
         let tool = self.tool;
         let base = self.full_configuration(&self.home);

@@ -11,14 +11,15 @@ use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use physcell::cell::Cell;
-use physcell::world::arrangement::{
+use physcell::objects::ObjectId;
+use physcell::physics::ObjectSet;
+use physcell::physics::{PhysicsBody, PhysicsOptions, PhysicsWorld, Support, box_body};
+use physcell::sim::arrangement::{
     ArrangeError, ArrangeOptions, Arrangement, SceneCategory, arrange,
 };
-use physcell::world::dependency::{DependencyGraph, DependencyOptions};
-use physcell::world::drop::{DropSpec, ObjectSet, Release, ReleaseError, release_objects};
-use physcell::world::objects::ObjectId;
-use physcell::world::packing::packable;
-use physcell::world::{PhysicsBody, PhysicsOptions, PhysicsWorld, Support, box_body};
+use physcell::sim::dependency::{DependencyGraph, DependencyOptions};
+use physcell::sim::drop::{DropSpec, Release, ReleaseError, release_objects};
+use physcell::sim::packing::packable;
 
 /// The bin variant of the built-in cell.
 fn bin_cell() -> &'static Cell {
@@ -214,7 +215,7 @@ fn a_densely_packed_bin_stands_10_to_20_boxes_and_cylinders_side_by_side_in_laye
                 (0..n).any(|j| {
                     let (pi, pj) = (&a.placements[i], &a.placements[j]);
                     i != j
-                        && physcell::world::separation(
+                        && physcell::physics::separation(
                             &f.set.bodies[&pi.object_id],
                             &pi.pose,
                             &f.set.bodies[&pj.object_id],

@@ -10,7 +10,7 @@ use nalgebra::Point3;
 use physcell::dataset::models::{BopModelsError, load_bop_objects};
 use physcell::dataset::reader::BopDataset;
 use physcell::geometry::mesh_ops::MeshOps;
-use physcell::world::objects::{ObjectLibrary, ObjectModel};
+use physcell::objects::{ObjectLibrary, ObjectModel};
 
 fn builtin_library() -> ObjectLibrary {
     ObjectLibrary::load(&common::repo().join("sim/objects")).unwrap()

@@ -12,7 +12,7 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use physcell::geometry::mesh::Mesh;
 use physcell::geometry::mesh_io::{LoadOptions, load_mesh, load_mesh_with};
 use physcell::geometry::mesh_ops::{MeshOps, MeshRequirements};
-use physcell::world::objects::{
+use physcell::objects::{
     BUILTIN_SEED, ObjectError, ObjectId, ObjectLibrary, ObjectModel, generate_builtin_library,
     read_models_info,
 };

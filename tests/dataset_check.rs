@@ -7,15 +7,15 @@
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use physcell::camera::render_intrinsics;
 use physcell::config::CameraIntrinsics;
 use physcell::dataset::bop::*;
 use physcell::dataset::check::{CheckOptions, CheckReport, check_dataset};
 use physcell::dataset::reader::{BopDataset, SceneReader};
 use physcell::geometry::primitives::box_mesh;
 use physcell::geometry::{Mesh, pose_error};
+use physcell::objects::{ObjectId, ObjectLibrary, ObjectModel, Symmetries};
+use physcell::render::render_intrinsics;
 use physcell::render::{Instance, Renderer};
-use physcell::world::objects::{ObjectId, ObjectLibrary, ObjectModel, Symmetries};
 
 const W: u32 = 160;
 const H: u32 = 120;

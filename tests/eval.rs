@@ -15,8 +15,8 @@ use physcell::dataset::models::load_bop_objects;
 use physcell::dataset::reader::BopDataset;
 use physcell::dataset::results::{ResultRow, write_results};
 use physcell::eval::{EvalError, EvalJob, EvalOptions, Evaluation};
-use physcell::world::arrangement::{ArrangeOptions, SceneCategory};
-use physcell::world::objects::ObjectLibrary;
+use physcell::objects::ObjectLibrary;
+use physcell::sim::arrangement::{ArrangeOptions, SceneCategory};
 
 /// One scene per table-top category, generated once into `target/` and reused across runs
 /// (generation resumes: finished scenes with the same parameters are kept).
@@ -146,7 +146,7 @@ fn a_known_turn_about_the_model_z_is_that_rotation_error() {
     let all = targets(root);
     let t = best_target(&all, |t| {
         library
-            .get(physcell::world::objects::ObjectId(t.gt.obj_id))
+            .get(physcell::objects::ObjectId(t.gt.obj_id))
             .is_some_and(|o| o.symmetries.is_empty())
     });
     let angle = 20f64.to_radians();
@@ -171,12 +171,12 @@ fn a_turn_by_the_objects_own_symmetry_is_no_error() {
     let all = targets(root);
     let symmetric = |t: &Target| {
         library
-            .get(physcell::world::objects::ObjectId(t.gt.obj_id))
+            .get(physcell::objects::ObjectId(t.gt.obj_id))
             .is_some_and(|o| !o.symmetries.is_empty())
     };
     let t = best_target(&all, symmetric);
     let object = library
-        .get(physcell::world::objects::ObjectId(t.gt.obj_id))
+        .get(physcell::objects::ObjectId(t.gt.obj_id))
         .unwrap();
     let s = match object.symmetries.continuous.first() {
         Some(c) => c.at(1.0),

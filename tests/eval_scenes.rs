@@ -11,7 +11,7 @@ use physcell::dataset::bop::read_scene_annotations;
 use physcell::dataset::check::{CheckOptions, check_dataset};
 use physcell::dataset::eval_scenes::{EvalOptions, EvaluationJob};
 use physcell::dataset::generate::DatasetSource;
-use physcell::world::arrangement::{ArrangeOptions, SceneCategory};
+use physcell::sim::arrangement::{ArrangeOptions, SceneCategory};
 
 #[test]
 fn each_category_gets_its_support_order_and_every_object_in_every_image() {

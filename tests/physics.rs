@@ -4,7 +4,7 @@
 mod common;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use physcell::world::{
+use physcell::physics::{
     PhysicsBody, PhysicsOptions, PhysicsWorld, Support, box_body, convex_decomposition,
 };
 use rand::RngExt;
@@ -230,7 +230,7 @@ fn convex_decomposition_splits_a_non_convex_object_and_it_rests() {
 #[test]
 fn convex_decompositions_are_cached_on_disk_and_survive_corruption() {
     use physcell::geometry::Mesh;
-    use physcell::world::{ConvexCache, DecompositionParams};
+    use physcell::physics::{ConvexCache, DecompositionParams};
     let (positions, triangles) = l_prism();
     let mesh = Mesh {
         normals: vec![[0.0, 0.0, 1.0]; positions.len()],

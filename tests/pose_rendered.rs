@@ -12,16 +12,16 @@ use std::collections::BTreeMap;
 use physcell::camera::RgbdFrame;
 use physcell::dataset::labels::Listed;
 use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
+use physcell::objects::ObjectId;
+use physcell::physics::PhysicsWorld;
 use physcell::pose::cluster::ClusterOptions;
 use physcell::pose::hypotheses::{PoseModel, object_hypotheses, single_object_pose};
 use physcell::pose::icp::{IcpOptions, IcpWorkspace};
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
 use physcell::pose::super4pcs::Super4pcsOptions;
-use physcell::world::PhysicsWorld;
-use physcell::world::drop::{DropSpec, random_drop, sim_scene};
-use physcell::world::objects::ObjectId;
-use physcell::world::scene::WorldLighting;
+use physcell::sim::drop::{DropSpec, random_drop, sim_scene};
+use physcell::sim::scene::WorldLighting;
 
 /// A seen instance: its segment's frame and mask, object and true pose.
 struct Case {
@@ -178,8 +178,8 @@ fn linemod_and_apc_meshes_are_recovered_from_rendered_views() {
     use nalgebra::{Isometry3, Translation3};
     use physcell::geometry::mesh_io::load_mesh;
     use physcell::geometry::mesh_ops::MeshOps;
-    use physcell::world::objects::{ObjectModel, Symmetries};
-    use physcell::world::scene::PlacedObject;
+    use physcell::objects::{ObjectModel, Symmetries};
+    use physcell::sim::scene::PlacedObject;
     use std::sync::Arc;
 
     let f = fixture();

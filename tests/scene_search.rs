@@ -18,6 +18,7 @@ use physcell::dataset::reader::BopDataset;
 use physcell::detect::DetectedInstance;
 use physcell::geometry::mesh_ops::MeshOps;
 use physcell::geometry::uniform_rotation;
+use physcell::objects::ObjectId;
 use physcell::pose::hypotheses::PoseModel;
 use physcell::pose::plane::Plane;
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, frame_surface_plane};
@@ -27,8 +28,7 @@ use physcell::search::pipeline::{Assets, EstimateOptions, prepare_image};
 use physcell::search::problem::{Observation, SearchObject, observed_pixels};
 use physcell::search::score::{TreePixels, render_score};
 use physcell::search::{SceneEstimate, SearchError, SearchMethod, SearchOptions, search_scene};
-use physcell::world::arrangement::{ArrangeOptions, SceneCategory};
-use physcell::world::objects::ObjectId;
+use physcell::sim::arrangement::{ArrangeOptions, SceneCategory};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -104,7 +104,7 @@ fn library_assets() -> Assets {
 /// The library's assets with a matcher of at most `bases` bases per segment.
 fn library_assets_with_bases(bases: usize) -> Assets {
     let cache =
-        physcell::world::ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
+        physcell::physics::ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
     let matcher = physcell::pose::super4pcs::Super4pcsOptions::deterministic(bases, 0);
     Assets::new(&common::builtin_world().library, &cache, &matcher).unwrap()
 }
@@ -574,7 +574,7 @@ fn the_settle_is_kept_only_where_it_fits_the_points() {
     };
     let settle = |table_height: f64, hypothesis: Isometry3<f64>| {
         let mut observation = base.clone();
-        observation.supports = vec![physcell::world::Support::Table {
+        observation.supports = vec![physcell::physics::Support::Table {
             pose: Isometry3::translation(0.0, 0.0, table_height),
             extent: [4.0, 4.0],
             thickness: 0.05,

@@ -9,14 +9,14 @@ use std::sync::atomic::Ordering;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use physcell::geometry::mesh_ops::MeshOps;
 use physcell::geometry::primitives::box_mesh;
+use physcell::objects::{ObjectId, ObjectModel, Symmetries};
+use physcell::physics::{Support, box_body};
 use physcell::pose::hypotheses::PoseModel;
 use physcell::render::{Instance, Intrinsics, Renderer, Roi};
 use physcell::search::SearchOptions;
 use physcell::search::expand::{Placed, SearchContext, Workspace, expand};
 use physcell::search::problem::{Observation, SearchObject};
 use physcell::search::score::{TreePixels, render_score};
-use physcell::world::objects::{ObjectId, ObjectModel, Symmetries};
-use physcell::world::{Support, box_body};
 
 #[path = "support/counting_alloc.rs"]
 mod counting_alloc;

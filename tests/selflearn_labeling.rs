@@ -13,8 +13,9 @@ use physcell::camera::RgbdFrame;
 use physcell::dataset::labels::UNLABELED_CLASS;
 use physcell::dataset::render_scene::LabeledImage;
 use physcell::detect::average_precision::iou;
-use physcell::detect::sim_mask::SimMaskDetector;
 use physcell::detect::{DetectedInstance, Detector, DetectorInput};
+use physcell::objects::ObjectId;
+use physcell::physics::PhysicsWorld;
 use physcell::pose::hypotheses::PoseModel;
 use physcell::render::Renderer;
 use physcell::selflearn::labeling::{
@@ -22,11 +23,10 @@ use physcell::selflearn::labeling::{
     depth_agreement_over, fuse_views, project_labels, register_fused,
 };
 use physcell::selflearn::round::{labeling_model, labeling_models};
-use physcell::world::PhysicsWorld;
-use physcell::world::drop::{DropSpec, random_drop, sim_scene};
-use physcell::world::objects::ObjectId;
-use physcell::world::scene::SimScene;
-use physcell::world::scene::WorldLighting;
+use physcell::sim::drop::{DropSpec, random_drop, sim_scene};
+use physcell::sim::mask_detector::SimMaskDetector;
+use physcell::sim::scene::SimScene;
+use physcell::sim::scene::WorldLighting;
 use std::sync::atomic::AtomicBool;
 
 fn mask_iou(a: &[u8], b: &[u8]) -> f64 {
@@ -104,7 +104,7 @@ fn observe(world: SimScene) -> Observed {
 /// [`observe`]).
 fn observe_alone(object_id: ObjectId, pose: nalgebra::Isometry3<f64>) -> Observed {
     let f = fixture();
-    let placements = [physcell::world::drop::Placement {
+    let placements = [physcell::sim::drop::Placement {
         object_id,
         pose,
         resting: true,

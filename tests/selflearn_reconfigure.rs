@@ -6,7 +6,7 @@
 mod common;
 
 use nalgebra::{Isometry3, Translation3};
-use physcell::daemon::backend::SimBackend;
+use physcell::objects::ObjectId;
 use physcell::robot::motion::TrajectoryGenerator;
 use physcell::robot::{Arm, Gripper};
 use physcell::selflearn::audit::TruthAudit;
@@ -14,7 +14,7 @@ use physcell::selflearn::reconfigure::{
     AttemptOutcome, Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, Phase,
     Reconfiguration, ReconfigureOptions, reconfigure,
 };
-use physcell::world::objects::ObjectId;
+use physcell::sim::backend::SimBackend;
 
 fn truth(backend: &SimBackend) -> Vec<KnownObject> {
     backend
@@ -125,7 +125,7 @@ fn a_grasp_from_a_wrong_pose_misses_and_leaves_the_object() {
 fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
     use physcell::selflearn::labeling::SurfaceBounds;
     use physcell::selflearn::occupancy::{Occupancy, OccupancyOptions};
-    use physcell::world::scene::WorldLighting;
+    use physcell::sim::scene::WorldLighting;
 
     let f = common::builtin_world();
     let cell = &f.cell;
@@ -147,13 +147,12 @@ fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
     assert!(!centres.is_empty());
     // Every object on the surface has occupied voxels inside its box; every voxel is near
     // some object (the table and the sensor's noise leave none).
-    let near =
-        |c: &nalgebra::Point3<f64>, o: &physcell::world::scene::PlacedObject, margin: f64| {
-            use physcell::geometry::mesh_ops::MeshOps;
-            let b = o.mesh.bounds().unwrap();
-            let p = o.pose.inverse() * c;
-            (0..3).all(|k| p[k] >= b.min[k] - margin && p[k] <= b.max[k] + margin)
-        };
+    let near = |c: &nalgebra::Point3<f64>, o: &physcell::sim::scene::PlacedObject, margin: f64| {
+        use physcell::geometry::mesh_ops::MeshOps;
+        let b = o.mesh.bounds().unwrap();
+        let p = o.pose.inverse() * c;
+        (0..3).all(|k| p[k] >= b.min[k] - margin && p[k] <= b.max[k] + margin)
+    };
     let on_surface: Vec<_> = world
         .objects
         .iter()

@@ -8,12 +8,13 @@ use common::builtin_world as fixture;
 use std::sync::{Arc, RwLock};
 
 use nalgebra::{Isometry3, Translation3};
-use physcell::camera::{Camera, SimCamera};
+use physcell::camera::Camera;
 use physcell::cell::Cell;
 use physcell::geometry::mesh_ops::MeshOps;
-use physcell::world::PhysicsWorld;
-use physcell::world::drop::{DropSpec, Placement, random_drop, sim_scene};
-use physcell::world::scene::WorldLighting;
+use physcell::physics::PhysicsWorld;
+use physcell::sim::SimCamera;
+use physcell::sim::drop::{DropSpec, Placement, random_drop, sim_scene};
+use physcell::sim::scene::WorldLighting;
 
 fn drop_spec(cell: &Cell) -> DropSpec {
     DropSpec {
@@ -119,7 +120,7 @@ fn simulated_camera_sees_a_box_at_its_analytic_depth() {
         (clean_depth[corner] as f64 - top.translation.z).abs() < 1e-3,
         "depth is z, not range"
     );
-    assert_eq!(ids[corner], physcell::world::scene::SUPPORT_INSTANCE);
+    assert_eq!(ids[corner], physcell::sim::scene::SUPPORT_INSTANCE);
     // The visible bar covers its projected top face (≈ fx·w/z by fx·h/z pixels).
     let visible = ids.iter().filter(|&&id| id == 1).count() as f64;
     let projected = (k.fx * extents[0] / expected_top) * (k.fy * extents[1] / expected_top);
@@ -197,7 +198,7 @@ fn a_still_view_is_rendered_once_and_gives_the_frames_a_fresh_render_gives() {
         )))
     };
     let top = f.cell.view("top").unwrap().camera_pose;
-    let camera_over = |scene: Arc<RwLock<physcell::world::scene::SimScene>>| {
+    let camera_over = |scene: Arc<RwLock<physcell::sim::scene::SimScene>>| {
         SimCamera::new(
             f.cell.config.camera.clone(),
             f.cell.camera_domain.clone(),

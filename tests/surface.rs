@@ -7,12 +7,12 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use physcell::camera::RgbdFrame;
 use physcell::config::{CameraIntrinsics, Distortion};
+use physcell::physics::Support;
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment};
 use physcell::pose::surface::{
     CalibratedSurface, FrameSurface, SurfaceMode, SurfaceOptions, SurfaceSource, find_surface,
 };
 use physcell::search::problem::Observation;
-use physcell::world::Support;
 
 const W: u32 = 320;
 const H: u32 = 240;

@@ -8,15 +8,15 @@ use clap::Subcommand;
 
 use super::progress::scenes_bar;
 
-use physcell::camera::Domain;
 use physcell::cell::Cell;
 use physcell::dataset::check::{CheckOptions, check_dataset};
 use physcell::dataset::generate::{
     DatasetSource, GenerationJob, GenerationMode, GenerationOptions,
 };
-use physcell::world::ConvexCache;
-use physcell::world::drop::ObjectSet;
-use physcell::world::objects::ObjectLibrary;
+use physcell::objects::ObjectLibrary;
+use physcell::physics::ConvexCache;
+use physcell::physics::ObjectSet;
+use physcell::sim::Domain;
 
 #[derive(Debug, Subcommand)]
 pub enum DatasetCommand {

@@ -20,16 +20,17 @@ use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
 use physcell::geometry::{pose_error, quat_wxyz};
 use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
+use physcell::objects::{ObjectId, ObjectLibrary};
+use physcell::physics::ConvexCache;
+use physcell::physics::ObjectSet;
 use physcell::pose::cluster::ClusterOptions;
 use physcell::pose::hypotheses::{PoseModel, object_hypotheses};
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
 use physcell::pose::super4pcs::Super4pcsOptions;
 use physcell::robot::{Arm, Gripper};
-use physcell::world::ConvexCache;
-use physcell::world::drop::{ObjectSet, sim_scene};
-use physcell::world::objects::{ObjectId, ObjectLibrary};
-use physcell::world::scene::WorldLighting;
+use physcell::sim::drop::sim_scene;
+use physcell::sim::scene::WorldLighting;
 
 pub fn run(cell_path: &Path, recordings: Option<&Path>, json_out: bool) -> anyhow::Result<i32> {
     let cell = Cell::load(cell_path)?;

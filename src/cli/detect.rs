@@ -16,7 +16,7 @@ use physcell::detect::average_precision::{ApOptions, ApReport};
 use physcell::detect::draw::draw_detections;
 use physcell::detect::evaluate::evaluate_split;
 use physcell::eval::overlay::write_overlay;
-use physcell::world::objects::ObjectId;
+use physcell::objects::ObjectId;
 
 use super::progress::images_bar;
 

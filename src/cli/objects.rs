@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use clap::Subcommand;
 use serde_json::json;
 
-use physcell::world::objects::ObjectLibrary;
+use physcell::objects::ObjectLibrary;
 
 #[derive(Debug, Subcommand)]
 pub enum ObjectsCommand {

@@ -12,8 +12,8 @@ use serde_json::json;
 use physcell::config::load_cell_config;
 use physcell::daemon::parse_method;
 use physcell::daemon::perception::{Perceiver, settings};
+use physcell::objects::ObjectLibrary;
 use physcell::record::{EstimateRecord, Recording};
-use physcell::world::objects::ObjectLibrary;
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {

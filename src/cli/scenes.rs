@@ -12,10 +12,10 @@ use physcell::cell::Cell;
 use physcell::config::SurfaceKind;
 use physcell::dataset::eval_scenes::{EvalOptions, EvaluationJob};
 use physcell::dataset::generate::DatasetSource;
-use physcell::world::ConvexCache;
-use physcell::world::arrangement::{ArrangeOptions, SceneCategory};
-use physcell::world::drop::ObjectSet;
-use physcell::world::objects::ObjectLibrary;
+use physcell::objects::ObjectLibrary;
+use physcell::physics::ConvexCache;
+use physcell::physics::ObjectSet;
+use physcell::sim::arrangement::{ArrangeOptions, SceneCategory};
 
 #[derive(Debug, Subcommand)]
 pub enum ScenesCommand {

@@ -14,15 +14,15 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use physcell::cell::Cell;
-use physcell::daemon::backend::SimBackend;
 use physcell::daemon::{BackgroundDaemon, Daemon, DaemonOptions};
-use physcell::detect::sim_mask::open_live_detector;
 use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
 use physcell::selflearn::grade::grade_round;
 use physcell::selflearn::labeling::LabelingOptions;
 use physcell::selflearn::round::{RoundAssets, label_round, labeling_models};
 use physcell::selflearn::session::append_round;
+use physcell::sim::backend::SimBackend;
+use physcell::sim::mask_detector::open_live_detector;
 
 /// `physcell selflearn …`: a session, or one labeling round.
 #[derive(Debug, Args)]

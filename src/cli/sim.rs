@@ -9,14 +9,16 @@ use rand::SeedableRng;
 use serde_json::json;
 
 use super::args::numbers_n;
-use physcell::camera::{Camera, Domain, SimCamera};
+use physcell::camera::Camera;
 use physcell::cell::Cell;
 use physcell::dataset::bop::{encode_png_u8, encode_png_u16, write_atomic, write_json_atomic};
 use physcell::geometry::{matrix_row_major, quat_wxyz};
-use physcell::world::ConvexCache;
-use physcell::world::drop::{ObjectSet, Placement, sim_scene};
-use physcell::world::objects::ObjectLibrary;
-use physcell::world::scene::{SUPPORT_INSTANCE, WorldLighting};
+use physcell::objects::ObjectLibrary;
+use physcell::physics::ConvexCache;
+use physcell::physics::ObjectSet;
+use physcell::sim::drop::{Placement, sim_scene};
+use physcell::sim::scene::{SUPPORT_INSTANCE, WorldLighting};
+use physcell::sim::{Domain, SimCamera};
 
 #[derive(Debug, Subcommand)]
 pub enum SimCommand {

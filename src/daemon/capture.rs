@@ -14,7 +14,7 @@ use crate::ipc::frames::{FramePublisher, unix_ns};
 use crate::ipc::layout::TransformV1;
 
 /// The capture thread's real-time priority, below the control loop's
-/// ([`crate::robot::sim_arm::CONTROL_PRIORITY`]): at normal priority, an estimate on every core
+/// ([`crate::sim::arm::CONTROL_PRIORITY`]): at normal priority, an estimate on every core
 /// and 8 status clients took the camera from 30 to 15–21 Hz (`physcell bench daemon`).
 pub const CAPTURE_PRIORITY: i32 = 40;
 

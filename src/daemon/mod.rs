@@ -17,7 +17,6 @@
 //! the blocking pool, so status requests are answered while an estimate runs. A failed job
 //! is answered with an error and logged; the daemon keeps serving.
 
-pub mod backend;
 pub mod capture;
 pub mod jobs;
 pub mod joints;
@@ -153,7 +152,7 @@ pub struct Shared {
     /// The wrist camera's id.
     pub camera_id: String,
     /// Arm, gripper, world.
-    pub backend: backend::SimBackend,
+    pub backend: crate::sim::backend::SimBackend,
     /// Id + 1 of the latest frame published (0: none yet).
     latest_id: AtomicU64,
     /// The latest frame copied for in-process consumers (see [`Shared::frame_wanted`]), and
@@ -341,7 +340,8 @@ impl Daemon {
                 "estimate budget {b} s: must be a positive number of seconds"
             )));
         }
-        let backend = backend::SimBackend::start(&cell, config.sim_objects, config.seed)?;
+        let backend =
+            crate::sim::backend::SimBackend::start(&cell, config.sim_objects, config.seed)?;
         let detector = options.detector.clone().unwrap_or(config.detector.clone());
         let session = SessionInfo {
             physcell_version: env!("CARGO_PKG_VERSION").into(),

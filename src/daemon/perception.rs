@@ -7,24 +7,24 @@ use std::collections::BTreeMap;
 use serde_json::{Value, json};
 
 use super::DaemonError;
-use super::backend::SimBackend;
 use crate::camera::RgbdFrame;
 use crate::cell::cell_supports;
 use crate::config::CellConfig;
-use crate::detect::sim_mask::open_live_detector;
 use crate::detect::{DetectedInstance, Detector, DetectorInput};
 use crate::ipc::frames::unix_ns;
 use crate::ipc::layout::{MAX_POSES, PoseArrayV1, PoseEstimateV1, TransformV1, pose_status};
 use crate::ipc::services::SamplePublisher;
+use crate::objects::{ObjectId, ObjectLibrary};
+use crate::physics::ConvexCache;
+use crate::physics::Support;
 use crate::pose::shape_symmetry::{ShapeSymmetries, error_up_to, shape_symmetries};
 use crate::pose::super4pcs::Super4pcsOptions;
 use crate::pose::surface::{CalibratedSurface, SurfaceMode};
 use crate::record::{DetectionRecord, DroppedRecord, EstimateRecord, ObjectPoseRecord, PoseRecord};
 use crate::search::pipeline::{Assets, EstimateOptions, Method, estimate_image};
-use crate::world::ConvexCache;
-use crate::world::Support;
-use crate::world::objects::{ObjectId, ObjectLibrary};
-use crate::world::scene::SimScene;
+use crate::sim::backend::SimBackend;
+use crate::sim::mask_detector::open_live_detector;
+use crate::sim::scene::SimScene;
 
 /// Render agreement below which an estimate is published as low confidence.
 pub const CONFIDENT_SCORE: f64 = 0.5;

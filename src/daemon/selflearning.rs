@@ -16,7 +16,7 @@ use super::{DaemonError, Shared, lock};
 use crate::camera::Camera;
 use crate::cell::Cell;
 use crate::detect::Detector;
-use crate::detect::sim_mask::open_live_detector;
+use crate::objects::ObjectId;
 use crate::pose::hypotheses::PoseModel;
 use crate::selflearn::audit::TruthAudit;
 use crate::selflearn::grade::{LabelGrade, grade_round};
@@ -27,9 +27,9 @@ use crate::selflearn::reconfigure::{
 use crate::selflearn::retrain::RetrainSettings;
 use crate::selflearn::round::{Round, RoundAssets, labeling_models};
 use crate::selflearn::session::{RoundReport, SessionCell, SessionSettings, run_session};
+use crate::sim::mask_detector::open_live_detector;
+use crate::sim::scene::SimScene;
 use crate::train::TrainOptions;
-use crate::world::objects::ObjectId;
-use crate::world::scene::SimScene;
 
 /// A placed object that settles farther than this from where it was released did not land
 /// as planned, m.

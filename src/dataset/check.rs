@@ -32,11 +32,11 @@ use super::reader::{
     BopDataset, InstanceMasks, Mask, SceneReader, read_dataset_info_if_present,
     read_models_info_if_present,
 };
-use crate::camera::render_intrinsics;
 use crate::geometry::Mesh;
 use crate::geometry::mesh_io::{LoadOptions, load_mesh_with};
+use crate::objects::ObjectId;
+use crate::render::render_intrinsics;
 use crate::render::{Instance, Renderer, Roi};
-use crate::world::objects::ObjectId;
 
 /// What the check tolerates.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -210,7 +210,7 @@ struct Checker {
     report: CheckReport,
     /// Our generator's output (has `dataset_info.json`): our exact box and count definitions.
     ours: bool,
-    models_info: Option<BTreeMap<ObjectId, crate::world::objects::ModelInfo>>,
+    models_info: Option<BTreeMap<ObjectId, crate::objects::ModelInfo>>,
     /// Per object id, its mesh in metres; `None` once loading it failed (reported once).
     meshes: BTreeMap<u32, Option<Mesh>>,
     renderer: Renderer,

@@ -7,7 +7,7 @@
 //! indices], ...], "seed", ...}`, where a gt index is the object's index in every image's
 //! `scene_gt.json` list (evaluation images list every object, seen or not). The layers of
 //! `dependency_order` come from the physics: an object depends on another when removing the
-//! other makes it move (see [`crate::world::dependency`]).
+//! other makes it move (see [`crate::sim::dependency`]).
 //!
 //! Like training datasets, scenes are generated in parallel, deterministically per scene and
 //! resumably (see [`super::scene_folder`]).
@@ -24,10 +24,10 @@ use super::generate::{DatasetSource, GenerateError, OutputFolder, prepare_output
 use super::labels::Listed;
 use super::render_scene::{ImageRenderer, ImageSpec, sample_albedo_gains};
 use super::scene_runner::{GeneratedScene, RunSummary, SceneReport, run_scenes};
-use crate::world::arrangement::{ArrangeError, ArrangeOptions, SceneCategory, arrange};
-use crate::world::drop::{DropSpec, sim_scene};
-use crate::world::scene::WorldLighting;
-use crate::world::{PhysicsWorld, Support};
+use crate::physics::{PhysicsWorld, Support};
+use crate::sim::arrangement::{ArrangeError, ArrangeOptions, SceneCategory, arrange};
+use crate::sim::drop::{DropSpec, sim_scene};
+use crate::sim::scene::WorldLighting;
 
 /// The split folder evaluation scenes are written to.
 pub const TEST_SPLIT: &str = "test";
@@ -84,7 +84,7 @@ pub struct EvalInfo {
 }
 
 fn default_packed_instances() -> [usize; 2] {
-    crate::world::packing::PackOptions::default().instances
+    crate::sim::packing::PackOptions::default().instances
 }
 
 fn default_world_pose() -> bool {

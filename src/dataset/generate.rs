@@ -29,17 +29,16 @@ use super::labels::Listed;
 use super::render_scene::{ImageRenderer, ImageSpec, LabeledImage, sample_albedo_gains};
 use super::scene_folder::{finished_scenes, remove_partial_scenes};
 use super::scene_runner::{GeneratedScene, RunSummary, SceneReport, run_scenes};
-use crate::camera::Domain;
 use crate::cell::Cell;
 use crate::geometry::mesh_ops::MeshOps;
 use crate::geometry::uniform_rotation;
+use crate::objects::{ObjectError, ObjectId, ObjectLibrary};
+use crate::physics::ObjectSet;
+use crate::physics::{PhysicsWorld, Support};
 use crate::render::RenderError;
-use crate::world::drop::{
-    DropSpec, ObjectSet, ReleaseError, random_drop, random_subset, sim_scene,
-};
-use crate::world::objects::{ObjectError, ObjectId, ObjectLibrary};
-use crate::world::scene::{PlacedObject, WorldLighting};
-use crate::world::{PhysicsWorld, Support};
+use crate::sim::Domain;
+use crate::sim::drop::{DropSpec, ReleaseError, random_drop, random_subset, sim_scene};
+use crate::sim::scene::{PlacedObject, WorldLighting};
 
 /// How object poses and lighting are chosen.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -130,7 +129,7 @@ pub enum GenerateError {
         /// Scene id.
         scene: u32,
         /// Why.
-        source: crate::world::arrangement::ArrangeError,
+        source: crate::sim::arrangement::ArrangeError,
     },
     /// A render was refused.
     #[error("scene {scene}: {source}")]

@@ -17,7 +17,7 @@ use super::reader::BopDataset;
 use crate::geometry::mesh::Mesh;
 use crate::geometry::mesh_io::{LoadOptions, MeshError, load_mesh_with};
 use crate::geometry::mesh_ops::{MeshOps, MeshRequirements};
-use crate::world::objects::{
+use crate::objects::{
     ContinuousSymmetry, ModelInfo, ObjectError, ObjectId, ObjectLibrary, ObjectModel, Symmetries,
     geodesic_angle,
 };
@@ -195,7 +195,7 @@ fn symmetries_of(info: &ModelInfo) -> Result<Symmetries, (String, String)> {
             ));
         }
         // Through the quaternion, not `Rotation3::from_matrix`, which fails on exact half
-        // turns (see `world::objects::file`), the commonest symmetries.
+        // turns (see `objects::file`), the commonest symmetries.
         let s = Isometry3::from_parts(
             Translation3::from(Vector3::new(h[(0, 3)], h[(1, 3)], h[(2, 3)]) / MM_PER_M),
             UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),

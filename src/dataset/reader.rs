@@ -21,7 +21,7 @@ use super::bop::{
 };
 use crate::camera::RgbdFrame;
 use crate::config::CameraIntrinsics;
-use crate::world::objects::{ModelInfo, ObjectError, ObjectId, read_models_info};
+use crate::objects::{ModelInfo, ObjectError, ObjectId, read_models_info};
 
 /// A BOP dataset folder: its splits, their scenes and the object models' info.
 #[derive(Debug, Clone)]

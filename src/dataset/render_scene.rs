@@ -6,12 +6,12 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::labels::{ImageLabels, LabelInstance, Listed, label_image, projected_roi};
-use crate::camera::{
-    CleanImages, Domain, RgbdFrame, apply_sensor_model, object_of_instance, render_intrinsics,
-};
+use crate::camera::RgbdFrame;
 use crate::config::CameraIntrinsics;
+use crate::render::render_intrinsics;
 use crate::render::{Instance, RenderError, Renderer};
-use crate::world::scene::{PlacedObject, SUPPORT_INSTANCE, SimScene, WorldLighting};
+use crate::sim::scene::{PlacedObject, SUPPORT_INSTANCE, SimScene, WorldLighting};
+use crate::sim::{CleanImages, Domain, apply_sensor_model, object_of_instance};
 
 /// A rendered, labeled image.
 #[derive(Debug, Clone, PartialEq)]

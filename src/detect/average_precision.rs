@@ -31,7 +31,7 @@ use std::collections::BTreeMap;
 
 use super::{DetectedInstance, most_likely_per_object};
 use crate::dataset::bop::{GtEntry, GtInfoEntry};
-use crate::world::objects::ObjectId;
+use crate::objects::ObjectId;
 
 /// A box `[x, y, width, height]` in pixels, covering columns `x ..= x + width − 1` and rows
 /// `y ..= y + height − 1`; a width or height ≤ 0 covers no pixel.

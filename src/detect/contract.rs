@@ -15,8 +15,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::objects::ObjectId;
 use crate::onnx::model_file::ModelSummary;
-use crate::world::objects::ObjectId;
 
 /// The built-in segmenter: input RGB-D `[1, 4, H, W]`, output per-pixel class logits
 /// `[1, C + 1, H, W]` (channel 0 = background).

@@ -9,8 +9,8 @@ use super::DetectedInstance;
 use super::average_precision::{GroundTruthBox, PixelBox};
 use crate::camera::RgbdFrame;
 use crate::eval::overlay::PALETTE;
+use crate::objects::ObjectId;
 use crate::pose::segment::Detection;
-use crate::world::objects::ObjectId;
 
 /// How much of the class colour replaces the image inside a mask, of 256 (~40 %).
 const MASK_TINT: u16 = 102;

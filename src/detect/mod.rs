@@ -16,7 +16,6 @@ pub mod evaluate;
 pub mod onnx;
 pub mod oracle;
 pub mod segmenter;
-pub mod sim_mask;
 pub mod yolo;
 
 use std::path::PathBuf;
@@ -24,8 +23,8 @@ use std::path::PathBuf;
 use crate::camera::frame::RgbdFrame;
 use crate::dataset::bop::BopError;
 use crate::dataset::reader::SceneReader;
+use crate::objects::ObjectId;
 use crate::pose::segment::Detection;
-use crate::world::objects::ObjectId;
 
 pub use oracle::{OracleDetector, OracleKind};
 

@@ -6,8 +6,8 @@
 use super::{DetectError, DetectedInstance, Detector, DetectorInput};
 use crate::dataset::bop::BopError;
 use crate::dataset::reader::SceneReader;
+use crate::objects::ObjectId;
 use crate::pose::segment::Detection;
-use crate::world::objects::ObjectId;
 
 /// What the oracle reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

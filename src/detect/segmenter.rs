@@ -361,7 +361,7 @@ fn upsample_mask(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::objects::ObjectId;
+    use crate::objects::ObjectId;
 
     #[test]
     fn input_averages_areas_and_skips_missing_depth() {

@@ -152,7 +152,7 @@ fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::world::objects::ObjectId;
+    use crate::objects::ObjectId;
 
     #[test]
     fn letterbox_pads_the_short_side() {

@@ -12,8 +12,8 @@
 use nalgebra::{Isometry3, Point3, UnitQuaternion};
 
 use crate::geometry::mesh_ops::{MeshOps, SurfacePoint};
+use crate::objects::{ObjectModel, Symmetries};
 use crate::pose::kdtree::PointTree;
-use crate::world::objects::{ObjectModel, Symmetries};
 
 /// Surface samples for ADD-S: about the BOP toolkit's model density for table-top objects, and
 /// a mean over 1000 distances is stable to well under a millimetre.
@@ -174,7 +174,7 @@ mod tests {
     use super::*;
     use crate::geometry::mesh::Mesh;
     use crate::geometry::mesh_ops::compute_vertex_normals;
-    use crate::world::objects::{ContinuousSymmetry, ObjectId};
+    use crate::objects::{ContinuousSymmetry, ObjectId};
     use nalgebra::{Translation3, Vector3};
     use std::f64::consts::{FRAC_PI_2, PI};
 

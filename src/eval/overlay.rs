@@ -3,8 +3,10 @@
 
 use std::path::Path;
 
-use crate::camera::{RgbdFrame, render_intrinsics};
+use crate::camera::RgbdFrame;
+
 use crate::dataset::bop::{BopError, encode_png_u8, write_atomic};
+use crate::render::render_intrinsics;
 use crate::render::{Instance, RenderError, Renderer};
 
 /// Instance colours, cycled: distinct hues that stay visible on grey and brown clutter (also

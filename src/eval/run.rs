@@ -24,9 +24,9 @@ use crate::dataset::eval_scenes::read_scene_meta;
 use crate::dataset::models::{BopModelsError, load_bop_objects};
 use crate::dataset::reader::{BopDataset, SceneReader};
 use crate::dataset::results::{NumberedRow, ResultRow, read_results_numbered};
+use crate::objects::{ObjectId, ObjectLibrary, ObjectModel};
 use crate::pose::shape_symmetry::shape_symmetries;
 use crate::render::{Instance, RenderError, Renderer};
-use crate::world::objects::{ObjectId, ObjectLibrary, ObjectModel};
 
 /// How far a turned shape's surface may lie from itself and still count as a symmetry, m:
 /// 2 mm, below the depth noise of the `real` domain.

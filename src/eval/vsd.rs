@@ -12,9 +12,11 @@
 
 use nalgebra::{Isometry3, Point3};
 
-use crate::camera::{RgbdFrame, render_intrinsics};
+use crate::camera::RgbdFrame;
+
 use crate::geometry::mesh::Mesh;
 use crate::geometry::mesh_ops::MeshOps;
+use crate::render::render_intrinsics;
 use crate::render::{Instance, Intrinsics, RenderError, Renderer, Roi};
 
 /// VSD's parameters, with the values this project reports (the paper's and BOP 2018's).

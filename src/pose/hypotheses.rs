@@ -14,7 +14,7 @@ use super::super4pcs::{
     Candidate, MatchError, MatchStats, PairTable, Super4pcsOptions, best_candidate, match_segment,
 };
 use crate::geometry::mesh_ops::MeshOps;
-use crate::world::objects::{ObjectId, ObjectModel, Symmetries};
+use crate::objects::{ObjectId, ObjectModel, Symmetries};
 
 /// Surface samples of a model. Default 2000: the model size the matcher's targets and the
 /// paper's code use.

@@ -15,7 +15,7 @@ use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use super::kdtree::PointTree;
 use crate::geometry::Mesh;
 use crate::geometry::mesh_ops::MeshOps;
-use crate::world::objects::{ContinuousSymmetry, Symmetries};
+use crate::objects::{ContinuousSymmetry, Symmetries};
 
 /// Surface points tested per turn.
 const TEST_POINTS: usize = 400;
@@ -182,7 +182,7 @@ mod tests {
     #[test]
     fn the_built_in_round_objects_are_surfaces_of_revolution_and_the_others_not() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("sim/objects");
-        let library = crate::world::objects::ObjectLibrary::load(&dir).unwrap();
+        let library = crate::objects::ObjectLibrary::load(&dir).unwrap();
         let round = [
             "folgers_classic_roast_coffee",
             "dasani_water_bottle",

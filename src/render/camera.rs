@@ -127,6 +127,20 @@ impl Projector {
     }
 }
 
+/// The renderer's intrinsics for calibration intrinsics: calibration files use the OpenCV
+/// convention (pixel centres at integer coordinates), the renderer samples pixel `i` at
+/// `i + 0.5`, so the principal point moves by half a pixel.
+pub fn render_intrinsics(c: &crate::config::CameraIntrinsics) -> Intrinsics {
+    Intrinsics {
+        width: c.width,
+        height: c.height,
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx + 0.5,
+        cy: c.cy + 0.5,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -30,7 +30,7 @@ mod roi;
 mod shading;
 mod transform;
 
-pub use camera::Intrinsics;
+pub use camera::{Intrinsics, render_intrinsics};
 pub use error::RenderError;
 pub use instance::Instance;
 pub use lighting::{Lighting, PointLight};

@@ -7,8 +7,6 @@ pub mod ik;
 pub mod model;
 pub mod motion;
 pub mod plan;
-pub mod sim_arm;
-pub mod sim_gripper;
 pub mod urdf;
 
 pub use backend::{Arm, ArmError, ArmState, ArmStatus, Gripper, GripperStatus, StopReason};
@@ -17,6 +15,4 @@ pub use ik::{IkOptions, IkSolution, IkSolver};
 pub use model::{LinkId, RobotModel};
 pub use motion::{JointTrajectory, MotionError, MotionLimits, TrajectoryGenerator};
 pub use plan::{MotionPlanner, PlanError, PlanOptions};
-pub use sim_arm::{LoopStats, SimArm, SimArmOptions};
-pub use sim_gripper::{FingerContact, SimGripper};
 pub use urdf::{UrdfError, UrdfWarning, ValidatedUrdf, load_urdf, parse_urdf};

@@ -13,9 +13,9 @@ use nalgebra::{Isometry3, Point3};
 
 use super::problem::{Observation, SearchObject};
 use super::{SearchError, SearchOptions};
+use crate::physics::{PhysicsBody, PhysicsWorld};
 use crate::pose::icp::{IcpOptions, IcpWorkspace, trimmed_icp};
 use crate::render::{Instance, Renderer};
-use crate::world::{PhysicsBody, PhysicsWorld};
 
 /// Fewest points left after removing the explained ones for ICP to run; below it the
 /// hypothesis is kept as it is (too little of the object is left unexplained to move it).

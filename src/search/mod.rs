@@ -30,9 +30,9 @@ use std::time::{Duration, Instant};
 use nalgebra::Isometry3;
 use thiserror::Error;
 
+use crate::physics::{PhysicsError, PhysicsOptions};
 use crate::pose::icp::{IcpError, IcpOptions};
 use crate::render::RenderError;
-use crate::world::{PhysicsError, PhysicsOptions};
 use dependency::{SegmentFootprint, dependency_trees};
 use expand::{Placed, SearchContext, Workspace};
 use problem::{Observation, SearchObject};

@@ -17,6 +17,9 @@ use super::{SearchError, SearchMethod, SearchOptions, search_scene};
 use crate::camera::RgbdFrame;
 use crate::detect::DetectedInstance;
 use crate::geometry::Mesh;
+use crate::objects::{ObjectId, ObjectLibrary};
+use crate::physics::{ConvexCache, PhysicsBody};
+use crate::physics::{ObjectSet, ObjectSetError};
 use crate::pose::cloud::PointCloud;
 use crate::pose::cluster::ClusterOptions;
 use crate::pose::hypotheses::{
@@ -26,9 +29,6 @@ use crate::pose::icp::{IcpOptions, IcpWorkspace};
 use crate::pose::segment::{Detection, SegmentOptions, extract_segment};
 use crate::pose::super4pcs::{StopReason, Super4pcsOptions};
 use crate::pose::surface::{FrameSurface, SurfaceMode, find_surface};
-use crate::world::drop::{ObjectSet, ObjectSetError};
-use crate::world::objects::{ObjectId, ObjectLibrary};
-use crate::world::{ConvexCache, PhysicsBody};
 
 /// Which method estimates the poses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -63,7 +63,7 @@ pub struct Polished {
 /// are judged in the order the one-at-a-time polish would judge them: a turn kept ends its
 /// round, and the turns after it are tried again from the new pose. So the result is the
 /// sequential polish's, whatever the number of workspaces or threads (every expansion starts
-/// from a fresh physics world, see [`crate::world::PhysicsWorld`]); only the expansion count
+/// from a fresh physics world, see [`crate::physics::PhysicsWorld`]); only the expansion count
 /// grows by the turns tried after a kept one.
 ///
 /// With a `deadline`, no new round of trials starts after it (the scene so far is returned).

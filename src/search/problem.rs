@@ -6,13 +6,13 @@ use nalgebra::{Isometry3, Point3, Rotation3, Unit, Vector3};
 
 use crate::camera::RgbdFrame;
 use crate::geometry::Mesh;
+use crate::objects::ObjectId;
+use crate::physics::{PhysicsBody, Support};
 use crate::pose::hypotheses::PoseModel;
 use crate::pose::plane::Plane;
 use crate::pose::segment::{Detection, keep_mask_whole, off_surface};
 use crate::pose::surface::FrameSurface;
 use crate::render::{Intrinsics, Roi};
-use crate::world::objects::ObjectId;
-use crate::world::{PhysicsBody, Support};
 
 /// The observed image and the world the search simulates in.
 #[derive(Debug, Clone)]
@@ -47,7 +47,7 @@ impl Observation {
             None => (Isometry3::identity(), Vec::new()),
         };
         Observation {
-            intrinsics: crate::camera::render_intrinsics(k),
+            intrinsics: crate::render::render_intrinsics(k),
             depth: frame.depth.iter().map(|&d| d as f32 * scale).collect(),
             world_from_camera,
             supports,

@@ -8,12 +8,12 @@ use std::sync::{Arc, RwLock};
 
 use super::reconfigure::{MotionAudit, Phase, bounding_radius};
 use crate::cell::Cell;
+use crate::objects::ObjectId;
+use crate::physics::PhysicsBody;
 use crate::robot::collision::LinkShape;
 use crate::robot::{CollisionChecker, JointTrajectory, Obstacle};
-use crate::world::PhysicsBody;
-use crate::world::hand::SimHand;
-use crate::world::objects::ObjectId;
-use crate::world::scene::SimScene;
+use crate::sim::hand::SimHand;
+use crate::sim::scene::SimScene;
 
 /// Resolution of the audit along a motion: no point of the robot moves farther between two
 /// checked configurations, m.

@@ -8,9 +8,9 @@ use super::labeling::SelfLabel;
 use super::round::{Round, RoundAssets, RoundError, project};
 use crate::dataset::labels::ImageLabels;
 use crate::detect::average_precision::iou;
+use crate::objects::ObjectId;
 use crate::render::Renderer;
-use crate::world::objects::ObjectId;
-use crate::world::scene::SimScene;
+use crate::sim::scene::SimScene;
 
 /// Labels smaller than this (visible pixels) are not graded.
 pub const MIN_GRADED_PIXELS: u64 = 500;

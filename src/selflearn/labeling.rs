@@ -11,19 +11,21 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::{Isometry3, Point3};
 
-use crate::camera::{RgbdFrame, render_intrinsics};
+use crate::camera::RgbdFrame;
+
 use crate::dataset::labels::{ImageLabels, LabelInstance, Listed, UNLABELED_CLASS, label_image};
 use crate::detect::DetectedInstance;
 use crate::geometry::Mesh;
+use crate::objects::ObjectId;
 use crate::pose::cloud::PointCloud;
 use crate::pose::cluster::ClusterOptions;
 use crate::pose::hypotheses::{HypothesesError, PoseModel, object_hypotheses, single_object_pose};
 use crate::pose::icp::{IcpOptions, IcpWorkspace, trimmed_icp};
 use crate::pose::lcp::lcp;
 use crate::pose::segment::{SegmentOptions, extract_segment, surface_plane};
+use crate::render::render_intrinsics;
 use crate::render::{Instance, RenderError, Renderer};
-use crate::world::objects::ObjectId;
-use crate::world::scene::SUPPORT_INSTANCE;
+use crate::sim::scene::SUPPORT_INSTANCE;
 
 /// One view of a round: its frame and what the detector found in it.
 pub struct ViewDetections<'a> {

@@ -26,13 +26,13 @@ use super::occupancy::Occupancy;
 use crate::cell::Cell;
 use crate::geometry::Mesh;
 use crate::geometry::mesh_ops::MeshOps;
+use crate::objects::ObjectId;
+use crate::physics::PhysicsBody;
+use crate::physics::separation;
 use crate::robot::collision::LinkShape;
 use crate::robot::{
     Arm, CollisionChecker, CollisionModel, Gripper, IkSolver, JointTrajectory, Obstacle,
 };
-use crate::world::PhysicsBody;
-use crate::world::objects::ObjectId;
-use crate::world::separation;
 
 /// How objects are picked and placed.
 #[derive(Debug, Clone, PartialEq)]

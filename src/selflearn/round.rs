@@ -16,10 +16,10 @@ use crate::dataset::labels::ImageLabels;
 use crate::dataset::render_scene::LabeledImage;
 use crate::detect::{DetectedInstance, Detector, DetectorInput};
 use crate::geometry::Mesh;
+use crate::objects::ObjectId;
 use crate::pose::hypotheses::PoseModel;
 use crate::render::Renderer;
 use crate::robot::Arm;
-use crate::world::objects::ObjectId;
 
 /// What failed in a round.
 #[derive(Debug, thiserror::Error)]
@@ -89,7 +89,7 @@ pub struct RoundAssets<'a> {
 /// # Errors
 /// An object whose model cannot be prepared.
 pub fn labeling_models(
-    library: &crate::world::objects::ObjectLibrary,
+    library: &crate::objects::ObjectLibrary,
 ) -> Result<BTreeMap<ObjectId, PoseModel>, crate::pose::hypotheses::HypothesesError> {
     use rayon::prelude::*;
     library
@@ -105,7 +105,7 @@ pub fn labeling_models(
 /// # Errors
 /// A model that cannot be prepared.
 pub fn labeling_model(
-    object: &crate::world::objects::ObjectModel,
+    object: &crate::objects::ObjectModel,
 ) -> Result<PoseModel, crate::pose::hypotheses::HypothesesError> {
     let matcher = crate::pose::super4pcs::Super4pcsOptions {
         time_budget: None,

@@ -313,7 +313,7 @@ pub fn append_round(
     let split = out.join("train");
     std::fs::create_dir_all(&split).map_err(|e| files(&split, &e))?;
     if !out.join("models").join("models_info.json").exists() {
-        let library = crate::world::objects::ObjectLibrary::load(&cell.config.objects_dir)
+        let library = crate::objects::ObjectLibrary::load(&cell.config.objects_dir)
             .map_err(|e| files(&cell.config.objects_dir, &e))?;
         library.export_bop(out).map_err(|e| files(out, &e))?;
     }

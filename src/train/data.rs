@@ -13,7 +13,7 @@ use crate::dataset::labels::UNLABELED_CLASS;
 use crate::dataset::reader::{BopDataset, SceneReader};
 use crate::detect::contract::Classes;
 use crate::detect::segmenter::{ReducedImage, labels_at, reduce_image};
-use crate::world::objects::ObjectId;
+use crate::objects::ObjectId;
 
 /// One image at store resolution.
 #[derive(Debug, Clone, PartialEq)]

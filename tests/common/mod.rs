@@ -152,8 +152,8 @@ pub fn locate(mesh: &physcell::geometry::mesh::Mesh, p: [f64; 3]) -> (usize, [f6
 /// The built-in cell and its object library, ready to drop and render.
 pub struct BuiltinWorld {
     pub cell: physcell::cell::Cell,
-    pub library: physcell::world::objects::ObjectLibrary,
-    pub set: physcell::world::drop::ObjectSet,
+    pub library: physcell::objects::ObjectLibrary,
+    pub set: physcell::physics::ObjectSet,
 }
 
 /// Loaded once per test binary: decomposing the objects is the slow part (cached on disk in
@@ -162,10 +162,9 @@ pub fn builtin_world() -> &'static BuiltinWorld {
     static WORLD: std::sync::OnceLock<BuiltinWorld> = std::sync::OnceLock::new();
     WORLD.get_or_init(|| {
         let cell = physcell::cell::Cell::load(&repo().join("sim/cell.toml")).unwrap();
-        let library =
-            physcell::world::objects::ObjectLibrary::load(&cell.config.objects_dir).unwrap();
-        let cache = physcell::world::ConvexCache::on_disk(repo().join("target/test-hull-cache"));
-        let set = physcell::world::drop::ObjectSet::new(&library, &cache).unwrap();
+        let library = physcell::objects::ObjectLibrary::load(&cell.config.objects_dir).unwrap();
+        let cache = physcell::physics::ConvexCache::on_disk(repo().join("target/test-hull-cache"));
+        let set = physcell::physics::ObjectSet::new(&library, &cache).unwrap();
         BuiltinWorld { cell, library, set }
     })
 }
@@ -251,8 +250,8 @@ pub fn test_cell(tag: &str, frame_rate_hz: Option<f64>) -> TestCell {
 /// (sensor noise seeded by the view's index), with its labels.
 pub fn render_views(
     cell: &physcell::cell::Cell,
-    world: &physcell::world::scene::SimScene,
-    lighting: &physcell::world::scene::WorldLighting,
+    world: &physcell::sim::scene::SimScene,
+    lighting: &physcell::sim::scene::WorldLighting,
 ) -> Vec<physcell::dataset::render_scene::LabeledImage> {
     use physcell::dataset::labels::Listed;
     use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};

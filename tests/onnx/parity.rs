@@ -14,9 +14,9 @@ use physcell::detect::contract::{
 };
 use physcell::detect::onnx::OnnxDetector;
 use physcell::detect::{Detector, DetectorInput};
+use physcell::objects::ObjectId;
 use physcell::onnx::model_file::{Attribute, GraphBuilder};
 use physcell::train::network::{NetworkSpec, Segmenter};
-use physcell::world::objects::ObjectId;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

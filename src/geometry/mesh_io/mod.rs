@@ -153,7 +153,7 @@ impl LoadOptions {
     /// For files in millimetres (BOP models, including [`export_bop_models`]' output): scale
     /// 0.001, so the mesh comes out in metres.
     ///
-    /// [`export_bop_models`]: crate::world::objects::export_bop_models
+    /// [`export_bop_models`]: crate::objects::export_bop_models
     pub fn millimetres() -> Self {
         Self::default().with_scale(0.001)
     }

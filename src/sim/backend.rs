@@ -6,17 +6,20 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
 use std::time::Duration;
 
-use super::DaemonError;
-use crate::camera::{Camera, SimCamera};
+use crate::camera::Camera;
 use crate::cell::Cell;
+use crate::daemon::DaemonError;
 use crate::geometry::Mesh;
-use crate::robot::{Arm, Gripper, SimArm, SimGripper};
-use crate::world::PhysicsBody;
-use crate::world::drop::{ObjectSet, sim_scene};
-use crate::world::hand::{FingerGeometry, SimHand, follow_in_background};
-use crate::world::objects::{ObjectId, ObjectLibrary};
-use crate::world::scene::{SimScene, WorldLighting};
-use crate::world::{ConvexCache, PhysicsWorld};
+use crate::objects::{ObjectId, ObjectLibrary};
+use crate::physics::ObjectSet;
+use crate::physics::PhysicsBody;
+use crate::physics::{ConvexCache, PhysicsWorld};
+use crate::robot::{Arm, Gripper};
+use crate::sim::SimCamera;
+use crate::sim::drop::sim_scene;
+use crate::sim::hand::{FingerGeometry, SimHand, follow_in_background};
+use crate::sim::scene::{SimScene, WorldLighting};
+use crate::sim::{SimArm, SimGripper};
 
 /// The simulated cell the daemon runs.
 pub struct SimBackend {

@@ -270,7 +270,7 @@ mod tests {
     use crate::geometry::mesh_io::{LoadOptions, load_mesh_with};
     use crate::geometry::mesh_ops::MeshLimits;
     use crate::geometry::mesh_ops::compute_vertex_normals;
-    use crate::world::objects::{ContinuousSymmetry, Symmetries};
+    use crate::objects::{ContinuousSymmetry, Symmetries};
     use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
     fn assert_close(a: [f32; 3], b: [f32; 3]) {

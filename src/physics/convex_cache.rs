@@ -13,7 +13,7 @@ use std::sync::Mutex;
 
 use rapier3d::prelude::{SharedShape, Vector};
 
-use super::physics::convex_decomposition;
+use super::world::convex_decomposition;
 use crate::geometry::Mesh;
 
 const MAGIC: &[u8] = b"PCHULL1\n";

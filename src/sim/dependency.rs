@@ -8,7 +8,7 @@
 
 use nalgebra::Isometry3;
 
-use super::physics::{PhysicsBody, PhysicsError, PhysicsWorld};
+use crate::physics::{PhysicsBody, PhysicsError, PhysicsWorld};
 
 /// How "removing i makes j move" is tested.
 #[derive(Debug, Clone, PartialEq)]

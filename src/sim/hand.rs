@@ -14,11 +14,11 @@ use std::time::Duration;
 
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 
-use super::physics::{PhysicsBody, PhysicsWorld};
 use super::scene::SimScene;
 use crate::geometry::mesh_ops::MeshOps;
-use crate::robot::FingerContact;
-use crate::world::objects::ObjectId;
+use crate::objects::ObjectId;
+use crate::physics::{PhysicsBody, PhysicsWorld};
+use crate::sim::FingerContact;
 
 /// The volume the fingers sweep, in the tool frame (z the approach, y the closing direction).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -4,12 +4,12 @@
 
 use std::sync::{Arc, Mutex, RwLock};
 
-use super::{DetectError, DetectedInstance, Detector, DetectorInput};
-use crate::camera::render_intrinsics;
+use crate::detect::{DetectError, DetectedInstance, Detector, DetectorInput};
+use crate::objects::ObjectId;
 use crate::pose::segment::Detection;
+use crate::render::render_intrinsics;
 use crate::render::{Instance, Renderer};
-use crate::world::objects::ObjectId;
-use crate::world::scene::{SUPPORT_INSTANCE, SimScene};
+use crate::sim::scene::{SUPPORT_INSTANCE, SimScene};
 
 /// Visible pixels below which the simulator's masks report nothing.
 pub const SIM_MASK_MIN_PIXELS: u64 = 500;
@@ -30,8 +30,8 @@ pub fn open_live_detector(
              (use --detector onnx:PATH)"
                 .into(),
         )),
-        (spec, _) => match spec.parse::<super::DetectorSpec>()? {
-            spec @ super::DetectorSpec::Onnx(_) => spec.open(0),
+        (spec, _) => match spec.parse::<crate::detect::DetectorSpec>()? {
+            spec @ crate::detect::DetectorSpec::Onnx(_) => spec.open(0),
             _ => Err(DetectError::UnknownSpec(format!(
                 "{spec} (a live cell needs onnx:PATH or sim-mask)"
             ))),

@@ -17,13 +17,12 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::dependency::{DependencyGraph, DependencyOptions};
-use super::drop::{
-    DropSpec, ObjectSet, Placement, Release, ReleaseError, random_subset, release_objects,
-};
-use super::objects::ObjectId;
+use super::drop::{DropSpec, Placement, Release, ReleaseError, random_subset, release_objects};
 use super::packing::{PackOptions, pack_bin};
-use super::physics::{PhysicsBody, PhysicsError, PhysicsWorld, separation};
 use crate::geometry::to_glam_pose;
+use crate::objects::ObjectId;
+use crate::physics::ObjectSet;
+use crate::physics::{PhysicsBody, PhysicsError, PhysicsWorld, separation};
 
 /// The structure of an evaluation scene.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

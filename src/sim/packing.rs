@@ -13,10 +13,12 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use super::drop::{DropSpec, ObjectSet, Placement, ReleaseError, random_subset, release_at_poses};
-use super::objects::ObjectId;
-use super::physics::{PhysicsBody, PhysicsWorld};
+use super::drop::{DropSpec, Placement, ReleaseError, random_subset, release_at_poses};
+
 use crate::geometry::to_glam_pose;
+use crate::objects::ObjectId;
+use crate::physics::ObjectSet;
+use crate::physics::{PhysicsBody, PhysicsWorld};
 
 /// Tunables of [`pack_bin`].
 #[derive(Debug, Clone, PartialEq)]

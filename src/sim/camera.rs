@@ -6,28 +6,16 @@ use std::sync::{Arc, RwLock};
 use nalgebra::Isometry3;
 
 use super::domain::Domain;
-use super::frame::{Camera, CameraError, CaptureInfo, FrameBuffers, RgbdFrame, check_buffers};
 use super::sensor::{CleanImages, SensorGeometry, apply_sensor_model_with, object_of_instance};
+use crate::camera::frame::{
+    Camera, CameraError, CaptureInfo, FrameBuffers, RgbdFrame, check_buffers,
+};
 use crate::config::CameraIntrinsics;
-use crate::render::{Instance, Intrinsics, Renderer};
-use crate::world::scene::{SUPPORT_INSTANCE, SimScene, WorldLighting};
+use crate::render::{Instance, Renderer, render_intrinsics};
+use crate::sim::scene::{SUPPORT_INSTANCE, SimScene, WorldLighting};
 
 /// Where the camera is when a frame is captured.
 pub type PoseSource = Box<dyn FnMut() -> Result<Isometry3<f64>, CameraError> + Send>;
-
-/// The renderer's intrinsics for calibration intrinsics: calibration files use the OpenCV
-/// convention (pixel centres at integer coordinates), the renderer samples pixel `i` at
-/// `i + 0.5`, so the principal point moves by half a pixel.
-pub fn render_intrinsics(c: &CameraIntrinsics) -> Intrinsics {
-    Intrinsics {
-        width: c.width,
-        height: c.height,
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx + 0.5,
-        cy: c.cy + 0.5,
-    }
-}
 
 /// A camera that renders a [`SimScene`].
 pub struct SimCamera {

@@ -5,7 +5,7 @@
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use super::backend::{Gripper, GripperError, GripperStatus};
+use crate::robot::backend::{Gripper, GripperError, GripperStatus};
 
 struct Motion {
     from: f64,

@@ -12,8 +12,8 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use super::backend::{Arm, ArmError, ArmState, ArmStatus, MAX_DOF, StopReason};
-use super::motion::{JointTrajectory, MotionLimits};
+use crate::robot::backend::{Arm, ArmError, ArmState, ArmStatus, MAX_DOF, StopReason};
+use crate::robot::motion::{JointTrajectory, MotionLimits};
 
 /// Options of the simulated arm.
 #[derive(Debug, Clone)]

@@ -1,77 +1,17 @@
 //! Objects dropped on the resting surface (the paper's Alg. 1 scene generation) and the
 //! simulated scene built from where they came to rest.
 
-use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
-use super::convex_cache::{ConvexCache, DecompositionParams};
-use super::objects::{ObjectId, ObjectLibrary};
-use super::physics::{PhysicsBody, PhysicsError, PhysicsWorld, Support};
 use super::scene::{PlacedObject, SimScene, WorldLighting};
 use crate::geometry::primitives::box_mesh;
-use crate::geometry::{Mesh, to_glam_pose, uniform_rotation};
-
-/// The objects of a library ready for rendering (meshes) and simulation (convex bodies).
-pub struct ObjectSet {
-    /// Object ids in library order.
-    pub ids: Vec<ObjectId>,
-    /// Render meshes.
-    pub meshes: BTreeMap<ObjectId, Arc<Mesh>>,
-    /// Physics bodies.
-    pub bodies: BTreeMap<ObjectId, PhysicsBody>,
-    /// Largest object diameter, m.
-    pub max_diameter: f64,
-}
-
-/// An object's convex decomposition failed.
-#[derive(Debug, thiserror::Error)]
-#[error("object {name:?} (id {id}): {source}")]
-pub struct ObjectSetError {
-    /// Object name.
-    pub name: String,
-    /// Object id.
-    pub id: ObjectId,
-    /// Why.
-    pub source: super::convex_cache::DecompositionError,
-}
-
-impl ObjectSet {
-    /// Decomposes every object of `library` (through `cache`) and shares its mesh.
-    pub fn new(library: &ObjectLibrary, cache: &ConvexCache) -> Result<Self, ObjectSetError> {
-        let mut set = ObjectSet {
-            ids: Vec::new(),
-            meshes: BTreeMap::new(),
-            bodies: BTreeMap::new(),
-            max_diameter: 0.0,
-        };
-        for o in library.objects() {
-            let shape = cache
-                .get(&o.mesh, DecompositionParams::default())
-                .map_err(|source| ObjectSetError {
-                    name: o.name.clone(),
-                    id: o.id,
-                    source,
-                })?;
-            set.ids.push(o.id);
-            set.meshes.insert(o.id, Arc::new(o.mesh.clone()));
-            set.bodies.insert(
-                o.id,
-                PhysicsBody {
-                    shape,
-                    mass: o.mass,
-                    friction: o.friction,
-                    restitution: o.restitution,
-                },
-            );
-            set.max_diameter = set.max_diameter.max(o.diameter);
-        }
-        Ok(set)
-    }
-}
+use crate::geometry::{to_glam_pose, uniform_rotation};
+use crate::objects::ObjectId;
+use crate::physics::{ObjectSet, PhysicsBody, PhysicsError, PhysicsWorld, Support};
 
 /// Where and how objects are dropped.
 #[derive(Debug, Clone, PartialEq)]

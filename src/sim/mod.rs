@@ -1,0 +1,32 @@
+//! The simulator: everything that stands in for the real cell. Objects dropped, packed and
+//! rearranged on resting surfaces ([`drop`], [`packing`], [`arrangement`], [`dependency`]), the
+//! scene they form ([`scene`]), the simulated arm, gripper and the hand that carries objects
+//! ([`arm`], [`gripper`], [`hand`]), the simulated camera with its sensor domains
+//! ([`camera`], [`domain`], [`sensor`]), the detector that reads the simulator's instance masks
+//! ([`mask_detector`]) and the backend that assembles them into a cell ([`backend`]).
+//!
+//! Nothing outside `sim/` depends on it but the places where a simulated cell is chosen: the
+//! binaries, dataset generation and the tests.
+
+pub mod arm;
+pub mod arrangement;
+pub mod backend;
+pub mod camera;
+pub mod dependency;
+pub mod domain;
+pub mod drop;
+mod gaussian;
+pub mod gripper;
+pub mod hand;
+pub mod mask_detector;
+pub mod packing;
+pub mod scene;
+pub mod sensor;
+
+pub use arm::{LoopStats, SimArm, SimArmOptions};
+pub use camera::{PoseSource, SimCamera};
+pub use domain::Domain;
+pub use gripper::{FingerContact, SimGripper};
+pub use sensor::{
+    CleanImages, SensorGeometry, apply_sensor_model, apply_sensor_model_with, object_of_instance,
+};
