@@ -7,13 +7,14 @@ use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use physcell::cell::Cell;
+use physcell::config::Domain;
 use physcell::dataset::generate::{
     DatasetSource, GenerationJob, GenerationMode, GenerationOptions,
 };
 use physcell::objects::ObjectLibrary;
 use physcell::physics::ConvexCache;
 use physcell::physics::ObjectSet;
-use physcell::sim::{CleanImages, Domain, apply_sensor_model};
+use physcell::sim::{CleanImages, apply_sensor_model};
 
 fn repo() -> std::path::PathBuf {
     std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))

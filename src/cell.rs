@@ -9,17 +9,14 @@ use std::sync::Arc;
 
 use nalgebra::Isometry3;
 
-use crate::config::{CellConfig, ConfigError, SurfaceKind, load_cell_config};
-use crate::physics::ObjectSet;
-use crate::physics::{PhysicsOptions, PhysicsWorld, Support};
+use crate::camera::PoseSource;
+use crate::config::{CellConfig, ConfigError, Domain, load_cell_config};
+use crate::geometry::Support;
 use crate::robot::{
     Arm, CollisionChecker, CollisionModel, IkOptions, IkSolver, JointTrajectory, LinkId,
     MotionLimits, MotionPlanner, Obstacle, PlanError, PlanOptions, RobotModel, TrajectoryGenerator,
     UrdfError, ValidatedUrdf, load_urdf,
 };
-use crate::sim::drop::{DropSpec, Placement, ReleaseError, random_drop};
-use crate::sim::{Domain, PoseSource};
-use crate::sim::{SimArm, SimArmOptions, SimGripper};
 
 /// What went wrong loading a cell.
 #[derive(Debug, thiserror::Error)]
@@ -165,7 +162,8 @@ impl Cell {
             }
         }
 
-        let mut obstacles: Vec<Obstacle> = support_of(&config)
+        let mut obstacles: Vec<Obstacle> = config
+            .surface_support()
             .boxes()
             .into_iter()
             .map(|(pose, size)| Obstacle::cuboid("surface", pose, size))
@@ -285,21 +283,6 @@ impl Cell {
         })
     }
 
-    /// Where the tool centre point is, read live from `arm` (FK of the tool link).
-    pub fn tool_pose_source(&self, arm: Arc<dyn Arm>) -> crate::sim::hand::ToolPose {
-        let robot = self.robot.clone();
-        let tool = self.tool;
-        let base = self.full_configuration(&self.home);
-        let variables = self.arm_variables.clone();
-        Box::new(move || {
-            let mut q = base.clone();
-            for (&v, &x) in variables.iter().zip(arm.state().positions()) {
-                q[v] = x;
-            }
-            robot.link_pose(&q, tool)
-        })
-    }
-
     /// `T_world_tool` for arm joints `arm_q`.
     pub fn tool_pose(&self, arm_q: &[f64]) -> Isometry3<f64> {
         self.robot
@@ -358,101 +341,13 @@ impl Cell {
         }
     }
 
-    /// Starts the simulated arm at home.
-    pub fn spawn_sim_arm(&self) -> Result<SimArm, crate::robot::ArmError> {
-        let options = SimArmOptions {
-            rate_hz: self.config.motion.control_rate_hz,
-            watchdog_timeout: std::time::Duration::from_secs_f64(
-                self.config.motion.watchdog_timeout_s,
-            ),
-            ..SimArmOptions::default()
-        };
-        SimArm::spawn(self.limits.clone(), &self.home, options)
-    }
-
-    /// Physics parameters from `[sim]`.
-    pub fn physics_options(&self) -> PhysicsOptions {
-        let s = &self.config.sim;
-        PhysicsOptions {
-            gravity: s.gravity,
-            timestep: s.timestep,
-            linear_damping: s.linear_damping,
-            angular_damping: s.angular_damping,
-            ..PhysicsOptions::default()
-        }
-    }
-
-    /// Drops `count` objects of `set` (a random subset, seeded by `seed`) from 15 cm above the
-    /// resting surface and lets them settle: the simulated world the cell's daemon, demo and
-    /// `sim` commands start from. Objects that roll off stay where they fell.
-    ///
-    /// # Errors
-    /// The physics refuses a release.
-    pub fn drop_objects(
-        &self,
-        set: &ObjectSet,
-        count: usize,
-        seed: u64,
-    ) -> Result<Vec<Placement>, ReleaseError> {
-        use rand::SeedableRng;
-        let mut physics = PhysicsWorld::new(&self.supports(), self.physics_options());
-        let spec = DropSpec {
-            surface_pose: self.config.surface_pose,
-            extent: self.config.surface.extent,
-            drop_height: 0.15,
-        };
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        random_drop(set, &mut physics, &spec, count, &mut rng)
-    }
-
-    /// The resting surface (table, bin or shelf) as a physics support.
+    /// The resting surface (table, bin or shelf).
     pub fn support(&self) -> Support {
-        support_of(&self.config)
+        self.config.surface_support()
     }
 
     /// Everything objects can rest on or hit: the resting surface and the static obstacles.
     pub fn supports(&self) -> Vec<Support> {
-        cell_supports(&self.config)
-    }
-
-    /// The simulated gripper (stroke and speed from the URDF finger joint; two fingers).
-    pub fn sim_gripper(&self) -> SimGripper {
-        let v = &self.robot.variables[self.gripper_variable];
-        SimGripper::new(2.0 * v.upper, 2.0 * v.max_velocity)
-    }
-}
-
-/// Everything objects of a cell file can rest on or hit: the resting surface and the static
-/// obstacles (see [`Cell::supports`]).
-pub fn cell_supports(config: &CellConfig) -> Vec<Support> {
-    std::iter::once(support_of(config))
-        .chain(config.obstacles.iter().map(|o| Support::Block {
-            pose: o.pose(),
-            size: o.size,
-        }))
-        .collect()
-}
-
-/// The configured resting surface as boxes of a support.
-fn support_of(config: &CellConfig) -> Support {
-    let s = &config.surface;
-    let (pose, [x, y], wall) = (config.surface_pose, s.extent, s.thickness);
-    let height = s.wall_height.unwrap_or(0.0);
-    match s.kind {
-        SurfaceKind::Table => Support::Table {
-            pose,
-            extent: s.extent,
-            thickness: wall,
-        },
-        SurfaceKind::Bin => Support::Bin {
-            pose,
-            inner: [x, y, height],
-            wall,
-        },
-        SurfaceKind::Shelf => Support::Shelf {
-            pose,
-            inner: [x, y, height],
-            wall,
-        },
+        self.config.supports()
     }
 }

@@ -21,6 +21,7 @@ pub mod geometry;
 pub mod ipc;
 pub mod objects;
 pub mod onnx;
+pub mod perception;
 pub mod physics;
 pub mod pose;
 pub mod record;

@@ -5,6 +5,7 @@
 mod common;
 
 use common::builtin_world as fixture;
+use physcell::physics::CellPhysics;
 
 use std::sync::OnceLock;
 use std::time::Instant;

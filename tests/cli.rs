@@ -543,7 +543,7 @@ fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
     // matching and the search took time, and the one image's figures are the summary's.
     let image = &v["per_image"][0];
     let stage = |name: &str| image["stages"][name].as_f64().unwrap();
-    for name in physcell::search::stage_times::StageTimes::NAMES {
+    for name in physcell::perception::stage_times::StageTimes::NAMES {
         assert!(stage(name) >= 0.0, "{name}: {stdout}");
         assert_eq!(
             v["stages"][name]["mean"].as_f64(),

@@ -6,6 +6,7 @@
 
 mod common;
 
+use physcell::sim::SimCell;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 

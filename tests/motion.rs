@@ -3,6 +3,7 @@
 
 mod common;
 
+use physcell::sim::SimCell;
 use std::time::Duration;
 
 use common::*;

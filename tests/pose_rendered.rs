@@ -6,6 +6,7 @@
 mod common;
 
 use common::builtin_world as fixture;
+use physcell::physics::CellPhysics;
 
 use std::collections::BTreeMap;
 

@@ -9,12 +9,12 @@ use nalgebra::{Isometry3, Vector3};
 use physcell::camera::RgbdFrame;
 use physcell::config::{CameraIntrinsics, Distortion};
 use physcell::daemon::recording::{ActiveRecording, RecordItem};
+use physcell::perception::stage_times::StageTimes;
 use physcell::record::writer::RecordStats;
 use physcell::record::{
     DetectionRecord, EstimateRecord, JointStatesRecord, ObjectPoseRecord, PoseRecord, RecordError,
     Recorder, RecorderOptions, Recording, SessionInfo,
 };
-use physcell::search::stage_times::StageTimes;
 
 fn session() -> SessionInfo {
     SessionInfo {
@@ -75,7 +75,7 @@ fn estimate(frame_id: u64) -> EstimateRecord {
             hypotheses: 0.3,
             ..StageTimes::default()
         },
-        budget_cuts: physcell::search::pipeline::BudgetCuts {
+        budget_cuts: physcell::perception::pipeline::BudgetCuts {
             matching: 2,
             search: true,
         },

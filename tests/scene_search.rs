@@ -19,12 +19,12 @@ use physcell::detect::DetectedInstance;
 use physcell::geometry::mesh_ops::MeshOps;
 use physcell::geometry::uniform_rotation;
 use physcell::objects::ObjectId;
+use physcell::perception::pipeline::{Assets, EstimateOptions, prepare_image};
 use physcell::pose::hypotheses::PoseModel;
 use physcell::pose::plane::Plane;
 use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, frame_surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
 use physcell::search::expand::{Placed, SearchContext, Workspace, expand};
-use physcell::search::pipeline::{Assets, EstimateOptions, prepare_image};
 use physcell::search::problem::{Observation, SearchObject, observed_pixels};
 use physcell::search::score::{TreePixels, render_score};
 use physcell::search::{SceneEstimate, SearchError, SearchMethod, SearchOptions, search_scene};
@@ -833,7 +833,7 @@ fn mask_detections(view: &View) -> Vec<DetectedInstance> {
 /// wrong size have no segment, and the real objects are estimated.
 #[test]
 fn every_detection_ends_as_an_estimate_or_a_reason() {
-    use physcell::search::pipeline::{DropReason, Method, estimate_image};
+    use physcell::perception::pipeline::{DropReason, Method, estimate_image};
     let view = three_dependency_view();
     let assets = library_assets();
     let n = view.frame.depth.len();
@@ -896,7 +896,7 @@ fn every_detection_ends_as_an_estimate_or_a_reason() {
 /// left without candidates says the time ran out), and the deterministic mode cuts nothing.
 #[test]
 fn an_anytime_estimate_reports_what_its_budget_cut() {
-    use physcell::search::pipeline::{BudgetCuts, DropReason, estimate_image};
+    use physcell::perception::pipeline::{BudgetCuts, DropReason, estimate_image};
     let view = three_dependency_view();
     let assets = library_assets();
     let detections = mask_detections(view);

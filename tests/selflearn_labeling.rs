@@ -5,6 +5,7 @@
 
 mod common;
 
+use physcell::physics::CellPhysics;
 use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
 

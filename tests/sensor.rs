@@ -3,8 +3,9 @@
 
 mod common;
 
+use physcell::config::Domain;
 use physcell::config::load_camera;
-use physcell::sim::{CleanImages, Domain, apply_sensor_model, object_of_instance};
+use physcell::sim::{CleanImages, apply_sensor_model, object_of_instance};
 
 fn domain(name: &str) -> Domain {
     Domain::load(&common::repo().join(format!("sim/domains/{name}.toml"))).unwrap()

@@ -4,6 +4,8 @@
 mod common;
 
 use common::builtin_world as fixture;
+use physcell::physics::CellPhysics;
+use physcell::sim::SimCell;
 
 use std::sync::{Arc, RwLock};
 

@@ -110,3 +110,8 @@ pub fn check_buffers(
     }
     Ok(())
 }
+
+/// Where the camera is when a frame is captured, `T_world_camera` (for a wrist camera: the
+/// arm's forward kinematics and the hand-eye calibration, see
+/// [`crate::cell::Cell::camera_pose_source`]).
+pub type PoseSource = Box<dyn FnMut() -> Result<nalgebra::Isometry3<f64>, CameraError> + Send>;

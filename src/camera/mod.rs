@@ -3,4 +3,6 @@
 
 pub mod frame;
 
-pub use frame::{Camera, CameraError, CaptureInfo, FrameBuffers, RgbdFrame, check_buffers};
+pub use frame::{
+    Camera, CameraError, CaptureInfo, FrameBuffers, PoseSource, RgbdFrame, check_buffers,
+};

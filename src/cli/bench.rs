@@ -1,5 +1,6 @@
 //! `physcell bench …`: measurements that criterion cannot make (real-time behaviour).
 
+use physcell::sim::SimCell;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 

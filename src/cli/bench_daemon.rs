@@ -17,7 +17,7 @@ use super::estimate::Toggle;
 use physcell::daemon::{Daemon, DaemonOptions};
 use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
-use physcell::search::stage_times::{mean, percentile};
+use physcell::perception::stage_times::{mean, percentile};
 
 /// What `bench daemon` runs.
 #[derive(Debug, clap::Args)]

@@ -9,6 +9,7 @@ use clap::Subcommand;
 use super::progress::scenes_bar;
 
 use physcell::cell::Cell;
+use physcell::config::Domain;
 use physcell::dataset::check::{CheckOptions, check_dataset};
 use physcell::dataset::generate::{
     DatasetSource, GenerationJob, GenerationMode, GenerationOptions,
@@ -16,7 +17,6 @@ use physcell::dataset::generate::{
 use physcell::objects::ObjectLibrary;
 use physcell::physics::ConvexCache;
 use physcell::physics::ObjectSet;
-use physcell::sim::Domain;
 
 #[derive(Debug, Subcommand)]
 pub enum DatasetCommand {

@@ -8,6 +8,7 @@
 //! it), records the session, estimates the objects' poses from the top view through the
 //! daemon's control service, and prints where the recording is.
 
+use physcell::sim::SimCell;
 use std::path::Path;
 use std::time::Duration;
 

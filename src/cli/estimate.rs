@@ -14,13 +14,13 @@ use physcell::dataset::models::load_bop_objects;
 use physcell::dataset::reader::BopDataset;
 use physcell::dataset::results::{ResultRow, write_results};
 use physcell::detect::{AnnotatedImage, DetectedInstance, DetectorInput, DetectorSpec};
+use physcell::perception::pipeline::{
+    Assets, DropReason, EstimateOptions, ImageEstimate, InstanceEstimate, Method, estimate_image,
+};
+use physcell::perception::stage_times::{StageSummary, mean};
 use physcell::physics::ConvexCache;
 use physcell::pose::super4pcs::{EarlyStop, Super4pcsOptions};
 use physcell::pose::surface::{CalibratedSurface, SurfaceMode};
-use physcell::search::pipeline::{
-    Assets, DropReason, EstimateOptions, ImageEstimate, InstanceEstimate, Method, estimate_image,
-};
-use physcell::search::stage_times::{StageSummary, mean};
 
 use super::progress::scenes_bar;
 

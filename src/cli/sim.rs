@@ -1,5 +1,6 @@
 //! `physcell sim render|drop`: the simulated world from the command line.
 
+use physcell::sim::SimCell;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, RwLock};
 
@@ -11,14 +12,15 @@ use serde_json::json;
 use super::args::numbers_n;
 use physcell::camera::Camera;
 use physcell::cell::Cell;
+use physcell::config::Domain;
 use physcell::dataset::bop::{encode_png_u8, encode_png_u16, write_atomic, write_json_atomic};
 use physcell::geometry::{matrix_row_major, quat_wxyz};
 use physcell::objects::ObjectLibrary;
 use physcell::physics::ConvexCache;
 use physcell::physics::ObjectSet;
+use physcell::sim::SimCamera;
 use physcell::sim::drop::{Placement, sim_scene};
 use physcell::sim::scene::{SUPPORT_INSTANCE, WorldLighting};
-use physcell::sim::{Domain, SimCamera};
 
 #[derive(Debug, Subcommand)]
 pub enum SimCommand {

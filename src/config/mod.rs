@@ -1,4 +1,5 @@
-//! The cell description: `sim/cell.toml` and its calibration folder.
+//! The cell description: `sim/cell.toml`, its calibration folder and the sensor domains it
+//! names (`sim/domains/*.toml`).
 //!
 //! Loading is typed and validated: unknown keys are rejected, and every value that is out of
 //! range is reported with the file, the field and the reason, e.g.
@@ -7,13 +8,16 @@
 
 mod calib;
 mod cell;
+pub mod domain;
 pub(crate) mod error;
 mod paths;
+mod supports;
 
 pub use calib::{CameraIntrinsics, Distortion, PoseFile, load_camera, load_pose_file};
 pub use cell::{
     CellConfig, DaemonConfig, MotionConfig, ObstacleConfig, PerJoint, PlacementConfig, RobotConfig,
     SimConfig, SurfaceConfig, SurfaceKind, ViewpointConfig, load_cell_config,
 };
+pub use domain::Domain;
 pub use error::ConfigError;
 pub use paths::normalize_lexically;

@@ -37,8 +37,8 @@ use std::time::{Duration, Instant};
 use crate::camera::RgbdFrame;
 use crate::cell::{Cell, CellError};
 use crate::ipc::{IpcError, ServiceNames};
+use crate::perception::pipeline::{EstimateOptions, Method};
 use crate::record::{RecordError, SessionInfo};
-use crate::search::pipeline::{EstimateOptions, Method};
 
 pub use lock::InstanceLock;
 

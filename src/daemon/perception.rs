@@ -8,20 +8,19 @@ use serde_json::{Value, json};
 
 use super::DaemonError;
 use crate::camera::RgbdFrame;
-use crate::cell::cell_supports;
 use crate::config::CellConfig;
 use crate::detect::{DetectedInstance, Detector, DetectorInput};
 use crate::ipc::frames::unix_ns;
 use crate::ipc::layout::{MAX_POSES, PoseArrayV1, PoseEstimateV1, TransformV1, pose_status};
 use crate::ipc::services::SamplePublisher;
 use crate::objects::{ObjectId, ObjectLibrary};
+use crate::perception::pipeline::{Assets, EstimateOptions, Method, estimate_image};
 use crate::physics::ConvexCache;
 use crate::physics::Support;
 use crate::pose::shape_symmetry::{ShapeSymmetries, error_up_to, shape_symmetries};
 use crate::pose::super4pcs::Super4pcsOptions;
 use crate::pose::surface::{CalibratedSurface, SurfaceMode};
 use crate::record::{DetectionRecord, DroppedRecord, EstimateRecord, ObjectPoseRecord, PoseRecord};
-use crate::search::pipeline::{Assets, EstimateOptions, Method, estimate_image};
 use crate::sim::backend::SimBackend;
 use crate::sim::mask_detector::open_live_detector;
 use crate::sim::scene::SimScene;
@@ -38,10 +37,7 @@ pub fn settings(
     budget_expansions: usize,
     seed: u64,
 ) -> EstimateOptions {
-    let colliders = cell_supports(config)
-        .iter()
-        .flat_map(Support::boxes)
-        .collect();
+    let colliders = config.supports().iter().flat_map(Support::boxes).collect();
     let mut options = EstimateOptions {
         method,
         surface: SurfaceMode::Calibrated(CalibratedSurface {

@@ -24,6 +24,7 @@ use super::generate::{DatasetSource, GenerateError, OutputFolder, prepare_output
 use super::labels::Listed;
 use super::render_scene::{ImageRenderer, ImageSpec, sample_albedo_gains};
 use super::scene_runner::{GeneratedScene, RunSummary, SceneReport, run_scenes};
+use crate::physics::CellPhysics;
 use crate::physics::{PhysicsWorld, Support};
 use crate::sim::arrangement::{ArrangeError, ArrangeOptions, SceneCategory, arrange};
 use crate::sim::drop::{DropSpec, sim_scene};

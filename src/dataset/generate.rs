@@ -30,13 +30,14 @@ use super::render_scene::{ImageRenderer, ImageSpec, LabeledImage, sample_albedo_
 use super::scene_folder::{finished_scenes, remove_partial_scenes};
 use super::scene_runner::{GeneratedScene, RunSummary, SceneReport, run_scenes};
 use crate::cell::Cell;
+use crate::config::Domain;
 use crate::geometry::mesh_ops::MeshOps;
 use crate::geometry::uniform_rotation;
 use crate::objects::{ObjectError, ObjectId, ObjectLibrary};
+use crate::physics::CellPhysics;
 use crate::physics::ObjectSet;
 use crate::physics::{PhysicsWorld, Support};
 use crate::render::RenderError;
-use crate::sim::Domain;
 use crate::sim::drop::{DropSpec, ReleaseError, random_drop, random_subset, sim_scene};
 use crate::sim::scene::{PlacedObject, WorldLighting};
 

@@ -8,10 +8,11 @@ use rand_chacha::ChaCha8Rng;
 use super::labels::{ImageLabels, LabelInstance, Listed, label_image, projected_roi};
 use crate::camera::RgbdFrame;
 use crate::config::CameraIntrinsics;
+use crate::config::Domain;
 use crate::render::render_intrinsics;
 use crate::render::{Instance, RenderError, Renderer};
 use crate::sim::scene::{PlacedObject, SUPPORT_INSTANCE, SimScene, WorldLighting};
-use crate::sim::{CleanImages, Domain, apply_sensor_model, object_of_instance};
+use crate::sim::{CleanImages, apply_sensor_model, object_of_instance};
 
 /// A rendered, labeled image.
 #[derive(Debug, Clone, PartialEq)]

@@ -10,6 +10,7 @@ pub mod mesh_ops;
 mod pose;
 pub mod primitives;
 mod sampling;
+mod support;
 
 pub use glam_convert::{from_glam_pose, to_glam_pose};
 pub use mesh::{Mesh, Texture};
@@ -18,3 +19,4 @@ pub use pose::{
     matrix_row_major, nearest_rotation, pose_error, quat_wxyz,
 };
 pub use sampling::uniform_rotation;
+pub use support::Support;

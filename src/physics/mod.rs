@@ -2,13 +2,16 @@
 //! convex decompositions of object meshes and the object set built from them. The simulator
 //! drops scenes with it; the estimator's search settles its hypotheses with it.
 
+mod cell;
 pub mod convex_cache;
 pub mod object_set;
 pub mod world;
 
+pub use crate::geometry::Support;
+pub use cell::CellPhysics;
 pub use convex_cache::{ConvexCache, DecompositionError, DecompositionParams};
 pub use object_set::{ObjectSet, ObjectSetError};
 pub use world::{
     DropOutcome, ObjectOutcome, PhysicsBody, PhysicsError, PhysicsOptions, PhysicsWorld,
-    SettleOutcome, Support, box_body, convex_decomposition, separation,
+    SettleOutcome, box_body, convex_decomposition, separation,
 };

@@ -23,8 +23,8 @@ pub mod writer;
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-use crate::search::pipeline::BudgetCuts;
-use crate::search::stage_times::StageTimes;
+use crate::perception::pipeline::BudgetCuts;
+use crate::perception::stage_times::StageTimes;
 
 pub use reader::{RecordedFrame, Recording};
 pub use writer::{Recorder, RecorderOptions};

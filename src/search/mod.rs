@@ -19,11 +19,9 @@ pub mod dependency;
 pub mod expand;
 pub mod heuristic;
 pub mod mcts;
-pub mod pipeline;
 pub mod polish;
 pub mod problem;
 pub mod score;
-pub mod stage_times;
 
 use std::time::{Duration, Instant};
 

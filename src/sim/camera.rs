@@ -5,17 +5,14 @@ use std::sync::{Arc, RwLock};
 
 use nalgebra::Isometry3;
 
-use super::domain::Domain;
 use super::sensor::{CleanImages, SensorGeometry, apply_sensor_model_with, object_of_instance};
 use crate::camera::frame::{
-    Camera, CameraError, CaptureInfo, FrameBuffers, RgbdFrame, check_buffers,
+    Camera, CameraError, CaptureInfo, FrameBuffers, PoseSource, RgbdFrame, check_buffers,
 };
 use crate::config::CameraIntrinsics;
+use crate::config::Domain;
 use crate::render::{Instance, Renderer, render_intrinsics};
 use crate::sim::scene::{SUPPORT_INSTANCE, SimScene, WorldLighting};
-
-/// Where the camera is when a frame is captured.
-pub type PoseSource = Box<dyn FnMut() -> Result<Isometry3<f64>, CameraError> + Send>;
 
 /// A camera that renders a [`SimScene`].
 pub struct SimCamera {

@@ -2,7 +2,7 @@
 //! rearranged on resting surfaces ([`drop`], [`packing`], [`arrangement`], [`dependency`]), the
 //! scene they form ([`scene`]), the simulated arm, gripper and the hand that carries objects
 //! ([`arm`], [`gripper`], [`hand`]), the simulated camera with its sensor domains
-//! ([`camera`], [`domain`], [`sensor`]), the detector that reads the simulator's instance masks
+//! ([`camera`], [`sensor`]; the domain files it reads are [`crate::config::domain`]), the detector that reads the simulator's instance masks
 //! ([`mask_detector`]) and the backend that assembles them into a cell ([`backend`]).
 //!
 //! Nothing outside `sim/` depends on it but the places where a simulated cell is chosen: the
@@ -12,8 +12,8 @@ pub mod arm;
 pub mod arrangement;
 pub mod backend;
 pub mod camera;
+mod cell;
 pub mod dependency;
-pub mod domain;
 pub mod drop;
 mod gaussian;
 pub mod gripper;
@@ -23,9 +23,9 @@ pub mod packing;
 pub mod scene;
 pub mod sensor;
 
-pub use arm::{LoopStats, SimArm, SimArmOptions};
-pub use camera::{PoseSource, SimCamera};
-pub use domain::Domain;
+pub use arm::{SimArm, SimArmOptions};
+pub use camera::SimCamera;
+pub use cell::SimCell;
 pub use gripper::{FingerContact, SimGripper};
 pub use sensor::{
     CleanImages, SensorGeometry, apply_sensor_model, apply_sensor_model_with, object_of_instance,

@@ -7,9 +7,9 @@ use nalgebra::{Isometry3, Point3};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
+use crate::config::domain::LightingRanges;
 use crate::geometry::Mesh;
 use crate::render::{Lighting, PointLight};
-use crate::sim::domain::LightingRanges;
 
 /// Instance id the renderer gets for supports (table, bin, shelf). Object instances use
 /// 1..SUPPORT_INSTANCE; labels treat this id as background.

@@ -5,9 +5,9 @@
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::domain::Domain;
 use super::gaussian::Gaussian;
 use crate::config::CameraIntrinsics;
+use crate::config::Domain;
 
 /// A clean render of a scene, the sensor model's input.
 #[derive(Debug, Clone, Copy)]

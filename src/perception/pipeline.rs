@@ -11,9 +11,7 @@ use nalgebra::Isometry3;
 use rayon::prelude::*;
 use thiserror::Error;
 
-use super::problem::{Observation, SearchObject, observed_pixels};
 use super::stage_times::StageTimes;
-use super::{SearchError, SearchMethod, SearchOptions, search_scene};
 use crate::camera::RgbdFrame;
 use crate::detect::DetectedInstance;
 use crate::geometry::Mesh;
@@ -29,6 +27,8 @@ use crate::pose::icp::{IcpOptions, IcpWorkspace};
 use crate::pose::segment::{Detection, SegmentOptions, extract_segment};
 use crate::pose::super4pcs::{StopReason, Super4pcsOptions};
 use crate::pose::surface::{FrameSurface, SurfaceMode, find_surface};
+use crate::search::problem::{Observation, SearchObject, observed_pixels};
+use crate::search::{SearchError, SearchMethod, SearchOptions, search_scene};
 
 /// Which method estimates the poses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
