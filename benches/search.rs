@@ -64,7 +64,8 @@ fn bench(c: &mut Criterion) {
         .image_ids()
         .map(|im| {
             let frame = reader.load_frame(im).unwrap();
-            let detections = oracle_detections(&reader, im, OracleKind::Box, 200).unwrap();
+            let detections =
+                oracle_detections(&reader.ground_truth(im).unwrap(), OracleKind::Box, 200);
             (frame, detections)
         })
         .collect();

@@ -13,8 +13,8 @@ use common::builtin_world as fixture;
 use physcell::camera::RgbdFrame;
 use physcell::dataset::labels::UNLABELED_CLASS;
 use physcell::dataset::render_scene::LabeledImage;
-use physcell::detect::average_precision::iou;
 use physcell::detect::{DetectedInstance, Detector, DetectorInput};
+use physcell::eval::average_precision::iou;
 use physcell::objects::ObjectId;
 use physcell::physics::PhysicsWorld;
 use physcell::pose::hypotheses::PoseModel;
@@ -88,7 +88,7 @@ fn observe(world: SimScene) -> Observed {
             detector
                 .detect(&DetectorInput {
                     frame,
-                    annotated: None,
+                    ground_truth: None,
                 })
                 .unwrap()
         })
@@ -478,7 +478,7 @@ fn book_seen_in_part_as_pencils() -> (SimScene, Vec<RgbdFrame>, Vec<Vec<Detected
             found
                 .iter()
                 .filter_map(|d| {
-                    let physcell::pose::segment::Detection::Mask(mask) = &d.detection else {
+                    let physcell::detect::Detection::Mask(mask) = &d.detection else {
                         return None;
                     };
                     let width = k.width as usize;
@@ -498,7 +498,7 @@ fn book_seen_in_part_as_pencils() -> (SimScene, Vec<RgbdFrame>, Vec<Vec<Detected
                         .collect();
                     (patch.iter().filter(|&&m| m).count() > 200).then(|| DetectedInstance {
                         object_id: pencils.id,
-                        detection: physcell::pose::segment::Detection::Mask(patch),
+                        detection: physcell::detect::Detection::Mask(patch),
                         ..d.clone()
                     })
                 })

@@ -7,8 +7,9 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use physcell::camera::RgbdFrame;
 use physcell::config::{CameraIntrinsics, Distortion};
+use physcell::detect::Detection;
 use physcell::physics::Support;
-use physcell::pose::segment::{Detection, SegmentOptions, extract_segment};
+use physcell::pose::segment::{SegmentOptions, extract_segment};
 use physcell::pose::surface::{
     CalibratedSurface, FrameSurface, SurfaceMode, SurfaceOptions, SurfaceSource, find_surface,
 };

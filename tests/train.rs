@@ -162,7 +162,7 @@ fn finds_the_objects_after_training(opts: &TrainOptions) {
     let found = detector
         .detect(&DetectorInput {
             frame: &frame,
-            annotated: None,
+            ground_truth: None,
         })
         .unwrap();
     for (k, id) in [ObjectId(3), ObjectId(8)].iter().enumerate() {

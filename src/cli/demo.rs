@@ -18,6 +18,7 @@ use physcell::cell::Cell;
 use physcell::daemon::{Daemon, DaemonOptions};
 use physcell::dataset::labels::Listed;
 use physcell::dataset::render_scene::{ImageRenderer, ImageSpec};
+use physcell::detect::Detection;
 use physcell::geometry::{pose_error, quat_wxyz};
 use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
@@ -26,7 +27,7 @@ use physcell::physics::ConvexCache;
 use physcell::physics::ObjectSet;
 use physcell::pose::cluster::ClusterOptions;
 use physcell::pose::hypotheses::{PoseModel, object_hypotheses};
-use physcell::pose::segment::{Detection, SegmentOptions, extract_segment, surface_plane};
+use physcell::pose::segment::{SegmentOptions, extract_segment, surface_plane};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
 use physcell::pose::super4pcs::Super4pcsOptions;
 use physcell::robot::{Arm, Gripper};
@@ -287,8 +288,8 @@ fn run_builtin_detector(
     truth: &[physcell::dataset::labels::InstanceLabel],
     library: &ObjectLibrary,
 ) -> anyhow::Result<serde_json::Value> {
-    use physcell::detect::average_precision::iou;
     use physcell::detect::{Detector, DetectorInput, most_likely_per_object};
+    use physcell::eval::average_precision::iou;
 
     let path = cell_path
         .parent()
@@ -301,7 +302,7 @@ fn run_builtin_detector(
     let started = std::time::Instant::now();
     let found = detector.detect(&DetectorInput {
         frame,
-        annotated: None,
+        ground_truth: None,
     })?;
     let ms = started.elapsed().as_secs_f64() * 1000.0;
     let visible: Vec<_> = truth

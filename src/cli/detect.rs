@@ -1,7 +1,7 @@
 //! `physcell detect eval`: a detector's box average precision at IoU 0.5 on a BOP split, per
 //! object and overall, with the paper's protocol (the most likely detection of each object in
 //! the scene), and its inference time; optionally the detections drawn over every image.
-//! The rules are those of [`physcell::detect::average_precision`].
+//! The rules are those of [`physcell::eval::average_precision`].
 
 use std::path::PathBuf;
 
@@ -12,9 +12,9 @@ use serde_json::json;
 use physcell::dataset::models::load_bop_objects;
 use physcell::dataset::reader::BopDataset;
 use physcell::detect::DetectorSpec;
-use physcell::detect::average_precision::{ApOptions, ApReport};
-use physcell::detect::draw::draw_detections;
-use physcell::detect::evaluate::evaluate_split;
+use physcell::eval::average_precision::{ApOptions, ApReport};
+use physcell::eval::detector::evaluate_split;
+use physcell::eval::draw_detections::draw_detections;
 use physcell::eval::overlay::write_overlay;
 use physcell::objects::ObjectId;
 

@@ -13,7 +13,7 @@ use serde_json::{Value, json};
 use physcell::dataset::models::load_bop_objects;
 use physcell::dataset::reader::BopDataset;
 use physcell::dataset::results::{ResultRow, write_results};
-use physcell::detect::{AnnotatedImage, DetectedInstance, DetectorInput, DetectorSpec};
+use physcell::detect::{DetectedInstance, DetectorInput, DetectorSpec};
 use physcell::perception::pipeline::{
     Assets, DropReason, EstimateOptions, ImageEstimate, InstanceEstimate, Method, estimate_image,
 };
@@ -255,13 +255,15 @@ pub fn estimate_set(args: &EstimateArgs) -> anyhow::Result<Value> {
                 );
             }
             let detect_started = Instant::now();
+            let annotations = if detector.needs_ground_truth() {
+                Some(reader.ground_truth(im)?)
+            } else {
+                None
+            };
             let detections = detector
                 .detect(&DetectorInput {
                     frame: &frame,
-                    annotated: Some(AnnotatedImage {
-                        scene: &reader,
-                        im_id: im,
-                    }),
+                    ground_truth: annotations.as_deref(),
                 })
                 .with_context(|| format!("scene {scene} image {im}: detector"))?;
             let detect_seconds = detect_started.elapsed().as_secs_f64();

@@ -12,12 +12,13 @@ use serde_json::json;
 
 use physcell::dataset::reader::BopDataset;
 use physcell::dataset::results::{ResultRow, write_results};
+use physcell::detect::Detection;
 use physcell::objects::{ObjectId, ObjectLibrary};
 use physcell::pose::cluster::ClusterOptions;
 use physcell::pose::hypotheses::{PoseModel, object_hypotheses, single_object_pose};
 use physcell::pose::icp::{IcpOptions, IcpWorkspace};
 use physcell::pose::report::{HypothesisReport, hypothesis_report};
-use physcell::pose::segment::{Detection, SegmentOptions, extract_segment};
+use physcell::pose::segment::{SegmentOptions, extract_segment};
 use physcell::pose::shape_symmetry::{ShapeSymmetries, error_up_to, shape_symmetries};
 
 /// Which pose method runs.

@@ -140,7 +140,7 @@ impl Perceiver {
             .detector
             .detect(&DetectorInput {
                 frame,
-                annotated: None,
+                ground_truth: None,
             })
             .map_err(|e| DaemonError::Perception(format!("detector: {e}")))?;
         let detect_seconds = started.elapsed().as_secs_f64();

@@ -21,6 +21,7 @@ use super::bop::{
 };
 use crate::camera::RgbdFrame;
 use crate::config::CameraIntrinsics;
+use crate::detect::GroundTruthInstance;
 use crate::objects::{ModelInfo, ObjectError, ObjectId, read_models_info};
 
 /// A BOP dataset folder: its splits, their scenes and the object models' info.
@@ -446,6 +447,33 @@ impl SceneReader {
             mask: load(self.has_masks(), self.mask_path(im_id, k))?,
             visib: load(self.has_visib_masks(), self.mask_visib_path(im_id, k))?,
         })
+    }
+
+    /// The annotated instances of image `im_id` with their visible masks, in annotation
+    /// order: what the ground-truth detectors are handed.
+    ///
+    /// # Errors
+    /// A missing `mask_visib` folder or an unreadable mask.
+    pub fn ground_truth(&self, im_id: u32) -> Result<Vec<GroundTruthInstance>, BopError> {
+        let Some(gts) = self.annotations().gt.get(&im_id) else {
+            return Ok(Vec::new());
+        };
+        let mut out = Vec::with_capacity(gts.len());
+        for (k, gt) in gts.iter().enumerate() {
+            let Some(mask) = self.load_masks(im_id, k)?.visib else {
+                return Err(BopError::Invalid {
+                    path: self.mask_visib_path(im_id, k),
+                    message: "no mask_visib folder: ground-truth detections need visible masks"
+                        .into(),
+                });
+            };
+            out.push(GroundTruthInstance {
+                object_id: ObjectId(gt.obj_id),
+                width: mask.width,
+                visible: mask.pixels,
+            });
+        }
+        Ok(out)
     }
 
     /// The class image of `im_id` (object id per pixel, 0 = background): (width, height, ids);

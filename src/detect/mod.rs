@@ -9,10 +9,8 @@
 //! Every detector implements [`Detector`]; [`DetectorSpec`] is how the command line names
 //! one (`gt-mask`, `gt-bbox`, `onnx:PATH`).
 
-pub mod average_precision;
 pub mod contract;
-pub mod draw;
-pub mod evaluate;
+mod detection;
 pub mod onnx;
 pub mod oracle;
 pub mod segmenter;
@@ -21,12 +19,10 @@ pub mod yolo;
 use std::path::PathBuf;
 
 use crate::camera::frame::RgbdFrame;
-use crate::dataset::bop::BopError;
-use crate::dataset::reader::SceneReader;
 use crate::objects::ObjectId;
-use crate::pose::segment::Detection;
 
-pub use oracle::{OracleDetector, OracleKind};
+pub use detection::Detection;
+pub use oracle::{OracleDetector, OracleKind, oracle_detections};
 
 /// One detected instance.
 #[derive(Debug, Clone, PartialEq)]
@@ -41,32 +37,39 @@ pub struct DetectedInstance {
     pub detection: Detection,
 }
 
-/// What a detector is given: one RGB-D frame, and when it comes from a dataset, which
-/// annotated image it is (the oracle reads that image's ground truth; a model ignores it).
+/// What a detector is given: one RGB-D frame, and when it comes from a dataset, the ground
+/// truth of that image (the oracle reports it; a model ignores it).
 #[derive(Clone, Copy)]
 pub struct DetectorInput<'a> {
     /// The frame.
     pub frame: &'a RgbdFrame,
-    /// The annotated image it is, if any.
-    pub annotated: Option<AnnotatedImage<'a>>,
+    /// The image's annotated instances, when the caller has them (see
+    /// [`Detector::needs_ground_truth`]).
+    pub ground_truth: Option<&'a [GroundTruthInstance]>,
 }
 
-/// An image of a BOP scene.
-#[derive(Clone, Copy)]
-pub struct AnnotatedImage<'a> {
-    /// The scene.
-    pub scene: &'a SceneReader,
-    /// The image in it.
-    pub im_id: u32,
+/// One annotated instance of an image: which object, and the pixels of it that are visible.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundTruthInstance {
+    /// Which object.
+    pub object_id: ObjectId,
+    /// Width of the mask, px (the frame's).
+    pub width: u32,
+    /// Its visible pixels, row-major.
+    pub visible: Vec<bool>,
+}
+
+impl GroundTruthInstance {
+    /// Visible pixels.
+    pub fn visible_pixels(&self) -> u64 {
+        self.visible.iter().filter(|&&v| v).count() as u64
+    }
 }
 
 /// Why a detector gave no answer.
 #[derive(Debug, thiserror::Error)]
 pub enum DetectError {
-    /// The oracle could not read the ground truth.
-    #[error(transparent)]
-    Dataset(#[from] BopError),
-    /// The oracle was asked about a frame that is not an annotated image.
+    /// The oracle was asked about a frame without its ground truth.
     #[error("the ground-truth detector needs an annotated dataset image, not a live frame")]
     NotAnnotated,
     /// A detector name that is none of the known ones.
@@ -86,6 +89,12 @@ pub trait Detector: Send + Sync {
     /// that run no model.
     fn backend(&self) -> Option<&'static str> {
         None
+    }
+
+    /// Whether [`Detector::detect`] reads [`DetectorInput::ground_truth`]: callers that read a
+    /// dataset load an image's masks only for a detector that needs them.
+    fn needs_ground_truth(&self) -> bool {
+        false
     }
 
     /// The instances found in `input`, in no particular order.

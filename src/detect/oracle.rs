@@ -1,13 +1,11 @@
-//! Ground-truth detections from a BOP scene: every annotated instance visible enough, as its
+//! Ground-truth detections: every annotated instance it is handed that is visible enough, as its
 //! visible mask (`gt-mask`) or as the box of its visible part (`gt-bbox`). A box keeps the
 //! pixels of whatever else lies in it — the contamination a real detector's boxes carry and
 //! the scene search is meant to correct.
 
-use super::{DetectError, DetectedInstance, Detector, DetectorInput};
-use crate::dataset::bop::BopError;
-use crate::dataset::reader::SceneReader;
-use crate::objects::ObjectId;
-use crate::pose::segment::Detection;
+use super::{
+    DetectError, DetectedInstance, Detection, Detector, DetectorInput, GroundTruthInstance,
+};
 
 /// What the oracle reports.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -18,45 +16,35 @@ pub enum OracleKind {
     Box,
 }
 
-/// The annotated instances of image `im_id` with at least `min_visible_pixels` visible
-/// pixels, in annotation order, each with score 1.
-///
-/// # Errors
-/// A missing `mask_visib` folder or an unreadable mask.
+/// The instances of `truth` with at least `min_visible_pixels` visible pixels, in annotation
+/// order, each with score 1.
 pub fn oracle_detections(
-    reader: &SceneReader,
-    im_id: u32,
+    truth: &[GroundTruthInstance],
     kind: OracleKind,
     min_visible_pixels: u64,
-) -> Result<Vec<DetectedInstance>, BopError> {
-    let Some(gts) = reader.annotations().gt.get(&im_id) else {
-        return Ok(Vec::new());
-    };
-    let mut out = Vec::new();
-    for (k, gt) in gts.iter().enumerate() {
-        let Some(mask) = reader.load_masks(im_id, k)?.visib else {
-            return Err(BopError::Invalid {
-                path: reader.mask_visib_path(im_id, k),
-                message: "no mask_visib folder: ground-truth detections need visible masks".into(),
-            });
-        };
-        if mask.count() < min_visible_pixels {
-            continue;
-        }
-        let (x0, y0, x1, y1) = mask.extent().expect("a mask with pixels has an extent");
-        let bbox = [x0, y0, x1 - x0 + 1, y1 - y0 + 1];
-        let detection = match kind {
-            OracleKind::Mask => Detection::Mask(mask.pixels),
-            OracleKind::Box => Detection::Box(bbox),
-        };
-        out.push(DetectedInstance {
-            object_id: ObjectId(gt.obj_id),
-            score: 1.0,
-            bbox,
-            detection,
-        });
-    }
-    Ok(out)
+) -> Vec<DetectedInstance> {
+    truth
+        .iter()
+        .filter_map(|gt| {
+            if gt.visible_pixels() < min_visible_pixels {
+                return None;
+            }
+            let height = gt.visible.len() as u32 / gt.width.max(1);
+            let [x0, y0, x1, y1] =
+                Detection::Mask(gt.visible.clone()).pixel_bounds(gt.width, height)?;
+            let bbox = [x0, y0, x1 - x0, y1 - y0];
+            let detection = match kind {
+                OracleKind::Mask => Detection::Mask(gt.visible.clone()),
+                OracleKind::Box => Detection::Box(bbox),
+            };
+            Some(DetectedInstance {
+                object_id: gt.object_id,
+                score: 1.0,
+                bbox,
+                detection,
+            })
+        })
+        .collect()
 }
 
 /// The ground truth as a [`Detector`].
@@ -76,13 +64,12 @@ impl Detector for OracleDetector {
         }
     }
 
+    fn needs_ground_truth(&self) -> bool {
+        true
+    }
+
     fn detect(&self, input: &DetectorInput<'_>) -> Result<Vec<DetectedInstance>, DetectError> {
-        let image = input.annotated.ok_or(DetectError::NotAnnotated)?;
-        Ok(oracle_detections(
-            image.scene,
-            image.im_id,
-            self.kind,
-            self.min_visible_pixels,
-        )?)
+        let truth = input.ground_truth.ok_or(DetectError::NotAnnotated)?;
+        Ok(oracle_detections(truth, self.kind, self.min_visible_pixels))
     }
 }

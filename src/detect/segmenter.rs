@@ -8,7 +8,7 @@
 
 use super::DetectedInstance;
 use super::contract::{Classes, Normalization};
-use crate::pose::segment::Detection;
+use crate::detect::Detection;
 
 /// Source pixels `[start, end)` along one axis of size `source` that output pixel `i` of
 /// `target` covers (at least one pixel).

@@ -7,7 +7,7 @@
 
 use super::DetectedInstance;
 use super::contract::Classes;
-use crate::pose::segment::Detection;
+use crate::detect::Detection;
 
 /// How a frame sits in the model's input: `input = frame × scale + offset`.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -8,7 +8,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use crate::dataset::bop::BopError;
-use crate::detect::average_precision::iou;
+use crate::eval::average_precision::iou;
 
 /// The reason of a missed instance that no detection of its object overlaps.
 pub const NOT_DETECTED: &str = "not detected";

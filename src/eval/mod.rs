@@ -10,6 +10,9 @@
 //! - [`overlay`]: models drawn at the estimated poses over the colour image.
 //! - [`run`]: all of it over a BOP dataset and a results CSV.
 
+pub mod average_precision;
+pub mod detector;
+pub mod draw_detections;
 pub mod matching;
 pub mod metrics;
 pub mod missed;

@@ -10,7 +10,7 @@ use crate::render::render_intrinsics;
 use crate::render::{Instance, RenderError, Renderer};
 
 /// Instance colours, cycled: distinct hues that stay visible on grey and brown clutter (also
-/// the class colours of [`crate::detect::draw`]).
+/// the class colours of [`crate::eval::draw_detections`]).
 pub(crate) const PALETTE: [[u8; 3]; 8] = [
     [230, 25, 75],
     [60, 180, 75],

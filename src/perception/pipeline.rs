@@ -14,6 +14,7 @@ use thiserror::Error;
 use super::stage_times::StageTimes;
 use crate::camera::RgbdFrame;
 use crate::detect::DetectedInstance;
+use crate::detect::Detection;
 use crate::geometry::Mesh;
 use crate::objects::{ObjectId, ObjectLibrary};
 use crate::physics::{ConvexCache, PhysicsBody};
@@ -24,7 +25,7 @@ use crate::pose::hypotheses::{
     HypothesesError, PoseModel, object_hypotheses_with, single_object_pose_with,
 };
 use crate::pose::icp::{IcpOptions, IcpWorkspace};
-use crate::pose::segment::{Detection, SegmentOptions, extract_segment};
+use crate::pose::segment::{SegmentOptions, extract_segment};
 use crate::pose::super4pcs::{StopReason, Super4pcsOptions};
 use crate::pose::surface::{FrameSurface, SurfaceMode, find_surface};
 use crate::search::problem::{Observation, SearchObject, observed_pixels};

@@ -23,8 +23,9 @@ use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::cloud::PointCloud;
 use super::plane::{Plane, RansacPlaneOptions, fit_plane_ransac};
-use super::segment::{Detection, surface_plane};
+use super::segment::surface_plane;
 use crate::camera::RgbdFrame;
+use crate::detect::Detection;
 
 /// A box collider: its centre pose and full size, m.
 pub type Collider = (Isometry3<f64>, [f64; 3]);

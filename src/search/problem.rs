@@ -5,12 +5,13 @@
 use nalgebra::{Isometry3, Point3, Rotation3, Unit, Vector3};
 
 use crate::camera::RgbdFrame;
+use crate::detect::Detection;
 use crate::geometry::Mesh;
 use crate::objects::ObjectId;
 use crate::physics::{PhysicsBody, Support};
 use crate::pose::hypotheses::PoseModel;
 use crate::pose::plane::Plane;
-use crate::pose::segment::{Detection, keep_mask_whole, off_surface};
+use crate::pose::segment::{keep_mask_whole, off_surface};
 use crate::pose::surface::FrameSurface;
 use crate::render::{Intrinsics, Roi};
 

@@ -7,7 +7,7 @@ use serde::Serialize;
 use super::labeling::SelfLabel;
 use super::round::{Round, RoundAssets, RoundError, project};
 use crate::dataset::labels::ImageLabels;
-use crate::detect::average_precision::iou;
+use crate::eval::average_precision::iou;
 use crate::objects::ObjectId;
 use crate::render::Renderer;
 use crate::sim::scene::SimScene;

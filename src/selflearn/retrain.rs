@@ -10,8 +10,8 @@ use serde::Serialize;
 
 use crate::dataset::reader::BopDataset;
 use crate::detect::DetectorSpec;
-use crate::detect::average_precision::ApOptions;
-use crate::detect::evaluate::{EvaluateError, evaluate_split};
+use crate::eval::average_precision::ApOptions;
+use crate::eval::detector::{EvaluateError, evaluate_split};
 use crate::train::data::load_training_set;
 use crate::train::{TrainError, TrainOptions, export_onnx, train};
 

@@ -156,7 +156,7 @@ pub fn label_round(
         let detections = detector
             .detect(&DetectorInput {
                 frame: &frame,
-                annotated: None,
+                ground_truth: None,
             })
             .map_err(|e| RoundError::Detect {
                 view: view.name.clone(),

@@ -4,9 +4,9 @@
 
 use std::sync::{Arc, Mutex, RwLock};
 
+use crate::detect::Detection;
 use crate::detect::{DetectError, DetectedInstance, Detector, DetectorInput};
 use crate::objects::ObjectId;
-use crate::pose::segment::Detection;
 use crate::render::render_intrinsics;
 use crate::render::{Instance, Renderer};
 use crate::sim::scene::{SUPPORT_INSTANCE, SimScene};

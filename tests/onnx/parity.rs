@@ -218,7 +218,7 @@ pub fn yolo_models_load_and_decode() {
     let found = detector
         .detect(&DetectorInput {
             frame: &f,
-            annotated: None,
+            ground_truth: None,
         })
         .unwrap();
     assert_eq!(found.len(), 1, "{found:?}");

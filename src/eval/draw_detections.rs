@@ -5,12 +5,12 @@
 //! 40 %, and the ground-truth boxes in thin white (dotted for ignore regions).
 //! [`crate::eval::overlay::write_overlay`] writes the result.
 
-use super::DetectedInstance;
 use super::average_precision::{GroundTruthBox, PixelBox};
 use crate::camera::RgbdFrame;
+use crate::detect::DetectedInstance;
+use crate::detect::Detection;
 use crate::eval::overlay::PALETTE;
 use crate::objects::ObjectId;
-use crate::pose::segment::Detection;
 
 /// How much of the class colour replaces the image inside a mask, of 256 (~40 %).
 const MASK_TINT: u16 = 102;

@@ -29,8 +29,8 @@
 
 use std::collections::BTreeMap;
 
-use super::{DetectedInstance, most_likely_per_object};
 use crate::dataset::bop::{GtEntry, GtInfoEntry};
+use crate::detect::{DetectedInstance, most_likely_per_object};
 use crate::objects::ObjectId;
 
 /// A box `[x, y, width, height]` in pixels, covering columns `x ..= x + width − 1` and rows
@@ -366,7 +366,7 @@ impl DetectionEvaluation {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pose::segment::Detection;
+    use crate::detect::Detection;
 
     fn det(image: usize, score: f64, bbox: PixelBox) -> RankedDetection {
         RankedDetection { image, score, bbox }

@@ -9,10 +9,10 @@ use indicatif::ProgressBar;
 use super::average_precision::{
     ApOptions, DetectionEvaluation, ImageGroundTruth, image_ground_truth,
 };
-use super::{AnnotatedImage, DetectError, DetectedInstance, Detector, DetectorInput};
 use crate::camera::RgbdFrame;
 use crate::dataset::bop::BopError;
 use crate::dataset::reader::{BopDataset, SceneReader};
+use crate::detect::{DetectError, DetectedInstance, Detector, DetectorInput};
 
 /// Why an evaluation stopped.
 #[derive(Debug, thiserror::Error)]
@@ -118,12 +118,14 @@ pub fn evaluate_split(
         for &im in ims {
             let truth = ground_truth(reader, im, min_visib_fract)?;
             let frame = reader.load_frame(im)?;
+            let annotations = if detector.needs_ground_truth() {
+                Some(reader.ground_truth(im)?)
+            } else {
+                None
+            };
             let input = DetectorInput {
                 frame: &frame,
-                annotated: Some(AnnotatedImage {
-                    scene: reader,
-                    im_id: im,
-                }),
+                ground_truth: annotations.as_deref(),
             };
             let started = Instant::now();
             let detections = detector
