@@ -268,19 +268,20 @@ impl Cell {
     }
 
     /// Where the wrist camera is, read live from `arm`: FK of the flange for the arm's
-    /// current joints · the hand-eye calibration. Feeds a [`crate::sim::SimCamera`].
+    /// current joints · the hand-eye calibration. Feeds a camera that reports its pose.
     pub fn camera_pose_source(&self, arm: Arc<dyn Arm>) -> PoseSource {
-        let robot = self.robot.clone();
-        let (flange, hand_eye) = (self.flange, self.config.hand_eye);
-        let mut q = self.full_configuration(&self.home);
-        let variables = self.arm_variables.clone();
-        Box::new(move || {
-            let state = arm.state();
-            for (&v, &x) in variables.iter().zip(state.positions()) {
-                q[v] = x;
-            }
-            Ok(robot.link_pose(&q, flange) * hand_eye)
-        })
+        self.camera_mount().pose_source(arm)
+    }
+
+    /// How the wrist camera is mounted, to make pose sources from later.
+    pub fn camera_mount(&self) -> CameraMount {
+        CameraMount {
+            robot: self.robot.clone(),
+            flange: self.flange,
+            hand_eye: self.config.hand_eye,
+            base: self.full_configuration(&self.home),
+            variables: self.arm_variables.clone(),
+        }
     }
 
     /// `T_world_tool` for arm joints `arm_q`.
@@ -349,5 +350,30 @@ impl Cell {
     /// Everything objects can rest on or hit: the resting surface and the static obstacles.
     pub fn supports(&self) -> Vec<Support> {
         self.config.supports()
+    }
+}
+
+/// The wrist camera's mount: the robot's kinematics, the flange and the hand-eye calibration.
+#[derive(Clone)]
+pub struct CameraMount {
+    robot: Arc<RobotModel>,
+    flange: LinkId,
+    hand_eye: Isometry3<f64>,
+    base: Vec<f64>,
+    variables: Vec<usize>,
+}
+
+impl CameraMount {
+    /// The camera's pose read live from `arm`: FK of the flange · hand-eye.
+    pub fn pose_source(&self, arm: Arc<dyn Arm>) -> PoseSource {
+        let mount = self.clone();
+        let mut q = mount.base.clone();
+        Box::new(move || {
+            let state = arm.state();
+            for (&v, &x) in mount.variables.iter().zip(state.positions()) {
+                q[v] = x;
+            }
+            Ok(mount.robot.link_pose(&q, mount.flange) * mount.hand_eye)
+        })
     }
 }

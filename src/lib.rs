@@ -10,6 +10,8 @@
 //! - [`eval`]: scoring pose estimates (BOP results) against a dataset's ground truth.
 #![warn(missing_docs)]
 
+pub mod assembly;
+pub mod backend;
 pub mod camera;
 pub mod cell;
 pub mod config;

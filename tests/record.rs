@@ -9,7 +9,6 @@ use nalgebra::{Isometry3, Vector3};
 use physcell::camera::RgbdFrame;
 use physcell::config::{CameraIntrinsics, Distortion};
 use physcell::daemon::recording::{ActiveRecording, RecordItem};
-use physcell::perception::stage_times::StageTimes;
 use physcell::record::writer::RecordStats;
 use physcell::record::{
     DetectionRecord, EstimateRecord, JointStatesRecord, ObjectPoseRecord, PoseRecord, RecordError,
@@ -70,12 +69,8 @@ fn estimate(frame_id: u64) -> EstimateRecord {
     let pose = Isometry3::new(Vector3::new(0.6, 0.1, 0.02), Vector3::new(0.0, 0.0, 0.7));
     EstimateRecord {
         dropped: Vec::new(),
-        stages: StageTimes {
-            detect: 0.05,
-            hypotheses: 0.3,
-            ..StageTimes::default()
-        },
-        budget_cuts: physcell::perception::pipeline::BudgetCuts {
+        stages: [("detect".to_owned(), 0.05), ("hypotheses".to_owned(), 0.3)].into(),
+        budget_cuts: physcell::record::BudgetCutsRecord {
             matching: 2,
             search: true,
         },

@@ -37,12 +37,8 @@ fn pick_and_place(
     known: &[KnownObject],
     seed: u64,
 ) -> Reconfiguration {
-    let mut audit = TruthAudit::new(
-        cell,
-        backend.scene.clone(),
-        backend.hand.clone(),
-        &backend.bodies,
-    );
+    let truth = backend.truth();
+    let mut audit = TruthAudit::new(cell, &truth, &backend.bodies);
     reconfigure(
         cell,
         &Hands {
@@ -218,12 +214,8 @@ fn the_audit_reports_an_object_in_the_arms_way() {
         let o = &scene.objects[1];
         (o.object_id, o.instance, o.pose)
     };
-    let mut audit = TruthAudit::new(
-        cell,
-        backend.scene.clone(),
-        backend.hand.clone(),
-        &backend.bodies,
-    );
+    let truth = backend.truth();
+    let mut audit = TruthAudit::new(cell, &truth, &backend.bodies);
     let other = ObjectId(backend.scene.read().unwrap().objects[0].object_id);
     assert_eq!(audit.check(Phase::Transfer, other, &motion), None);
 

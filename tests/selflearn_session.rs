@@ -9,6 +9,7 @@ use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
 
 use common::test_cell;
+use physcell::assembly::open_backend;
 use physcell::daemon::{Daemon, DaemonOptions};
 use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
@@ -104,7 +105,7 @@ fn a_daemon_session_stops_at_the_next_step_and_keeps_its_labels() {
         sim_objects: Some(3),
         ..DaemonOptions::new(cell.path.clone())
     };
-    let daemon = Daemon::start(&options)
+    let daemon = Daemon::start(&options, open_backend)
         .unwrap()
         .serve_in_background()
         .unwrap();

@@ -122,7 +122,7 @@ fn simulated_camera_sees_a_box_at_its_analytic_depth() {
         (clean_depth[corner] as f64 - top.translation.z).abs() < 1e-3,
         "depth is z, not range"
     );
-    assert_eq!(ids[corner], physcell::sim::scene::SUPPORT_INSTANCE);
+    assert_eq!(ids[corner], physcell::render::SUPPORT_INSTANCE);
     // The visible bar covers its projected top face (≈ fx·w/z by fx·h/z pixels).
     let visible = ids.iter().filter(|&&id| id == 1).count() as f64;
     let projected = (k.fx * extents[0] / expected_top) * (k.fy * extents[1] / expected_top);

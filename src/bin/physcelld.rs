@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Parser;
 
+use physcell::assembly::open_backend;
 use physcell::daemon::{Daemon, DaemonOptions, parse_method};
 
 /// The physcell cell daemon.
@@ -79,7 +80,7 @@ fn main() -> anyhow::Result<()> {
             estimate_budget_s: args.estimate_budget,
             ..DaemonOptions::new(args.config.clone())
         };
-        let daemon = tokio::task::spawn_blocking(move || Daemon::start(&options))
+        let daemon = tokio::task::spawn_blocking(move || Daemon::start(&options, open_backend))
             .await?
             .with_context(|| format!("starting the daemon on {}", args.config.display()))?;
         daemon.serve(shutdown).await?;

@@ -14,6 +14,7 @@ use anyhow::Context;
 use serde_json::{Value, json};
 
 use super::estimate::Toggle;
+use physcell::assembly::open_backend;
 use physcell::daemon::{Daemon, DaemonOptions};
 use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
@@ -86,7 +87,7 @@ fn measure(args: &DaemonBenchArgs, recording: &std::path::Path) -> anyhow::Resul
         estimate_budget_s: args.estimate_budget,
         ..DaemonOptions::new(args.cell.clone())
     };
-    let daemon = Daemon::start(&options)?.serve_in_background()?;
+    let daemon = Daemon::start(&options, open_backend)?.serve_in_background()?;
     let shared = daemon.shared.clone();
     let client = ControlClient::connect_within(&shared.names, Duration::from_secs(60))?;
     let timeout = Duration::from_secs(300);

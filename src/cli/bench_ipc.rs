@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
 
+use physcell::assembly::open_backend;
 use physcell::daemon::{Daemon, DaemonOptions};
 use physcell::ipc::control::Command;
 use physcell::ipc::frames::{FramePublisher, FrameSubscriber, unix_ns};
@@ -141,7 +142,8 @@ pub fn record(
     out: &Path,
     json_out: bool,
 ) -> anyhow::Result<i32> {
-    let daemon = Daemon::start(&DaemonOptions::new(cell.to_path_buf()))?.serve_in_background()?;
+    let daemon = Daemon::start(&DaemonOptions::new(cell.to_path_buf()), open_backend)?
+        .serve_in_background()?;
     let shared = daemon.shared.clone();
     let client = ControlClient::connect_within(&shared.names, Duration::from_secs(60))?;
     let timeout = Duration::from_secs(120);

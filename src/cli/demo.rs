@@ -8,6 +8,7 @@
 //! it), records the session, estimates the objects' poses from the top view through the
 //! daemon's control service, and prints where the recording is.
 
+use physcell::assembly::open_backend;
 use physcell::sim::SimCell;
 use std::path::Path;
 use std::time::Duration;
@@ -143,7 +144,7 @@ fn run_daemon(cell_path: &Path, recordings: Option<&Path>) -> anyhow::Result<ser
         recordings: recordings.map(Path::to_path_buf),
         ..DaemonOptions::new(cell_path.to_path_buf())
     };
-    let daemon = Daemon::start(&options)?.serve_in_background()?;
+    let daemon = Daemon::start(&options, open_backend)?.serve_in_background()?;
     let client = ControlClient::connect_within(&daemon.shared.names, Duration::from_secs(60))?;
     let timeout = Duration::from_secs(300);
     let call = |command: Command| -> anyhow::Result<serde_json::Value> {

@@ -7,12 +7,16 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Args;
+use nalgebra::Isometry3;
 use serde_json::json;
 
+use physcell::camera::RgbdFrame;
+
+use physcell::backend::open_detector;
 use physcell::config::load_cell_config;
 use physcell::daemon::parse_method;
-use physcell::daemon::perception::{Perceiver, settings};
 use physcell::objects::ObjectLibrary;
+use physcell::perception::{Perceived, Perceiver, Settings};
 use physcell::record::{EstimateRecord, Recording};
 
 #[derive(Debug, Args)]
@@ -52,10 +56,10 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
     let library = ObjectLibrary::load(&config.objects_dir)?;
     let detector = args.detector.clone().unwrap_or(session.detector.clone());
     let perceiver = Perceiver::new(
+        open_detector(&detector, None).with_context(|| format!("detector {detector:?}"))?,
         &detector,
         &library,
-        None,
-        settings(&config, method, session.budget_expansions, session.seed),
+        Settings::for_cell(&config, method, session.budget_expansions, session.seed),
     )?;
     let estimates = recording.estimates()?;
     let truncated = recording.truncated();
@@ -84,8 +88,12 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
             );
             continue;
         };
-        let replayed = perceiver.perceive(&recorded.camera, recorded.estimate_id, frame)?;
-        rows.push(compare(recorded, &replayed.record, args.tolerance_m));
+        let replayed = perceiver.perceive(frame, None)?;
+        rows.push(compare(
+            recorded,
+            &world_poses(&replayed, frame),
+            args.tolerance_m,
+        ));
     }
     let reproduced = rows.iter().filter(|r| r["reproduced"] == true).count();
     if args.json {
@@ -131,11 +139,31 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<i32> {
     Ok(if reproduced == rows.len() { 0 } else { 1 })
 }
 
+/// An object estimated: its id, its instance number among the estimates of that id (as
+/// recordings number them) and `T_world_object`.
+type WorldPose = (u32, u32, Isometry3<f64>);
+
+/// The estimates of `perceived` in the world frame of `frame`, numbered as the daemon's
+/// records number them.
+fn world_poses(perceived: &Perceived, frame: &RgbdFrame) -> Vec<WorldPose> {
+    let mut instances: BTreeMap<u32, u32> = BTreeMap::new();
+    perceived
+        .estimate
+        .estimates
+        .iter()
+        .map(|e| {
+            let instance = instances.entry(e.object_id.0).or_insert(0);
+            *instance += 1;
+            (e.object_id.0, *instance - 1, frame.camera_pose * e.pose)
+        })
+        .collect()
+}
+
 /// Whether `replayed` has the same objects as `recorded` with poses within `tolerance_m`
 /// (and the same angle to 1e-6 rad).
 fn compare(
     recorded: &EstimateRecord,
-    replayed: &EstimateRecord,
+    replayed: &[WorldPose],
     tolerance_m: f64,
 ) -> serde_json::Value {
     let base = json!({"estimate_id": recorded.estimate_id, "frame_id": recorded.frame_id});
@@ -145,22 +173,22 @@ fn compare(
         }
         v
     };
-    let ids = |e: &EstimateRecord| {
-        e.objects
-            .iter()
-            .map(|o| (o.object_id, o.instance))
-            .collect::<Vec<_>>()
-    };
-    if ids(recorded) != ids(replayed) {
+    let recorded_ids: Vec<(u32, u32)> = recorded
+        .objects
+        .iter()
+        .map(|o| (o.object_id, o.instance))
+        .collect();
+    let replayed_ids: Vec<(u32, u32)> = replayed.iter().map(|&(id, k, _)| (id, k)).collect();
+    if recorded_ids != replayed_ids {
         return with(
             base,
             json!({"reproduced": false, "why": format!(
-            "objects {:?} recorded, {:?} replayed", ids(recorded), ids(replayed))}),
+            "objects {recorded_ids:?} recorded, {replayed_ids:?} replayed")}),
         );
     }
     let (mut dt, mut dr) = (0.0f64, 0.0f64);
-    for (a, b) in recorded.objects.iter().zip(&replayed.objects) {
-        let (pa, pb) = (a.world.to_isometry(), b.world.to_isometry());
+    for (a, (_, _, pb)) in recorded.objects.iter().zip(replayed) {
+        let pa = a.world.to_isometry();
         dt = dt.max((pa.translation.vector - pb.translation.vector).norm());
         dr = dr.max(pa.rotation.angle_to(&pb.rotation));
     }

@@ -13,8 +13,11 @@ use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
+use physcell::assembly::open_backend;
+use physcell::backend::{GroundTruth, open_detector};
 use physcell::cell::Cell;
 use physcell::daemon::{BackgroundDaemon, Daemon, DaemonOptions};
+use physcell::geometry::support_meshes;
 use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
 use physcell::selflearn::grade::grade_round;
@@ -22,7 +25,6 @@ use physcell::selflearn::labeling::LabelingOptions;
 use physcell::selflearn::round::{RoundAssets, label_round, labeling_models};
 use physcell::selflearn::session::append_round;
 use physcell::sim::backend::SimBackend;
-use physcell::sim::mask_detector::open_live_detector;
 
 /// `physcell selflearn …`: a session, or one labeling round.
 #[derive(Debug, Args)]
@@ -144,7 +146,7 @@ fn session(args: SessionArgs) -> anyhow::Result<i32> {
         seed: Some(args.world.seed),
         ..DaemonOptions::new(args.world.cell.clone())
     };
-    let daemon = Daemon::start(&options)?.serve_in_background()?;
+    let daemon = Daemon::start(&options, open_backend)?.serve_in_background()?;
     let result = drive_session(&daemon, &args, &out);
     daemon.stop()?;
     let summary = result?;
@@ -263,19 +265,17 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
         .detector
         .clone()
         .unwrap_or(cell.config.daemon.detector.clone());
-    let detector = open_live_detector(&spec, Some(backend.scene.clone()))
-        .with_context(|| format!("detector {spec:?}"))?;
-    let mut camera = backend.camera(&cell, 30.0, args.world.seed);
+    let truth = backend.truth();
+    let detector =
+        open_detector(&spec, Some(&truth)).with_context(|| format!("detector {spec:?}"))?;
+    let mut camera = backend.camera(30.0, args.world.seed);
     let models = labeling_models(&backend.library)?;
-    let scene = backend
-        .scene
-        .read()
-        .map_err(|_| anyhow::anyhow!("scene lock poisoned"))?
-        .clone();
+    let scene = truth.scene();
+    let supports = support_meshes(&cell.supports());
     let assets = RoundAssets {
         meshes: &backend.meshes,
         models: &models,
-        supports: &scene.supports,
+        supports: &supports,
     };
     let options = LabelingOptions {
         min_detection_score: args.min_score,

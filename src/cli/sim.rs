@@ -18,9 +18,10 @@ use physcell::geometry::{matrix_row_major, quat_wxyz};
 use physcell::objects::ObjectLibrary;
 use physcell::physics::ConvexCache;
 use physcell::physics::ObjectSet;
+use physcell::render::SUPPORT_INSTANCE;
 use physcell::sim::SimCamera;
 use physcell::sim::drop::{Placement, sim_scene};
-use physcell::sim::scene::{SUPPORT_INSTANCE, WorldLighting};
+use physcell::sim::scene::WorldLighting;
 
 #[derive(Debug, Subcommand)]
 pub enum SimCommand {

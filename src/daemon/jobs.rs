@@ -16,7 +16,6 @@ use super::{DaemonError, Shared, lock, selflearning, status};
 use crate::geometry::quat_wxyz;
 use crate::ipc::control::{Command, Reply};
 use crate::ipc::frames::unix_ns;
-use crate::robot::{Arm, Gripper};
 
 /// How long an estimate waits for a fresh frame.
 const FRAME_TIMEOUT: Duration = Duration::from_secs(5);
@@ -171,8 +170,13 @@ fn estimate_now(shared: &Shared, perception: &Mutex<Perception>) -> Result<Value
         .ok_or_else(|| {
             DaemonError::Backend(format!("no frame from the camera within {FRAME_TIMEOUT:?}"))
         })?;
-    let (record, mut reply) =
-        lock(perception).estimate(&shared.camera_id, &frame, &shared.backend, &shared.poses)?;
+    let (record, mut reply) = lock(perception).estimate(
+        &shared.camera_id,
+        &frame,
+        shared.backend.truth.as_deref(),
+        &shared.library,
+        &shared.poses,
+    )?;
     // Frame captured → poses published: what a cell waiting to pick waits for.
     let latency = captured.elapsed().as_secs_f64();
     reply["latency_s"] = json!(latency);
@@ -181,7 +185,7 @@ fn estimate_now(shared: &Shared, perception: &Mutex<Perception>) -> Result<Value
         "frame_id": record.frame_id,
         "seconds": record.seconds,
         "latency_s": latency,
-        "stages": record.stages.to_json(),
+        "stages": record.stages,
         "budget_cuts": record.budget_cuts,
         "objects": record.objects.len(),
     }));
@@ -230,7 +234,7 @@ pub(super) fn start_recording(
     let path = std::path::absolute(&path).unwrap_or(path);
     let mut session = shared.session.clone();
     session.start_unix_ns = now;
-    let recording = ActiveRecording::start(&path, &session, shared.backend.meshes.clone())?;
+    let recording = ActiveRecording::start(&path, &session, shared.meshes.clone())?;
     tracing::info!(path = %path.display(), "recording started");
     *slot = Some(recording);
     Ok(json!({"path": path.display().to_string()}))

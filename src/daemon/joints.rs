@@ -12,7 +12,7 @@ use crate::ipc::frames::unix_ns;
 use crate::ipc::layout::{JointStatesV1, MAX_JOINTS};
 use crate::ipc::services::SamplePublisher;
 use crate::record::JointStatesRecord;
-use crate::robot::{Arm, ArmStatus, Gripper};
+use crate::robot::ArmStatus;
 
 fn status_code(s: ArmStatus) -> u32 {
     match s {

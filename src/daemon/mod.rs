@@ -1,7 +1,8 @@
 //! `physcelld`: the long-running cell daemon.
 //!
-//! It owns the cell's arm, gripper and camera (the simulated ones for now, see
-//! [`backend`]) and serves clients on the same machine over shared memory ([`crate::ipc`]).
+//! It drives the cell's arm, gripper and camera through a [`Backend`] of trait objects (which
+//! one is decided where the binary is assembled, see [`crate::assembly`]) and serves clients
+//! on the same machine over shared memory ([`crate::ipc`]).
 //!
 //! | part | runs on | job |
 //! |---|---|---|
@@ -27,6 +28,7 @@ pub mod selflearning;
 pub mod server;
 pub mod status;
 
+use std::collections::BTreeMap;
 use std::future::Future;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -34,10 +36,16 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use crate::backend::{Backend, BackendError};
 use crate::camera::RgbdFrame;
 use crate::cell::{Cell, CellError};
+use crate::config::DaemonConfig;
+use crate::geometry::Mesh;
 use crate::ipc::{IpcError, ServiceNames};
-use crate::perception::pipeline::{EstimateOptions, Method};
+use crate::objects::{ObjectId, ObjectLibrary};
+use crate::perception::Settings;
+use crate::perception::pipeline::Method;
+use crate::physics::{ConvexCache, ObjectSet, PhysicsBody};
 use crate::record::{RecordError, SessionInfo};
 
 pub use lock::InstanceLock;
@@ -76,6 +84,9 @@ pub enum DaemonError {
     /// The arm, gripper, camera or world failed.
     #[error("backend: {0}")]
     Backend(String),
+    /// The backend did not start.
+    #[error("backend: {0}")]
+    BackendStart(#[from] BackendError),
     /// The detector or the pose pipeline failed.
     #[error("perception: {0}")]
     Perception(String),
@@ -151,8 +162,14 @@ pub struct Shared {
     pub names: ServiceNames,
     /// The wrist camera's id.
     pub camera_id: String,
-    /// Arm, gripper, world.
-    pub backend: crate::sim::backend::SimBackend,
+    /// Arm, gripper, camera streams and (on a simulated cell) the ground truth.
+    pub backend: Backend,
+    /// The cell's object library.
+    pub library: ObjectLibrary,
+    /// Its render meshes by object id (for recordings and self-learning's labels).
+    pub meshes: BTreeMap<u32, Arc<Mesh>>,
+    /// Its physical bodies (convex decompositions).
+    pub bodies: BTreeMap<ObjectId, PhysicsBody>,
     /// Id + 1 of the latest frame published (0: none yet).
     latest_id: AtomicU64,
     /// The latest frame copied for in-process consumers (see [`Shared::frame_wanted`]), and
@@ -315,12 +332,16 @@ pub struct Daemon {
 }
 
 impl Daemon {
-    /// Loads the cell, takes the cell's lock, starts the backend and the capture and
+    /// Loads the cell, takes the cell's lock, starts the backend with `open_backend` (given
+    /// the cell and its `[daemon]` settings with the options' overrides) and the capture and
     /// joint-state threads, and creates every service.
     ///
     /// # Errors
     /// A bad cell, another daemon on the cell, a backend or service that fails to start.
-    pub fn start(options: &DaemonOptions) -> Result<Daemon, DaemonError> {
+    pub fn start(
+        options: &DaemonOptions,
+        open_backend: impl FnOnce(&Cell, &DaemonConfig) -> Result<Backend, BackendError>,
+    ) -> Result<Daemon, DaemonError> {
         let cell = Cell::load(&options.cell)?;
         for w in &cell.urdf.warnings {
             tracing::warn!("{w}");
@@ -340,8 +361,16 @@ impl Daemon {
                 "estimate budget {b} s: must be a positive number of seconds"
             )));
         }
-        let backend =
-            crate::sim::backend::SimBackend::start(&cell, config.sim_objects, config.seed)?;
+        let backend = open_backend(&cell, &config)?;
+        let library = ObjectLibrary::load(&cell.config.objects_dir)
+            .map_err(|e| DaemonError::Perception(format!("object library: {e}")))?;
+        let objects = ObjectSet::new(&library, &ConvexCache::default_location())
+            .map_err(|e| DaemonError::Perception(format!("object set: {e}")))?;
+        let meshes = objects
+            .meshes
+            .iter()
+            .map(|(id, m)| (id.0, m.clone()))
+            .collect();
         let detector = options.detector.clone().unwrap_or(config.detector.clone());
         let session = SessionInfo {
             physcell_version: env!("CARGO_PKG_VERSION").into(),
@@ -355,20 +384,18 @@ impl Daemon {
             cameras: vec![config.camera_id.clone()],
             start_unix_ns: 0,
         };
-        let perception = perception::Perception::new(
-            &detector,
-            &backend,
-            EstimateOptions {
-                budget: config.estimate_budget_s.map(Duration::from_secs_f64),
-                ..perception::settings(
-                    &cell.config,
-                    options.method,
-                    options.budget_expansions,
-                    config.seed,
-                )
-            },
-        )?;
-        let camera = backend.camera(&cell, config.frame_rate_hz, config.seed);
+        let mut settings = Settings::for_cell(
+            &cell.config,
+            options.method,
+            options.budget_expansions,
+            config.seed,
+        );
+        if let Some(budget) = config.estimate_budget_s {
+            settings = settings.anytime(Duration::from_secs_f64(budget));
+        }
+        let perception =
+            perception::Perception::new(&detector, &library, backend.truth.as_deref(), settings)?;
+        let camera = backend.cameras.open(config.frame_rate_hz, config.seed);
         let frames = node.frame_publisher(
             &config.camera_id,
             cell.config.camera.width,
@@ -383,6 +410,9 @@ impl Daemon {
             names,
             camera_id: config.camera_id.clone(),
             backend,
+            library,
+            meshes,
+            bodies: objects.bodies,
             latest_id: AtomicU64::new(0),
             latest: Mutex::new(None),
             new_frame: Condvar::new(),
@@ -509,7 +539,6 @@ impl Daemon {
     }
 
     async fn shutdown(self) {
-        use crate::robot::Arm;
         let shared = self.shared.clone();
         shared.backend.arm.stop();
         shared.stop.store(true, Ordering::Release);

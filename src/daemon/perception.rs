@@ -1,218 +1,65 @@
-//! One scene estimate of a frame: detector → segments and hypotheses → scene search, the
-//! poses in the world frame, and what gets published, recorded and answered. Replay runs
-//! the same [`Perceiver`] on recorded frames.
+//! The daemon's estimates: a frame through the [`Perceiver`], its poses in the world frame,
+//! and what gets published, recorded and answered (with the ground truth, on a simulated
+//! cell, how far each estimate is from it).
 
 use std::collections::BTreeMap;
 
 use serde_json::{Value, json};
 
 use super::DaemonError;
+use crate::backend::{GroundTruth, open_detector};
 use crate::camera::RgbdFrame;
-use crate::config::CellConfig;
-use crate::detect::{DetectedInstance, Detector, DetectorInput};
+use crate::detect::Detector;
 use crate::ipc::frames::unix_ns;
 use crate::ipc::layout::{MAX_POSES, PoseArrayV1, PoseEstimateV1, TransformV1, pose_status};
 use crate::ipc::services::SamplePublisher;
 use crate::objects::{ObjectId, ObjectLibrary};
-use crate::perception::pipeline::{Assets, EstimateOptions, Method, estimate_image};
-use crate::physics::ConvexCache;
-use crate::physics::Support;
+use crate::perception::{Perceived, Perceiver, Settings};
 use crate::pose::shape_symmetry::{ShapeSymmetries, error_up_to, shape_symmetries};
-use crate::pose::super4pcs::Super4pcsOptions;
-use crate::pose::surface::{CalibratedSurface, SurfaceMode};
-use crate::record::{DetectionRecord, DroppedRecord, EstimateRecord, ObjectPoseRecord, PoseRecord};
-use crate::sim::backend::SimBackend;
-use crate::sim::mask_detector::open_live_detector;
-use crate::sim::scene::SimScene;
+use crate::record::{
+    BudgetCutsRecord, DetectionRecord, DroppedRecord, EstimateRecord, ObjectPoseRecord, PoseRecord,
+};
 
 /// Render agreement below which an estimate is published as low confidence.
 pub const CONFIDENT_SCORE: f64 = 0.5;
 
-/// The pipeline settings of the daemon's estimates: a fixed amount of matching work (no
-/// wall-clock budgets), so that the same frame and seed give the same poses on replay; the
-/// resting surface and its colliders from the cell's calibration (`config`).
-pub fn settings(
-    config: &CellConfig,
-    method: Method,
-    budget_expansions: usize,
-    seed: u64,
-) -> EstimateOptions {
-    let colliders = config.supports().iter().flat_map(Support::boxes).collect();
-    let mut options = EstimateOptions {
-        method,
-        surface: SurfaceMode::Calibrated(CalibratedSurface {
-            surface_pose: config.surface_pose,
-            colliders,
-        }),
-        ..EstimateOptions::default()
-    };
-    options.search.max_expansions = Some(budget_expansions);
-    options.search.seed = seed;
-    options
-}
-
-/// The matcher of the daemon's estimates (as `physcell estimate`'s defaults).
-fn matcher() -> Super4pcsOptions {
-    Super4pcsOptions {
-        time_budget: None,
-        max_bases: Some(200),
-        min_lcp: 0.25,
-        ..Super4pcsOptions::default()
-    }
-}
-
-/// Detector and pose pipeline of a library.
-pub struct Perceiver {
-    detector: Box<dyn Detector>,
-    detector_spec: String,
-    assets: Assets,
-    options: EstimateOptions,
+/// The daemon's perception: the perceiver, the object names and the estimate counter.
+pub struct Perception {
+    perceiver: Perceiver,
     names: BTreeMap<u32, String>,
+    symmetries: BTreeMap<u32, ShapeSymmetries>,
+    next_id: u64,
 }
 
-/// A frame's estimate before it is published.
-pub struct Perceived {
-    /// What the detector found.
-    pub detections: Vec<DetectedInstance>,
-    /// Estimated objects, in the record's form (world and camera poses).
-    pub record: EstimateRecord,
-}
-
-impl Perceiver {
-    /// Opens `detector` (`onnx:PATH`; `sim-mask` needs `scene`) and builds the matching
-    /// models and physical bodies of `library`.
+impl Perception {
+    /// Perception of `library` with `detector` (`onnx:PATH`, or one `truth` offers) and
+    /// `settings`.
     ///
     /// # Errors
     /// An unknown or unloadable detector, or objects that cannot be prepared.
     pub fn new(
         detector: &str,
         library: &ObjectLibrary,
-        scene: Option<std::sync::Arc<std::sync::RwLock<SimScene>>>,
-        options: EstimateOptions,
+        truth: Option<&dyn GroundTruth>,
+        settings: Settings,
     ) -> Result<Self, DaemonError> {
-        let detector_spec = detector.to_owned();
-        let detector = open_live_detector(detector, scene)
+        let opened = open_detector(detector, truth)
             .map_err(|e| DaemonError::Perception(format!("detector {detector:?}: {e}")))?;
-        let assets = Assets::new(library, &ConvexCache::default_location(), &matcher())
-            .map_err(|e| DaemonError::Perception(format!("object models: {e}")))?;
-        let names = library
-            .objects()
-            .iter()
-            .map(|o| (o.id.0, o.name.clone()))
-            .collect();
-        Ok(Perceiver {
-            detector,
-            detector_spec,
-            assets,
-            options,
-            names,
+        let perceiver = Perceiver::new(opened, detector, library, settings)
+            .map_err(|e| DaemonError::Perception(e.to_string()))?;
+        tracing::info!("perception: {}", perceiver.describe());
+        Ok(Perception {
+            perceiver,
+            names: library
+                .objects()
+                .iter()
+                .map(|o| (o.id.0, o.name.clone()))
+                .collect(),
+            symmetries: BTreeMap::new(),
+            next_id: 1,
         })
     }
 
-    /// What runs, for logs.
-    pub fn describe(&self) -> String {
-        self.detector.describe()
-    }
-
-    /// The detector as the cell file or the command line names it (`onnx:PATH`, `sim-mask`).
-    pub fn detector_spec(&self) -> &str {
-        &self.detector_spec
-    }
-
-    /// Uses `detector`, named `spec`, from the next estimate on (a hot swap).
-    pub fn replace_detector(&mut self, spec: &str, detector: Box<dyn Detector>) {
-        self.detector = detector;
-        self.detector_spec = spec.to_owned();
-    }
-
-    /// Detects and estimates the objects of `frame` of camera `camera`.
-    ///
-    /// # Errors
-    /// The detector or a pipeline stage fails.
-    pub fn perceive(
-        &self,
-        camera: &str,
-        estimate_id: u64,
-        frame: &RgbdFrame,
-    ) -> Result<Perceived, DaemonError> {
-        let started = std::time::Instant::now();
-        let detections = self
-            .detector
-            .detect(&DetectorInput {
-                frame,
-                ground_truth: None,
-            })
-            .map_err(|e| DaemonError::Perception(format!("detector: {e}")))?;
-        let detect_seconds = started.elapsed().as_secs_f64();
-        // The anytime budget runs from the frame's arrival: the detector's time counts.
-        let options = EstimateOptions {
-            budget: self
-                .options
-                .budget
-                .map(|b| b.saturating_sub(started.elapsed())),
-            ..self.options.clone()
-        };
-        let mut estimate = estimate_image(frame, &detections, &self.assets, &options)
-            .map_err(|e| DaemonError::Perception(e.to_string()))?;
-        estimate.times.detect = detect_seconds;
-        let mut instances: BTreeMap<u32, u32> = BTreeMap::new();
-        let objects = estimate
-            .estimates
-            .iter()
-            .map(|e| {
-                let id = e.object_id.0;
-                let instance = instances.entry(id).or_insert(0);
-                let record = ObjectPoseRecord {
-                    object_id: id,
-                    name: self.names.get(&id).cloned().unwrap_or_default(),
-                    instance: *instance,
-                    score: e.score,
-                    world: PoseRecord::from(&(frame.camera_pose * e.pose)),
-                    camera: PoseRecord::from(&e.pose),
-                };
-                *instance += 1;
-                record
-            })
-            .collect();
-        let record = EstimateRecord {
-            estimate_id,
-            camera: camera.to_string(),
-            frame_id: frame.frame_id,
-            seconds: started.elapsed().as_secs_f64(),
-            detections: detections
-                .iter()
-                .map(|d| DetectionRecord {
-                    object_id: d.object_id.0,
-                    score: d.score,
-                    bbox: d.bbox,
-                })
-                .collect(),
-            objects,
-            dropped: estimate
-                .dropped
-                .iter()
-                .map(|d| DroppedRecord {
-                    detection: d.detection,
-                    object_id: detections[d.detection].object_id.0,
-                    reason: d.reason.as_str().into(),
-                    detail: d.detail.clone(),
-                })
-                .collect(),
-            stages: estimate.times,
-            budget_cuts: estimate.budget_cuts,
-        };
-        Ok(Perceived { detections, record })
-    }
-}
-
-/// The daemon's perception: the perceiver and the estimate counter.
-pub struct Perception {
-    perceiver: Perceiver,
-    symmetries: BTreeMap<u32, ShapeSymmetries>,
-    next_id: u64,
-}
-
-impl Perception {
     /// The detector in use, as named (`onnx:PATH`, `sim-mask`).
     pub fn detector_spec(&self) -> &str {
         self.perceiver.detector_spec()
@@ -224,32 +71,9 @@ impl Perception {
         self.perceiver.replace_detector(spec, detector);
     }
 
-    /// Perception of the simulated cell with `detector`.
-    ///
-    /// # Errors
-    /// See [`Perceiver::new`].
-    pub fn new(
-        detector: &str,
-        backend: &SimBackend,
-        options: EstimateOptions,
-    ) -> Result<Self, DaemonError> {
-        let perceiver = Perceiver::new(
-            detector,
-            &backend.library,
-            Some(backend.scene.clone()),
-            options,
-        )?;
-        tracing::info!("perception: {}", perceiver.describe());
-        Ok(Perception {
-            perceiver,
-            symmetries: BTreeMap::new(),
-            next_id: 1,
-        })
-    }
-
     /// Estimates `frame`, publishes the poses with `publisher`, and returns the record and
-    /// the reply; with
-    /// the simulated world's truth, the reply also says how far each estimate is from it.
+    /// the reply; with the ground truth (`truth`, a simulated cell), the reply also says how
+    /// far each estimate is from it.
     ///
     /// # Errors
     /// Perception fails, or the publisher refuses.
@@ -257,21 +81,28 @@ impl Perception {
         &mut self,
         camera: &str,
         frame: &RgbdFrame,
-        backend: &SimBackend,
+        truth: Option<&dyn GroundTruth>,
+        library: &ObjectLibrary,
         publisher: &SamplePublisher<PoseArrayV1>,
     ) -> Result<(EstimateRecord, Value), DaemonError> {
         let id = self.next_id;
         self.next_id += 1;
-        let perceived = self.perceiver.perceive(camera, id, frame)?;
-        let record = perceived.record;
+        let perceived = self
+            .perceiver
+            .perceive(frame, None)
+            .map_err(|e| DaemonError::Perception(e.to_string()))?;
+        let record = estimate_record(&perceived, camera, id, frame, &self.names);
         publish(publisher, &record)?;
-        let truth = self.truth_errors(&record, backend);
+        let errors = match truth {
+            Some(truth) => self.truth_errors(&record, truth, library),
+            None => vec![Value::Null; record.objects.len()],
+        };
         let reply = json!({
             "estimate_id": record.estimate_id,
             "frame_id": record.frame_id,
             "seconds": record.seconds,
             "detections": record.detections.len(),
-            "objects": record.objects.iter().zip(&truth).map(|(o, err)| json!({
+            "objects": record.objects.iter().zip(&errors).map(|(o, err)| json!({
                 "name": o.name,
                 "object_id": o.object_id,
                 "instance": o.instance,
@@ -281,11 +112,111 @@ impl Perception {
                 "sim_truth_error": err,
             })).collect::<Vec<_>>(),
             "dropped": record.dropped,
-            "stages": record.stages.to_json(),
-            "budget_s": self.perceiver.options.budget.map(|b| b.as_secs_f64()),
+            "stages": record.stages,
+            "budget_s": self.perceiver.options().budget.map(|b| b.as_secs_f64()),
             "budget_cuts": record.budget_cuts,
         });
         Ok((record, reply))
+    }
+
+    /// Per estimate, the rotation (°, up to the shape's symmetries) and translation (mm)
+    /// error to the nearest true instance of the same object; `null` when none is in the
+    /// world.
+    fn truth_errors(
+        &mut self,
+        record: &EstimateRecord,
+        truth: &dyn GroundTruth,
+        library: &ObjectLibrary,
+    ) -> Vec<Value> {
+        let scene = truth.scene();
+        record
+            .objects
+            .iter()
+            .map(|o| {
+                let Some(object) = library.get(ObjectId(o.object_id)) else {
+                    return Value::Null;
+                };
+                let symmetries = self
+                    .symmetries
+                    .entry(o.object_id)
+                    .or_insert_with(|| shape_symmetries(&object.mesh, 0.002));
+                let estimate = o.world.to_isometry();
+                scene
+                    .objects
+                    .iter()
+                    .filter(|t| t.object_id.0 == o.object_id)
+                    .map(|t| error_up_to(&estimate, &t.pose, symmetries))
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .map_or(Value::Null, |(rot, trans)| {
+                        json!({"rotation_deg": rot.to_degrees(), "translation_mm": trans * 1000.0})
+                    })
+            })
+            .collect()
+    }
+}
+
+/// `perceived` in the record's form: world and camera poses, instance numbers per object,
+/// the detections and what was dropped.
+pub fn estimate_record(
+    perceived: &Perceived,
+    camera: &str,
+    estimate_id: u64,
+    frame: &RgbdFrame,
+    names: &BTreeMap<u32, String>,
+) -> EstimateRecord {
+    let (detections, estimate) = (&perceived.detections, &perceived.estimate);
+    let mut instances: BTreeMap<u32, u32> = BTreeMap::new();
+    let objects = estimate
+        .estimates
+        .iter()
+        .map(|e| {
+            let id = e.object_id.0;
+            let instance = instances.entry(id).or_insert(0);
+            let record = ObjectPoseRecord {
+                object_id: id,
+                name: names.get(&id).cloned().unwrap_or_default(),
+                instance: *instance,
+                score: e.score,
+                world: PoseRecord::from(&(frame.camera_pose * e.pose)),
+                camera: PoseRecord::from(&e.pose),
+            };
+            *instance += 1;
+            record
+        })
+        .collect();
+    EstimateRecord {
+        estimate_id,
+        camera: camera.to_string(),
+        frame_id: frame.frame_id,
+        seconds: perceived.seconds,
+        detections: detections
+            .iter()
+            .map(|d| DetectionRecord {
+                object_id: d.object_id.0,
+                score: d.score,
+                bbox: d.bbox,
+            })
+            .collect(),
+        objects,
+        dropped: estimate
+            .dropped
+            .iter()
+            .map(|d| DroppedRecord {
+                detection: d.detection,
+                object_id: detections[d.detection].object_id.0,
+                reason: d.reason.as_str().into(),
+                detail: d.detail.clone(),
+            })
+            .collect(),
+        stages: estimate
+            .times
+            .named()
+            .map(|(name, s)| (name.to_owned(), s))
+            .collect(),
+        budget_cuts: BudgetCutsRecord {
+            matching: estimate.budget_cuts.matching,
+            search: estimate.budget_cuts.search,
+        },
     }
 }
 
@@ -332,39 +263,5 @@ fn publish(
             .send_copy(sample)
             .map_err(|e| DaemonError::Perception(format!("publishing poses: {e:?}")))?;
         Ok(())
-    }
-}
-
-impl Perception {
-    /// Per estimate, the rotation (°, up to the shape's symmetries) and translation (mm)
-    /// error to the nearest true instance of the same object; `null` when none is in the
-    /// world.
-    fn truth_errors(&mut self, record: &EstimateRecord, backend: &SimBackend) -> Vec<Value> {
-        let Ok(scene) = backend.scene.read() else {
-            return vec![Value::Null; record.objects.len()];
-        };
-        record
-            .objects
-            .iter()
-            .map(|o| {
-                let Some(object) = backend.library.get(ObjectId(o.object_id)) else {
-                    return Value::Null;
-                };
-                let symmetries = self
-                    .symmetries
-                    .entry(o.object_id)
-                    .or_insert_with(|| shape_symmetries(&object.mesh, 0.002));
-                let estimate = o.world.to_isometry();
-                scene
-                    .objects
-                    .iter()
-                    .filter(|t| t.object_id == o.object_id)
-                    .map(|t| error_up_to(&estimate, &t.pose, symmetries))
-                    .min_by(|a, b| a.1.total_cmp(&b.1))
-                    .map_or(Value::Null, |(rot, trans)| {
-                        json!({"rotation_deg": rot.to_degrees(), "translation_mm": trans * 1000.0})
-                    })
-            })
-            .collect()
     }
 }

@@ -13,9 +13,11 @@ use serde_json::{Value, json};
 
 use super::perception::Perception;
 use super::{DaemonError, Shared, lock};
+use crate::backend::{TrueScene, open_detector};
 use crate::camera::Camera;
 use crate::cell::Cell;
 use crate::detect::Detector;
+use crate::geometry::support_meshes;
 use crate::objects::ObjectId;
 use crate::pose::hypotheses::PoseModel;
 use crate::selflearn::audit::TruthAudit;
@@ -27,8 +29,6 @@ use crate::selflearn::reconfigure::{
 use crate::selflearn::retrain::RetrainSettings;
 use crate::selflearn::round::{Round, RoundAssets, labeling_models};
 use crate::selflearn::session::{RoundReport, SessionCell, SessionSettings, run_session};
-use crate::sim::mask_detector::open_live_detector;
-use crate::sim::scene::SimScene;
 use crate::train::TrainOptions;
 
 /// A placed object that settles farther than this from where it was released did not land
@@ -281,10 +281,7 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
             fine_tune: request.fine_tune,
         }),
     };
-    let opening = {
-        use crate::robot::Gripper;
-        shared.backend.gripper.max_width()
-    };
+    let opening = shared.backend.gripper.max_width();
     Ok(SessionSettings {
         rounds: request.rounds,
         out,
@@ -296,8 +293,8 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
     })
 }
 
-/// The session's own view of the wrist camera: the simulated world seen from the arm's live
-/// pose, its noise drawn from the session's seed and its own frame count.
+/// The session's own view of the wrist camera: on a simulated cell, the world seen from the
+/// arm's live pose, its noise drawn from the session's seed and its own frame count.
 ///
 /// Not the daemon's stream: which stream frame follows a capture request depends on the
 /// wall clock, and with it the frame's noise, so a session reading the stream would label
@@ -305,10 +302,11 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
 fn still_camera(shared: &Shared, seed: u64) -> Box<dyn Camera> {
     shared
         .backend
-        .camera(&shared.cell, shared.cell.config.daemon.frame_rate_hz, seed)
+        .cameras
+        .open(shared.cell.config.daemon.frame_rate_hz, seed)
 }
 
-/// The daemon's simulated cell as a session sees it.
+/// The daemon's cell as a session sees it.
 struct DaemonSessionCell {
     shared: Arc<Shared>,
     perception: Arc<Mutex<Perception>>,
@@ -316,8 +314,8 @@ struct DaemonSessionCell {
     detector_model: Option<PathBuf>,
     models: BTreeMap<ObjectId, PoseModel>,
     supports: Vec<(Arc<crate::geometry::Mesh>, nalgebra::Isometry3<f64>)>,
-    /// The world as the current round started (to grade its labels).
-    round_world: Option<SimScene>,
+    /// The world as the current round started (to grade its labels), on a simulated cell.
+    round_world: Option<TrueScene>,
     recordings: Option<PathBuf>,
 }
 
@@ -329,12 +327,11 @@ impl DaemonSessionCell {
         record: bool,
         out: &Path,
     ) -> Result<Self, DaemonError> {
-        let backend = &shared.backend;
-        let detector = open_live_detector(detector_spec, Some(backend.scene.clone()))
+        let detector = open_detector(detector_spec, shared.backend.truth.as_deref())
             .map_err(|e| DaemonError::Perception(format!("detector {detector_spec:?}: {e}")))?;
-        let models = labeling_models(&backend.library)
+        let models = labeling_models(&shared.library)
             .map_err(|e| DaemonError::Perception(format!("object models: {e}")))?;
-        let supports = lock_scene(&backend.scene).supports.clone();
+        let supports = support_meshes(&shared.cell.supports());
         Ok(DaemonSessionCell {
             detector,
             detector_model: detector_spec.strip_prefix("onnx:").map(PathBuf::from),
@@ -348,8 +345,11 @@ impl DaemonSessionCell {
     }
 }
 
-fn lock_scene(scene: &std::sync::RwLock<SimScene>) -> SimScene {
-    scene.read().unwrap_or_else(|e| e.into_inner()).clone()
+impl DaemonSessionCell {
+    /// Where the objects are now, on a simulated cell.
+    fn true_scene(&self) -> Option<TrueScene> {
+        self.shared.backend.truth.as_ref().map(|t| t.scene())
+    }
 }
 
 impl SessionCell for DaemonSessionCell {
@@ -374,8 +374,8 @@ impl SessionCell for DaemonSessionCell {
 
     fn swap_detector(&mut self, model: &Path) -> Result<(), String> {
         let spec = format!("onnx:{}", model.display());
-        let for_session = open_live_detector(&spec, None).map_err(|e| e.to_string())?;
-        let for_estimates = open_live_detector(&spec, None).map_err(|e| e.to_string())?;
+        let for_session = open_detector(&spec, None).map_err(|e| e.to_string())?;
+        let for_estimates = open_detector(&spec, None).map_err(|e| e.to_string())?;
         lock(&self.perception).replace_detector(&spec, for_estimates);
         self.detector = for_session;
         self.detector_model = Some(model.to_path_buf());
@@ -385,7 +385,7 @@ impl SessionCell for DaemonSessionCell {
 
     fn assets(&self) -> RoundAssets<'_> {
         RoundAssets {
-            meshes: &self.shared.backend.meshes,
+            meshes: &self.shared.meshes,
             models: &self.models,
             supports: &self.supports,
         }
@@ -393,19 +393,20 @@ impl SessionCell for DaemonSessionCell {
 
     fn geometry(&self) -> ObjectGeometry<'_> {
         ObjectGeometry {
-            meshes: &self.shared.backend.meshes,
-            bodies: &self.shared.backend.bodies,
+            meshes: &self.shared.meshes,
+            bodies: &self.shared.bodies,
         }
     }
 
     fn audit(&self) -> Box<dyn MotionAudit + '_> {
-        let b = &self.shared.backend;
-        Box::new(TruthAudit::new(
-            &self.shared.cell,
-            b.scene.clone(),
-            b.hand.clone(),
-            &b.bodies,
-        ))
+        match &self.shared.backend.truth {
+            Some(truth) => Box::new(TruthAudit::new(
+                &self.shared.cell,
+                truth.as_ref(),
+                &self.shared.bodies,
+            )),
+            None => Box::new(PlannedOnly),
+        }
     }
 
     fn grade(&self, round: &Round, labeling: &LabelingOptions) -> Option<LabelGrade> {
@@ -420,12 +421,12 @@ impl SessionCell for DaemonSessionCell {
         let AttemptOutcome::Placed { release_pose, .. } = &placed.outcome else {
             return None;
         };
-        let world = lock_scene(&self.shared.backend.scene);
+        let world = self.true_scene()?;
         // The object of that id nearest to the release point (ids may repeat).
         let offset = world
             .objects
             .iter()
-            .filter(|o| o.object_id == placed.object_id)
+            .filter(|o| o.object_id.0 == placed.object_id)
             .map(|o| {
                 (o.pose.translation.vector - release_pose.translation.vector)
                     .xy()
@@ -436,7 +437,7 @@ impl SessionCell for DaemonSessionCell {
     }
 
     fn round_started(&mut self, round: usize) {
-        self.round_world = Some(lock_scene(&self.shared.backend.scene));
+        self.round_world = self.true_scene();
         if let Some(dir) = &self.recordings {
             let path = dir.join(format!("round-{round:03}.mcap"));
             if let Err(e) = std::fs::create_dir_all(dir)
@@ -454,5 +455,20 @@ impl SessionCell for DaemonSessionCell {
         {
             tracing::warn!("finishing the recording of round {round}: {e}");
         }
+    }
+}
+
+/// The audit of a cell without a ground truth (a real one): nothing to check a motion against
+/// but the plan, which was collision-checked against what perception saw.
+struct PlannedOnly;
+
+impl MotionAudit for PlannedOnly {
+    fn check(
+        &mut self,
+        _phase: crate::selflearn::reconfigure::Phase,
+        _target: ObjectId,
+        _trajectory: &crate::robot::JointTrajectory,
+    ) -> Option<String> {
+        None
     }
 }

@@ -9,7 +9,7 @@ use std::time::Instant;
 use serde_json::{Value, json};
 
 use super::{Shared, lock};
-use crate::robot::{Arm, ArmStatus, Gripper};
+use crate::robot::ArmStatus;
 
 /// Captures kept for the frame-rate estimate.
 const RATE_WINDOW: usize = 30;
@@ -87,11 +87,11 @@ pub fn status(shared: &Shared) -> Value {
     json!({
         "cell": shared.cell.config.name,
         "uptime_s": shared.started.elapsed().as_secs_f64(),
-        "backend": "sim",
+        "backend": shared.backend.kind,
         "arm": {
             "status": arm_status_name(arm.status),
             "positions": arm.positions(),
-            "control_loop": shared.backend.arm.loop_stats(),
+            "control_loop": shared.backend.arm.control_loop(),
         },
         "gripper": {"width_m": gripper.width, "moving": gripper.moving, "holding": gripper.holding},
         "camera": {

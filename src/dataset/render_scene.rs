@@ -9,9 +9,10 @@ use super::labels::{ImageLabels, LabelInstance, Listed, label_image, projected_r
 use crate::camera::RgbdFrame;
 use crate::config::CameraIntrinsics;
 use crate::config::Domain;
+use crate::render::SUPPORT_INSTANCE;
 use crate::render::render_intrinsics;
 use crate::render::{Instance, RenderError, Renderer};
-use crate::sim::scene::{PlacedObject, SUPPORT_INSTANCE, SimScene, WorldLighting};
+use crate::sim::scene::{PlacedObject, SimScene, WorldLighting};
 use crate::sim::{CleanImages, apply_sensor_model, object_of_instance};
 
 /// A rendered, labeled image.

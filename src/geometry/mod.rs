@@ -19,4 +19,4 @@ pub use pose::{
     matrix_row_major, nearest_rotation, pose_error, quat_wxyz,
 };
 pub use sampling::uniform_rotation;
-pub use support::Support;
+pub use support::{Support, support_meshes};

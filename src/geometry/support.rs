@@ -2,7 +2,12 @@
 //! boxes they are made of. The cell file describes them ([`crate::config::CellConfig::supports`]);
 //! the collision model, the physics and the renderer build on the same boxes.
 
+use std::sync::Arc;
+
 use nalgebra::Isometry3;
+
+use super::Mesh;
+use super::primitives::box_mesh;
 
 /// A fixed support: a table top, a bin or a shelf, as boxes in the world frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -87,4 +92,17 @@ impl Support {
             ],
         }
     }
+}
+
+/// Light wood.
+const SUPPORT_COLOR: [u8; 3] = [196, 168, 128];
+
+/// The boxes of `supports` as meshes at `T_world_box`: what the simulated camera renders and
+/// what hides objects in rendered labels.
+pub fn support_meshes(supports: &[Support]) -> Vec<(Arc<Mesh>, Isometry3<f64>)> {
+    supports
+        .iter()
+        .flat_map(Support::boxes)
+        .map(|(pose, size)| (Arc::new(box_mesh(size, SUPPORT_COLOR)), pose))
+        .collect()
 }

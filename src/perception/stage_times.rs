@@ -48,6 +48,11 @@ impl StageTimes {
         ]
     }
 
+    /// `(name, seconds)` of each stage, in pipeline order.
+    pub fn named(&self) -> impl Iterator<Item = (&'static str, f64)> {
+        Self::NAMES.into_iter().zip(self.values())
+    }
+
     /// Seconds over all stages.
     pub fn total(&self) -> f64 {
         self.values().iter().sum()

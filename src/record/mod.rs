@@ -20,11 +20,10 @@
 pub mod reader;
 pub mod writer;
 
+use std::collections::BTreeMap;
+
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
-
-use crate::perception::pipeline::BudgetCuts;
-use crate::perception::stage_times::StageTimes;
 
 pub use reader::{RecordedFrame, Recording};
 pub use writer::{Recorder, RecorderOptions};
@@ -198,13 +197,24 @@ pub struct EstimateRecord {
     /// Detections without an estimate and why (absent in recordings before it existed).
     #[serde(default)]
     pub dropped: Vec<DroppedRecord>,
-    /// Seconds per stage (absent, all zero, in recordings before it existed).
+    /// Seconds per stage by name (`detect`, `surface`, `segments`, `hypotheses`, `search`,
+    /// `polish`; empty in recordings before it existed). A map, not the pipeline's type: the
+    /// recording's format does not change when the pipeline gains a stage.
     #[serde(default)]
-    pub stages: StageTimes,
+    pub stages: BTreeMap<String, f64>,
     /// What the anytime mode's budget cut short (nothing in the deterministic mode and in
     /// recordings before it existed).
     #[serde(default)]
-    pub budget_cuts: BudgetCuts,
+    pub budget_cuts: BudgetCutsRecord,
+}
+
+/// What an anytime estimate's budget cut short.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct BudgetCutsRecord {
+    /// Detections whose matching stopped on time, with the candidates it had.
+    pub matching: usize,
+    /// The scene search or its polish stopped on time, with the best scene it had.
+    pub search: bool,
 }
 
 /// A detection the estimate left out.

@@ -5,6 +5,10 @@ use nalgebra::Isometry3;
 use super::RenderError;
 use crate::geometry::mesh::Mesh;
 
+/// Instance id the renderer gets for supports (table, bin, shelf). Object instances use
+/// 1..SUPPORT_INSTANCE; labels treat this id as background.
+pub const SUPPORT_INSTANCE: u16 = u16::MAX;
+
 /// One object to render.
 #[derive(Debug, Clone, Copy)]
 pub struct Instance<'a> {

@@ -32,7 +32,7 @@ mod transform;
 
 pub use camera::{Intrinsics, render_intrinsics};
 pub use error::RenderError;
-pub use instance::Instance;
+pub use instance::{Instance, SUPPORT_INSTANCE};
 pub use lighting::{Lighting, PointLight};
 pub use renderer::{DEFAULT_NEAR_PLANE, Renderer};
 pub use roi::Roi;

@@ -138,6 +138,23 @@ pub enum ArmError {
     Disconnected,
 }
 
+/// Control-loop timing: how far each wake-up period deviated from the nominal period.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct LoopStats {
+    /// Ticks measured.
+    pub ticks: u64,
+    /// Nominal period, µs.
+    pub period_us: f64,
+    /// Median |period − nominal|, µs.
+    pub jitter_p50_us: f64,
+    /// 99th percentile |period − nominal|, µs.
+    pub jitter_p99_us: f64,
+    /// Largest |period − nominal|, µs.
+    pub jitter_max_us: f64,
+    /// Whether the loop got real-time (FIFO) priority from the OS.
+    pub realtime_priority: bool,
+}
+
 /// An arm: read state, execute trajectories, stream setpoints, stop.
 pub trait Arm: Send + Sync {
     /// Number of joints.
@@ -156,6 +173,12 @@ pub trait Arm: Send + Sync {
 
     /// Decelerates to a stop within the limits.
     fn stop(&self);
+
+    /// The control loop's timing, where the backend measures it (the simulated arm's loop
+    /// does; a hardware driver's runs elsewhere).
+    fn control_loop(&self) -> Option<LoopStats> {
+        None
+    }
 
     /// Waits until the arm is at rest.
     fn wait_until_at_rest(&self, timeout: Duration) -> Result<ArmState, ArmError> {

@@ -9,7 +9,9 @@ pub mod motion;
 pub mod plan;
 pub mod urdf;
 
-pub use backend::{Arm, ArmError, ArmState, ArmStatus, Gripper, GripperStatus, StopReason};
+pub use backend::{
+    Arm, ArmError, ArmState, ArmStatus, Gripper, GripperStatus, LoopStats, StopReason,
+};
 pub use collision::{Collision, CollisionChecker, CollisionModel, Obstacle};
 pub use ik::{IkOptions, IkSolution, IkSolver};
 pub use model::{LinkId, RobotModel};

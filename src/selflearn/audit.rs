@@ -4,41 +4,37 @@
 //! assumed from the plan.
 
 use std::collections::BTreeMap;
-use std::sync::{Arc, RwLock};
+use std::sync::Arc;
 
 use super::reconfigure::{MotionAudit, Phase, bounding_radius};
+use crate::backend::GroundTruth;
 use crate::cell::Cell;
 use crate::objects::ObjectId;
 use crate::physics::PhysicsBody;
 use crate::robot::collision::LinkShape;
 use crate::robot::{CollisionChecker, JointTrajectory, Obstacle};
-use crate::sim::hand::SimHand;
-use crate::sim::scene::SimScene;
 
 /// Resolution of the audit along a motion: no point of the robot moves farther between two
 /// checked configurations, m.
 const RESOLUTION: f64 = 0.005;
 
-/// Audits motions against a simulated world.
+/// Audits motions against the ground truth of a simulated cell.
 pub struct TruthAudit<'a> {
     cell: &'a Cell,
-    scene: Arc<RwLock<SimScene>>,
-    hand: Arc<SimHand>,
+    truth: &'a dyn GroundTruth,
     bodies: &'a BTreeMap<ObjectId, PhysicsBody>,
 }
 
 impl<'a> TruthAudit<'a> {
-    /// An audit of `cell`'s arm in `scene`, whose held object `hand` knows.
+    /// An audit of `cell`'s arm against `truth` (the objects' `bodies` by id).
     pub fn new(
         cell: &'a Cell,
-        scene: Arc<RwLock<SimScene>>,
-        hand: Arc<SimHand>,
+        truth: &'a dyn GroundTruth,
         bodies: &'a BTreeMap<ObjectId, PhysicsBody>,
     ) -> Self {
         TruthAudit {
             cell,
-            scene,
-            hand,
+            truth,
             bodies,
         }
     }
@@ -51,17 +47,17 @@ impl MotionAudit for TruthAudit<'_> {
         target: ObjectId,
         trajectory: &JointTrajectory,
     ) -> Option<String> {
-        let scene = self.scene.read().unwrap_or_else(|e| e.into_inner()).clone();
-        let held = self.hand.held();
+        let scene = self.truth.scene();
+        let held = scene.held;
         let start = self.cell.tool_pose(trajectory.position_samples().next()?);
         let mut obstacles = Vec::new();
         let mut attached = Vec::new();
         for (i, o) in scene.objects.iter().enumerate() {
-            let Some(body) = self.bodies.get(&ObjectId(o.object_id)) else {
+            let Some(body) = self.bodies.get(&o.object_id) else {
                 continue;
             };
             let radius = bounding_radius(&o.mesh);
-            let is_target = o.object_id == target.0;
+            let is_target = o.object_id == target;
             if Some(i) == held {
                 // Carried: part of the arm, except where it is meant to touch.
                 if !phase.touches_target() {
@@ -78,7 +74,7 @@ impl MotionAudit for TruthAudit<'_> {
                 continue;
             }
             obstacles.push(Obstacle::new(
-                format!("object {} (instance {})", o.object_id, o.instance),
+                format!("object {} (instance {})", o.object_id.0, o.instance),
                 o.pose,
                 body.shape.clone(),
                 radius,

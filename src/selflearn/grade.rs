@@ -6,11 +6,10 @@ use serde::Serialize;
 
 use super::labeling::SelfLabel;
 use super::round::{Round, RoundAssets, RoundError, project};
+use crate::backend::TrueScene;
 use crate::dataset::labels::ImageLabels;
 use crate::eval::average_precision::iou;
-use crate::objects::ObjectId;
 use crate::render::Renderer;
-use crate::sim::scene::SimScene;
 
 /// Labels smaller than this (visible pixels) are not graded.
 pub const MIN_GRADED_PIXELS: u64 = 500;
@@ -39,7 +38,7 @@ impl LabelGrade {
 /// A pose the renderer refuses.
 pub fn grade_round(
     round: &Round,
-    truth: &SimScene,
+    truth: &TrueScene,
     assets: &RoundAssets<'_>,
     unexplained_margin: f64,
 ) -> Result<LabelGrade, RoundError> {
@@ -47,7 +46,7 @@ pub fn grade_round(
         .objects
         .iter()
         .map(|o| SelfLabel {
-            object_id: ObjectId(o.object_id),
+            object_id: o.object_id,
             pose: o.pose,
             confidence: 1.0,
             views_fused: 0,

@@ -23,9 +23,9 @@ use crate::pose::hypotheses::{HypothesesError, PoseModel, object_hypotheses, sin
 use crate::pose::icp::{IcpOptions, IcpWorkspace, trimmed_icp};
 use crate::pose::lcp::lcp;
 use crate::pose::segment::{SegmentOptions, extract_segment, surface_plane};
+use crate::render::SUPPORT_INSTANCE;
 use crate::render::render_intrinsics;
 use crate::render::{Instance, RenderError, Renderer};
-use crate::sim::scene::SUPPORT_INSTANCE;
 
 /// One view of a round: its frame and what the detector found in it.
 pub struct ViewDetections<'a> {

@@ -12,7 +12,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use crate::robot::backend::{Arm, ArmError, ArmState, ArmStatus, MAX_DOF, StopReason};
+use crate::robot::backend::{Arm, ArmError, ArmState, ArmStatus, LoopStats, MAX_DOF, StopReason};
 use crate::robot::motion::{JointTrajectory, MotionLimits};
 
 /// Options of the simulated arm.
@@ -34,23 +34,6 @@ impl Default for SimArmOptions {
             start_tolerance: 1e-3,
         }
     }
-}
-
-/// Control-loop timing: how far each wake-up period deviated from the nominal period.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct LoopStats {
-    /// Ticks measured.
-    pub ticks: u64,
-    /// Nominal period, µs.
-    pub period_us: f64,
-    /// Median |period − nominal|, µs.
-    pub jitter_p50_us: f64,
-    /// 99th percentile |period − nominal|, µs.
-    pub jitter_p99_us: f64,
-    /// Largest |period − nominal|, µs.
-    pub jitter_max_us: f64,
-    /// Whether the loop got real-time (FIFO) priority from the OS.
-    pub realtime_priority: bool,
 }
 
 /// A histogram of period deviations in 1 µs bins (preallocated; recording never allocates).
@@ -227,6 +210,10 @@ fn check_configuration(limits: &MotionLimits, q: &[f64]) -> Result<(), ArmError>
 }
 
 impl Arm for SimArm {
+    fn control_loop(&self) -> Option<LoopStats> {
+        Some(self.loop_stats())
+    }
+
     fn dof(&self) -> usize {
         self.limits.dof()
     }

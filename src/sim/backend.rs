@@ -1,27 +1,24 @@
-//! The daemon's hardware: the simulated arm, gripper, camera and world of a cell. A
-//! hardware backend would hand the daemon other implementations of the same traits
-//! ([`Arm`], [`Gripper`], [`Camera`]).
+//! The simulated cell: the simulated arm, gripper, camera and world of a cell, behind the
+//! traits the daemon drives ([`Backend`]), with the truth only a simulator knows
+//! ([`SimTruth`]).
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
 use std::time::Duration;
 
+use super::hand::{FingerGeometry, SimHand, follow_in_background};
+use super::mask_detector::{SIM_MASK, SIM_MASK_MIN_PIXELS, SimMaskDetector};
+use super::scene::{SimScene, WorldLighting};
+use super::{SimArm, SimCamera, SimCell, SimGripper, drop::sim_scene};
+use crate::backend::{Backend, BackendError, CameraSource, GroundTruth, TrueObject, TrueScene};
 use crate::camera::Camera;
-use crate::cell::Cell;
-use crate::daemon::DaemonError;
+use crate::cell::{CameraMount, Cell};
+use crate::config::{CameraIntrinsics, Domain};
+use crate::detect::Detector;
 use crate::geometry::Mesh;
 use crate::objects::{ObjectId, ObjectLibrary};
-use crate::physics::CellPhysics;
-use crate::physics::ObjectSet;
-use crate::physics::PhysicsBody;
-use crate::physics::{ConvexCache, PhysicsWorld};
+use crate::physics::{CellPhysics, ConvexCache, ObjectSet, PhysicsBody, PhysicsWorld};
 use crate::robot::{Arm, Gripper};
-use crate::sim::SimCamera;
-use crate::sim::SimCell;
-use crate::sim::drop::sim_scene;
-use crate::sim::hand::{FingerGeometry, SimHand, follow_in_background};
-use crate::sim::scene::{SimScene, WorldLighting};
-use crate::sim::{SimArm, SimGripper};
 
 /// The simulated cell the daemon runs.
 pub struct SimBackend {
@@ -37,6 +34,10 @@ pub struct SimBackend {
     pub meshes: BTreeMap<u32, Arc<Mesh>>,
     /// The world's side of the gripper: what the fingers hold.
     pub hand: Arc<SimHand>,
+    /// How the wrist camera is mounted (for its pose sources).
+    mount: CameraMount,
+    /// The camera's intrinsics and sensor domain.
+    camera: (CameraIntrinsics, Domain),
     /// Physical bodies (convex decompositions) by object id.
     pub bodies: BTreeMap<ObjectId, PhysicsBody>,
 }
@@ -50,9 +51,8 @@ impl SimBackend {
     ///
     /// # Errors
     /// The library, the convex decompositions, the drop or the arm fails.
-    pub fn start(cell: &Cell, objects: usize, seed: u64) -> Result<Self, DaemonError> {
-        let backend =
-            |what: &str, e: &dyn std::fmt::Display| DaemonError::Backend(format!("{what}: {e}"));
+    pub fn start(cell: &Cell, objects: usize, seed: u64) -> Result<Self, BackendError> {
+        let backend = |what: &str, e: &dyn std::fmt::Display| BackendError::new(what, e);
         let library = ObjectLibrary::load(&cell.config.objects_dir)
             .map_err(|e| backend("object library", &e))?;
         let set = ObjectSet::new(&library, &ConvexCache::default_location())
@@ -89,25 +89,84 @@ impl SimBackend {
             meshes,
             hand,
             bodies: set.bodies,
+            mount: cell.camera_mount(),
+            camera: (cell.config.camera.clone(), cell.camera_domain.clone()),
         })
     }
 
     /// The wrist camera: renders the world from the arm's live pose in the cell's camera
     /// domain at `fps`, noise seeded by `seed`.
-    pub fn camera(&self, cell: &Cell, fps: f64, seed: u64) -> Box<dyn Camera> {
+    pub fn camera(&self, fps: f64, seed: u64) -> Box<dyn Camera> {
         let arm: Arc<dyn Arm> = self.arm.clone();
         Box::new(SimCamera::new(
-            cell.config.camera.clone(),
-            cell.camera_domain.clone(),
+            self.camera.0.clone(),
+            self.camera.1.clone(),
             self.scene.clone(),
-            cell.camera_pose_source(arm),
+            self.mount.pose_source(arm),
             seed,
             fps,
         ))
     }
 
-    /// The gripper as the trait object the daemon drives.
-    pub fn gripper(&self) -> Arc<dyn Gripper> {
-        self.gripper.clone()
+    /// The ground truth of this world.
+    pub fn truth(&self) -> SimTruth {
+        SimTruth {
+            scene: self.scene.clone(),
+            hand: self.hand.clone(),
+        }
+    }
+
+    /// The simulated cell behind the traits the daemon drives.
+    pub fn into_backend(self) -> Backend {
+        let truth = Arc::new(self.truth());
+        let gripper: Arc<dyn Gripper> = self.gripper.clone();
+        Backend {
+            kind: "sim".into(),
+            arm: self.arm.clone(),
+            gripper,
+            truth: Some(truth),
+            cameras: Arc::new(self),
+        }
+    }
+}
+
+impl CameraSource for SimBackend {
+    fn open(&self, fps: f64, seed: u64) -> Box<dyn Camera> {
+        self.camera(fps, seed)
+    }
+}
+
+/// The simulated world's truth: the scene as it is, and what the hand holds.
+pub struct SimTruth {
+    scene: Arc<RwLock<SimScene>>,
+    hand: Arc<SimHand>,
+}
+
+impl GroundTruth for SimTruth {
+    fn scene(&self) -> TrueScene {
+        let held = self.hand.held();
+        let scene = self.scene.read().unwrap_or_else(|e| e.into_inner());
+        TrueScene {
+            objects: scene
+                .objects
+                .iter()
+                .map(|o| TrueObject {
+                    object_id: ObjectId(o.object_id),
+                    instance: o.instance,
+                    pose: o.pose,
+                    mesh: o.mesh.clone(),
+                })
+                .collect(),
+            held,
+        }
+    }
+
+    fn detector(&self, spec: &str) -> Option<Box<dyn Detector>> {
+        (spec == SIM_MASK).then(|| {
+            Box::new(SimMaskDetector::new(
+                self.scene.clone(),
+                SIM_MASK_MIN_PIXELS,
+            )) as Box<dyn Detector>
+        })
     }
 }

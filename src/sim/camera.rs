@@ -11,8 +11,9 @@ use crate::camera::frame::{
 };
 use crate::config::CameraIntrinsics;
 use crate::config::Domain;
+use crate::render::SUPPORT_INSTANCE;
 use crate::render::{Instance, Renderer, render_intrinsics};
-use crate::sim::scene::{SUPPORT_INSTANCE, SimScene, WorldLighting};
+use crate::sim::scene::{SimScene, WorldLighting};
 
 /// A camera that renders a [`SimScene`].
 pub struct SimCamera {

@@ -1,15 +1,12 @@
 //! Objects dropped on the resting surface (the paper's Alg. 1 scene generation) and the
 //! simulated scene built from where they came to rest.
 
-use std::sync::Arc;
-
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 
 use super::scene::{PlacedObject, SimScene, WorldLighting};
-use crate::geometry::primitives::box_mesh;
-use crate::geometry::{to_glam_pose, uniform_rotation};
+use crate::geometry::{support_meshes, to_glam_pose, uniform_rotation};
 use crate::objects::ObjectId;
 use crate::physics::{ObjectSet, PhysicsBody, PhysicsError, PhysicsWorld, Support};
 
@@ -314,17 +311,10 @@ pub fn sim_scene(
             pose: p.pose,
         })
         .collect();
-    let supports = supports
-        .iter()
-        .flat_map(Support::boxes)
-        .map(|(pose, size)| (Arc::new(box_mesh(size, SUPPORT_COLOR)), pose))
-        .collect();
+    let supports = support_meshes(supports);
     SimScene {
         objects,
         supports,
         lighting,
     }
 }
-
-/// Light wood.
-const SUPPORT_COLOR: [u8; 3] = [196, 168, 128];

@@ -7,37 +7,16 @@ use std::sync::{Arc, Mutex, RwLock};
 use crate::detect::Detection;
 use crate::detect::{DetectError, DetectedInstance, Detector, DetectorInput};
 use crate::objects::ObjectId;
+use crate::render::SUPPORT_INSTANCE;
 use crate::render::render_intrinsics;
 use crate::render::{Instance, Renderer};
-use crate::sim::scene::{SUPPORT_INSTANCE, SimScene};
+use crate::sim::scene::SimScene;
 
 /// Visible pixels below which the simulator's masks report nothing.
 pub const SIM_MASK_MIN_PIXELS: u64 = 500;
 
-/// Opens the detector of a live cell from its spec: `onnx:PATH`, or `sim-mask` with the
-/// simulated world `scene` (a recording or a hardware cell has none).
-///
-/// # Errors
-/// An unknown spec, `sim-mask` without a world, or a model that does not load.
-pub fn open_live_detector(
-    spec: &str,
-    scene: Option<Arc<RwLock<SimScene>>>,
-) -> Result<Box<dyn Detector>, DetectError> {
-    match (spec, scene) {
-        ("sim-mask", Some(scene)) => Ok(Box::new(SimMaskDetector::new(scene, SIM_MASK_MIN_PIXELS))),
-        ("sim-mask", None) => Err(DetectError::Model(
-            "the sim-mask detector needs the simulated world; a recording does not hold it \
-             (use --detector onnx:PATH)"
-                .into(),
-        )),
-        (spec, _) => match spec.parse::<crate::detect::DetectorSpec>()? {
-            spec @ crate::detect::DetectorSpec::Onnx(_) => spec.open(0),
-            _ => Err(DetectError::UnknownSpec(format!(
-                "{spec} (a live cell needs onnx:PATH or sim-mask)"
-            ))),
-        },
-    }
-}
+/// The name cell files and requests give this detector.
+pub const SIM_MASK: &str = "sim-mask";
 
 /// The simulator's visible masks.
 pub struct SimMaskDetector {

@@ -11,10 +11,6 @@ use crate::config::domain::LightingRanges;
 use crate::geometry::Mesh;
 use crate::render::{Lighting, PointLight};
 
-/// Instance id the renderer gets for supports (table, bin, shelf). Object instances use
-/// 1..SUPPORT_INSTANCE; labels treat this id as background.
-pub const SUPPORT_INSTANCE: u16 = u16::MAX;
-
 /// An object instance in the world.
 #[derive(Debug, Clone)]
 pub struct PlacedObject {
@@ -131,7 +127,7 @@ impl WorldLighting {
 pub struct SimScene {
     /// Object instances.
     pub objects: Vec<PlacedObject>,
-    /// Support meshes (rendered with [`SUPPORT_INSTANCE`]) at `T_world_support`.
+    /// Support meshes (rendered with [`crate::render::SUPPORT_INSTANCE`]) at `T_world_support`.
     pub supports: Vec<(Arc<Mesh>, Isometry3<f64>)>,
     /// Lights.
     pub lighting: WorldLighting,
