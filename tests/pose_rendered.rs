@@ -19,9 +19,10 @@ use physcell::physics::PhysicsWorld;
 use physcell::pose::cluster::ClusterOptions;
 use physcell::pose::hypotheses::{PoseModel, object_hypotheses, single_object_pose};
 use physcell::pose::icp::{IcpOptions, IcpWorkspace};
-use physcell::pose::segment::{SegmentOptions, extract_segment, surface_plane};
+use physcell::pose::segment::{SegmentOptions, extract_segment};
 use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
 use physcell::pose::super4pcs::Super4pcsOptions;
+use physcell::pose::surface::surface_plane;
 use physcell::sim::drop::{DropSpec, random_drop, sim_scene};
 use physcell::sim::scene::WorldLighting;
 

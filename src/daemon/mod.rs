@@ -396,8 +396,9 @@ impl Daemon {
         let perception =
             perception::Perception::new(&detector, &library, backend.truth.as_deref(), settings)?;
         let camera = backend.cameras.open(config.frame_rate_hz, config.seed);
-        let frames = node.frame_publisher(
-            &config.camera_id,
+        let frames = crate::ipc::frames::FramePublisher::new(
+            node.node(),
+            &names.rgbd(&config.camera_id)?,
             cell.config.camera.width,
             cell.config.camera.height,
         )?;

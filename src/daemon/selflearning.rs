@@ -253,7 +253,7 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
     let out = request.out.clone().unwrap_or_else(|| {
         shared.recordings_dir.join(format!(
             "selflearn-{}",
-            super::jobs::utc_stamp(crate::ipc::frames::unix_ns() / 1_000_000_000)
+            super::recording::utc_stamp(crate::ipc::frames::unix_ns() / 1_000_000_000)
         ))
     });
     let out = std::path::absolute(&out).unwrap_or(out);
@@ -442,7 +442,7 @@ impl SessionCell for DaemonSessionCell {
             let path = dir.join(format!("round-{round:03}.mcap"));
             if let Err(e) = std::fs::create_dir_all(dir)
                 .map_err(|e| DaemonError::Backend(format!("{}: {e}", dir.display())))
-                .and_then(|()| super::jobs::start_recording(&self.shared, Some(path)))
+                .and_then(|()| super::recording::start_recording(&self.shared, Some(path)))
             {
                 tracing::warn!("recording round {round}: {e}");
             }
@@ -451,7 +451,7 @@ impl SessionCell for DaemonSessionCell {
 
     fn round_finished(&mut self, round: usize) {
         if self.recordings.is_some()
-            && let Err(e) = super::jobs::stop_recording(&self.shared)
+            && let Err(e) = super::recording::stop_recording(&self.shared)
         {
             tracing::warn!("finishing the recording of round {round}: {e}");
         }

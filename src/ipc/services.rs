@@ -426,19 +426,6 @@ impl DaemonNode {
         &self.node
     }
 
-    /// The publisher of camera `camera`'s `width × height` frames.
-    ///
-    /// # Errors
-    /// iceoryx2 refuses.
-    pub fn frame_publisher(
-        &self,
-        camera: &str,
-        width: u32,
-        height: u32,
-    ) -> Result<super::frames::FramePublisher, IpcError> {
-        super::frames::FramePublisher::new(&self.node, &self.names.rgbd(camera)?, width, height)
-    }
-
     fn sample_publisher<T: std::fmt::Debug + ZeroCopySend + 'static>(
         &self,
         factory: PubSubFactory<Ipc, T, ()>,

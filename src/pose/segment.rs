@@ -5,7 +5,7 @@
 //! A box detection keeps the points of whatever else lies in the box (other objects): that
 //! contamination is what the paper's scene search corrects, so it is not filtered here.
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::Point3;
 use thiserror::Error;
 
 use super::cloud::{CloudError, PointCloud};
@@ -172,20 +172,6 @@ pub fn extract_segment(
         pixels,
         surface,
     })
-}
-
-/// The resting surface's plane in the camera frame, from the calibration: `camera_pose` is
-/// `T_world_camera`, `surface_pose` `T_world_surface` (top face, z up).
-pub fn surface_plane(camera_pose: &Isometry3<f64>, surface_pose: &Isometry3<f64>) -> Plane {
-    let t = camera_pose.inverse() * surface_pose;
-    let mut normal = t.rotation * Vector3::z_axis();
-    let mut offset = -normal.dot(&t.translation.vector);
-    // The convention of [`Plane`]: the camera (origin) on the positive side.
-    if offset < 0.0 {
-        normal = -normal;
-        offset = -offset;
-    }
-    Plane { normal, offset }
 }
 
 /// The resting surface estimated from the depth alone, for a frame whose detections are not

@@ -23,7 +23,6 @@ use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 
 use super::cloud::PointCloud;
 use super::plane::{Plane, RansacPlaneOptions, fit_plane_ransac};
-use super::segment::surface_plane;
 use crate::camera::RgbdFrame;
 use crate::detect::Detection;
 
@@ -508,4 +507,18 @@ fn dominant_normal(points: &[Point3<f64>]) -> Option<Unit<Vector3<f64>>> {
         .step_by(stride)
         .max_by_key(|n| normals.iter().filter(|m| n.dot(m) >= cos).count())?;
     Unit::try_new(*best, 1e-12)
+}
+
+/// The resting surface's plane in the camera frame, from the calibration: `camera_pose` is
+/// `T_world_camera`, `surface_pose` `T_world_surface` (top face, z up).
+pub fn surface_plane(camera_pose: &Isometry3<f64>, surface_pose: &Isometry3<f64>) -> Plane {
+    let t = camera_pose.inverse() * surface_pose;
+    let mut normal = t.rotation * Vector3::z_axis();
+    let mut offset = -normal.dot(&t.translation.vector);
+    // The convention of [`Plane`]: the camera (origin) on the positive side.
+    if offset < 0.0 {
+        normal = -normal;
+        offset = -offset;
+    }
+    Plane { normal, offset }
 }
