@@ -1,13 +1,23 @@
 //! physcell — a robot cell controller that finds the 6-DoF poses of known objects in clutter.
 //!
-//! The crate is organised one module per stage; each is usable and testable alone:
-//! - [`geometry`]: poses, rotations and the conversions every other module shares.
-//! - [`config`]: the cell description (`sim/cell.toml`) and its calibration folder, with typed,
-//!   validated loading.
-//! - [`robot`]: URDF loading, kinematics (FK, IK), collision checking, jerk-limited motion and
-//!   the `Arm`/`Gripper` backends with their simulated implementation.
-//! - [`cell`]: a loaded, checked cell: configuration + robot + collision world + solved views.
-//! - [`eval`]: scoring pose estimates (BOP results) against a dataset's ground truth.
+//! One folder per capability, each usable and testable alone; `ARCHITECTURE.md` has the rules
+//! between them (checked by `tests/architecture.rs`).
+//!
+//! | layer | modules |
+//! |---|---|
+//! | foundations | [`geometry`] (poses, meshes, mesh I/O, supports), [`config`] (the cell file, calibration, sensor domains) |
+//! | the world's things | [`objects`] (the object library), [`physics`] (rapier world, convex decompositions), [`render`] (CPU renderer) |
+//! | devices | [`robot`] (URDF, kinematics, IK, collision, motion, `Arm`/`Gripper`), [`camera`] (frames, `Camera`), [`cell`] (a loaded, checked cell), [`backend`] (the hardware seam) |
+//! | perception | [`detect`] and [`onnx`] (detectors), [`pose`] (Alg. 2), [`search`] (Alg. 3–5), [`perception`] (the one frame → poses facade) |
+//! | data | [`dataset`] (BOP I/O, generation, split estimates), [`eval`] (scoring poses and detectors), [`train`] (the segmenter) |
+//! | the simulator | [`sim`] (world, arm, gripper, camera, sensor model, `SimBackend`) — nothing above it imports it but [`assembly`] |
+//! | the cell at work | [`selflearn`] (Alg. 6), [`ipc`] (shared memory), [`record`] (MCAP), [`daemon`] (physcelld) |
+//! | assembly | [`assembly`]: the backend a cell file names |
+//!
+//! How a frame becomes poses: a [`camera::Camera`] delivers an [`camera::RgbdFrame`];
+//! [`perception::Perceiver::perceive`] runs the detector and
+//! [`perception::pipeline::estimate_image`] (surface, segments, hypotheses, scene search); the
+//! caller publishes, records or writes the poses.
 #![warn(missing_docs)]
 
 pub mod assembly;

@@ -3,23 +3,20 @@
 //! without a cell description.
 
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::{Args, ValueEnum};
-use nalgebra::Isometry3;
-use serde_json::{Value, json};
+use serde_json::Value;
 
+use physcell::dataset::estimate_split::{SplitSelection, estimate_split};
 use physcell::dataset::models::load_bop_objects;
 use physcell::dataset::reader::BopDataset;
-use physcell::dataset::results::{ResultRow, write_results};
-use physcell::detect::{DetectedInstance, DetectorInput, DetectorSpec};
-use physcell::perception::pipeline::{
-    Assets, DropReason, EstimateOptions, ImageEstimate, InstanceEstimate, Method, estimate_image,
-};
-use physcell::perception::stage_times::{StageSummary, mean};
-use physcell::physics::ConvexCache;
-use physcell::pose::super4pcs::{EarlyStop, Super4pcsOptions};
+use physcell::dataset::results::write_results;
+use physcell::detect::DetectorSpec;
+use physcell::perception::pipeline::Method;
+use physcell::perception::{DETERMINISTIC_BASES, DETERMINISTIC_MIN_LCP, Perceiver, Settings};
+use physcell::pose::super4pcs::EarlyStop;
 use physcell::pose::surface::{CalibratedSurface, SurfaceMode};
 
 use super::progress::scenes_bar;
@@ -107,7 +104,7 @@ pub struct EstimateArgs {
     settle_steps: usize,
     /// Super4PCS bases per segment, at most (a fixed count, so results do not depend on the
     /// machine).
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = DETERMINISTIC_BASES)]
     match_bases: usize,
     /// `on` stops matching a segment once its best LCP has converged: 1.6–2.7× faster, less
     /// accurate on stacks (README "Speed"); `off` tries all `--match-bases` bases.
@@ -120,7 +117,7 @@ pub struct EstimateArgs {
     budget: Option<f64>,
     /// Candidates explaining less than this fraction of the segment are dropped. A box holds
     /// other objects' points too, so an occluded object may be a small part of it.
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = DETERMINISTIC_MIN_LCP)]
     min_lcp: f64,
     /// Instances with fewer visible pixels are not detected (ground-truth detectors).
     #[arg(long, default_value_t = 200)]
@@ -178,37 +175,50 @@ pub fn run(args: EstimateArgs) -> anyhow::Result<i32> {
 /// Runs the estimate over the set `args` names, writes its results CSV (and hypotheses),
 /// and returns the summary `--json` prints.
 pub fn estimate_set(args: &EstimateArgs) -> anyhow::Result<Value> {
-    let detector = args
-        .detector
-        .parse::<DetectorSpec>()?
-        .open(args.min_visible_px)?;
+    let spec = args.detector.parse::<DetectorSpec>()?;
+    let detector = spec.open(args.min_visible_px)?;
     tracing::info!("detector: {}", detector.describe());
     let data = BopDataset::open(&args.scenes)?;
     let library =
         load_bop_objects(&data).with_context(|| format!("{}: models", args.scenes.display()))?;
-    let matcher = Super4pcsOptions {
-        time_budget: None,
-        max_bases: Some(args.match_bases),
-        min_lcp: args.min_lcp,
-        early_stop: (args.early_stop == Toggle::On).then(EarlyStop::default),
-        ..Super4pcsOptions::default()
-    };
-    let assets = Assets::new(&library, &ConvexCache::default_location(), &matcher)?;
-    let mut options = EstimateOptions {
-        method: match args.method {
-            MethodArg::Mcts => Method::Mcts,
-            MethodArg::Heuristic => Method::Heuristic,
-            MethodArg::Single => Method::Single,
+    let perceiver = Perceiver::new(detector, &args.detector, &library, settings(args))?;
+    let bar = scenes_bar(0);
+    let estimate = estimate_split(
+        &perceiver,
+        &data,
+        &SplitSelection {
+            split: args.split.clone(),
+            max_scenes: args.max_scenes,
+            max_images: args.max_images,
+            keep_candidates: args.hypotheses.is_some(),
         },
-        surface: match args.surface {
-            SurfaceArg::Auto => SurfaceMode::Auto,
-            SurfaceArg::Calibrated => SurfaceMode::Calibrated(CalibratedSurface::world_floor()),
-            SurfaceArg::None => SurfaceMode::None,
-        },
-        ..EstimateOptions::default()
+        &bar,
+    )?;
+    bar.finish_and_clear();
+    write_results(&args.out, &estimate.rows)?;
+    if let Some(path) = &args.hypotheses {
+        write_results(path, &estimate.candidates)?;
+    }
+    Ok(estimate.summary)
+}
+
+/// The deterministic preset with the options `args` change.
+fn settings(args: &EstimateArgs) -> Settings {
+    let method = match args.method {
+        MethodArg::Mcts => Method::Mcts,
+        MethodArg::Heuristic => Method::Heuristic,
+        MethodArg::Single => Method::Single,
     };
-    options.search.max_expansions = Some(args.budget_expansions);
-    options.search.seed = args.seed;
+    let surface = match args.surface {
+        SurfaceArg::Auto => SurfaceMode::Auto,
+        SurfaceArg::Calibrated => SurfaceMode::Calibrated(CalibratedSurface::world_floor()),
+        SurfaceArg::None => SurfaceMode::None,
+    };
+    let mut settings = Settings::deterministic(surface, method, args.budget_expansions, args.seed);
+    settings.matcher.max_bases = Some(args.match_bases);
+    settings.matcher.min_lcp = args.min_lcp;
+    settings.matcher.early_stop = (args.early_stop == Toggle::On).then(EarlyStop::default);
+    let options = &mut settings.estimate;
     options.search.exploration = args.exploration;
     options.search.owned_pixels = args.owned_pixels == Toggle::On;
     options.peel_boxes = args.peel_boxes == Toggle::On;
@@ -218,197 +228,8 @@ pub fn estimate_set(args: &EstimateArgs) -> anyhow::Result<Value> {
         (Toggle::On, Some(physics)) => physics.settle_max_steps = args.settle_steps,
         (Toggle::On, None) => {}
     }
-    let scene_ids: Vec<u32> = data
-        .scenes(&args.split)
-        .iter()
-        .copied()
-        .take(args.max_scenes.unwrap_or(usize::MAX))
-        .collect();
-    if scene_ids.is_empty() {
-        bail!(
-            "{}: no scenes in split {:?}",
-            args.scenes.display(),
-            args.split
-        );
-    }
-    let bar = scenes_bar(scene_ids.len());
-    let (mut rows, mut candidates, mut images, mut expansions) =
-        (Vec::new(), Vec::new(), 0usize, 0usize);
-    let (mut seconds, mut search_seconds) = (0.0, 0.0);
-    let mut stages = StageSummary::default();
-    let mut hypothesis_seconds_per_object = Vec::new();
-    let mut tally = DropTally::default();
-    for scene in scene_ids {
-        let reader = data.open_scene(&args.split, scene)?;
-        let ims: Vec<u32> = reader
-            .image_ids()
-            .take(args.max_images.unwrap_or(usize::MAX))
-            .collect();
-        for im in ims {
-            let frame = reader.load_frame(im)?;
-            if args.surface == SurfaceArg::Calibrated && frame.camera_pose == Isometry3::identity()
-            {
-                bail!(
-                    "{}: scene {scene} image {im} has no world pose (identity cam_R_w2c, zero \
-                     cam_t_w2c): --surface calibrated needs one; use --surface auto",
-                    args.scenes.display()
-                );
-            }
-            let detect_started = Instant::now();
-            let annotations = if detector.needs_ground_truth() {
-                Some(reader.ground_truth(im)?)
-            } else {
-                None
-            };
-            let detections = detector
-                .detect(&DetectorInput {
-                    frame: &frame,
-                    ground_truth: annotations.as_deref(),
-                })
-                .with_context(|| format!("scene {scene} image {im}: detector"))?;
-            let detect_seconds = detect_started.elapsed().as_secs_f64();
-            options.budget = args
-                .budget
-                .map(|b| Duration::from_secs_f64(b).saturating_sub(detect_started.elapsed()));
-            let started = Instant::now();
-            let mut estimate = estimate_image(&frame, &detections, &assets, &options)
-                .with_context(|| format!("scene {scene} image {im}"))?;
-            let time = started.elapsed().as_secs_f64();
-            estimate.times.detect = detect_seconds;
-            stages.add(estimate.times);
-            if !detections.is_empty() {
-                hypothesis_seconds_per_object
-                    .push(estimate.times.hypotheses / detections.len() as f64);
-            }
-            for d in &estimate.dropped {
-                tracing::debug!(
-                    "scene {scene} image {im} detection {}: no estimate ({}: {})",
-                    d.detection,
-                    d.reason.as_str(),
-                    d.detail
-                );
-            }
-            tally.add(scene, im, &detections, &estimate, time);
-            let row = |e: &InstanceEstimate| ResultRow {
-                scene_id: scene,
-                im_id: im,
-                obj_id: e.object_id.0,
-                score: e.score,
-                pose: e.pose,
-                time,
-            };
-            rows.extend(estimate.estimates.iter().map(row));
-            if args.hypotheses.is_some() {
-                candidates.extend(estimate.candidates.iter().map(row));
-            }
-            images += 1;
-            seconds += time;
-            search_seconds += estimate.times.search + estimate.times.polish;
-            expansions += estimate.expansions;
-        }
-        bar.inc(1);
-    }
-    bar.finish_and_clear();
-    write_results(&args.out, &rows)?;
-    if let Some(path) = &args.hypotheses {
-        write_results(path, &candidates)?;
-    }
-    let per_image = seconds / images.max(1) as f64;
-    let rate = if search_seconds > 0.0 {
-        expansions as f64 / search_seconds
-    } else {
-        0.0
-    };
-    Ok(
-        json!({"images": images, "instances": rows.len(), "seconds_per_image": per_image,
-              "expansions_per_second": rate, "detections": tally.detections,
-              "estimated": tally.estimated, "dropped": tally.counts_json(),
-              "dropped_text": tally.counts_text(),
-              "stages": stages.to_json(),
-              "hypotheses_seconds_per_object": mean(&hypothesis_seconds_per_object),
-              "threads": rayon::current_num_threads(),
-              "budget_s": args.budget,
-              "budget_cuts": {"matching": tally.matching_cut, "search_images": tally.search_cut},
-              "per_image": tally.per_image}),
-    )
-}
-
-/// Every detection's outcome: counts over the run and one record per image, so that `eval
-/// --estimate FILE` can say why each missed instance was missed.
-#[derive(Default)]
-struct DropTally {
-    detections: usize,
-    estimated: usize,
-    counts: std::collections::BTreeMap<DropReason, usize>,
-    per_image: Vec<Value>,
-    /// Detections whose matching the anytime budget stopped.
-    matching_cut: usize,
-    /// Images whose search the anytime budget stopped.
-    search_cut: usize,
-}
-
-impl DropTally {
-    fn add(
-        &mut self,
-        scene: u32,
-        im: u32,
-        detections: &[DetectedInstance],
-        estimate: &ImageEstimate,
-        seconds: f64,
-    ) {
-        self.detections += detections.len();
-        self.estimated += estimate.estimates.len();
-        self.matching_cut += estimate.budget_cuts.matching;
-        self.search_cut += usize::from(estimate.budget_cuts.search);
-        for d in &estimate.dropped {
-            *self.counts.entry(d.reason).or_default() += 1;
-        }
-        let dropped: Vec<Value> = estimate
-            .dropped
-            .iter()
-            .map(|d| {
-                let det = &detections[d.detection];
-                json!({"detection": d.detection, "obj_id": det.object_id.0, "bbox": det.bbox,
-                       "reason": d.reason.as_str(), "detail": d.detail})
-            })
-            .collect();
-        self.per_image.push(json!({
-            "scene_id": scene, "im_id": im, "detections": detections.len(),
-            "estimated": estimate.estimates.len(), "dropped": dropped,
-            "boxes": detections.iter().map(|d| {
-                let [x, y, w, h] = d.bbox;
-                [d.object_id.0, x, y, w, h]
-            }).collect::<Vec<_>>(),
-            "surface": estimate.surface.source.as_str(), "walls": estimate.surface.walls,
-            "seconds": seconds, "stages": estimate.times.to_json(),
-            "budget_cuts": estimate.budget_cuts,
-        }));
-    }
-
-    /// `{reason: count}` with every reason listed.
-    fn counts_json(&self) -> Value {
-        DropReason::ALL
-            .iter()
-            .map(|r| {
-                (
-                    r.as_str().to_owned(),
-                    json!(self.counts.get(r).copied().unwrap_or(0)),
-                )
-            })
-            .collect::<serde_json::Map<_, _>>()
-            .into()
-    }
-
-    fn counts_text(&self) -> String {
-        let parts: Vec<String> = self
-            .counts
-            .iter()
-            .map(|(r, n)| format!("{n} {}", r.as_str()))
-            .collect();
-        if parts.is_empty() {
-            "none dropped".into()
-        } else {
-            parts.join(", ")
-        }
+    match args.budget {
+        Some(budget) => settings.anytime(Duration::from_secs_f64(budget)),
+        None => settings,
     }
 }

@@ -3,6 +3,7 @@
 
 pub mod bop;
 pub mod check;
+pub mod estimate_split;
 pub mod eval_scenes;
 pub mod generate;
 pub mod labels;

@@ -24,7 +24,7 @@
 //!    left out of the mean; one with boxes but no detection has AP 0.
 //!
 //! Boxes are `[x, y, width, height]` in the inclusive-pixel convention of our masks' extents
-//! (a box covers columns `x ..= x + width − 1`, as [`super::oracle`] builds it and as
+//! (a box covers columns `x ..= x + width − 1`, as [`crate::detect::oracle`] builds it and as
 //! `bbox_visib` is written), so the IoU of two boxes is exactly the ratio of pixel counts.
 
 use std::collections::BTreeMap;

@@ -18,7 +18,7 @@ use crate::detect::Detection;
 #[derive(Debug, Clone, PartialEq)]
 pub struct SegmentOptions {
     /// The resting surface in the camera frame, when the caller knows it (a calibration, see
-    /// [`surface_plane`], or [`find_surface`] run once for a frame's detections); otherwise
+    /// [`super::surface::surface_plane`], or [`find_surface`] run once for a frame's detections); otherwise
     /// it is found by [`find_surface`] off this detection's pixels with `fit`.
     pub surface: Option<Plane>,
     /// Points closer to the surface than this, or behind it, are removed, m. Default 5 mm.

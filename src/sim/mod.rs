@@ -1,5 +1,5 @@
 //! The simulator: everything that stands in for the real cell. Objects dropped, packed and
-//! rearranged on resting surfaces ([`drop`], [`packing`], [`arrangement`], [`dependency`]), the
+//! rearranged on resting surfaces ([`mod@drop`], [`packing`], [`arrangement`], [`dependency`]), the
 //! scene they form ([`scene`]), the simulated arm, gripper and the hand that carries objects
 //! ([`arm`], [`gripper`], [`hand`]), the simulated camera with its sensor domains
 //! ([`camera`], [`sensor`]; the domain files it reads are [`crate::config::domain`]), the detector that reads the simulator's instance masks
