@@ -92,6 +92,12 @@ impl CameraIntrinsics {
         ((u - self.cx) / self.fx, (v - self.cy) / self.fy)
     }
 
+    /// The pixel `(u, v)` a camera-frame point projects to (the convention of
+    /// [`CameraIntrinsics::pixel_ray`], whose inverse it is); `None` behind the camera.
+    pub fn project(&self, p: &nalgebra::Point3<f64>) -> Option<(f64, f64)> {
+        (p.z > 0.0).then(|| (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
+    }
+
     /// The 3×3 camera matrix K, row-major.
     pub fn k_matrix(&self) -> [f64; 9] {
         [self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0]

@@ -5,7 +5,7 @@
 //!
 //! | stage | entry point | result |
 //! |---|---|---|
-//! | frame + detection → segment | [`segment::extract_segment`] (or [`depth::back_project`]) | [`segment::Segment`] |
+//! | frame + detection → segment | [`segment::extract_segment`] | [`segment::Segment`] |
 //! | clean the segment | [`cloud::PointCloud::voxel_downsample`], [`cloud::PointCloud::estimate_normals`], [`cloud::PointCloud::remove_statistical_outliers`], [`plane::fit_plane_ransac`] | [`cloud::PointCloud`], [`cloud::OutlierRemoval`], [`plane::PlaneFit`] |
 //! | prepare the model (once per object) | [`model::ModelIndex::new`], [`super4pcs::PairTable::new`] | [`model::ModelIndex`], [`super4pcs::PairTable`] |
 //! | candidates | [`super4pcs::match_segment`] | [`super4pcs::MatchResult`] |
@@ -42,7 +42,6 @@
 
 pub mod cloud;
 pub mod cluster;
-pub mod depth;
 pub mod grid;
 pub mod hypotheses;
 pub mod icp;

@@ -6,7 +6,7 @@ use std::collections::HashSet;
 use crate::shapes::gaussian;
 use nalgebra::{Point3, Vector3};
 use physcell::pose::cloud::{CloudError, PointCloud};
-use physcell::pose::depth::{BackProjectError, PinholeIntrinsics, back_project};
+use physcell::config::{CameraIntrinsics, Distortion};
 use physcell::pose::plane::{PlaneFitError, RansacPlaneOptions, fit_plane_ransac};
 use proptest::prelude::*;
 use rand::{RngExt, SeedableRng};
@@ -170,66 +170,29 @@ fn normals_of_a_sphere_point_outwards_towards_the_camera() {
     }
 }
 
-fn camera() -> PinholeIntrinsics {
-    PinholeIntrinsics {
+fn camera() -> CameraIntrinsics {
+    CameraIntrinsics {
         fx: 610.5,
         fy: 600.25,
         cx: 321.7,
         cy: 238.1,
         width: 64,
         height: 48,
+        depth_scale: 1.0,
+        distortion: Distortion::default(),
     }
 }
 
-#[test]
-fn back_projection_skips_missing_depth_and_honours_the_mask() {
-    let k = camera();
-    let mut depth = vec![0.8f32; 64 * 48];
-    depth[5] = 0.0;
-    depth[6] = f32::NAN;
-    depth[7] = -1.0;
-    let all = back_project(&depth, &k, None).unwrap();
-    assert_eq!(all.len(), 64 * 48 - 3);
-    let mut mask = vec![false; 64 * 48];
-    mask[10 * 64 + 20] = true;
-    mask[5] = true; // missing depth: still skipped
-    let one = back_project(&depth, &k, Some(&mask)).unwrap();
-    assert_eq!(one.len(), 1);
-    let p = one.points[0];
-    assert!((p.x - (20.5 - k.cx) * 0.8 / k.fx).abs() < 1e-7);
-    assert!((p.y - (10.5 - k.cy) * 0.8 / k.fy).abs() < 1e-7);
-    assert!((p.z - 0.8).abs() < 1e-7);
-    assert_eq!(
-        back_project(&depth[1..], &k, None).unwrap_err(),
-        BackProjectError::DepthSize {
-            expected: 3072,
-            got: 3071
-        }
-    );
-    assert_eq!(
-        back_project(&depth, &k, Some(&mask[1..])).unwrap_err(),
-        BackProjectError::MaskSize {
-            expected: 3072,
-            got: 3071
-        }
-    );
-    let bad = PinholeIntrinsics { fx: 0.0, ..k };
-    assert!(matches!(
-        back_project(&depth, &bad, None),
-        Err(BackProjectError::InvalidIntrinsics { .. })
-    ));
-}
-
 proptest! {
-    /// Back-projecting a pixel centre and projecting the point again lands on that centre.
+    /// Back-projecting a pixel (centres at integer coordinates, as calibration files and
+    /// the segments use) and projecting the point again lands on that pixel.
     #[test]
-    fn back_projection_round_trips(i in 0usize..64, j in 0usize..48, z in 0.1f64..5.0) {
+    fn back_projection_round_trips(i in 0u32..64, j in 0u32..48, z in 0.1f64..5.0) {
         let k = camera();
-        let p = k.back_project_pixel(i, j, z);
-        let uv = k.project(&p).unwrap();
-        prop_assert!((uv.x - (i as f64 + 0.5)).abs() < 1e-9);
-        prop_assert!((uv.y - (j as f64 + 0.5)).abs() < 1e-9);
-        prop_assert!((p.z - z).abs() < 1e-12);
+        let (xn, yn) = k.pixel_ray(f64::from(i), f64::from(j));
+        let (u, v) = k.project(&Point3::new(xn * z, yn * z, z)).unwrap();
+        prop_assert!((u - f64::from(i)).abs() < 1e-9);
+        prop_assert!((v - f64::from(j)).abs() < 1e-9);
     }
 
     /// Voxel downsampling never grows a cloud and never outputs two points in one voxel.

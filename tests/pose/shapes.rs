@@ -8,7 +8,7 @@ use std::f64::consts::PI;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector4};
 use physcell::pose::cloud::PointCloud;
-use physcell::pose::depth::PinholeIntrinsics;
+use physcell::config::{CameraIntrinsics, Distortion};
 use physcell::pose::rigid::geodesic_distance;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -250,14 +250,16 @@ pub fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (2.0 * PI * u2).cos()
 }
 
-pub fn camera() -> PinholeIntrinsics {
-    PinholeIntrinsics {
+pub fn camera() -> CameraIntrinsics {
+    CameraIntrinsics {
         fx: 600.0,
         fy: 600.0,
         cx: 320.0,
         cy: 240.0,
         width: 640,
         height: 480,
+        depth_scale: 1.0,
+        distortion: Distortion::default(),
     }
 }
 
@@ -340,8 +342,8 @@ pub fn view(shape: Shape, seed: u64, spec: ViewSpec) -> View {
     let h = (k.height as f64 / CELL) as usize;
     let mut zbuf = vec![f64::INFINITY; w * h];
     let cell_of = |p: &Point3<f64>| -> Option<usize> {
-        let uv = k.project(p)?;
-        let (i, j) = ((uv.x / CELL).floor(), (uv.y / CELL).floor());
+        let (u, v) = k.project(p)?;
+        let (i, j) = ((u / CELL).floor(), (v / CELL).floor());
         (i >= 0.0 && j >= 0.0 && (i as usize) < w && (j as usize) < h)
             .then(|| j as usize * w + i as usize)
     };
@@ -378,10 +380,14 @@ pub fn view(shape: Shape, seed: u64, spec: ViewSpec) -> View {
     // The neighbour's points nearest (in the image) to the object's centre.
     let centre =
         obj_vis.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / obj_vis.len().max(1) as f64;
-    let cuv = k.project(&Point3::from(centre)).expect("in front");
+    let image = |p: &Point3<f64>| {
+        let (u, v) = k.project(p).expect("in front");
+        nalgebra::Vector2::new(u, v)
+    };
+    let cuv = image(&Point3::from(centre));
     nb_vis.sort_by(|a, b| {
-        let da = (k.project(a).expect("in front") - cuv).norm();
-        let db = (k.project(b).expect("in front") - cuv).norm();
+        let da = (image(a) - cuv).norm();
+        let db = (image(b) - cuv).norm();
         da.total_cmp(&db)
     });
     nb_vis.truncate(n_out);
