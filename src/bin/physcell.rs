@@ -12,8 +12,9 @@ fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
-            tracing_subscriber::EnvFilter::from_default_env()
-                .add_directive(tracing::Level::INFO.into())
+            // `RUST_LOG` as given (`debug`, `warn`, `physcell=debug`), INFO without it.
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"))
                 // ONNX Runtime logs every allocation and graph pass at INFO.
                 .add_directive("ort=warn".parse().expect("valid directive")),
         )
