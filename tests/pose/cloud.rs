@@ -5,8 +5,8 @@ use std::collections::HashSet;
 
 use crate::shapes::gaussian;
 use nalgebra::{Point3, Vector3};
-use physcell::pose::cloud::{CloudError, PointCloud};
 use physcell::config::{CameraIntrinsics, Distortion};
+use physcell::pose::cloud::{CloudError, PointCloud};
 use physcell::pose::plane::{PlaneFitError, RansacPlaneOptions, fit_plane_ransac};
 use proptest::prelude::*;
 use rand::{RngExt, SeedableRng};

@@ -7,8 +7,8 @@
 use std::f64::consts::PI;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3, Vector4};
-use physcell::pose::cloud::PointCloud;
 use physcell::config::{CameraIntrinsics, Distortion};
+use physcell::pose::cloud::PointCloud;
 use physcell::pose::rigid::geodesic_distance;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

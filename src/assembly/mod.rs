@@ -1,6 +1,9 @@
 //! Where a cell is assembled: the backend its cell file names (`[daemon] backend`), built for
-//! the daemon, the demo and the command line. The only place above [`crate::sim`] that knows
-//! which implementations of the hardware traits exist.
+//! the daemon, the demo and the command line, and the demo's scenario ([`demo`]) on the
+//! simulated cell. The only place above [`crate::sim`] that knows which implementations of the
+//! hardware traits exist.
+
+pub mod demo;
 
 use crate::backend::{Backend, BackendError};
 use crate::cell::Cell;
