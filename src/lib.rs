@@ -12,7 +12,7 @@
 //! | data | [`dataset`] (BOP I/O, generation, split estimates), [`eval`] (scoring poses and detectors), [`train`] (the segmenter) |
 //! | the simulator | [`sim`] (world, arm, gripper, camera, sensor model, `SimBackend`) — nothing above it imports it but [`assembly`] |
 //! | the cell at work | [`selflearn`] (Alg. 6), [`ipc`] (shared memory), [`record`] (MCAP), [`daemon`] (physcelld) |
-//! | assembly | [`assembly`]: the backend a cell file names |
+//! | assembly | [`assembly`]: the backend a cell file names, and the demo's scenario |
 //!
 //! How a frame becomes poses: a [`camera::Camera`] delivers an [`camera::RgbdFrame`];
 //! [`perception::Perceiver::perceive`] runs the detector and
