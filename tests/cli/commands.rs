@@ -179,12 +179,27 @@ fn demo_visits_every_view_and_reaches_each_camera_pose() {
         assert!(o["set_rotation_deg"].as_f64().unwrap() < 10.0, "{o}");
         assert!(o["set_translation_mm"].as_f64().unwrap() < 20.0, "{o}");
     }
-    // The daemon estimated from the top view and recorded the session into the folder.
+    // The daemon estimated from the top view (the shipped detector and the scene search) and
+    // recorded the session into the folder. Every confident estimate is of an object in the
+    // world and near it (measured: 3 confident, within 0.5° and 0.7 mm; the demo drops 4).
     let daemon = &v["daemon"];
-    assert!(
-        !daemon["estimate"]["objects"].as_array().unwrap().is_empty(),
-        "{daemon}"
-    );
+    let estimated = daemon["estimate"]["objects"].as_array().unwrap();
+    let confident: Vec<&serde_json::Value> = estimated
+        .iter()
+        .filter(|o| o["score"].as_f64().unwrap() >= physcell::daemon::perception::CONFIDENT_SCORE)
+        .collect();
+    assert!(confident.len() >= 2, "{daemon}");
+    for o in confident {
+        let error = &o["sim_truth_error"];
+        assert!(
+            error["rotation_deg"].as_f64().is_some_and(|d| d < 5.0),
+            "{o}"
+        );
+        assert!(
+            error["translation_mm"].as_f64().is_some_and(|d| d < 10.0),
+            "{o}"
+        );
+    }
     let recording = &daemon["recording"];
     assert!(
         recording["stats"]["frames"].as_u64().unwrap() > 0,
