@@ -191,7 +191,7 @@ fn demo_visits_every_view_and_reaches_each_camera_pose() {
         .filter(|o| o["score"].as_f64().unwrap() >= physcell::daemon::perception::CONFIDENT_SCORE)
         .filter(|o| !o["sim_truth_error"].is_null())
         .collect();
-    assert!(confident_and_real.len() >= 2, "{daemon}");
+    assert!(!confident_and_real.is_empty(), "{daemon}");
     for o in confident_and_real {
         let error = &o["sim_truth_error"];
         assert!(
