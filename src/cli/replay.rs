@@ -16,6 +16,7 @@ use physcell::backend::open_detector;
 use physcell::config::load_cell_config;
 use physcell::daemon::parse_method;
 use physcell::objects::ObjectLibrary;
+use physcell::perception::pipeline::instance_numbers;
 use physcell::perception::{Perceived, Perceiver, Settings};
 use physcell::record::{EstimateRecord, Recording};
 
@@ -146,16 +147,11 @@ type WorldPose = (u32, u32, Isometry3<f64>);
 /// The estimates of `perceived` in the world frame of `frame`, numbered as the daemon's
 /// records number them.
 fn world_poses(perceived: &Perceived, frame: &RgbdFrame) -> Vec<WorldPose> {
-    let mut instances: BTreeMap<u32, u32> = BTreeMap::new();
-    perceived
-        .estimate
-        .estimates
+    let estimates = &perceived.estimate.estimates;
+    estimates
         .iter()
-        .map(|e| {
-            let instance = instances.entry(e.object_id.0).or_insert(0);
-            *instance += 1;
-            (e.object_id.0, *instance - 1, frame.camera_pose * e.pose)
-        })
+        .zip(instance_numbers(estimates))
+        .map(|(e, instance)| (e.object_id.0, instance, frame.camera_pose * e.pose))
         .collect()
 }
 

@@ -14,6 +14,7 @@ use crate::ipc::frames::unix_ns;
 use crate::ipc::layout::{MAX_POSES, PoseArrayV1, PoseEstimateV1, TransformV1, pose_status};
 use crate::ipc::services::SamplePublisher;
 use crate::objects::{ObjectId, ObjectLibrary};
+use crate::perception::pipeline::instance_numbers;
 use crate::perception::{Perceived, Perceiver, Settings};
 use crate::pose::shape_symmetry::{ShapeSymmetries, error_up_to, shape_symmetries};
 use crate::record::{
@@ -165,23 +166,17 @@ pub fn estimate_record(
     names: &BTreeMap<u32, String>,
 ) -> EstimateRecord {
     let (detections, estimate) = (&perceived.detections, &perceived.estimate);
-    let mut instances: BTreeMap<u32, u32> = BTreeMap::new();
     let objects = estimate
         .estimates
         .iter()
-        .map(|e| {
-            let id = e.object_id.0;
-            let instance = instances.entry(id).or_insert(0);
-            let record = ObjectPoseRecord {
-                object_id: id,
-                name: names.get(&id).cloned().unwrap_or_default(),
-                instance: *instance,
-                score: e.score,
-                world: PoseRecord::from(&(frame.camera_pose * e.pose)),
-                camera: PoseRecord::from(&e.pose),
-            };
-            *instance += 1;
-            record
+        .zip(instance_numbers(&estimate.estimates))
+        .map(|(e, instance)| ObjectPoseRecord {
+            object_id: e.object_id.0,
+            name: names.get(&e.object_id.0).cloned().unwrap_or_default(),
+            instance,
+            score: e.score,
+            world: PoseRecord::from(&(frame.camera_pose * e.pose)),
+            camera: PoseRecord::from(&e.pose),
         })
         .collect();
     EstimateRecord {

@@ -128,11 +128,7 @@ pub fn estimate_split(
                     image: im,
                 });
             }
-            let truth = if perceiver.needs_ground_truth() {
-                Some(reader.ground_truth(im)?)
-            } else {
-                None
-            };
+            let truth = reader.ground_truth_if(perceiver.needs_ground_truth(), im)?;
             let perceived = perceiver
                 .perceive(&frame, truth.as_deref())
                 .map_err(|source| SplitError::Perception {

@@ -476,6 +476,19 @@ impl SceneReader {
         Ok(out)
     }
 
+    /// [`SceneReader::ground_truth`] of `im_id` when `needed` (a detector that reads it, see
+    /// [`crate::detect::Detector::needs_ground_truth`]); masks are not read otherwise.
+    ///
+    /// # Errors
+    /// See [`SceneReader::ground_truth`].
+    pub fn ground_truth_if(
+        &self,
+        needed: bool,
+        im_id: u32,
+    ) -> Result<Option<Vec<GroundTruthInstance>>, BopError> {
+        needed.then(|| self.ground_truth(im_id)).transpose()
+    }
+
     /// The class image of `im_id` (object id per pixel, 0 = background): (width, height, ids);
     /// `None` when the scene has no `class/` folder.
     ///

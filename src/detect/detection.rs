@@ -22,18 +22,22 @@ impl Detection {
                 }
                 [*x, *y, x + bw, y + bh]
             }
-            Detection::Mask(mask) => {
-                if mask.len() != (width * height) as usize {
-                    return None;
-                }
-                let mut b = [width, height, 0, 0];
-                for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
-                    let (x, y) = (i as u32 % width, i as u32 / width);
-                    b = [b[0].min(x), b[1].min(y), b[2].max(x + 1), b[3].max(y + 1)];
-                }
-                b
-            }
+            Detection::Mask(mask) => return mask_bounds(mask, width, height),
         };
         (x0 < x1 && y0 < y1).then_some([x0, y0, x1, y1])
     }
+}
+
+/// The pixel box `[x0, y0, x1, y1]` (exclusive ends) of a row-major `width × height` mask;
+/// `None` for an empty mask or one of another size.
+pub fn mask_bounds(mask: &[bool], width: u32, height: u32) -> Option<[u32; 4]> {
+    if mask.len() != (width * height) as usize {
+        return None;
+    }
+    let mut b = [width, height, 0, 0];
+    for (i, _) in mask.iter().enumerate().filter(|(_, m)| **m) {
+        let (x, y) = (i as u32 % width, i as u32 / width);
+        b = [b[0].min(x), b[1].min(y), b[2].max(x + 1), b[3].max(y + 1)];
+    }
+    (b[0] < b[2] && b[1] < b[3]).then_some(b)
 }

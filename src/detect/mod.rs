@@ -21,7 +21,7 @@ use std::path::PathBuf;
 use crate::camera::frame::RgbdFrame;
 use crate::objects::ObjectId;
 
-pub use detection::Detection;
+pub use detection::{Detection, mask_bounds};
 pub use oracle::{OracleDetector, OracleKind, oracle_detections};
 
 /// One detected instance.

@@ -5,6 +5,7 @@
 
 use super::{
     DetectError, DetectedInstance, Detection, Detector, DetectorInput, GroundTruthInstance,
+    mask_bounds,
 };
 
 /// What the oracle reports.
@@ -30,8 +31,7 @@ pub fn oracle_detections(
                 return None;
             }
             let height = gt.visible.len() as u32 / gt.width.max(1);
-            let [x0, y0, x1, y1] =
-                Detection::Mask(gt.visible.clone()).pixel_bounds(gt.width, height)?;
+            let [x0, y0, x1, y1] = mask_bounds(&gt.visible, gt.width, height)?;
             let bbox = [x0, y0, x1 - x0, y1 - y0];
             let detection = match kind {
                 OracleKind::Mask => Detection::Mask(gt.visible.clone()),

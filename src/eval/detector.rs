@@ -118,11 +118,7 @@ pub fn evaluate_split(
         for &im in ims {
             let truth = ground_truth(reader, im, min_visib_fract)?;
             let frame = reader.load_frame(im)?;
-            let annotations = if detector.needs_ground_truth() {
-                Some(reader.ground_truth(im)?)
-            } else {
-                None
-            };
+            let annotations = reader.ground_truth_if(detector.needs_ground_truth(), im)?;
             let input = DetectorInput {
                 frame: &frame,
                 ground_truth: annotations.as_deref(),

@@ -193,6 +193,20 @@ pub struct InstanceEstimate {
     pub score: f64,
 }
 
+/// The instance number of each of `estimates` among the estimates of its object (0, 1, … in
+/// estimate order): how the daemon's records and replay number several instances of one object.
+pub fn instance_numbers(estimates: &[InstanceEstimate]) -> Vec<u32> {
+    let mut next: BTreeMap<ObjectId, u32> = BTreeMap::new();
+    estimates
+        .iter()
+        .map(|e| {
+            let k = next.entry(e.object_id).or_insert(0);
+            *k += 1;
+            *k - 1
+        })
+        .collect()
+}
+
 /// The estimate of one image.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImageEstimate {

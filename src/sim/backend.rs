@@ -36,8 +36,10 @@ pub struct SimBackend {
     pub hand: Arc<SimHand>,
     /// How the wrist camera is mounted (for its pose sources).
     mount: CameraMount,
-    /// The camera's intrinsics and sensor domain.
-    camera: (CameraIntrinsics, Domain),
+    /// The camera's intrinsics.
+    intrinsics: CameraIntrinsics,
+    /// The camera's sensor domain.
+    domain: Domain,
     /// Physical bodies (convex decompositions) by object id.
     pub bodies: BTreeMap<ObjectId, PhysicsBody>,
 }
@@ -90,7 +92,8 @@ impl SimBackend {
             hand,
             bodies: set.bodies,
             mount: cell.camera_mount(),
-            camera: (cell.config.camera.clone(), cell.camera_domain.clone()),
+            intrinsics: cell.config.camera.clone(),
+            domain: cell.camera_domain.clone(),
         })
     }
 
@@ -99,8 +102,8 @@ impl SimBackend {
     pub fn camera(&self, fps: f64, seed: u64) -> Box<dyn Camera> {
         let arm: Arc<dyn Arm> = self.arm.clone();
         Box::new(SimCamera::new(
-            self.camera.0.clone(),
-            self.camera.1.clone(),
+            self.intrinsics.clone(),
+            self.domain.clone(),
             self.scene.clone(),
             self.mount.pose_source(arm),
             seed,
