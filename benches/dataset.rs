@@ -22,7 +22,7 @@ fn repo() -> std::path::PathBuf {
 
 fn bench(c: &mut Criterion) {
     let cell = Cell::load(&repo().join("sim/cell.toml")).unwrap();
-    let camera = cell.config.camera.clone();
+    let camera = cell.config.camera;
     let n = (camera.width * camera.height) as usize;
     // A tilted plane 0.4–0.7 m away with an object in the middle: edges, slopes, two ids.
     let depth: Vec<f32> = (0..n)

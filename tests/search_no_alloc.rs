@@ -7,12 +7,13 @@
 use std::sync::atomic::Ordering;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use physcell::config::CameraIntrinsics;
 use physcell::geometry::mesh_ops::MeshOps;
 use physcell::geometry::primitives::box_mesh;
 use physcell::objects::{ObjectId, ObjectModel, Symmetries};
 use physcell::physics::{Support, box_body};
 use physcell::pose::hypotheses::PoseModel;
-use physcell::render::{Instance, Intrinsics, Renderer, Roi};
+use physcell::render::{Instance, Renderer, Roi};
 use physcell::search::SearchOptions;
 use physcell::search::expand::{Placed, SearchContext, Workspace, expand};
 use physcell::search::problem::{Observation, SearchObject};
@@ -27,14 +28,7 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn expansion_and_render_score_do_not_allocate_after_warm_up() {
-    let k = Intrinsics {
-        width: 320,
-        height: 240,
-        fx: 300.0,
-        fy: 300.0,
-        cx: 160.0,
-        cy: 120.0,
-    };
+    let k = CameraIntrinsics::pinhole(320, 240, [300.0, 300.0], [159.5, 119.5]);
     let size = [0.10, 0.07, 0.04];
     let mesh = box_mesh(size, [200, 120, 40]);
     let object = ObjectModel {
@@ -74,7 +68,7 @@ fn expansion_and_render_score_do_not_allocate_after_warm_up() {
                 .iter()
                 .step_by(3)
                 .map(|&i| {
-                    let (x, y) = ((i % k.width) as f64 + 0.5, (i / k.width) as f64 + 0.5);
+                    let (x, y) = ((i % k.width) as f64, (i / k.width) as f64);
                     let z = f64::from(depth[i as usize]);
                     Point3::new((x - k.cx) / k.fx * z, (y - k.cy) / k.fy * z, z)
                 })

@@ -189,7 +189,7 @@ fn render(
     )));
     let camera_pose = cell.camera_pose(&arm_q);
     let mut camera = SimCamera::new(
-        cell.config.camera.clone(),
+        cell.config.camera,
         domain,
         scene,
         Box::new(move || Ok(camera_pose)),

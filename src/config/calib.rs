@@ -17,7 +17,10 @@ pub struct Distortion {
 }
 
 /// Pinhole camera intrinsics and depth encoding, as in `calib/<cell>/camera.toml`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// The one intrinsics type: calibration, frames, the renderer and every estimator use it, with
+/// one pixel convention (OpenCV's, see [`CameraIntrinsics::pixel_ray`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraIntrinsics {
     /// Image width in pixels.
@@ -40,6 +43,22 @@ pub struct CameraIntrinsics {
 }
 
 impl CameraIntrinsics {
+    /// An undistorted camera of `width × height` px with focal lengths `[fx, fy]` and principal
+    /// point `[cx, cy]` (px), depth stored in millimetres (`depth_scale` 1).
+    #[must_use]
+    pub fn pinhole(width: u32, height: u32, focal: [f64; 2], centre: [f64; 2]) -> Self {
+        Self {
+            width,
+            height,
+            fx: focal[0],
+            fy: focal[1],
+            cx: centre[0],
+            cy: centre[1],
+            depth_scale: 1.0,
+            distortion: Distortion::default(),
+        }
+    }
+
     /// Checks every value, naming the first bad one.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let c = Checker { path };

@@ -75,7 +75,7 @@ fn capture_one(
     publisher: &FramePublisher,
     copy: bool,
 ) -> Result<(u64, Option<RgbdFrame>), String> {
-    let intrinsics = camera.intrinsics().clone();
+    let intrinsics = *camera.intrinsics();
     publisher
         .publish_with(|planes| {
             let info = camera.capture_into(FrameBuffers {
@@ -94,7 +94,7 @@ fn capture_one(
             let frame = copy.then(|| RgbdFrame {
                 frame_id: info.frame_id,
                 timestamp_ns: info.timestamp_ns,
-                intrinsics: intrinsics.clone(),
+                intrinsics,
                 camera_pose: info.camera_pose,
                 rgb: planes.rgb.to_vec(),
                 depth: planes.depth.to_vec(),

@@ -35,7 +35,6 @@ use super::reader::{
 use crate::geometry::Mesh;
 use crate::geometry::mesh_io::{LoadOptions, load_mesh_with};
 use crate::objects::ObjectId;
-use crate::render::render_intrinsics;
 use crate::render::{Instance, Renderer, Roi};
 
 /// What the check tolerates.
@@ -541,7 +540,7 @@ impl Checker {
             return;
         }
         let intrinsics = match scene.intrinsics(im_id, w, h) {
-            Ok(c) => render_intrinsics(&c),
+            Ok(c) => c,
             Err(e) => return self.error(e),
         };
         let roi = region_around(masks.mask.as_ref().unwrap_or(visib), w, h);

@@ -6,12 +6,13 @@
 //! subset of the full one pixel for pixel, and every number in `scene_gt_info.json` is a count
 //! over the mask files written beside it.
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
 
 use super::bop::GtInfoEntry;
+use crate::config::CameraIntrinsics;
 use crate::geometry::Mesh;
 use crate::geometry::mesh_ops::MeshOps;
-use crate::render::{Instance, Intrinsics, RenderError, Renderer, Roi};
+use crate::render::{Instance, PixelExtent, RenderError, Renderer, Roi, projected_extent};
 
 /// An object instance in a rendered image.
 #[derive(Debug, Clone, Copy)]
@@ -78,7 +79,7 @@ pub const UNLABELED_CLASS: u16 = u16::MAX;
 /// A [`RenderError`] for a pose the renderer refuses (not finite).
 pub fn label_image(
     renderer: &mut Renderer,
-    intrinsics: &Intrinsics,
+    intrinsics: &CameraIntrinsics,
     instances: &[LabelInstance<'_>],
     visible_ids: &[u16],
     depth_raw: &[u16],
@@ -161,22 +162,11 @@ pub fn label_image(
 /// The image region the mesh's bounding box projects into (every pixel the mesh can cover),
 /// `None` when it lies wholly outside the image. A box reaching behind the near plane gives
 /// the whole image (its projection is unbounded there).
-pub fn projected_roi(mesh: &Mesh, pose: &Isometry3<f64>, k: &Intrinsics) -> Option<Roi> {
-    let b = mesh.bounds()?;
-    let (lo, hi) = (b.min, b.max);
-    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for corner in 0..8 {
-        let p = Point3::new(
-            if corner & 1 == 0 { lo.x } else { hi.x },
-            if corner & 2 == 0 { lo.y } else { hi.y },
-            if corner & 4 == 0 { lo.z } else { hi.z },
-        );
-        let p = pose * p;
-        let Some(q) = k.project(&p).filter(|_| p.z > 1e-3) else {
-            return Some(Roi::full(k.width, k.height));
-        };
-        (u0, v0, u1, v1) = (u0.min(q.x), v0.min(q.y), u1.max(q.x), v1.max(q.y));
-    }
+pub fn projected_roi(mesh: &Mesh, pose: &Isometry3<f64>, k: &CameraIntrinsics) -> Option<Roi> {
+    mesh.bounds()?;
+    let Some(PixelExtent { u0, v0, u1, v1 }) = projected_extent(k, mesh, &[*pose]) else {
+        return Some(Roi::full(k.width, k.height));
+    };
     if u1 < 0.0 || v1 < 0.0 || u0 >= k.width as f64 || v0 >= k.height as f64 {
         return None;
     }

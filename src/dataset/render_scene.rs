@@ -10,7 +10,6 @@ use crate::camera::RgbdFrame;
 use crate::config::CameraIntrinsics;
 use crate::config::Domain;
 use crate::render::SUPPORT_INSTANCE;
-use crate::render::render_intrinsics;
 use crate::render::{Instance, RenderError, Renderer};
 use crate::sim::scene::{PlacedObject, SimScene, WorldLighting};
 use crate::sim::{CleanImages, apply_sensor_model, object_of_instance};
@@ -34,7 +33,7 @@ impl LabeledImage {
         RgbdFrame {
             frame_id,
             timestamp_ns: 0,
-            intrinsics: camera.clone(),
+            intrinsics: *camera,
             camera_pose: self.camera_pose,
             rgb: self.rgb.clone(),
             depth: self.depth.clone(),
@@ -102,7 +101,7 @@ impl ImageRenderer {
         camera_pose: &Isometry3<f64>,
         spec: &ImageSpec<'_>,
     ) -> Result<LabeledImage, RenderError> {
-        let k = render_intrinsics(spec.camera);
+        let k = *spec.camera;
         let to_cam = camera_pose.inverse();
         let mut instances: Vec<Instance<'_>> = scene
             .objects
@@ -136,7 +135,7 @@ impl ImageRenderer {
         camera_pose: &Isometry3<f64>,
         spec: &ImageSpec<'_>,
     ) -> Result<LabeledImage, RenderError> {
-        let k = render_intrinsics(spec.camera);
+        let k = *spec.camera;
         let to_cam = camera_pose.inverse();
         let lighting = spec.lighting.in_camera(camera_pose);
         let supports: Vec<Instance<'_>> = background
@@ -222,7 +221,7 @@ impl ImageRenderer {
             .collect();
         let labels = label_image(
             &mut self.labels,
-            &render_intrinsics(spec.camera),
+            spec.camera,
             &instances,
             &self.ids,
             &depth,

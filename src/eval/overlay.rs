@@ -6,7 +6,6 @@ use std::path::Path;
 use crate::camera::RgbdFrame;
 
 use crate::dataset::bop::{BopError, encode_png_u8, write_atomic};
-use crate::render::render_intrinsics;
 use crate::render::{Instance, RenderError, Renderer};
 
 /// Instance colours, cycled: distinct hues that stay visible on grey and brown clutter (also
@@ -37,7 +36,7 @@ pub fn draw_overlay(
     frame: &RgbdFrame,
     instances: &[Instance<'_>],
 ) -> Result<Vec<u8>, RenderError> {
-    let k = render_intrinsics(&frame.intrinsics);
+    let k = frame.intrinsics;
     // Id 0 is background; ids past u16 are not drawn (no image shows 65535 estimates).
     let numbered: Vec<Instance<'_>> = instances
         .iter()

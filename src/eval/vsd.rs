@@ -10,14 +10,14 @@
 //! is visible or their distances from the camera differ by τ or more; the error is the wrong
 //! fraction. Depths are turned into distances from the camera centre first, as BOP does.
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
 
 use crate::camera::RgbdFrame;
 
+use crate::config::CameraIntrinsics;
 use crate::geometry::mesh::Mesh;
 use crate::geometry::mesh_ops::MeshOps;
-use crate::render::render_intrinsics;
-use crate::render::{Instance, Intrinsics, RenderError, Renderer, Roi};
+use crate::render::{Instance, RenderError, Renderer, Roi, projected_extent, validate_intrinsics};
 
 /// VSD's parameters, with the values this project reports (the paper's and BOP 2018's).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -74,8 +74,8 @@ impl VsdWorkspace {
         truth: &Isometry3<f64>,
         options: &VsdOptions,
     ) -> Result<f64, RenderError> {
-        let k = render_intrinsics(&frame.intrinsics);
-        k.validate()?;
+        let k = frame.intrinsics;
+        validate_intrinsics(&k)?;
         let Some(roi) = region_of_interest(&k, mesh, &[*estimate, *truth]) else {
             return Ok(1.0);
         };
@@ -98,10 +98,10 @@ impl VsdWorkspace {
         let (mut union, mut inter, mut wrong) = (0u64, 0u64, 0u64);
         for y in 0..h {
             let py = roi.y0 + y as u32;
-            let ry = (py as f64 + 0.5 - k.cy) / k.fy;
+            let ry = (py as f64 - k.cy) / k.fy;
             for x in 0..w {
                 let px = roi.x0 + x as u32;
-                let rx = (px as f64 + 0.5 - k.cx) / k.fx;
+                let rx = (px as f64 - k.cx) / k.fx;
                 // Depth along the axis to distance from the camera centre.
                 let scale = (1.0 + rx * rx + ry * ry).sqrt() as f32;
                 let test = frame.depth_m(px, py).unwrap_or(0.0) as f32 * scale;
@@ -134,37 +134,17 @@ impl VsdWorkspace {
 /// Pixels covering the projections of the mesh's bounding box under every pose, with a
 /// margin, clamped to the image; the whole image when a box reaches behind the camera (its
 /// projection is unbounded); `None` when every projection lies outside the image.
-fn region_of_interest(k: &Intrinsics, mesh: &Mesh, poses: &[Isometry3<f64>]) -> Option<Roi> {
-    let b = mesh.bounds()?;
-    let corners: Vec<Point3<f64>> = (0..8)
-        .map(|i| {
-            Point3::new(
-                if i & 1 == 0 { b.min.x } else { b.max.x },
-                if i & 2 == 0 { b.min.y } else { b.max.y },
-                if i & 4 == 0 { b.min.z } else { b.max.z },
-            )
-        })
-        .collect();
-    let (mut u0, mut v0, mut u1, mut v1) = (
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    );
-    for pose in poses {
-        for c in &corners {
-            let Some(p) = k.project(&(pose * c)) else {
-                return Some(Roi::full(k.width, k.height));
-            };
-            (u0, v0, u1, v1) = (u0.min(p.x), v0.min(p.y), u1.max(p.x), v1.max(p.y));
-        }
-    }
+fn region_of_interest(k: &CameraIntrinsics, mesh: &Mesh, poses: &[Isometry3<f64>]) -> Option<Roi> {
+    mesh.bounds()?;
+    let Some(e) = projected_extent(k, mesh, poses) else {
+        return Some(Roi::full(k.width, k.height));
+    };
     let clamp = |v: f64, hi: u32| v.clamp(0.0, f64::from(hi)) as u32;
     Roi {
-        x0: clamp((u0 - ROI_MARGIN).floor(), k.width),
-        y0: clamp((v0 - ROI_MARGIN).floor(), k.height),
-        x1: clamp((u1 + ROI_MARGIN).ceil(), k.width),
-        y1: clamp((v1 + ROI_MARGIN).ceil(), k.height),
+        x0: clamp((e.u0 - ROI_MARGIN).floor(), k.width),
+        y0: clamp((e.v0 - ROI_MARGIN).floor(), k.height),
+        x1: clamp((e.u1 + ROI_MARGIN).ceil(), k.width),
+        y1: clamp((e.v1 + ROI_MARGIN).ceil(), k.height),
     }
     .clamped(k.width, k.height)
 }

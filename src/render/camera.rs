@@ -1,72 +1,105 @@
-//! The pinhole camera model and the one projection formula every stage shares.
+//! The pinhole camera as the renderer uses it, and the one projection formula every stage
+//! shares.
 //!
-//! Convention (OpenCV's): the optical frame has x right, y down, z forward. A camera-frame point
-//! `(x, y, z)` with `z > 0` lands at the continuous image position `u = fx·x/z + cx`,
-//! `v = fy·y/z + cy`. Pixel `(i, j)` (column `i`, row `j`, row 0 at the top) covers
-//! `[i, i+1) × [j, j+1)` and is sampled at its centre `(i + 0.5, j + 0.5)`, so a principal point
-//! at `(cx, cy) = (w/2, h/2)` sits on the corner between the four middle pixels.
+//! There is one intrinsics type, [`CameraIntrinsics`], with the calibration's convention
+//! (OpenCV's, BOP's): the optical frame has x right, y down, z forward; a camera-frame point
+//! `(x, y, z)` with `z > 0` lands at `u = fx·x/z + cx`, `v = fy·y/z + cy`; pixel `(i, j)`
+//! (column `i`, row `j`, row 0 at the top) has its centre at `(i, j)`.
+//!
+//! Inside, the rasteriser works in *pixel-edge* coordinates, half a pixel over: pixel `i`
+//! spans `[i, i+1)`, so its fixed-point edge functions sample at `i + ½` and `floor` of a
+//! coordinate is the pixel it falls in. Only `Projector` adds the half pixel, and
+//! [`projected_extent`] hands region-of-interest builders their bounds in those coordinates.
 
-use nalgebra::{Point2, Point3};
+use nalgebra::{Isometry3, Point3};
 
 use super::{MAX_IMAGE_SIZE, RenderError};
+use crate::config::CameraIntrinsics;
+use crate::geometry::mesh::Mesh;
+use crate::geometry::mesh_ops::MeshOps;
 
 /// Largest focal length or principal-point coordinate accepted, px: far beyond any lens, and
 /// small enough to stay exact enough in the renderer's f32 arithmetic. (Comparisons against it
 /// also refuse NaN and infinities.)
 const MAX_PARAMETER: f64 = 1e6;
 
-/// Pinhole intrinsics without distortion (the search renders for rectified images).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    /// Image width, px.
-    pub width: u32,
-    /// Image height, px.
-    pub height: u32,
-    /// Focal length along x, px.
-    pub fx: f64,
-    /// Focal length along y, px.
-    pub fy: f64,
-    /// Principal point x, px (continuous coordinates, see the module doc).
-    pub cx: f64,
-    /// Principal point y, px.
-    pub cy: f64,
+/// Nearest a bounding-box corner may come to the camera for its projection to bound a region,
+/// m: closer, the projection is unbounded.
+const NEAREST_CORNER: f64 = 1e-3;
+
+/// Checks that the renderer can draw with `k`: the image size and the camera parameters. (The
+/// renderer draws rectified images: lens distortion is not applied.)
+///
+/// # Errors
+/// [`RenderError::ZeroSizeImage`], [`RenderError::ImageTooLarge`] or
+/// [`RenderError::InvalidIntrinsics`].
+pub fn validate_intrinsics(k: &CameraIntrinsics) -> Result<(), RenderError> {
+    if k.width == 0 || k.height == 0 {
+        return Err(RenderError::ZeroSizeImage);
+    }
+    if k.width > MAX_IMAGE_SIZE || k.height > MAX_IMAGE_SIZE {
+        return Err(RenderError::ImageTooLarge {
+            width: k.width,
+            height: k.height,
+        });
+    }
+    let focal_ok = |f: f64| f > 0.0 && f <= MAX_PARAMETER;
+    let centre_ok = |c: f64| c.abs() <= MAX_PARAMETER;
+    if !(focal_ok(k.fx) && focal_ok(k.fy) && centre_ok(k.cx) && centre_ok(k.cy)) {
+        return Err(RenderError::InvalidIntrinsics);
+    }
+    Ok(())
 }
 
-impl Intrinsics {
-    /// Checks the image size and the camera parameters.
-    ///
-    /// # Errors
-    /// [`RenderError::ZeroSizeImage`], [`RenderError::ImageTooLarge`] or
-    /// [`RenderError::InvalidIntrinsics`].
-    pub fn validate(&self) -> Result<(), RenderError> {
-        if self.width == 0 || self.height == 0 {
-            return Err(RenderError::ZeroSizeImage);
-        }
-        if self.width > MAX_IMAGE_SIZE || self.height > MAX_IMAGE_SIZE {
-            return Err(RenderError::ImageTooLarge {
-                width: self.width,
-                height: self.height,
-            });
-        }
-        let focal_ok = |f: f64| f > 0.0 && f <= MAX_PARAMETER;
-        let centre_ok = |c: f64| c.abs() <= MAX_PARAMETER;
-        if !(focal_ok(self.fx) && focal_ok(self.fy) && centre_ok(self.cx) && centre_ok(self.cy)) {
-            return Err(RenderError::InvalidIntrinsics);
-        }
-        Ok(())
-    }
+/// Where a mesh's bounding box lands in the image, in pixel-edge coordinates (module doc):
+/// `floor(u0)` is the first column it touches.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PixelExtent {
+    /// Smallest column coordinate.
+    pub u0: f64,
+    /// Smallest row coordinate.
+    pub v0: f64,
+    /// Largest column coordinate.
+    pub u1: f64,
+    /// Largest row coordinate.
+    pub v1: f64,
+}
 
-    /// Projects a camera-frame point to continuous image coordinates; `None` behind the camera
-    /// (`z <= 0`). The search uses it to place regions of interest around projected objects.
-    #[must_use]
-    pub fn project(&self, p_camera: &Point3<f64>) -> Option<Point2<f64>> {
-        (p_camera.z > 0.0).then(|| {
-            Point2::new(
-                self.fx * p_camera.x / p_camera.z + self.cx,
-                self.fy * p_camera.y / p_camera.z + self.cy,
-            )
-        })
+/// The extent of the projections of `mesh`'s bounding-box corners under every pose in `poses`
+/// (each `T_camera_model`); `None` when the mesh has no vertices or a corner comes within
+/// 1 mm of the camera plane or behind it (the projection is unbounded there: callers take the
+/// whole image). Regions of interest around objects are built from it.
+pub fn projected_extent(
+    k: &CameraIntrinsics,
+    mesh: &Mesh,
+    poses: &[Isometry3<f64>],
+) -> Option<PixelExtent> {
+    let b = mesh.bounds()?;
+    let mut e = PixelExtent {
+        u0: f64::INFINITY,
+        v0: f64::INFINITY,
+        u1: f64::NEG_INFINITY,
+        v1: f64::NEG_INFINITY,
+    };
+    for pose in poses {
+        for c in 0..8 {
+            let corner = Point3::new(
+                if c & 1 == 0 { b.min.x } else { b.max.x },
+                if c & 2 == 0 { b.min.y } else { b.max.y },
+                if c & 4 == 0 { b.min.z } else { b.max.z },
+            );
+            let p = pose * corner;
+            if p.z <= NEAREST_CORNER {
+                return None;
+            }
+            let (u, v) = (
+                k.fx * p.x / p.z + (k.cx + 0.5),
+                k.fy * p.y / p.z + (k.cy + 0.5),
+            );
+            (e.u0, e.v0, e.u1, e.v1) = (e.u0.min(u), e.v0.min(v), e.u1.max(u), e.v1.max(v));
+        }
     }
+    Some(e)
 }
 
 /// The intrinsics in the renderer's working precision (f32: a 640 px coordinate keeps ~1e-4 px
@@ -92,12 +125,13 @@ pub(crate) struct Projected {
 }
 
 impl Projector {
-    pub fn new(k: &Intrinsics) -> Self {
+    /// The projector for `k`, in pixel-edge coordinates (the module doc's half pixel).
+    pub fn new(k: &CameraIntrinsics) -> Self {
         Self {
             fx: k.fx as f32,
             fy: k.fy as f32,
-            cx: k.cx as f32,
-            cy: k.cy as f32,
+            cx: (k.cx + 0.5) as f32,
+            cy: (k.cy + 0.5) as f32,
             inv_fx: (1.0 / k.fx) as f32,
             inv_fy: (1.0 / k.fy) as f32,
         }
@@ -127,82 +161,69 @@ impl Projector {
     }
 }
 
-/// The renderer's intrinsics for calibration intrinsics: calibration files use the OpenCV
-/// convention (pixel centres at integer coordinates), the renderer samples pixel `i` at
-/// `i + 0.5`, so the principal point moves by half a pixel.
-pub fn render_intrinsics(c: &crate::config::CameraIntrinsics) -> Intrinsics {
-    Intrinsics {
-        width: c.width,
-        height: c.height,
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx + 0.5,
-        cy: c.cy + 0.5,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn k() -> Intrinsics {
-        Intrinsics {
-            width: 640,
-            height: 480,
-            fx: 600.0,
-            fy: 610.0,
-            cx: 320.5,
-            cy: 239.25,
-        }
+    fn k() -> CameraIntrinsics {
+        CameraIntrinsics::pinhole(640, 480, [600.0, 610.0], [320.0, 238.75])
     }
 
     #[test]
     fn validate_rejects_bad_inputs() {
-        assert_eq!(
-            Intrinsics { width: 0, ..k() }.validate(),
-            Err(RenderError::ZeroSizeImage)
-        );
+        let with = |f: fn(&mut CameraIntrinsics)| {
+            let mut k = k();
+            f(&mut k);
+            validate_intrinsics(&k)
+        };
+        assert_eq!(with(|k| k.width = 0), Err(RenderError::ZeroSizeImage));
         assert!(matches!(
-            Intrinsics {
-                height: MAX_IMAGE_SIZE + 1,
-                ..k()
-            }
-            .validate(),
+            with(|k| k.height = MAX_IMAGE_SIZE + 1),
             Err(RenderError::ImageTooLarge { .. })
         ));
         for bad in [
-            Intrinsics { fx: 0.0, ..k() },
-            Intrinsics { fy: -1.0, ..k() },
-            Intrinsics {
-                cx: f64::NAN,
-                ..k()
-            },
-            Intrinsics {
-                fx: f64::INFINITY,
-                ..k()
-            },
+            with(|k| k.fx = 0.0),
+            with(|k| k.fy = -1.0),
+            with(|k| k.cx = f64::NAN),
+            with(|k| k.fx = f64::INFINITY),
         ] {
-            assert_eq!(bad.validate(), Err(RenderError::InvalidIntrinsics));
+            assert_eq!(bad, Err(RenderError::InvalidIntrinsics));
         }
-        assert_eq!(k().validate(), Ok(()));
+        assert_eq!(validate_intrinsics(&k()), Ok(()));
     }
 
+    /// The f32 projection is the calibration's projection moved half a pixel (pixel-edge
+    /// coordinates), and `unproject` inverts it.
     #[test]
-    fn f32_projection_matches_f64_and_round_trips() {
+    fn f32_projection_is_the_calibrations_plus_half_a_pixel_and_round_trips() {
         let k = k();
         let proj = Projector::new(&k);
         let p = [0.031_f32, -0.052, 0.47];
         let q = proj.project(p);
-        let exact = k
+        let (u, v) = k
             .project(&Point3::new(p[0] as f64, p[1] as f64, p[2] as f64))
             .unwrap();
-        assert!((q.u as f64 - exact.x).abs() < 1e-3);
-        assert!((q.v as f64 - exact.y).abs() < 1e-3);
+        assert!((q.u as f64 - (u + 0.5)).abs() < 1e-3);
+        assert!((q.v as f64 - (v + 0.5)).abs() < 1e-3);
         assert!((q.inv_z - 1.0 / 0.47).abs() < 1e-6);
         let back = proj.unproject(q.u, q.v, p[2]);
         for (a, b) in back.iter().zip(p) {
             assert!((a - b).abs() < 1e-6);
         }
-        assert_eq!(k.project(&Point3::new(0.0, 0.0, 0.0)), None);
+    }
+
+    /// A cube's extent holds the projections of its corners, and a corner behind the camera
+    /// gives no extent.
+    #[test]
+    fn projected_extent_bounds_the_corners() {
+        let k = k();
+        let cube = crate::geometry::primitives::box_mesh([0.1, 0.1, 0.1], [200, 200, 200]);
+        let pose = Isometry3::translation(0.0, 0.0, 1.0);
+        let e = projected_extent(&k, &cube, &[pose]).unwrap();
+        // Corners at x = ±0.05 and z = 0.95 reach furthest: 600·0.05/0.95 px either side (the
+        // mesh is f32: a few 1e-7 px off).
+        let half = 600.0 * 0.05 / 0.95;
+        assert!((e.u0 - (320.5 - half)).abs() < 1e-5 && (e.u1 - (320.5 + half)).abs() < 1e-5);
+        assert!(projected_extent(&k, &cube, &[Isometry3::translation(0.0, 0.0, 0.02)]).is_none());
     }
 }

@@ -101,21 +101,19 @@ pub(crate) fn clip_triangle<const N: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::Intrinsics;
     use super::super::camera::Projector;
     use super::super::frustum::GUARD_BAND;
     use super::super::roi::Rect;
     use super::*;
 
     fn frustum(near: f32) -> (Projector, Frustum) {
-        let k = Projector::new(&Intrinsics {
-            width: 100,
-            height: 100,
-            fx: 100.0,
-            fy: 100.0,
-            cx: 50.0,
-            cy: 50.0,
-        });
+        // Principal point at (50, 50) in the rasteriser's pixel-edge coordinates.
+        let k = Projector::new(&crate::config::CameraIntrinsics::pinhole(
+            100,
+            100,
+            [100.0, 100.0],
+            [49.5, 49.5],
+        ));
         let full = Rect {
             x0: 0,
             y0: 0,

@@ -98,14 +98,13 @@ mod tests {
     use super::*;
 
     fn frustum() -> (Projector, Frustum) {
-        let k = Projector::new(&super::super::Intrinsics {
-            width: 640,
-            height: 480,
-            fx: 500.0,
-            fy: 500.0,
-            cx: 320.0,
-            cy: 240.0,
-        });
+        // Principal point at (320, 240) in the rasteriser's pixel-edge coordinates.
+        let k = Projector::new(&crate::config::CameraIntrinsics::pinhole(
+            640,
+            480,
+            [500.0, 500.0],
+            [319.5, 239.5],
+        ));
         let roi = Rect {
             x0: 100,
             y0: 100,

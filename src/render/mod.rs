@@ -4,8 +4,10 @@
 //! 1/256 px grid, incremental stepping, outcode rejection and dirty-region clearing.
 //!
 //! Conventions:
-//! - Camera optical frame x right, y down, z forward; pixel `(i, j)` covers `[i, i+1) ×
-//!   [j, j+1)` and is sampled at its centre `(i + 0.5, j + 0.5)` (see [`Intrinsics`]).
+//! - Cameras are [`CameraIntrinsics`](crate::config::CameraIntrinsics), with the
+//!   calibration's convention: optical frame x right, y down, z forward; pixel `(i, j)` has its
+//!   centre at `(i, j)` (the `camera` module says how the rasteriser works half a pixel over).
+//!   Lens distortion is not applied: the renderer draws rectified images.
 //! - Depth is the camera-frame z of the surface, m, from interpolated `1/z` (exact for planar
 //!   triangles); 0 means no surface. Ids are [`Instance::id`], 0 for background.
 //! - Mesh triangles are counter-clockwise seen from outside; back faces are culled per
@@ -30,7 +32,7 @@ mod roi;
 mod shading;
 mod transform;
 
-pub use camera::{Intrinsics, render_intrinsics};
+pub use camera::{PixelExtent, projected_extent, validate_intrinsics};
 pub use error::RenderError;
 pub use instance::{Instance, SUPPORT_INSTANCE};
 pub use lighting::{Lighting, PointLight};

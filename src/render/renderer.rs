@@ -1,7 +1,7 @@
 //! The renderer: validates a request, moves vertices into the camera frame, and drives
 //! assembly, rasterisation and shading into buffers it keeps between frames.
 
-use super::camera::{Intrinsics, Projector};
+use super::camera::{Projector, validate_intrinsics};
 use super::frame::Frame;
 use super::frustum::Frustum;
 use super::instance::Instance;
@@ -13,6 +13,7 @@ use super::roi::{Rect, Roi};
 use super::shading::{ATTRS, Surface, TriangleShader, vertex_attributes};
 use super::transform::{CamVertex, Rigid, transform_positions};
 use super::{MIN_NEAR_PLANE, RenderError};
+use crate::config::CameraIntrinsics;
 
 /// Near plane used unless [`Renderer::set_near_plane`] says otherwise, m: closer than the
 /// wrist camera's minimum range, so it never hides a surface the sensor could see.
@@ -120,7 +121,7 @@ impl Renderer {
     /// is then left as it was.
     pub fn render_depth(
         &mut self,
-        intrinsics: &Intrinsics,
+        intrinsics: &CameraIntrinsics,
         instances: &[Instance<'_>],
         roi: Option<Roi>,
     ) -> Result<(), RenderError> {
@@ -158,7 +159,7 @@ impl Renderer {
     /// As [`Self::render_depth`], plus invalid normals, uvs, colours, texture or lighting.
     pub fn render_rgb(
         &mut self,
-        intrinsics: &Intrinsics,
+        intrinsics: &CameraIntrinsics,
         instances: &[Instance<'_>],
         lighting: &Lighting,
         roi: Option<Roi>,
@@ -216,11 +217,11 @@ impl Renderer {
     /// Validates the geometric inputs and fills `self.vertices`, before any image is touched.
     fn prepare(
         &mut self,
-        intrinsics: &Intrinsics,
+        intrinsics: &CameraIntrinsics,
         instances: &[Instance<'_>],
         roi: Option<Roi>,
     ) -> Result<View, RenderError> {
-        intrinsics.validate()?;
+        validate_intrinsics(intrinsics)?;
         let (w, h) = (intrinsics.width, intrinsics.height);
         let roi = roi.unwrap_or(Roi::full(w, h));
         roi.validate(w, h)?;

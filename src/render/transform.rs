@@ -84,21 +84,15 @@ pub(crate) fn transform_positions(
 mod tests {
     use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 
-    use super::super::Intrinsics;
     use super::super::roi::Rect;
     use super::*;
+    use crate::config::CameraIntrinsics;
 
-    /// The renderer's projection of a model point equals a hand-written K·(R·p + t).
+    /// The renderer's projection of a model point equals a hand-written K·(R·p + t), half a
+    /// pixel over (the rasteriser's pixel-edge coordinates).
     #[test]
     fn vertex_projection_is_k_r_t() {
-        let k = Intrinsics {
-            width: 640,
-            height: 480,
-            fx: 615.3,
-            fy: 612.9,
-            cx: 318.7,
-            cy: 243.1,
-        };
+        let k = CameraIntrinsics::pinhole(640, 480, [615.3, 612.9], [318.7, 243.1]);
         let rot = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.4)
             * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), -0.3);
         let pose = Isometry3::from_parts(Translation3::new(0.02, -0.03, 0.55), rot);
@@ -131,7 +125,7 @@ mod tests {
             let pc = r * p + Vector3::new(0.02, -0.03, 0.55);
             let kp =
                 nalgebra::Matrix3::new(k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0) * pc.coords;
-            let (u, v_) = (kp.x / kp.z, kp.y / kp.z);
+            let (u, v_) = (kp.x / kp.z + 0.5, kp.y / kp.z + 0.5);
             assert!(
                 (v.screen.u as f64 - u).abs() < 1e-3,
                 "{} vs {u}",
@@ -147,14 +141,7 @@ mod tests {
 
     #[test]
     fn non_finite_vertices_are_refused() {
-        let projector = Projector::new(&Intrinsics {
-            width: 4,
-            height: 4,
-            fx: 1.0,
-            fy: 1.0,
-            cx: 0.0,
-            cy: 0.0,
-        });
+        let projector = Projector::new(&CameraIntrinsics::pinhole(4, 4, [1.0, 1.0], [0.0, 0.0]));
         let frustum = Frustum::new(
             &projector,
             4,

@@ -5,6 +5,7 @@
 use nalgebra::{Isometry3, Point3, Rotation3, Unit, Vector3};
 
 use crate::camera::RgbdFrame;
+use crate::config::CameraIntrinsics;
 use crate::detect::Detection;
 use crate::geometry::Mesh;
 use crate::objects::ObjectId;
@@ -13,13 +14,13 @@ use crate::pose::hypotheses::PoseModel;
 use crate::pose::plane::Plane;
 use crate::pose::segment::{keep_mask_whole, off_surface};
 use crate::pose::surface::FrameSurface;
-use crate::render::{Intrinsics, Roi};
+use crate::render::Roi;
 
 /// The observed image and the world the search simulates in.
 #[derive(Debug, Clone)]
 pub struct Observation {
     /// Pinhole intrinsics of the depth image.
-    pub intrinsics: Intrinsics,
+    pub intrinsics: CameraIntrinsics,
     /// Observed depth, m, row-major; 0 where there is no return.
     pub depth: Vec<f32>,
     /// `T_world_camera` of a frame whose −z is gravity (see [`gravity_frame`]).
@@ -48,7 +49,7 @@ impl Observation {
             None => (Isometry3::identity(), Vec::new()),
         };
         Observation {
-            intrinsics: crate::render::render_intrinsics(k),
+            intrinsics: *k,
             depth: frame.depth.iter().map(|&d| d as f32 * scale).collect(),
             world_from_camera,
             supports,

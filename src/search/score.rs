@@ -21,12 +21,10 @@
 //! Only a region of interest is rendered and scanned: the tree's detection boxes and the
 //! projected bounding boxes of the placed objects, which contain every pixel of both sets.
 
-use nalgebra::Point3;
-
 use super::SearchError;
 use super::expand::{Placed, SearchContext, Workspace};
-use crate::geometry::mesh_ops::MeshOps;
-use crate::render::{Instance, Intrinsics, Roi};
+use crate::config::CameraIntrinsics;
+use crate::render::{Instance, Roi, projected_extent};
 
 /// The observed side of a tree's score, built once per tree.
 #[derive(Debug, Clone)]
@@ -215,27 +213,17 @@ pub fn object_scores<'a>(
 
 /// Pixel box of the model's bounding box at `placed.pose`; `None` when a corner is behind the
 /// camera (the caller then takes the whole image).
-fn projected_box(mesh: &crate::geometry::Mesh, placed: &Placed, k: &Intrinsics) -> Option<Roi> {
-    let b = mesh.bounds()?;
-    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for c in 0..8 {
-        let corner = Point3::new(
-            if c & 1 == 0 { b.min.x } else { b.max.x },
-            if c & 2 == 0 { b.min.y } else { b.max.y },
-            if c & 4 == 0 { b.min.z } else { b.max.z },
-        );
-        let p = placed.pose * corner;
-        if p.z <= 1e-3 {
-            return None;
-        }
-        let q = k.project(&p)?;
-        (x0, y0, x1, y1) = (x0.min(q.x), y0.min(q.y), x1.max(q.x), y1.max(q.y));
-    }
+fn projected_box(
+    mesh: &crate::geometry::Mesh,
+    placed: &Placed,
+    k: &CameraIntrinsics,
+) -> Option<Roi> {
+    let e = projected_extent(k, mesh, &[placed.pose])?;
     let clamp = |v: f64, hi: u32| v.clamp(0.0, f64::from(hi)) as u32;
     Some(Roi {
-        x0: clamp(x0.floor(), k.width),
-        y0: clamp(y0.floor(), k.height),
-        x1: clamp(x1.ceil() + 1.0, k.width),
-        y1: clamp(y1.ceil() + 1.0, k.height),
+        x0: clamp(e.u0.floor(), k.width),
+        y0: clamp(e.v0.floor(), k.height),
+        x1: clamp(e.u1.ceil() + 1.0, k.width),
+        y1: clamp(e.v1.ceil() + 1.0, k.height),
     })
 }

@@ -25,7 +25,6 @@ use crate::pose::lcp::lcp;
 use crate::pose::segment::{SegmentOptions, extract_segment};
 use crate::pose::surface::surface_plane;
 use crate::render::SUPPORT_INSTANCE;
-use crate::render::render_intrinsics;
 use crate::render::{Instance, RenderError, Renderer};
 
 /// One view of a round: its frame and what the detector found in it.
@@ -351,7 +350,7 @@ fn render_labels<'m>(
             .iter()
             .map(|(m, pose)| Instance::new(m, to_cam * pose, SUPPORT_INSTANCE)),
     );
-    renderer.render_depth(&render_intrinsics(&frame.intrinsics), &scene, None)?;
+    renderer.render_depth(&frame.intrinsics, &scene, None)?;
     Ok(instances)
 }
 
@@ -575,7 +574,7 @@ pub fn project_labels<'m>(
     let unexplained = unexplained_foreground(renderer.depth(), frame, unexplained_margin);
     let mut image = label_image(
         renderer,
-        &render_intrinsics(&frame.intrinsics),
+        &frame.intrinsics,
         &instances,
         &visible,
         &frame.depth,

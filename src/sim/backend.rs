@@ -92,7 +92,7 @@ impl SimBackend {
             hand,
             bodies: set.bodies,
             mount: cell.camera_mount(),
-            intrinsics: cell.config.camera.clone(),
+            intrinsics: cell.config.camera,
             domain: cell.camera_domain.clone(),
         })
     }
@@ -102,7 +102,7 @@ impl SimBackend {
     pub fn camera(&self, fps: f64, seed: u64) -> Box<dyn Camera> {
         let arm: Arc<dyn Arm> = self.arm.clone();
         Box::new(SimCamera::new(
-            self.intrinsics.clone(),
+            self.intrinsics,
             self.domain.clone(),
             self.scene.clone(),
             self.mount.pose_source(arm),

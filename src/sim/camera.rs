@@ -12,7 +12,7 @@ use crate::camera::frame::{
 use crate::config::CameraIntrinsics;
 use crate::config::Domain;
 use crate::render::SUPPORT_INSTANCE;
-use crate::render::{Instance, Renderer, render_intrinsics};
+use crate::render::{Instance, Renderer};
 use crate::sim::scene::{SimScene, WorldLighting};
 
 /// A camera that renders a [`SimScene`].
@@ -124,12 +124,7 @@ impl SimCamera {
         }
         let lighting = scene.lighting.in_camera(camera_pose);
         self.renderer
-            .render_rgb(
-                &render_intrinsics(&self.intrinsics),
-                &instances,
-                &lighting,
-                None,
-            )
+            .render_rgb(&self.intrinsics, &instances, &lighting, None)
             .map_err(|e| CameraError::Capture(e.to_string()))?;
         self.view = Some(key);
         Ok(())
@@ -184,7 +179,7 @@ impl Camera for SimCamera {
         Ok(RgbdFrame {
             frame_id: info.frame_id,
             timestamp_ns: info.timestamp_ns,
-            intrinsics: self.intrinsics.clone(),
+            intrinsics: self.intrinsics,
             camera_pose: info.camera_pose,
             rgb,
             depth,

@@ -8,7 +8,6 @@ use crate::detect::Detection;
 use crate::detect::{DetectError, DetectedInstance, Detector, DetectorInput};
 use crate::objects::ObjectId;
 use crate::render::SUPPORT_INSTANCE;
-use crate::render::render_intrinsics;
 use crate::render::{Instance, Renderer};
 use crate::sim::scene::SimScene;
 
@@ -64,7 +63,7 @@ impl Detector for SimMaskDetector {
             .lock()
             .map_err(|_| DetectError::Model("sim-mask renderer lock poisoned".into()))?;
         renderer
-            .render_depth(&render_intrinsics(&frame.intrinsics), &instances, None)
+            .render_depth(&frame.intrinsics, &instances, None)
             .map_err(|e| DetectError::Model(format!("sim-mask render: {e}")))?;
         let ids = renderer.ids();
         let width = frame.intrinsics.width;

@@ -14,7 +14,6 @@ use physcell::dataset::reader::{BopDataset, SceneReader};
 use physcell::geometry::primitives::box_mesh;
 use physcell::geometry::{Mesh, pose_error};
 use physcell::objects::{ObjectId, ObjectLibrary, ObjectModel, Symmetries};
-use physcell::render::render_intrinsics;
 use physcell::render::{Instance, Renderer};
 
 const W: u32 = 160;
@@ -133,7 +132,7 @@ fn write_scene(root: &Path, split: &str, scene_id: u32, spec: &Spec) -> PathBuf 
     }
     let dir = root.join(split).join(format!("{scene_id:06}"));
     let cam = camera(spec.depth_scale);
-    let k = render_intrinsics(&cam);
+    let k = cam;
     let mut large = k;
     (large.width, large.height, large.cx, large.cy) =
         (3 * W, 3 * H, k.cx + W as f64, k.cy + H as f64);

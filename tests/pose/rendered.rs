@@ -149,7 +149,7 @@ fn bad_detections_are_clear_errors() {
     let frame = RgbdFrame {
         frame_id: 0,
         timestamp_ns: 0,
-        intrinsics: k.clone(),
+        intrinsics: *k,
         camera_pose: nalgebra::Isometry3::identity(),
         rgb: vec![0; n * 3],
         depth: vec![0; n],

@@ -3,7 +3,7 @@
 use nalgebra::Isometry3;
 use physcell::render::{Instance, Renderer};
 
-use crate::common::{camera, ray_at, triangle};
+use crate::common::{camera, ray, ray_at, triangle};
 
 /// Floor height below the camera (y is down), m.
 const FLOOR: f64 = 0.05;
@@ -39,7 +39,7 @@ fn a_floor_triangle_through_the_camera_plane_renders_its_visible_part() {
         let (mut checked, mut covered) = (0, 0);
         for y in 0..k.height {
             for x in 0..k.width {
-                let (u, v) = (x as f64 + 0.5, y as f64 + 0.5);
+                let (u, v) = (x as f64, y as f64);
                 let want = expected(u, v, near);
                 // Skip centres within 0.01 px of the outline, where snapping may decide.
                 let e = 0.01;
@@ -125,7 +125,7 @@ fn a_tessellated_plane_through_the_near_plane_has_no_cracks() {
     let mut covered = 0;
     for y in 0..k.height {
         for x in 0..k.width {
-            let d = ray_at(&k, x as f64 + 0.5, y as f64 + 0.5);
+            let d = ray(&k, x, y);
             let i = (y * k.width + x) as usize;
             if d.y <= 1e-3 {
                 assert_eq!(r.ids()[i], 0, "pixel {x},{y} above the horizon");

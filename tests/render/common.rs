@@ -4,29 +4,26 @@
 #![allow(dead_code)]
 
 use nalgebra::{Isometry3, Point3, Vector3};
+use physcell::config::CameraIntrinsics;
 use physcell::geometry::mesh::{Mesh, Texture};
-use physcell::render::{Instance, Intrinsics, Lighting, PointLight};
+use physcell::render::{Instance, Lighting, PointLight};
 
-/// A 640×480 camera like the wrist RGB-D sensor's colour stream.
-pub fn camera() -> Intrinsics {
-    Intrinsics {
-        width: 640,
-        height: 480,
-        fx: 600.0,
-        fy: 600.0,
-        cx: 320.0,
-        cy: 240.0,
-    }
+/// A 640×480 camera like the wrist RGB-D sensor's colour stream, its optical axis through the
+/// corner between the four middle pixels.
+pub fn camera() -> CameraIntrinsics {
+    CameraIntrinsics::pinhole(640, 480, [600.0, 600.0], [319.5, 239.5])
 }
 
-/// View ray with z = 1 through the continuous image position `(u, v)`.
-pub fn ray_at(k: &Intrinsics, u: f64, v: f64) -> Vector3<f64> {
-    Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0)
+/// View ray with z = 1 through the image position `(u, v)` (pixel `(x, y)`'s centre is at
+/// `(x, y)`, the calibration's convention).
+pub fn ray_at(k: &CameraIntrinsics, u: f64, v: f64) -> Vector3<f64> {
+    let (x, y) = k.pixel_ray(u, v);
+    Vector3::new(x, y, 1.0)
 }
 
 /// View ray with z = 1 through the centre of pixel `(x, y)`.
-pub fn ray(k: &Intrinsics, x: u32, y: u32) -> Vector3<f64> {
-    ray_at(k, x as f64 + 0.5, y as f64 + 0.5)
+pub fn ray(k: &CameraIntrinsics, x: u32, y: u32) -> Vector3<f64> {
+    ray_at(k, x as f64, y as f64)
 }
 
 fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
@@ -286,7 +283,7 @@ pub fn scene_lighting() -> Lighting {
 /// Depths at which the ray through pixel `(x, y)` enters and leaves the box with half
 /// extents `h` at `pose` (slab method in the box frame), if the line meets it.
 pub fn box_span(
-    k: &Intrinsics,
+    k: &CameraIntrinsics,
     pose: &Isometry3<f64>,
     h: [f32; 3],
     x: u32,
@@ -307,7 +304,7 @@ pub fn box_span(
 
 /// Depth at which the ray through pixel `(x, y)` enters the box, seen from outside.
 pub fn box_entry_depth(
-    k: &Intrinsics,
+    k: &CameraIntrinsics,
     pose: &Isometry3<f64>,
     h: [f32; 3],
     x: u32,

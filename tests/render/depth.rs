@@ -95,8 +95,8 @@ fn box_depth_and_silhouette_match_the_analytic_box() {
                     }
                 };
                 let p = pose * Point3::new(s(0, 0), s(1, 1), s(2, 2));
-                let q = k.project(&p).unwrap();
-                [q.x, q.y]
+                let (u, v) = k.project(&p).unwrap();
+                [u, v]
             })
             .collect();
         let hull = convex_hull(corners);
@@ -104,7 +104,7 @@ fn box_depth_and_silhouette_match_the_analytic_box() {
         for y in 0..k.height {
             for x in 0..k.width {
                 let i = (y * k.width + x) as usize;
-                let dist = hull_distance(&hull, [x as f64 + 0.5, y as f64 + 0.5]);
+                let dist = hull_distance(&hull, [x as f64, y as f64]);
                 if dist.abs() > 0.01 {
                     assert_eq!(r.ids()[i] == 9, dist > 0.0, "pixel {x},{y}");
                 }
@@ -149,6 +149,8 @@ fn a_tiny_triangle_lands_where_k_r_t_projects_it() {
     // K·(R·p + t) by hand.
     let pc = rot.to_rotation_matrix().matrix() * p + pose.translation.vector;
     let (u, v) = (k.fx * pc.x / pc.z + k.cx, k.fy * pc.y / pc.z + k.cy);
+    // The pixel whose centre is nearest.
+    let (px, py) = (u.round() as u32, v.round() as u32);
     // A triangle ~3 px across centred on p, facing the camera.
     let s = 0.002_f32;
     let inv = pose.rotation.inverse();
@@ -165,14 +167,11 @@ fn a_tiny_triangle_lands_where_k_r_t_projects_it() {
         .filter(|&i| r.ids()[i as usize] == 5)
         .map(|i| (i % 640, i / 640))
         .collect();
-    assert!(
-        covered.contains(&(u.floor() as u32, v.floor() as u32)),
-        "{u},{v}: {covered:?}"
-    );
+    assert!(covered.contains(&(px, py)), "{u},{v}: {covered:?}");
     for &(x, y) in &covered {
-        assert!((x as f64 + 0.5 - u).abs() < 3.0 && (y as f64 + 0.5 - v).abs() < 3.0);
+        assert!((x as f64 - u).abs() < 3.0 && (y as f64 - v).abs() < 3.0);
     }
-    let z = r.depth()[(v.floor() as u32 * 640 + u.floor() as u32) as usize];
+    let z = r.depth()[(py * 640 + px) as usize];
     assert!(((z as f64 - pc.z) / pc.z).abs() < 1e-4);
 }
 
@@ -198,7 +197,12 @@ fn the_nearer_object_wins_in_either_draw_order() {
 }
 
 /// Where the near object is drawn in the pair, the pair's image equals its image alone.
-fn alone_matches(k: &physcell::render::Intrinsics, a: &Instance<'_>, depth: &[f32], ids: &[u16]) {
+fn alone_matches(
+    k: &physcell::config::CameraIntrinsics,
+    a: &Instance<'_>,
+    depth: &[f32],
+    ids: &[u16],
+) {
     let mut r = Renderer::new();
     r.render_depth(k, &[*a], None).unwrap();
     for i in 0..depth.len() {

@@ -1,7 +1,8 @@
 //! Invalid inputs are refused with a typed error, and leave the previous frame untouched.
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-use physcell::render::{Instance, Intrinsics, Lighting, PointLight, RenderError, Renderer, Roi};
+use physcell::config::CameraIntrinsics;
+use physcell::render::{Instance, Lighting, PointLight, RenderError, Renderer, Roi};
 
 use crate::common::{camera, cuboid};
 
@@ -14,15 +15,20 @@ fn invalid_requests_are_errors_not_panics() {
     r.render_depth(&k, &[good], None).unwrap();
     let before = r.depth().to_vec();
 
-    let depth_err = |r: &mut Renderer, k: &Intrinsics, inst: &[Instance<'_>], roi| {
+    let depth_err = |r: &mut Renderer, k: &CameraIntrinsics, inst: &[Instance<'_>], roi| {
         r.render_depth(k, inst, roi).unwrap_err()
     };
     assert_eq!(
-        depth_err(&mut r, &Intrinsics { width: 0, ..k }, &[good], None),
+        depth_err(&mut r, &CameraIntrinsics { width: 0, ..k }, &[good], None),
         RenderError::ZeroSizeImage
     );
     assert_eq!(
-        depth_err(&mut r, &Intrinsics { fx: f64::NAN, ..k }, &[good], None),
+        depth_err(
+            &mut r,
+            &CameraIntrinsics { fx: f64::NAN, ..k },
+            &[good],
+            None
+        ),
         RenderError::InvalidIntrinsics
     );
     let nan_t = Isometry3::from_parts(

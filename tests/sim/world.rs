@@ -86,7 +86,7 @@ fn simulated_camera_sees_a_box_at_its_analytic_depth() {
     )));
     let top = f.cell.view("top").unwrap().camera_pose;
     let mut camera = SimCamera::new(
-        f.cell.config.camera.clone(),
+        f.cell.config.camera,
         f.cell.camera_domain.clone(),
         scene,
         Box::new(move || Ok(top)),
@@ -142,7 +142,7 @@ fn simulated_camera_follows_the_simulated_arm() {
     )));
     let arm: Arc<dyn Arm> = Arc::new(f.cell.spawn_sim_arm().unwrap());
     let mut camera = SimCamera::new(
-        f.cell.config.camera.clone(),
+        f.cell.config.camera,
         f.cell.camera_domain.clone(),
         scene,
         f.cell.camera_pose_source(arm.clone()),
@@ -200,7 +200,7 @@ fn a_still_view_is_rendered_once_and_gives_the_frames_a_fresh_render_gives() {
     let top = f.cell.view("top").unwrap().camera_pose;
     let camera_over = |scene: Arc<RwLock<physcell::sim::scene::SimScene>>| {
         SimCamera::new(
-            f.cell.config.camera.clone(),
+            f.cell.config.camera,
             f.cell.camera_domain.clone(),
             scene,
             Box::new(move || Ok(top)),
