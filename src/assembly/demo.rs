@@ -1,7 +1,8 @@
 //! The demo's scenario, the main job on a simulated cell as far as it is built: move the
 //! simulated arm through the cell's camera views and measure where the camera is at each; drop
-//! objects on the surface, take the first view's RGB-D frame and find each visible object's pose
-//! hypotheses (Alg. 2) from the simulator's visible masks; run the cell's shipped segmenter on
+//! objects on the surface, take the first view's RGB-D frame and perceive it with the
+//! simulator's visible masks as detections (each object's pose hypotheses, Alg. 2, and the
+//! scene search's poses, Alg. 3–5, against the truth); run the cell's shipped segmenter on
 //! the same frame against the rendered truth; then start the cell daemon in this process, record
 //! while it estimates the objects from the first view through its control service, and stop it.
 //! `physcell demo` prints what this returns.
@@ -9,48 +10,27 @@
 use std::path::Path;
 use std::time::Duration;
 
+use nalgebra::Isometry3;
 use serde_json::{Value, json};
 
-use super::open_backend;
+use super::{JobError, at, open_backend};
 use crate::cell::Cell;
 use crate::daemon::{Daemon, DaemonOptions};
-use crate::dataset::labels::Listed;
+use crate::dataset::labels::{InstanceLabel, Listed};
 use crate::dataset::render_scene::{ImageRenderer, ImageSpec};
-use crate::detect::Detection;
+use crate::detect::{GroundTruthInstance, OracleDetector, OracleKind};
 use crate::geometry::{pose_error, quat_wxyz};
 use crate::ipc::ControlClient;
 use crate::ipc::control::Command;
 use crate::objects::{ObjectId, ObjectLibrary};
-use crate::physics::{ConvexCache, ObjectSet};
-use crate::pose::cluster::ClusterOptions;
-use crate::pose::hypotheses::{PoseModel, object_hypotheses};
-use crate::pose::segment::{SegmentOptions, extract_segment};
+use crate::perception::pipeline::Method;
+use crate::perception::{Perceiver, Settings};
 use crate::pose::shape_symmetry::{error_up_to, shape_symmetries};
-use crate::pose::super4pcs::Super4pcsOptions;
-use crate::pose::surface::surface_plane;
 use crate::robot::{Arm, Gripper};
 use crate::sim::SimCell;
 use crate::sim::drop::sim_scene;
 use crate::sim::scene::WorldLighting;
-
-/// A step of the demo that failed, and why.
-#[derive(Debug, thiserror::Error)]
-#[error("{step}: {reason}")]
-pub struct DemoError {
-    /// The step (`moving to view "top"`, `the daemon`, …).
-    pub step: String,
-    /// Why.
-    pub reason: String,
-}
-
-/// `step` failed because of the error it maps.
-fn at<E: std::fmt::Display>(step: impl Into<String>) -> impl FnOnce(E) -> DemoError {
-    let step = step.into();
-    move |e| DemoError {
-        step,
-        reason: e.to_string(),
-    }
-}
+use crate::sim::snapshot::DroppedObjects;
 
 /// Runs the demo on the cell at `cell_path` (the daemon's recording goes to `recordings`, or
 /// the cell's folder for them) and returns what `physcell demo --json` prints: the views, the
@@ -58,7 +38,7 @@ fn at<E: std::fmt::Display>(step: impl Into<String>) -> impl FnOnce(E) -> DemoEr
 ///
 /// # Errors
 /// The step that failed and why.
-pub fn run_demo(cell_path: &Path, recordings: Option<&Path>) -> Result<Value, DemoError> {
+pub fn run_demo(cell_path: &Path, recordings: Option<&Path>) -> Result<Value, JobError> {
     let cell = Cell::load(cell_path).map_err(at("loading the cell"))?;
     for w in &cell.urdf.warnings {
         tracing::warn!("{w}");
@@ -133,15 +113,22 @@ fn run_daemon(
     )
 }
 
+/// Search expansions per dependency tree of the demo's estimate (the daemon's default).
+const DEMO_EXPANSIONS: usize = 250;
+
 /// Drops four library objects, renders the first viewpoint with the cell's camera domain, and
-/// runs Alg. 2 on each well-visible object (≥ 50 % and 1500 px) resting on the surface;
-/// errors are up to the shape's symmetries.
-fn perceive(cell: &Cell, cell_path: &Path) -> Result<(Vec<Value>, Value), DemoError> {
+/// perceives it through the deterministic preset with the visible masks of the well-visible
+/// objects (≥ 50 % and 1500 px) resting on the surface as detections: per object, the pose
+/// hypotheses (Alg. 2) it entered the scene search with and the search's pose (Alg. 3–5), each
+/// against the truth up to the shape's symmetries.
+fn perceive(cell: &Cell, cell_path: &Path) -> Result<(Vec<Value>, Value), JobError> {
     let step = "the pose hypotheses";
-    let library = ObjectLibrary::load(&cell.config.objects_dir).map_err(at(step))?;
-    let set = ObjectSet::new(&library, &ConvexCache::default_location()).map_err(at(step))?;
+    let DroppedObjects {
+        library,
+        set,
+        placements,
+    } = DroppedObjects::new(cell, 4, 0).map_err(at(step))?;
     let supports = cell.supports();
-    let placements = cell.drop_objects(&set, 4, 0).map_err(at(step))?;
     let lighting = WorldLighting::constant(&cell.config.surface_pose);
     let world = sim_scene(&set, &placements, &supports, lighting.clone());
     let view = &cell.views[0];
@@ -160,57 +147,74 @@ fn perceive(cell: &Cell, cell_path: &Path) -> Result<(Vec<Value>, Value), DemoEr
         )
         .map_err(at(step))?;
     let frame = image.to_frame(&cell.config.camera, 0);
-    let options = SegmentOptions {
-        surface: Some(surface_plane(&view.camera_pose, &cell.config.surface_pose)),
-        ..SegmentOptions::default()
-    };
-    // Objects that rolled off the resting area lie below its plane: not this cell's job.
-    let on_surface = |instance: u16| placements[usize::from(instance) - 1].resting;
     let detections = run_builtin_detector(cell_path, &frame, &image.labels.instances, &library)
         .map_err(at(step))?;
+    // Objects that rolled off the resting area lie below its plane: not this cell's job.
+    let on_surface = |instance: u16| placements[usize::from(instance) - 1].resting;
+    let labels: Vec<&InstanceLabel> = image
+        .labels
+        .instances
+        .iter()
+        .filter(|l| {
+            l.info.visib_fract >= 0.5 && l.info.px_count_visib >= 1500 && on_surface(l.instance)
+        })
+        .collect();
+    let truth: Vec<GroundTruthInstance> = labels
+        .iter()
+        .map(|l| GroundTruthInstance {
+            object_id: ObjectId(l.obj_id),
+            width: frame.intrinsics.width,
+            visible: l.mask_visib.iter().map(|&m| m > 0).collect(),
+        })
+        .collect();
+    let oracle = OracleDetector {
+        kind: OracleKind::Mask,
+        min_visible_pixels: 1,
+    };
+    let settings = Settings::for_cell(&cell.config, Method::Mcts, DEMO_EXPANSIONS, 0);
+    let perceiver =
+        Perceiver::new(Box::new(oracle), "gt-mask", &library, settings).map_err(at(step))?;
+    let estimate = perceiver
+        .perceive(&frame, Some(&truth))
+        .map_err(at(step))?
+        .estimate;
     let mut out = Vec::new();
-    for label in image.labels.instances.iter().filter(|l| {
-        l.info.visib_fract >= 0.5 && l.info.px_count_visib >= 1500 && on_surface(l.instance)
-    }) {
+    for (i, label) in labels.iter().enumerate() {
         let Some(object) = library.get(ObjectId(label.obj_id)) else {
             continue;
         };
-        let mask = label.mask_visib.iter().map(|&m| m > 0).collect();
-        let segment =
-            extract_segment(&frame, &Detection::Mask(mask), &options).map_err(at(step))?;
-        // A fixed amount of work instead of the matcher's wall-clock budget: the demo gives
-        // the same output on every machine.
-        let matcher = Super4pcsOptions {
-            time_budget: None,
-            max_bases: Some(400),
-            max_candidates: 2000,
-            ..Super4pcsOptions::for_object_diameter(object.diameter)
-        };
-        let model = PoseModel::from_object(object, Some(matcher)).map_err(at(step))?;
-        let h = object_hypotheses(&model, &segment.cloud, &ClusterOptions::default())
-            .map_err(at(step))?;
         let shape = shape_symmetries(&object.mesh, 0.002);
-        let error = |p: &nalgebra::Isometry3<f64>| error_up_to(p, &label.pose, &shape);
-        let best = h.hypotheses.first().map(|x| error(&x.pose));
-        let nearest = h
-            .hypotheses
+        let error = |p: &Isometry3<f64>| error_up_to(p, &label.pose, &shape);
+        let hypotheses: Vec<_> = estimate
+            .candidates
             .iter()
-            .map(|x| error(&x.pose))
+            .filter(|c| c.detection == i)
+            .collect();
+        let best = hypotheses
+            .iter()
+            .max_by(|a, b| a.score.total_cmp(&b.score))
+            .map(|h| error(&h.pose));
+        let nearest = hypotheses
+            .iter()
+            .map(|h| error(&h.pose))
             .min_by(|a, b| (a.0 + 5.0 * a.1).total_cmp(&(b.0 + 5.0 * b.1)));
+        let searched = estimate.estimates.iter().find(|e| e.detection == i);
         let deg = |e: Option<(f64, f64)>| e.map(|e| e.0.to_degrees());
         let mm = |e: Option<(f64, f64)>| e.map(|e| e.1 * 1000.0);
+        let search = searched.map(|e| error(&e.pose));
         out.push(json!({
             "name": object.name,
             "obj_id": label.obj_id,
             "visib_fract": label.info.visib_fract,
-            "segment_points": segment.cloud.len(),
             "visible_pixels": label.info.px_count_visib,
-            "candidates": h.candidates.len(),
-            "hypotheses": h.hypotheses.len(),
+            "hypotheses": hypotheses.len(),
             "best_rotation_deg": deg(best),
             "best_translation_mm": mm(best),
             "set_rotation_deg": deg(nearest),
             "set_translation_mm": mm(nearest),
+            "search_score": searched.map(|e| e.score),
+            "search_rotation_deg": deg(search),
+            "search_translation_mm": mm(search),
         }));
     }
     Ok((out, detections))
@@ -226,7 +230,7 @@ fn run_builtin_detector(
     frame: &crate::camera::RgbdFrame,
     truth: &[crate::dataset::labels::InstanceLabel],
     library: &ObjectLibrary,
-) -> Result<Value, DemoError> {
+) -> Result<Value, JobError> {
     use crate::detect::{Detector, DetectorInput, most_likely_per_object};
     use crate::eval::average_precision::iou;
     let step = "the built-in detector";

@@ -72,7 +72,7 @@ pub fn run(cell_path: &Path, recordings: Option<&Path>, json_out: bool) -> anyho
         }
     }
     println!(
-        "pose hypotheses in the {:?} view (visible masks as detections):",
+        "perceived in the {:?} view (visible masks as detections; errors to the truth):",
         views
             .first()
             .and_then(|v| v["view"].as_str())
@@ -80,13 +80,15 @@ pub fn run(cell_path: &Path, recordings: Option<&Path>, json_out: bool) -> anyho
     );
     for o in demo["objects"].as_array().into_iter().flatten() {
         println!(
-            "  {:<32} {:>3} hypotheses, best {:5.1}° {:5.1} mm, nearest in set {:5.1}° {:5.1} mm",
+            "  {:<32} {:>3} hypotheses, best {:5.1}° {:5.1} mm, nearest in set {:5.1}° {:5.1} mm; scene search {:5.1}° {:5.1} mm",
             o["name"].as_str().unwrap_or("?"),
             o["hypotheses"],
             f(&o["best_rotation_deg"]),
             f(&o["best_translation_mm"]),
             f(&o["set_rotation_deg"]),
             f(&o["set_translation_mm"]),
+            f(&o["search_rotation_deg"]),
+            f(&o["search_translation_mm"]),
         );
     }
     print_daemon(&demo["daemon"]);

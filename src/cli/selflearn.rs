@@ -6,25 +6,20 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
+use physcell::assembly::label::{LabelRun, label_sim_round};
 use physcell::assembly::open_backend;
-use physcell::backend::{GroundTruth, open_detector};
 use physcell::cell::Cell;
 use physcell::daemon::{BackgroundDaemon, Daemon, DaemonOptions};
-use physcell::geometry::support_meshes;
 use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
-use physcell::selflearn::grade::grade_round;
 use physcell::selflearn::labeling::LabelingOptions;
-use physcell::selflearn::round::{RoundAssets, label_round, labeling_models};
-use physcell::selflearn::session::append_round;
-use physcell::sim::backend::SimBackend;
 
 /// `physcell selflearn …`: a session, or one labeling round.
 #[derive(Debug, Args)]
@@ -257,73 +252,34 @@ fn on_first_ctrl_c(f: impl FnOnce() + Send + 'static) -> anyhow::Result<()> {
 }
 
 fn label(args: LabelArgs) -> anyhow::Result<i32> {
-    let started = Instant::now();
     let cell = Cell::load(&args.world.cell)?;
-    let backend = SimBackend::start(&cell, args.world.objects, args.world.seed)?;
-    let spec = args
-        .world
-        .detector
-        .clone()
-        .unwrap_or(cell.config.daemon.detector.clone());
-    let truth = backend.truth();
-    let detector =
-        open_detector(&spec, Some(&truth)).with_context(|| format!("detector {spec:?}"))?;
-    let mut camera = backend.camera(30.0, args.world.seed);
-    let models = labeling_models(&backend.library)?;
-    let scene = truth.scene();
-    let supports = support_meshes(&cell.supports());
-    let assets = RoundAssets {
-        meshes: &backend.meshes,
-        models: &models,
-        supports: &supports,
+    let run = LabelRun {
+        objects: args.world.objects,
+        seed: args.world.seed,
+        detector: args.world.detector,
+        options: LabelingOptions {
+            min_detection_score: args.min_score,
+            min_confidence: args.min_confidence,
+            min_views: args.min_views,
+            class_check: !args.no_class_check,
+            ..LabelingOptions::default()
+        },
     };
-    let options = LabelingOptions {
-        min_detection_score: args.min_score,
-        min_confidence: args.min_confidence,
-        min_views: args.min_views,
-        class_check: !args.no_class_check,
-        ..LabelingOptions::default()
-    };
-    let round = label_round(
-        &cell,
-        backend.arm.as_ref(),
-        camera.as_mut(),
-        detector.as_ref(),
-        &assets,
-        &options,
-        &std::sync::atomic::AtomicBool::new(false),
-    )?;
-    let graded = grade_round(&round, &scene, &assets, options.unexplained_margin)?;
-    let kept = graded.labels;
-    let good = graded.box_iou_50;
-    let mean_mask = graded.mean_mask_iou.unwrap_or(0.0);
-    let dir = append_round(
-        &cell,
-        &args.out,
-        &round,
-        json!({"seed": args.world.seed, "detector": spec}),
-    )?;
-    let report = json!({
-        "scene": dir.display().to_string(),
-        "detections_per_view": round.views.iter().map(|v| v.2.len()).collect::<Vec<_>>(),
-        "objects_in_world": scene.objects.len(),
-        "fused": round.fused, "registered": round.registered, "agreeing": round.agreeing,
-        "labeled_objects": round.labels.len(),
-        "labels": kept, "box_iou_50_fraction": if kept > 0 { json!(good as f64 / kept as f64) } else { json!(null) },
-        "mean_mask_iou": if kept > 0 { json!(mean_mask) } else { json!(null) },
-        "seconds": started.elapsed().as_secs_f64(),
-    });
+    let report = label_sim_round(&cell, &run, &args.out)?;
     if args.json {
-        println!("{report}");
+        println!("{}", report.to_json());
     } else {
         println!(
-            "{} of {} objects labeled from {} views ({} fused); {good} of {kept} labels with box IoU ≥ 0.5 against the truth, mean mask IoU {mean_mask:.3}; {:.1} s → {}",
-            round.labels.len(),
-            scene.objects.len(),
-            round.views.len(),
-            round.fused,
-            started.elapsed().as_secs_f64(),
-            dir.display()
+            "{} of {} objects labeled from {} views ({} fused); {} of {} labels with box IoU ≥ 0.5 against the truth, mean mask IoU {:.3}; {:.1} s → {}",
+            report.labeled_objects,
+            report.objects_in_world,
+            report.detections_per_view.len(),
+            report.fused,
+            report.grade.box_iou_50,
+            report.grade.labels,
+            report.grade.mean_mask_iou.unwrap_or(0.0),
+            report.seconds,
+            report.scene_dir.display()
         );
     }
     Ok(0)

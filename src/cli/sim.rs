@@ -1,27 +1,17 @@
 //! `physcell sim render|drop`: the simulated world from the command line.
 
-use physcell::sim::SimCell;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, RwLock};
 
 use anyhow::{Context, bail};
 use clap::Subcommand;
-use rand::SeedableRng;
 use serde_json::json;
 
 use super::args::numbers_n;
-use physcell::camera::Camera;
 use physcell::cell::Cell;
 use physcell::config::Domain;
 use physcell::dataset::bop::{encode_png_u8, encode_png_u16, write_atomic, write_json_atomic};
 use physcell::geometry::{matrix_row_major, quat_wxyz};
-use physcell::objects::ObjectLibrary;
-use physcell::physics::ConvexCache;
-use physcell::physics::ObjectSet;
-use physcell::render::SUPPORT_INSTANCE;
-use physcell::sim::SimCamera;
-use physcell::sim::drop::{Placement, sim_scene};
-use physcell::sim::scene::WorldLighting;
+use physcell::sim::snapshot::{DroppedObjects, Snapshot, SnapshotError, snapshot};
 
 #[derive(Debug, Subcommand)]
 pub enum SimCommand {
@@ -94,27 +84,13 @@ pub fn run(command: SimCommand) -> anyhow::Result<i32> {
     }
 }
 
-/// Loads the cell's objects and drops `count` of them.
-fn dropped(
-    cell: &Cell,
-    count: usize,
-    seed: u64,
-) -> anyhow::Result<(ObjectLibrary, ObjectSet, Vec<Placement>)> {
-    let library = ObjectLibrary::load(&cell.config.objects_dir)?;
-    for w in library.warnings() {
-        tracing::warn!("{w}");
-    }
-    let set = ObjectSet::new(&library, &ConvexCache::default_location())?;
-    let placements = cell.drop_objects(&set, count, seed)?;
-    Ok((library, set, placements))
-}
-
-fn placements_json(library: &ObjectLibrary, placements: &[Placement]) -> Vec<serde_json::Value> {
-    placements
+fn placements_json(dropped: &DroppedObjects) -> Vec<serde_json::Value> {
+    dropped
+        .placements
         .iter()
+        .zip(dropped.names())
         .enumerate()
-        .map(|(i, p)| {
-            let name = library.get(p.object_id).map_or("?", |o| o.name.as_str());
+        .map(|(i, (p, name))| {
             let t = p.pose.translation.vector;
             json!({"instance": i + 1, "obj_id": p.object_id.0, "name": name, "resting": p.resting, "xyz": [t.x, t.y, t.z], "wxyz": quat_wxyz(&p.pose), "T_world_object": matrix_row_major(&p.pose).to_vec()})
         })
@@ -123,15 +99,15 @@ fn placements_json(library: &ObjectLibrary, placements: &[Placement]) -> Vec<ser
 
 fn drop_command(cell_path: &Path, count: usize, seed: u64, out: &Path) -> anyhow::Result<i32> {
     let cell = Cell::load(cell_path)?;
-    let (library, _, placements) = dropped(&cell, count, seed)?;
-    let resting = placements.iter().filter(|p| p.resting).count();
+    let dropped = DroppedObjects::new(&cell, count, seed)?;
+    let resting = dropped.placements.iter().filter(|p| p.resting).count();
     write_json_atomic(
         out,
-        &json!({"cell": cell.config.name, "seed": seed, "objects": placements_json(&library, &placements)}),
+        &json!({"cell": cell.config.name, "seed": seed, "objects": placements_json(&dropped)}),
     )?;
     println!(
         "dropped {} objects, {resting} at rest on the surface; poses in {}",
-        placements.len(),
+        dropped.placements.len(),
         out.display()
     );
     Ok(0)
@@ -168,49 +144,27 @@ fn render(
         },
         (None, None) => cell.views[0].joints.clone(),
     };
-    if let Some(c) = cell
-        .collision_checker()
-        .check(&cell.full_configuration(&arm_q))
-    {
-        bail!("--joints: the arm would be in collision there ({c})");
-    }
     let domain = match domain {
         Some(p) => Domain::load(p)?,
         None => cell.camera_domain.clone(),
     };
-    let (library, set, placements) = dropped(&cell, count, seed)?;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x11_9417);
-    let lighting = WorldLighting::sample(&domain.lighting, &cell.config.surface_pose, &mut rng);
-    let scene = Arc::new(RwLock::new(sim_scene(
-        &set,
-        &placements,
-        &cell.supports(),
-        lighting,
-    )));
-    let camera_pose = cell.camera_pose(&arm_q);
-    let mut camera = SimCamera::new(
-        cell.config.camera,
-        domain,
-        scene,
-        Box::new(move || Ok(camera_pose)),
-        seed,
-        30.0,
-    );
-    let frame = camera.capture()?;
+    let Snapshot {
+        frame,
+        instances,
+        dropped,
+    } = match snapshot(&cell, &arm_q, count, seed, domain) {
+        Err(e @ SnapshotError::Collision(_)) => bail!("--joints: {e}"),
+        other => other?,
+    };
     let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
-    let (_, ids) = camera.last_clean();
-    let instance: Vec<u16> = ids
-        .iter()
-        .map(|&id| if id == SUPPORT_INSTANCE { 0 } else { id })
-        .collect();
-    let colour: Vec<u8> = instance
+    let colour: Vec<u8> = instances
         .iter()
         .flat_map(|&id| instance_colour(id))
         .collect();
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     write_atomic(&out.join("rgb.png"), &encode_png_u8(w, h, 3, &frame.rgb))?;
     write_atomic(&out.join("depth.png"), &encode_png_u16(w, h, &frame.depth))?;
-    write_atomic(&out.join("instance.png"), &encode_png_u16(w, h, &instance))?;
+    write_atomic(&out.join("instance.png"), &encode_png_u16(w, h, &instances))?;
     write_atomic(
         &out.join("instance_color.png"),
         &encode_png_u8(w, h, 3, &colour),
@@ -226,11 +180,11 @@ fn render(
     )?;
     write_json_atomic(
         &out.join("scene.json"),
-        &json!({"cell": cell.config.name, "seed": seed, "objects": placements_json(&library, &placements)}),
+        &json!({"cell": cell.config.name, "seed": seed, "objects": placements_json(&dropped)}),
     )?;
     println!(
         "rendered {} objects from {:?}; wrote rgb.png, depth.png (depth_mm = value × {}), instance.png, instance_color.png, depth_color.png, camera.json, scene.json to {}",
-        placements.len(),
+        dropped.placements.len(),
         view.unwrap_or(if joints.is_some() {
             "joints"
         } else {

@@ -9,6 +9,7 @@ use std::time::Duration;
 use super::hand::{FingerGeometry, SimHand, follow_in_background};
 use super::mask_detector::{SIM_MASK, SIM_MASK_MIN_PIXELS, SimMaskDetector};
 use super::scene::{SimScene, WorldLighting};
+use super::snapshot::DroppedObjects;
 use super::{SimArm, SimCamera, SimCell, SimGripper, drop::sim_scene};
 use crate::backend::{Backend, BackendError, CameraSource, GroundTruth, TrueObject, TrueScene};
 use crate::camera::Camera;
@@ -17,7 +18,7 @@ use crate::config::{CameraIntrinsics, Domain};
 use crate::detect::Detector;
 use crate::geometry::Mesh;
 use crate::objects::{ObjectId, ObjectLibrary};
-use crate::physics::{CellPhysics, ConvexCache, ObjectSet, PhysicsBody, PhysicsWorld};
+use crate::physics::{CellPhysics, PhysicsBody, PhysicsWorld};
 use crate::robot::{Arm, Gripper};
 
 /// The simulated cell the daemon runs.
@@ -55,13 +56,11 @@ impl SimBackend {
     /// The library, the convex decompositions, the drop or the arm fails.
     pub fn start(cell: &Cell, objects: usize, seed: u64) -> Result<Self, BackendError> {
         let backend = |what: &str, e: &dyn std::fmt::Display| BackendError::new(what, e);
-        let library = ObjectLibrary::load(&cell.config.objects_dir)
-            .map_err(|e| backend("object library", &e))?;
-        let set = ObjectSet::new(&library, &ConvexCache::default_location())
-            .map_err(|e| backend("object set", &e))?;
-        let placements = cell
-            .drop_objects(&set, objects, seed)
-            .map_err(|e| backend("dropping objects", &e))?;
+        let DroppedObjects {
+            library,
+            set,
+            placements,
+        } = DroppedObjects::new(cell, objects, seed).map_err(|e| backend("simulated world", &e))?;
         let lighting = WorldLighting::constant(&cell.config.surface_pose);
         let scene = sim_scene(&set, &placements, &cell.supports(), lighting);
         let arm = cell

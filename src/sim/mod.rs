@@ -3,7 +3,8 @@
 //! scene they form ([`scene`]), the simulated arm, gripper and the hand that carries objects
 //! ([`arm`], [`gripper`], [`hand`]), the simulated camera with its sensor domains
 //! ([`camera`], [`sensor`]; the domain files it reads are [`crate::config::domain`]), the detector that reads the simulator's instance masks
-//! ([`mask_detector`]) and the backend that assembles them into a cell ([`backend`]).
+//! ([`mask_detector`]), the backend that assembles them into a cell ([`backend`]), and a cell's
+//! dropped objects and one camera frame of them ([`snapshot`]).
 //!
 //! Nothing outside `sim/` depends on it but the places where a simulated cell is chosen: the
 //! binaries, dataset generation and the tests.
@@ -22,6 +23,7 @@ pub mod mask_detector;
 pub mod packing;
 pub mod scene;
 pub mod sensor;
+pub mod snapshot;
 
 pub use arm::{SimArm, SimArmOptions};
 pub use camera::SimCamera;

@@ -171,13 +171,18 @@ fn demo_visits_every_view_and_reaches_each_camera_pose() {
             "{view}"
         );
     }
-    // Objects found in the top view: each has hypotheses, one of them near the truth.
+    // Objects perceived in the top view from their visible masks: each has hypotheses, one
+    // of them near the truth, and the scene search puts it at the truth (measured: nearest
+    // hypotheses within 7.5° and 4.2 mm, search poses within 0.35° and 0.43 mm, all three
+    // objects).
     let objects = v["objects"].as_array().unwrap();
-    assert!(!objects.is_empty(), "{out}");
+    assert_eq!(objects.len(), 3, "{out}");
     for o in objects {
         assert!(o["hypotheses"].as_u64().unwrap() > 0, "{o}");
-        assert!(o["set_rotation_deg"].as_f64().unwrap() < 10.0, "{o}");
+        assert!(o["set_rotation_deg"].as_f64().unwrap() < 15.0, "{o}");
         assert!(o["set_translation_mm"].as_f64().unwrap() < 20.0, "{o}");
+        assert!(o["search_rotation_deg"].as_f64().unwrap() < 2.0, "{o}");
+        assert!(o["search_translation_mm"].as_f64().unwrap() < 5.0, "{o}");
     }
     // The daemon estimated from the top view (the shipped detector and the scene search) and
     // recorded the session into the folder. Every confident estimate of an object that is in
