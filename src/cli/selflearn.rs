@@ -19,6 +19,7 @@ use physcell::cell::Cell;
 use physcell::daemon::{BackgroundDaemon, Daemon, DaemonOptions};
 use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
+use physcell::perception::multiview::MultiViewOptions;
 use physcell::selflearn::labeling::LabelingOptions;
 
 /// `physcell selflearn …`: a session, or one labeling round.
@@ -258,9 +259,12 @@ fn label(args: LabelArgs) -> anyhow::Result<i32> {
         seed: args.world.seed,
         detector: args.world.detector,
         options: LabelingOptions {
-            min_detection_score: args.min_score,
-            min_confidence: args.min_confidence,
-            min_views: args.min_views,
+            multiview: MultiViewOptions {
+                min_detection_score: args.min_score,
+                min_confidence: args.min_confidence,
+                min_views: args.min_views,
+                ..MultiViewOptions::default()
+            },
             class_check: !args.no_class_check,
             ..LabelingOptions::default()
         },

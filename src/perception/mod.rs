@@ -8,12 +8,14 @@
 //! | detection | [`crate::detect`] |
 //! | resting surface, segments, hypotheses (Alg. 2) | [`crate::pose`], run by [`pipeline::estimate_image`] |
 //! | scene search (Alg. 3–5) or the single-object baseline | [`crate::search`], run by [`pipeline::estimate_image`] |
+//! | several views of a still scene → world poses (self-learning's labels) | [`multiview`] |
 //! | seconds per stage | [`stage_times`] |
 //!
 //! Perception knows nothing of where frames come from (a camera, a recording, a dataset) or
 //! where poses go (shared memory, a recording, a CSV): the daemon, replay, `physcell
 //! estimate`, the demo and self-learning each hand it frames.
 
+pub mod multiview;
 mod perceiver;
 pub mod pipeline;
 mod settings;

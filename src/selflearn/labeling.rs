@@ -1,77 +1,33 @@
-//! Multi-view self-labeling (Alg. 6, steps 2–5): the confident detections of every view,
-//! fused per object into one world-frame cloud, cleaned, registered to the object's model,
-//! and — where the registration is confident — projected back into every view as boxes and
-//! masks, including the views where the detector missed the object.
-//!
-//! One instance per object is assumed (the paper's setting): in each view only the most
-//! confident detection of an object is used.
+//! Multi-view self-labeling (Alg. 6, steps 2–5): the objects' world poses from every view
+//! ([`crate::perception::multiview`]: detections fused per object and registered), kept where
+//! their depth agrees with the views and no other object explains them better, and projected
+//! back into every view as boxes and masks, including the views where the detector missed the
+//! object.
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::Isometry3;
 
 use crate::camera::RgbdFrame;
-
 use crate::dataset::labels::{ImageLabels, LabelInstance, Listed, UNLABELED_CLASS, label_image};
-use crate::detect::DetectedInstance;
 use crate::geometry::Mesh;
 use crate::objects::ObjectId;
-use crate::pose::cloud::PointCloud;
-use crate::pose::cluster::ClusterOptions;
-use crate::pose::hypotheses::{HypothesesError, PoseModel, object_hypotheses, single_object_pose};
-use crate::pose::icp::{IcpOptions, IcpWorkspace, trimmed_icp};
-use crate::pose::lcp::lcp;
-use crate::pose::segment::{SegmentOptions, extract_segment};
-use crate::pose::surface::surface_plane;
+use crate::perception::multiview::{
+    Fit, FusedObject, MultiViewOptions, WorldPose, register_candidates,
+};
+use crate::pose::hypotheses::PoseModel;
 use crate::render::SUPPORT_INSTANCE;
 use crate::render::{Instance, RenderError, Renderer};
 
-/// One view of a round: its frame and what the detector found in it.
-pub struct ViewDetections<'a> {
-    /// The frame (`camera_pose` from FK · hand-eye).
-    pub frame: &'a RgbdFrame,
-    /// The detector's instances.
-    pub detections: &'a [DetectedInstance],
-}
-
-/// The resting surface: where objects can be.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SurfaceBounds {
-    /// `T_world_surface` (top centre, z up).
-    pub pose: Isometry3<f64>,
-    /// Usable extent along the surface's x and y, m.
-    pub extent: [f64; 2],
-}
+/// A confident world pose becomes a self-label.
+pub type SelfLabel = WorldPose;
 
 /// Options of the labeling.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LabelingOptions {
-    /// Detections below this score are not used. Default 0.5.
-    pub min_detection_score: f64,
-    /// An object is registered only when this many views detected it: a detector's
-    /// misclassification rarely repeats from another side. Default 2.
-    pub min_views: usize,
-    /// Segment extraction per view (its `surface` is set from the calibration per view).
-    pub segment: SegmentOptions,
-    /// Voxel of the fused cloud, m. Default 3 mm.
-    pub voxel_size: f64,
-    /// k and σ-ratio of the fused cloud's statistical outlier removal. Default 16, 1.5.
-    pub outlier_neighbours: usize,
-    /// See `outlier_neighbours`.
-    pub outlier_std_ratio: f64,
-    /// Points farther than this outside the surface's extent, or below it, are removed, m.
-    /// Default 1 cm.
-    pub surface_margin: f64,
-    /// A registration is kept when its confidence (the fraction of fused points the refined
-    /// pose explains, see `confidence_distance`) reaches this. Default 0.6.
-    pub min_confidence: f64,
-    /// A fused point is explained when it lies within this distance of the posed model, or
-    /// within the matcher's δ where that is larger, m. Default 5 mm (the paper's δ): the
-    /// fused cloud's noise (ICP inlier RMS 2.4–5.3 mm measured, 3 mm voxels) is the same
-    /// for every object, while the matcher's δ shrinks with the object (2.3 mm for the
-    /// baseball).
-    pub confidence_distance: f64,
+    /// The multi-view estimate the labels come from.
+    pub multiview: MultiViewOptions,
     /// …and when, over every view, this fraction of its rendered visible pixels with a depth
     /// return agree with the observed depth within `agreement_distance`. Default 0.6: a
     /// wrong model fitted to a misdetected blob sticks out of the real object's depth.
@@ -91,231 +47,19 @@ pub struct LabelingOptions {
     /// shows an unlabeled object (see [`project_labels`]), m. Default 1.5 cm: clear of the
     /// sensor's noise at working distance.
     pub unexplained_margin: f64,
-    /// ICP of the registration.
-    pub icp: IcpOptions,
 }
 
 impl Default for LabelingOptions {
     fn default() -> Self {
         LabelingOptions {
-            min_detection_score: 0.5,
-            min_views: 2,
-            segment: SegmentOptions::default(),
-            voxel_size: 0.003,
-            outlier_neighbours: 16,
-            outlier_std_ratio: 1.5,
-            surface_margin: 0.01,
-            min_confidence: 0.6,
-            confidence_distance: 0.005,
+            multiview: MultiViewOptions::default(),
             min_depth_agreement: 0.6,
             agreement_distance: 0.01,
             class_check: true,
             class_check_fits: 5,
             unexplained_margin: 0.015,
-            icp: IcpOptions::default(),
         }
     }
-}
-
-/// One object's fused observation.
-#[derive(Debug, Clone, PartialEq)]
-pub struct FusedObject {
-    /// World-frame points, with outward normals.
-    pub cloud: PointCloud,
-    /// Views that contributed.
-    pub views: Vec<usize>,
-}
-
-/// A confident pose found on a fused cloud.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SelfLabel {
-    /// Which object.
-    pub object_id: ObjectId,
-    /// `T_world_object`.
-    pub pose: Isometry3<f64>,
-    /// Confidence of the registration on the fused cloud, [0, 1] (see
-    /// [`LabelingOptions::confidence_distance`]).
-    pub confidence: f64,
-    /// Views whose detections were fused.
-    pub views_fused: usize,
-}
-
-/// Step 3: per object, the most confident detection of each view above the score threshold,
-/// as segments in the world frame, merged, voxel-downsampled, cleaned of outliers and cropped
-/// to the surface's bounds. Objects with fewer than 30 points left are dropped.
-pub fn fuse_views(
-    views: &[ViewDetections<'_>],
-    surface: &SurfaceBounds,
-    options: &LabelingOptions,
-) -> BTreeMap<ObjectId, FusedObject> {
-    let mut points: BTreeMap<ObjectId, (Vec<Point3<f64>>, Vec<usize>)> = BTreeMap::new();
-    for (v, view) in views.iter().enumerate() {
-        let mut best: BTreeMap<ObjectId, &DetectedInstance> = BTreeMap::new();
-        for d in view
-            .detections
-            .iter()
-            .filter(|d| d.score >= options.min_detection_score)
-        {
-            let slot = best.entry(d.object_id).or_insert(d);
-            if d.score > slot.score {
-                *slot = d;
-            }
-        }
-        let segment_options = SegmentOptions {
-            surface: Some(surface_plane(&view.frame.camera_pose, &surface.pose)),
-            ..options.segment.clone()
-        };
-        for (id, d) in best {
-            let Ok(segment) = extract_segment(view.frame, &d.detection, &segment_options) else {
-                continue;
-            };
-            let entry = points.entry(id).or_default();
-            entry.0.extend(
-                segment
-                    .cloud
-                    .points
-                    .iter()
-                    .map(|p| view.frame.camera_pose * p),
-            );
-            entry.1.push(v);
-        }
-    }
-    points
-        .into_iter()
-        .filter_map(|(id, (pts, views))| {
-            Some((id, clean(pts, surface, options)?))
-                .map(|(id, cloud)| (id, FusedObject { cloud, views }))
-        })
-        .collect()
-}
-
-/// Voxel grid, statistical outliers, surface bounds, outward normals.
-fn clean(
-    points: Vec<Point3<f64>>,
-    surface: &SurfaceBounds,
-    options: &LabelingOptions,
-) -> Option<PointCloud> {
-    let to_surface = surface.pose.inverse();
-    let [ex, ey] = surface.extent;
-    let m = options.surface_margin;
-    let inside: Vec<Point3<f64>> = points
-        .into_iter()
-        .filter(|p| {
-            let s = to_surface * p;
-            s.x.abs() <= ex / 2.0 + m && s.y.abs() <= ey / 2.0 + m && s.z >= -m
-        })
-        .collect();
-    let cloud = PointCloud::new(inside)
-        .voxel_downsample(options.voxel_size)
-        .ok()?;
-    let mut cloud = cloud
-        .remove_statistical_outliers(options.outlier_neighbours, options.outlier_std_ratio)
-        .ok()?
-        .cloud;
-    if cloud.len() < 30 {
-        return None;
-    }
-    // Seen from several sides there is no single viewpoint: orient the normals towards the
-    // centroid, then flip them outwards (the model's convention).
-    let centroid = cloud.centroid()?;
-    cloud.estimate_normals(20, &centroid).ok()?;
-    if let Some(normals) = cloud.normals.as_mut() {
-        for n in normals.iter_mut() {
-            *n = -*n;
-        }
-    }
-    Some(cloud)
-}
-
-/// Step 4: registers `model` to the fused cloud (Super4PCS' best candidate, trimmed ICP);
-/// `None` when fewer than `options.min_views` views saw the object, nothing matches, or the
-/// confidence is below `options.min_confidence`.
-pub fn register_fused(
-    model: &PoseModel,
-    fused: &FusedObject,
-    options: &LabelingOptions,
-) -> Option<SelfLabel> {
-    let id = model.object_id.0;
-    if fused.views.len() < options.min_views {
-        tracing::debug!(
-            "object {id}: detected in {} views, fewer than {}",
-            fused.views.len(),
-            options.min_views
-        );
-        return None;
-    }
-    let (pose, confidence) = match confident_fit(model, &fused.cloud, options) {
-        Ok(Some(fit)) => fit,
-        outcome => {
-            tracing::debug!("object {id}: no registration on the fused cloud ({outcome:?})");
-            return None;
-        }
-    };
-    tracing::debug!(
-        "object {id}: registered on {} fused points from {} views, confidence {confidence:.3}",
-        fused.cloud.len(),
-        fused.views.len(),
-    );
-    (confidence >= options.min_confidence).then_some(SelfLabel {
-        object_id: model.object_id,
-        pose,
-        confidence,
-        views_fused: fused.views.len(),
-    })
-}
-
-/// `model` registered to a fused `cloud` (Super4PCS' best candidate, trimmed ICP) and the
-/// registration's confidence: the fraction of the whole cloud that the refined pose explains
-/// within the larger of the matcher's δ and [`LabelingOptions::confidence_distance`].
-///
-/// Why not the matcher's own LCP: it is measured on a 300-point sample before ICP, with a δ
-/// scaled to the object's size, and the fused cloud's noise does not shrink with the object.
-/// Measured on the baseball (δ 2.3 mm): ICP's inlier RMS 2.7–2.9 mm on a correct fit, LCP
-/// 0.52–0.59, so it was never labeled; its δ-scaled LCP fell further after ICP.
-fn confident_fit(
-    model: &PoseModel,
-    cloud: &PointCloud,
-    options: &LabelingOptions,
-) -> Result<Option<(Isometry3<f64>, f64)>, HypothesesError> {
-    let mut workspace = IcpWorkspace::default();
-    let Some(single) = single_object_pose(model, cloud, &options.icp, &mut workspace)? else {
-        return Ok(None);
-    };
-    let delta = model.matcher.delta.max(options.confidence_distance);
-    let confidence = lcp(&model.index, &cloud.points, &single.pose, delta);
-    Ok(Some((single.pose, confidence)))
-}
-
-/// A pose of a model on a fused cloud, `T_world_object`, and its confidence.
-type Fit = (Isometry3<f64>, f64);
-
-/// The poses of `model` on a fused `cloud` the class check scores, with their confidences
-/// (as [`confident_fit`]'s): its best `options.class_check_fits` clustered Super4PCS
-/// hypotheses, each refined by trimmed ICP.
-fn candidate_fits(
-    model: &PoseModel,
-    cloud: &PointCloud,
-    options: &LabelingOptions,
-) -> Result<Vec<Fit>, HypothesesError> {
-    let found = object_hypotheses(model, cloud, &ClusterOptions::default())?;
-    let mut workspace = IcpWorkspace::default();
-    let delta = model.matcher.delta.max(options.confidence_distance);
-    found
-        .hypotheses
-        .iter()
-        .take(options.class_check_fits)
-        .map(|h| {
-            let refined = trimmed_icp(
-                &model.index,
-                &cloud.points,
-                &h.pose,
-                &options.icp,
-                &mut workspace,
-            )?;
-            let confidence = lcp(&model.index, &cloud.points, &refined.transform, delta);
-            Ok((refined.transform, confidence))
-        })
-        .collect()
 }
 
 /// Renders the depth and instance ids of `labels` (instance `i + 1` for `labels[i]`; those
@@ -466,7 +210,13 @@ pub fn best_explained<'m, M: Fn(ObjectId) -> Option<&'m Mesh> + Copy + Sync>(
             .par_iter()
             .filter(|_| !stop.load(Ordering::Relaxed))
             .filter_map(|(id, model)| {
-                let fits = candidate_fits(model, &object.cloud, options).ok()?;
+                let fits = register_candidates(
+                    model,
+                    &object.cloud,
+                    options.class_check_fits,
+                    &options.multiview,
+                )
+                .ok()?;
                 Some((*id, fits))
             })
             .collect();

@@ -11,9 +11,9 @@ use std::collections::HashMap;
 use nalgebra::{Isometry3, Point3, Translation3, Vector3};
 use parry3d::shape::SharedShape;
 
-use super::labeling::SurfaceBounds;
 use crate::camera::RgbdFrame;
 use crate::geometry::to_glam_pose;
+use crate::perception::multiview::SurfaceBounds;
 use crate::robot::Obstacle;
 
 /// How the occupancy is built.

@@ -7,8 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use super::labeling::{
-    LabelingOptions, Rivals, SelfLabel, SurfaceBounds, ViewDetections, best_explained,
-    depth_agreement_over, fuse_views, project_labels, register_fused,
+    LabelingOptions, Rivals, SelfLabel, best_explained, depth_agreement_over, project_labels,
 };
 use crate::camera::{Camera, RgbdFrame};
 use crate::cell::Cell;
@@ -17,6 +16,7 @@ use crate::dataset::render_scene::LabeledImage;
 use crate::detect::{DetectedInstance, Detector, DetectorInput};
 use crate::geometry::Mesh;
 use crate::objects::ObjectId;
+use crate::perception::multiview::{SurfaceBounds, ViewDetections, fuse_views, register_fused};
 use crate::pose::hypotheses::PoseModel;
 use crate::render::Renderer;
 use crate::robot::Arm;
@@ -172,11 +172,13 @@ pub fn label_round(
         .iter()
         .map(|(_, frame, detections)| ViewDetections { frame, detections })
         .collect();
-    let fused = fuse_views(&observed, &surface, options);
+    let fused = fuse_views(&observed, &surface, &options.multiview);
     let registered: Vec<SelfLabel> = fused
         .iter()
         .take_while(|_| !stopped())
-        .filter_map(|(id, object)| register_fused(assets.models.get(id)?, object, options))
+        .filter_map(|(id, object)| {
+            register_fused(assets.models.get(id)?, object, &options.multiview)
+        })
         .collect();
     if stopped() {
         return Err(RoundError::Stopped);

@@ -19,7 +19,7 @@ use serde::Serialize;
 use serde_json::{Value, json};
 
 use super::grade::LabelGrade;
-use super::labeling::{LabelingOptions, SurfaceBounds};
+use super::labeling::LabelingOptions;
 use super::occupancy::{Occupancy, OccupancyOptions};
 use super::reconfigure::{
     Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, Reconfiguration,
@@ -31,6 +31,7 @@ use crate::camera::Camera;
 use crate::cell::Cell;
 use crate::dataset::scene_folder::{finished_scenes, write_scene};
 use crate::detect::Detector;
+use crate::perception::multiview::SurfaceBounds;
 
 /// What a session does.
 #[derive(Debug, Clone)]

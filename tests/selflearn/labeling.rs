@@ -14,12 +14,14 @@ use physcell::dataset::render_scene::LabeledImage;
 use physcell::detect::{DetectedInstance, Detector, DetectorInput};
 use physcell::eval::average_precision::iou;
 use physcell::objects::ObjectId;
+use physcell::perception::multiview::{
+    FusedObject, MultiViewOptions, SurfaceBounds, ViewDetections, fuse_views, register_fused,
+};
 use physcell::physics::PhysicsWorld;
 use physcell::pose::hypotheses::PoseModel;
 use physcell::render::Renderer;
 use physcell::selflearn::labeling::{
-    FusedObject, LabelingOptions, Rivals, SelfLabel, SurfaceBounds, ViewDetections, best_explained,
-    depth_agreement_over, fuse_views, project_labels, register_fused,
+    LabelingOptions, Rivals, SelfLabel, best_explained, depth_agreement_over, project_labels,
 };
 use physcell::selflearn::round::{labeling_model, labeling_models};
 use physcell::sim::drop::{DropSpec, random_drop, sim_scene};
@@ -117,7 +119,7 @@ fn observe_alone(object_id: ObjectId, pose: nalgebra::Isometry3<f64>) -> Observe
 fn fuse(
     frames: &[RgbdFrame],
     detections: &[Vec<DetectedInstance>],
-    options: &LabelingOptions,
+    options: &MultiViewOptions,
 ) -> BTreeMap<ObjectId, FusedObject> {
     let f = fixture();
     let views: Vec<ViewDetections<'_>> = frames
@@ -144,13 +146,13 @@ fn fused_views_give_labels_that_match_the_truth_in_every_view() {
     // The detector "fails" in the first view: none of its detections are given.
     detections[0].clear();
     let options = LabelingOptions::default();
-    let fused = fuse(&frames, &detections, &options);
+    let fused = fuse(&frames, &detections, &options.multiview);
     assert!(!fused.is_empty());
     let labels: Vec<_> = fused
         .iter()
         .filter_map(|(id, object)| {
             let model = labeling_model(f.library.get(*id).unwrap()).unwrap();
-            register_fused(&model, object, &options)
+            register_fused(&model, object, &options.multiview)
         })
         .collect();
     assert!(
@@ -259,7 +261,7 @@ fn observed_baseball() -> (FusedObject, PoseModel, nalgebra::Isometry3<f64>) {
     let mut fused = fuse(
         &observed.frames,
         &observed.detections,
-        &LabelingOptions::default(),
+        &MultiViewOptions::default(),
     );
     let model = labeling_model(ball).unwrap();
     (fused.remove(&ball.id).unwrap(), model, pose)
@@ -271,7 +273,8 @@ fn a_small_round_object_is_labeled_although_its_fused_cloud_is_noisier_than_its_
     // of a cloud fused from five noisy views. The confidence counts points within 5 mm.
     let (fused, model, truth) = observed_baseball();
     let options = LabelingOptions::default();
-    let label = register_fused(&model, &fused, &options).expect("the baseball is labeled");
+    let label =
+        register_fused(&model, &fused, &options.multiview).expect("the baseball is labeled");
     let off = (label.pose.translation.vector - truth.translation.vector).norm();
     eprintln!(
         "baseball: {} points from {} views, confidence {:.3}, {:.1} mm off",
@@ -282,9 +285,9 @@ fn a_small_round_object_is_labeled_although_its_fused_cloud_is_noisier_than_its_
     );
     assert!(off <= 0.005, "baseball centre {:.1} mm off", off * 1000.0);
     // With the matcher's own δ the same fit explains too little of the cloud to be kept.
-    let strict = LabelingOptions {
+    let strict = MultiViewOptions {
         confidence_distance: 0.0,
-        ..options
+        ..options.multiview
     };
     assert!(
         register_fused(&model, &fused, &strict).is_none(),
@@ -346,11 +349,11 @@ fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
         ..
     } = observed_drop();
     let options = LabelingOptions::default();
-    let fused = fuse(&frames, &detections, &options);
+    let fused = fuse(&frames, &detections, &options.multiview);
     let models = labeling_models(&f.library).unwrap();
     let labels: Vec<SelfLabel> = fused
         .iter()
-        .filter_map(|(id, object)| register_fused(&models[id], object, &options))
+        .filter_map(|(id, object)| register_fused(&models[id], object, &options.multiview))
         .collect();
     assert!(labels.len() >= 2, "{} labels", labels.len());
     let frame_refs: Vec<_> = frames.iter().collect();
@@ -402,7 +405,7 @@ fn a_look_alike_named_in_place_of_the_object_is_dropped_by_the_class_check() {
             let mut wrong = labels.clone();
             wrong[0] = SelfLabel {
                 object_id: *id,
-                ..register_fused(&models[id], cloud, &options)?
+                ..register_fused(&models[id], cloud, &options.multiview)?
             };
             let (agree, compared) = depth_agreement_over(
                 &mut render,
@@ -515,10 +518,10 @@ fn a_flat_object_seen_in_part_and_named_as_another_is_dropped_by_the_class_check
     let f = fixture();
     let (world, frames, detections) = book_seen_in_part_as_pencils();
     let options = LabelingOptions::default();
-    let fused = fuse(&frames, &detections, &options);
+    let fused = fuse(&frames, &detections, &options.multiview);
     let models = labeling_models(&f.library).unwrap();
     let pencils = f.library.by_name("ticonderoga_12_pencils").unwrap().id;
-    let label = register_fused(&models[&pencils], &fused[&pencils], &options)
+    let label = register_fused(&models[&pencils], &fused[&pencils], &options.multiview)
         .expect("the pencils' box explains the patch");
     let frame_refs: Vec<_> = frames.iter().collect();
     let rivals = Rivals {

@@ -117,7 +117,7 @@ fn a_grasp_from_a_wrong_pose_misses_and_leaves_the_object() {
 
 #[test]
 fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
-    use physcell::selflearn::labeling::SurfaceBounds;
+    use physcell::perception::multiview::SurfaceBounds;
     use physcell::selflearn::occupancy::{Occupancy, OccupancyOptions};
     use physcell::sim::scene::WorldLighting;
 
