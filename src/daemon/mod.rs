@@ -7,9 +7,9 @@
 //! | part | runs on | job |
 //! |---|---|---|
 //! | control plane ([`Daemon::serve`]) | tokio, one thread | requests, supervision, timers, signals |
-//! | request server ([`server`]) | its own thread | iceoryx2 `control` service ⇄ tokio |
+//! | request server (`server`) | its own thread | iceoryx2 `control` service ⇄ tokio |
 //! | capture ([`capture`]) | its own thread | renders each frame into a loaned sample, publishes |
-//! | joint states ([`joints`]) | its own thread | publishes the arm at the control rate |
+//! | joint states (`joints`) | its own thread | publishes the arm at the control rate |
 //! | arm control loop | the arm backend's thread | 500 Hz trajectory following |
 //! | perception ([`perception`]) | tokio's blocking pool + rayon | detector, hypotheses, scene search |
 //! | recording ([`recording`]) | its own thread | MCAP writer fed by a bounded queue |
@@ -19,14 +19,14 @@
 //! is answered with an error and logged; the daemon keeps serving.
 
 pub mod capture;
-pub mod jobs;
-pub mod joints;
+mod jobs;
+mod joints;
 pub mod lock;
 pub mod perception;
 pub mod recording;
-pub mod selflearning;
-pub mod server;
-pub mod status;
+mod selflearning;
+mod server;
+mod status;
 
 use std::collections::BTreeMap;
 use std::future::Future;

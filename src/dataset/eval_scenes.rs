@@ -243,7 +243,7 @@ impl<'a> EvaluationJob<'a> {
         self.options.categories[(scene / self.options.per_category.max(1)) as usize]
     }
 
-    /// Generates and writes the pending scenes in parallel (see [`run_scenes`]).
+    /// Generates and writes the pending scenes in parallel (see `run_scenes`).
     ///
     /// # Errors
     /// The first scene that failed; scenes finished before it stay written.

@@ -12,4 +12,4 @@ pub mod reader;
 pub mod render_scene;
 pub mod results;
 pub mod scene_folder;
-pub mod scene_runner;
+mod scene_runner;

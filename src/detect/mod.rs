@@ -2,7 +2,7 @@
 //! instance — a visible mask or a box — and do not care where it came from.
 //!
 //! - [`onnx`]: an ONNX model — the built-in segmenter ([`segmenter`]) or a YOLO-style box
-//!   detector ([`yolo`]) — its [`contract`] read from the model's metadata;
+//!   detector (`yolo`) — its [`contract`] read from the model's metadata;
 //! - [`oracle`]: the ground truth of a BOP scene as detections (`gt-mask`, `gt-bbox`), to
 //!   evaluate the pose stages alone, as the paper's "ground-truth segmentation" rows do.
 //!
@@ -14,7 +14,7 @@ mod detection;
 pub mod onnx;
 pub mod oracle;
 pub mod segmenter;
-pub mod yolo;
+mod yolo;
 
 use std::path::PathBuf;
 

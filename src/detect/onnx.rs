@@ -1,5 +1,5 @@
 //! A detector that runs an ONNX model through `ort` on the process's backend (ONNX Runtime
-//! or tract, [`crate::onnx::backend`]). The model's contract ([`Contract`]) is read from
+//! or tract, [`crate::onnx::backend`](mod@crate::onnx::backend)). The model's contract ([`Contract`]) is read from
 //! its metadata and checked against its shapes when it is loaded.
 
 use std::path::{Path, PathBuf};

@@ -154,7 +154,7 @@ pub struct SegmenterOptions {
     /// Instances scoring less are dropped.
     pub min_score: f64,
     /// Components smaller than this fraction of a larger one of their class near them
-    /// ([`Component::near`]) are dropped: a segmenter unsure of part of an object leaves
+    /// (`Component::near`) are dropped: a segmenter unsure of part of an object leaves
     /// stray pieces of its class around it, and a small piece scored by its mean
     /// probability can outrank the object itself (EXPERIMENTS.md: +1.2 to 3.4 points of mAP).
     pub min_fragment_fraction: f64,

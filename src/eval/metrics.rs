@@ -121,11 +121,6 @@ impl ScoringModel {
         self
     }
 
-    /// The model-frame centre translation errors are measured at.
-    pub fn centre(&self) -> Point3<f64> {
-        self.centre
-    }
-
     /// All errors of `estimate` against `truth` (both `T_camera_model`).
     pub fn errors(&self, estimate: &Isometry3<f64>, truth: &Isometry3<f64>) -> PoseErrors {
         if self.any_rotation {

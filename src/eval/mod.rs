@@ -3,23 +3,23 @@
 //! the symmetry-aware rotation and translation errors, ADD-S and VSD; means per dependency
 //! category and overall; overlay images of the estimates.
 //!
-//! - [`metrics`]: rotation (geodesic and roll/pitch/yaw), translation and ADD-S errors.
-//! - [`vsd`]: the Visible Surface Discrepancy.
-//! - [`matching`]: one-to-one matching of estimates to instances.
+//! - `metrics`: rotation (geodesic and roll/pitch/yaw), translation and ADD-S errors.
+//! - `vsd`: the Visible Surface Discrepancy.
+//! - `matching`: one-to-one matching of estimates to instances.
 //! - [`report`]: means per category, JSON and the markdown table.
 //! - [`overlay`]: models drawn at the estimated poses over the colour image.
-//! - [`run`]: all of it over a BOP dataset and a results CSV.
+//! - `run`: all of it over a BOP dataset and a results CSV.
 
 pub mod average_precision;
 pub mod detector;
 pub mod draw_detections;
-pub mod matching;
-pub mod metrics;
+mod matching;
+mod metrics;
 pub mod missed;
 pub mod overlay;
 pub mod report;
-pub mod run;
-pub mod vsd;
+mod run;
+mod vsd;
 
 pub use report::{EvalReport, InstanceScore, Summary, instances_csv, markdown_table};
 pub use run::{

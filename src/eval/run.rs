@@ -60,11 +60,11 @@ pub struct EvalOptions {
 /// How estimates are matched to annotated instances of their object.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum MatchingRule {
-    /// The BOP rule ([`match_one_to_one`]): in order of score, each estimate takes its
+    /// The BOP rule (`match_one_to_one`): in order of score, each estimate takes its
     /// nearest free instance. What a method's results are scored with.
     #[default]
     OneToOne,
-    /// Each instance takes its nearest estimate whatever the scores ([`match_closest`]): run
+    /// Each instance takes its nearest estimate whatever the scores (`match_closest`): run
     /// on all of a method's candidates, the best that choosing among them could score.
     Closest,
 }

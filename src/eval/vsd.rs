@@ -55,11 +55,6 @@ pub struct VsdWorkspace {
 }
 
 impl VsdWorkspace {
-    /// An empty workspace.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
     /// VSD error in [0, 1] of `estimate` against `truth` (both `T_camera_model`) on `frame`'s
     /// depth; 1 when neither pose shows any pixel of the model. Renders only a region around
     /// the two poses' projected bounding boxes.

@@ -145,7 +145,7 @@ pub struct EstimateOptions {
     /// search became 4× faster); the render score, not the point count, judges the scene.
     pub search_points: usize,
     /// Box detections get second hypotheses from their points that the other detections'
-    /// best hypotheses leave unexplained ([`peel_boxes`]). Default on.
+    /// best hypotheses leave unexplained (`peel_boxes`). Default on.
     pub peel_boxes: bool,
     /// The anytime mode: the estimate returns the best scene it has found within this
     /// wall-clock time from its start; `None` (default) for the deterministic mode, a fixed

@@ -3,9 +3,9 @@
 //! drops scenes with it; the estimator's search settles its hypotheses with it.
 
 mod cell;
-pub mod convex_cache;
-pub mod object_set;
-pub mod world;
+mod convex_cache;
+mod object_set;
+mod world;
 
 pub use crate::geometry::Support;
 pub use cell::CellPhysics;

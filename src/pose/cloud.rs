@@ -1,7 +1,7 @@
 //! Point clouds and the filters that turn a raw depth segment into matcher input: voxel-grid
 //! downsampling, normal estimation, statistical outlier removal.
 //!
-//! Segments arrive in the camera frame from [`back_project`](super::depth::back_project);
+//! Segments arrive in the camera frame from [`extract_segment`](super::segment::extract_segment);
 //! models arrive in their own frame, sampled from the mesh. Both are a [`PointCloud`].
 
 use nalgebra::{Isometry3, Matrix3, Point3, SymmetricEigen, Vector3};

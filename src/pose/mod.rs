@@ -42,7 +42,7 @@
 
 pub mod cloud;
 pub mod cluster;
-pub mod grid;
+mod grid;
 pub mod hypotheses;
 pub mod icp;
 mod invariant_grid;

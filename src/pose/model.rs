@@ -67,7 +67,7 @@ pub struct ModelIndex {
 impl ModelIndex {
     /// Indexes `model` (model frame, unit outward normals). Most of the cost is the
     /// closest-point grid: measured 40 ms for the 2000-point notched box, 5.9 ms without it
-    /// (see [`ClosestPointGrid`] for memory and larger models).
+    /// (see `ClosestPointGrid` for memory and larger models).
     ///
     /// # Errors
     /// See [`ModelError`].
@@ -122,7 +122,7 @@ impl ModelIndex {
     }
 
     /// The closest-point grid over [`ModelIndex::points`] (exact up to its
-    /// [`ClosestPointGrid::reach`]).
+    /// `ClosestPointGrid::reach`).
     pub fn grid(&self) -> &ClosestPointGrid {
         &self.grid
     }

@@ -3,11 +3,11 @@
 pub mod backend;
 pub mod collision;
 pub mod conformance;
-pub mod ik;
-pub mod model;
+mod ik;
+mod model;
 pub mod motion;
-pub mod plan;
-pub mod urdf;
+mod plan;
+mod urdf;
 
 pub use backend::{
     Arm, ArmError, ArmState, ArmStatus, Gripper, GripperStatus, LoopStats, StopReason,

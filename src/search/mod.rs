@@ -5,20 +5,20 @@
 //! | stage | entry point |
 //! |---|---|
 //! | what the search is given | [`problem::Observation`], [`problem::SearchObject`] |
-//! | which objects interact, in which order | [`dependency::dependency_trees`] |
+//! | which objects interact, in which order | `dependency::dependency_trees` |
 //! | one expansion (Alg. 4) | [`expand::expand`] |
 //! | the render score | [`score::render_score`] |
-//! | MCTS over one tree (Alg. 5) / the depth-first heuristic | [`mcts::search_tree`] / [`heuristic::search_tree`] |
+//! | MCTS over one tree (Alg. 5) / the depth-first heuristic | `mcts::search_tree` / `heuristic::search_tree` |
 //! | a local polish of each tree's best scene | [`polish::polish_scene`] |
 //! | all of it for a scene | [`search_scene`] |
 //!
 //! Poses are `T_camera_model`; the physics runs in the gravity frame of
 //! [`problem::Observation::world_from_camera`].
 
-pub mod dependency;
+mod dependency;
 pub mod expand;
-pub mod heuristic;
-pub mod mcts;
+mod heuristic;
+mod mcts;
 pub mod polish;
 pub mod problem;
 pub mod score;
@@ -89,7 +89,7 @@ pub struct SearchOptions {
     /// search and the rest for its polish; a tree's search stops on time only once it has a
     /// complete scene, so that an anytime estimate always has one.
     pub time_budget: Option<Duration>,
-    /// MCTS rollouts run in parallel per iteration (see [`mcts`]); part of what the result
+    /// MCTS rollouts run in parallel per iteration (see `mcts`); part of what the result
     /// depends on. Default 2 (the machine's cores).
     pub batch: usize,
     /// Seed of the rollouts.

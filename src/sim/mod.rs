@@ -1,8 +1,8 @@
 //! The simulator: everything that stands in for the real cell. Objects dropped, packed and
 //! rearranged on resting surfaces ([`mod@drop`], [`packing`], [`arrangement`], [`dependency`]), the
 //! scene they form ([`scene`]), the simulated arm, gripper and the hand that carries objects
-//! ([`arm`], [`gripper`], [`hand`]), the simulated camera with its sensor domains
-//! ([`camera`], [`sensor`]; the domain files it reads are [`crate::config::domain`]), the detector that reads the simulator's instance masks
+//! ([`arm`], `gripper`, `hand`), the simulated camera with its sensor domains
+//! (`camera`, `sensor`; the domain files it reads are [`crate::config::domain`]), the detector that reads the simulator's instance masks
 //! ([`mask_detector`]), the backend that assembles them into a cell ([`backend`]), and a cell's
 //! dropped objects and one camera frame of them ([`snapshot`]).
 //!
@@ -12,17 +12,17 @@
 pub mod arm;
 pub mod arrangement;
 pub mod backend;
-pub mod camera;
+mod camera;
 mod cell;
 pub mod dependency;
 pub mod drop;
 mod gaussian;
-pub mod gripper;
-pub mod hand;
+mod gripper;
+mod hand;
 pub mod mask_detector;
 pub mod packing;
 pub mod scene;
-pub mod sensor;
+mod sensor;
 pub mod snapshot;
 
 pub use arm::{SimArm, SimArmOptions};

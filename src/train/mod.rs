@@ -5,18 +5,18 @@
 //! A run is seeded end to end — weight initialisation, shuffling, augmentation — and writes
 //! a checkpoint (weights and optimiser state) after every epoch, so an interrupted run
 //! resumes where it stopped and ends with the same model. A run starts from random weights
-//! or from those of a model it exported before ([`init`], fine-tuning).
+//! or from those of a model it exported before (`init`, fine-tuning).
 //!
 //! [`SEGMENTER_CONTRACT`]: crate::detect::contract::SEGMENTER_CONTRACT
 
 pub mod adam;
 pub mod augment;
-pub mod batchnorm;
+mod batchnorm;
 pub mod data;
-pub mod epilogue;
-pub mod im2col;
-pub mod init;
-pub mod loss;
+mod epilogue;
+mod im2col;
+mod init;
+mod loss;
 pub mod network;
 #[cfg(test)]
 mod test_tensors;
@@ -60,7 +60,7 @@ pub struct TrainOptions {
     pub scales: usize,
     /// Convolutions per block ([`NetworkSpec::depth`]).
     pub depth: usize,
-    /// Batch normalisation after every convolution but the head ([`batchnorm`]), folded
+    /// Batch normalisation after every convolution but the head (`batchnorm`), folded
     /// into the exported model.
     pub batch_norm: bool,
     /// Images per step.
@@ -71,7 +71,7 @@ pub struct TrainOptions {
     pub augmentation: Augmentation,
     /// Input scaling.
     pub normalization: Normalization,
-    /// Start from this model's weights instead of random ones (fine-tuning; [`init`]).
+    /// Start from this model's weights instead of random ones (fine-tuning; `init`).
     pub init: Option<PathBuf>,
 }
 
@@ -372,7 +372,7 @@ pub fn train(
     })
 }
 
-/// Images whose statistics the exported model normalises with ([`folded_for_export`]).
+/// Images whose statistics the exported model normalises with (`folded_for_export`).
 pub const CALIBRATION_IMAGES: usize = 256;
 
 /// The trained `network` with its normalisation folded in, by each layer's statistics over

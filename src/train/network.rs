@@ -33,7 +33,7 @@ pub struct NetworkSpec {
     #[serde(default = "first_depth")]
     pub depth: usize,
     /// Whether every convolution but the head is followed by batch normalisation in
-    /// training ([`super::batchnorm`]); false in networks made before it was a setting and
+    /// training (`super::batchnorm`); false in networks made before it was a setting and
     /// in folded networks, which carry it in their weights.
     #[serde(default)]
     pub batch_norm: bool,

@@ -43,7 +43,7 @@
 //! [`PairTable::MAX_SAMPLES`].
 //!
 //! # Determinism and threads
-//! Bases are matched in batches of [`BASE_BATCH`] on every core (rayon); each base draws from
+//! Bases are matched in batches of `BASE_BATCH` on every core (rayon); each base draws from
 //! its own random stream (the seed's ChaCha stream number is the base's index) and batches are
 //! merged in base order, so the candidates do not depend on the thread count or on which
 //! thread ran which base. With `time_budget: None` the run stops on `max_bases`,
@@ -53,7 +53,6 @@
 //! runs (each candidate found is still exactly reproducible from the seed).
 //!
 //! [`fit_rigid`]: super::rigid::fit_rigid
-//! [`BASE_BATCH`]: verification::BASE_BATCH
 
 mod bases;
 mod congruent;
