@@ -14,7 +14,7 @@ use physcell::daemon::{Daemon, DaemonOptions, parse_method};
 #[command(name = "physcelld", version, about)]
 struct Args {
     /// Cell description.
-    #[arg(long, default_value = "sim/cell.toml")]
+    #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
     config: PathBuf,
     /// Load and validate the cell, then exit (exit status 0 if valid).
     #[arg(long)]
@@ -42,15 +42,29 @@ struct Args {
 #[global_allocator]
 static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
-fn main() -> anyhow::Result<()> {
+/// Exit status: 0 after a clean shutdown (SIGINT, SIGTERM) or a valid `--check`, 2 for every
+/// error (as `physcell`), with the error on stderr.
+fn main() -> std::process::ExitCode {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
+            // `RUST_LOG` as given (`debug`, `warn`, `physcell=debug`), INFO without it.
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "info,ort=warn".into()),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"))
+                // ONNX Runtime logs every allocation and graph pass at INFO.
+                .add_directive("ort=warn".parse().expect("valid directive")),
         )
         .init();
-    let args = Args::parse();
+    match run(Args::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
     let method = parse_method(&args.method).with_context(|| {
         format!(
             "--method {:?}: expected mcts, heuristic or single",

@@ -15,7 +15,7 @@ pub enum BenchCommand {
     /// Control-loop period jitter of the simulated arm while it moves between the views.
     Control {
         /// Cell description.
-        #[arg(long, default_value = "sim/cell.toml")]
+        #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
         cell: PathBuf,
         /// How long to run, s.
         #[arg(long, default_value_t = 10.0)]
@@ -37,7 +37,7 @@ pub enum BenchCommand {
     /// Run the daemon on a cell, record for a while with estimates, report dropped frames.
     Record {
         /// Cell description.
-        #[arg(long, default_value = "sim/cell.toml")]
+        #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
         cell: PathBuf,
         /// How long to record, s.
         #[arg(long, default_value_t = 60.0)]
@@ -55,7 +55,7 @@ pub enum BenchCommand {
     /// Per-call IK time over random reachable targets of the cell's arm.
     Ik {
         /// Cell description.
-        #[arg(long, default_value = "sim/cell.toml")]
+        #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
         cell: PathBuf,
         /// Number of targets.
         #[arg(long, default_value_t = 2000)]

@@ -24,7 +24,7 @@ use physcell::perception::stage_times::{mean, percentile};
 #[derive(Debug, clap::Args)]
 pub struct DaemonBenchArgs {
     /// Cell description.
-    #[arg(long, default_value = "sim/cell.toml")]
+    #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
     cell: PathBuf,
     /// Estimates, from the cell's views in turn.
     #[arg(long, default_value_t = 20)]

@@ -16,7 +16,7 @@ use physcell::ipc::{ControlClient, ServiceNames, node};
 #[derive(Debug, Args)]
 pub struct ClientArgs {
     /// The cell whose daemon to talk to (its `name` is read from the file).
-    #[arg(long, default_value = "sim/cell.toml")]
+    #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
     cell: PathBuf,
     /// The cell's name, instead of reading it from `--cell`.
     #[arg(long)]

@@ -44,7 +44,7 @@ pub enum DatasetCommand {
 #[derive(Debug, clap::Args)]
 pub struct GenerateArgs {
     /// Cell description.
-    #[arg(long, default_value = "sim/cell.toml")]
+    #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
     cell: PathBuf,
     /// physics (Alg. 1), physics-lit (randomised lights and materials) or uniform
     /// (the baseline: uniform poses pasted over the empty cell).

@@ -37,7 +37,7 @@ enum Command {
     /// Run the main job on a cell (default: the built-in simulated cell).
     Demo {
         /// Cell description.
-        #[arg(long, default_value = "sim/cell.toml")]
+        #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
         cell: PathBuf,
         /// Where the session recording goes (default: the cell's `[daemon] recordings`).
         #[arg(long)]

@@ -26,20 +26,31 @@ pub enum ObjectsCommand {
         /// Output folder (a `models/` folder is written inside).
         #[arg(long)]
         out: PathBuf,
+        /// Print what was written as JSON.
+        #[arg(long)]
+        json: bool,
     },
 }
 
 pub fn run(command: ObjectsCommand) -> anyhow::Result<i32> {
     match command {
         ObjectsCommand::Info { library, json } => info(&library, json),
-        ObjectsCommand::ExportBop { library, out } => {
+        ObjectsCommand::ExportBop { library, out, json } => {
             let lib = ObjectLibrary::load(&library)?;
             lib.export_bop(&out)?;
-            println!(
-                "exported {} objects to {}",
-                lib.objects().len(),
-                out.join("models").display()
-            );
+            let models = out.join("models");
+            if json {
+                println!(
+                    "{}",
+                    json!({"models": models.display().to_string(), "objects": lib.objects().len()})
+                );
+            } else {
+                println!(
+                    "exported {} objects to {}",
+                    lib.objects().len(),
+                    models.display()
+                );
+            }
             Ok(0)
         }
     }

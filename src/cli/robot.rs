@@ -61,7 +61,7 @@ pub enum RobotCommand {
     /// Plan a collision-checked, jerk-limited motion in a cell.
     Plan {
         /// Cell description.
-        #[arg(long, default_value = "sim/cell.toml")]
+        #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
         cell: PathBuf,
         /// Start: arm joints `q1,...` or a viewpoint name (default: home).
         #[arg(long, allow_hyphen_values = true)]

@@ -25,7 +25,7 @@ pub enum ScenesCommand {
     /// `dataset generate`.
     Generate {
         /// Cell description (`sim/bin-cell.toml` for bins).
-        #[arg(long, default_value = "sim/cell.toml")]
+        #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
         cell: PathBuf,
         /// Scenes per category.
         #[arg(long)]

@@ -43,7 +43,7 @@ pub enum SelflearnCommand {
 #[derive(Debug, Args)]
 pub struct WorldArgs {
     /// Cell description.
-    #[arg(long, default_value = "sim/cell.toml")]
+    #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
     cell: PathBuf,
     /// Detector (default: the cell's `[daemon] detector`): `onnx:PATH` or `sim-mask`.
     #[arg(long)]

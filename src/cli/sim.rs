@@ -1,6 +1,6 @@
 //! `physcell sim render|drop`: the simulated world from the command line.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::Subcommand;
@@ -16,71 +16,62 @@ use physcell::sim::snapshot::{DroppedObjects, Snapshot, SnapshotError, snapshot}
 #[derive(Debug, Subcommand)]
 pub enum SimCommand {
     /// Drop objects on the cell's surface and render what the wrist camera sees.
-    Render {
-        /// Cell description.
-        #[arg(long, default_value = "sim/cell.toml")]
-        cell: PathBuf,
-        /// Arm joints `q1,...` (rad), or `--view`.
-        #[arg(long, allow_hyphen_values = true, conflicts_with = "view")]
-        joints: Option<String>,
-        /// A named viewpoint of the cell (default: the first).
-        #[arg(long)]
-        view: Option<String>,
-        /// Number of objects dropped (a random subset of the library).
-        #[arg(long, default_value_t = 5)]
-        objects: usize,
-        /// Seed of the drop, lighting and sensor noise.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Sensor domain file (default: the cell's `[sim] camera_domain`).
-        #[arg(long)]
-        domain: Option<PathBuf>,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Render(RenderArgs),
     /// Drop objects on the cell's surface and write where they came to rest.
-    Drop {
-        /// Cell description.
-        #[arg(long, default_value = "sim/cell.toml")]
-        cell: PathBuf,
-        /// Number of objects dropped.
-        #[arg(long, default_value_t = 5)]
-        objects: usize,
-        /// Seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output JSON file.
-        #[arg(long)]
-        out: PathBuf,
-    },
+    Drop(DropArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct RenderArgs {
+    /// Cell description.
+    #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
+    cell: PathBuf,
+    /// Arm joints `q1,...` (rad), or `--view`.
+    #[arg(long, allow_hyphen_values = true, conflicts_with = "view")]
+    joints: Option<String>,
+    /// A named viewpoint of the cell (default: the first).
+    #[arg(long)]
+    view: Option<String>,
+    /// Number of objects dropped (a random subset of the library).
+    #[arg(long, default_value_t = 5)]
+    objects: usize,
+    /// Seed of the drop, lighting and sensor noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Sensor domain file (default: the cell's `[sim] camera_domain`).
+    #[arg(long)]
+    domain: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Print what was written as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct DropArgs {
+    /// Cell description.
+    #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
+    cell: PathBuf,
+    /// Number of objects dropped.
+    #[arg(long, default_value_t = 5)]
+    objects: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output JSON file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Also print the poses as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 pub fn run(command: SimCommand) -> anyhow::Result<i32> {
     match command {
-        SimCommand::Render {
-            cell,
-            joints,
-            view,
-            objects,
-            seed,
-            domain,
-            out,
-        } => render(
-            &cell,
-            joints.as_deref(),
-            view.as_deref(),
-            objects,
-            seed,
-            domain.as_deref(),
-            &out,
-        ),
-        SimCommand::Drop {
-            cell,
-            objects,
-            seed,
-            out,
-        } => drop_command(&cell, objects, seed, &out),
+        SimCommand::Render(args) => render(&args),
+        SimCommand::Drop(args) => drop_command(&args),
     }
 }
 
@@ -97,34 +88,29 @@ fn placements_json(dropped: &DroppedObjects) -> Vec<serde_json::Value> {
         .collect()
 }
 
-fn drop_command(cell_path: &Path, count: usize, seed: u64, out: &Path) -> anyhow::Result<i32> {
-    let cell = Cell::load(cell_path)?;
-    let dropped = DroppedObjects::new(&cell, count, seed)?;
+fn drop_command(args: &DropArgs) -> anyhow::Result<i32> {
+    let cell = Cell::load(&args.cell)?;
+    let dropped = DroppedObjects::new(&cell, args.objects, args.seed)?;
     let resting = dropped.placements.iter().filter(|p| p.resting).count();
-    write_json_atomic(
-        out,
-        &json!({"cell": cell.config.name, "seed": seed, "objects": placements_json(&dropped)}),
-    )?;
-    println!(
-        "dropped {} objects, {resting} at rest on the surface; poses in {}",
-        dropped.placements.len(),
-        out.display()
-    );
+    let poses =
+        json!({"cell": cell.config.name, "seed": args.seed, "objects": placements_json(&dropped)});
+    write_json_atomic(&args.out, &poses)?;
+    if args.json {
+        println!("{poses}");
+    } else {
+        println!(
+            "dropped {} objects, {resting} at rest on the surface; poses in {}",
+            dropped.placements.len(),
+            args.out.display()
+        );
+    }
     Ok(0)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn render(
-    cell_path: &Path,
-    joints: Option<&str>,
-    view: Option<&str>,
-    count: usize,
-    seed: u64,
-    domain: Option<&Path>,
-    out: &Path,
-) -> anyhow::Result<i32> {
-    let cell = Cell::load(cell_path)?;
-    let arm_q = match (joints, view) {
+fn render(args: &RenderArgs) -> anyhow::Result<i32> {
+    let out = &args.out;
+    let cell = Cell::load(&args.cell)?;
+    let arm_q = match (args.joints.as_deref(), args.view.as_deref()) {
         (Some(j), _) => numbers_n(
             "--joints",
             j,
@@ -144,7 +130,7 @@ fn render(
         },
         (None, None) => cell.views[0].joints.clone(),
     };
-    let domain = match domain {
+    let domain = match &args.domain {
         Some(p) => Domain::load(p)?,
         None => cell.camera_domain.clone(),
     };
@@ -152,7 +138,7 @@ fn render(
         frame,
         instances,
         dropped,
-    } = match snapshot(&cell, &arm_q, count, seed, domain) {
+    } = match snapshot(&cell, &arm_q, args.objects, args.seed, domain) {
         Err(e @ SnapshotError::Collision(_)) => bail!("--joints: {e}"),
         other => other?,
     };
@@ -180,19 +166,28 @@ fn render(
     )?;
     write_json_atomic(
         &out.join("scene.json"),
-        &json!({"cell": cell.config.name, "seed": seed, "objects": placements_json(&dropped)}),
+        &json!({"cell": cell.config.name, "seed": args.seed, "objects": placements_json(&dropped)}),
     )?;
-    println!(
-        "rendered {} objects from {:?}; wrote rgb.png, depth.png (depth_mm = value × {}), instance.png, instance_color.png, depth_color.png, camera.json, scene.json to {}",
-        dropped.placements.len(),
-        view.unwrap_or(if joints.is_some() {
-            "joints"
-        } else {
-            cell.views[0].name.as_str()
-        }),
-        k.depth_scale,
-        out.display()
-    );
+    let from = args.view.as_deref().unwrap_or(if args.joints.is_some() {
+        "joints"
+    } else {
+        cell.views[0].name.as_str()
+    });
+    if args.json {
+        println!(
+            "{}",
+            json!({"out": out.display().to_string(), "view": from, "objects": dropped.placements.len(),
+                   "files": ["rgb.png", "depth.png", "instance.png", "instance_color.png", "depth_color.png", "camera.json", "scene.json"],
+                   "depth_scale": k.depth_scale})
+        );
+    } else {
+        println!(
+            "rendered {} objects from {from:?}; wrote rgb.png, depth.png (depth_mm = value × {}), instance.png, instance_color.png, depth_color.png, camera.json, scene.json to {}",
+            dropped.placements.len(),
+            k.depth_scale,
+            out.display()
+        );
+    }
     Ok(0)
 }
 

@@ -9,8 +9,10 @@
 //! Selection, in order:
 //! 1. [`prefer`] or `PHYSCELL_ONNX_BACKEND=tract` / `=onnxruntime` forces one (an `onnxruntime` that
 //!    cannot be loaded is then an error, not a silent fallback);
-//! 2. otherwise ONNX Runtime when a library is found: `ORT_DYLIB_PATH`, then
-//!    [`DEFAULT_LIBRARY_LOCATIONS`] (`~` is `$HOME`);
+//! 2. otherwise ONNX Runtime when a usable library is found: a path named by `PHYSCELL_ORT_LIB`
+//!    or `ORT_DYLIB_PATH` (which must load: a wrong path fails loudly), else the first of
+//!    [`library_candidates`] that loads and serves the API `ort` needs — one too old is skipped
+//!    with a warning naming its version;
 //! 3. otherwise tract.
 
 use std::path::{Path, PathBuf};
@@ -18,12 +20,12 @@ use std::sync::OnceLock;
 
 use ort::environment::Environment;
 
-/// Where ONNX Runtime is looked for when `ORT_DYLIB_PATH` is not set.
-pub const DEFAULT_LIBRARY_LOCATIONS: [&str; 3] = [
-    "~/.local/share/physcell/onnxruntime/libonnxruntime.so",
-    "/usr/local/lib/libonnxruntime.so",
-    "/usr/lib/libonnxruntime.so",
-];
+/// The variables that name the ONNX Runtime library to use, physcell's first.
+pub const LIBRARY_VARIABLES: [&str; 2] = ["PHYSCELL_ORT_LIB", "ORT_DYLIB_PATH"];
+
+/// The library's file name; versioned ones (`libonnxruntime.so.1.31.1`, as the PyPI wheel
+/// ships it) are found too.
+const LIBRARY_NAME: &str = "libonnxruntime.so";
 
 /// The environment variable that forces a backend.
 pub const BACKEND_VARIABLE: &str = "PHYSCELL_ONNX_BACKEND";
@@ -61,12 +63,14 @@ pub enum BackendError {
         /// What went wrong.
         message: String,
     },
-    /// ONNX Runtime was asked for and none was found.
+    /// ONNX Runtime was asked for and no usable library was found.
     #[error(
-        "{BACKEND_VARIABLE}=onnxruntime, but no library was found: set ORT_DYLIB_PATH or install \
-         libonnxruntime.so at one of {DEFAULT_LIBRARY_LOCATIONS:?}"
+        "{BACKEND_VARIABLE}=onnxruntime, but no usable library was found (looked in {looked}): set \
+         PHYSCELL_ORT_LIB to a libonnxruntime.so ≥ 1.{api}",
+        looked = .0.join(", "),
+        api = ort::sys::ORT_API_VERSION
     )]
-    NotFound,
+    NotFound(Vec<String>),
     /// `ort` refused to build its environment.
     #[error("ONNX environment: {0}")]
     Environment(String),
@@ -127,34 +131,109 @@ fn choose() -> Result<BackendKind, BackendError> {
             .ok()
             .filter(|v| !v.is_empty())
     });
-    let found = find_library();
     match forced.as_deref() {
         Some("tract") => Ok(BackendKind::Tract),
-        Some("onnxruntime") => found
+        Some("onnxruntime") => find_library()?
             .map(BackendKind::OnnxRuntime)
-            .ok_or(BackendError::NotFound),
+            .ok_or_else(|| {
+                let looked = library_candidates()
+                    .into_iter()
+                    .map(|p| p.display().to_string());
+                let named = LIBRARY_VARIABLES.map(|v| format!("${v}"));
+                BackendError::NotFound(named.into_iter().chain(looked).collect())
+            }),
         Some(other) => Err(BackendError::UnknownBackend(other.to_owned())),
-        None => Ok(found.map_or(BackendKind::Tract, BackendKind::OnnxRuntime)),
+        None => Ok(find_library()?.map_or(BackendKind::Tract, BackendKind::OnnxRuntime)),
     }
 }
 
-/// `ORT_DYLIB_PATH` when set (whether or not it exists: a wrong path should fail loudly),
-/// otherwise the first default location that exists.
-fn find_library() -> Option<PathBuf> {
-    if let Some(path) = std::env::var_os("ORT_DYLIB_PATH").filter(|p| !p.is_empty()) {
-        return Some(PathBuf::from(path));
-    }
-    DEFAULT_LIBRARY_LOCATIONS
+/// The library named by [`LIBRARY_VARIABLES`] (it must load), otherwise the first of
+/// [`library_candidates`] that loads and serves `ort`'s API; `None` when none does.
+fn find_library() -> Result<Option<PathBuf>, BackendError> {
+    if let Some(path) = LIBRARY_VARIABLES
         .iter()
-        .map(|p| expand_home(p))
-        .find(|p| p.is_file())
+        .find_map(|v| std::env::var_os(v).filter(|p| !p.is_empty()))
+    {
+        let path = PathBuf::from(path);
+        load_onnxruntime(&path)?;
+        return Ok(Some(path));
+    }
+    for path in library_candidates() {
+        match load_onnxruntime(&path) {
+            Ok(_) => return Ok(Some(path)),
+            Err(e) => tracing::warn!("skipping {e}"),
+        }
+    }
+    // Last, the system loader's own search (its cache, `/etc/ld.so.conf.d`): a bare name.
+    let bare = PathBuf::from(LIBRARY_NAME);
+    Ok(load_onnxruntime(&bare).is_ok().then_some(bare))
 }
 
-fn expand_home(path: &str) -> PathBuf {
-    match (path.strip_prefix("~/"), std::env::var_os("HOME")) {
-        (Some(rest), Some(home)) => Path::new(&home).join(rest),
-        _ => PathBuf::from(path),
+/// Where ONNX Runtime is looked for when no variable names it, in order:
+/// `$XDG_DATA_HOME/physcell/onnxruntime` (`~/.local/share` without it; where `.ci/run` and the
+/// README put the PyPI wheel's library), the directories of `LD_LIBRARY_PATH`,
+/// `/usr/local/lib`, Debian's multiarch directory (`/usr/lib/x86_64-linux-gnu`), `/usr/lib`.
+/// In each, `libonnxruntime.so` first, then versioned names newest first. Only files that
+/// exist are listed.
+pub fn library_candidates() -> Vec<PathBuf> {
+    let data_home = std::env::var_os("XDG_DATA_HOME")
+        .filter(|d| !d.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| Path::new(&h).join(".local/share")));
+    let mut dirs: Vec<PathBuf> = data_home
+        .map(|d| d.join("physcell/onnxruntime"))
+        .into_iter()
+        .collect();
+    if let Some(paths) = std::env::var_os("LD_LIBRARY_PATH") {
+        dirs.extend(std::env::split_paths(&paths).filter(|p| !p.as_os_str().is_empty()));
     }
+    dirs.extend(
+        [
+            "/usr/local/lib".to_owned(),
+            format!("/usr/lib/{}-linux-gnu", std::env::consts::ARCH),
+            "/usr/lib".to_owned(),
+        ]
+        .map(PathBuf::from),
+    );
+    let mut found: Vec<PathBuf> = Vec::new();
+    for path in dirs.iter().flat_map(|d| libraries_in(d)) {
+        if !found.contains(&path) {
+            found.push(path);
+        }
+    }
+    found
+}
+
+/// `libonnxruntime.so` in `dir`, then `libonnxruntime.so.X.Y.Z` newest first.
+fn libraries_in(dir: &Path) -> Vec<PathBuf> {
+    let plain = dir.join(LIBRARY_NAME);
+    let mut versioned: Vec<(Vec<u32>, PathBuf)> = std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|entry| {
+            let name = entry.file_name().into_string().ok()?;
+            let version = name.strip_prefix(LIBRARY_NAME)?.strip_prefix('.')?;
+            let numbers = version
+                .split('.')
+                .map(str::parse)
+                .collect::<Result<Vec<u32>, _>>()
+                .ok()?;
+            Some((numbers, entry.path()))
+        })
+        .collect();
+    versioned.sort_by(|a, b| b.0.cmp(&a.0));
+    plain
+        .is_file()
+        .then_some(plain)
+        .into_iter()
+        .chain(
+            versioned
+                .into_iter()
+                .map(|(_, p)| p)
+                .filter(|p| p.is_file()),
+        )
+        .collect()
 }
 
 fn install(kind: &BackendKind) -> Result<(), BackendError> {
@@ -167,8 +246,9 @@ fn install(kind: &BackendKind) -> Result<(), BackendError> {
     Ok(())
 }
 
-/// Loads the library (kept loaded for the life of the process) and asks it for the API
-/// version `ort` was built against; ONNX Runtime serves every version up to its own.
+/// Loads the library (kept loaded for the life of the process; loading it again, as
+/// [`install`] does after [`find_library`] tried it, returns the same one) and asks it for the
+/// API version `ort` was built against; ONNX Runtime serves every version up to its own.
 fn load_onnxruntime(path: &Path) -> Result<ort::sys::OrtApi, BackendError> {
     let fail = |message: String| BackendError::Library {
         path: path.to_owned(),
@@ -200,4 +280,53 @@ fn load_onnxruntime(path: &Path) -> Result<ort::sys::OrtApi, BackendError> {
     }
     // SAFETY: a non-null API pointer points to a static OrtApi of this version.
     Ok(unsafe { std::ptr::read(api) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// In a folder, the plain name first, then versioned libraries newest first (by number,
+    /// not by spelling); other files are not candidates.
+    #[test]
+    fn a_folders_libraries_are_listed_plain_then_newest_first() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in [
+            "libonnxruntime.so.1.9.0",
+            "libonnxruntime.so.1.31.1",
+            "libonnxruntime.so",
+            "libonnxruntime.so.1.20.0",
+            "libonnxruntime.so.bak",
+            "libonnxruntime_providers_shared.so",
+        ] {
+            std::fs::write(dir.path().join(name), b"").unwrap();
+        }
+        let names: Vec<String> = libraries_in(dir.path())
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "libonnxruntime.so",
+                "libonnxruntime.so.1.31.1",
+                "libonnxruntime.so.1.20.0",
+                "libonnxruntime.so.1.9.0"
+            ]
+        );
+        assert!(libraries_in(&dir.path().join("missing")).is_empty());
+    }
+
+    /// A file that is not a shared library is refused with its path, not loaded.
+    #[test]
+    fn a_file_that_is_not_onnx_runtime_is_refused_by_path() {
+        let dir = tempfile::tempdir().unwrap();
+        let fake = dir.path().join("libonnxruntime.so");
+        std::fs::write(&fake, b"not an ELF file").unwrap();
+        let err = load_onnxruntime(&fake).unwrap_err();
+        assert!(
+            matches!(&err, BackendError::Library { path, .. } if *path == fake),
+            "{err}"
+        );
+    }
 }

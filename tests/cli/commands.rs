@@ -225,7 +225,7 @@ fn demo_visits_every_view_and_reaches_each_camera_pose() {
 fn sim_render_writes_images_labels_and_camera() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("render");
-    let (code, _, err) = physcell(&[
+    let (code, stdout, err) = physcell(&[
         "sim",
         "render",
         "--view",
@@ -236,8 +236,14 @@ fn sim_render_writes_images_labels_and_camera() {
         "2",
         "--out",
         out.to_str().unwrap(),
+        "--json",
     ]);
     assert_eq!(code, 0, "{err}");
+    let written = json(&stdout);
+    assert_eq!(written["view"], "top");
+    for file in written["files"].as_array().unwrap() {
+        assert!(out.join(file.as_str().unwrap()).is_file(), "{file}");
+    }
     let (w, h, depth) = physcell::dataset::bop::read_depth_png(&out.join("depth.png")).unwrap();
     assert_eq!((w, h), (640, 480));
     assert!(
@@ -273,13 +279,15 @@ fn sim_render_writes_images_labels_and_camera() {
 #[test]
 fn objects_export_bop_writes_models_and_info() {
     let dir = tempfile::tempdir().unwrap();
-    let (code, _, err) = physcell(&[
+    let (code, stdout, err) = physcell(&[
         "objects",
         "export-bop",
         "--out",
         dir.path().to_str().unwrap(),
+        "--json",
     ]);
     assert_eq!(code, 0, "{err}");
+    assert_eq!(json(&stdout)["objects"], 12);
     let info: Value = serde_json::from_str(
         &std::fs::read_to_string(dir.path().join("models/models_info.json")).unwrap(),
     )
@@ -289,6 +297,49 @@ fn objects_export_bop_writes_models_and_info() {
     let (code, out, _) = physcell(&["objects", "info", "--json"]);
     assert_eq!(code, 0);
     assert_eq!(json(&out)["objects"].as_array().unwrap().len(), 12);
+}
+
+#[test]
+fn sim_drop_prints_the_poses_it_writes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("drop.json");
+    let (code, stdout, err) = physcell(&[
+        "sim",
+        "drop",
+        "--objects",
+        "2",
+        "--seed",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let printed = json(&stdout);
+    assert_eq!(printed, read_json(&out));
+    assert_eq!(printed["objects"].as_array().unwrap().len(), 2);
+}
+
+/// `PHYSCELL_CELL` names the cell when `--cell` is not given; `--cell` wins over it.
+#[test]
+fn the_cell_comes_from_physcell_cell_when_not_given() {
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_physcell"))
+            .args(args)
+            .env("PHYSCELL_CELL", "/nonexistent/cell.toml")
+            .current_dir(repo())
+            .output()
+            .unwrap();
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (code, err) = run(&["robot", "plan", "--to", "top"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("/nonexistent/cell.toml"), "{err}");
+    let (code, err) = run(&["robot", "plan", "--cell", "sim/cell.toml", "--to", "top"]);
+    assert_eq!(code, Some(0), "{err}");
 }
 
 #[test]

@@ -321,7 +321,7 @@ print(counts[("/camera/wrist/rgb", "foxglove.RawImage")],
         env!("CARGO_BIN_EXE_physcelld"),
         &["--config", cell.path.to_str().unwrap()],
     );
-    assert!(!second.status.success());
+    assert_eq!(second.status.code(), Some(2), "every error exits 2");
     let err = String::from_utf8_lossy(&second.stderr);
     assert!(
         err.contains(&format!("already serves cell \"{}\"", cell.name))
@@ -357,7 +357,7 @@ fn a_bad_cell_or_detector_stops_the_daemon_with_a_clear_message() {
         String::from_utf8_lossy(&check.stderr)
     );
     let missing = run(exe, &["--config", "sim/missing.toml"]);
-    assert!(!missing.status.success());
+    assert_eq!(missing.status.code(), Some(2), "every error exits 2");
     assert!(String::from_utf8_lossy(&missing.stderr).contains("sim/missing.toml"));
 
     let cell = test_cell("baddetector", None);
@@ -370,7 +370,7 @@ fn a_bad_cell_or_detector_stops_the_daemon_with_a_clear_message() {
             "onnx:/nonexistent.onnx",
         ],
     );
-    assert!(!out.status.success());
+    assert_eq!(out.status.code(), Some(2), "every error exits 2");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("/nonexistent.onnx"), "{err}");
 }
