@@ -8,6 +8,7 @@ mod client;
 mod dataset;
 mod demo;
 mod detect;
+mod doctor;
 mod estimate;
 mod eval;
 mod objects;
@@ -97,6 +98,16 @@ enum Command {
     /// Self-learning sessions on the simulated cell: labeling rounds, pick-and-place between
     /// them, retraining and the hot swap (`selflearn label`: one labeling round alone).
     Selflearn(selflearn::SelflearnArgs),
+    /// What this machine gives physcell: the ONNX engine and library, shared memory for the
+    /// daemon's frame pool, the cell the commands load, the test corpus.
+    Doctor {
+        /// Cell description.
+        #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
+        cell: PathBuf,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// Measure a component and print the figures.
     Bench {
         #[command(subcommand)]
@@ -126,5 +137,6 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
         Command::Selflearn(args) => selflearn::run(args),
         Command::Replay(args) => replay::run(args),
         Command::Bench { command } => bench::run(command),
+        Command::Doctor { cell, json } => doctor::run(&cell, json),
     }
 }

@@ -1,5 +1,10 @@
 //! RGB-D frames over shared memory: the publisher lends the caller the sample's memory to
 //! render into, so a frame crosses to every subscriber without a copy.
+//!
+//! iceoryx2 preallocates the camera's whole frame pool when the publisher is created: every
+//! frame that can be in flight at once, [`FramePool`]. The file is sparse (pages are used as
+//! frame slots are first written), but once enough slots have been used a file system too small
+//! for it kills the daemon with SIGBUS, so the publisher checks the free space first.
 
 use std::time::{SystemTime, UNIX_EPOCH};
 
@@ -30,6 +35,94 @@ pub struct FramePlanes<'a> {
     pub depth: &'a mut [u16],
 }
 
+/// Where iceoryx2 keeps its shared-memory segments on Linux.
+pub const SHARED_MEMORY_DIR: &str = "/dev/shm";
+
+/// iceoryx2's own header in front of each frame, bytes (an upper bound: 56 measured with
+/// iceoryx2 0.10 — a 640×480 pool's segment is 52 230 814 bytes for 34 frames).
+const SAMPLE_HEADER_BYTES: usize = 64;
+
+/// Shared memory of the daemon's other services, bytes: control (16 clients' requests and
+/// responses of 16 kB), poses and joint states — 13.3 MB measured with iceoryx2 0.10, rounded up.
+pub const OTHER_SERVICES_BYTES: u64 = 14_000_000;
+
+/// The frames of one camera's service that can be in flight at once, and their size.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FramePool {
+    /// Frames: every subscriber's queue and borrowed frames, plus the publisher's loans
+    /// (`MAX_SUBSCRIBERS × (FRAME_QUEUE + FRAMES_BORROWED) + FRAMES_LOANED`; no history).
+    pub frames: usize,
+    /// Bytes per frame: the planes, the frame header and iceoryx2's header.
+    pub frame_bytes: u64,
+}
+
+impl FramePool {
+    /// The pool of `width × height` frames.
+    pub fn new(width: u32, height: u32) -> Self {
+        FramePool {
+            frames: limits::MAX_SUBSCRIBERS * (limits::FRAME_QUEUE + limits::FRAMES_BORROWED)
+                + limits::FRAMES_LOANED,
+            frame_bytes: (FrameHeaderV1::payload_bytes(width, height)
+                + std::mem::size_of::<FrameHeaderV1>()
+                + SAMPLE_HEADER_BYTES) as u64,
+        }
+    }
+
+    /// Bytes of shared memory the pool takes once every slot has been used.
+    pub fn bytes(&self) -> u64 {
+        self.frames as u64 * self.frame_bytes
+    }
+
+    /// Bytes a daemon with this camera needs in all: the pool and the other services.
+    pub fn daemon_bytes(&self) -> u64 {
+        self.bytes() + OTHER_SERVICES_BYTES
+    }
+
+    /// How the frame count comes about, for messages.
+    pub fn formula() -> String {
+        format!(
+            "{} subscribers × ({} queued + {} borrowed) + {} loaned by the publisher",
+            limits::MAX_SUBSCRIBERS,
+            limits::FRAME_QUEUE,
+            limits::FRAMES_BORROWED,
+            limits::FRAMES_LOANED
+        )
+    }
+
+    /// Checks that `dir` has room for the pool and the daemon's other services.
+    ///
+    /// # Errors
+    /// [`IpcError::SharedMemory`] naming the size needed, the space free and how to raise it.
+    pub fn check_room(&self, service: &str, dir: &std::path::Path) -> Result<(), IpcError> {
+        let Some(free) = free_bytes(dir) else {
+            // Not a file system we can ask (not Linux, or no such folder): iceoryx2 decides.
+            return Ok(());
+        };
+        if free >= self.daemon_bytes() {
+            return Ok(());
+        }
+        Err(IpcError::SharedMemory {
+            service: service.to_owned(),
+            needed: self.daemon_bytes(),
+            free,
+            frames: self.frames,
+            frame: self.frame_bytes,
+            formula: Self::formula(),
+            dir: dir.to_owned(),
+        })
+    }
+}
+
+/// Bytes available to unprivileged writers on the file system holding `dir`.
+pub fn free_bytes(dir: &std::path::Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let path = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    let mut stats: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `path` is NUL-terminated and `stats` is a valid out-pointer.
+    let rc = unsafe { libc::statvfs(path.as_ptr(), &mut stats) };
+    (rc == 0).then(|| stats.f_bavail as u64 * stats.f_frsize as u64)
+}
+
 /// Publishes the frames of one camera.
 pub struct FramePublisher {
     service: String,
@@ -39,16 +132,19 @@ pub struct FramePublisher {
 }
 
 impl FramePublisher {
-    /// Creates (or reopens) the camera's service `service` for `width × height` frames.
+    /// Creates (or reopens) the camera's service `service` for `width × height` frames, once
+    /// [`SHARED_MEMORY_DIR`] has room for its [`FramePool`].
     ///
     /// # Errors
-    /// iceoryx2 refuses the service or the publisher.
+    /// Too little shared memory, or iceoryx2 refuses the service or the publisher.
     pub fn new(node: &Node<Ipc>, service: &str, width: u32, height: u32) -> Result<Self, IpcError> {
+        FramePool::new(width, height)
+            .check_room(service, std::path::Path::new(SHARED_MEMORY_DIR))?;
         let factory = rgbd_service(node, service, true)?;
         let publisher = factory
             .publisher_builder()
             .initial_max_slice_len(FrameHeaderV1::payload_bytes(width, height))
-            .max_loaned_samples(2)
+            .max_loaned_samples(limits::FRAMES_LOANED)
             .create()
             .map_err(|e| service_error(service, "publisher", e))?;
         Ok(FramePublisher {
@@ -168,5 +264,53 @@ impl FrameSubscriber {
             .receive()
             .map_err(|e| service_error(&self.service, "receive", e))?
             .map(|sample| ReceivedFrame { sample }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The pool of a 640×480 camera: 34 frames of the planes and headers (the segment iceoryx2
+    /// made for it measured 52 230 814 bytes, within this bound by 258).
+    #[test]
+    fn the_pool_holds_every_frame_in_flight() {
+        let pool = FramePool::new(640, 480);
+        assert_eq!(pool.frames, 8 * (2 + 2) + 2);
+        assert_eq!(pool.frame_bytes, 640 * 480 * 5 + 144 + 64);
+        assert_eq!(pool.bytes(), 52_231_072);
+    }
+
+    /// A pool larger than the file system's free space is refused with the size it needs and
+    /// the space there is; a folder that cannot be asked is left to iceoryx2.
+    #[test]
+    fn too_little_shared_memory_is_a_clear_error() {
+        let dir = std::env::temp_dir();
+        let free = free_bytes(&dir).expect("the temporary folder's file system answers");
+        let pool = FramePool {
+            frames: 34,
+            frame_bytes: free / 10 + 1,
+        };
+        let err = pool
+            .check_room("physcell/c/camera/wrist/rgbd", &dir)
+            .unwrap_err();
+        let text = err.to_string();
+        assert!(
+            matches!(err, IpcError::SharedMemory { needed, .. } if needed > free),
+            "{text}"
+        );
+        assert!(
+            text.contains("--shm-size") && text.contains("34 frames"),
+            "{text}"
+        );
+        let small = FramePool {
+            frames: 1,
+            frame_bytes: 1,
+        };
+        assert!(small.check_room("s", &dir).is_ok());
+        assert!(
+            pool.check_room("s", std::path::Path::new("/nonexistent/shm"))
+                .is_ok()
+        );
     }
 }

@@ -41,6 +41,33 @@ pub enum IpcError {
         /// iceoryx2's reason.
         reason: String,
     },
+    /// The shared-memory file system cannot hold the frame pool.
+    #[error(
+        "{service}: the daemon needs {needed_mb:.0} MB of shared memory (its RGB-D frame pool, \
+         {frames} frames of {frame_mb:.2} MB: {formula}; and 14 MB for its other services) but \
+         {dir} has {free_mb:.0} MB free; give it more (Docker: `--shm-size=256m`; a host: \
+         `mount -o remount,size=1G /dev/shm`)",
+        needed_mb = *needed as f64 / 1e6,
+        frame_mb = *frame as f64 / 1e6,
+        free_mb = *free as f64 / 1e6,
+        dir = dir.display()
+    )]
+    SharedMemory {
+        /// The frame service.
+        service: String,
+        /// Bytes the pool takes.
+        needed: u64,
+        /// Bytes free there.
+        free: u64,
+        /// Frames in the pool.
+        frames: usize,
+        /// Bytes per frame.
+        frame: u64,
+        /// How the frame count comes about.
+        formula: String,
+        /// The file system checked.
+        dir: std::path::PathBuf,
+    },
     /// No daemon answers on the control service.
     #[error("no physcelld serves cell {cell:?} (service {service} has no server)")]
     NoDaemon {
@@ -185,6 +212,8 @@ pub mod limits {
     pub const FRAME_QUEUE: usize = 2;
     /// Frames a subscriber may hold at once.
     pub const FRAMES_BORROWED: usize = 2;
+    /// Frames the publisher may have loaned at once (one being rendered, one being sent).
+    pub const FRAMES_LOANED: usize = 2;
     /// Joint-state samples a subscriber's queue holds (0.1 s at 500 Hz).
     pub const JOINT_QUEUE: usize = 50;
     /// Control clients.
@@ -206,7 +235,6 @@ pub fn rgbd_service(
         .user_header::<FrameHeaderV1>();
     if create {
         builder
-            .payload_alignment(Alignment::new(8).expect("8 is a power of two"))
             .enable_safe_overflow(true)
             .max_subscribers(limits::MAX_SUBSCRIBERS)
             .subscriber_max_buffer_size(limits::FRAME_QUEUE)

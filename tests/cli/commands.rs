@@ -342,6 +342,39 @@ fn the_cell_comes_from_physcell_cell_when_not_given() {
     assert_eq!(code, Some(0), "{err}");
 }
 
+/// `doctor` reports the engine, the cell, the shared memory against the frame pool; a library
+/// named by `PHYSCELL_ORT_LIB` that is not ONNX Runtime is reported with its path, and tract
+/// is the engine when asked for.
+#[test]
+fn doctor_reports_the_engine_the_cell_and_shared_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let fake = dir.path().join("libonnxruntime.so");
+    std::fs::write(&fake, b"not a library").unwrap();
+    let doctor = |env: &[(&str, &str)]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_physcell"))
+            .args(["doctor", "--json"])
+            .envs(env.iter().copied())
+            .current_dir(repo())
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(0));
+        json(&String::from_utf8_lossy(&out.stdout))
+    };
+    let report = doctor(&[("PHYSCELL_ONNX_BACKEND", "tract")]);
+    assert_eq!(report["onnx"]["engine"], "tract");
+    assert_eq!(report["cell"]["name"], "sim-cell");
+    let shm = &report["shared_memory"];
+    assert_eq!(shm["frame_pool_bytes"], 34 * (640 * 480 * 5 + 144 + 64));
+    assert_eq!(
+        shm["enough"],
+        serde_json::json!(shm["free_bytes"].as_u64().unwrap() >= 52_231_072 + 14_000_000)
+    );
+    let report = doctor(&[("PHYSCELL_ORT_LIB", fake.to_str().unwrap())]);
+    assert_eq!(report["onnx"]["engine"], serde_json::Value::Null);
+    let error = report["onnx"]["error"].as_str().unwrap();
+    assert!(error.contains(fake.to_str().unwrap()), "{error}");
+}
+
 #[test]
 fn dataset_generate_then_check_and_a_refused_resume() {
     let dir = tempfile::tempdir().unwrap();
