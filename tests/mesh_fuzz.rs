@@ -90,7 +90,7 @@ struct Corpus {
 fn corpus() -> &'static Corpus {
     static CORPUS: OnceLock<Corpus> = OnceLock::new();
     CORPUS.get_or_init(|| {
-        let data = common::shared_data();
+        let data = common::vendored();
         let linemod = data.join("linemod/obj_models/obj_01/obj_01.ply");
         let mesh = load_mesh(&linemod).unwrap().mesh;
         let dir = tempfile::tempdir().unwrap();

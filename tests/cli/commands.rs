@@ -44,7 +44,7 @@ fn fk_json_prints_link_and_row_major_matrix() {
 
 #[test]
 fn ik_json_round_trips_fk_on_a_corpus_robot() {
-    let urdf = shared_data().join("urdf/kuka_iiwa14.urdf");
+    let urdf = vendored().join("urdf/kuka_iiwa14.urdf");
     let urdf = urdf.to_str().unwrap();
     let (_, out, _) = physcell(&[
         "robot",
@@ -129,7 +129,7 @@ fn bad_arguments_are_clear_errors() {
 
 #[test]
 fn info_lists_joints_and_warnings() {
-    let urdf = shared_data().join("urdf/pybullet_panda.urdf");
+    let urdf = vendored().join("urdf/pybullet_panda.urdf");
     let (code, out, _) = physcell(&["robot", "info", "--urdf", urdf.to_str().unwrap(), "--json"]);
     assert_eq!(code, 0);
     let v = json(&out);

@@ -12,9 +12,32 @@ pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// `../shared/data`, the corpus of real robots and meshes from other projects.
-pub fn shared_data() -> PathBuf {
-    repo().join("../shared/data")
+/// `tests/data`: the part of the corpus the repository carries (every URDF, LINEMOD's
+/// `obj_01`, two APC objects; see its SOURCES.md).
+pub fn vendored() -> PathBuf {
+    repo().join("tests/data")
+}
+
+/// `../shared/data`, the whole corpus of real robots and meshes from other projects, when it
+/// is beside the repository. Without it a test that needs it prints one line and skips (the
+/// caller returns on `None`); with `PHYSCELL_REQUIRE_CORPUS` set (as `.ci/run` does) a missing
+/// corpus fails the test instead.
+pub fn full_corpus(what: &str) -> Option<PathBuf> {
+    let dir = repo().join("../shared/data");
+    if dir.is_dir() {
+        return Some(dir);
+    }
+    assert!(
+        std::env::var_os("PHYSCELL_REQUIRE_CORPUS").is_none(),
+        "PHYSCELL_REQUIRE_CORPUS is set but {} is missing",
+        dir.display()
+    );
+    eprintln!(
+        "skipping {what}: it needs the full test corpus at {} (all APC 2016 and LINEMOD models; \
+         see tests/data/SOURCES.md for where they come from)",
+        dir.display()
+    );
+    None
 }
 
 /// The six real URDFs of the test corpus.
@@ -28,7 +51,7 @@ pub fn urdf_corpus() -> Vec<PathBuf> {
         "pybullet_xarm6.urdf",
     ]
     .iter()
-    .map(|f| shared_data().join("urdf").join(f))
+    .map(|f| vendored().join("urdf").join(f))
     .collect()
 }
 
@@ -58,9 +81,9 @@ pub fn random_configuration(model: &RobotModel, rng: &mut ChaCha8Rng) -> Vec<f64
         })
         .collect()
 }
-/// The 16 APC 2016 object folders, sorted.
-pub fn apc_objects() -> Vec<PathBuf> {
-    sorted_dirs(&shared_data().join("apc2016/obj_models"))
+/// The 16 APC 2016 object folders of the full corpus, sorted.
+pub fn apc_objects(corpus: &Path) -> Vec<PathBuf> {
+    sorted_dirs(&corpus.join("apc2016/obj_models"))
 }
 
 /// The OBJ file of an APC object folder.
@@ -69,9 +92,9 @@ pub fn apc_obj(dir: &Path) -> PathBuf {
     dir.join(format!("{name}.obj"))
 }
 
-/// The 15 LINEMOD PLY files, sorted.
-pub fn linemod_models() -> Vec<PathBuf> {
-    sorted_dirs(&shared_data().join("linemod/obj_models"))
+/// The 15 LINEMOD PLY files of the full corpus, sorted.
+pub fn linemod_models(corpus: &Path) -> Vec<PathBuf> {
+    sorted_dirs(&corpus.join("linemod/obj_models"))
         .into_iter()
         .map(|d| {
             let name = d.file_name().unwrap().to_string_lossy().to_string();

@@ -140,7 +140,9 @@ fn library_loads_real_sized_watertight_textured_objects() {
     let mut sorted = ids.clone();
     sorted.sort();
     assert_eq!(sorted, (1..=12).collect::<Vec<_>>());
-    let apc = crate::common::shared_data().join("apc2016/obj_models");
+    // The built-in objects' sizes are checked against the APC models they stand for.
+    let apc = crate::common::full_corpus("the built-in objects' sizes against the APC models")
+        .map(|c| c.join("apc2016/obj_models"));
     for object in objects {
         let name = object.name.as_str();
         let mesh = &object.mesh;
@@ -166,16 +168,18 @@ fn library_loads_real_sized_watertight_textured_objects() {
             "{name}"
         );
         // Real dimensions: those of the APC model, within 1.5 mm on each side.
-        let apc_name = APC_NAMES.iter().find(|(n, _)| *n == name).unwrap().1;
-        let apc_mesh = load_mesh(crate::common::apc_obj(&apc.join(apc_name)))
-            .unwrap()
-            .mesh;
-        let (ours, theirs) = (sorted_extents(mesh), sorted_extents(&apc_mesh));
-        for k in 0..3 {
-            assert!(
-                (ours[k] - theirs[k]).abs() < 0.0015,
-                "{name}: {ours:?} vs APC {theirs:?}"
-            );
+        if let Some(apc) = &apc {
+            let apc_name = APC_NAMES.iter().find(|(n, _)| *n == name).unwrap().1;
+            let apc_mesh = load_mesh(crate::common::apc_obj(&apc.join(apc_name)))
+                .unwrap()
+                .mesh;
+            let (ours, theirs) = (sorted_extents(mesh), sorted_extents(&apc_mesh));
+            for k in 0..3 {
+                assert!(
+                    (ours[k] - theirs[k]).abs() < 0.0015,
+                    "{name}: {ours:?} vs APC {theirs:?}"
+                );
+            }
         }
         // Triangle budgets: boxes a few hundred, round things 1-4k.
         let n = mesh.triangles.len();

@@ -45,7 +45,10 @@ fn all_apc_objects_load_with_texture_or_warned_flat_colour() {
         "jane_eyre_dvd",
         "laugh_out_loud_joke_book",
     ];
-    let dirs = crate::common::apc_objects();
+    let Some(corpus) = crate::common::full_corpus("the 16 APC objects") else {
+        return;
+    };
+    let dirs = crate::common::apc_objects(&corpus);
     assert_eq!(dirs.len(), 16);
     for dir in dirs {
         let path = crate::common::apc_obj(&dir);
@@ -115,7 +118,10 @@ const BOP_LM_DIAMETERS_MM: [f64; 15] = [
 
 #[test]
 fn all_linemod_models_load_with_vertex_colours_and_bop_diameters() {
-    let models = crate::common::linemod_models();
+    let Some(corpus) = crate::common::full_corpus("the 15 LINEMOD models") else {
+        return;
+    };
+    let models = crate::common::linemod_models(&corpus);
     assert_eq!(models.len(), 15);
     for (path, bop_diameter) in models.iter().zip(BOP_LM_DIAMETERS_MM) {
         let loaded = load_mesh(path).unwrap_or_else(|e| panic!("{e}"));
@@ -151,7 +157,10 @@ fn all_linemod_models_load_with_vertex_colours_and_bop_diameters() {
 fn two_texture_obj_keeps_every_vertex_colour_through_the_atlas() {
     use physcell::geometry::mesh_io::load_png;
     use physcell::geometry::mesh_ops::sample_texture;
-    let dir = crate::common::shared_data().join("apc2016/obj_models/scotch_duct_tape");
+    let Some(corpus) = crate::common::full_corpus("the scotch tape's two textures") else {
+        return;
+    };
+    let dir = corpus.join("apc2016/obj_models/scotch_duct_tape");
     let path = dir.join("scotch_duct_tape.obj");
     let mesh = load_mesh(&path).unwrap().mesh;
     let textures = [0, 1]

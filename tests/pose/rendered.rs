@@ -189,9 +189,12 @@ fn linemod_and_apc_meshes_are_recovered_from_rendered_views() {
     use physcell::sim::scene::PlacedObject;
     use std::sync::Arc;
 
+    let Some(corpus) = crate::common::full_corpus("real models rendered in the cell") else {
+        return;
+    };
     let f = fixture();
-    let linemod = crate::common::linemod_models();
-    let apc = crate::common::apc_objects();
+    let linemod = crate::common::linemod_models(&corpus);
+    let apc = crate::common::apc_objects(&corpus);
     let paths = [
         linemod[0].clone(),
         linemod[7].clone(),

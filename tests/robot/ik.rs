@@ -43,7 +43,7 @@ fn redundant_arms_solve_too() {
         "pybullet_panda.urdf",
         "pybullet_xarm6.urdf",
     ] {
-        let (_, model) = load(&shared_data().join("urdf").join(file));
+        let (_, model) = load(&vendored().join("urdf").join(file));
         let tip = model.default_tip();
         let solver = IkSolver::new(&model, tip);
         let mut rng = rng(11);

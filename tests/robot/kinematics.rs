@@ -116,7 +116,7 @@ fn every_link_of_every_corpus_robot_matches_k() {
 
 #[test]
 fn single_link_fk_equals_whole_tree_fk() {
-    let (_, model) = load(&shared_data().join("urdf/pybullet_panda.urdf"));
+    let (_, model) = load(&vendored().join("urdf/pybullet_panda.urdf"));
     let mut rng = rng(3);
     let q = random_configuration(&model, &mut rng);
     let all = model.link_poses(&q);

@@ -45,7 +45,7 @@ fn default_tips_are_the_arm_ends() {
         ("pybullet_xarm6.urdf", "link6"),
     ];
     for (file, tip) in expect {
-        let (_, model) = load(&shared_data().join("urdf").join(file));
+        let (_, model) = load(&vendored().join("urdf").join(file));
         assert_eq!(model.link_name(model.default_tip()), tip, "{file}");
     }
 }
