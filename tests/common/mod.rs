@@ -32,7 +32,11 @@ pub fn full_corpus(what: &str) -> Option<PathBuf> {
         "PHYSCELL_REQUIRE_CORPUS is set but {} is missing",
         dir.display()
     );
-    eprintln!(
+    // Straight to the process's stderr, not through `eprintln!`: the test harness captures
+    // that for passing tests, and the skip must show in a plain `cargo test`.
+    use std::io::Write;
+    let _ = writeln!(
+        std::io::stderr(),
         "skipping {what}: it needs the full test corpus at {} (all APC 2016 and LINEMOD models; \
          see tests/data/SOURCES.md for where they come from)",
         dir.display()
