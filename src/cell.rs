@@ -14,8 +14,8 @@ use crate::config::{CellConfig, ConfigError, Domain, load_cell_config};
 use crate::geometry::Support;
 use crate::robot::{
     Arm, CollisionChecker, CollisionModel, IkOptions, IkSolver, JointTrajectory, LinkId,
-    MotionLimits, MotionPlanner, Obstacle, PlanError, PlanOptions, RobotModel, TrajectoryGenerator,
-    UrdfError, ValidatedUrdf, load_urdf,
+    MotionLimits, MotionPlanner, Obstacle, PackageResolver, PlanError, PlanOptions, RobotModel,
+    TrajectoryGenerator, UrdfError, ValidatedUrdf, load_urdf_with,
 };
 
 /// What went wrong loading a cell.
@@ -87,7 +87,8 @@ impl Cell {
     /// Loads and checks a cell file (e.g. `sim/cell.toml`).
     pub fn load(path: &Path) -> Result<Cell, CellError> {
         let config = load_cell_config(path)?;
-        let urdf = load_urdf(&config.robot.urdf)?;
+        let packages = PackageResolver::from_env(config.robot.packages.clone());
+        let urdf = load_urdf_with(&config.robot.urdf, &packages)?;
         let robot = RobotModel::from_urdf(&urdf);
         let cfg_path = config.path.clone();
         let no_link = |field: &str, name: &str| {

@@ -52,6 +52,11 @@ pub struct RobotConfig {
     pub gripper_joint: String,
     /// The arm's home configuration (rad), one value per arm joint.
     pub home: Vec<f64>,
+    /// Where the URDF's `package://` meshes are: package name → folder, relative to the cell
+    /// file (looked at before `ROS_PACKAGE_PATH`, `AMENT_PREFIX_PATH` and the folders above
+    /// the URDF).
+    #[serde(default)]
+    pub packages: std::collections::BTreeMap<String, PathBuf>,
 }
 
 /// `[motion]`: limits for trajectory generation and the control loop.
@@ -431,6 +436,9 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
 
     let mut robot = file.robot;
     robot.urdf = resolve_beside(&path, &robot.urdf);
+    for folder in robot.packages.values_mut() {
+        *folder = resolve_beside(&path, folder);
+    }
     Ok(CellConfig {
         objects_dir: resolve_beside(&path, &file.objects),
         path,

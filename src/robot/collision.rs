@@ -127,15 +127,15 @@ pub struct CollisionModel {
 }
 
 impl CollisionModel {
-    /// Collects the primitive collision shapes of a URDF (meshes are skipped; the URDF loader
-    /// already warned about them) and the static obstacles.
+    /// Collects the collision shapes of a URDF (primitives, and the convex hulls of the meshes
+    /// its loader read; it warned about the others) and the static obstacles.
     pub fn new(model: &RobotModel, urdf: &ValidatedUrdf, obstacles: Vec<Obstacle>) -> Self {
         let mut shapes = Vec::new();
         for link in &urdf.robot.links {
             let id = model.link_id(&link.name).expect("validated link");
             for c in &link.collision {
                 let origin = isometry_from_xyz_rpy(c.origin.xyz.0, c.origin.rpy.0);
-                if let Some((shape, fix, radius)) = primitive(&c.geometry) {
+                if let Some((shape, fix, radius)) = link_shape(&c.geometry, urdf) {
                     shapes.push(LinkShape {
                         link: id,
                         origin: origin * fix,
@@ -387,13 +387,14 @@ fn closer_than(p1: &Pose, s1: &SharedShape, p2: &Pose, s2: &SharedShape, margin:
 
 fn intersects(p1: &Pose, s1: &SharedShape, p2: &Pose, s2: &SharedShape) -> bool {
     // Primitive pairs are all supported by parry's default dispatcher; an unsupported pair
-    // would be a programming error in `primitive`, so treat it as a collision (fail safe).
+    // would be a programming error in `link_shape`, so treat it as a collision (fail safe).
     query::intersection_test(p1, s1.as_ref(), p2, s2.as_ref()).map_or(true, |r| r.intersecting)
 }
 
-/// The parry shape for a URDF primitive, the fix-up transform from URDF's to parry's axis
-/// convention, and a bounding radius. `None` for meshes.
-fn primitive(g: &Geometry) -> Option<(SharedShape, Isometry3<f64>, f64)> {
+/// The parry shape for a URDF collision element, the fix-up transform from URDF's to parry's
+/// axis convention, and a bounding radius: a primitive, or the convex hull of a mesh the URDF
+/// loader read (`None` for one it could not, which it warned about).
+fn link_shape(g: &Geometry, urdf: &ValidatedUrdf) -> Option<(SharedShape, Isometry3<f64>, f64)> {
     let z_to_y = isometry_from_xyz_rpy([0.0; 3], [std::f64::consts::FRAC_PI_2, 0.0, 0.0]);
     Some(match g {
         Geometry::Box { size } => {
@@ -423,7 +424,30 @@ fn primitive(g: &Geometry) -> Option<(SharedShape, Isometry3<f64>, f64)> {
             Isometry3::identity(),
             *radius,
         ),
-        Geometry::Mesh { .. } => return None,
+        Geometry::Mesh { filename, scale } => {
+            let mesh = urdf.collision_meshes.get(filename)?;
+            let k = scale.map_or([1.0; 3], |s| s.0);
+            let points: Vec<parry3d::math::Vector> = mesh
+                .points
+                .iter()
+                .map(|p| {
+                    parry3d::math::Vector::new(
+                        (f64::from(p[0]) * k[0]) as f32,
+                        (f64::from(p[1]) * k[1]) as f32,
+                        (f64::from(p[2]) * k[2]) as f32,
+                    )
+                })
+                .collect();
+            let radius = points
+                .iter()
+                .map(|p| f64::from(p.length()))
+                .fold(0.0, f64::max);
+            (
+                SharedShape::convex_hull(&points)?,
+                Isometry3::identity(),
+                radius,
+            )
+        }
     })
 }
 

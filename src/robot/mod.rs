@@ -6,6 +6,7 @@ pub mod conformance;
 mod ik;
 mod model;
 pub mod motion;
+mod packages;
 mod plan;
 mod urdf;
 
@@ -16,5 +17,9 @@ pub use collision::{Collision, CollisionChecker, CollisionModel, Obstacle};
 pub use ik::{IkOptions, IkSolution, IkSolver};
 pub use model::{LinkId, RobotModel};
 pub use motion::{JointTrajectory, MotionError, MotionLimits, TrajectoryGenerator};
+pub use packages::PackageResolver;
 pub use plan::{MotionPlanner, PlanError, PlanOptions};
-pub use urdf::{UrdfError, UrdfWarning, ValidatedUrdf, load_urdf, parse_urdf};
+pub use urdf::{
+    CollisionMesh, UrdfError, UrdfWarning, ValidatedUrdf, load_urdf, load_urdf_with, parse_urdf,
+    parse_urdf_with,
+};

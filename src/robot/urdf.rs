@@ -3,13 +3,18 @@
 //! urdf-rs parses the XML; everything it accepts is then checked here before anything builds
 //! on it, because a robot description that is structurally wrong (two roots, a joint naming a
 //! missing link, a NaN origin, a mimic of an unknown joint) must be an error that names the
-//! element, never a panic or a silently wrong chain. Missing meshes and `package://` paths are
-//! warnings: kinematics do not need them.
+//! element, never a panic or a silently wrong chain. Mesh files are found through
+//! [`PackageResolver`] (`package://` paths included); collision meshes physcell reads (STL,
+//! OBJ, PLY) become the links' collision shapes, and a mesh that is missing or in another
+//! format is a warning: kinematics do not need it. xacro files are refused with the command
+//! that expands them.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use urdf_rs::{Geometry, JointType, Robot};
+
+use super::packages::PackageResolver;
 
 /// What went wrong loading a URDF.
 #[derive(Debug, thiserror::Error)]
@@ -67,21 +72,71 @@ pub struct ValidatedUrdf {
     pub robot: Robot,
     /// The root link (the one no joint has as child).
     pub root_link: String,
+    /// The collision meshes physcell read, by the `filename` the URDF gives them.
+    pub collision_meshes: BTreeMap<String, CollisionMesh>,
     /// Non-fatal problems.
     pub warnings: Vec<UrdfWarning>,
 }
 
-/// Reads and validates a URDF file.
+/// A collision mesh read from its file: the collision checker uses its convex hull.
+#[derive(Clone)]
+pub struct CollisionMesh {
+    /// The file it was read from.
+    pub path: PathBuf,
+    /// Its vertices, in the mesh's frame and units (the URDF's `scale` is applied later).
+    pub points: Vec<[f32; 3]>,
+}
+
+impl std::fmt::Debug for CollisionMesh {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "CollisionMesh({}, {} points)",
+            self.path.display(),
+            self.points.len()
+        )
+    }
+}
+
+/// Collision mesh formats physcell reads (COLLADA `.dae` is not among them).
+const MESH_EXTENSIONS: [&str; 3] = ["stl", "obj", "ply"];
+
+/// Reads and validates a URDF file, finding packages through the ROS search paths of the
+/// environment and the folders above the file.
 pub fn load_urdf(path: &Path) -> Result<ValidatedUrdf, UrdfError> {
+    load_urdf_with(path, &PackageResolver::from_env(BTreeMap::new()))
+}
+
+/// [`load_urdf`] with `packages` to find `package://` meshes.
+pub fn load_urdf_with(path: &Path, packages: &PackageResolver) -> Result<ValidatedUrdf, UrdfError> {
     let text = std::fs::read_to_string(path).map_err(|source| UrdfError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    parse_urdf(&text, path)
+    parse_urdf_with(&text, path, packages)
 }
 
 /// Parses and validates URDF text; `path` is used in messages and to resolve mesh files.
 pub fn parse_urdf(text: &str, path: &Path) -> Result<ValidatedUrdf, UrdfError> {
+    parse_urdf_with(text, path, &PackageResolver::from_env(BTreeMap::new()))
+}
+
+/// [`parse_urdf`] with `packages` to find `package://` meshes.
+pub fn parse_urdf_with(
+    text: &str,
+    path: &Path,
+    packages: &PackageResolver,
+) -> Result<ValidatedUrdf, UrdfError> {
+    // Expanded URDFs often keep the xacro namespace declaration: its elements are the sign.
+    if path.extension().is_some_and(|e| e == "xacro") || text.contains("<xacro:") {
+        return Err(UrdfError::Invalid {
+            path: path.to_path_buf(),
+            element: "robot".into(),
+            reason: "is a xacro file: expand it to a URDF first, e.g. `xacro FILE > robot.urdf` \
+                     (ROS: `ros-$ROS_DISTRO-xacro`; without ROS: `pip install xacro`)"
+                .into(),
+        });
+    }
     let robot = urdf_rs::read_from_string(text).map_err(|e| UrdfError::Parse {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -169,7 +224,7 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<ValidatedUrdf, UrdfError> {
     validate_mimics(&robot).map_err(|(el, reason)| invalid(el, reason))?;
 
     let mut warnings = Vec::new();
-    let base_dir = path.parent().unwrap_or(Path::new(""));
+    let mut collision_meshes = BTreeMap::new();
     for link in &robot.links {
         for (i, c) in link.collision.iter().enumerate() {
             let el = format!("link {:?} collision {i}", link.name);
@@ -177,18 +232,28 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<ValidatedUrdf, UrdfError> {
                 .and(finite(&c.origin.rpy.0, "origin rpy"))
                 .and(validate_geometry(&c.geometry))
                 .map_err(|reason| invalid(el.clone(), reason))?;
-            if let Some(w) = mesh_warning(&c.geometry, base_dir) {
-                warnings.push(UrdfWarning {
+            let Geometry::Mesh { filename, .. } = &c.geometry else {
+                continue;
+            };
+            match collision_mesh(filename, path, packages) {
+                Ok(file) => {
+                    collision_meshes.insert(filename.clone(), file);
+                }
+                Err(message) => warnings.push(UrdfWarning {
                     element: el,
-                    message: w,
-                });
+                    message: format!("mesh {filename:?}: {message}; geometry skipped"),
+                }),
             }
         }
         for (i, v) in link.visual.iter().enumerate() {
-            if let Some(w) = mesh_warning(&v.geometry, base_dir) {
+            // Visual meshes are not drawn; one that cannot be found is still worth a word.
+            let Geometry::Mesh { filename, .. } = &v.geometry else {
+                continue;
+            };
+            if let Err(message) = packages.resolve(filename, path) {
                 warnings.push(UrdfWarning {
                     element: format!("link {:?} visual {i}", link.name),
-                    message: w,
+                    message: format!("mesh {filename:?}: {message}"),
                 });
             }
         }
@@ -208,6 +273,7 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<ValidatedUrdf, UrdfError> {
         path: path.to_path_buf(),
         robot,
         root_link,
+        collision_meshes,
         warnings,
     })
 }
@@ -270,27 +336,35 @@ fn validate_geometry(g: &Geometry) -> Result<(), String> {
     }
 }
 
-fn mesh_warning(g: &Geometry, base_dir: &Path) -> Option<String> {
-    let Geometry::Mesh { filename, .. } = g else {
-        return None;
-    };
-    if filename.starts_with("package://") {
-        return Some(format!(
-            "mesh {filename:?}: package:// paths are not resolved; geometry skipped"
+/// Collision mesh `filename`, read, when it is found, in a format physcell reads and has
+/// vertices.
+fn collision_mesh(
+    filename: &str,
+    urdf: &Path,
+    packages: &PackageResolver,
+) -> Result<CollisionMesh, String> {
+    let path = packages.resolve(filename, urdf)?;
+    let extension = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_lowercase())
+        .unwrap_or_default();
+    if !MESH_EXTENSIONS.contains(&extension.as_str()) {
+        return Err(format!(
+            "{} is not read (collision meshes: {})",
+            path.display(),
+            MESH_EXTENSIONS.join(", ")
         ));
     }
-    let file = filename.strip_prefix("file://").unwrap_or(filename);
-    let resolved = base_dir.join(file);
-    if !resolved.exists() {
-        return Some(format!(
-            "mesh {:?} not found; geometry skipped",
-            resolved.display()
-        ));
+    let mesh = crate::geometry::mesh_io::load_mesh(&path)
+        .map_err(|e| e.to_string())?
+        .mesh;
+    if mesh.positions.len() < 4 {
+        return Err(format!("{}: fewer than 4 vertices", path.display()));
     }
-    Some(format!(
-        "mesh {:?}: mesh collision geometry is not used yet; geometry skipped",
-        resolved.display()
-    ))
+    Ok(CollisionMesh {
+        path,
+        points: mesh.positions,
+    })
 }
 
 fn check_reachable(robot: &Robot, root: &str) -> Result<(), String> {

@@ -8,6 +8,7 @@ mod common;
 mod backend_conformance;
 mod cartesian;
 mod collision;
+mod description;
 mod ik;
 mod kinematics;
 mod motion;
