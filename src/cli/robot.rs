@@ -174,8 +174,26 @@ fn info(path: &Path, json: bool) -> anyhow::Result<i32> {
         .collect();
     let links: Vec<&str> = model.links.iter().map(|l| l.name.as_str()).collect();
     let warnings: Vec<String> = urdf.warnings.iter().map(|w| w.to_string()).collect();
+    // Collision elements the checker uses: primitives, and meshes the loader read.
+    let elements: Vec<&urdf_rs::Geometry> = urdf
+        .robot
+        .links
+        .iter()
+        .flat_map(|l| l.collision.iter().map(|c| &c.geometry))
+        .collect();
+    let used = elements
+        .iter()
+        .filter(|g| match g {
+            urdf_rs::Geometry::Mesh { filename, .. } => {
+                urdf.collision_meshes.contains_key(filename)
+            }
+            _ => true,
+        })
+        .count();
     if json {
-        let out = json!({"name": model.name, "root": urdf.root_link, "default_link": model.link_name(tip), "dof": model.dof(), "joints": joints, "links": links, "warnings": warnings});
+        let out = json!({"name": model.name, "root": urdf.root_link, "default_link": model.link_name(tip), "dof": model.dof(), "joints": joints, "links": links,
+                         "collision": {"elements": elements.len(), "used": used, "meshes_read": urdf.collision_meshes.len()},
+                         "warnings": warnings});
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!(
@@ -185,6 +203,16 @@ fn info(path: &Path, json: bool) -> anyhow::Result<i32> {
             model.dof(),
             urdf.root_link,
             model.link_name(tip)
+        );
+        println!(
+            "  collision: {used} of {} shapes checked ({} meshes read){}",
+            elements.len(),
+            urdf.collision_meshes.len(),
+            if used < elements.len() {
+                " — the others are skipped: see the warnings"
+            } else {
+                ""
+            }
         );
         for v in &model.variables {
             println!(

@@ -124,6 +124,11 @@ fn a_ur_description_layout_keeps_every_collision_shape_and_plans_are_checked() {
         loaded.warnings
     );
     assert!(loaded.warnings.is_empty(), "{:?}", loaded.warnings);
+    let (code, info, err) =
+        physcell(&["robot", "info", "--urdf", urdf.to_str().unwrap(), "--json"]);
+    assert_eq!(code, 0, "{err}");
+    let collision = &serde_json::from_str::<serde_json::Value>(&info).unwrap()["collision"];
+    assert_eq!(collision["used"], meshes, "{collision}");
 
     // The same motion into the resting area as with our primitive shapes is refused.
     let into_the_table = "3.14159,0.8,0,-1.5708,-1.5708,0";
@@ -166,6 +171,9 @@ fn a_ur_description_layout_keeps_every_collision_shape_and_plans_are_checked() {
     std::fs::remove_dir_all(dir.path().join("ur_description/meshes")).unwrap();
     let bare = physcell::robot::load_urdf(&urdf).unwrap();
     assert_eq!(bare.warnings.len(), meshes);
+    let (_, info, _) = physcell(&["robot", "info", "--urdf", urdf.to_str().unwrap(), "--json"]);
+    let collision = &serde_json::from_str::<serde_json::Value>(&info).unwrap()["collision"];
+    assert_eq!(collision["used"], 0, "{collision}");
     assert!(
         bare.warnings[0].message.contains("not found"),
         "{}",
