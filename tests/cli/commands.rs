@@ -757,3 +757,79 @@ fn estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes() {
         assert!(err.contains(message), "{err}");
     }
 }
+
+/// `objects import`: a millimetre STL box is read as millimetres, gets its three half turns,
+/// and loads in the library beside a metre LINEMOD model; the wrong units and a taken name are
+/// refused, and nothing is left behind by a refusal.
+#[test]
+fn objects_import_checks_units_finds_symmetries_and_the_library_loads_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let library = dir.path().join("lib");
+    let stl = dir.path().join("box_mm.stl");
+    let mesh = physcell::geometry::primitives::box_mesh([100.0, 50.0, 30.0], [200, 200, 200]);
+    let triangles: Vec<stl_io::Triangle> = mesh
+        .triangles
+        .iter()
+        .map(|t| stl_io::Triangle {
+            normal: stl_io::Normal::new([0.0; 3]),
+            vertices: t.map(|i| stl_io::Vertex::new(mesh.positions[i as usize])),
+        })
+        .collect();
+    stl_io::write_stl(&mut std::fs::File::create(&stl).unwrap(), triangles.iter()).unwrap();
+    let import = |mesh: &std::path::Path, name: &str, units: &str| {
+        physcell(&[
+            "objects",
+            "import",
+            mesh.to_str().unwrap(),
+            "--name",
+            name,
+            "--units",
+            units,
+            "--library",
+            library.to_str().unwrap(),
+            "--json",
+        ])
+    };
+    let (code, out, err) = import(&stl, "tote_box", "auto");
+    assert_eq!(code, 0, "{err}");
+    let imported = json(&out);
+    assert_eq!(imported["scale"], 0.001);
+    let size: Vec<f64> = imported["size_m"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    for (got, want) in size.iter().zip([0.1, 0.05, 0.03]) {
+        assert!((got - want).abs() < 1e-6, "{size:?}");
+    }
+    assert_eq!(imported["symmetries_discrete"], 3, "{imported}");
+    let linemod = vendored().join("linemod/obj_models/obj_01/obj_01.ply");
+    let (code, out, err) = import(&linemod, "ape", "auto");
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(json(&out)["id"], 2);
+    let library_now = physcell::objects::ObjectLibrary::load(&library).unwrap();
+    let ape = library_now.by_name("ape").unwrap();
+    assert!(
+        (ape.diameter - 0.1021).abs() < 0.001,
+        "LINEMOD's diameter: {}",
+        ape.diameter
+    );
+    assert_eq!(
+        library_now
+            .by_name("tote_box")
+            .unwrap()
+            .symmetries
+            .discrete
+            .len(),
+        3
+    );
+
+    let (code, _, err) = import(&stl, "tote_box_m", "m");
+    assert_eq!(code, 2);
+    assert!(err.contains("--units mm"), "{err}");
+    assert!(!library.join("tote_box_m").exists());
+    let (code, _, err) = import(&stl, "ape", "auto");
+    assert_eq!(code, 2);
+    assert!(err.contains("choose another --name"), "{err}");
+}

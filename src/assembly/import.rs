@@ -1,0 +1,294 @@
+//! A user's mesh made a library object: `physcell objects import`. The mesh is read (OBJ with
+//! its texture, PLY, STL), its units checked against a plausible object size, its shape
+//! symmetries found (the tangent-plane test `eval --symmetries shape` uses), and the object's
+//! folder written (`mesh.ply`, its texture, `object.toml`); the library is then loaded again,
+//! which validates the new object, and its convex decomposition computed into the cache.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Isometry3;
+
+use super::{JobError, at};
+use crate::geometry::mesh::Mesh;
+use crate::geometry::mesh_io::{
+    LoadOptions, PlyFormat, encode_png, load_mesh_with, write_atomically, write_ply_textured,
+};
+use crate::geometry::mesh_ops::MeshOps;
+use crate::objects::{ObjectId, ObjectLibrary, Symmetries};
+use crate::physics::{ConvexCache, ObjectSet};
+use crate::pose::shape_symmetry::shape_symmetries;
+
+/// The units of the mesh file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Units {
+    /// Metres.
+    Metres,
+    /// Millimetres (BOP models, most CAD exports).
+    Millimetres,
+    /// Millimetres when the largest side would otherwise exceed [`LARGEST_OBJECT`] m.
+    Auto,
+}
+
+/// Smallest side of the bounding box an object may have, m: below, the units are wrong.
+pub const SMALLEST_OBJECT: f64 = 0.005;
+/// Largest side, m: a pick-and-place object is not bigger.
+pub const LARGEST_OBJECT: f64 = 2.0;
+
+/// Density the mass is estimated with when none is given, kg/m³ (boxed goods, light bottles).
+const DEFAULT_DENSITY: f64 = 400.0;
+
+/// How to import.
+#[derive(Debug, Clone)]
+pub struct ImportOptions {
+    /// The object's name (its folder and detector class).
+    pub name: String,
+    /// The mesh file's units.
+    pub units: Units,
+    /// Mass, kg; estimated from the volume when `None`.
+    pub mass: Option<f64>,
+    /// Coulomb friction.
+    pub friction: f64,
+}
+
+/// What was imported.
+#[derive(Debug, Clone)]
+pub struct Imported {
+    /// The object's folder.
+    pub folder: PathBuf,
+    /// Its id (one more than the library's largest).
+    pub id: ObjectId,
+    /// The factor the file's coordinates were multiplied by (1 or 0.001).
+    pub scale: f64,
+    /// Bounding-box sides, m.
+    pub size: [f64; 3],
+    /// Mass, kg, and whether it was estimated.
+    pub mass: (f64, bool),
+    /// The symmetries written (found from the shape).
+    pub symmetries: Symmetries,
+    /// The shape's discrete turns were found but left out: they did not form a group within
+    /// the library's tolerance (add them to object.toml by hand).
+    pub turns_dropped: bool,
+}
+
+/// Imports `mesh` into the library at `library` (created when new).
+///
+/// # Errors
+/// The step that failed and why: an unreadable mesh, an implausible size, a name the library
+/// has, an invalid object.
+pub fn import_object(
+    mesh: &Path,
+    library: &Path,
+    options: &ImportOptions,
+) -> Result<Imported, JobError> {
+    let folder = library.join(&options.name);
+    if folder.exists() {
+        return Err(at("the object's folder")(format!(
+            "{} exists: choose another --name",
+            folder.display()
+        )));
+    }
+    let existing = if library.is_dir() {
+        ObjectLibrary::load(library).map_err(at("the library"))?
+    } else {
+        ObjectLibrary::from_models(Vec::new()).map_err(at("the library"))?
+    };
+    let id = ObjectId(existing.objects().iter().map(|o| o.id.0).max().unwrap_or(0) + 1);
+
+    let read = |scale: f32| {
+        load_mesh_with(
+            mesh,
+            &LoadOptions {
+                scale,
+                ..LoadOptions::default()
+            },
+        )
+        .map(|l| l.mesh)
+        .map_err(at("the mesh"))
+    };
+    let raw = read(1.0)?;
+    let largest = |m: &Mesh| {
+        m.bounds()
+            .map_or(0.0, |b| b.extents().iter().copied().fold(0.0, f64::max))
+    };
+    let scale = match options.units {
+        Units::Metres => 1.0,
+        Units::Millimetres => 0.001,
+        Units::Auto if largest(&raw) > LARGEST_OBJECT => 0.001,
+        Units::Auto => 1.0,
+    };
+    let model = if scale == 1.0 {
+        raw
+    } else {
+        read(scale as f32)?
+    };
+    let extents = model
+        .bounds()
+        .map(|b| b.extents())
+        .ok_or_else(|| at("the mesh")("it has no vertices"))?;
+    let size = [extents.x, extents.y, extents.z];
+    let (lo, hi) = (
+        size.iter().copied().fold(f64::MAX, f64::min),
+        largest(&model),
+    );
+    if lo < SMALLEST_OBJECT || hi > LARGEST_OBJECT {
+        return Err(at("the mesh's units")(format!(
+            "read as {}, it is {:.4} × {:.4} × {:.4} m: an object's sides lie between {SMALLEST_OBJECT} \
+             and {LARGEST_OBJECT} m — give --units mm or --units m",
+            if scale == 1.0 {
+                "metres"
+            } else {
+                "millimetres"
+            },
+            size[0],
+            size[1],
+            size[2]
+        )));
+    }
+    let symmetries = file_symmetries(&model);
+    let mass = match options.mass {
+        Some(m) => (m, false),
+        None => (volume(&model) * DEFAULT_DENSITY, true),
+    };
+
+    std::fs::create_dir_all(&folder).map_err(at("the object's folder"))?;
+    let texture = match (&model.texture, &model.uvs) {
+        (Some(texture), Some(_)) => {
+            let path = folder.join("texture.png");
+            let png = encode_png(texture).map_err(at("the texture"))?;
+            write_atomically(&path, |w| w.write_all(&png)).map_err(at("the texture"))?;
+            Some("texture.png")
+        }
+        _ => None,
+    };
+    write_ply_textured(
+        &folder.join("mesh.ply"),
+        &model,
+        PlyFormat::BinaryLittleEndian,
+        1.0,
+        texture,
+    )
+    .map_err(at("writing the mesh"))?;
+    // The library's own validation of what was written, then the convex decomposition. The
+    // shape's turns are found within a tolerance; when they do not form a group as exactly as
+    // the library checks, they are left out (and said so) rather than the object refused.
+    let toml_path = folder.join("object.toml");
+    let mut symmetries = symmetries;
+    let mut turns_dropped = false;
+    let check = loop {
+        let toml = object_toml(mesh, id, options, mass, size, &symmetries, turns_dropped);
+        if let Err(e) = write_atomically(&toml_path, |w| w.write_all(toml.as_bytes())) {
+            break Err(at("object.toml")(e));
+        }
+        match ObjectLibrary::load(library) {
+            Err(e) if !turns_dropped && !symmetries.discrete.is_empty() => {
+                tracing::warn!("{e}: writing the object without its discrete symmetries");
+                symmetries.discrete.clear();
+                turns_dropped = true;
+            }
+            Err(e) => break Err(at("the new object")(e)),
+            Ok(l) => {
+                break ObjectSet::new(&l, &ConvexCache::default_location())
+                    .map(|_| ())
+                    .map_err(at("the convex decomposition"));
+            }
+        }
+    };
+    if let Err(e) = check {
+        // Nothing half-written stays in the user's library.
+        let _ = std::fs::remove_dir_all(&folder);
+        return Err(e);
+    }
+    Ok(Imported {
+        folder,
+        id,
+        scale,
+        size,
+        mass,
+        symmetries,
+        turns_dropped,
+    })
+}
+
+/// The shape's symmetries in `object.toml`'s form: an axis of revolution as the continuous
+/// one (the sampled turns about it left out), every other turn as a discrete one.
+fn file_symmetries(mesh: &Mesh) -> Symmetries {
+    let found = shape_symmetries(mesh, 0.002);
+    let mut symmetries = found.joined_with(&Symmetries::default());
+    if let Some(axis) = symmetries.continuous.first().map(|c| c.axis) {
+        symmetries
+            .discrete
+            .retain(|m| (m.rotation * axis.into_inner()).dot(&axis) < 1.0 - 1e-6);
+    }
+    symmetries
+}
+
+/// The enclosed volume (m³) of a closed mesh; its bounding box's half for an open one.
+fn volume(mesh: &Mesh) -> f64 {
+    let p = |i: u32| nalgebra::Vector3::from(mesh.positions[i as usize].map(f64::from));
+    let signed: f64 = mesh
+        .triangles
+        .iter()
+        .map(|t| p(t[0]).dot(&p(t[1]).cross(&p(t[2]))) / 6.0)
+        .sum();
+    let boxed = mesh.bounds().map_or(0.0, |b| b.extents().product());
+    if signed > 0.0 && signed <= boxed {
+        signed
+    } else {
+        boxed / 2.0
+    }
+}
+
+fn row_major(m: &Isometry3<f64>) -> String {
+    let h = m.to_homogeneous();
+    let values: Vec<String> = (0..4)
+        .flat_map(|r| (0..4).map(move |c| (r, c)))
+        .map(|(r, c)| format!("{:.6}", h[(r, c)]))
+        .collect();
+    format!("[{}]", values.join(", "))
+}
+
+fn object_toml(
+    source: &Path,
+    id: ObjectId,
+    options: &ImportOptions,
+    mass: (f64, bool),
+    size: [f64; 3],
+    symmetries: &Symmetries,
+    turns_dropped: bool,
+) -> String {
+    let mut t = format!(
+        "# Imported by `physcell objects import` from {}.\n# Size {:.1} × {:.1} × {:.1} mm. \
+         Symmetries are the shape's: remove those the object's print breaks.\n",
+        source.display(),
+        size[0] * 1000.0,
+        size[1] * 1000.0,
+        size[2] * 1000.0
+    );
+    t += &format!(
+        "id = {}\nname = {:?}\nmesh = \"mesh.ply\"\nmass = {:.4}{}\nfriction = {}\n",
+        id.0,
+        options.name,
+        mass.0,
+        if mass.1 {
+            format!("  # estimated: volume × {DEFAULT_DENSITY} kg/m³")
+        } else {
+            String::new()
+        },
+        options.friction
+    );
+    if turns_dropped {
+        t += "# The shape's discrete turns were found but did not form a group within the \
+              library's tolerance: add them by hand if the object has them.\n";
+    }
+    if !symmetries.discrete.is_empty() {
+        let rows: Vec<String> = symmetries.discrete.iter().map(row_major).collect();
+        t += &format!("symmetries_discrete = [\n  {},\n]\n", rows.join(",\n  "));
+    }
+    for c in &symmetries.continuous {
+        t += &format!(
+            "[[symmetries_continuous]]\naxis = [{:.6}, {:.6}, {:.6}]\noffset = [{:.6}, {:.6}, {:.6}]\n",
+            c.axis.x, c.axis.y, c.axis.z, c.offset.x, c.offset.y, c.offset.z
+        );
+    }
+    t
+}
