@@ -2,8 +2,8 @@
 //! the daemon, the demo and the command line, and the jobs that run on the simulated cell: the
 //! demo's scenario ([`demo`]) and one self-labeling round graded against the truth
 //! ([`label`]); and a user's mesh made a library object ([`import`]), which needs the object
-//! library, the shape-symmetry test and the convex decomposition together. The only place above [`crate::sim`] that knows which implementations of the
-//! hardware traits exist.
+//! library, the shape-symmetry test and the convex decomposition together. The only place
+//! above [`crate::sim`] that knows which implementations of the hardware traits exist.
 
 pub mod demo;
 pub mod import;
