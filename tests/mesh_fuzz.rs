@@ -96,14 +96,7 @@ fn corpus() -> &'static Corpus {
         let dir = tempfile::tempdir().unwrap();
         let binary = dir.path().join("b.ply");
         write_ply(&binary, &mesh, PlyFormat::BinaryLittleEndian, 1.0).unwrap();
-        let triangles: Vec<stl_io::Triangle> = mesh
-            .triangles
-            .iter()
-            .map(|t| stl_io::Triangle {
-                normal: stl_io::Normal::new([0.0; 3]),
-                vertices: t.map(|i| stl_io::Vertex::new(mesh.positions[i as usize])),
-            })
-            .collect();
+        let triangles = common::stl_triangles(&mesh);
         let mut binary_stl = Vec::new();
         stl_io::write_stl(&mut binary_stl, triangles.iter()).unwrap();
         let mut ascii_stl = String::from("solid obj_01\n");

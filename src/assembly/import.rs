@@ -11,7 +11,7 @@ use nalgebra::Isometry3;
 use super::{JobError, at};
 use crate::geometry::mesh::Mesh;
 use crate::geometry::mesh_io::{
-    LoadOptions, PlyFormat, encode_png, load_mesh_with, write_atomically, write_ply_textured,
+    PlyFormat, encode_png, load_mesh, write_atomically, write_ply_textured,
 };
 use crate::geometry::mesh_ops::MeshOps;
 use crate::objects::{ObjectId, ObjectLibrary, Symmetries};
@@ -94,18 +94,7 @@ pub fn import_object(
     };
     let id = ObjectId(existing.objects().iter().map(|o| o.id.0).max().unwrap_or(0) + 1);
 
-    let read = |scale: f32| {
-        load_mesh_with(
-            mesh,
-            &LoadOptions {
-                scale,
-                ..LoadOptions::default()
-            },
-        )
-        .map(|l| l.mesh)
-        .map_err(at("the mesh"))
-    };
-    let raw = read(1.0)?;
+    let mut model = load_mesh(mesh).map_err(at("the mesh"))?.mesh;
     let largest = |m: &Mesh| {
         m.bounds()
             .map_or(0.0, |b| b.extents().iter().copied().fold(0.0, f64::max))
@@ -113,14 +102,12 @@ pub fn import_object(
     let scale = match options.units {
         Units::Metres => 1.0,
         Units::Millimetres => 0.001,
-        Units::Auto if largest(&raw) > LARGEST_OBJECT => 0.001,
+        Units::Auto if largest(&model) > LARGEST_OBJECT => 0.001,
         Units::Auto => 1.0,
     };
-    let model = if scale == 1.0 {
-        raw
-    } else {
-        read(scale as f32)?
-    };
+    for p in &mut model.positions {
+        *p = p.map(|v| (f64::from(v) * scale) as f32);
+    }
     let extents = model
         .bounds()
         .map(|b| b.extents())

@@ -14,13 +14,18 @@ use physcell::onnx::backend::{LIBRARY_VARIABLES, library_candidates};
 const CORPUS: &str = "../shared/data";
 
 pub fn run(cell_path: &Path, json_out: bool) -> anyhow::Result<i32> {
+    let cell = Cell::load(cell_path);
+    // The frame pool of the cell's camera; a 640×480 one when the cell does not load.
+    let camera = cell.as_ref().map_or((640, 480), |c| {
+        (c.config.camera.width, c.config.camera.height)
+    });
     let report = json!({
         "version": env!("CARGO_PKG_VERSION"),
         "onnx": onnx(),
-        "cell": cell(cell_path),
+        "cell": cell_report(cell_path, &cell),
+        "shared_memory": shared_memory(camera),
         "corpus": corpus(),
     });
-    let report = with_shared_memory(report);
     if json_out {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -60,8 +65,8 @@ fn onnx() -> Value {
 }
 
 /// The cell the commands would load (`--cell`, `PHYSCELL_CELL`, or the built-in one).
-fn cell(path: &Path) -> Value {
-    match Cell::load(path) {
+fn cell_report(path: &Path, cell: &Result<Cell, physcell::cell::CellError>) -> Value {
+    match cell {
         Ok(cell) => json!({
             "path": path.display().to_string(),
             "name": cell.config.name,
@@ -72,28 +77,19 @@ fn cell(path: &Path) -> Value {
     }
 }
 
-/// The free space of the shared-memory file system against the frame pool of the cell's camera
-/// (640×480 when the cell does not load).
-fn with_shared_memory(mut report: Value) -> Value {
-    let size = report["cell"]["camera"]
-        .as_array()
-        .map_or((640, 480), |wh| {
-            (
-                wh[0].as_u64().unwrap_or(640) as u32,
-                wh[1].as_u64().unwrap_or(480) as u32,
-            )
-        });
-    let pool = FramePool::new(size.0, size.1);
+/// The free space of the shared-memory file system against what a daemon with a
+/// `width × height` camera needs.
+fn shared_memory((width, height): (u32, u32)) -> Value {
+    let pool = FramePool::new(width, height);
     let free = free_bytes(Path::new(SHARED_MEMORY_DIR));
-    report["shared_memory"] = json!({
+    json!({
         "dir": SHARED_MEMORY_DIR,
         "free_bytes": free,
         "frame_pool_bytes": pool.bytes(),
-        "frame_pool": format!("{} frames of {}×{}: {}", pool.frames, size.0, size.1, FramePool::formula()),
+        "frame_pool": format!("{} frames of {width}×{height}: {}", pool.frames, FramePool::formula()),
         "daemon_bytes": pool.daemon_bytes(),
         "enough": free.map(|f| f >= pool.daemon_bytes()),
-    });
-    report
+    })
 }
 
 /// Whether the full test corpus is beside the repository.

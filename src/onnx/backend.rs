@@ -106,8 +106,9 @@ pub fn prefer(name: &str) -> bool {
 pub fn backend() -> Result<&'static Backend, BackendError> {
     BACKEND
         .get_or_init(|| {
-            let kind = choose()?;
-            install(&kind)?;
+            let (kind, api) = choose()?;
+            // Only here is the API set, once, under the OnceLock.
+            let _ = ort::set_api(api);
             let environment = ort::init()
                 .with_name("physcell")
                 .build()
@@ -124,49 +125,51 @@ pub fn backend() -> Result<&'static Backend, BackendError> {
         .map_err(Clone::clone)
 }
 
-fn choose() -> Result<BackendKind, BackendError> {
+/// The engine, and its API as loaded (a library is loaded once, when it is chosen).
+fn choose() -> Result<(BackendKind, ort::sys::OrtApi), BackendError> {
     let preferred = PREFERENCE.lock().expect("not poisoned").clone();
     let forced = preferred.or_else(|| {
         std::env::var(BACKEND_VARIABLE)
             .ok()
             .filter(|v| !v.is_empty())
     });
+    let onnxruntime = |(path, api)| (BackendKind::OnnxRuntime(path), api);
+    let tract = || (BackendKind::Tract, ort_tract::api());
     match forced.as_deref() {
-        Some("tract") => Ok(BackendKind::Tract),
-        Some("onnxruntime") => find_library()?
-            .map(BackendKind::OnnxRuntime)
-            .ok_or_else(|| {
-                let looked = library_candidates()
-                    .into_iter()
-                    .map(|p| p.display().to_string());
-                let named = LIBRARY_VARIABLES.map(|v| format!("${v}"));
-                BackendError::NotFound(named.into_iter().chain(looked).collect())
-            }),
+        Some("tract") => Ok(tract()),
+        Some("onnxruntime") => find_library()?.map(onnxruntime).ok_or_else(|| {
+            let looked = library_candidates()
+                .into_iter()
+                .map(|p| p.display().to_string());
+            let named = LIBRARY_VARIABLES.map(|v| format!("${v}"));
+            BackendError::NotFound(named.into_iter().chain(looked).collect())
+        }),
         Some(other) => Err(BackendError::UnknownBackend(other.to_owned())),
-        None => Ok(find_library()?.map_or(BackendKind::Tract, BackendKind::OnnxRuntime)),
+        None => Ok(find_library()?.map_or_else(tract, onnxruntime)),
     }
 }
 
 /// The library named by [`LIBRARY_VARIABLES`] (it must load), otherwise the first of
-/// [`library_candidates`] that loads and serves `ort`'s API; `None` when none does.
-fn find_library() -> Result<Option<PathBuf>, BackendError> {
+/// [`library_candidates`] that loads and serves `ort`'s API, with that API; `None` when none
+/// does.
+fn find_library() -> Result<Option<(PathBuf, ort::sys::OrtApi)>, BackendError> {
     if let Some(path) = LIBRARY_VARIABLES
         .iter()
         .find_map(|v| std::env::var_os(v).filter(|p| !p.is_empty()))
     {
         let path = PathBuf::from(path);
-        load_onnxruntime(&path)?;
-        return Ok(Some(path));
+        let api = load_onnxruntime(&path)?;
+        return Ok(Some((path, api)));
     }
     for path in library_candidates() {
         match load_onnxruntime(&path) {
-            Ok(_) => return Ok(Some(path)),
+            Ok(api) => return Ok(Some((path, api))),
             Err(e) => tracing::warn!("skipping {e}"),
         }
     }
     // Last, the system loader's own search (its cache, `/etc/ld.so.conf.d`): a bare name.
     let bare = PathBuf::from(LIBRARY_NAME);
-    Ok(load_onnxruntime(&bare).is_ok().then_some(bare))
+    Ok(load_onnxruntime(&bare).ok().map(|api| (bare, api)))
 }
 
 /// Where ONNX Runtime is looked for when no variable names it, in order:
@@ -236,19 +239,8 @@ fn libraries_in(dir: &Path) -> Vec<PathBuf> {
         .collect()
 }
 
-fn install(kind: &BackendKind) -> Result<(), BackendError> {
-    let api = match kind {
-        BackendKind::Tract => ort_tract::api(),
-        BackendKind::OnnxRuntime(path) => load_onnxruntime(path)?,
-    };
-    // Only this function sets the API, once, under the OnceLock above.
-    let _ = ort::set_api(api);
-    Ok(())
-}
-
-/// Loads the library (kept loaded for the life of the process; loading it again, as
-/// [`install`] does after [`find_library`] tried it, returns the same one) and asks it for the
-/// API version `ort` was built against; ONNX Runtime serves every version up to its own.
+/// Loads the library (kept loaded for the life of the process) and asks it for the API
+/// version `ort` was built against; ONNX Runtime serves every version up to its own.
 fn load_onnxruntime(path: &Path) -> Result<ort::sys::OrtApi, BackendError> {
     let fail = |message: String| BackendError::Library {
         path: path.to_owned(),

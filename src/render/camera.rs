@@ -8,8 +8,9 @@
 //!
 //! Inside, the rasteriser works in *pixel-edge* coordinates, half a pixel over: pixel `i`
 //! spans `[i, i+1)`, so its fixed-point edge functions sample at `i + ½` and `floor` of a
-//! coordinate is the pixel it falls in. Only `Projector` adds the half pixel, and
-//! [`projected_extent`] hands region-of-interest builders their bounds in those coordinates.
+//! coordinate is the pixel it falls in. Only `pixel_edge_centre` adds the half pixel, for
+//! `Projector` and for [`projected_extent`], which hands region-of-interest builders their
+//! bounds in those coordinates.
 
 use nalgebra::{Isometry3, Point3};
 
@@ -51,6 +52,12 @@ pub fn validate_intrinsics(k: &CameraIntrinsics) -> Result<(), RenderError> {
     Ok(())
 }
 
+/// The principal point in pixel-edge coordinates (the module doc's half pixel): the one place
+/// the renderer's convention meets the calibration's.
+fn pixel_edge_centre(k: &CameraIntrinsics) -> [f64; 2] {
+    [k.cx + 0.5, k.cy + 0.5]
+}
+
 /// Where a mesh's bounding box lands in the image, in pixel-edge coordinates (module doc):
 /// `floor(u0)` is the first column it touches.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,6 +82,7 @@ pub fn projected_extent(
     poses: &[Isometry3<f64>],
 ) -> Option<PixelExtent> {
     let b = mesh.bounds()?;
+    let [cx, cy] = pixel_edge_centre(k);
     let mut e = PixelExtent {
         u0: f64::INFINITY,
         v0: f64::INFINITY,
@@ -92,10 +100,7 @@ pub fn projected_extent(
             if p.z <= NEAREST_CORNER {
                 return None;
             }
-            let (u, v) = (
-                k.fx * p.x / p.z + (k.cx + 0.5),
-                k.fy * p.y / p.z + (k.cy + 0.5),
-            );
+            let (u, v) = (k.fx * p.x / p.z + cx, k.fy * p.y / p.z + cy);
             (e.u0, e.v0, e.u1, e.v1) = (e.u0.min(u), e.v0.min(v), e.u1.max(u), e.v1.max(v));
         }
     }
@@ -127,11 +132,12 @@ pub(crate) struct Projected {
 impl Projector {
     /// The projector for `k`, in pixel-edge coordinates (the module doc's half pixel).
     pub fn new(k: &CameraIntrinsics) -> Self {
+        let [cx, cy] = pixel_edge_centre(k);
         Self {
             fx: k.fx as f32,
             fy: k.fy as f32,
-            cx: (k.cx + 0.5) as f32,
-            cy: (k.cy + 0.5) as f32,
+            cx: cx as f32,
+            cy: cy as f32,
             inv_fx: (1.0 / k.fx) as f32,
             inv_fy: (1.0 / k.fy) as f32,
         }

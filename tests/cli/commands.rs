@@ -767,14 +767,7 @@ fn objects_import_checks_units_finds_symmetries_and_the_library_loads_it() {
     let library = dir.path().join("lib");
     let stl = dir.path().join("box_mm.stl");
     let mesh = physcell::geometry::primitives::box_mesh([100.0, 50.0, 30.0], [200, 200, 200]);
-    let triangles: Vec<stl_io::Triangle> = mesh
-        .triangles
-        .iter()
-        .map(|t| stl_io::Triangle {
-            normal: stl_io::Normal::new([0.0; 3]),
-            vertices: t.map(|i| stl_io::Vertex::new(mesh.positions[i as usize])),
-        })
-        .collect();
+    let triangles = stl_triangles(&mesh);
     stl_io::write_stl(&mut std::fs::File::create(&stl).unwrap(), triangles.iter()).unwrap();
     let import = |mesh: &std::path::Path, name: &str, units: &str| {
         physcell(&[

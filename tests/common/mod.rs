@@ -59,6 +59,17 @@ pub fn urdf_corpus() -> Vec<PathBuf> {
     .collect()
 }
 
+/// `mesh`'s triangles as STL facets (normals left zero: readers recompute them).
+pub fn stl_triangles(mesh: &physcell::geometry::Mesh) -> Vec<stl_io::Triangle> {
+    mesh.triangles
+        .iter()
+        .map(|t| stl_io::Triangle {
+            normal: stl_io::Normal::new([0.0; 3]),
+            vertices: t.map(|i| stl_io::Vertex::new(mesh.positions[i as usize])),
+        })
+        .collect()
+}
+
 /// Our UR5e.
 pub fn ur5e_path() -> PathBuf {
     repo().join("robots/ur5e/ur5e.urdf")
