@@ -1,5 +1,6 @@
-//! Benchmarks behind RESULTS.md: matching + clustering per object, trimmed ICP on 1000 points
-//! × 10 iterations, LCP scoring, pair-table construction and the k-d tree queries.
+//! Benchmarks behind BENCHMARKS.md ("Pose hypotheses core"): matching + clustering per
+//! object, trimmed ICP on 1000 points × 10 iterations, LCP scoring, pair-table construction
+//! and the k-d tree queries.
 //!
 //! `cargo bench --bench pose` (single-threaded throughout: nothing here spawns threads).
 

@@ -1,8 +1,6 @@
 //! The physics world: drops come to rest on supports where geometry says they must, settles
 //! stack objects, and the same input gives the same output.
 
-mod common;
-
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use physcell::physics::{
     PhysicsBody, PhysicsOptions, PhysicsWorld, Support, box_body, convex_decomposition,
@@ -42,7 +40,7 @@ fn randomly_oriented_boxes_land_on_a_face() {
     let mut world = PhysicsWorld::new(&[table()], PhysicsOptions::default());
     let size = Vector3::new(0.12, 0.07, 0.035);
     let b = box_body(size, 0.3, 0.6);
-    let mut rng = common::rng(40);
+    let mut rng = crate::common::rng(40);
     for _ in 0..5 {
         let r = UnitQuaternion::from_euler_angles(
             rng.random_range(-3.1..3.1),

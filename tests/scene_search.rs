@@ -6,8 +6,6 @@
 //! charge it for depth the sensor did not return; box detections get second hypotheses from
 //! the points the other objects leave.
 
-mod common;
-
 use std::sync::atomic::AtomicBool;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -44,7 +42,7 @@ struct View {
 fn three_dependency_view() -> &'static View {
     static VIEW: std::sync::OnceLock<View> = std::sync::OnceLock::new();
     VIEW.get_or_init(|| {
-        let f = common::builtin_world();
+        let f = crate::common::builtin_world();
         let dir = tempfile::tempdir().unwrap();
         let source = DatasetSource {
             cell: &f.cell,
@@ -104,10 +102,11 @@ fn library_assets() -> Assets {
 
 /// The library's assets with a matcher of at most `bases` bases per segment.
 fn library_assets_with_bases(bases: usize) -> Assets {
-    let cache =
-        physcell::physics::ConvexCache::on_disk(common::repo().join("target/test-hull-cache"));
+    let cache = physcell::physics::ConvexCache::on_disk(
+        crate::common::repo().join("target/test-hull-cache"),
+    );
     let matcher = physcell::pose::super4pcs::Super4pcsOptions::deterministic(bases, 0);
-    Assets::new(&common::builtin_world().library, &cache, &matcher).unwrap()
+    Assets::new(&crate::common::builtin_world().library, &cache, &matcher).unwrap()
 }
 
 /// 25 hypotheses: the truth moved by 3° and 6 mm (ICP's and the settle's job), and 24 far off — turned by at
@@ -156,7 +155,7 @@ fn search_object<'a>(
     surface: &Plane,
     hypotheses: Vec<(Isometry3<f64>, f64)>,
 ) -> SearchObject<'a> {
-    let f = common::builtin_world();
+    let f = crate::common::builtin_world();
     let id = &view.instances[k].0;
     let segment_options = SegmentOptions {
         surface: Some(*surface),
@@ -229,7 +228,7 @@ fn tree_score(
 /// The instance of the view whose lowest point is lowest in the world frame: the one resting
 /// on the table (checked).
 fn resting_instance(view: &View, world_from_camera: &Isometry3<f64>) -> usize {
-    let f = common::builtin_world();
+    let f = crate::common::builtin_world();
     let height_of_lowest_point = |k: usize| {
         let (id, truth, _) = &view.instances[k];
         f.set.meshes[id]
@@ -267,7 +266,7 @@ fn mcts_finds_and_refines_the_right_hypothesis_of_every_object() {
     let view = three_dependency_view();
     let found = search(view, &SearchOptions::default(), SearchMethod::Mcts);
     assert_eq!(found.estimates.len(), 3);
-    let f = common::builtin_world();
+    let f = crate::common::builtin_world();
     for e in &found.estimates {
         let (id, truth, _) = &view.instances[e.object];
         let shape = shape_symmetries(&f.library.get(*id).unwrap().mesh, 0.002);
@@ -331,7 +330,7 @@ fn the_same_seed_gives_the_same_scene_on_one_thread_and_on_two() {
 #[test]
 fn settled_objects_do_not_go_through_the_table_and_the_ablation_skips_the_settle() {
     let view = three_dependency_view();
-    let f = common::builtin_world();
+    let f = crate::common::builtin_world();
     let surface = frame_surface_plane(&view.frame, &SegmentOptions::default()).unwrap();
     let world_from_camera = physcell::search::problem::gravity_frame(&surface);
     let lowest = |found: &SceneEstimate| {
@@ -376,7 +375,7 @@ fn settled_objects_do_not_go_through_the_table_and_the_ablation_skips_the_settle
 #[test]
 fn a_small_tree_is_searched_exhaustively_and_the_search_stops() {
     let view = three_dependency_view();
-    let f = common::builtin_world();
+    let f = crate::common::builtin_world();
     let (id, truth, mask) = &view.instances[0];
     let surface = frame_surface_plane(&view.frame, &SegmentOptions::default()).unwrap();
     let detection = Detection::Mask(mask.clone());
@@ -668,7 +667,7 @@ fn box_detections_get_second_hypotheses_from_the_points_others_leave() {
 #[test]
 fn the_polish_turns_an_object_back_by_a_quarter_turn_no_hypothesis_had() {
     let view = three_dependency_view();
-    let f = common::builtin_world();
+    let f = crate::common::builtin_world();
     let surface = table(view);
     let observation = Observation::new(&view.frame, Some(&surface));
     let k = resting_instance(view, &observation.world_from_camera);
@@ -725,7 +724,7 @@ fn the_polish_turns_an_object_back_by_a_quarter_turn_no_hypothesis_had() {
 fn the_polish_on_three_workspaces_keeps_what_it_keeps_on_one() {
     use physcell::search::polish::polish_scene;
     let view = three_dependency_view();
-    let f = common::builtin_world();
+    let f = crate::common::builtin_world();
     let surface = table(view);
     let observation = Observation::new(&view.frame, Some(&surface));
     let k = resting_instance(view, &observation.world_from_camera);

@@ -90,6 +90,10 @@ pub struct SessionArgs {
     /// Score on at most this many held-out images.
     #[arg(long)]
     max_eval_images: Option<usize>,
+    /// Swap the retrained detector in only when its mAP@0.5 is higher by more than this, in
+    /// [-1, 1] (1: score only, never swap; -1: swap in every retrained model).
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    min_map_gain: f64,
     /// Do not record the rounds.
     #[arg(long)]
     no_record: bool,
@@ -200,6 +204,7 @@ fn drive_session(
         "fine_tune": args.fine_tune,
         "learning_rate": args.learning_rate,
         "max_eval_images": args.max_eval_images,
+        "min_map_gain": args.min_map_gain,
         "record": !args.no_record,
     });
     call(Command::StartSelfLearning {

@@ -63,6 +63,10 @@ pub struct SessionRequest {
     pub learning_rate: Option<f64>,
     /// Held-out images scored (all by default).
     pub max_eval_images: Option<usize>,
+    /// The retrained model is swapped in only when its mAP@0.5 beats the one in use by more
+    /// than this, in [-1, 1]. Default 0 (any rise).
+    #[serde(default)]
+    pub min_map_gain: f64,
     /// Record every round to `OUT/recordings/round-NNN.mcap`. Default true.
     #[serde(default = "default_true")]
     pub record: bool,
@@ -264,6 +268,12 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
                 "retrain_every needs heldout (a real-domain BOP dataset to score models on)".into(),
             ));
         }
+        (Some(_), Some(_)) if !(-1.0..=1.0).contains(&request.min_map_gain) => {
+            return Err(DaemonError::Refused(format!(
+                "min_map_gain {} is outside [-1, 1]",
+                request.min_map_gain
+            )));
+        }
         (Some(_), Some(heldout)) => Some(RetrainSettings {
             synthetic: request.synthetic.clone(),
             heldout: heldout.clone(),
@@ -279,6 +289,7 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
                 ..TrainOptions::default()
             },
             fine_tune: request.fine_tune,
+            min_map_gain: request.min_map_gain,
         }),
     };
     let opening = shared.backend.gripper.max_width();

@@ -23,7 +23,7 @@ pub mod kind {
     pub const START_RECORDING: u32 = 6;
     /// Stop recording and finish the file.
     pub const STOP_RECORDING: u32 = 7;
-    /// Start a self-learning session.
+    /// Start a self-learning session (text: optional settings JSON).
     pub const START_SELF_LEARNING: u32 = 8;
     /// Stop the self-learning session.
     pub const STOP_SELF_LEARNING: u32 = 9;

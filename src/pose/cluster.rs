@@ -27,7 +27,7 @@ pub enum Representative {
     /// translation and rotation stay consistent.
     Medoid,
     /// The member with the largest LCP: the candidate that best explains the segment.
-    /// Default: measured to keep a near-true hypothesis more often (see RESULTS.md).
+    /// Default: the search starts from the pose that explains the observed points best.
     #[default]
     MaxLcp,
 }

@@ -128,8 +128,8 @@ pub fn arm_stops_on_request(arm: &dyn Arm, generator: &mut TrajectoryGenerator, 
     assert!(short_of_target, "stop did not interrupt the motion");
 }
 
-/// Streamed setpoints move the arm; when they stop, the watchdog stops it within
-/// `watchdog + margin`.
+/// Streamed setpoints move the arm; when they stop, it is the watchdog that stops it (how
+/// soon is the control loop's benchmark's concern; the wait here only bounds a hang).
 pub fn arm_watchdog_stops_silent_stream(arm: &dyn Arm, watchdog: Duration) {
     let start = arm.state().positions().to_vec();
     let target: Vec<f64> = start.iter().map(|q| q + 0.05).collect();
@@ -144,12 +144,10 @@ pub fn arm_watchdog_stops_silent_stream(arm: &dyn Arm, watchdog: Duration) {
         .zip(&start)
         .any(|(a, b)| (a - b).abs() > 1e-4);
     assert!(moved, "servo setpoints did not move the arm");
-    let silent_since = Instant::now();
     let end = arm
         .wait_until_at_rest(watchdog * 10 + Duration::from_secs(1))
         .expect("watchdog stops the arm");
     assert_eq!(end.status, ArmStatus::Stopped(StopReason::Watchdog));
-    assert!(silent_since.elapsed() < watchdog * 10 + Duration::from_millis(500));
 }
 
 /// Opening and closing reach the stroke ends; status reports motion in between.

@@ -29,6 +29,11 @@ pub struct RetrainSettings {
     /// Start from the weights of the model in use (fine-tuning; its classes and network
     /// must be the training's) rather than from random ones.
     pub fine_tune: bool,
+    /// The new model replaces the one in use only when its mAP@0.5 is higher by more than
+    /// this (0: any rise; a small held-out set's score is noisy, and a margin keeps a cell
+    /// from swapping on noise). In [-1, 1]: 1 never swaps (scoring only), -1 swaps in every
+    /// model that can be scored.
+    pub min_map_gain: f64,
 }
 
 /// Why a retraining failed (the model in use stays).
@@ -76,7 +81,8 @@ pub struct Retrained {
     pub score: ModelScore,
     /// The score of the model in use before.
     pub previous: ModelScore,
-    /// Whether the new model replaces it (its mAP is higher).
+    /// Whether the new model replaces it (its mAP is higher by more than the settings'
+    /// `min_map_gain`).
     pub swapped: bool,
     /// Images trained on: synthetic, self-labeled.
     pub images: (usize, usize),
@@ -163,7 +169,7 @@ pub fn retrain(
     write(out, &bytes)?;
     let train_seconds = started.elapsed().as_secs_f64();
     let score = score(out, settings)?;
-    let swapped = improves(score.map50, previous.map50);
+    let swapped = improves(score.map50, previous.map50, settings.min_map_gain);
     let retrained = Retrained {
         score,
         previous,
@@ -178,11 +184,12 @@ pub fn retrain(
     Ok(retrained)
 }
 
-/// Whether a model scoring `new` replaces one scoring `old`: only a strictly higher mAP
-/// does (a model that cannot be scored never does; one that can replaces one that cannot).
-pub fn improves(new: Option<f64>, old: Option<f64>) -> bool {
+/// Whether a model scoring `new` replaces one scoring `old`: only an mAP higher by more than
+/// `min_gain` does, and every one at `min_gain` −1 (a model that cannot be scored never does;
+/// one that can replaces one that cannot).
+pub fn improves(new: Option<f64>, old: Option<f64>, min_gain: f64) -> bool {
     match (new, old) {
-        (Some(new), Some(old)) => new > old,
+        (Some(new), Some(old)) => new - old > min_gain || min_gain <= -1.0,
         (Some(_), None) => true,
         (None, _) => false,
     }
@@ -194,11 +201,18 @@ mod tests {
 
     #[test]
     fn only_a_higher_score_swaps_the_model() {
-        assert!(improves(Some(0.31), Some(0.30)));
-        assert!(!improves(Some(0.30), Some(0.30)));
-        assert!(!improves(Some(0.29), Some(0.30)));
-        assert!(improves(Some(0.1), None));
-        assert!(!improves(None, Some(0.1)));
-        assert!(!improves(None, None));
+        assert!(improves(Some(0.31), Some(0.30), 0.0));
+        assert!(!improves(Some(0.30), Some(0.30), 0.0));
+        assert!(!improves(Some(0.29), Some(0.30), 0.0));
+        assert!(improves(Some(0.1), None, 0.0));
+        assert!(!improves(None, Some(0.1), 0.0));
+        assert!(!improves(None, None, 0.0));
+        // A margin: a rise within it is noise.
+        assert!(!improves(Some(0.31), Some(0.30), 0.02));
+        assert!(improves(Some(0.33), Some(0.30), 0.02));
+        // The ends of the range: never, and every scored model.
+        assert!(!improves(Some(1.0), Some(0.0), 1.0));
+        assert!(improves(Some(0.0), Some(1.0), -1.0));
+        assert!(!improves(None, Some(1.0), -1.0));
     }
 }

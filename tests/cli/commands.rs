@@ -71,8 +71,9 @@ fn ik_json_round_trips_fk_on_a_corpus_robot() {
     let v = json(&out);
     assert_eq!(v["success"], true);
     assert_eq!(v["joints"].as_array().unwrap().len(), 7);
-    assert!(v["position_error_m"].as_f64().unwrap() < 1e-6);
-    assert!(v["rotation_error_rad"].as_f64().unwrap() < 1e-5);
+    // The README's tolerances.
+    assert!(v["position_error_m"].as_f64().unwrap() <= 1e-7);
+    assert!(v["rotation_error_rad"].as_f64().unwrap() <= 1e-6);
 }
 
 #[test]
@@ -186,28 +187,13 @@ fn demo_visits_every_view_and_reaches_each_camera_pose() {
     }
     // The daemon estimated from the top view (the shipped detector and the scene search) and
     // recorded the session into the folder. Every confident estimate of an object that is in
-    // the world is near it (measured: 3 of the 4 dropped, within 0.5° and 0.7 mm). A confident
-    // object that is not in the world happens (the frame's noise depends on which frame the
-    // request gets): the detector's precision is another issue's, not checked here.
+    // the world is near it, and at least one of the 4 dropped is found (measured: 3, within
+    // 0.5° and 0.7 mm alone; how many depends on which frame the request gets, and on a loaded
+    // machine fewer were, hence the floor). A confident object that is not in the world is the
+    // detector's precision, another issue's.
     let daemon = &v["daemon"];
     let estimated = daemon["estimate"]["objects"].as_array().unwrap();
-    let confident_and_real: Vec<&serde_json::Value> = estimated
-        .iter()
-        .filter(|o| o["score"].as_f64().unwrap() >= physcell::daemon::perception::CONFIDENT_SCORE)
-        .filter(|o| !o["sim_truth_error"].is_null())
-        .collect();
-    assert!(!confident_and_real.is_empty(), "{daemon}");
-    for o in confident_and_real {
-        let error = &o["sim_truth_error"];
-        assert!(
-            error["rotation_deg"].as_f64().is_some_and(|d| d < 5.0),
-            "{o}"
-        );
-        assert!(
-            error["translation_mm"].as_f64().is_some_and(|d| d < 10.0),
-            "{o}"
-        );
-    }
+    crate::common::confident_estimates_near_truth(estimated, 1);
     let recording = &daemon["recording"];
     assert!(
         recording["stats"]["frames"].as_u64().unwrap() > 0,
@@ -543,8 +529,11 @@ fn a_packed_tote_without_a_world_pose_refuses_a_calibrated_surface_and_is_estima
     assert_eq!(v["per_image"][0]["surface"], "fitted", "{stdout}");
 }
 
+/// `pose evaluate` through the command line, both methods: the clustered set (what the scene
+/// search takes) holds a pose within 10° / 2 cm for at least BENCHMARKS.md's share of the
+/// instances, the single baseline for at least its own; results are written in BOP's form.
 #[test]
-fn pose_evaluate_scores_the_single_baseline_and_writes_bop_results() {
+fn pose_evaluate_scores_both_methods_and_writes_bop_results() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().to_str().unwrap();
     let (code, _, err) = physcell(&[
@@ -561,22 +550,35 @@ fn pose_evaluate_scores_the_single_baseline_and_writes_bop_results() {
     ]);
     assert_eq!(code, 0, "{err}");
     let csv = dir.path().join("results.csv");
-    let (code, stdout, err) = physcell(&[
-        "pose",
-        "evaluate",
-        out,
-        "--method",
-        "single",
-        "--min-visible",
-        "0.9",
-        "--results",
-        csv.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let v = json(&stdout);
-    let n = v["instances"].as_u64().unwrap();
-    assert!(n >= 3, "{stdout}");
+    let evaluate = |method: &str| {
+        let (code, stdout, err) = physcell(&[
+            "pose",
+            "evaluate",
+            out,
+            "--method",
+            method,
+            "--min-visible",
+            "0.9",
+            "--results",
+            csv.to_str().unwrap(),
+            "--json",
+        ]);
+        assert_eq!(code, 0, "{err}");
+        let v = json(&stdout);
+        let (n, ok) = (
+            v["instances"].as_u64().unwrap(),
+            v["successes"].as_u64().unwrap(),
+        );
+        eprintln!("pose evaluate --method {method}: {ok}/{n}");
+        assert!(n >= 3, "{stdout}");
+        (n, ok)
+    };
+    // Floors at what this set measures (clustered 12/15; BENCHMARKS.md: 96 % and 73 % on 90
+    // instances).
+    let (n, ok) = evaluate("clustered");
+    assert!(ok * 15 >= n * 12, "clustered {ok}/{n}");
+    let (n, ok) = evaluate("single");
+    assert!(ok * 100 >= n * 60, "single {ok}/{n}");
     let rows = physcell::dataset::results::read_results(&csv).unwrap();
     assert!(rows.len() as u64 <= n && !rows.is_empty());
     assert!(rows.iter().all(|r| r.scene_id == 0 && r.time > 0.0));
@@ -825,4 +827,45 @@ fn objects_import_checks_units_finds_symmetries_and_the_library_loads_it() {
     let (code, _, err) = import(&stl, "ape", "auto");
     assert_eq!(code, 2);
     assert!(err.contains("choose another --name"), "{err}");
+}
+
+/// `replay` exits 1 when a recorded estimate is not reproduced: a recording whose estimate
+/// holds an object where perception, re-run on the recorded frame (an empty table), finds
+/// none.
+#[test]
+fn replay_exits_1_when_a_recorded_estimate_is_not_reproduced() {
+    use physcell::record::{Recorder, RecorderOptions, SessionInfo};
+    let cell = physcell::cell::Cell::load(&repo().join("sim/cell.toml")).unwrap();
+    let camera = cell.config.camera;
+    let n = (camera.width * camera.height) as usize;
+    let frame = physcell::camera::RgbdFrame {
+        frame_id: 7,
+        timestamp_ns: 0,
+        intrinsics: camera,
+        camera_pose: cell.views[0].camera_pose,
+        rgb: vec![90; n * 3],
+        depth: vec![0; n],
+    };
+    let session = SessionInfo {
+        estimate_budget_s: None,
+        cell_file: "sim/cell.toml".into(),
+        detector: "onnx:sim/detector/segmenter.onnx".into(),
+        ..crate::ipc::record::session()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("claimed.mcap");
+    let mut recorder = Recorder::create(&path, &session, &RecorderOptions::default()).unwrap();
+    let t = session.start_unix_ns;
+    recorder.frame("wrist", t, &frame).unwrap();
+    recorder
+        .estimate(t + 1, &crate::ipc::record::estimate(7), |_| None)
+        .unwrap();
+    recorder.finish().unwrap();
+
+    let (code, out, err) = physcell(&["replay", path.to_str().unwrap(), "--json"]);
+    assert_eq!(code, 1, "{out}{err}");
+    let replay: Value = serde_json::from_str(&out).unwrap();
+    assert_eq!(replay["estimates"], 1, "{replay}");
+    assert_eq!(replay["reproduced"], 0, "{replay}");
+    assert!(replay["rows"][0]["why"].is_string(), "{replay}");
 }

@@ -52,7 +52,6 @@ fn ground_truth_detectors_score_a_perfect_map_and_draw_every_image() {
     let n = v["images"].as_u64().unwrap();
     assert!(n >= 2, "{v}");
     assert_eq!(v["backend"], Value::Null);
-    assert!(v["ms_per_image"].as_f64().unwrap() >= 0.0);
     let per_class = v["per_class"].as_object().unwrap();
     assert_eq!(per_class.len(), 3, "{v}");
     assert!(
@@ -231,4 +230,18 @@ fn bad_input_is_an_error_naming_it() {
         err.contains(&format!("{}: missing", info.display())),
         "{err}"
     );
+}
+
+/// The shipped detector (`sim/detector/segmenter.onnx`) on a generated set it was not chosen
+/// on: its mAP@0.5 stays above a floor (measured on this set: see the assertion), so a model
+/// or a pre- or post-processing change that breaks detection fails CI.
+#[test]
+fn the_shipped_detector_keeps_its_map_on_a_generated_set() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = scenes(&dir.path().join("scenes"));
+    let model = crate::common::repo().join("sim/detector/segmenter.onnx");
+    let v = detect_eval(&data, &["--model", model.to_str().unwrap()]);
+    let map = v["map50"].as_f64().unwrap();
+    eprintln!("shipped detector on the generated set: mAP@0.5 {map:.3}, {v}");
+    assert!(map >= 0.5, "mAP@0.5 {map:.3}: {v}");
 }

@@ -92,8 +92,13 @@ fn a_trained_model_serves_detect_eval_and_estimate() {
         "train",
         "--json",
     ]);
+    // ONNX Runtime where the run requires it (`.ci/run`), either engine otherwise.
     let backend = eval["backend"].as_str().unwrap();
-    assert!(["onnxruntime", "tract"].contains(&backend), "{eval}");
+    if std::env::var_os("PHYSCELL_REQUIRE_ORT").is_some() {
+        assert_eq!(backend, "onnxruntime", "{eval}");
+    } else {
+        assert!(["onnxruntime", "tract"].contains(&backend), "{eval}");
+    }
     assert!(eval["ms_per_image"].as_f64().unwrap() > 0.0);
     let csv = dir.path().join("results.csv");
     let est = ok_json(&[

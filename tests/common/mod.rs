@@ -315,3 +315,44 @@ pub fn render_views(
         })
         .collect()
 }
+
+/// The main job's check on an estimate's objects (the daemon's JSON, with the simulator's
+/// `sim_truth_error`): every confident estimate of an object that is in the world is within
+/// 5° / 10 mm of it, and at least `found` objects are estimated so. Returns how many were.
+/// A confident object that is not in the world (`sim_truth_error` null) is the detector's
+/// precision, counted elsewhere.
+pub fn confident_estimates_near_truth(objects: &[serde_json::Value], found: usize) -> usize {
+    let confident_and_real: Vec<&serde_json::Value> = objects
+        .iter()
+        .filter(|o| o["score"].as_f64().unwrap() >= physcell::daemon::perception::CONFIDENT_SCORE)
+        .filter(|o| !o["sim_truth_error"].is_null())
+        .collect();
+    for o in &confident_and_real {
+        let error = &o["sim_truth_error"];
+        assert!(
+            error["rotation_deg"].as_f64().is_some_and(|d| d < 5.0),
+            "{o}"
+        );
+        assert!(
+            error["translation_mm"].as_f64().is_some_and(|d| d < 10.0),
+            "{o}"
+        );
+    }
+    assert!(
+        confident_and_real.len() >= found,
+        "{} objects found confidently, fewer than {found}: {objects:?}",
+        confident_and_real.len()
+    );
+    confident_and_real.len()
+}
+
+/// A proptest configuration with a fixed seed and no regression files: the same cases every
+/// run, nothing written to the tree.
+pub fn seeded(cases: u32) -> proptest::test_runner::Config {
+    proptest::test_runner::Config {
+        cases,
+        failure_persistence: None,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x6d65_7368),
+        ..proptest::test_runner::Config::default()
+    }
+}

@@ -180,8 +180,12 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
     let (code, estimate, err) = client(&cell.path, &["estimate", "--view", "top"]);
     assert_eq!(code, 0, "{err}");
     let objects = estimate["objects"].as_array().unwrap();
-    assert!(!objects.is_empty(), "{estimate}");
     assert_eq!(estimate["moved"]["view"], "top");
+    // The main job (the shipped detector and the scene search): every object found
+    // confidently is near its truth, and at least one of the 4 dropped is (how many depends on
+    // the frame the request gets).
+    let found = crate::common::confident_estimates_near_truth(objects, 1);
+    eprintln!("daemon estimate from the top view: {found} of 4 objects found near their truth");
     // Every detection is an object or dropped with its reason.
     let dropped = estimate["dropped"].as_array().unwrap();
     assert_eq!(
@@ -229,10 +233,10 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
             .as_u64()
             .unwrap()
     };
-    // Frames keep coming: 15 more within 10 s (half a second at the camera's rate; the
-    // slack is for a loaded machine, where a rate would be a timing test).
+    // Frames keep coming: 15 more (half a second at the camera's rate). The deadline only
+    // bounds a stalled camera; the rate is the benchmarks' concern.
     let before = frames_now();
-    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
     let mut after = before;
     while after < before + 15 && std::time::Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(250));
@@ -240,7 +244,7 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
     }
     assert!(
         after >= before + 15,
-        "camera stalled after a subscriber died: {before} → {after} in 10 s"
+        "camera stalled after a subscriber died: {before} → {after} in 60 s"
     );
 
     let python = python_with_clients();

@@ -206,3 +206,48 @@ fn class_png_and_missing_images() {
         other => panic!("{other:?}"),
     }
 }
+
+/// Another simulator's BOP scenes (`pybullet_val`: Bullet physics, TinyRenderer, written by
+/// another tool's code) read consistently through physcell's reader: every image's visible
+/// masks have the pixel counts its `scene_gt_info.json` states, and the depth inside a
+/// visible mask lies around its object's labeled position (depth scale and pose units read
+/// right), within the object's size.
+#[test]
+fn another_simulators_scenes_read_consistently() {
+    let Some(corpus) = crate::common::full_corpus("reading pybullet_val") else {
+        return;
+    };
+    let data = physcell::dataset::reader::BopDataset::open(corpus.join("pybullet_val")).unwrap();
+    let mut instances = 0;
+    for &scene in data.scenes("test") {
+        let reader = data.open_scene("test", scene).unwrap();
+        for image in reader.image_ids().collect::<Vec<_>>() {
+            let frame = reader.load_frame(image).unwrap();
+            let info = &reader.annotations().gt_info[&image];
+            for (k, label) in reader.annotations().gt[&image].iter().enumerate() {
+                let visib = reader.load_masks(image, k).unwrap().visib.unwrap();
+                assert_eq!(
+                    visib.count(),
+                    info[k].px_count_visib,
+                    "scene {scene} image {image} instance {k}"
+                );
+                if visib.count() < 200 {
+                    continue;
+                }
+                let depths: Vec<f64> = (0..frame.intrinsics.height)
+                    .flat_map(|y| (0..frame.intrinsics.width).map(move |x| (x, y)))
+                    .filter(|&(x, y)| visib.pixels[(y * visib.width + x) as usize])
+                    .filter_map(|(x, y)| frame.depth_m(x, y))
+                    .collect();
+                let mean = depths.iter().sum::<f64>() / depths.len() as f64;
+                let z = label.pose().translation.z;
+                assert!(
+                    (mean - z).abs() < 0.15,
+                    "scene {scene} image {image} instance {k}: depth {mean:.3} m, label at {z:.3} m"
+                );
+                instances += 1;
+            }
+        }
+    }
+    assert!(instances >= 30, "{instances} instances checked");
+}

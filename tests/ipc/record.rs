@@ -15,7 +15,7 @@ use physcell::record::{
     Recorder, RecorderOptions, Recording, SessionInfo,
 };
 
-fn session() -> SessionInfo {
+pub(crate) fn session() -> SessionInfo {
     SessionInfo {
         estimate_budget_s: Some(1.5),
         physcell_version: "test".into(),
@@ -65,7 +65,7 @@ fn frame(k: u64) -> RgbdFrame {
     }
 }
 
-fn estimate(frame_id: u64) -> EstimateRecord {
+pub(crate) fn estimate(frame_id: u64) -> EstimateRecord {
     let pose = Isometry3::new(Vector3::new(0.6, 0.1, 0.02), Vector3::new(0.0, 0.0, 0.7));
     EstimateRecord {
         dropped: Vec::new(),
@@ -95,7 +95,7 @@ fn estimate(frame_id: u64) -> EstimateRecord {
 }
 
 /// Writes `frames` frames with joint states between them and one estimate of frame 2.
-fn write(path: &std::path::Path, frames: u64, options: &RecorderOptions) -> RecordStats {
+pub(crate) fn write(path: &std::path::Path, frames: u64, options: &RecorderOptions) -> RecordStats {
     let mut r = Recorder::create(path, &session(), options).unwrap();
     let t0 = session().start_unix_ns;
     for k in 0..frames {

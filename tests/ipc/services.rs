@@ -158,10 +158,62 @@ fn the_control_service_answers_and_refuses_bad_requests() {
             .unwrap()
             .contains("unknown request kind 999")
     );
-    assert_eq!(kind::STATUS, 1);
 
     serving.store(false, std::sync::atomic::Ordering::Release);
     thread.join().unwrap();
+}
+
+/// The README's list of request kinds is the wire's: a client written from the README sends
+/// the numbers the daemon decodes.
+#[test]
+fn the_readme_lists_the_request_kinds_the_daemon_decodes() {
+    let readme = std::fs::read_to_string(crate::common::repo().join("README.md")).unwrap();
+    let words: Vec<&str> = readme.split_whitespace().collect();
+    let readme = words.join(" ");
+    let list = readme
+        .split("Kinds: ")
+        .nth(1)
+        .and_then(|rest| rest.split("`physcell_ControlResponseV1`").next())
+        .expect("the README lists the request kinds");
+    for (number, name, command) in [
+        (kind::STATUS, "status", Command::Status),
+        (kind::ESTIMATE, "estimate", Command::Estimate { view: None }),
+        (
+            kind::MOVE_TO_VIEW,
+            "move to view",
+            Command::MoveToView { view: "top".into() },
+        ),
+        (kind::OPEN_GRIPPER, "open gripper", Command::OpenGripper),
+        (kind::CLOSE_GRIPPER, "close gripper", Command::CloseGripper),
+        (
+            kind::START_RECORDING,
+            "start recording",
+            Command::StartRecording { path: None },
+        ),
+        (
+            kind::STOP_RECORDING,
+            "stop recording",
+            Command::StopRecording,
+        ),
+        (
+            kind::START_SELF_LEARNING,
+            "start self-learning",
+            Command::StartSelfLearning { settings: None },
+        ),
+        (
+            kind::STOP_SELF_LEARNING,
+            "stop self-learning",
+            Command::StopSelfLearning,
+        ),
+    ] {
+        assert!(
+            list.contains(&format!("{number} {name}")),
+            "the README does not list kind {number} as {name:?}: {list}"
+        );
+        let request = command.encode().unwrap();
+        assert_eq!(request.kind, number, "{command:?}");
+        assert_eq!(Command::decode(&request).unwrap(), command);
+    }
 }
 
 #[test]

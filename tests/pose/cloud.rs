@@ -3,7 +3,7 @@
 
 use std::collections::HashSet;
 
-use crate::shapes::gaussian;
+use super::shapes::gaussian;
 use nalgebra::{Point3, Vector3};
 use physcell::config::{CameraIntrinsics, Distortion};
 use physcell::pose::cloud::{CloudError, PointCloud};
@@ -184,6 +184,8 @@ fn camera() -> CameraIntrinsics {
 }
 
 proptest! {
+    #![proptest_config(crate::common::seeded(256))]
+
     /// Back-projecting a pixel (centres at integer coordinates, as calibration files and
     /// the segments use) and projecting the point again lands on that pixel.
     #[test]

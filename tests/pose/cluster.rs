@@ -190,6 +190,8 @@ fn report_reads_off_the_table_1_rows() {
 }
 
 proptest! {
+    #![proptest_config(crate::common::seeded(256))]
+
     /// The 4-point closed-form fit recovers any rigid transform of a non-degenerate quad.
     #[test]
     fn fit_rigid_recovers_random_transforms(

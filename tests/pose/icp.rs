@@ -1,7 +1,7 @@
 //! (c) Trimmed point-to-plane ICP recovers known poses from ~5° / 1 cm off; trimming
 //! tolerates 20 % outliers that bias untrimmed ICP.
 
-use crate::shapes::{Shape, ViewSpec, gaussian, view};
+use super::shapes::{Shape, ViewSpec, gaussian, view};
 use nalgebra::{Isometry3, Point3, Translation3, Unit, UnitQuaternion, Vector3};
 use physcell::pose::icp::{IcpError, IcpOptions, IcpWorkspace, RobustKernel, trimmed_icp};
 use physcell::pose::model::ModelIndex;
@@ -212,7 +212,7 @@ fn icp_reports_fitness_and_rejects_bad_input() {
 fn model_nearest_within_matches_the_tree() {
     let mut rng = ChaCha8Rng::seed_from_u64(42);
     for shape in Shape::ALL {
-        for cloud in [crate::shapes::model(shape), dense_model(shape)] {
+        for cloud in [super::shapes::model(shape), dense_model(shape)] {
             let m = ModelIndex::new(&cloud).unwrap();
             let (mut lo, mut hi) = (m.points()[0], m.points()[0]);
             for p in m.points() {

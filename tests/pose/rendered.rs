@@ -137,8 +137,9 @@ fn clustered_hypotheses_hold_the_true_pose_of_rendered_library_objects() {
     }
     let n = cases.len();
     eprintln!("rendered views: clustered {clustered_ok}/{n}, single baseline {single_ok}/{n}");
-    assert!(clustered_ok * 10 >= n * 8, "clustered {clustered_ok}/{n}");
-    assert!(single_ok * 10 >= n * 6, "single {single_ok}/{n}");
+    // Floors at what is measured (11/12 and 10/12; the views are seeded).
+    assert!(clustered_ok * 12 >= n * 11, "clustered {clustered_ok}/{n}");
+    assert!(single_ok * 12 >= n * 10, "single {single_ok}/{n}");
 }
 
 #[test]
@@ -284,5 +285,6 @@ fn linemod_and_apc_meshes_are_recovered_from_rendered_views() {
         }
     }
     eprintln!("LINEMOD/APC rendered views: clustered {ok}/{n}");
-    assert!(ok * 10 >= n as usize * 7, "clustered {ok}/{n}");
+    // Every view, as measured (the views are seeded).
+    assert_eq!(ok, n as usize, "clustered {ok}/{n}");
 }

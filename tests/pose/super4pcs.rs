@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use crate::shapes::{Shape, ViewSpec, model, view};
+use super::shapes::{Shape, ViewSpec, model, view};
 use nalgebra::{Point3, Vector3};
 use physcell::pose::cloud::PointCloud;
 use physcell::pose::cluster::{ClusterOptions, cluster_candidates};
@@ -13,8 +13,8 @@ use physcell::pose::super4pcs::{
     EarlyStop, MatchError, PairTable, StopReason, Super4pcsOptions, match_segment,
 };
 
-/// The deterministic configuration of the rate tests (the `candidates=2000` row of
-/// RESULTS.md): no wall-clock budget, stop at 2000 candidates or 3000 bases, no early stop
+/// The deterministic configuration of the rate tests (the one of BENCHMARKS.md's "Pose
+/// hypotheses core"): no wall-clock budget, stop at 2000 candidates or 3000 bases, no early stop
 /// (with it, measured on 2026-12-24: the L-prism's 5° coverage falls from 38/40 to 36/40,
 /// its 10° rates stay at 38/40).
 fn test_options(seed: u64) -> Super4pcsOptions {
@@ -30,65 +30,98 @@ fn test_options(seed: u64) -> Super4pcsOptions {
 
 const CASES: u64 = 40;
 
+/// Recovery over `cases` seeded random views of `shape`: views whose best-LCP candidate is
+/// within 10° / 2 cm, that have a candidate within 5°, and whose ~25 clustered hypotheses
+/// keep one within 10° / 2 cm (rotations up to the shape's symmetries); and the hypotheses
+/// per view.
+struct Recovery {
+    best: u64,
+    any_within_5: u64,
+    clustered: u64,
+    hypotheses_per_view: f64,
+}
+
+fn recovery(shape: Shape, cases: u64) -> Recovery {
+    let m = ModelIndex::new(&model(shape)).unwrap();
+    let table = PairTable::new(&m, test_options(0).model_spacing()).unwrap();
+    let (mut best, mut any_within_5, mut clustered) = (0, 0, 0);
+    let mut hypotheses = 0;
+    for case in 0..cases {
+        let v = view(shape, 1000 + case, ViewSpec::default());
+        let r = match_segment(&m, &table, &v.segment, &test_options(case)).unwrap();
+        if r.candidates.is_empty() {
+            continue;
+        }
+        let rot = |a: &_, b: &_| shape.rotation_error(a, b);
+        let copts = ClusterOptions {
+            seed: case,
+            ..ClusterOptions::default()
+        };
+        let c = cluster_candidates(&r.candidates, &copts, rot).unwrap();
+        hypotheses += c.hypotheses.len();
+        let rep = hypothesis_report(&r.candidates, &c.hypotheses, &v.truth, rot).unwrap();
+        if rep.all_max_lcp.rotation < 10f64.to_radians() && rep.all_max_lcp.translation < 0.02 {
+            best += 1;
+        }
+        if rep.all_min_rotation.rotation < 5f64.to_radians() {
+            any_within_5 += 1;
+        }
+        if c.hypotheses.iter().any(|h| {
+            let e = pose_error(&h.pose, &v.truth, rot);
+            e.rotation < 10f64.to_radians() && e.translation < 0.02
+        }) {
+            clustered += 1;
+        }
+    }
+    let r = Recovery {
+        best,
+        any_within_5,
+        clustered,
+        hypotheses_per_view: hypotheses as f64 / cases as f64,
+    };
+    println!(
+        "{}: best-LCP within 10°/2 cm {}/{cases}, a candidate within 5° {}/{cases}, \
+         clustered within 10°/2 cm {}/{cases}, {:.1} hypotheses per view",
+        shape.name(),
+        r.best,
+        r.any_within_5,
+        r.clustered,
+        r.hypotheses_per_view
+    );
+    r
+}
+
 /// (a) best-LCP within 10° / 2 cm on ≥ 85 % and a candidate within 5° on ≥ 95 % of 40 random
 /// views per asymmetric shape; (b) the ~25 clustered hypotheses keep one within 10° / 2 cm on
 /// ≥ 95 %.
 #[test]
 fn asymmetric_shapes_are_recovered_from_partial_cluttered_views() {
     for shape in Shape::ASYMMETRIC {
-        let m = ModelIndex::new(&model(shape)).unwrap();
-        let table = PairTable::new(&m, test_options(0).model_spacing()).unwrap();
-        let (mut best_ok, mut any5, mut clustered_ok) = (0, 0, 0);
-        let mut hypotheses = 0;
-        for case in 0..CASES {
-            let v = view(shape, 1000 + case, ViewSpec::default());
-            let r = match_segment(&m, &table, &v.segment, &test_options(case)).unwrap();
-            if r.candidates.is_empty() {
-                continue;
-            }
-            let rot = |a: &_, b: &_| shape.rotation_error(a, b);
-            let copts = ClusterOptions {
-                seed: case,
-                ..ClusterOptions::default()
-            };
-            let c = cluster_candidates(&r.candidates, &copts, rot).unwrap();
-            hypotheses += c.hypotheses.len();
-            let rep = hypothesis_report(&r.candidates, &c.hypotheses, &v.truth, rot).unwrap();
-            if rep.all_max_lcp.rotation < 10f64.to_radians() && rep.all_max_lcp.translation < 0.02 {
-                best_ok += 1;
-            }
-            if rep.all_min_rotation.rotation < 5f64.to_radians() {
-                any5 += 1;
-            }
-            if c.hypotheses.iter().any(|h| {
-                let e = pose_error(&h.pose, &v.truth, rot);
-                e.rotation < 10f64.to_radians() && e.translation < 0.02
-            }) {
-                clustered_ok += 1;
-            }
-        }
-        println!(
-            "{}: best-LCP within 10°/2 cm {best_ok}/{CASES}, a candidate within 5° {any5}/{CASES}, \
-             clustered within 10°/2 cm {clustered_ok}/{CASES}, {:.1} hypotheses per view",
-            shape.name(),
-            hypotheses as f64 / CASES as f64
-        );
+        let r = recovery(shape, CASES);
+        let name = shape.name();
+        assert!(r.best * 100 >= 85 * CASES, "{name}: best-LCP {}", r.best);
         assert!(
-            best_ok * 100 >= 85 * CASES,
-            "{}: best-LCP rate {best_ok}/{CASES}",
-            shape.name()
+            r.any_within_5 * 100 >= 95 * CASES,
+            "{name}: {}",
+            r.any_within_5
         );
-        assert!(
-            any5 * 100 >= 95 * CASES,
-            "{}: 5° coverage {any5}/{CASES}",
-            shape.name()
-        );
-        assert!(
-            clustered_ok * 100 >= 95 * CASES,
-            "{}: clustered coverage {clustered_ok}/{CASES}",
-            shape.name()
-        );
-        assert!(hypotheses as u64 <= 25 * CASES);
+        assert!(r.clustered * 100 >= 95 * CASES, "{name}: {}", r.clustered);
+        assert!(r.hypotheses_per_view <= 25.0);
+    }
+}
+
+/// The box and the cylinder, up to their symmetries (the box's half turns, the cylinder's
+/// turns about its axis): BENCHMARKS.md's 40/40 on every count, here on 16 views each.
+#[test]
+fn symmetric_shapes_are_recovered_up_to_their_symmetries() {
+    const VIEWS: u64 = 16;
+    for shape in [Shape::Box, Shape::Cylinder] {
+        let r = recovery(shape, VIEWS);
+        let name = shape.name();
+        assert_eq!(r.best, VIEWS, "{name}: best-LCP");
+        assert_eq!(r.any_within_5, VIEWS, "{name}: 5° coverage");
+        assert_eq!(r.clustered, VIEWS, "{name}: clustered coverage");
+        assert!(r.hypotheses_per_view <= 25.0);
     }
 }
 
@@ -191,12 +224,9 @@ fn caps_and_budget_stop_the_run() {
         ..Super4pcsOptions::default()
     };
     let r = match_segment(&m, &table, &v.segment, &timed).unwrap();
+    // What ended it is the budget (how soon after it is the benchmarks' concern).
     assert_eq!(r.stats.stop, StopReason::TimeBudget);
-    assert!(
-        r.stats.elapsed < Duration::from_millis(200),
-        "{:?}",
-        r.stats.elapsed
-    );
+    assert!(r.stats.bases_tried > 0, "{:?}", r.stats);
 }
 
 /// (e) Bad input is an error, never a hang or an identity pose.

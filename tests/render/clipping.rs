@@ -3,7 +3,7 @@
 use nalgebra::Isometry3;
 use physcell::render::{Instance, Renderer};
 
-use crate::common::{camera, ray, ray_at, triangle};
+use super::common::{camera, ray, ray_at, triangle};
 
 /// Floor height below the camera (y is down), m.
 const FLOOR: f64 = 0.05;

@@ -3,7 +3,7 @@
 use nalgebra::{Isometry3, Vector3};
 use physcell::render::{Instance, Renderer};
 
-use crate::common::{box_span, camera, cuboid, quad};
+use super::common::{box_span, camera, cuboid, quad};
 
 #[test]
 fn culling_a_closed_box_seen_from_outside_changes_nothing() {

@@ -3,7 +3,7 @@
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use physcell::render::{Instance, Renderer};
 
-use crate::common::{
+use super::common::{
     box_entry_depth, camera, convex_hull, cuboid, hull_distance, quad, ray, triangle,
 };
 

@@ -4,7 +4,7 @@ use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use physcell::config::CameraIntrinsics;
 use physcell::render::{Instance, Lighting, PointLight, RenderError, Renderer, Roi};
 
-use crate::common::{camera, cuboid};
+use super::common::{camera, cuboid};
 
 #[test]
 fn invalid_requests_are_errors_not_panics() {

@@ -4,7 +4,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use physcell::geometry::mesh::Texture;
 use physcell::render::{Instance, Lighting, PointLight, Renderer};
 
-use crate::common::{camera, cell_color, checker, quad};
+use super::common::{camera, cell_color, checker, quad};
 
 fn ambient_only() -> Lighting {
     Lighting {

@@ -6,7 +6,7 @@ use physcell::render::{Instance, Renderer, Roi};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::common::{camera, cuboid, cylinder, sphere};
+use super::common::{camera, cuboid, cylinder, sphere};
 
 #[test]
 fn random_scenes_give_consistent_images_and_roi_crops() {

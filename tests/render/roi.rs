@@ -2,7 +2,7 @@
 
 use physcell::render::{Instance, Lighting, PointLight, Renderer, Roi};
 
-use crate::common::{camera, scene_meshes, scene_poses};
+use super::common::{camera, scene_meshes, scene_poses};
 
 #[test]
 fn roi_renders_equal_the_full_render_inside_and_background_outside() {

@@ -25,9 +25,9 @@ fn ur5e_round_trip_recovers_99_percent_of_random_reachable_targets() {
         );
         let (pe, re) = pose_error(&model.link_pose(&sol.q, flange), &target);
         if sol.success {
-            // A reported success is always a true one.
+            // A reported success is always a true one, within the README's tolerances.
             assert!(
-                pe < 1e-6 && re < 1e-5,
+                pe <= 1e-7 && re <= 1e-6,
                 "success reported with error {pe:e} m / {re:e} rad"
             );
             ok += 1;

@@ -176,7 +176,7 @@ fn mutate(text: &str, kind: u8, at: f64, len: usize, garbage: &str) -> String {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+    #![proptest_config(crate::common::seeded(256))]
     #[test]
     fn mutated_urdfs_never_panic(
         file in 0usize..7,

@@ -64,12 +64,43 @@ fn a_session_labels_rearranges_and_records_every_round() {
     assert_eq!(placed.len(), 1, "{first}");
     assert_eq!(rounds[0]["placed_as_planned"], true);
     assert!(rounds[1]["reconfiguration"].is_null());
-    // The second round saw the new configuration: the placed object is labeled where it was put.
+    // The second round saw the new configuration: the placed object is labeled where it was
+    // put, on its placement's spot of the surface, in every image of the round that has it.
     let scene_meta: Value = serde_json::from_str(
         &std::fs::read_to_string(out.path().join("train/000001/scene_meta.json")).unwrap(),
     )
     .unwrap();
     assert_eq!(scene_meta["round"], 1);
+    let loaded = physcell::cell::Cell::load(&cell.path).unwrap();
+    let spot = loaded
+        .config
+        .placements
+        .iter()
+        .find(|p| p.name == placed[0]["placement"].as_str().unwrap())
+        .expect("the placement is the cell's");
+    let object = placed[0]["object_id"].as_u64().unwrap() as u32;
+    let round1 =
+        physcell::dataset::reader::SceneReader::open(out.path().join("train/000001")).unwrap();
+    let mut seen = 0;
+    for image in round1.image_ids().collect::<Vec<_>>() {
+        let frame = round1.load_frame(image).unwrap();
+        for label in &round1.annotations().gt[&image] {
+            if label.obj_id != object {
+                continue;
+            }
+            let on_surface =
+                loaded.config.surface_pose.inverse() * frame.camera_pose * label.pose();
+            let t = on_surface.translation.vector;
+            let off = (t.x - spot.position[0]).hypot(t.y - spot.position[1]);
+            assert!(
+                off < 0.03,
+                "image {image}: object {object} labeled {off:.3} m from {}",
+                spot.name
+            );
+            seen += 1;
+        }
+    }
+    assert!(seen > 0, "round 1 never labeled the placed object {object}");
 
     for round in 0..2 {
         let path = out.path().join(format!("recordings/round-{round:03}.mcap"));
@@ -174,12 +205,15 @@ fn a_daemon_session_stops_at_the_next_step_and_keeps_its_labels() {
     daemon.stop().unwrap();
 }
 
+/// Retrains after a round, scores the new model beside the one in use, and swaps it in
+/// exactly when it beats it by the margin: forced both ways (a margin of -1 swaps in any
+/// scored model, one of 1 never swaps), so both branches run whatever the scores are.
 #[test]
 fn a_session_retrains_scores_and_swaps_only_a_better_model() {
     let cell = test_cell("session-retrain", Some(3.0));
     let work = tempfile::tempdir().unwrap();
     let path = |p: &str| work.path().join(p).to_str().unwrap().to_owned();
-    let (synthetic, heldout, out) = (path("synthetic"), path("heldout"), path("session"));
+    let (synthetic, heldout) = (path("synthetic"), path("heldout"));
     for args in [
         &[
             "dataset",
@@ -209,67 +243,70 @@ fn a_session_retrains_scores_and_swaps_only_a_better_model() {
         let (code, _, err) = crate::common::physcell(args);
         assert_eq!(code, 0, "{args:?}: {err}");
     }
-    let (code, stdout, err) = crate::common::physcell(&[
-        "selflearn",
-        "--cell",
-        cell.path.to_str().unwrap(),
-        "--rounds",
-        "1",
-        "--retrain-every",
-        "1",
-        "--synthetic",
-        &synthetic,
-        "--heldout",
-        &heldout,
-        "--epochs",
-        "1",
-        "--fine-tune",
-        "--no-record",
-        "--out",
-        &out,
-        "--json",
-    ]);
-    assert_eq!(code, 0, "{err}");
-    let summary: Value = serde_json::from_str(stdout.trim()).unwrap();
-    let round: Value = serde_json::from_str(
-        std::fs::read_to_string(work.path().join("session/session.jsonl"))
-            .unwrap()
-            .lines()
-            .next()
-            .unwrap(),
-    )
-    .unwrap();
-    let retrained = &round["retrained"];
-    assert!(retrained.is_object(), "{round}");
-    let model = work.path().join("session/detectors/round-000.onnx");
-    assert!(model.is_file());
-    // The evaluation is kept beside the model and says what the round's line says.
-    let evaluation: Value =
-        serde_json::from_str(&std::fs::read_to_string(model.with_extension("json")).unwrap())
-            .unwrap();
-    assert_eq!(evaluation["swapped"], retrained["swapped"]);
-    assert!(
-        retrained["images"][1].as_u64().unwrap() > 0,
-        "self-labeled images trained on"
-    );
-    let (new, old) = (
-        retrained["score"]["map50"].as_f64(),
-        retrained["previous"]["map50"].as_f64(),
-    );
-    assert!(old.is_some(), "{retrained}");
-    let better = new.is_some_and(|n| n > old.unwrap());
-    assert_eq!(retrained["swapped"], better, "{retrained}");
-    let in_use = summary["detector"].as_str().unwrap();
-    assert_eq!(in_use == model.to_str().unwrap(), better, "{summary}");
-    // Fine-tuned: it started from the detector the session began with.
-    let (_, written) = physcell::onnx::model_file::read_model(&model).unwrap();
-    let provenance: Value =
-        serde_json::from_str(&written.metadata[physcell::train::KEY_PROVENANCE]).unwrap();
-    let started = std::path::Path::new(provenance["init"].as_str().unwrap());
-    assert_eq!(
-        started.file_name().unwrap(),
-        "segmenter.onnx",
-        "{provenance}"
-    );
-    assert_eq!(provenance["learning_rate"], 5e-4, "{provenance}");
+    for (gain, swaps) in [("-1", true), ("1", false)] {
+        let out = path(&format!("session{gain}"));
+        let (code, stdout, err) = crate::common::physcell(&[
+            "selflearn",
+            "--cell",
+            cell.path.to_str().unwrap(),
+            "--rounds",
+            "1",
+            "--retrain-every",
+            "1",
+            "--synthetic",
+            &synthetic,
+            "--heldout",
+            &heldout,
+            "--epochs",
+            "1",
+            "--fine-tune",
+            "--min-map-gain",
+            gain,
+            "--no-record",
+            "--out",
+            &out,
+            "--json",
+        ]);
+        assert_eq!(code, 0, "{err}");
+        let summary: Value = serde_json::from_str(stdout.trim()).unwrap();
+        let out = std::path::Path::new(&out);
+        let round: Value = serde_json::from_str(
+            std::fs::read_to_string(out.join("session.jsonl"))
+                .unwrap()
+                .lines()
+                .next()
+                .unwrap(),
+        )
+        .unwrap();
+        let retrained = &round["retrained"];
+        assert!(retrained.is_object(), "{round}");
+        let model = out.join("detectors/round-000.onnx");
+        assert!(model.is_file());
+        // The evaluation is kept beside the model and says what the round's line says.
+        let evaluation: Value =
+            serde_json::from_str(&std::fs::read_to_string(model.with_extension("json")).unwrap())
+                .unwrap();
+        assert_eq!(evaluation["swapped"], retrained["swapped"]);
+        assert!(
+            retrained["images"][1].as_u64().unwrap() > 0,
+            "self-labeled images trained on"
+        );
+        assert!(retrained["score"]["map50"].is_number(), "{retrained}");
+        assert!(retrained["previous"]["map50"].is_number(), "{retrained}");
+        // The swap happened (or not) as forced, and the session went on with that detector.
+        assert_eq!(retrained["swapped"], swaps, "margin {gain}: {retrained}");
+        let in_use = summary["detector"].as_str().unwrap();
+        assert_eq!(in_use == model.to_str().unwrap(), swaps, "{summary}");
+        // Fine-tuned: it started from the detector the session began with.
+        let (_, written) = physcell::onnx::model_file::read_model(&model).unwrap();
+        let provenance: Value =
+            serde_json::from_str(&written.metadata[physcell::train::KEY_PROVENANCE]).unwrap();
+        let started = std::path::Path::new(provenance["init"].as_str().unwrap());
+        assert_eq!(
+            started.file_name().unwrap(),
+            "segmenter.onnx",
+            "{provenance}"
+        );
+        assert_eq!(provenance["learning_rate"], 5e-4, "{provenance}");
+    }
 }

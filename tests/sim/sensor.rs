@@ -75,6 +75,37 @@ fn depth_noise_follows_sigma_a_plus_b_z_squared() {
 
 #[test]
 fn depth_is_quantised_to_the_depth_scale_and_out_of_range_is_missing() {
+    // Without noise or dropout, every return is the true depth rounded to the camera's
+    // depth unit: 1 mm and 0.1 mm steps, at depths between two steps.
+    let mut exact = domain("synthetic");
+    exact.depth.noise_a = 0.0;
+    exact.depth.noise_b = 0.0;
+    exact.depth.random_dropout = 0.0;
+    for scale in [1.0, 0.1] {
+        let mut cam = camera();
+        cam.depth_scale = scale;
+        let n = (cam.width * cam.height) as usize;
+        for z in [0.73321f32, 0.73379, 1.23456] {
+            let (raw, _) = sense(
+                &exact,
+                &cam,
+                CleanImages {
+                    depth: &vec![z; n],
+                    instance: &vec![1u16; n],
+                    rgb: &vec![128u8; n * 3],
+                    object_of_instance: &[],
+                },
+                4,
+            );
+            let step = (f64::from(z) * 1000.0 / scale).round() as u16;
+            assert!(
+                raw.iter().all(|&r| r == step),
+                "z {z} m at {scale} mm: want {step}, got {:?}",
+                raw.iter().find(|&&r| r != step)
+            );
+        }
+    }
+
     let d = domain("synthetic");
     let (_, _, missing) = flat_stats(&d, (d.depth.max_range + 0.5) as f32, 2);
     assert_eq!(missing, 1.0);

@@ -32,7 +32,7 @@ pub enum StopReason {
     Converged,
 }
 
-/// Counters of a run, for tuning and for RESULTS.md.
+/// Counters of a run, for tuning and for the benchmarks (BENCHMARKS.md).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MatchStats {
     /// Segment points used (after sampling).

@@ -1,6 +1,5 @@
-//! A global allocator that counts allocations, for the tests that prove a hot loop does not
-//! allocate. Each such test is alone in its binary (a global allocator is per binary), so no
-//! other test's allocations reach the counter.
+//! A global allocator that counts allocations, for the checks that prove a hot loop does not
+//! allocate. It counts every thread's: the checks run one at a time (see `main.rs`).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};

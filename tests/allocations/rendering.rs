@@ -1,28 +1,17 @@
 //! After warm-up, rendering allocates nothing: the search renders thousands of frames per
 //! scene and the allocator must stay out of its hot loop.
-//!
-//! One test in its own binary, so no other test's allocations reach the counter.
 
 use std::sync::atomic::Ordering;
 
 use physcell::render::{Renderer, Roi};
 
-#[path = "render/common.rs"]
-mod common;
+use crate::counting::ALLOCATIONS;
 
-#[path = "support/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::{ALLOCATIONS, Counting};
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-#[test]
-fn rendering_does_not_allocate_after_warm_up() {
-    let k = common::camera();
-    let meshes = common::scene_meshes();
-    let scene = common::scene_instances(&meshes);
-    let lighting = common::scene_lighting();
+pub fn rendering_does_not_allocate_after_warm_up() {
+    let k = crate::render_scene::camera();
+    let meshes = crate::render_scene::scene_meshes();
+    let scene = crate::render_scene::scene_instances(&meshes);
+    let lighting = crate::render_scene::scene_lighting();
     let roi = Roi {
         x0: 150,
         y0: 180,

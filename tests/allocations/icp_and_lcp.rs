@@ -1,7 +1,5 @@
 //! After warm-up, trimmed ICP and LCP scoring allocate nothing: the scene search refines and
 //! scores thousands of hypotheses per scene and the allocator must stay out of that loop.
-//!
-//! One test in its own binary, so no other test's allocations reach the counter.
 
 use std::sync::atomic::Ordering;
 
@@ -10,21 +8,12 @@ use physcell::pose::icp::{IcpOptions, IcpWorkspace, trimmed_icp};
 use physcell::pose::lcp::lcp;
 use physcell::pose::model::ModelIndex;
 
-#[path = "pose/shapes.rs"]
-mod common;
+use crate::counting::ALLOCATIONS;
 
-#[path = "support/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::{ALLOCATIONS, Counting};
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-#[test]
-fn icp_and_lcp_do_not_allocate_after_warm_up() {
-    let shape = common::Shape::NotchedBox;
-    let m = ModelIndex::new(&common::model(shape)).unwrap();
-    let v = common::view(shape, 3, common::ViewSpec::default());
+pub fn icp_and_lcp_do_not_allocate_after_warm_up() {
+    let shape = crate::shapes::Shape::NotchedBox;
+    let m = ModelIndex::new(&crate::shapes::model(shape)).unwrap();
+    let v = crate::shapes::view(shape, 3, crate::shapes::ViewSpec::default());
     let scene = &v.segment.points;
     let start = Isometry3::new(
         Vector3::new(0.004, -0.003, 0.005),

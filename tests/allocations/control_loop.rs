@@ -1,24 +1,15 @@
 //! The simulated arm's control loop does not allocate after start: a counting global
 //! allocator sees no allocation while the loop executes a trajectory, takes a new command,
 //! servos, hits its watchdog and stops.
-//!
-//! This file holds a single test so that no other test thread allocates during the window.
 
-mod common;
-
-use physcell::sim::SimCell;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use physcell::cell::Cell;
-use physcell::robot::{Arm, TrajectoryGenerator};
+use physcell::robot::{Arm, ArmStatus, StopReason, TrajectoryGenerator};
+use physcell::sim::SimCell;
 
-#[path = "support/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::{ALLOCATIONS, Counting};
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+use crate::counting::ALLOCATIONS;
 
 fn allocations_during(f: impl FnOnce()) -> usize {
     let before = ALLOCATIONS.load(Ordering::SeqCst);
@@ -26,9 +17,8 @@ fn allocations_during(f: impl FnOnce()) -> usize {
     ALLOCATIONS.load(Ordering::SeqCst) - before
 }
 
-#[test]
-fn control_loop_does_not_allocate_after_start() {
-    let cell = Cell::load(&common::repo().join("sim/cell.toml")).unwrap();
+pub fn control_loop_does_not_allocate_after_start() {
+    let cell = Cell::load(&crate::common::repo().join("sim/cell.toml")).unwrap();
     let mut generator = TrajectoryGenerator::new(cell.limits.clone(), cell.control_dt());
     let arm = cell.spawn_sim_arm().unwrap();
     let view = cell.views[0].joints.clone();
@@ -75,6 +65,7 @@ fn control_loop_does_not_allocate_after_start() {
         servoing, 0,
         "allocations while servoing and on watchdog stop"
     );
-    assert!(arm.state().status.is_at_rest());
-    assert!(arm.loop_stats().ticks > 500);
+    // What stopped it was the watchdog (not a fault, not a stop request).
+    let end = arm.wait_until_at_rest(Duration::from_secs(10)).unwrap();
+    assert_eq!(end.status, ArmStatus::Stopped(StopReason::Watchdog));
 }

@@ -1,8 +1,6 @@
 //! After warm-up, the search's own hot path — points explained, trimmed ICP, the render of a
-//! scene hypothesis and its score — allocates nothing. (The settle runs inside rapier, whose
-//! world allocates per step; it is measured, not asserted, here.)
-//!
-//! One test in its own binary, so no other test's allocations reach the counter.
+//! scene hypothesis and its score — allocates nothing. The physics settle is left out
+//! (`physics: None`): it runs inside rapier, whose world allocates in every step.
 
 use std::sync::atomic::Ordering;
 
@@ -19,15 +17,9 @@ use physcell::search::expand::{Placed, SearchContext, Workspace, expand};
 use physcell::search::problem::{Observation, SearchObject};
 use physcell::search::score::{TreePixels, render_score};
 
-#[path = "support/counting_alloc.rs"]
-mod counting_alloc;
-use counting_alloc::{ALLOCATIONS, Counting};
+use crate::counting::ALLOCATIONS;
 
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-#[test]
-fn expansion_and_render_score_do_not_allocate_after_warm_up() {
+pub fn expansion_and_render_score_do_not_allocate_after_warm_up() {
     let k = CameraIntrinsics::pinhole(320, 240, [300.0, 300.0], [159.5, 119.5]);
     let size = [0.10, 0.07, 0.04];
     let mesh = box_mesh(size, [200, 120, 40]);

@@ -1,77 +1,14 @@
-//! Truncated and byte-mutated versions of real model files: the loader must answer `Ok` or
-//! `Err` every time, never panic (a panic fails the property).
-
-mod common;
+//! Truncated and byte-mutated versions of real model files: the mesh loader must answer `Ok`
+//! or `Err` every time, never panic.
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use physcell::geometry::mesh_io::{PlyFormat, load_mesh, write_ply};
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngSeed};
 
-/// Fixed seed and no regression files: the same cases every run, nothing written to the tree.
-fn config(cases: u32) -> Config {
-    Config {
-        cases,
-        failure_persistence: None,
-        rng_seed: RngSeed::Fixed(0x6d65_7368),
-        ..Config::default()
-    }
-}
-
-/// One edit: where (a fraction of the file, or of its first 512 bytes where the headers and
-/// counts live), a byte value, and what to do.
-#[derive(Debug, Clone)]
-struct Edit {
-    in_header: bool,
-    at: f64,
-    value: u8,
-    kind: u8,
-}
-
-fn edits() -> impl Strategy<Value = (Vec<Edit>, Option<f64>)> {
-    let edit = (any::<bool>(), 0.0..1.0f64, any::<u8>(), 0u8..4).prop_map(
-        |(in_header, at, value, kind)| Edit {
-            in_header,
-            at,
-            value,
-            kind,
-        },
-    );
-    (
-        prop::collection::vec(edit, 0..6),
-        prop::option::of(0.0..1.0f64),
-    )
-}
-
-fn mutate(original: &[u8], edits: &[Edit], truncate: Option<f64>) -> Vec<u8> {
-    let mut bytes = original.to_vec();
-    for e in edits {
-        if bytes.is_empty() {
-            break;
-        }
-        let span = if e.in_header {
-            bytes.len().min(512)
-        } else {
-            bytes.len()
-        };
-        let i = ((e.at * span as f64) as usize).min(bytes.len() - 1);
-        match e.kind {
-            0 => bytes[i] = e.value,
-            1 => bytes[i] ^= 1 << (e.value % 8),
-            2 => bytes.insert(i, e.value),
-            _ => {
-                let end = (i + 1 + e.value as usize / 8).min(bytes.len());
-                bytes.drain(i..end);
-            }
-        }
-    }
-    if let Some(t) = truncate {
-        bytes.truncate((t * bytes.len() as f64) as usize);
-    }
-    bytes
-}
+use super::{edits, mutate};
+use crate::common::seeded;
 
 /// Real files (and real meshes re-encoded) to mutate, read once.
 struct Corpus {
@@ -90,13 +27,13 @@ struct Corpus {
 fn corpus() -> &'static Corpus {
     static CORPUS: OnceLock<Corpus> = OnceLock::new();
     CORPUS.get_or_init(|| {
-        let data = common::vendored();
+        let data = crate::common::vendored();
         let linemod = data.join("linemod/obj_models/obj_01/obj_01.ply");
         let mesh = load_mesh(&linemod).unwrap().mesh;
         let dir = tempfile::tempdir().unwrap();
         let binary = dir.path().join("b.ply");
         write_ply(&binary, &mesh, PlyFormat::BinaryLittleEndian, 1.0).unwrap();
-        let triangles = common::stl_triangles(&mesh);
+        let triangles = crate::common::stl_triangles(&mesh);
         let mut binary_stl = Vec::new();
         stl_io::write_stl(&mut binary_stl, triangles.iter()).unwrap();
         let mut ascii_stl = String::from("solid obj_01\n");
@@ -136,7 +73,7 @@ fn load_bytes(name: &str, bytes: &[u8]) {
 }
 
 proptest! {
-    #![proptest_config(config(96))]
+    #![proptest_config(seeded(96))]
 
     #[test]
     fn mutated_ascii_ply_never_panics((e, t) in edits()) {

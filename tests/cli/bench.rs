@@ -1,0 +1,124 @@
+//! Every `physcell bench` command runs once, on the smallest input that exercises it, and
+//! prints the JSON BENCHMARKS.md's figures are read from: a smoke test (a benchmark's numbers
+//! are measured, not asserted), so that a broken bench fails CI rather than the next person
+//! who wants a figure.
+
+use serde_json::Value;
+
+use crate::common::{physcell, test_cell};
+
+/// Runs `physcell bench ARGS --json` and parses what it prints.
+fn bench(args: &[&str]) -> Value {
+    let mut all = vec!["bench"];
+    all.extend_from_slice(args);
+    all.push("--json");
+    let (code, stdout, err) = physcell(&all);
+    assert_eq!(code, 0, "bench {args:?}: {err}");
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("bench {args:?}: {e}: {stdout}"))
+}
+
+#[test]
+fn bench_control_reports_the_loops_jitter() {
+    let v = bench(&["control", "--seconds", "1"]);
+    assert!(v["ticks"].as_u64().unwrap() > 0, "{v}");
+    assert!(v["moves"].as_u64().unwrap() > 0, "{v}");
+    let (p50, p99) = (
+        v["jitter_p50_us"].as_f64().unwrap(),
+        v["jitter_p99_us"].as_f64().unwrap(),
+    );
+    assert!(
+        p50 <= p99 && p99 <= v["jitter_max_us"].as_f64().unwrap(),
+        "{v}"
+    );
+}
+
+#[test]
+fn bench_ik_reports_per_call_times() {
+    let v = bench(&["ik", "--targets", "50"]);
+    assert_eq!(v["targets"], 50, "{v}");
+    assert!(v["solved"].as_u64().unwrap() >= 45, "{v}");
+    assert!(
+        v["p50_us"].as_f64().unwrap() <= v["p99_us"].as_f64().unwrap(),
+        "{v}"
+    );
+}
+
+#[test]
+fn bench_ipc_reports_both_transports_at_three_sizes() {
+    let v = bench(&["ipc", "--samples", "20"]);
+    let sizes = v["sizes"].as_array().unwrap();
+    assert_eq!(sizes.len(), 3, "{v}");
+    for s in sizes {
+        let received = s["received"].as_u64().unwrap();
+        assert!(received > 0 && received <= 20, "{s}");
+        for transport in ["iceoryx2", "unix_socket"] {
+            assert!(s[transport]["p50_us"].as_f64().unwrap() > 0.0, "{s}");
+        }
+    }
+}
+
+#[test]
+fn bench_record_counts_every_published_frame() {
+    let cell = test_cell("bench-record", None);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bench.mcap");
+    let v = bench(&[
+        "record",
+        "--cell",
+        cell.path.to_str().unwrap(),
+        "--seconds",
+        "2",
+        "--estimate-every",
+        "100",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let recorded = v["frames_recorded"].as_u64().unwrap();
+    assert!(recorded > 0, "{v}");
+    assert!(out.is_file());
+    assert!(
+        recorded + v["dropped_frames"].as_u64().unwrap() <= v["frames_published"].as_u64().unwrap(),
+        "{v}"
+    );
+}
+
+#[test]
+fn bench_daemon_reports_latency_and_the_truth_error() {
+    let cell = test_cell("bench-daemon", None);
+    let v = bench(&[
+        "daemon",
+        "--cell",
+        cell.path.to_str().unwrap(),
+        "--estimates",
+        "1",
+        "--status-clients",
+        "1",
+        "--record",
+        "off",
+    ]);
+    assert_eq!(v["estimates"], 1, "{v}");
+    assert_eq!(v["per_estimate"].as_array().unwrap().len(), 1, "{v}");
+    assert!(v["latency_s"]["p50"].as_f64().unwrap() > 0.0, "{v}");
+    assert!(v["sim_truth_error"]["objects"].as_u64().is_some(), "{v}");
+}
+
+#[test]
+fn bench_estimate_reports_seconds_per_stage() {
+    let Some(corpus) = crate::common::full_corpus("bench estimate on pybullet_val") else {
+        return;
+    };
+    let scenes = corpus.join("pybullet_val");
+    let v = bench(&[
+        "estimate",
+        "--scenes",
+        scenes.to_str().unwrap(),
+        "--method",
+        "single",
+        "--max-images",
+        "1",
+    ]);
+    assert!(v["images"].as_u64().unwrap() > 0, "{v}");
+    assert!(v["estimated"].as_u64().unwrap() > 0, "{v}");
+    assert!(v["seconds_per_image"].as_f64().unwrap() > 0.0, "{v}");
+    assert!(v["stages"]["total"]["p95"].as_f64().unwrap() > 0.0, "{v}");
+}

@@ -1,0 +1,5 @@
+//! Tests of physcelld: the daemon as a process with its clients, and behind a backend of
+//! wrappers (`src/daemon`).
+
+mod backend;
+mod process;

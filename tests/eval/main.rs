@@ -1,9 +1,0 @@
-//! Tests of scoring estimates and the evaluation scenes (`src/eval`), in one binary: a test
-//! binary links the whole crate (~240 MB each), so one per area keeps CI's link time and disk
-//! down.
-
-#[path = "../common/mod.rs"]
-mod common;
-
-mod scenes;
-mod scores;

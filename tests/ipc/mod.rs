@@ -1,0 +1,4 @@
+//! Tests of shared-memory services and MCAP recordings (`src/ipc`, `src/record`).
+
+pub(crate) mod record;
+mod services;
