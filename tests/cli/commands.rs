@@ -573,8 +573,9 @@ fn pose_evaluate_scores_both_methods_and_writes_bop_results() {
         assert!(n >= 3, "{stdout}");
         (n, ok)
     };
-    // Floors at what this set measures (clustered 12/15; BENCHMARKS.md: 96 % and 73 % on 90
-    // instances).
+    // Floors below what this set measures (clustered 15/15 and single 14/15 alone, clustered
+    // 12/15 on a loaded machine: the matcher has a 1 s budget per object; BENCHMARKS.md: 96 %
+    // and 73 % on 90 instances).
     let (n, ok) = evaluate("clustered");
     assert!(ok * 15 >= n * 12, "clustered {ok}/{n}");
     let (n, ok) = evaluate("single");

@@ -233,8 +233,9 @@ fn bad_input_is_an_error_naming_it() {
 }
 
 /// The shipped detector (`sim/detector/segmenter.onnx`) on a generated set it was not chosen
-/// on: its mAP@0.5 stays above a floor (measured on this set: see the assertion), so a model
-/// or a pre- or post-processing change that breaks detection fails CI.
+/// on (5 images of independent objects, seed 2): its mAP@0.5 stays above a floor (measured
+/// 1.000 on ONNX Runtime), so a model or a pre- or post-processing change that breaks
+/// detection fails CI.
 #[test]
 fn the_shipped_detector_keeps_its_map_on_a_generated_set() {
     let dir = tempfile::tempdir().unwrap();
@@ -243,5 +244,5 @@ fn the_shipped_detector_keeps_its_map_on_a_generated_set() {
     let v = detect_eval(&data, &["--model", model.to_str().unwrap()]);
     let map = v["map50"].as_f64().unwrap();
     eprintln!("shipped detector on the generated set: mAP@0.5 {map:.3}, {v}");
-    assert!(map >= 0.5, "mAP@0.5 {map:.3}: {v}");
+    assert!(map >= 0.9, "mAP@0.5 {map:.3}: {v}");
 }
