@@ -534,21 +534,8 @@ fn a_packed_tote_without_a_world_pose_refuses_a_calibrated_surface_and_is_estima
 /// instances, the single baseline for at least its own; results are written in BOP's form.
 #[test]
 fn pose_evaluate_scores_both_methods_and_writes_bop_results() {
+    let out = independent_scenes();
     let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().to_str().unwrap();
-    let (code, _, err) = physcell(&[
-        "scenes",
-        "generate",
-        "--per-category",
-        "1",
-        "--categories",
-        "independent",
-        "--seed",
-        "2",
-        "--out",
-        out,
-    ]);
-    assert_eq!(code, 0, "{err}");
     let csv = dir.path().join("results.csv");
     let evaluate = |method: &str| {
         let (code, stdout, err) = physcell(&[

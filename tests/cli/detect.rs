@@ -42,7 +42,7 @@ fn detect_eval(dataset: &str, extra: &[&str]) -> Value {
 #[test]
 fn ground_truth_detectors_score_a_perfect_map_and_draw_every_image() {
     let dir = tempfile::tempdir().unwrap();
-    let data = scenes(&dir.path().join("scenes"));
+    let data = crate::common::independent_scenes();
     let images = dir.path().join("drawn");
     let v = detect_eval(
         &data,
@@ -181,6 +181,7 @@ fn moved_and_barely_visible_ground_truth_boxes_are_scored_as_documented() {
 #[test]
 fn bad_input_is_an_error_naming_it() {
     let dir = tempfile::tempdir().unwrap();
+    // Its own set: it removes a file of it.
     let data = scenes(&dir.path().join("scenes"));
     let missing = dir.path().join("nope");
     let model = dir.path().join("model.onnx");
@@ -238,8 +239,7 @@ fn bad_input_is_an_error_naming_it() {
 /// detection fails CI.
 #[test]
 fn the_shipped_detector_keeps_its_map_on_a_generated_set() {
-    let dir = tempfile::tempdir().unwrap();
-    let data = scenes(&dir.path().join("scenes"));
+    let data = crate::common::independent_scenes();
     let model = crate::common::repo().join("sim/detector/segmenter.onnx");
     let v = detect_eval(&data, &["--model", model.to_str().unwrap()]);
     let map = v["map50"].as_f64().unwrap();

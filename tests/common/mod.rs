@@ -356,3 +356,29 @@ pub fn seeded(cases: u32) -> proptest::test_runner::Config {
         ..proptest::test_runner::Config::default()
     }
 }
+
+/// `scenes generate --per-category 1 --categories independent --seed 2` (one scene, five
+/// views), generated once per test process under Cargo's test scratch folder: the tests that
+/// only read such a set share this one rather than each generating its own.
+pub fn independent_scenes() -> &'static str {
+    static SET: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    SET.get_or_init(|| {
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("independent-scenes-seed-2");
+        let _ = std::fs::remove_dir_all(&dir);
+        let out = dir.to_str().unwrap().to_owned();
+        let (code, _, err) = physcell(&[
+            "scenes",
+            "generate",
+            "--per-category",
+            "1",
+            "--categories",
+            "independent",
+            "--seed",
+            "2",
+            "--out",
+            &out,
+        ]);
+        assert_eq!(code, 0, "{err}");
+        out
+    })
+}
