@@ -45,7 +45,7 @@ fn ground_truth_detectors_score_a_perfect_map_and_draw_every_image() {
     let data = crate::common::independent_scenes();
     let images = dir.path().join("drawn");
     let v = detect_eval(
-        &data,
+        data,
         &["--model", "gt-bbox", "--images", images.to_str().unwrap()],
     );
     assert_eq!(v["map50"], 1.0, "{v}");
@@ -75,13 +75,13 @@ fn ground_truth_detectors_score_a_perfect_map_and_draw_every_image() {
         (w, h)
     );
 
-    let v = detect_eval(&data, &["--model", "gt-mask", "--max-images", "2"]);
+    let v = detect_eval(data, &["--model", "gt-mask", "--max-images", "2"]);
     assert_eq!(v["map50"], 1.0, "{v}");
     assert_eq!(v["images"], 2, "{v}");
 
     // The readable table names every object and the mean.
     let (code, stdout, err) =
-        physcell(&["detect", "eval", "--model", "gt-bbox", "--dataset", &data]);
+        physcell(&["detect", "eval", "--model", "gt-bbox", "--dataset", data]);
     assert_eq!(code, 0, "{err}");
     assert!(
         stdout.contains("mAP50 (3 objects)") && stdout.contains("1.000"),
@@ -241,7 +241,7 @@ fn bad_input_is_an_error_naming_it() {
 fn the_shipped_detector_keeps_its_map_on_a_generated_set() {
     let data = crate::common::independent_scenes();
     let model = crate::common::repo().join("sim/detector/segmenter.onnx");
-    let v = detect_eval(&data, &["--model", model.to_str().unwrap()]);
+    let v = detect_eval(data, &["--model", model.to_str().unwrap()]);
     let map = v["map50"].as_f64().unwrap();
     eprintln!("shipped detector on the generated set: mAP@0.5 {map:.3}, {v}");
     assert!(map >= 0.9, "mAP@0.5 {map:.3}: {v}");
