@@ -16,7 +16,7 @@ use crate::geometry::mesh_io::{
 use crate::geometry::mesh_ops::MeshOps;
 use crate::objects::{ObjectId, ObjectLibrary, Symmetries};
 use crate::physics::{ConvexCache, ObjectSet};
-use crate::pose::shape_symmetry::shape_symmetries;
+use crate::pose::shape_symmetry::shape_symmetry_group;
 
 /// The units of the mesh file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,11 +63,8 @@ pub struct Imported {
     pub size: [f64; 3],
     /// Mass, kg, and whether it was estimated.
     pub mass: (f64, bool),
-    /// The symmetries written (found from the shape).
+    /// The symmetries written (the shape's, made a group).
     pub symmetries: Symmetries,
-    /// The shape's discrete turns were found but left out: they did not form a group within
-    /// the library's tolerance (add them to object.toml by hand).
-    pub turns_dropped: bool,
 }
 
 /// Imports `mesh` into the library at `library` (created when new).
@@ -155,31 +152,19 @@ pub fn import_object(
         texture,
     )
     .map_err(at("writing the mesh"))?;
-    // The library's own validation of what was written, then the convex decomposition. The
-    // shape's turns are found within a tolerance; when they do not form a group as exactly as
-    // the library checks, they are left out (and said so) rather than the object refused.
-    let toml_path = folder.join("object.toml");
-    let mut symmetries = symmetries;
-    let mut turns_dropped = false;
-    let check = loop {
-        let toml = object_toml(mesh, id, options, mass, size, &symmetries, turns_dropped);
-        if let Err(e) = write_atomically(&toml_path, |w| w.write_all(toml.as_bytes())) {
-            break Err(at("object.toml")(e));
-        }
-        match ObjectLibrary::load(library) {
-            Err(e) if !turns_dropped && !symmetries.discrete.is_empty() => {
-                tracing::warn!("{e}: writing the object without its discrete symmetries");
-                symmetries.discrete.clear();
-                turns_dropped = true;
-            }
-            Err(e) => break Err(at("the new object")(e)),
-            Ok(l) => {
-                break ObjectSet::new(&l, &ConvexCache::default_location())
-                    .map(|_| ())
-                    .map_err(at("the convex decomposition"));
-            }
-        }
-    };
+    // The library's own validation of what was written (the symmetries are a group by
+    // construction), then the convex decomposition.
+    let toml = object_toml(mesh, id, options, mass, size, &symmetries);
+    let check = write_atomically(&folder.join("object.toml"), |w| {
+        w.write_all(toml.as_bytes())
+    })
+    .map_err(at("object.toml"))
+    .and_then(|()| ObjectLibrary::load(library).map_err(at("the new object")))
+    .and_then(|l| {
+        ObjectSet::new(&l, &ConvexCache::default_location())
+            .map(|_| ())
+            .map_err(at("the convex decomposition"))
+    });
     if let Err(e) = check {
         // Nothing half-written stays in the user's library.
         let _ = std::fs::remove_dir_all(&folder);
@@ -192,19 +177,23 @@ pub fn import_object(
         size,
         mass,
         symmetries,
-        turns_dropped,
     })
 }
 
-/// The shape's symmetries in `object.toml`'s form: an axis of revolution as the continuous
-/// one (the sampled turns about it left out), every other turn as a discrete one.
+/// The shape's symmetries in `object.toml`'s form, a group as the library requires: an axis
+/// of revolution as the continuous one, with one half turn that flips the axis when the shape
+/// has one (every other flip is that one composed with a turn about the axis, which the
+/// continuous symmetry already holds); else every turn of the shape's group as a discrete one.
 fn file_symmetries(mesh: &Mesh) -> Symmetries {
-    let found = shape_symmetries(mesh, 0.002);
+    let found = shape_symmetry_group(mesh, 0.002);
     let mut symmetries = found.joined_with(&Symmetries::default());
     if let Some(axis) = symmetries.continuous.first().map(|c| c.axis) {
-        symmetries
+        let flip = symmetries
             .discrete
-            .retain(|m| (m.rotation * axis.into_inner()).dot(&axis) < 1.0 - 1e-6);
+            .iter()
+            .find(|m| (m.rotation * axis.into_inner()).dot(&axis) < -1.0 + 1e-6)
+            .copied();
+        symmetries.discrete = flip.into_iter().collect();
     }
     symmetries
 }
@@ -241,7 +230,6 @@ fn object_toml(
     mass: (f64, bool),
     size: [f64; 3],
     symmetries: &Symmetries,
-    turns_dropped: bool,
 ) -> String {
     let mut t = format!(
         "# Imported by `physcell objects import` from {}.\n# Size {:.1} × {:.1} × {:.1} mm. \
@@ -263,10 +251,6 @@ fn object_toml(
         },
         options.friction
     );
-    if turns_dropped {
-        t += "# The shape's discrete turns were found but did not form a group within the \
-              library's tolerance: add them by hand if the object has them.\n";
-    }
     if !symmetries.discrete.is_empty() {
         let rows: Vec<String> = symmetries.discrete.iter().map(row_major).collect();
         t += &format!("symmetries_discrete = [\n  {},\n]\n", rows.join(",\n  "));
@@ -278,4 +262,60 @@ fn object_toml(
         );
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::mesh_io::write_ply;
+
+    /// The symmetries written are the shape's whole group and the library accepts them: a
+    /// square prism's seven turns (its diagonal flips are products of the turns found one by
+    /// one), and a can's axis of revolution with one flip (its two found flips differ by a
+    /// turn about the axis).
+    #[test]
+    fn a_square_prism_and_a_can_import_with_their_whole_symmetry_groups() {
+        let dir = tempfile::tempdir().unwrap();
+        let library = dir.path().join("lib");
+        let builtin =
+            ObjectLibrary::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sim/objects"))
+                .unwrap();
+        let shapes = [
+            (
+                "prism",
+                crate::geometry::primitives::box_mesh([0.08, 0.08, 0.04], [200, 200, 200]),
+                (7, 0),
+            ),
+            (
+                "can",
+                builtin
+                    .by_name("folgers_classic_roast_coffee")
+                    .unwrap()
+                    .mesh
+                    .clone(),
+                (1, 1),
+            ),
+        ];
+        for (name, mesh, (discrete, continuous)) in shapes {
+            let file = dir.path().join(format!("{name}.ply"));
+            write_ply(&file, &mesh, PlyFormat::BinaryLittleEndian, 1.0).unwrap();
+            let options = ImportOptions {
+                name: name.into(),
+                units: Units::Metres,
+                mass: Some(0.3),
+                friction: 0.5,
+            };
+            let done = import_object(&file, &library, &options).unwrap();
+            let s = &done.symmetries;
+            assert_eq!(
+                (s.discrete.len(), s.continuous.len()),
+                (discrete, continuous),
+                "{name}"
+            );
+            let loaded = ObjectLibrary::load(&library).unwrap();
+            let written = &loaded.by_name(name).unwrap().symmetries;
+            assert_eq!(written.discrete.len(), discrete, "{name}");
+            assert_eq!(written.continuous.len(), continuous, "{name}");
+        }
+    }
 }

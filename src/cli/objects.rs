@@ -118,8 +118,7 @@ fn import(
             "{}",
             json!({"folder": done.folder.display().to_string(), "id": done.id.0, "scale": done.scale,
                    "size_m": done.size, "mass_kg": done.mass.0, "mass_estimated": done.mass.1,
-                   "symmetries_discrete": s.discrete.len(), "symmetries_continuous": s.continuous.len(),
-                   "discrete_symmetries_dropped": done.turns_dropped})
+                   "symmetries_discrete": s.discrete.len(), "symmetries_continuous": s.continuous.len()})
         );
     } else {
         println!(

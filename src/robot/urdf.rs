@@ -5,7 +5,7 @@
 //! missing link, a NaN origin, a mimic of an unknown joint) must be an error that names the
 //! element, never a panic or a silently wrong chain. Mesh files are found through
 //! [`PackageResolver`] (`package://` paths included); collision meshes physcell reads (STL,
-//! OBJ, PLY) become the links' collision shapes, and a mesh that is missing or in another
+//! OBJ, PLY, COLLADA) become the links' collision shapes, and a mesh that is missing or in another
 //! format is a warning: kinematics do not need it. xacro files are refused with the command
 //! that expands them.
 
@@ -98,8 +98,8 @@ impl std::fmt::Debug for CollisionMesh {
     }
 }
 
-/// Collision mesh formats physcell reads (COLLADA `.dae` is not among them).
-const MESH_EXTENSIONS: [&str; 3] = ["stl", "obj", "ply"];
+/// Collision mesh formats physcell reads.
+const MESH_EXTENSIONS: [&str; 4] = ["stl", "obj", "ply", "dae"];
 
 /// Reads and validates a URDF file, finding packages through the ROS search paths of the
 /// environment and the folders above the file.

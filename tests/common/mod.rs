@@ -70,6 +70,88 @@ pub fn stl_triangles(mesh: &physcell::geometry::Mesh) -> Vec<stl_io::Triangle> {
         .collect()
 }
 
+/// A COLLADA document of `positions` and `triangles` (metres) as an exporter in other units
+/// and frames writes one: the coordinates in the file are `placement⁻¹ · p / unit`, inside a
+/// node placed by `placement` (a `<translate>`, in the file's units, and a `<rotate>`) under `<unit meter=unit>`, so
+/// that a reader applying the unit and the node's transforms gets `positions` back. The
+/// triangles carry a (zero) NORMAL input at offset 1, as exporters write them.
+pub fn collada(
+    positions: &[[f32; 3]],
+    triangles: &[[u32; 3]],
+    unit: f64,
+    placement: &nalgebra::Isometry3<f64>,
+) -> String {
+    let inverse = placement.inverse();
+    let coordinates: Vec<String> = positions
+        .iter()
+        .map(|p| {
+            let q = inverse * nalgebra::Point3::from(p.map(f64::from)) / unit;
+            format!("{:.9} {:.9} {:.9}", q.x, q.y, q.z)
+        })
+        .collect();
+    let corners: Vec<String> = triangles
+        .iter()
+        .flat_map(|t| t.iter().map(|i| format!("{i} 0")))
+        .collect();
+    let t = placement.translation.vector;
+    let (axis, angle) = placement
+        .rotation
+        .axis_angle()
+        .map_or((nalgebra::Vector3::z(), 0.0), |(a, angle)| {
+            (a.into_inner(), angle)
+        });
+    format!(
+        r##"<?xml version="1.0" encoding="utf-8"?>
+<COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
+  <asset><unit name="unit" meter="{unit}"/><up_axis>Y_UP</up_axis></asset>
+  <library_geometries>
+    <geometry id="shape" name="shape"><mesh>
+      <source id="shape-positions">
+        <float_array id="shape-positions-array" count="{n3}">{coordinates}</float_array>
+        <technique_common><accessor source="#shape-positions-array" count="{n}" stride="3">
+          <param name="X" type="float"/><param name="Y" type="float"/><param name="Z" type="float"/>
+        </accessor></technique_common>
+      </source>
+      <source id="shape-normals">
+        <float_array id="shape-normals-array" count="3">0 0 0</float_array>
+        <technique_common><accessor source="#shape-normals-array" count="1" stride="3"/></technique_common>
+      </source>
+      <vertices id="shape-vertices"><input semantic="POSITION" source="#shape-positions"/></vertices>
+      <triangles count="{triangle_count}">
+        <input semantic="VERTEX" source="#shape-vertices" offset="0"/>
+        <input semantic="NORMAL" source="#shape-normals" offset="1"/>
+        <p>{corners}</p>
+      </triangles>
+    </mesh></geometry>
+  </library_geometries>
+  <library_visual_scenes>
+    <visual_scene id="scene">
+      <node id="placed">
+        <translate>{tx} {ty} {tz}</translate>
+        <rotate>{ax} {ay} {az} {degrees}</rotate>
+        <instance_geometry url="#shape"/>
+      </node>
+    </visual_scene>
+  </library_visual_scenes>
+  <scene><instance_visual_scene url="#scene"/></scene>
+</COLLADA>
+"##,
+        n = positions.len(),
+        n3 = positions.len() * 3,
+        coordinates = coordinates.join(" "),
+        triangle_count = triangles.len(),
+        corners = corners.join(" "),
+        // Node transforms are in the file's units too.
+        tx = t.x / unit,
+        ty = t.y / unit,
+        tz = t.z / unit,
+        ax = axis.x,
+        ay = axis.y,
+        az = axis.z,
+        degrees = angle.to_degrees(),
+    )
+}
+
 /// Our UR5e.
 pub fn ur5e_path() -> PathBuf {
     repo().join("robots/ur5e/ur5e.urdf")

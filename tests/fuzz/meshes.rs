@@ -16,6 +16,7 @@ struct Corpus {
     binary_ply: Vec<u8>,
     binary_stl: Vec<u8>,
     ascii_stl: Vec<u8>,
+    collada: Vec<u8>,
     glue_obj: Vec<u8>,
     glue_mtl: Vec<u8>,
     glue_png: PathBuf,
@@ -54,6 +55,13 @@ fn corpus() -> &'static Corpus {
             binary_ply: read(&binary),
             binary_stl,
             ascii_stl: ascii_stl.into_bytes(),
+            collada: crate::common::collada(
+                &mesh.positions,
+                &mesh.triangles,
+                0.001,
+                &nalgebra::Isometry3::translation(0.1, 0.0, 0.0),
+            )
+            .into_bytes(),
             glue_obj: read(&glue.join("elmers_washable_no_run_school_glue.obj")),
             glue_mtl: read(&glue.join("elmers_washable_no_run_school_glue.mtl")),
             glue_png: glue.join("elmers_washable_no_run_school_glue.png"),
@@ -89,6 +97,11 @@ proptest! {
     fn mutated_stl_never_panics((e, t) in edits(), ascii in any::<bool>()) {
         let c = corpus();
         load_bytes("m.stl", &mutate(if ascii { &c.ascii_stl } else { &c.binary_stl }, &e, t));
+    }
+
+    #[test]
+    fn mutated_collada_never_panics((e, t) in edits()) {
+        load_bytes("m.dae", &mutate(&corpus().collada, &e, t));
     }
 
     /// The OBJ or its MTL mutated; the texture is the real one, linked in place (not copied).

@@ -1,14 +1,15 @@
 //! A robot brought as ROS describes it: our UR5e rewritten in ur_description's layout, every
-//! collision shape an STL mesh named by `package://` — the case where, before, every link lost
-//! its collision geometry and plans went unchecked.
+//! collision shape a mesh named by `package://` — STL, and every other one COLLADA in
+//! millimetres under a placed node, as exporters write it — the case where, before, every link
+//! lost its collision geometry and plans went unchecked.
 
 use std::path::{Path, PathBuf};
 
 use crate::common::{physcell, test_cell};
 
-/// The STL of a URDF primitive in its own frame: a box, or a cylinder along z as a 48-sided
-/// prism (inscribed: the hull is at most 0.2 % of the radius inside the cylinder).
-fn primitive_stl(geometry: &str) -> Vec<u8> {
+/// The corners of a URDF primitive in its own frame: a box, or a cylinder along z as a
+/// 48-sided prism (inscribed: the hull is at most 0.2 % of the radius inside the cylinder).
+fn primitive_corners(geometry: &str) -> Vec<[f32; 3]> {
     let number = |key: &str| -> f32 {
         let start = geometry.find(&format!("{key}=\"")).unwrap() + key.len() + 2;
         let end = start + geometry[start..].find('"').unwrap();
@@ -19,7 +20,7 @@ fn primitive_stl(geometry: &str) -> Vec<u8> {
             .parse()
             .unwrap()
     };
-    let corners: Vec<[f32; 3]> = if geometry.contains("<box") {
+    if geometry.contains("<box") {
         let start = geometry.find("size=\"").unwrap() + 6;
         let end = start + geometry[start..].find('"').unwrap();
         let s: Vec<f32> = geometry[start..end]
@@ -48,24 +49,48 @@ fn primitive_stl(geometry: &str) -> Vec<u8> {
                 ]
             })
             .collect()
-    };
-    // The convex hull is all the collision checker uses: a fan of triangles over the points
-    // is a valid STL for it.
-    let triangles: Vec<stl_io::Triangle> = corners
-        .windows(3)
-        .map(|w| stl_io::Triangle {
+    }
+}
+
+/// The convex hull is all the collision checker uses: a strip of triangles over the points
+/// is a valid mesh for it.
+fn strip(corners: &[[f32; 3]]) -> Vec<[u32; 3]> {
+    (0..corners.len() as u32 - 2)
+        .map(|i| [i, i + 1, i + 2])
+        .collect()
+}
+
+/// Shape `n` as a mesh file: even ones STL, odd ones COLLADA in millimetres inside a node
+/// turned and moved by a different amount each (the reader must undo both).
+fn shape_file(n: usize, corners: &[[f32; 3]]) -> (String, Vec<u8>) {
+    let triangles = strip(corners);
+    if n % 2 == 1 {
+        let placement = nalgebra::Isometry3::new(
+            nalgebra::Vector3::new(0.01, -0.02, 0.03) * n as f64,
+            nalgebra::Vector3::new(0.3, -0.5, 0.8) * n as f64 / 5.0,
+        );
+        let text = crate::common::collada(corners, &triangles, 0.001, &placement);
+        return (format!("shape_{n}.dae"), text.into_bytes());
+    }
+    let facets: Vec<stl_io::Triangle> = triangles
+        .iter()
+        .map(|t| stl_io::Triangle {
             normal: stl_io::Normal::new([0.0; 3]),
-            vertices: [w[0], w[1], w[2]].map(stl_io::Vertex::new),
+            vertices: t.map(|i| stl_io::Vertex::new(corners[i as usize])),
         })
         .collect();
     let mut bytes = Vec::new();
-    stl_io::write_stl(&mut bytes, triangles.iter()).unwrap();
-    bytes
+    stl_io::write_stl(&mut bytes, facets.iter()).unwrap();
+    (format!("shape_{n}.stl"), bytes)
 }
 
-/// `root/ur_description/urdf/ur5e.urdf` with each collision geometry an STL under
-/// `ur_description/meshes/ur5e/collision/`; returns the URDF and the number of meshes.
-fn ur_description(root: &Path) -> (PathBuf, usize) {
+/// A collision mesh's file name and the corners of the primitive it replaces.
+type Shape = (String, Vec<[f32; 3]>);
+
+/// `root/ur_description/urdf/ur5e.urdf` with each collision geometry a mesh file under
+/// `ur_description/meshes/ur5e/collision/`; returns the URDF and each mesh's file name with the
+/// primitive's corners.
+fn ur_description(root: &Path) -> (PathBuf, Vec<Shape>) {
     let package = root.join("ur_description");
     let meshes = package.join("meshes/ur5e/collision");
     std::fs::create_dir_all(package.join("urdf")).unwrap();
@@ -73,14 +98,15 @@ fn ur_description(root: &Path) -> (PathBuf, usize) {
     let ours = std::fs::read_to_string(crate::common::ur5e_path()).unwrap();
     let mut out = String::new();
     let mut rest = ours.as_str();
-    let mut n = 0;
+    let mut shapes = Vec::new();
     while let Some(start) = rest.find("<collision>") {
         let end = start + rest[start..].find("</collision>").unwrap();
         let block = &rest[start..end];
         let g0 = block.find("<geometry>").unwrap();
         let g1 = block.find("</geometry>").unwrap() + "</geometry>".len();
-        let file = format!("shape_{n}.stl");
-        std::fs::write(meshes.join(&file), primitive_stl(&block[g0..g1])).unwrap();
+        let corners = primitive_corners(&block[g0..g1]);
+        let (file, bytes) = shape_file(shapes.len(), &corners);
+        std::fs::write(meshes.join(&file), bytes).unwrap();
         out.push_str(&rest[..start]);
         out.push_str(&block[..g0]);
         out.push_str(&format!(
@@ -88,12 +114,12 @@ fn ur_description(root: &Path) -> (PathBuf, usize) {
         ));
         out.push_str(&block[g1..]);
         rest = &rest[end..];
-        n += 1;
+        shapes.push((file, corners));
     }
     out.push_str(rest);
     let urdf = package.join("urdf/ur5e.urdf");
     std::fs::write(&urdf, out).unwrap();
-    (urdf, n)
+    (urdf, shapes)
 }
 
 /// The built-in cell on `urdf`.
@@ -112,10 +138,12 @@ fn cell_on(urdf: &Path, tag: &str) -> crate::common::TestCell {
 #[test]
 fn a_ur_description_layout_keeps_every_collision_shape_and_plans_are_checked() {
     let dir = tempfile::tempdir().unwrap();
-    let (urdf, meshes) = ur_description(dir.path());
+    let (urdf, shapes) = ur_description(dir.path());
+    let meshes = shapes.len();
     assert_eq!(meshes, 11, "our UR5e has 11 collision shapes");
 
-    // Every package:// collision mesh is found (in the folders above the URDF) and read.
+    // Every package:// collision mesh is found (in the folders above the URDF) and read, the
+    // COLLADA ones in metres and in the link's frame.
     let loaded = physcell::robot::load_urdf(&urdf).unwrap();
     assert_eq!(
         loaded.collision_meshes.len(),
@@ -124,6 +152,18 @@ fn a_ur_description_layout_keeps_every_collision_shape_and_plans_are_checked() {
         loaded.warnings
     );
     assert!(loaded.warnings.is_empty(), "{:?}", loaded.warnings);
+    for (file, corners) in &shapes {
+        let (_, mesh) = loaded
+            .collision_meshes
+            .iter()
+            .find(|(name, _)| name.ends_with(file.as_str()))
+            .unwrap();
+        assert_eq!(mesh.points.len(), corners.len(), "{file}");
+        for (got, want) in mesh.points.iter().zip(corners) {
+            let off = (0..3).map(|a| (got[a] - want[a]).abs()).fold(0.0, f32::max);
+            assert!(off < 1e-6, "{file}: {got:?} is not {want:?}");
+        }
+    }
     let (code, info, err) =
         physcell(&["robot", "info", "--urdf", urdf.to_str().unwrap(), "--json"]);
     assert_eq!(code, 0, "{err}");

@@ -1,4 +1,5 @@
-//! Loading meshes from OBJ (+ MTL and PNG textures), PLY and STL files, and writing PLY.
+//! Loading meshes from OBJ (+ MTL and PNG textures), PLY, STL and COLLADA files, and writing
+//! PLY.
 //!
 //! Every loader returns a [`LoadedMesh`]: a [`Mesh`] in the file's own frame and units (times
 //! [`LoadOptions::scale`]) plus warnings about what it recovered from (a missing texture or
@@ -12,6 +13,7 @@
 //! normals (a bare point cloud), gets a zero normal: there is no surface to take one from.
 
 mod atomic;
+mod dae;
 mod obj;
 mod ply;
 mod stl;
@@ -45,8 +47,8 @@ pub enum MeshError {
         /// The underlying error.
         source: std::io::Error,
     },
-    /// The extension is not one of `.obj`, `.ply`, `.stl` (any case).
-    #[error("{}: unknown mesh format {extension:?} (expected .obj, .ply or .stl)", path.display())]
+    /// The extension is not one of `.obj`, `.ply`, `.stl`, `.dae` (any case).
+    #[error("{}: unknown mesh format {extension:?} (expected .obj, .ply, .stl or .dae)", path.display())]
     UnknownFormat {
         /// The file.
         path: PathBuf,
@@ -58,7 +60,7 @@ pub enum MeshError {
     Parse {
         /// The file.
         path: PathBuf,
-        /// `OBJ`, `PLY` or `STL`.
+        /// `OBJ`, `PLY`, `STL` or `COLLADA`.
         format: &'static str,
         /// What the parser says (with a line number where it gives one).
         message: String,
@@ -165,7 +167,7 @@ impl LoadOptions {
     }
 }
 
-/// Loads a mesh, choosing the format by extension (`.obj`, `.ply`, `.stl`, any case), with
+/// Loads a mesh, choosing the format by extension (`.obj`, `.ply`, `.stl`, `.dae`, any case), with
 /// default options.
 pub fn load_mesh(path: impl AsRef<Path>) -> Result<LoadedMesh, MeshError> {
     load_mesh_with(path.as_ref(), &LoadOptions::default())
@@ -187,6 +189,7 @@ pub fn load_mesh_with(path: &Path, options: &LoadOptions) -> Result<LoadedMesh, 
         "obj" => obj::read(path, &options.limits)?,
         "ply" => ply::read(path, &options.limits)?,
         "stl" => stl::read(path, &options.limits)?,
+        "dae" => dae::read(path, &options.limits)?,
         _ => {
             // Report a missing file as such even when its name is odd.
             std::fs::metadata(path).map_err(|e| MeshError::read(path, e))?;

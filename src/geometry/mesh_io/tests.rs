@@ -473,3 +473,156 @@ newmtl gone\nKd 0 1 0\nmap_Kd -s 1 1 1 gone.png\nnewmtl plain\nKd 0.5 0.5 0.5\n"
         .to_string();
     assert!(err.contains("position parse error"), "{err}");
 }
+
+/// A COLLADA document around `geometries` and `scene` (the visual scene's nodes; no
+/// `<scene>` element when empty), with `unit` metres per file unit.
+fn collada(unit: &str, geometries: &str, scene: &str) -> String {
+    let scene = if scene.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "<library_visual_scenes><visual_scene id=\"s\">{scene}</visual_scene>\
+             </library_visual_scenes><scene><instance_visual_scene url=\"#s\"/></scene>"
+        )
+    };
+    format!(
+        "<?xml version=\"1.0\"?><COLLADA xmlns=\"http://www.collada.org/2005/11/COLLADASchema\" \
+         version=\"1.4.1\"><asset><unit meter=\"{unit}\"/><up_axis>Z_UP</up_axis></asset>\
+         <library_geometries>{geometries}</library_geometries>{scene}</COLLADA>"
+    )
+}
+
+/// A geometry `id` of the unit square's four corners (z = 0) and `primitive` over them.
+fn square_geometry(id: &str, primitive: &str) -> String {
+    format!(
+        "<geometry id=\"{id}\"><mesh><source id=\"{id}-p\"><float_array id=\"{id}-a\" count=\"12\">\
+         0 0 0 1 0 0 1 1 0 0 1 0</float_array><technique_common><accessor source=\"#{id}-a\" \
+         count=\"4\" stride=\"3\"/></technique_common></source><vertices id=\"{id}-v\"><input \
+         semantic=\"POSITION\" source=\"#{id}-p\"/></vertices>{primitive}</mesh></geometry>"
+    )
+}
+
+const VERTEX: &str = "<input semantic=\"VERTEX\" source=\"#g-v\" offset=\"0\"/>";
+
+#[test]
+fn collada_polygons_become_outward_triangles_placed_by_their_nodes_in_metres() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The square as a quad (polylist), as a polygon, as a fan and as a strip: two triangles
+    // each, all facing +z.
+    let primitives = [
+        format!("<polylist count=\"1\">{VERTEX}<vcount>4</vcount><p>0 1 2 3</p></polylist>"),
+        format!("<polygons count=\"1\">{VERTEX}<p>0 1 2 3</p></polygons>"),
+        format!("<trifans count=\"1\">{VERTEX}<p>0 1 2 3</p></trifans>"),
+        format!("<tristrips count=\"1\">{VERTEX}<p>0 1 3 2</p></tristrips>"),
+    ];
+    for (k, primitive) in primitives.iter().enumerate() {
+        let text = collada("1", &square_geometry("g", primitive), "");
+        let mesh = load_mesh(write(d, &format!("p{k}.dae"), text))
+            .unwrap()
+            .mesh;
+        assert_eq!(mesh.triangles.len(), 2, "{primitive}");
+        for n in &mesh.normals {
+            assert!((n[2] - 1.0).abs() < 1e-6, "{primitive}: normal {n:?}");
+        }
+    }
+
+    // Millimetres, a node moved by 10 mm and turned a quarter about z, holding a mirrored
+    // child node (scale -1 in x) that instances a library node: the mirror keeps the
+    // triangles outward, and the positions come out in metres.
+    let triangles = format!("<triangles count=\"2\">{VERTEX}<p>0 1 2 0 2 3</p></triangles>");
+    let text = collada("0.001", &square_geometry("g", &triangles), "")
+        .replace(
+            "</library_geometries>",
+            "</library_geometries><library_nodes><node id=\"lib\">\
+             <instance_geometry url=\"#g\"/></node></library_nodes>",
+        )
+        .replace(
+            "</COLLADA>",
+            "<library_visual_scenes><visual_scene id=\"s\"><node><translate>10 0 0</translate>\
+             <rotate>0 0 1 90</rotate><node><scale>-1 1 1</scale><instance_node url=\"#lib\"/>\
+             </node></node></visual_scene></library_visual_scenes><scene>\
+             <instance_visual_scene url=\"#s\"/></scene></COLLADA>",
+        );
+    let mesh = load_mesh(write(d, "placed.dae", text)).unwrap().mesh;
+    // (x, y) → mirrored (-x, y) → turned (-y, -x) → moved (+10 mm in x), in metres.
+    let want: Vec<[f32; 3]> = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
+        .iter()
+        .map(|[x, y]| [0.001 * (10.0 - y), -0.001 * x, 0.0])
+        .collect();
+    assert_close(&mesh.positions, &want, 1e-9);
+    for n in &mesh.normals {
+        assert!((n[2] - 1.0).abs() < 1e-6, "mirrored: normal {n:?}");
+    }
+
+    // Two instances of one geometry: both placed.
+    let scene = "<node><instance_geometry url=\"#g\"/></node>\
+                 <node><translate>0 0 5</translate><instance_geometry url=\"#g\"/></node>";
+    let mesh = load_mesh(write(
+        d,
+        "twice.dae",
+        collada("1", &square_geometry("g", &triangles), scene),
+    ))
+    .unwrap()
+    .mesh;
+    assert_eq!((mesh.positions.len(), mesh.triangles.len()), (8, 4));
+    assert_eq!(mesh.positions[4], [0.0, 0.0, 5.0]);
+}
+
+#[test]
+fn malformed_collada_is_an_error_naming_the_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let triangles = |p: &str| format!("<triangles count=\"1\">{VERTEX}<p>{p}</p></triangles>");
+    let good = collada("1", &square_geometry("g", &triangles("0 1 2")), "");
+    let cases = [
+        (
+            good.replace("<COLLADA", "<COLLADX")
+                .replace("</COLLADA>", "</COLLADX>"),
+            "not <COLLADA>",
+        ),
+        (good[..good.len() / 2].to_owned(), "COLLADA parse error"),
+        (
+            collada("1", &square_geometry("g", &triangles("0 1 9")), ""),
+            "uses vertex 9",
+        ),
+        (
+            collada("1", &square_geometry("g", &triangles("0 1 x")), ""),
+            "\"x\" is not an index",
+        ),
+        (
+            good.replace("#g-v", "#nowhere"),
+            "\"#nowhere\" names no element",
+        ),
+        (
+            good.replace("meter=\"1\"", "meter=\"-1\""),
+            "must be a finite number > 0",
+        ),
+        (
+            collada(
+                "1",
+                &square_geometry("g", &triangles("0 1 2")),
+                "<node id=\"n\"><lookat>0 0 1 0 0 0 0 1 0</lookat></node>",
+            ),
+            "<lookat>: this transform is not supported",
+        ),
+        (
+            collada(
+                "1",
+                &square_geometry("g", &triangles("0 1 2")),
+                "<node id=\"n\"><instance_node url=\"#n\"/></node>",
+            ),
+            "nest deeper than",
+        ),
+    ];
+    for (k, (text, message)) in cases.iter().enumerate() {
+        let path = write(d, &format!("bad{k}.dae"), text);
+        let err = load_mesh(&path).unwrap_err().to_string();
+        assert!(err.contains(message), "{message}: {err}");
+        assert!(err.contains(&format!("bad{k}.dae")), "{err}");
+    }
+    let line = load_mesh(write(d, "line.dae", good.replace("#g-v", "#nowhere")))
+        .unwrap_err()
+        .to_string();
+    assert!(line.contains("line 1: <input>"), "{line}");
+}
