@@ -1,7 +1,9 @@
 //! Every `physcell bench` command runs once, on the smallest input that exercises it, and
 //! prints the JSON BENCHMARKS.md's figures are read from: a smoke test (a benchmark's numbers
 //! are measured, not asserted), so that a broken bench fails CI rather than the next person
-//! who wants a figure.
+//! who wants a figure. `bench estimate` runs in
+//! `cli::commands::estimate_then_eval_scores_the_scene_search_on_ground_truth_boxes`, on the
+//! scenes that test generates.
 
 use serde_json::Value;
 
@@ -59,7 +61,7 @@ fn bench_ipc_reports_both_transports_at_three_sizes() {
 
 #[test]
 fn bench_record_counts_every_published_frame() {
-    let cell = test_cell("bench-record", None);
+    let cell = test_cell("bench-record", Some(5.0));
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("bench.mcap");
     let v = bench(&[
@@ -84,7 +86,7 @@ fn bench_record_counts_every_published_frame() {
 
 #[test]
 fn bench_daemon_reports_latency_and_the_truth_error() {
-    let cell = test_cell("bench-daemon", None);
+    let cell = test_cell("bench-daemon", Some(5.0));
     let v = bench(&[
         "daemon",
         "--cell",
@@ -100,25 +102,4 @@ fn bench_daemon_reports_latency_and_the_truth_error() {
     assert_eq!(v["per_estimate"].as_array().unwrap().len(), 1, "{v}");
     assert!(v["latency_s"]["p50"].as_f64().unwrap() > 0.0, "{v}");
     assert!(v["sim_truth_error"]["objects"].as_u64().is_some(), "{v}");
-}
-
-#[test]
-fn bench_estimate_reports_seconds_per_stage() {
-    let Some(corpus) = crate::common::full_corpus("bench estimate on pybullet_val") else {
-        return;
-    };
-    let scenes = corpus.join("pybullet_val");
-    let v = bench(&[
-        "estimate",
-        "--scenes",
-        scenes.to_str().unwrap(),
-        "--method",
-        "single",
-        "--max-images",
-        "1",
-    ]);
-    assert!(v["images"].as_u64().unwrap() > 0, "{v}");
-    assert!(v["estimated"].as_u64().unwrap() > 0, "{v}");
-    assert!(v["seconds_per_image"].as_f64().unwrap() > 0.0, "{v}");
-    assert!(v["stages"]["total"]["p95"].as_f64().unwrap() > 0.0, "{v}");
 }

@@ -155,8 +155,11 @@ fn plan_between_views_is_collision_checked() {
 #[test]
 fn demo_visits_every_view_and_reaches_each_camera_pose() {
     let recordings = tempfile::tempdir().unwrap();
+    let cell = crate::common::test_cell("demo", Some(5.0));
     let (code, out, err) = physcell(&[
         "demo",
+        "--cell",
+        cell.path.to_str().unwrap(),
         "--json",
         "--recordings",
         recordings.path().to_str().unwrap(),

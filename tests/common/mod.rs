@@ -325,7 +325,11 @@ impl Drop for TestCell {
     }
 }
 
-/// The built-in cell named `test-TAG-PID`, its camera at `frame_rate_hz` when given.
+/// The built-in cell named `test-TAG-PID`, its camera at `frame_rate_hz` when given. Tests
+/// that run a daemon give one well under the built-in 30 Hz: the simulated camera renders at
+/// real-time priority, and at the test build's opt-level a 30 Hz camera takes a whole core, so
+/// two daemons at once starve every other test on 2 cores (measured: bench daemon, bench record
+/// and the demo timed out side by side).
 pub fn test_cell(tag: &str, frame_rate_hz: Option<f64>) -> TestCell {
     let dir = tempfile::tempdir().unwrap();
     let sim = repo().join("sim");

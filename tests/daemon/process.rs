@@ -147,7 +147,7 @@ fn poses_of(v: &Value) -> Vec<Value> {
 
 #[test]
 fn the_daemon_serves_clients_records_replays_and_restarts() {
-    let cell = test_cell("daemon", None);
+    let cell = test_cell("daemon", Some(10.0));
     let mut daemon = Daemon::start(&cell.path);
 
     // Health.
