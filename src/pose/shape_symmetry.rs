@@ -37,6 +37,15 @@ pub struct ShapeSymmetries {
 }
 
 impl ShapeSymmetries {
+    /// Only the identity: what a shape without candidates to test (no surface) has.
+    fn identity_only() -> Self {
+        ShapeSymmetries {
+            motions: vec![Isometry3::identity()],
+            sphere_centre: None,
+            revolution: None,
+        }
+    }
+
     /// The shape's symmetries joined with an object's declared ones, as [`Symmetries`] (what
     /// the evaluation and the clustering take): the declared continuous symmetry, else the
     /// shape's axis of revolution, as the continuous one; every declared and found turn as a
@@ -65,12 +74,9 @@ impl ShapeSymmetries {
 
 /// The shape's symmetries found among the candidates.
 pub fn shape_symmetries(mesh: &Mesh, tolerance: f64) -> ShapeSymmetries {
-    let identity_only = ShapeSymmetries {
-        motions: vec![Isometry3::identity()],
-        sphere_centre: None,
-        revolution: None,
-    };
-    SurfaceTest::new(mesh).map_or(identity_only, |test| test.candidates_passing(tolerance))
+    SurfaceTest::new(mesh).map_or_else(ShapeSymmetries::identity_only, |test| {
+        test.candidates_passing(tolerance)
+    })
 }
 
 /// [`shape_symmetries`] made a group, as an object file must list them (`object.toml`'s
@@ -85,7 +91,7 @@ pub fn shape_symmetries(mesh: &Mesh, tolerance: f64) -> ShapeSymmetries {
 /// axis are samples of the continuous symmetry, not a group of their own).
 pub fn shape_symmetry_group(mesh: &Mesh, tolerance: f64) -> ShapeSymmetries {
     let Some(test) = SurfaceTest::new(mesh) else {
-        return shape_symmetries(mesh, tolerance);
+        return ShapeSymmetries::identity_only();
     };
     let mut found = test.candidates_passing(tolerance);
     if found.revolution.is_none() {
@@ -214,11 +220,7 @@ impl SurfaceTest {
 
     /// The candidate turns that pass, about the bounding box's axes through its centre.
     fn candidates_passing(&self, tolerance: f64) -> ShapeSymmetries {
-        let mut found = ShapeSymmetries {
-            motions: vec![Isometry3::identity()],
-            sphere_centre: None,
-            revolution: None,
-        };
+        let mut found = ShapeSymmetries::identity_only();
         let centre = self.centre;
         let about = |axis: Vector3<f64>, angle: f64| {
             Translation3::from(centre.coords)

@@ -12,25 +12,6 @@ fn json(stdout: &str) -> Value {
     serde_json::from_str(stdout).unwrap_or_else(|e| panic!("not JSON ({e}): {stdout}"))
 }
 
-/// One `independent` scene (three objects, one instance each) seen from every viewpoint.
-fn scenes(dir: &Path) -> String {
-    let out = dir.to_str().unwrap().to_owned();
-    let (code, _, err) = physcell(&[
-        "scenes",
-        "generate",
-        "--per-category",
-        "1",
-        "--categories",
-        "independent",
-        "--seed",
-        "2",
-        "--out",
-        &out,
-    ]);
-    assert_eq!(code, 0, "{err}");
-    out
-}
-
 fn detect_eval(dataset: &str, extra: &[&str]) -> Value {
     let mut args = vec!["detect", "eval", "--dataset", dataset, "--json"];
     args.extend_from_slice(extra);
@@ -105,7 +86,7 @@ fn table_row(dataset: &str, object: &str, extra: &[&str]) -> Vec<String> {
 #[test]
 fn moved_and_barely_visible_ground_truth_boxes_are_scored_as_documented() {
     let dir = tempfile::tempdir().unwrap();
-    let data = scenes(&dir.path().join("scenes"));
+    let data = crate::common::independent_scenes_in(&dir.path().join("scenes"));
     let scene = Path::new(&data).join("test/000000");
     let read = |name: &str| -> Value {
         serde_json::from_str(&std::fs::read_to_string(scene.join(name)).unwrap()).unwrap()
@@ -182,7 +163,7 @@ fn moved_and_barely_visible_ground_truth_boxes_are_scored_as_documented() {
 fn bad_input_is_an_error_naming_it() {
     let dir = tempfile::tempdir().unwrap();
     // Its own set: it removes a file of it.
-    let data = scenes(&dir.path().join("scenes"));
+    let data = crate::common::independent_scenes_in(&dir.path().join("scenes"));
     let missing = dir.path().join("nope");
     let model = dir.path().join("model.onnx");
     std::fs::write(&model, b"not a model").unwrap();

@@ -451,20 +451,25 @@ pub fn independent_scenes() -> &'static str {
     SET.get_or_init(|| {
         let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("independent-scenes-seed-2");
         let _ = std::fs::remove_dir_all(&dir);
-        let out = dir.to_str().unwrap().to_owned();
-        let (code, _, err) = physcell(&[
-            "scenes",
-            "generate",
-            "--per-category",
-            "1",
-            "--categories",
-            "independent",
-            "--seed",
-            "2",
-            "--out",
-            &out,
-        ]);
-        assert_eq!(code, 0, "{err}");
-        out
+        independent_scenes_in(&dir)
     })
+}
+
+/// The set of [`independent_scenes`] generated into `dir`, for a test that changes its copy.
+pub fn independent_scenes_in(dir: &Path) -> String {
+    let out = dir.to_str().unwrap().to_owned();
+    let (code, _, err) = physcell(&[
+        "scenes",
+        "generate",
+        "--per-category",
+        "1",
+        "--categories",
+        "independent",
+        "--seed",
+        "2",
+        "--out",
+        &out,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    out
 }

@@ -181,37 +181,42 @@ impl<'a, 'input> Reader<'a, 'input> {
         self.target_of(instance, url, kind)
     }
 
-    fn numbers(&self, node: Node<'_, '_>) -> Result<Vec<f64>, MeshError> {
-        let text = node.text().unwrap_or("");
+    /// The whitespace-separated values of `node`'s text, each `what` ("a number"), at most
+    /// `limit` of them (checked before a corrupt file makes the list huge).
+    fn words<T: std::str::FromStr>(
+        &self,
+        node: Node<'_, '_>,
+        what: &str,
+        limit: usize,
+    ) -> Result<Vec<T>, MeshError> {
         let mut values = Vec::new();
-        for word in text.split_whitespace() {
-            let v: f64 = word
-                .parse()
-                .map_err(|_| self.error(node, format!("{word:?} is not a number")))?;
-            if !v.is_finite() {
-                return Err(self.error(node, format!("{word} is not finite")));
+        for word in node.text().unwrap_or("").split_whitespace() {
+            if values.len() >= limit {
+                return Err(self.too_large("values in a list", limit));
             }
-            if values.len() >= self.limits.max_vertices.saturating_mul(4) {
-                return Err(self.too_large("numbers in an array", self.limits.max_vertices * 4));
-            }
-            values.push(v);
+            values.push(
+                word.parse()
+                    .map_err(|_| self.error(node, format!("{word:?} is not {what}")))?,
+            );
         }
         Ok(values)
     }
 
-    fn indices(&self, node: Node<'_, '_>) -> Result<Vec<usize>, MeshError> {
-        let text = node.text().unwrap_or("");
-        let mut values = Vec::new();
-        for word in text.split_whitespace() {
-            let v: usize = word
-                .parse()
-                .map_err(|_| self.error(node, format!("{word:?} is not an index")))?;
-            if values.len() >= self.limits.max_triangles.saturating_mul(3 * 8) {
-                return Err(self.too_large("indices in a list", self.limits.max_triangles * 24));
-            }
-            values.push(v);
+    fn numbers(&self, node: Node<'_, '_>) -> Result<Vec<f64>, MeshError> {
+        let values: Vec<f64> =
+            self.words(node, "a number", self.limits.max_vertices.saturating_mul(4))?;
+        match values.iter().find(|v| !v.is_finite()) {
+            Some(v) => Err(self.error(node, format!("{v} is not finite"))),
+            None => Ok(values),
         }
-        Ok(values)
+    }
+
+    fn indices(&self, node: Node<'_, '_>) -> Result<Vec<usize>, MeshError> {
+        self.words(
+            node,
+            "an index",
+            self.limits.max_triangles.saturating_mul(24),
+        )
     }
 
     /// The indices of a primitive's one `<p>` (none when it has none).
@@ -309,6 +314,8 @@ impl<'a, 'input> Reader<'a, 'input> {
         };
         // A mirroring placement turns triangles inside out: their order is flipped back.
         let mirrored = placed.fixed_view::<3, 3>(0, 0).determinant() < 0.0;
+        // Primitives of one mesh share its <vertices>: placed once, at (first index, count).
+        let mut placed_vertices: HashMap<roxmltree::NodeId, (usize, usize)> = HashMap::new();
         for primitive in mesh.children().filter(roxmltree::Node::is_element) {
             let name = primitive.tag_name().name();
             if !matches!(
@@ -318,17 +325,24 @@ impl<'a, 'input> Reader<'a, 'input> {
                 continue;
             }
             let (vertices, stride, vertex_offset) = self.primitive_inputs(primitive)?;
-            let positions = self.positions(vertices)?;
-            let base = self.mesh.positions.len();
-            if base + positions.len() > self.limits.max_vertices {
-                return Err(self.too_large("vertices", self.limits.max_vertices));
-            }
-            for p in &positions {
-                let q = placed.transform_point(&Point3::from(*p));
-                self.mesh
-                    .positions
-                    .push([q.x as f32, q.y as f32, q.z as f32]);
-            }
+            let (base, count) = match placed_vertices.get(&vertices.id()) {
+                Some(&known) => known,
+                None => {
+                    let positions = self.positions(vertices)?;
+                    let base = self.mesh.positions.len();
+                    if base + positions.len() > self.limits.max_vertices {
+                        return Err(self.too_large("vertices", self.limits.max_vertices));
+                    }
+                    for p in &positions {
+                        let q = placed.transform_point(&Point3::from(*p));
+                        self.mesh
+                            .positions
+                            .push([q.x as f32, q.y as f32, q.z as f32]);
+                    }
+                    placed_vertices.insert(vertices.id(), (base, positions.len()));
+                    (base, positions.len())
+                }
+            };
             let corner = |k: usize| k * stride + vertex_offset;
             let polygons: Vec<(Vec<usize>, bool)> = match name {
                 "triangles" => {
@@ -370,7 +384,7 @@ impl<'a, 'input> Reader<'a, 'input> {
                 }
             };
             for (corners, strip) in polygons {
-                self.add_polygon(base, positions.len(), &corners, strip, mirrored)?;
+                self.add_polygon(base, count, &corners, strip, mirrored)?;
             }
         }
         Ok(())
