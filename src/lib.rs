@@ -35,6 +35,7 @@ pub mod objects;
 pub mod onnx;
 pub mod perception;
 pub mod physics;
+pub mod pick;
 pub mod pose;
 pub mod record;
 pub mod render;

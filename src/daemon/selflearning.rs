@@ -23,9 +23,8 @@ use crate::pose::hypotheses::PoseModel;
 use crate::selflearn::audit::TruthAudit;
 use crate::selflearn::grade::{LabelGrade, grade_round};
 use crate::selflearn::labeling::LabelingOptions;
-use crate::selflearn::reconfigure::{
-    AttemptOutcome, Hands, MotionAudit, ObjectGeometry, Reconfiguration, ReconfigureOptions,
-};
+use crate::pick::{AttemptOutcome, Hands, MotionAudit, ObjectGeometry, PickOptions, PlannedOnly};
+use crate::selflearn::reconfigure::Reconfiguration;
 use crate::selflearn::retrain::RetrainSettings;
 use crate::selflearn::round::{Round, RoundAssets, labeling_models};
 use crate::selflearn::session::{RoundReport, SessionCell, SessionSettings, run_session};
@@ -298,7 +297,7 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
         out,
         seed: request.seed.unwrap_or(shared.cell.config.daemon.seed),
         labeling: LabelingOptions::default(),
-        reconfigure: ReconfigureOptions::for_opening(opening),
+        reconfigure: PickOptions::for_opening(opening),
         retrain_every: request.retrain_every,
         retrain,
     })
@@ -466,20 +465,5 @@ impl SessionCell for DaemonSessionCell {
         {
             tracing::warn!("finishing the recording of round {round}: {e}");
         }
-    }
-}
-
-/// The audit of a cell without a ground truth (a real one): nothing to check a motion against
-/// but the plan, which was collision-checked against what perception saw.
-struct PlannedOnly;
-
-impl MotionAudit for PlannedOnly {
-    fn check(
-        &mut self,
-        _phase: crate::selflearn::reconfigure::Phase,
-        _target: ObjectId,
-        _trajectory: &crate::robot::JointTrajectory,
-    ) -> Option<String> {
-        None
     }
 }

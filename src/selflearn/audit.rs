@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use super::reconfigure::{MotionAudit, Phase, bounding_radius};
+use crate::pick::{MotionAudit, Phase, bounding_radius};
 use crate::backend::GroundTruth;
 use crate::cell::Cell;
 use crate::objects::ObjectId;

@@ -21,10 +21,8 @@ use serde_json::{Value, json};
 use super::grade::LabelGrade;
 use super::labeling::LabelingOptions;
 use super::occupancy::{Occupancy, OccupancyOptions};
-use super::reconfigure::{
-    Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, Reconfiguration,
-    ReconfigureOptions, reconfigure,
-};
+use super::reconfigure::{Reconfiguration, reconfigure};
+use crate::pick::{Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, PickOptions};
 use super::retrain::{ModelScore, RetrainSettings, Retrained, retrain, score};
 use super::round::{Round, RoundAssets, RoundError, label_round};
 use crate::camera::Camera;
@@ -46,7 +44,7 @@ pub struct SessionSettings {
     /// Labeling thresholds.
     pub labeling: LabelingOptions,
     /// Pick-and-place settings.
-    pub reconfigure: ReconfigureOptions,
+    pub reconfigure: PickOptions,
     /// Retrain after every this many rounds (and never when `None`).
     pub retrain_every: Option<usize>,
     /// What retraining uses.

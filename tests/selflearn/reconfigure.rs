@@ -8,10 +8,11 @@ use physcell::objects::ObjectId;
 use physcell::robot::motion::TrajectoryGenerator;
 use physcell::robot::{Arm, Gripper};
 use physcell::selflearn::audit::TruthAudit;
-use physcell::selflearn::reconfigure::{
+use physcell::pick::{
     AttemptOutcome, Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, Phase,
-    Reconfiguration, ReconfigureOptions, reconfigure,
+    PickOptions,
 };
+use physcell::selflearn::reconfigure::{Reconfiguration, reconfigure};
 use physcell::sim::backend::SimBackend;
 
 fn truth(backend: &SimBackend) -> Vec<KnownObject> {
@@ -51,7 +52,7 @@ fn pick_and_place(
             meshes: &backend.meshes,
             bodies: &backend.bodies,
         },
-        &ReconfigureOptions::for_opening(backend.gripper.max_width()),
+        &PickOptions::for_opening(backend.gripper.max_width()),
         &mut crate::common::rng(seed),
         &mut audit,
     )
