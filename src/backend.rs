@@ -49,6 +49,38 @@ pub trait GroundTruth: Send + Sync {
     /// A detector that reads the truth, by the name a cell file or a request gives it
     /// (`sim-mask`); `None` for a name it does not offer.
     fn detector(&self, spec: &str) -> Option<Box<dyn Detector>>;
+
+    /// Makes the gripper lose its grip, to test how a cell copes with a failed grasp.
+    ///
+    /// # Errors
+    /// [`Slip::Now`] while the gripper holds nothing.
+    fn slip(&self, when: Slip) -> Result<(), String>;
+}
+
+/// When the simulated gripper slips ([`GroundTruth::slip`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Slip {
+    /// The next grasp closes on nothing (the fingers close fully).
+    NextGrasp,
+    /// The object held now falls out (the fingers close on).
+    Now,
+}
+
+impl Slip {
+    /// The name in requests: `next-grasp` or `now`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Slip::NextGrasp => "next-grasp",
+            Slip::Now => "now",
+        }
+    }
+
+    /// Parses [`Slip::name`]'s names.
+    pub fn parse(name: &str) -> Option<Slip> {
+        [Slip::NextGrasp, Slip::Now]
+            .into_iter()
+            .find(|s| s.name() == name)
+    }
 }
 
 /// Where every object is.

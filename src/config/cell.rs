@@ -161,6 +161,50 @@ pub struct PlacementConfig {
     pub position: [f64; 2],
 }
 
+/// `[pick]`: how the daemon's `pick` request perceives and checks.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PickConfig {
+    /// The latest estimate is picked from when it is younger than this and nothing has moved
+    /// since (no pick, gripper or self-learning job); else the pick estimates first, s.
+    #[serde(default = "default_max_estimate_age")]
+    pub max_estimate_age_s: f64,
+    /// An estimated object below this score is estimated again before it is picked, in
+    /// [0, 1].
+    #[serde(default = "default_min_pick_score")]
+    pub min_score: f64,
+    /// The view a pick estimates from when the request names none. Absent: the view that
+    /// looks most directly at where the object was last seen (the first view when it was
+    /// never seen).
+    #[serde(default)]
+    pub view: Option<String>,
+    /// A placed object re-estimated farther than this from its release pose (in the surface
+    /// plane) is `not at placement`, m.
+    #[serde(default = "default_placement_tolerance")]
+    pub placement_tolerance_m: f64,
+}
+
+impl Default for PickConfig {
+    fn default() -> Self {
+        PickConfig {
+            max_estimate_age_s: default_max_estimate_age(),
+            min_score: default_min_pick_score(),
+            view: None,
+            placement_tolerance_m: default_placement_tolerance(),
+        }
+    }
+}
+
+fn default_max_estimate_age() -> f64 {
+    30.0
+}
+fn default_min_pick_score() -> f64 {
+    0.5
+}
+fn default_placement_tolerance() -> f64 {
+    0.03
+}
+
 /// `[sim]`: the simulated world's physics and camera.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -313,6 +357,8 @@ struct CellFile {
     sim: SimConfig,
     #[serde(default)]
     daemon: DaemonConfig,
+    #[serde(default)]
+    pick: PickConfig,
 }
 
 /// A parsed and validated cell description with its calibration.
@@ -352,6 +398,8 @@ pub struct CellConfig {
     pub sim: SimConfig,
     /// Daemon settings, with `recordings` resolved and an `onnx:` detector path resolved.
     pub daemon: DaemonConfig,
+    /// How the daemon's `pick` request perceives and checks.
+    pub pick: PickConfig,
 }
 
 /// Loads `cell.toml` and the calibration it names, validating every value.
@@ -428,6 +476,7 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
     sim.training_domain = resolve_beside(&path, &sim.training_domain);
 
     let daemon = validate_daemon(&path, file.daemon)?;
+    validate_pick(&c, &file.pick, &file.viewpoints)?;
 
     let calibration_dir = resolve_beside(&path, &file.calibration);
     let camera = load_camera(&calibration_dir.join("camera.toml"))?;
@@ -456,7 +505,37 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
         hand_eye,
         sim,
         daemon,
+        pick: file.pick,
     })
+}
+
+fn validate_pick(
+    c: &Checker,
+    p: &PickConfig,
+    viewpoints: &[ViewpointConfig],
+) -> Result<(), ConfigError> {
+    c.positive("pick.max_estimate_age_s", p.max_estimate_age_s)?;
+    c.positive("pick.placement_tolerance_m", p.placement_tolerance_m)?;
+    let score = c.finite("pick.min_score", p.min_score)?;
+    if !(0.0..=1.0).contains(&score) {
+        return Err(ConfigError::invalid(
+            c.path,
+            "pick.min_score",
+            score,
+            "must be in [0, 1]",
+        ));
+    }
+    if let Some(view) = &p.view
+        && !viewpoints.iter().any(|v| &v.name == view)
+    {
+        return Err(ConfigError::invalid(
+            c.path,
+            "pick.view",
+            view,
+            "names no [[viewpoints]] entry",
+        ));
+    }
+    Ok(())
 }
 
 fn validate_daemon(path: &Path, mut d: DaemonConfig) -> Result<DaemonConfig, ConfigError> {

@@ -15,8 +15,8 @@ mod supports;
 
 pub use calib::{CameraIntrinsics, Distortion, PoseFile, load_camera, load_pose_file};
 pub use cell::{
-    CellConfig, DaemonConfig, MotionConfig, ObstacleConfig, PerJoint, PlacementConfig, RobotConfig,
-    SimConfig, SurfaceConfig, SurfaceKind, ViewpointConfig, load_cell_config,
+    CellConfig, DaemonConfig, MotionConfig, ObstacleConfig, PerJoint, PickConfig, PlacementConfig,
+    RobotConfig, SimConfig, SurfaceConfig, SurfaceKind, ViewpointConfig, load_cell_config,
 };
 pub use domain::Domain;
 pub use error::ConfigError;

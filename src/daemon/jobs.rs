@@ -10,9 +10,11 @@ use std::time::{Duration, Instant};
 use serde_json::{Value, json};
 
 use super::perception::Perception;
+use super::recent::RecentEstimate;
 use super::recording::{RecordItem, start_recording, stop_recording};
 use super::server::Job;
-use super::{DaemonError, Shared, lock, selflearning, status};
+use super::{DaemonError, Shared, lock, picking, selflearning, status};
+use crate::backend::Slip;
 use crate::geometry::quat_wxyz;
 use crate::ipc::control::{Command, Reply};
 use crate::ipc::frames::unix_ns;
@@ -63,7 +65,19 @@ impl Runner {
                         .jobs_failed
                         .fetch_add(1, Ordering::Relaxed);
                     tracing::warn!("request {what} failed: {e}");
-                    Reply::error(e)
+                    match e {
+                        DaemonError::Failed {
+                            message,
+                            mut details,
+                        } => {
+                            details["error"] = json!(message);
+                            Reply {
+                                ok: false,
+                                body: details,
+                            }
+                        }
+                        e => Reply::error(e),
+                    }
                 }
             };
             tracing::debug!("request {what}: {:.3} s", started.elapsed().as_secs_f64());
@@ -78,6 +92,7 @@ impl Runner {
             Command::Estimate { view: Some(_) } => Some("estimate from a view"),
             Command::OpenGripper | Command::CloseGripper => Some("gripper"),
             Command::StartSelfLearning { .. } => Some("start self-learning"),
+            Command::Pick { .. } => Some("pick"),
             _ => None,
         };
         if let Some(what) = moves {
@@ -94,7 +109,7 @@ impl Runner {
                 let perception = self.perception.clone();
                 blocking(move || {
                     let moved = view.map(|v| move_to_view(&shared, &v)).transpose()?;
-                    let mut reply = estimate_now(&shared, &perception)?;
+                    let (mut reply, _) = estimate_now(&shared, &perception)?;
                     if let Some(m) = moved {
                         reply["moved"] = m;
                     }
@@ -104,6 +119,13 @@ impl Runner {
             }
             Command::OpenGripper => blocking(move || gripper(&shared, true)).await,
             Command::CloseGripper => blocking(move || gripper(&shared, false)).await,
+            Command::Pick { request } => {
+                let _motion = self.motion.lock().await;
+                let perception = self.perception.clone();
+                blocking(move || picking::pick(&shared, &perception, &request)).await
+            }
+            Command::Stop => Ok(stop(&shared)),
+            Command::SimSlip { when } => sim_slip(&shared, &when),
             Command::StartRecording { path } => {
                 blocking(move || start_recording(&shared, path.map(PathBuf::from))).await
             }
@@ -132,7 +154,7 @@ async fn blocking(
 }
 
 /// Moves the camera to view `name` (collision-checked, jerk-limited) and waits for rest.
-fn move_to_view(shared: &Shared, name: &str) -> Result<Value, DaemonError> {
+pub(super) fn move_to_view(shared: &Shared, name: &str) -> Result<Value, DaemonError> {
     let cell = &shared.cell;
     let view = cell.view(name).ok_or_else(|| {
         let known: Vec<&str> = cell.views.iter().map(|v| v.name.as_str()).collect();
@@ -161,8 +183,14 @@ fn move_to_view(shared: &Shared, name: &str) -> Result<Value, DaemonError> {
 }
 
 /// Estimates the poses on the first frame captured after now (the camera is where the arm
-/// holds it now), publishes and records them.
-fn estimate_now(shared: &Shared, perception: &Mutex<Perception>) -> Result<Value, DaemonError> {
+/// holds it now), publishes, records and keeps them (for picks); the reply, and the
+/// estimate as kept.
+pub(super) fn estimate_now(
+    shared: &Shared,
+    perception: &Mutex<Perception>,
+) -> Result<(Value, Arc<RecentEstimate>), DaemonError> {
+    // Read before the frame: whatever moves from now on makes this estimate stale.
+    let generation = shared.scene_generation();
     // The frame after the next: the next one may have started rendering before the call.
     let wanted = shared.latest_frame_id().map_or(0, |id| id + 2);
     let (frame, captured) = shared
@@ -189,12 +217,46 @@ fn estimate_now(shared: &Shared, perception: &Mutex<Perception>) -> Result<Value
         "budget_cuts": record.budget_cuts,
         "objects": record.objects.len(),
     }));
-    shared.record(RecordItem::Estimate(unix_ns(), record));
-    Ok(reply)
+    shared.record(RecordItem::Estimate(unix_ns(), record.clone()));
+    let kept = lock(&shared.estimates).push(RecentEstimate {
+        record,
+        frame,
+        captured,
+        generation,
+    });
+    Ok((reply, kept))
+}
+
+/// Ends what moves the arm: the pick in progress stops after the motion in progress, a
+/// self-learning session at its next step, and the arm stops now. The gripper is not
+/// touched: it keeps holding what it holds.
+fn stop(shared: &Shared) -> Value {
+    shared.stops.fetch_add(1, Ordering::AcqRel);
+    shared.backend.arm.stop();
+    let pick = lock(&shared.pick).as_ref().map(|p| p.status());
+    let self_learning = selflearning::request_stop(shared);
+    json!({"pick": pick, "self_learning": self_learning})
+}
+
+/// Makes a simulated gripper slip (`next-grasp` or `now`).
+fn sim_slip(shared: &Shared, when: &str) -> Result<Value, DaemonError> {
+    let slip = Slip::parse(when).ok_or_else(|| {
+        DaemonError::Refused(format!("sim slip {when:?}: give next-grasp or now"))
+    })?;
+    let truth = shared.backend.truth.as_ref().ok_or_else(|| {
+        DaemonError::Refused("sim slip: this cell is not simulated".into())
+    })?;
+    truth
+        .slip(slip)
+        .map_err(|e| DaemonError::Refused(format!("sim slip {when}: {e}")))?;
+    shared.scene_changed();
+    Ok(json!({"slip": slip.name()}))
 }
 
 fn gripper(shared: &Shared, open: bool) -> Result<Value, DaemonError> {
     let g = &shared.backend.gripper;
+    // Opening may drop what it holds; closing may push what it meets.
+    shared.scene_changed();
     let result = if open { g.open() } else { g.close() };
     result.map_err(|e| DaemonError::Refused(format!("gripper: {e}")))?;
     let started = Instant::now();

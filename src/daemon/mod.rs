@@ -23,6 +23,8 @@ mod jobs;
 mod joints;
 pub mod lock;
 pub mod perception;
+mod picking;
+pub mod recent;
 pub mod recording;
 mod selflearning;
 mod server;
@@ -96,6 +98,15 @@ pub enum DaemonError {
     /// A request that cannot be carried out (unknown view, nothing recording, …).
     #[error("{0}")]
     Refused(String),
+    /// A job that ran and did not succeed, with what it did (a pick's reason, phases and
+    /// poses): the client is answered with `details` and the message as `"error"`.
+    #[error("{message}")]
+    Failed {
+        /// What went wrong.
+        message: String,
+        /// The job's report.
+        details: serde_json::Value,
+    },
 }
 
 /// How the daemon is started.
@@ -195,6 +206,15 @@ pub struct Shared {
     /// The pose publisher (history 1: a late subscriber gets the latest estimate once the
     /// request server has updated the connections).
     pub poses: crate::ipc::services::SamplePublisher<crate::ipc::layout::PoseArrayV1>,
+    /// The last estimates, for picks to reuse.
+    pub estimates: Mutex<recent::RecentEstimates>,
+    /// Counts what may have moved objects (picks, gripper requests, self-learning, a
+    /// simulated slip): an estimate made before the count changed is stale.
+    scene_generation: AtomicU64,
+    /// Counts `stop` requests: a pick that sees the count change stops.
+    pub stops: AtomicU64,
+    /// The pick in progress, for the status.
+    pub pick: Mutex<Option<picking::PickProgress>>,
 }
 
 impl Shared {
@@ -264,6 +284,16 @@ impl Shared {
     /// True while a recording is in progress.
     pub fn is_recording(&self) -> bool {
         lock(&self.recording).is_some()
+    }
+
+    /// Notes that objects may have moved: earlier estimates no longer describe the scene.
+    pub fn scene_changed(&self) {
+        self.scene_generation.fetch_add(1, Ordering::AcqRel);
+    }
+
+    /// The current scene generation (see [`Shared::scene_changed`]).
+    pub fn scene_generation(&self) -> u64 {
+        self.scene_generation.load(Ordering::Acquire)
     }
 }
 
@@ -426,6 +456,10 @@ impl Daemon {
             session,
             recordings_dir,
             poses: node.pose_publisher()?,
+            estimates: Mutex::new(recent::RecentEstimates::default()),
+            scene_generation: AtomicU64::new(0),
+            stops: AtomicU64::new(0),
+            pick: Mutex::new(None),
             cell,
         });
         let threads = vec![

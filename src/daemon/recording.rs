@@ -36,6 +36,8 @@ pub enum RecordItem {
     Joints(u64, JointStatesRecord, Vec<(String, Isometry3<f64>)>),
     /// A scene estimate.
     Estimate(u64, EstimateRecord),
+    /// A pick's answer.
+    Pick(u64, serde_json::Value),
 }
 
 #[derive(Default)]
@@ -117,6 +119,7 @@ impl ActiveRecording {
                             recorder
                                 .estimate(t, &estimate, |id| meshes.get(&id).map(|m| m.as_ref()))?
                         }
+                        RecordItem::Pick(t, pick) => recorder.pick(t, &pick)?,
                     }
                 }
                 recorder.finish()

@@ -186,6 +186,7 @@ pub fn start(
             .name("self-learning".into())
             .spawn(move || {
                 let _motion = motion;
+                shared.scene_changed();
                 let mut camera = still_camera(&shared, settings.seed);
                 let result = run_session(&mut cell, camera.as_mut(), &settings, &stop, &mut |r| {
                     lock(&progress).add(r);
@@ -198,6 +199,7 @@ pub fn start(
                         e.to_string()
                     }
                 };
+                shared.scene_changed();
                 tracing::info!("self-learning session {ended}");
                 lock(&progress).ended = Some(ended);
             })
@@ -227,6 +229,17 @@ pub fn stop(shared: &Shared) -> Result<Value, DaemonError> {
         .map_err(|_| DaemonError::Backend("the self-learning session panicked".into()))?;
     let progress = lock(&session.progress).clone();
     serde_json::to_value(progress).map_err(|e| DaemonError::Backend(e.to_string()))
+}
+
+/// Asks the session in progress to stop at its next step, without waiting; whether one ran.
+pub fn request_stop(shared: &Shared) -> bool {
+    match lock(&shared.selflearning).as_ref() {
+        Some(s) if !s.thread.is_finished() => {
+            s.stop.store(true, Ordering::Relaxed);
+            true
+        }
+        _ => false,
+    }
 }
 
 /// Refuses a request that would move the arm or the gripper while a session runs (the

@@ -107,6 +107,7 @@ pub fn status(shared: &Shared) -> Value {
         "last_estimate": last_estimate,
         "recording": recording,
         "self_learning": super::selflearning::status(shared),
+        "pick": lock(&shared.pick).as_ref().map(|p| p.status()),
         "jobs": {"done": h.jobs_done.load(Ordering::Relaxed), "failed": h.jobs_failed.load(Ordering::Relaxed)},
         "views": shared.cell.views.iter().map(|v| v.name.clone()).collect::<Vec<_>>(),
     })

@@ -27,6 +27,13 @@ pub mod kind {
     pub const START_SELF_LEARNING: u32 = 8;
     /// Stop the self-learning session.
     pub const STOP_SELF_LEARNING: u32 = 9;
+    /// Pick an object and place it (text: the request JSON, see the README).
+    pub const PICK: u32 = 10;
+    /// Stop the arm and end the pick or self-learning in progress (the gripper keeps what it
+    /// holds).
+    pub const STOP: u32 = 11;
+    /// Simulated cells only: make the gripper slip (text: `next-grasp` or `now`).
+    pub const SIM_SLIP: u32 = 12;
 }
 
 /// A control request.
@@ -62,6 +69,18 @@ pub enum Command {
     },
     /// See [`kind::STOP_SELF_LEARNING`].
     StopSelfLearning,
+    /// See [`kind::PICK`].
+    Pick {
+        /// The request as JSON.
+        request: String,
+    },
+    /// See [`kind::STOP`].
+    Stop,
+    /// See [`kind::SIM_SLIP`].
+    SimSlip {
+        /// `next-grasp` or `now`.
+        when: String,
+    },
 }
 
 /// Why a request could not be decoded.
@@ -95,6 +114,9 @@ impl Command {
             Command::StopRecording => kind::STOP_RECORDING,
             Command::StartSelfLearning { .. } => kind::START_SELF_LEARNING,
             Command::StopSelfLearning => kind::STOP_SELF_LEARNING,
+            Command::Pick { .. } => kind::PICK,
+            Command::Stop => kind::STOP,
+            Command::SimSlip { .. } => kind::SIM_SLIP,
         }
     }
 
@@ -104,6 +126,8 @@ impl Command {
             Command::MoveToView { view } => Some(view),
             Command::StartRecording { path } => path.as_deref(),
             Command::StartSelfLearning { settings } => settings.as_deref(),
+            Command::Pick { request } => Some(request),
+            Command::SimSlip { when } => Some(when),
             _ => None,
         }
     }
@@ -150,6 +174,11 @@ impl Command {
                 settings: optional(),
             },
             kind::STOP_SELF_LEARNING => Command::StopSelfLearning,
+            kind::PICK => Command::Pick {
+                request: required()?,
+            },
+            kind::STOP => Command::Stop,
+            kind::SIM_SLIP => Command::SimSlip { when: required()? },
             other => return Err(BadRequest::UnknownKind(other)),
         })
     }
@@ -251,6 +280,13 @@ mod tests {
                 settings: Some(r#"{"rounds": 2}"#.into()),
             },
             Command::StopSelfLearning,
+            Command::Pick {
+                request: r#"{"object": "cube", "place": "left"}"#.into(),
+            },
+            Command::Stop,
+            Command::SimSlip {
+                when: "next-grasp".into(),
+            },
         ];
         for c in commands {
             assert_eq!(Command::decode(&c.encode().unwrap()).unwrap(), c);

@@ -12,6 +12,7 @@
 //! | `/camera/<id>/detections` | `foxglove.ImageAnnotations` | detector boxes on the estimated frame |
 //! | `/poses` | JSON `physcell.PoseEstimates` | each scene estimate, full precision |
 //! | `/scene` | `foxglove.SceneUpdate` | object meshes at the estimated poses |
+//! | `/physcell/pick` | JSON `physcell.Pick` | each `pick` request's answer: phases, grasp, poses |
 //!
 //! Files are chunked and zstd-compressed: a recording cut short by a crash reads back up to
 //! its last complete chunk ([`reader::Recording`] reports it as truncated). The MCAP header's
@@ -43,6 +44,8 @@ pub mod topic {
     pub const POSES: &str = "/poses";
     /// Object meshes at the estimates.
     pub const SCENE: &str = "/scene";
+    /// The daemon's picks.
+    pub const PICK: &str = "/physcell/pick";
 
     /// `/camera/<id>/<what>`.
     pub fn camera(camera: &str, what: &str) -> String {

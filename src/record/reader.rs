@@ -176,6 +176,21 @@ impl Recording {
         Ok(out)
     }
 
+    /// The picks' answers (`/physcell/pick`), in order.
+    ///
+    /// # Errors
+    /// A message that is not JSON.
+    pub fn picks(&self) -> Result<Vec<serde_json::Value>, RecordError> {
+        let mut out = Vec::new();
+        self.scan(|m| {
+            if m.channel.topic == topic::PICK {
+                out.push(self.json(&m)?);
+            }
+            Ok(())
+        })?;
+        Ok(out)
+    }
+
     /// The frames of `camera` whose ids are in `wanted` (all when `None`), in order.
     ///
     /// # Errors

@@ -331,6 +331,15 @@ impl Recorder {
         Ok(())
     }
 
+    /// Records a pick's answer on `/physcell/pick` (the daemon's reply document, so that a
+    /// recording says what its client was told).
+    ///
+    /// # Errors
+    /// Writing failed.
+    pub fn pick(&mut self, unix_ns: u64, pick: &serde_json::Value) -> Result<(), RecordError> {
+        self.write_json(topic::PICK, "physcell.Pick", unix_ns, pick)
+    }
+
     /// Records a scene estimate: `/poses`, the objects on `/tf` and `/scene` (with `mesh` of
     /// each object id), and the detections on the camera image.
     ///

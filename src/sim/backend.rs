@@ -11,7 +11,9 @@ use super::mask_detector::{SIM_MASK, SIM_MASK_MIN_PIXELS, SimMaskDetector};
 use super::scene::{SimScene, WorldLighting};
 use super::snapshot::DroppedObjects;
 use super::{SimArm, SimCamera, SimCell, SimGripper, drop::sim_scene};
-use crate::backend::{Backend, BackendError, CameraSource, GroundTruth, TrueObject, TrueScene};
+use crate::backend::{
+    Backend, BackendError, CameraSource, GroundTruth, Slip, TrueObject, TrueScene,
+};
 use crate::camera::Camera;
 use crate::cell::{CameraMount, Cell};
 use crate::config::{CameraIntrinsics, Domain};
@@ -115,6 +117,7 @@ impl SimBackend {
         SimTruth {
             scene: self.scene.clone(),
             hand: self.hand.clone(),
+            gripper: self.gripper.clone(),
         }
     }
 
@@ -142,6 +145,7 @@ impl CameraSource for SimBackend {
 pub struct SimTruth {
     scene: Arc<RwLock<SimScene>>,
     hand: Arc<SimHand>,
+    gripper: Arc<SimGripper>,
 }
 
 impl GroundTruth for SimTruth {
@@ -170,5 +174,18 @@ impl GroundTruth for SimTruth {
                 SIM_MASK_MIN_PIXELS,
             )) as Box<dyn Detector>
         })
+    }
+
+    fn slip(&self, when: Slip) -> Result<(), String> {
+        match when {
+            Slip::NextGrasp => self.hand.miss_next_grasp(),
+            Slip::Now => {
+                if !self.hand.drop_held() {
+                    return Err("the gripper holds nothing".into());
+                }
+                self.gripper.slip();
+            }
+        }
+        Ok(())
     }
 }

@@ -64,6 +64,19 @@ impl SimGripper {
             .obstruction = width;
     }
 
+    /// What holds the fingers apart is gone: they close on towards their target (a held
+    /// object slipped out).
+    pub fn slip(&self) {
+        let mut m = self.motion.lock().unwrap_or_else(|e| e.into_inner());
+        let (now_width, _, _) = self.width_of(&m);
+        *m = Motion {
+            from: now_width,
+            target: m.target,
+            started: Instant::now(),
+            obstruction: None,
+        };
+    }
+
     fn width_of(&self, m: &Motion) -> (f64, bool, bool) {
         let travelled = m.started.elapsed().as_secs_f64() * self.speed;
         let mut stop_at = m.target;

@@ -9,6 +9,7 @@
 //! estimate fail in simulation as it would on a real cell.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, RwLock, Weak};
 use std::time::Duration;
 
@@ -73,6 +74,8 @@ pub struct SimHand {
     tool_pose: ToolPose,
     fingers: FingerGeometry,
     held: Mutex<Option<Held>>,
+    /// Set by [`SimHand::miss_next_grasp`]: the next closing meets nothing.
+    miss_next: AtomicBool,
 }
 
 impl SimHand {
@@ -102,7 +105,25 @@ impl SimHand {
             tool_pose,
             fingers,
             held: Mutex::new(None),
+            miss_next: AtomicBool::new(false),
         }
+    }
+
+    /// The next grasp closes on nothing, whatever is between the fingers (a slipping
+    /// object, made on purpose to test what follows an empty grasp).
+    pub fn miss_next_grasp(&self) {
+        self.miss_next.store(true, Ordering::Relaxed);
+    }
+
+    /// Lets go of what the hand holds, without the fingers opening: it falls and the world
+    /// settles. Whether something was held.
+    pub fn drop_held(&self) -> bool {
+        let Some(h) = lock(&self.held).take() else {
+            return false;
+        };
+        write(&self.scene).objects[h.index].pose = (self.tool_pose)() * h.in_tool;
+        self.settle(None);
+        true
     }
 
     /// The scene index of the object held, if any.
@@ -191,7 +212,7 @@ impl SimHand {
 
 impl FingerContact for SimHand {
     fn closing(&self, from: f64, target: f64) -> Option<f64> {
-        if lock(&self.held).is_some() {
+        if lock(&self.held).is_some() || self.miss_next.swap(false, Ordering::Relaxed) {
             return None;
         }
         let tool = (self.tool_pose)();

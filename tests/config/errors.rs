@@ -120,7 +120,7 @@ fn wrong_types_and_missing_keys_are_parse_errors() {
 
 #[test]
 fn out_of_range_values_are_named() {
-    let cases: [(&str, &str, &str, &str); 8] = [
+    let cases: [(&str, &str, &str, &str); 10] = [
         (
             "sim/cell.toml",
             "record_joint_rate_hz = 50.0",
@@ -168,6 +168,18 @@ fn out_of_range_values_are_named() {
             "name = \"front\"",
             "name = \"top\"",
             "sim/cell.toml: viewpoints[1].name = top: duplicate viewpoint name",
+        ),
+        (
+            "sim/cell.toml",
+            "min_score = 0.5",
+            "min_score = 1.5",
+            "sim/cell.toml: pick.min_score = 1.5: must be in [0, 1]",
+        ),
+        (
+            "sim/cell.toml",
+            "# view = \"top\"",
+            "view = \"overhead\"",
+            "sim/cell.toml: pick.view = overhead: names no [[viewpoints]] entry",
         ),
     ];
     for (file, from, to, tail) in cases {
