@@ -68,6 +68,10 @@ pub enum BenchCommand {
     /// of estimates, with a recording and status clients beside them; the camera's rate, the
     /// recording's dropped frames and each daemon thread's CPU share.
     Daemon(super::bench_daemon::DaemonBenchArgs),
+    /// The `pick` request over fresh drops: success rate (verified by the daemon's
+    /// re-estimate and by the simulator's truth), reasons, collisions, cycle time with the
+    /// estimates apart.
+    Pick(super::bench_pick::PickBenchArgs),
     /// Seconds per stage of `estimate` (mean and p95 per image) on a fixed set of BOP scenes,
     /// with the machine's core count: where a cell's cycle time goes.
     Estimate {
@@ -114,6 +118,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
         } => ik(&cell, targets, json),
         BenchCommand::Ipc { samples, json } => super::bench_ipc::ipc(samples, json),
         BenchCommand::Daemon(args) => super::bench_daemon::daemon(&args),
+        BenchCommand::Pick(args) => super::bench_pick::pick(&args),
         BenchCommand::Record {
             cell,
             seconds,

@@ -70,6 +70,42 @@ enum ClientCommand {
         #[arg(long)]
         settings: Option<String>,
     },
+    /// Pick an object and place it: from the latest estimate when it is recent and
+    /// confident, else after estimating; verified by estimating again (see the README's
+    /// "Pick on request").
+    Pick {
+        /// The object's name in the cell's library.
+        #[arg(long, required_unless_present = "estimate", conflicts_with = "estimate")]
+        object: Option<String>,
+        /// Which of the estimated objects of that name (the estimate's instance, from 0).
+        #[arg(long, requires = "object")]
+        instance: Option<u32>,
+        /// Pick object `--index` of this estimate (its id).
+        #[arg(long, requires = "index")]
+        estimate: Option<u64>,
+        /// See `--estimate`.
+        #[arg(long, requires = "estimate")]
+        index: Option<usize>,
+        /// Put it at this `[[placements]]` entry of the cell.
+        #[arg(long, required_unless_present = "at", conflicts_with = "at")]
+        place: Option<String>,
+        /// Put it at this point of the surface: `x,y` or `x,y,yaw` (surface frame, m, rad).
+        #[arg(long, allow_hyphen_values = true)]
+        at: Option<String>,
+        /// Estimate from this view (default: the cell's `[pick] view`, else the view that
+        /// looks most directly at the object).
+        #[arg(long)]
+        view: Option<String>,
+    },
+    /// Stop the arm now and end the pick or self-learning in progress (the gripper keeps
+    /// what it holds).
+    Stop,
+    /// Simulated cells only: make the gripper slip, to try how a client copes.
+    SimSlip {
+        /// `next-grasp` (the next grasp closes on nothing) or `now` (the object held falls).
+        #[arg(value_parser = ["next-grasp", "now"])]
+        when: String,
+    },
     /// Subscribe to the pose service and print estimates as they arrive.
     Poses {
         /// Stop after this many estimates.
@@ -112,6 +148,34 @@ pub fn run(args: ClientArgs) -> anyhow::Result<i32> {
             Command::StartSelfLearning { settings }
         }
         ClientCommand::Selflearn { .. } => Command::StopSelfLearning,
+        ClientCommand::Pick {
+            object,
+            instance,
+            estimate,
+            index,
+            place,
+            at,
+            view,
+        } => {
+            let at = at.as_deref().map(parse_at).transpose()?;
+            let request = json!({
+                "object": object, "instance": instance, "estimate": estimate, "index": index,
+                "place": place, "at": at, "view": view,
+            });
+            // Absent options are left out, not sent as nulls.
+            let request: serde_json::Map<String, serde_json::Value> = request
+                .as_object()
+                .into_iter()
+                .flatten()
+                .filter(|(_, v)| !v.is_null())
+                .map(|(k, v)| (k.clone(), v.clone()))
+                .collect();
+            Command::Pick {
+                request: serde_json::Value::Object(request).to_string(),
+            }
+        }
+        ClientCommand::Stop => Command::Stop,
+        ClientCommand::SimSlip { when } => Command::SimSlip { when },
         ClientCommand::Poses { count } => return poses(&names, count, timeout, args.json),
         ClientCommand::Frames { camera, count } => {
             return frames(&names, &camera, count, timeout, args.json);
@@ -121,6 +185,19 @@ pub fn run(args: ClientArgs) -> anyhow::Result<i32> {
     let reply = client.call(&command, timeout)?;
     print_reply(&command, &reply, args.json);
     Ok(if reply.ok { 0 } else { 1 })
+}
+
+/// `x,y` or `x,y,yaw` as numbers.
+fn parse_at(text: &str) -> anyhow::Result<Vec<f64>> {
+    let values = text
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<Result<Vec<f64>, _>>()
+        .with_context(|| format!("--at {text:?}: give x,y or x,y,yaw in numbers"))?;
+    if !(2..=3).contains(&values.len()) {
+        bail!("--at {text:?}: give x,y or x,y,yaw");
+    }
+    Ok(values)
 }
 
 /// The daemon may run in another folder: recording paths are made absolute here.
@@ -134,10 +211,13 @@ fn print_reply(command: &Command, reply: &Reply, json_out: bool) {
         if reply.ok {
             println!("{text}");
         } else {
-            eprintln!(
-                "error: {}",
-                reply.body["error"].as_str().unwrap_or(text.as_str())
-            );
+            let error = reply.body["error"].as_str().unwrap_or(text.as_str());
+            match reply.body["reason"].as_str() {
+                // A pick that ran: its reason, and the whole report for a client to read.
+                Some(reason) if !json_out => eprintln!("error ({reason}): {error}"),
+                Some(_) => println!("{text}"),
+                None => eprintln!("error: {error}"),
+            }
         }
         return;
     }
@@ -153,6 +233,26 @@ fn print_reply(command: &Command, reply: &Reply, json_out: bool) {
             );
             for line in estimate_lines(b) {
                 println!("  {line}");
+            }
+        }
+        Command::Pick { .. } => {
+            let o = &b["object"];
+            println!(
+                "placed {} (estimate {}, score {:.2}) at {}: {:.1} mm from the release, cycle {:.1} s ({:.1} s estimating)",
+                o["name"].as_str().unwrap_or("?"),
+                o["estimate_id"],
+                b["object"]["score"].as_f64().unwrap_or(f64::NAN),
+                b["placement"].as_str().unwrap_or("?"),
+                1000.0 * b["placement_offset_m"].as_f64().unwrap_or(f64::NAN),
+                b["cycle_s"].as_f64().unwrap_or(f64::NAN),
+                b["estimate_s"].as_f64().unwrap_or(f64::NAN),
+            );
+            for p in b["phases"].as_array().into_iter().flatten() {
+                println!(
+                    "  {:<14} {:.2} s",
+                    p["name"].as_str().unwrap_or("?"),
+                    p["seconds"].as_f64().unwrap_or(f64::NAN)
+                );
             }
         }
         _ => println!("{}", serde_json::to_string_pretty(b).unwrap_or_default()),

@@ -3,6 +3,7 @@
 mod args;
 mod bench;
 mod bench_daemon;
+mod bench_pick;
 mod bench_ipc;
 mod client;
 mod dataset;

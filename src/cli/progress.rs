@@ -13,6 +13,11 @@ pub fn images_bar(images: usize) -> ProgressBar {
     bar(images, "images")
 }
 
+/// The same over `picks` picks.
+pub fn picks_bar(picks: usize) -> ProgressBar {
+    bar(picks, "picks")
+}
+
 fn bar(len: usize, unit: &str) -> ProgressBar {
     let bar = ProgressBar::new(len as u64);
     bar.set_style(

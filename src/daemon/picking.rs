@@ -400,6 +400,8 @@ impl Picker<'_> {
         let spots = [parsed.spot.clone()];
         let mut skip_grasps = 0;
         let mut chosen = candidates;
+        // The best candidate until a plan says which one is picked.
+        self.choose(&estimate, chosen[0]);
         let (index, release) = loop {
             let (index, planned) =
                 self.plan_first(&known, &chosen, &occupancy, &options, &spots, skip_grasps)?;
@@ -650,6 +652,8 @@ impl Picker<'_> {
                         p.step = name;
                     }
                 },
+                // The placement is checked from a view next: the arm goes there instead.
+                home: false,
             },
             target,
             plan,

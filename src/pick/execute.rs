@@ -32,6 +32,9 @@ pub struct Execution<'a> {
     pub stopped: &'a dyn Fn() -> bool,
     /// Told each step's name as it starts (the status shows it).
     pub on_step: &'a mut dyn FnMut(&'static str),
+    /// Whether the arm goes home after the retreat; a caller that moves on at once (to a
+    /// view, to check the placement) saves the detour.
+    pub home: bool,
 }
 
 /// How a plan ran.
@@ -76,7 +79,9 @@ pub fn execute(run: &mut Execution<'_>, target: &KnownObject, plan: &PickPlan) -
         }
         runner.gripper("release", true)?;
         runner.motion(Phase::Retreat, &m.retreat)?;
-        runner.motion(Phase::Home, &m.home)?;
+        if runner.run.home {
+            runner.motion(Phase::Home, &m.home)?;
+        }
         Ok(())
     })();
     let outcome = match result {

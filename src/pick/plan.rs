@@ -367,14 +367,14 @@ fn room_at(input: &PlanInput<'_>, release: &Isometry3<f64>, mesh: &Mesh, body: &
         };
         separation(body, release, other, &o.pose).is_some_and(|d| d >= options.placement_clearance)
     });
+    // Occupied voxels, as the arm's obstacles are: sparse returns (the flying pixels a depth
+    // edge throws along the camera's rays) do not take a placement.
     let clear_of_seen = occupancy.is_none_or(|o| {
-        let seen = o
-            .points
-            .iter()
-            .filter(|p| !in_box(mesh, &target.pose, options.target_margin, p))
-            .filter(|p| in_box(mesh, release, options.placement_clearance, p))
-            .count();
-        seen < o.min_points
+        o.centres(|p| {
+            in_box(mesh, &target.pose, options.target_margin, p)
+                || !in_box(mesh, release, options.placement_clearance, p)
+        })
+        .is_empty()
     });
     clear_of_objects && clear_of_seen
 }

@@ -114,6 +114,7 @@ pub fn reconfigure(
                     audit: &mut *audit,
                     stopped: &|| false,
                     on_step: &mut |_| {},
+                    home: true,
                 };
                 let executed = execute(&mut run, &target, &plan);
                 (executed.outcome, executed.collisions)

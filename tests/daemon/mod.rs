@@ -2,4 +2,5 @@
 //! wrappers (`src/daemon`).
 
 mod backend;
+mod pick;
 mod process;
