@@ -1,8 +1,10 @@
 """A Python client of a running physcelld: reads the latest pose estimate and one RGB-D frame
-over iceoryx2 shared memory and prints them as JSON.
+over iceoryx2 shared memory, asks the daemon for its status over the control service, and
+prints them as JSON; with --pick it also asks for a pick and prints the answer.
 
     pip install iceoryx2==0.10.0
     python3 examples/pose_client.py --cell sim-cell [--camera wrist] [--timeout 30]
+    python3 examples/pose_client.py --pick '{"object": "rawlings_baseball", "place": "near-left"}'
 
 The ctypes structures mirror the `#[repr(C)]` types of `src/ipc/layout.rs` (the README lists
 their layouts); iceoryx2 matches them to the daemon's by type name, size and alignment.
@@ -17,6 +19,9 @@ import time
 import iceoryx2 as iox2
 
 MAX_POSES = 64
+CONTROL_TEXT_BYTES = 16384
+# Request kinds (the README lists them all).
+STATUS, PICK = 1, 10
 
 
 class Transform(ctypes.Structure):
@@ -87,6 +92,59 @@ class FrameHeader(ctypes.Structure):
     @staticmethod
     def type_name() -> str:
         return "physcell_FrameHeaderV1"
+
+
+class ControlRequest(ctypes.Structure):
+    """A control request: a kind and a UTF-8 text argument."""
+
+    _fields_ = [
+        ("kind", ctypes.c_uint32),
+        ("text_len", ctypes.c_uint32),
+        ("value", ctypes.c_double),
+        ("text", ctypes.c_uint8 * CONTROL_TEXT_BYTES),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "physcell_ControlRequestV1"
+
+
+class ControlResponse(ctypes.Structure):
+    """The answer: ok and a JSON document."""
+
+    _fields_ = [
+        ("kind", ctypes.c_uint32),
+        ("ok", ctypes.c_uint32),
+        ("text_len", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("text", ctypes.c_uint8 * CONTROL_TEXT_BYTES),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "physcell_ControlResponseV1"
+
+
+def control(node, cell: str, kind: int, text: str = "", timeout: float = 120.0):
+    """Sends one control request; (ok, the answer's JSON), or None after `timeout` seconds."""
+    service = (
+        node.service_builder(iox2.ServiceName.new(f"physcell/{cell}/control"))
+        .request_response(ControlRequest, ControlResponse)
+        .open()
+    )
+    client = service.client_builder().create()
+    data = text.encode()
+    request = ControlRequest(kind=kind, text_len=len(data), value=float("nan"))
+    ctypes.memmove(request.text, data, len(data))
+    pending = client.send_copy(request)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        response = pending.receive()
+        if response is not None:
+            r = response.payload().contents
+            return r.ok == 1, json.loads(bytes(r.text[: r.text_len]).decode())
+        time.sleep(0.005)
+    return None
 
 
 def receive(subscriber, timeout: float):
@@ -165,13 +223,21 @@ def main() -> int:
     parser.add_argument("--cell", default="sim-cell")
     parser.add_argument("--camera", default="wrist")
     parser.add_argument("--timeout", type=float, default=30.0)
+    parser.add_argument("--pick", help="a pick request (JSON, see the README)")
     args = parser.parse_args()
     iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
     node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
     poses = latest_poses(node, args.cell, args.timeout)
     frame = one_frame(node, args.cell, args.camera, args.timeout)
-    print(json.dumps({"poses": poses, "frame": frame}))
-    return 0 if poses is not None and frame is not None else 1
+    status = control(node, args.cell, STATUS, timeout=args.timeout)
+    out = {"poses": poses, "frame": frame, "status": status and status[1]}
+    picked = None
+    if args.pick:
+        picked = control(node, args.cell, PICK, args.pick, timeout=max(args.timeout, 120.0))
+        out["pick"] = picked and {"ok": picked[0], "answer": picked[1]}
+    print(json.dumps(out))
+    answered = all(x is not None for x in (poses, frame, status))
+    return 0 if answered and (not args.pick or (picked and picked[0])) else 1
 
 
 if __name__ == "__main__":

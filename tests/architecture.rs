@@ -20,6 +20,7 @@ const FORBIDDEN: &[(&str, &[&str])] = &[
     ("cell", &["sim", "physics"]),
     ("daemon", &["sim"]),
     ("selflearn", &["sim"]),
+    ("pick", &["sim", "daemon", "selflearn"]),
     ("ipc", &["perception", "search"]),
     ("record", &["perception", "search"]),
     ("train", &["daemon", "sim"]),

@@ -33,12 +33,23 @@ use crate::pick::{
     PickPlan, PlanInput, PlannedOnly, Spot, Step, execute, plan,
 };
 use crate::record::PoseRecord;
-use crate::selflearn::audit::TruthAudit;
-use crate::selflearn::occupancy::{Occupancy, OccupancyOptions};
+use crate::pick::audit::TruthAudit;
+use crate::pick::occupancy::{Occupancy, OccupancyOptions};
 
 /// A re-estimated object of the same id this close to where the named estimate had it is
 /// the same object, m.
 const SAME_OBJECT: f64 = 0.05;
+
+/// A camera this close to a view's pose was at that view, m.
+const SAME_VIEW: f64 = 0.02;
+
+/// Where an object was last estimated, and from where.
+struct Seen {
+    /// Its position, world frame.
+    at: Vector3<f64>,
+    /// `T_world_camera` of the frame it was estimated on.
+    from: Isometry3<f64>,
+}
 
 /// Objects of the asked-for name tried, best score first, when the request names no
 /// instance (one without a reachable grasp gives way to the next).
@@ -415,7 +426,12 @@ impl Picker<'_> {
                 other => return Err(Failure::of(&other, self.what)),
             }
         };
-        self.verify(parsed, known[index].object_id, &release)
+        self.verify(
+            parsed,
+            known[index].object_id,
+            &release,
+            &estimate.frame.camera_pose,
+        )
     }
 
     /// The estimate to pick from and the candidate objects in it (indices, best first).
@@ -461,28 +477,35 @@ impl Picker<'_> {
                         return Ok((latest, found));
                     }
                 }
-                let last_seen = self.last_seen(*object_id);
-                let view = self.view_for(parsed, last_seen.as_ref());
-                let fresh = self.estimate("pick", &view)?;
-                let found = candidates(&fresh, *object_id, *instance, config.min_score);
-                if found.is_empty() {
-                    let which = instance.map_or(String::new(), |k| format!(" instance {k}"));
-                    return Err(Failure::new(
-                        "not found",
-                        format!(
-                            "no {name}{which} with a score of at least {} in estimate {} from view {view:?}",
-                            config.min_score, fresh.record.estimate_id
-                        ),
+                let seen = self.last_seen(*object_id);
+                let mut tried = Vec::new();
+                for view in self.views_to_find(parsed, seen.as_ref()) {
+                    let fresh = self.estimate("pick", &view)?;
+                    let found = candidates(&fresh, *object_id, *instance, config.min_score);
+                    if !found.is_empty() {
+                        return Ok((fresh, found));
+                    }
+                    tried.push(format!(
+                        "estimate {} from view {view:?}",
+                        fresh.record.estimate_id
                     ));
                 }
-                Ok((fresh, found))
+                let which = instance.map_or(String::new(), |k| format!(" instance {k}"));
+                Err(Failure::new(
+                    "not found",
+                    format!(
+                        "no {name}{which} with a score of at least {} in {}",
+                        config.min_score,
+                        tried.join(" or ")
+                    ),
+                ))
             }
         }
     }
 
     /// Where an object of `object_id` was last estimated (the newest kept estimate that has
-    /// one, its best-scored).
-    fn last_seen(&self, object_id: ObjectId) -> Option<Vector3<f64>> {
+    /// one, its best-scored), and where the camera was then.
+    fn last_seen(&self, object_id: ObjectId) -> Option<Seen> {
         let estimates = lock(&self.shared.estimates);
         estimates.newest_first().find_map(|e| {
             e.record
@@ -490,15 +513,48 @@ impl Picker<'_> {
                 .iter()
                 .filter(|o| o.object_id == object_id.0)
                 .max_by(|a, b| a.score.total_cmp(&b.score))
-                .map(|o| o.world.to_isometry().translation.vector)
+                .map(|o| Seen {
+                    at: o.world.to_isometry().translation.vector,
+                    from: e.frame.camera_pose,
+                })
         })
+    }
+
+    /// The views to look for an object in, in order: the request's or the cell's
+    /// `[pick] view` alone; else the view it was last seen from, then the view that looks
+    /// most directly at where it was (or the first view), two at most.
+    fn views_to_find(&self, parsed: &Parsed, seen: Option<&Seen>) -> Vec<String> {
+        if let Some(v) = self.asked_view(parsed) {
+            return vec![v];
+        }
+        let seen_from = seen.and_then(|s| self.view_at(&s.from));
+        let direct = self.view_for(parsed, seen.map(|s| &s.at));
+        both(seen_from, Some(direct))
+    }
+
+    /// The request's view, else the cell's `[pick] view`.
+    fn asked_view(&self, parsed: &Parsed) -> Option<String> {
+        parsed
+            .view
+            .clone()
+            .or_else(|| self.shared.cell.config.pick.view.clone())
+    }
+
+    /// The view whose camera pose `camera` is (an estimate's frame taken there).
+    fn view_at(&self, camera: &Isometry3<f64>) -> Option<String> {
+        self.shared
+            .cell
+            .views
+            .iter()
+            .find(|v| (v.camera_pose.translation.vector - camera.translation.vector).norm() < SAME_VIEW)
+            .map(|v| v.name.clone())
     }
 
     /// The view to estimate from: the request's, the cell's `[pick] view`, else the view
     /// whose optical axis passes nearest `near` (the first view without it).
     fn view_for(&self, parsed: &Parsed, near: Option<&Vector3<f64>>) -> String {
         let cell = &self.shared.cell;
-        if let Some(v) = parsed.view.clone().or_else(|| cell.config.pick.view.clone()) {
+        if let Some(v) = self.asked_view(parsed) {
             return v;
         }
         let distance = |v: &crate::cell::SolvedView| {
@@ -667,16 +723,18 @@ impl Picker<'_> {
         executed.outcome
     }
 
-    /// Estimates again and checks that an object of `object_id` is at `release`.
+    /// Estimates again and checks that an object of `object_id` is at `release`: from the
+    /// view looking most directly at it, then (not seen there within tolerance) from the view
+    /// the pick's estimate was made from (`picked_from`, its camera pose), unless the request
+    /// or the cell names the view.
     fn verify(
         &mut self,
         parsed: &Parsed,
         object_id: ObjectId,
         release: &Isometry3<f64>,
+        picked_from: &Isometry3<f64>,
     ) -> Result<(), Failure> {
         let at = release.translation.vector;
-        let view = self.view_for(parsed, Some(&at));
-        let estimate = self.estimate("verify", &view)?;
         if let Some(truth) = &self.shared.backend.truth {
             self.report.sim_truth_offset_m = truth
                 .scene()
@@ -687,24 +745,37 @@ impl Picker<'_> {
                 .min_by(f64::total_cmp);
         }
         let tolerance = self.shared.cell.config.pick.placement_tolerance_m;
-        let Some((i, offset)) = nearest(&estimate, object_id.0, &at) else {
-            return Err(Failure::new(
-                "not at placement",
-                format!("no {} in the estimate after placing it", self.what),
-            ));
+        let views = match self.asked_view(parsed) {
+            Some(v) => vec![v],
+            None => both(
+                Some(self.view_for(parsed, Some(&at))),
+                self.view_at(picked_from),
+            ),
         };
-        self.report.final_pose = Some(estimate.record.objects[i].world.clone());
-        self.report.placement_offset_m = Some(offset);
-        if offset > tolerance {
-            return Err(Failure::new(
-                "not at placement",
-                format!(
+        for view in &views {
+            let estimate = self.estimate("verify", view)?;
+            let Some((i, offset)) = nearest(&estimate, object_id.0, &at) else {
+                continue;
+            };
+            // The nearest sighting so far is what the answer reports.
+            if self.report.placement_offset_m.is_none_or(|d| offset < d) {
+                self.report.final_pose = Some(estimate.record.objects[i].world.clone());
+                self.report.placement_offset_m = Some(offset);
+            }
+            if offset <= tolerance {
+                return Ok(());
+            }
+        }
+        Err(Failure::new(
+            "not at placement",
+            match self.report.placement_offset_m {
+                Some(offset) => format!(
                     "{} is {offset:.3} m from where it was released (tolerance {tolerance} m)",
                     self.what
                 ),
-            ));
-        }
-        Ok(())
+                None => format!("no {} seen after placing it (views {views:?})", self.what),
+            },
+        ))
     }
 
     fn step(&self, name: &'static str) {
@@ -719,6 +790,15 @@ impl Picker<'_> {
             seconds: started.elapsed().as_secs_f64(),
         });
     }
+}
+
+/// The views given, in order, each once.
+fn both(first: Option<String>, then: Option<String>) -> Vec<String> {
+    let mut views: Vec<String> = first.into_iter().collect();
+    if let Some(then) = then.filter(|v| !views.contains(v)) {
+        views.push(then);
+    }
+    views
 }
 
 /// The objects of `object_id` in `estimate` (only `instance` when given) scoring at least

@@ -20,7 +20,7 @@ use crate::detect::Detector;
 use crate::geometry::support_meshes;
 use crate::objects::ObjectId;
 use crate::pose::hypotheses::PoseModel;
-use crate::selflearn::audit::TruthAudit;
+use crate::pick::audit::TruthAudit;
 use crate::selflearn::grade::{LabelGrade, grade_round};
 use crate::selflearn::labeling::LabelingOptions;
 use crate::pick::{AttemptOutcome, Hands, MotionAudit, ObjectGeometry, PickOptions, PlannedOnly};

@@ -7,7 +7,10 @@
 //! Self-learning's reconfiguration ([`crate::selflearn::reconfigure`]) and the daemon's
 //! `pick` request ([`crate::daemon`]) both drive it.
 
+pub mod audit;
 pub mod execute;
+pub mod grasp;
+pub mod occupancy;
 pub mod plan;
 
 use std::collections::BTreeMap;
@@ -20,8 +23,8 @@ use crate::geometry::Mesh;
 use crate::objects::ObjectId;
 use crate::physics::PhysicsBody;
 use crate::robot::{Arm, Gripper, JointTrajectory};
-use crate::selflearn::grasp::GraspOptions;
-use crate::selflearn::occupancy::Occupancy;
+use grasp::GraspOptions;
+use occupancy::Occupancy;
 
 pub use execute::{Executed, Execution, Step, execute};
 pub use plan::{PickPlan, PlanInput, Spot, plan};

@@ -15,10 +15,10 @@ use crate::geometry::mesh_ops::MeshOps;
 use crate::physics::{PhysicsBody, separation};
 use crate::robot::collision::LinkShape;
 use crate::robot::{CollisionChecker, CollisionModel, IkSolver, JointTrajectory, Obstacle};
-use crate::selflearn::grasp::{
+use super::grasp::{
     GraspWorlds, PlannedGrasp, antipodal_grasps, backed_off, plan_grasps, reach_in_two,
 };
-use crate::selflearn::occupancy::Occupancy;
+use super::occupancy::Occupancy;
 
 /// Reachable grasps tried per plan: past four, a grasp that fails every placement is
 /// followed by more of the same (the approaches are ranked, near ones alike).

@@ -20,7 +20,7 @@ use serde_json::{Value, json};
 
 use super::grade::LabelGrade;
 use super::labeling::LabelingOptions;
-use super::occupancy::{Occupancy, OccupancyOptions};
+use crate::pick::occupancy::{Occupancy, OccupancyOptions};
 use super::reconfigure::{Reconfiguration, reconfigure};
 use crate::pick::{Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, PickOptions};
 use super::retrain::{ModelScore, RetrainSettings, Retrained, retrain, score};

@@ -103,3 +103,30 @@ fn bench_daemon_reports_latency_and_the_truth_error() {
     assert!(v["latency_s"]["p50"].as_f64().unwrap() > 0.0, "{v}");
     assert!(v["sim_truth_error"]["objects"].as_u64().is_some(), "{v}");
 }
+
+#[test]
+fn bench_pick_reports_the_answers_and_the_cycle() {
+    let cell = test_cell("bench-pick", Some(5.0));
+    let v = bench(&[
+        "pick",
+        "--cell",
+        cell.path.to_str().unwrap(),
+        "--picks",
+        "1",
+        "--objects",
+        "2",
+        "--estimate-budget",
+        "1.0",
+    ]);
+    let picks = v["picks"].as_u64().unwrap();
+    assert!(picks >= 1, "{v}");
+    assert_eq!(v["answers"].as_array().unwrap().len() as u64, picks, "{v}");
+    let counted: u64 = v["reasons"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    assert_eq!(counted, picks, "{v}");
+    assert!(v["collisions"].as_u64().is_some(), "{v}");
+}

@@ -276,6 +276,8 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
             "{v}"
         );
         assert_eq!(v["frame"]["width"], 640);
+        // The control service answers Python too (the same call sends a pick).
+        assert_eq!(v["status"]["cell"], cell.name.as_str(), "{v}");
     }
 
     let (code, summary, err) = client(&cell.path, &["record", "stop"]);

@@ -205,6 +205,19 @@ fn the_readme_lists_the_request_kinds_the_daemon_decodes() {
             "stop self-learning",
             Command::StopSelfLearning,
         ),
+        (
+            kind::PICK,
+            "pick",
+            Command::Pick {
+                request: r#"{"object": "cube", "at": [0.1, 0.0]}"#.into(),
+            },
+        ),
+        (kind::STOP, "stop", Command::Stop),
+        (
+            kind::SIM_SLIP,
+            "sim slip",
+            Command::SimSlip { when: "now".into() },
+        ),
     ] {
         assert!(
             list.contains(&format!("{number} {name}")),

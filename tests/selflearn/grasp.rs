@@ -4,7 +4,7 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use physcell::geometry::primitives::box_mesh;
-use physcell::selflearn::grasp::{GraspOptions, GraspWorlds, antipodal_grasps, plan_grasp};
+use physcell::pick::grasp::{GraspOptions, GraspWorlds, antipodal_grasps, plan_grasp};
 
 #[test]
 fn a_box_on_the_table_is_grasped_from_above_within_reach() {

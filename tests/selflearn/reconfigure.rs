@@ -7,7 +7,7 @@ use nalgebra::{Isometry3, Translation3};
 use physcell::objects::ObjectId;
 use physcell::robot::motion::TrajectoryGenerator;
 use physcell::robot::{Arm, Gripper};
-use physcell::selflearn::audit::TruthAudit;
+use physcell::pick::audit::TruthAudit;
 use physcell::pick::{
     AttemptOutcome, Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, Phase,
     PickOptions,
@@ -119,7 +119,7 @@ fn a_grasp_from_a_wrong_pose_misses_and_leaves_the_object() {
 #[test]
 fn the_observed_occupancy_covers_every_object_and_not_the_empty_table() {
     use physcell::perception::multiview::SurfaceBounds;
-    use physcell::selflearn::occupancy::{Occupancy, OccupancyOptions};
+    use physcell::pick::occupancy::{Occupancy, OccupancyOptions};
     use physcell::sim::scene::WorldLighting;
 
     let f = crate::common::builtin_world();
