@@ -1,6 +1,7 @@
 //! `physcell bench pick`: the `pick` request as a client uses it, over fresh drops. Each
 //! world is a daemon started on the cell with its own drop seed; the client estimates once
-//! from the first view, then picks every object it estimated, one at a time, to the cell's
+//! from the first view, then picks every visible object (estimated with at least
+//! `[pick] min_score`, and real: the simulator's truth has it), one at a time, to the cell's
 //! placements in turn (a placement the answer calls taken or out of reach gives way to the
 //! next). The report gives the success rate as the daemon verified it (by estimating again)
 //! and as the simulator's truth has it, the answers' reasons, the collisions the simulator's
@@ -51,17 +52,20 @@ const UNGRASPABLE_REASONS: [&str; 2] = ["no grasp", "supporting"];
 pub fn pick(args: &PickBenchArgs) -> anyhow::Result<i32> {
     let bar = super::progress::picks_bar(args.picks);
     let mut answers: Vec<Value> = Vec::new();
+    let mut estimated = Vec::new();
     let mut worlds = 0u64;
     let mut detector = Value::Null;
     while answers.len() < args.picks {
         let seed = args.seed + worlds;
         worlds += 1;
-        let (world, used) = world(args, seed, &bar)?;
-        detector = used;
-        answers.extend(world);
+        let world = world(args, seed, &bar)?;
+        detector = world.detector;
+        answers.extend(world.answers);
+        estimated.push(world.estimated);
     }
     bar.finish_and_clear();
-    let report = summary(args, worlds, detector, &answers);
+    let mut report = summary(args, worlds, detector, &answers);
+    report["first_estimates"] = json!(estimated);
     if args.json {
         println!("{report}");
     } else {
@@ -72,7 +76,10 @@ pub fn pick(args: &PickBenchArgs) -> anyhow::Result<i32> {
             report["picks"],
             report["worlds"],
             100.0 * report["success_rate_graspable"].as_f64().unwrap_or(0.0),
-            100.0 * report["truth_success_rate_graspable"].as_f64().unwrap_or(0.0),
+            100.0
+                * report["truth_success_rate_graspable"]
+                    .as_f64()
+                    .unwrap_or(0.0),
             report["collisions"],
             report["cycle_s"]["p50"].as_f64().unwrap_or(f64::NAN),
             report["estimate_s"]["p50"].as_f64().unwrap_or(f64::NAN),
@@ -82,13 +89,9 @@ pub fn pick(args: &PickBenchArgs) -> anyhow::Result<i32> {
     Ok(0)
 }
 
-/// Drops world `seed`, picks each object estimated in it; the final answer per object (with
-/// the request and world added), and the detector the daemon used.
-fn world(
-    args: &PickBenchArgs,
-    seed: u64,
-    bar: &indicatif::ProgressBar,
-) -> anyhow::Result<(Vec<Value>, Value)> {
+/// Drops world `seed` and picks each visible object in it (the final answer per object,
+/// with the request and world added).
+fn world(args: &PickBenchArgs, seed: u64, bar: &indicatif::ProgressBar) -> anyhow::Result<World> {
     let options = DaemonOptions {
         estimate_budget_s: args.estimate_budget,
         sim_objects: args.objects,
@@ -113,16 +116,32 @@ fn world(
     anyhow::ensure!(!placements.is_empty(), "the cell has no [[placements]]");
     let mut answers = Vec::new();
     let mut next_placement = 0;
-    // Each name once: instances are numbered per estimate, and a second pick by name could
-    // take the instance already placed.
-    let mut names: Vec<String> = estimate.body["objects"]
+    // The visible objects: estimated confidently enough for a pick to take the estimate
+    // (`[pick] min_score`) and real (near an object of the simulator's truth). Each name
+    // once: instances are numbered per estimate, and a second pick by name could take the
+    // instance already placed.
+    let min_score = shared.cell.config.pick.min_score;
+    let estimated = estimate.body["objects"]
         .as_array()
-        .into_iter()
-        .flatten()
+        .cloned()
+        .unwrap_or_default();
+    let visible = |o: &&Value| {
+        o["score"].as_f64().is_some_and(|s| s >= min_score) && !o["sim_truth_error"].is_null()
+    };
+    let mut names: Vec<String> = estimated
+        .iter()
+        .filter(visible)
         .filter_map(|o| o["name"].as_str().map(str::to_owned))
         .collect();
     names.sort();
     names.dedup();
+    let skipped = json!({
+        "world_seed": seed,
+        "estimated": estimated.len(),
+        "low_score": estimated.iter().filter(|o| o["score"].as_f64().is_none_or(|s| s < min_score)).count(),
+        "false_detections": estimated.iter().filter(|o| o["sim_truth_error"].is_null()).count(),
+        "true_objects": shared.backend.truth.as_ref().map(|t| t.scene().objects.len()),
+    });
     for name in names {
         let mut answer = Value::Null;
         for _ in 0..placements.len() {
@@ -150,7 +169,21 @@ fn world(
     let status = call(&Command::Status)?;
     drop(client);
     daemon.stop()?;
-    Ok((answers, status.body["detector"].clone()))
+    Ok(World {
+        answers,
+        estimated: skipped,
+        detector: status.body["detector"].clone(),
+    })
+}
+
+/// What one world gave.
+struct World {
+    /// The final answer per object picked.
+    answers: Vec<Value>,
+    /// What its first estimate held: objects, low-scored, false, and the true count.
+    estimated: Value,
+    /// The detector the daemon used.
+    detector: Value,
 }
 
 /// The report over every answer.
@@ -165,11 +198,7 @@ fn summary(args: &PickBenchArgs, worlds: u64, detector: Value, answers: &[Value]
         .filter(|a| !UNGRASPABLE_REASONS.contains(&reason(a).as_str()))
         .collect();
     let placed = |a: &Value| a["ok"] == true;
-    let truly_placed = |a: &Value| {
-        a["sim_truth_offset_m"]
-            .as_f64()
-            .is_some_and(|d| d <= 0.03)
-    };
+    let truly_placed = |a: &Value| a["sim_truth_offset_m"].as_f64().is_some_and(|d| d <= 0.03);
     let rate = |n: usize, of: usize| if of == 0 { 0.0 } else { n as f64 / of as f64 };
     let ok: Vec<&Value> = answers.iter().filter(|a| placed(a)).collect();
     let numbers = |key: &str| -> Vec<f64> { ok.iter().filter_map(|a| a[key].as_f64()).collect() };
@@ -186,12 +215,18 @@ fn summary(args: &PickBenchArgs, worlds: u64, detector: Value, answers: &[Value]
         for e in a["estimates"].as_array().into_iter().flatten() {
             if e["reused"] == false {
                 for (k, v) in e["stages"].as_object().into_iter().flatten() {
-                    stages.entry(k.clone()).or_default().push(v.as_f64().unwrap_or(0.0));
+                    stages
+                        .entry(k.clone())
+                        .or_default()
+                        .push(v.as_f64().unwrap_or(0.0));
                 }
             }
         }
     }
-    let placement_offset_mm: Vec<f64> = numbers("placement_offset_m").iter().map(|d| 1000.0 * d).collect();
+    let placement_offset_mm: Vec<f64> = numbers("placement_offset_m")
+        .iter()
+        .map(|d| 1000.0 * d)
+        .collect();
     json!({
         "cell": args.cell, "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
         "detector": detector, "estimate_budget_s": args.estimate_budget,

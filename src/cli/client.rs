@@ -75,7 +75,11 @@ enum ClientCommand {
     /// "Pick on request").
     Pick {
         /// The object's name in the cell's library.
-        #[arg(long, required_unless_present = "estimate", conflicts_with = "estimate")]
+        #[arg(
+            long,
+            required_unless_present = "estimate",
+            conflicts_with = "estimate"
+        )]
         object: Option<String>,
         /// Which of the estimated objects of that name (the estimate's instance, from 0).
         #[arg(long, requires = "object")]

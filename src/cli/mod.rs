@@ -3,8 +3,8 @@
 mod args;
 mod bench;
 mod bench_daemon;
-mod bench_pick;
 mod bench_ipc;
+mod bench_pick;
 mod client;
 mod dataset;
 mod demo;

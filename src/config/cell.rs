@@ -173,9 +173,9 @@ pub struct PickConfig {
     /// [0, 1].
     #[serde(default = "default_min_pick_score")]
     pub min_score: f64,
-    /// The view a pick estimates from when the request names none. Absent: the view that
-    /// looks most directly at where the object was last seen (the first view when it was
-    /// never seen).
+    /// The view a pick estimates from when the request names none. Absent: the view the
+    /// object was last seen from, then the view that looks most directly at where it was
+    /// (the first view when it was never seen).
     #[serde(default)]
     pub view: Option<String>,
     /// A placed object re-estimated farther than this from its release pose (in the surface

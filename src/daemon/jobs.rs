@@ -243,9 +243,11 @@ fn sim_slip(shared: &Shared, when: &str) -> Result<Value, DaemonError> {
     let slip = Slip::parse(when).ok_or_else(|| {
         DaemonError::Refused(format!("sim slip {when:?}: give next-grasp or now"))
     })?;
-    let truth = shared.backend.truth.as_ref().ok_or_else(|| {
-        DaemonError::Refused("sim slip: this cell is not simulated".into())
-    })?;
+    let truth = shared
+        .backend
+        .truth
+        .as_ref()
+        .ok_or_else(|| DaemonError::Refused("sim slip: this cell is not simulated".into()))?;
     truth
         .slip(slip)
         .map_err(|e| DaemonError::Refused(format!("sim slip {when}: {e}")))?;

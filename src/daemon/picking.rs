@@ -28,13 +28,13 @@ use super::{DaemonError, Shared, lock};
 use crate::ipc::frames::unix_ns;
 use crate::objects::ObjectId;
 use crate::perception::multiview::SurfaceBounds;
+use crate::pick::audit::TruthAudit;
+use crate::pick::occupancy::{Occupancy, OccupancyOptions};
 use crate::pick::{
     AttemptOutcome, Execution, Hands, KnownObject, MotionAudit, ObjectGeometry, PickOptions,
     PickPlan, PlanInput, PlannedOnly, Spot, Step, execute, plan,
 };
 use crate::record::PoseRecord;
-use crate::pick::audit::TruthAudit;
-use crate::pick::occupancy::{Occupancy, OccupancyOptions};
 
 /// A re-estimated object of the same id this close to where the named estimate had it is
 /// the same object, m.
@@ -217,7 +217,10 @@ impl Failure {
             ),
             AttemptOutcome::Stopped { phase } => (
                 "stopped",
-                format!("stopped during {} (the gripper keeps what it holds)", phase.name()),
+                format!(
+                    "stopped during {} (the gripper keeps what it holds)",
+                    phase.name()
+                ),
             ),
             AttemptOutcome::MotionFailed { reason } => ("motion failed", reason.clone()),
             AttemptOutcome::Placed { .. } => ("placed", String::new()),
@@ -314,11 +317,17 @@ fn parse(shared: &Shared, text: &str) -> Result<Parsed, DaemonError> {
             })?;
             let n = estimate.record.objects.len();
             if index >= n {
-                return Err(bad(format!("estimate {id} has {n} objects; no index {index}")));
+                return Err(bad(format!(
+                    "estimate {id} has {n} objects; no index {index}"
+                )));
             }
             Target::Listed { estimate, index }
         }
-        _ => return Err(bad("give either object (and instance) or estimate and index".into())),
+        _ => {
+            return Err(bad(
+                "give either object (and instance) or estimate and index".into(),
+            ));
+        }
     };
     let spot = match (&r.place, &r.at) {
         (Some(name), None) => {
@@ -356,7 +365,9 @@ fn parse(shared: &Shared, text: &str) -> Result<Parsed, DaemonError> {
 /// The spot of `at = [x, y]` or `[x, y, yaw]`, inside a surface of `extent`.
 fn point_spot(at: &[f64], extent: [f64; 2]) -> Result<Spot, String> {
     if !(2..=3).contains(&at.len()) || at.iter().any(|v| !v.is_finite()) {
-        return Err(format!("at {at:?}: give [x, y] or [x, y, yaw], finite numbers"));
+        return Err(format!(
+            "at {at:?}: give [x, y] or [x, y, yaw], finite numbers"
+        ));
     }
     let (x, y) = (at[0], at[1]);
     if x.abs() > extent[0] / 2.0 || y.abs() > extent[1] / 2.0 {
@@ -451,8 +462,9 @@ impl Picker<'_> {
                 let was = o.world.to_isometry().translation.vector;
                 let view = self.view_for(parsed, Some(&was));
                 let fresh = self.estimate("pick", &view)?;
-                let same = nearest(&fresh, o.object_id, &was)
-                    .filter(|&(i, d)| d <= SAME_OBJECT && fresh.record.objects[i].score >= config.min_score);
+                let same = nearest(&fresh, o.object_id, &was).filter(|&(i, d)| {
+                    d <= SAME_OBJECT && fresh.record.objects[i].score >= config.min_score
+                });
                 match same {
                     Some((i, _)) => Ok((fresh, vec![i])),
                     None => Err(Failure::new(
@@ -546,7 +558,9 @@ impl Picker<'_> {
             .cell
             .views
             .iter()
-            .find(|v| (v.camera_pose.translation.vector - camera.translation.vector).norm() < SAME_VIEW)
+            .find(|v| {
+                (v.camera_pose.translation.vector - camera.translation.vector).norm() < SAME_VIEW
+            })
             .map(|v| v.name.clone())
     }
 
@@ -717,9 +731,12 @@ impl Picker<'_> {
         shared.scene_changed();
         self.report.grasps_executed += executed.steps.iter().filter(|s| s.name == "grasp").count();
         self.report.phases.extend(executed.steps);
-        self.report
-            .collisions
-            .extend(executed.collisions.iter().map(|(phase, what)| format!("{}: {what}", phase.name())));
+        self.report.collisions.extend(
+            executed
+                .collisions
+                .iter()
+                .map(|(phase, what)| format!("{}: {what}", phase.name())),
+        );
         executed.outcome
     }
 

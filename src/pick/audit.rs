@@ -6,11 +6,11 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use crate::pick::{MotionAudit, Phase, bounding_radius};
 use crate::backend::GroundTruth;
 use crate::cell::Cell;
 use crate::objects::ObjectId;
 use crate::physics::PhysicsBody;
+use crate::pick::{MotionAudit, Phase, bounding_radius};
 use crate::robot::collision::LinkShape;
 use crate::robot::{CollisionChecker, JointTrajectory, Obstacle};
 

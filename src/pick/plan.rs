@@ -8,6 +8,10 @@ use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 
+use super::grasp::{
+    GraspWorlds, PlannedGrasp, antipodal_grasps, backed_off, plan_grasps, reach_in_two,
+};
+use super::occupancy::Occupancy;
 use super::{AttemptOutcome, KnownObject, ObjectGeometry, PickOptions, bounding_radius, vertex};
 use crate::cell::Cell;
 use crate::geometry::Mesh;
@@ -15,10 +19,6 @@ use crate::geometry::mesh_ops::MeshOps;
 use crate::physics::{PhysicsBody, separation};
 use crate::robot::collision::LinkShape;
 use crate::robot::{CollisionChecker, CollisionModel, IkSolver, JointTrajectory, Obstacle};
-use super::grasp::{
-    GraspWorlds, PlannedGrasp, antipodal_grasps, backed_off, plan_grasps, reach_in_two,
-};
-use super::occupancy::Occupancy;
 
 /// Reachable grasps tried per plan: past four, a grasp that fails every placement is
 /// followed by more of the same (the approaches are ranked, near ones alike).
@@ -127,9 +127,8 @@ pub(crate) fn obstacle(
 /// Whether world point `p` is within `margin` of `mesh`'s box at `pose`.
 fn in_box(mesh: &Mesh, pose: &Isometry3<f64>, margin: f64, p: &Point3<f64>) -> bool {
     let q = pose.inverse() * p;
-    mesh.bounds().is_some_and(|b| {
-        (0..3).all(|k| q[k] >= b.min[k] - margin && q[k] <= b.max[k] + margin)
-    })
+    mesh.bounds()
+        .is_some_and(|b| (0..3).all(|k| q[k] >= b.min[k] - margin && q[k] <= b.max[k] + margin))
 }
 
 /// Plans the whole pick-and-place of `input.target`, or says why there is none.
@@ -352,7 +351,12 @@ fn placement_joints(
 /// Whether the object released at `release` keeps `placement_clearance` from every other
 /// estimated object and from everything the camera saw there (the target's own points
 /// excepted).
-fn room_at(input: &PlanInput<'_>, release: &Isometry3<f64>, mesh: &Mesh, body: &PhysicsBody) -> bool {
+fn room_at(
+    input: &PlanInput<'_>,
+    release: &Isometry3<f64>,
+    mesh: &Mesh,
+    body: &PhysicsBody,
+) -> bool {
     let PlanInput {
         target,
         others,

@@ -17,8 +17,8 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::cell::Cell;
 use crate::pick::{
-    AttemptOutcome, Execution, Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry,
-    Phase, PickOptions, PlanInput, Spot, execute, plan,
+    AttemptOutcome, Execution, Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, Phase,
+    PickOptions, PlanInput, Spot, execute, plan,
 };
 
 /// One object tried.
@@ -142,4 +142,3 @@ pub fn reconfigure(
         seconds: started.elapsed().as_secs_f64(),
     }
 }
-

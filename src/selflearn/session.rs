@@ -20,9 +20,7 @@ use serde_json::{Value, json};
 
 use super::grade::LabelGrade;
 use super::labeling::LabelingOptions;
-use crate::pick::occupancy::{Occupancy, OccupancyOptions};
 use super::reconfigure::{Reconfiguration, reconfigure};
-use crate::pick::{Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, PickOptions};
 use super::retrain::{ModelScore, RetrainSettings, Retrained, retrain, score};
 use super::round::{Round, RoundAssets, RoundError, label_round};
 use crate::camera::Camera;
@@ -30,6 +28,8 @@ use crate::cell::Cell;
 use crate::dataset::scene_folder::{finished_scenes, write_scene};
 use crate::detect::Detector;
 use crate::perception::multiview::SurfaceBounds;
+use crate::pick::occupancy::{Occupancy, OccupancyOptions};
+use crate::pick::{Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, PickOptions};
 
 /// What a session does.
 #[derive(Debug, Clone)]

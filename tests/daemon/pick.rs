@@ -11,9 +11,9 @@ use std::time::{Duration, Instant};
 use crate::common::test_cell;
 use physcell::assembly::open_backend;
 use physcell::daemon::{Daemon, DaemonOptions};
+use physcell::ipc::ServiceNames;
 use physcell::ipc::control::{Command, Reply};
 use physcell::ipc::services::ControlClient;
-use physcell::ipc::ServiceNames;
 use physcell::objects::ObjectLibrary;
 use physcell::record::Recording;
 use serde_json::{Value, json};
@@ -103,7 +103,10 @@ fn a_scripted_session_of_picks_answers_each_with_its_reason() {
     )
     .body;
     let objects = estimate["objects"].as_array().unwrap().clone();
-    let names_seen: Vec<&str> = objects.iter().map(|o| o["name"].as_str().unwrap()).collect();
+    let names_seen: Vec<&str> = objects
+        .iter()
+        .map(|o| o["name"].as_str().unwrap())
+        .collect();
     assert!(objects.len() >= 3, "{estimate:#}");
 
     // By estimate id and index, to a named placement: placed and seen there again.
@@ -122,21 +125,32 @@ fn a_scripted_session_of_picks_answers_each_with_its_reason() {
         .iter()
         .map(|p| p["name"].as_str().unwrap())
         .collect();
-    for (earlier, later) in [("approach", "grasp"), ("grasp", "transfer"), ("release", "estimate")] {
+    for (earlier, later) in [
+        ("approach", "grasp"),
+        ("grasp", "transfer"),
+        ("release", "estimate"),
+    ] {
         let at = |name| phases.iter().position(|p| *p == name).unwrap_or(usize::MAX);
         assert!(at(earlier) < at(later), "{phases:?}");
     }
     let placed_name = objects[0]["name"].as_str().unwrap();
 
     // An object of the library that is not in the scene.
-    let library = ObjectLibrary::load(&physcell::config::load_cell_config(&cell.path).unwrap().objects_dir)
-        .unwrap();
+    let library = ObjectLibrary::load(
+        &physcell::config::load_cell_config(&cell.path)
+            .unwrap()
+            .objects_dir,
+    )
+    .unwrap();
     let absent = library
         .objects()
         .iter()
         .find(|o| !names_seen.contains(&o.name.as_str()))
         .unwrap();
-    let missing = pick(&client, json!({"object": absent.name, "place": "far-right"}));
+    let missing = pick(
+        &client,
+        json!({"object": absent.name, "place": "far-right"}),
+    );
     expect(&missing, Some("not found"));
 
     // The placement the first pick filled.
@@ -146,7 +160,12 @@ fn a_scripted_session_of_picks_answers_each_with_its_reason() {
     expect(&occupied, Some("placement occupied"));
 
     // A grasp emptied on purpose is retried once with the next grasp; to a free point.
-    let slip = call(&client, Command::SimSlip { when: "next-grasp".into() });
+    let slip = call(
+        &client,
+        Command::SimSlip {
+            when: "next-grasp".into(),
+        },
+    );
     assert!(slip.ok, "{:#}", slip.body);
     let retried = pick(&client, json!({"object": second_name, "at": [-0.02, 0.22]}));
     expect(&retried, None);
@@ -177,9 +196,20 @@ fn a_scripted_session_of_picks_answers_each_with_its_reason() {
     // Malformed requests are refused before anything moves; the daemon keeps serving.
     let bad = pick(&client, json!({"object": placed_name}));
     assert!(!bad.ok && bad.body["reason"].is_null(), "{:#}", bad.body);
-    assert!(bad.body["error"].as_str().unwrap().contains("place or at"), "{:#}", bad.body);
+    assert!(
+        bad.body["error"].as_str().unwrap().contains("place or at"),
+        "{:#}",
+        bad.body
+    );
     let off = pick(&client, json!({"object": placed_name, "at": [2.0, 0.0]}));
-    assert!(off.body["error"].as_str().unwrap().contains("off the surface"), "{:#}", off.body);
+    assert!(
+        off.body["error"]
+            .as_str()
+            .unwrap()
+            .contains("off the surface"),
+        "{:#}",
+        off.body
+    );
 
     let finished = call(&client, Command::StopRecording);
     assert!(finished.ok, "{:#}", finished.body);

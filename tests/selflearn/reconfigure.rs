@@ -5,13 +5,12 @@
 
 use nalgebra::{Isometry3, Translation3};
 use physcell::objects::ObjectId;
-use physcell::robot::motion::TrajectoryGenerator;
-use physcell::robot::{Arm, Gripper};
 use physcell::pick::audit::TruthAudit;
 use physcell::pick::{
-    AttemptOutcome, Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, Phase,
-    PickOptions,
+    AttemptOutcome, Hands, KnownObject, KnownScene, MotionAudit, ObjectGeometry, Phase, PickOptions,
 };
+use physcell::robot::motion::TrajectoryGenerator;
+use physcell::robot::{Arm, Gripper};
 use physcell::selflearn::reconfigure::{Reconfiguration, reconfigure};
 use physcell::sim::backend::SimBackend;
 
