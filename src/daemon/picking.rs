@@ -627,7 +627,7 @@ impl Picker<'_> {
             instance: o.instance,
             score: o.score,
             estimate_id: estimate.record.estimate_id,
-            pose: o.world.clone(),
+            pose: o.world,
         });
     }
 
@@ -776,7 +776,7 @@ impl Picker<'_> {
             };
             // The nearest sighting so far is what the answer reports.
             if self.report.placement_offset_m.is_none_or(|d| offset < d) {
-                self.report.final_pose = Some(estimate.record.objects[i].world.clone());
+                self.report.final_pose = Some(estimate.record.objects[i].world);
                 self.report.placement_offset_m = Some(offset);
             }
             if offset <= tolerance {

@@ -278,6 +278,10 @@ fn turns(spot: &Spot, surface: &Isometry3<f64>, object: &Isometry3<f64>) -> Vec<
     }
 }
 
+/// Where the object is released (`T_world_object`) and the arm joints at the pre-place and
+/// place poses.
+type Placement = (Isometry3<f64>, Vec<f64>, Vec<f64>);
+
 /// The release pose of the target over `spot` and the arm joints at the pre-place and place
 /// poses, or why the spot does not take it.
 fn placement_joints(
@@ -287,7 +291,7 @@ fn placement_joints(
     spot: &Spot,
     mesh: &Mesh,
     body: &PhysicsBody,
-) -> Result<(Isometry3<f64>, Vec<f64>, Vec<f64>), SpotRefused> {
+) -> Result<Placement, SpotRefused> {
     let PlanInput {
         cell,
         target,
