@@ -27,6 +27,7 @@ mod picking;
 pub mod recent;
 pub mod recording;
 mod selflearning;
+mod sensing;
 mod server;
 mod status;
 

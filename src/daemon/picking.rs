@@ -20,10 +20,10 @@ use nalgebra::{Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
-use super::jobs::{estimate_now, move_to_view};
 use super::perception::Perception;
 use super::recent::RecentEstimate;
 use super::recording::RecordItem;
+use super::sensing::{estimate_now, move_to_view};
 use super::{DaemonError, Shared, lock};
 use crate::ipc::frames::unix_ns;
 use crate::objects::ObjectId;
