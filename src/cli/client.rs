@@ -96,8 +96,8 @@ enum ClientCommand {
         /// Put it at this point of the surface: `x,y` or `x,y,yaw` (surface frame, m, rad).
         #[arg(long, allow_hyphen_values = true)]
         at: Option<String>,
-        /// Estimate from this view (default: the cell's `[pick] view`, else the view that
-        /// looks most directly at the object).
+        /// Estimate from this view (default: the cell's `[pick] view`, else the view the
+        /// object was last seen from, then the one looking most directly at it).
         #[arg(long)]
         view: Option<String>,
     },
