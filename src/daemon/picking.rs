@@ -653,12 +653,7 @@ impl Picker<'_> {
         let mut first_failure = None;
         let mut planned = None;
         for &i in candidates.iter().take(CANDIDATES_TRIED) {
-            let others: Vec<KnownObject> = known
-                .iter()
-                .enumerate()
-                .filter(|(k, _)| *k != i)
-                .map(|(_, o)| *o)
-                .collect();
+            let others = KnownObject::others(known, i);
             match plan(&PlanInput {
                 cell: &shared.cell,
                 start: &start,
@@ -717,11 +712,7 @@ impl Picker<'_> {
                 options,
                 audit: audit.as_mut(),
                 stopped: self.stopped,
-                on_step: &mut |name| {
-                    if let Some(p) = lock(&shared.pick).as_mut() {
-                        p.step = name;
-                    }
-                },
+                on_step: &mut |name| note_step(shared, name),
                 // The placement is checked from a view next: the arm goes there instead.
                 home: false,
             },
@@ -796,9 +787,7 @@ impl Picker<'_> {
     }
 
     fn step(&self, name: &'static str) {
-        if let Some(p) = lock(&self.shared.pick).as_mut() {
-            p.step = name;
-        }
+        note_step(self.shared, name);
     }
 
     fn timed(&mut self, name: &'static str, started: Instant) {
@@ -806,6 +795,13 @@ impl Picker<'_> {
             name,
             seconds: started.elapsed().as_secs_f64(),
         });
+    }
+}
+
+/// Shows `name` as the running pick's step in the status.
+fn note_step(shared: &Shared, name: &'static str) {
+    if let Some(p) = lock(&shared.pick).as_mut() {
+        p.step = name;
     }
 }
 

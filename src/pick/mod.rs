@@ -80,6 +80,19 @@ pub struct KnownObject {
     pub pose: Isometry3<f64>,
 }
 
+impl KnownObject {
+    /// Every object of `objects` but the one at `index`: what a pick of that one plans
+    /// around.
+    pub fn others(objects: &[KnownObject], index: usize) -> Vec<KnownObject> {
+        objects
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| *k != index)
+            .map(|(_, o)| *o)
+            .collect()
+    }
+}
+
 /// The geometry of the library's objects: render meshes and physical bodies (convex
 /// decompositions, used for collision checks).
 pub struct ObjectGeometry<'a> {

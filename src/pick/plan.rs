@@ -124,11 +124,35 @@ pub(crate) fn obstacle(
     )
 }
 
-/// Whether world point `p` is within `margin` of `mesh`'s box at `pose`.
-fn in_box(mesh: &Mesh, pose: &Isometry3<f64>, margin: f64, p: &Point3<f64>) -> bool {
-    let q = pose.inverse() * p;
-    mesh.bounds()
-        .is_some_and(|b| (0..3).all(|k| q[k] >= b.min[k] - margin && q[k] <= b.max[k] + margin))
+/// `mesh`'s model-frame box at a pose, grown by a margin: asked of every observed point, so
+/// the box and the inverse pose are computed once.
+struct ObjectBox {
+    to_model: Isometry3<f64>,
+    min: Vector3<f64>,
+    max: Vector3<f64>,
+}
+
+impl ObjectBox {
+    /// The box of `mesh` at `pose`, `margin` larger on every side (`None` for an empty mesh).
+    fn new(mesh: &Mesh, pose: &Isometry3<f64>, margin: f64) -> Option<Self> {
+        let b = mesh.bounds()?;
+        Some(ObjectBox {
+            to_model: pose.inverse(),
+            min: b.min.coords.add_scalar(-margin),
+            max: b.max.coords.add_scalar(margin),
+        })
+    }
+
+    /// Whether world point `p` is inside.
+    fn contains(&self, p: &Point3<f64>) -> bool {
+        let q = self.to_model * p;
+        (0..3).all(|k| q[k] >= self.min[k] && q[k] <= self.max[k])
+    }
+}
+
+/// Whether a point is inside `b` (`false` without a box).
+fn inside(b: Option<&ObjectBox>, p: &Point3<f64>) -> bool {
+    b.is_some_and(|b| b.contains(p))
 }
 
 /// Plans the whole pick-and-place of `input.target`, or says why there is none.
@@ -155,7 +179,10 @@ pub fn plan(input: &PlanInput<'_>) -> Result<PickPlan, AttemptOutcome> {
     // Everything seen but the target itself (the points within `target_margin` of its
     // estimated box): the others at their poses, and the clutter nobody estimated.
     let clutter = occupancy
-        .and_then(|o| o.obstacle(|c| in_box(mesh, &target.pose, options.target_margin, c)))
+        .and_then(|o| {
+            let own = ObjectBox::new(mesh, &target.pose, options.target_margin);
+            o.obstacle(|c| inside(own.as_ref(), c))
+        })
         .map(|o| o.with_margin(options.estimate_margin));
     let around: Vec<Obstacle> = others
         .iter()
@@ -378,11 +405,10 @@ fn room_at(
     // Occupied voxels, as the arm's obstacles are: sparse returns (the flying pixels a depth
     // edge throws along the camera's rays) do not take a placement.
     let clear_of_seen = occupancy.is_none_or(|o| {
-        o.centres(|p| {
-            in_box(mesh, &target.pose, options.target_margin, p)
-                || !in_box(mesh, release, options.placement_clearance, p)
-        })
-        .is_empty()
+        let own = ObjectBox::new(mesh, &target.pose, options.target_margin);
+        let there = ObjectBox::new(mesh, release, options.placement_clearance);
+        o.centres(|p| inside(own.as_ref(), p) || !inside(there.as_ref(), p))
+            .is_empty()
     });
     clear_of_objects && clear_of_seen
 }

@@ -74,12 +74,7 @@ pub fn reconfigure(
     for &i in order.iter().take(options.max_attempts) {
         let attempt_started = Instant::now();
         let target = objects[i];
-        let others: Vec<KnownObject> = objects
-            .iter()
-            .enumerate()
-            .filter(|(k, _)| *k != i)
-            .map(|(_, o)| *o)
-            .collect();
+        let others = KnownObject::others(objects, i);
         // The placements in an order of their own per object.
         let mut spots: Vec<Spot> = cell
             .config
