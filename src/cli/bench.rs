@@ -72,6 +72,10 @@ pub enum BenchCommand {
     /// re-estimate and by the simulator's truth), reasons, collisions, cycle time with the
     /// estimates apart.
     Pick(super::bench_pick::PickBenchArgs),
+    /// The daemon's own estimates from every view over fresh drops, judged by the simulator's
+    /// truth: objects found (of those at least 30 % visible), false objects published as
+    /// confident, the found objects' pose errors.
+    CellEstimates(super::bench_cell_estimates::CellEstimatesBenchArgs),
     /// Seconds per stage of `estimate` (mean and p95 per image) on a fixed set of BOP scenes,
     /// with the machine's core count: where a cell's cycle time goes.
     Estimate {
@@ -119,6 +123,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
         BenchCommand::Ipc { samples, json } => super::bench_ipc::ipc(samples, json),
         BenchCommand::Daemon(args) => super::bench_daemon::daemon(&args),
         BenchCommand::Pick(args) => super::bench_pick::pick(&args),
+        BenchCommand::CellEstimates(args) => super::bench_cell_estimates::cell_estimates(&args),
         BenchCommand::Record {
             cell,
             seconds,

@@ -117,7 +117,7 @@ fn world(args: &PickBenchArgs, seed: u64, bar: &indicatif::ProgressBar) -> anyho
     let mut answers = Vec::new();
     let mut next_placement = 0;
     // The visible objects: estimated confidently enough for a pick to take the estimate
-    // (`[pick] min_score`) and real (near an object of the simulator's truth). Each name
+    // (published as confident and scored at least `[pick] min_score`) and real (near an object of the simulator's truth). Each name
     // once: instances are numbered per estimate, and a second pick by name could take the
     // instance already placed.
     let min_score = shared.cell.config.pick.min_score;
@@ -126,7 +126,9 @@ fn world(args: &PickBenchArgs, seed: u64, bar: &indicatif::ProgressBar) -> anyho
         .cloned()
         .unwrap_or_default();
     let visible = |o: &&Value| {
-        o["score"].as_f64().is_some_and(|s| s >= min_score) && !o["sim_truth_error"].is_null()
+        o["confident"].as_bool() == Some(true)
+            && o["score"].as_f64().is_some_and(|s| s >= min_score)
+            && !o["sim_truth_error"].is_null()
     };
     let mut names: Vec<String> = estimated
         .iter()
@@ -138,7 +140,7 @@ fn world(args: &PickBenchArgs, seed: u64, bar: &indicatif::ProgressBar) -> anyho
     let skipped = json!({
         "world_seed": seed,
         "estimated": estimated.len(),
-        "low_score": estimated.iter().filter(|o| o["score"].as_f64().is_none_or(|s| s < min_score)).count(),
+        "low_score": estimated.iter().filter(|o| o["confident"].as_bool() != Some(true) || o["score"].as_f64().is_none_or(|s| s < min_score)).count(),
         "false_detections": estimated.iter().filter(|o| o["sim_truth_error"].is_null()).count(),
         "true_objects": shared.backend.truth.as_ref().map(|t| t.scene().objects.len()),
     });

@@ -2,6 +2,10 @@
 //! object and overall, with the paper's protocol (the most likely detection of each object in
 //! the scene), and its inference time; optionally the detections drawn over every image.
 //! The rules are those of [`physcell::eval::average_precision`].
+//!
+//! `physcell detect calibrate`: the precision of every detection above each score on a
+//! validation split ([`physcell::eval::confidence`]), and the lowest score reaching a wanted
+//! precision written into the model's metadata (`physcell.confidence`).
 
 use std::path::PathBuf;
 
@@ -9,14 +13,18 @@ use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
 use serde_json::json;
 
+use physcell::dataset::bop::write_atomic;
 use physcell::dataset::models::load_bop_objects;
 use physcell::dataset::reader::BopDataset;
-use physcell::detect::DetectorSpec;
+use physcell::detect::contract::KEY_CONFIDENCE;
+use physcell::detect::{Detector, DetectorSpec};
 use physcell::eval::average_precision::{ApOptions, ApReport};
+use physcell::eval::confidence::ScoreSamples;
 use physcell::eval::detector::evaluate_split;
 use physcell::eval::draw_detections::draw_detections;
 use physcell::eval::overlay::write_overlay;
 use physcell::objects::ObjectId;
+use physcell::onnx::model_file::{read_model, with_metadata};
 
 use super::progress::images_bar;
 
@@ -26,6 +34,34 @@ pub enum DetectCommand {
     /// mean, keeping the most likely detection of each object in each image (the paper's
     /// protocol), and the mean inference time per image.
     Eval(DetectEvalArgs),
+    /// Measure what an ONNX model's scores mean on a validation split — the precision and
+    /// recall of every detection above each score, not only each object's most likely one —
+    /// and write the lowest score that reaches `--precision` into the model's metadata
+    /// (`physcell.confidence`): the daemon publishes only detections above it as confident.
+    Calibrate(DetectCalibrateArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct DetectCalibrateArgs {
+    /// The ONNX model.
+    #[arg(long)]
+    model: PathBuf,
+    /// The validation set (a BOP dataset root): never the set the model is reported on.
+    #[arg(long)]
+    dataset: PathBuf,
+    /// Split folder.
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Precision the confident detections must reach.
+    #[arg(long, default_value_t = 0.9)]
+    precision: f64,
+    /// Write the calibrated model here instead of over `--model` (which is replaced
+    /// atomically: it is either the old file or the new one).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print `{"threshold", "precision", "recall", "curve", "images"}`.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -59,6 +95,7 @@ pub struct DetectEvalArgs {
 pub fn run(command: DetectCommand) -> anyhow::Result<i32> {
     match command {
         DetectCommand::Eval(args) => eval(&args),
+        DetectCommand::Calibrate(args) => calibrate(&args),
     }
 }
 
@@ -82,24 +119,23 @@ fn parse_model(model: &str) -> anyhow::Result<DetectorSpec> {
     Ok(spec)
 }
 
-fn eval(args: &DetectEvalArgs) -> anyhow::Result<i32> {
-    if !(0.0..=1.0).contains(&args.min_visib_fract) {
-        bail!(
-            "--min-visib-fract {}: must be in [0, 1]",
-            args.min_visib_fract
-        );
+/// The detector and the dataset of an evaluation, each checked with a clear error.
+fn open_evaluation(
+    model: &str,
+    dataset: &std::path::Path,
+    split: &str,
+) -> anyhow::Result<(Box<dyn Detector>, BopDataset)> {
+    let spec = parse_model(model)?;
+    if !dataset.is_dir() {
+        bail!("{}: no such dataset folder", dataset.display());
     }
-    let spec = parse_model(&args.model)?;
-    if !args.dataset.is_dir() {
-        bail!("{}: no such dataset folder", args.dataset.display());
-    }
-    let data = BopDataset::open(&args.dataset)?;
-    if data.scenes(&args.split).is_empty() {
+    let data = BopDataset::open(dataset)?;
+    if data.scenes(split).is_empty() {
         let splits: Vec<&str> = data.splits().collect();
         bail!(
             "{}: no scenes in split {:?} (splits with scenes: {})",
-            args.dataset.display(),
-            args.split,
+            dataset.display(),
+            split,
             if splits.is_empty() {
                 "none".to_owned()
             } else {
@@ -111,6 +147,17 @@ fn eval(args: &DetectEvalArgs) -> anyhow::Result<i32> {
     // not the detector, decides which are too little visible to count.
     let detector = spec.open(1).context("opening the detector")?;
     tracing::info!("detector: {}", detector.describe());
+    Ok((detector, data))
+}
+
+fn eval(args: &DetectEvalArgs) -> anyhow::Result<i32> {
+    if !(0.0..=1.0).contains(&args.min_visib_fract) {
+        bail!(
+            "--min-visib-fract {}: must be in [0, 1]",
+            args.min_visib_fract
+        );
+    }
+    let (detector, data) = open_evaluation(&args.model, &args.dataset, &args.split)?;
 
     let options = ApOptions {
         min_visib_fract: args.min_visib_fract,
@@ -173,6 +220,81 @@ fn eval(args: &DetectEvalArgs) -> anyhow::Result<i32> {
             detector
                 .backend()
                 .map_or_else(String::new, |b| format!(" ({b})"))
+        );
+    }
+    Ok(0)
+}
+
+/// Scores at which `detect calibrate` reports precision and recall.
+const CURVE_THRESHOLDS: [f64; 10] = [0.3, 0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95];
+
+fn calibrate(args: &DetectCalibrateArgs) -> anyhow::Result<i32> {
+    let model = args.model.display().to_string();
+    let (bytes, _) = read_model(&args.model)?;
+    let (detector, data) = open_evaluation(&model, &args.dataset, &args.split)?;
+    if detector.backend().is_none() {
+        bail!("--model {model}: calibrating needs an ONNX model");
+    }
+    let options = ApOptions::default();
+    let mut samples = ScoreSamples::new(options);
+    let bar = images_bar(0);
+    evaluate_split(
+        detector.as_ref(),
+        &data,
+        &args.split,
+        None,
+        options,
+        &bar,
+        |image| {
+            samples.add_image(image.truth, image.all);
+            Ok(())
+        },
+    )?;
+    bar.finish_and_clear();
+    let curve = samples.curve(&CURVE_THRESHOLDS);
+    let point = samples
+        .calibrate(args.precision)
+        .with_context(|| format!("{}: calibrating {model}", args.dataset.display()))?;
+    let confidence =
+        samples.confidence(&point, args.precision, &args.dataset.display().to_string());
+    let text = serde_json::to_string(&confidence)?;
+    let calibrated = with_metadata(&bytes, KEY_CONFIDENCE, &text)
+        .map_err(|e| anyhow::anyhow!("{model}: {e}"))?;
+    let out = args.out.as_ref().unwrap_or(&args.model);
+    write_atomic(out, &calibrated)?;
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "threshold": point.threshold,
+                "precision": point.precision,
+                "recall": point.recall,
+                "detections": point.detections,
+                "target_precision": args.precision,
+                "curve": curve,
+                "images": samples.images(),
+                "model": out,
+            })
+        );
+    } else {
+        println!(
+            "{:>9} {:>9} {:>7} {:>10}",
+            "score ≥", "precision", "recall", "detections"
+        );
+        for p in &curve {
+            println!(
+                "{:>9.2} {:>9.3} {:>7.3} {:>10}",
+                p.threshold, p.precision, p.recall, p.detections
+            );
+        }
+        println!(
+            "{}: confident above {:.3} ({:.1} % precise, {:.1} % recall on {} images); written to {}",
+            model,
+            point.threshold,
+            point.precision * 100.0,
+            point.recall * 100.0,
+            samples.images(),
+            out.display()
         );
     }
     Ok(0)

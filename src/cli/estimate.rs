@@ -98,6 +98,10 @@ pub struct EstimateArgs {
     /// hypotheses leave unexplained; `off` matches each box once.
     #[arg(long, value_enum, default_value = "on")]
     peel_boxes: Toggle,
+    /// Estimates sunk through the resting surface or away from their own points are dropped
+    /// as `implausible` (`physcell::perception::plausibility`); `off` keeps them.
+    #[arg(long, value_enum, default_value = "on")]
+    plausibility: Toggle,
     /// Physics steps (1/240 s) of each settle: enough to resolve contacts, not to let a
     /// misplaced object slide away.
     #[arg(long, default_value_t = 120)]
@@ -222,6 +226,9 @@ fn settings(args: &EstimateArgs) -> Settings {
     options.search.exploration = args.exploration;
     options.search.owned_pixels = args.owned_pixels == Toggle::On;
     options.peel_boxes = args.peel_boxes == Toggle::On;
+    if args.plausibility == Toggle::Off {
+        options.plausibility = None;
+    }
     options.search.polish = args.polish == Toggle::On;
     match (args.physics, options.search.physics.as_mut()) {
         (Toggle::Off, _) => options.search.physics = None,

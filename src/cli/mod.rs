@@ -2,6 +2,7 @@
 
 mod args;
 mod bench;
+mod bench_cell_estimates;
 mod bench_daemon;
 mod bench_ipc;
 mod bench_pick;

@@ -18,6 +18,11 @@ pub fn picks_bar(picks: usize) -> ProgressBar {
     bar(picks, "picks")
 }
 
+/// The same over `worlds` dropped worlds.
+pub fn worlds_bar(worlds: usize) -> ProgressBar {
+    bar(worlds, "worlds")
+}
+
 fn bar(len: usize, unit: &str) -> ProgressBar {
     let bar = ProgressBar::new(len as u64);
     bar.set_style(

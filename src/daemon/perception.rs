@@ -92,7 +92,8 @@ impl Perception {
             .perceiver
             .perceive(frame, None)
             .map_err(|e| DaemonError::Perception(e.to_string()))?;
-        let record = estimate_record(&perceived, camera, id, frame, &self.names);
+        let trusted = self.perceiver.confident_detection_score();
+        let record = estimate_record(&perceived, camera, id, frame, &self.names, trusted);
         publish(publisher, &record)?;
         let errors = match truth {
             Some(truth) => self.truth_errors(&record, truth, library),
@@ -108,6 +109,8 @@ impl Perception {
                 "object_id": o.object_id,
                 "instance": o.instance,
                 "score": o.score,
+                "detection_score": o.detection_score,
+                "confident": o.confident,
                 "translation": o.world.translation,
                 "rotation_xyzw": o.world.rotation_xyzw,
                 "sim_truth_error": err,
@@ -157,26 +160,35 @@ impl Perception {
 }
 
 /// `perceived` in the record's form: world and camera poses, instance numbers per object,
-/// the detections and what was dropped.
+/// whether each is confident (render agreement ≥ [`CONFIDENT_SCORE`] and, with a calibrated
+/// detector, its detection scored at least `trusted_detection`), the detections and what was
+/// dropped.
 pub fn estimate_record(
     perceived: &Perceived,
     camera: &str,
     estimate_id: u64,
     frame: &RgbdFrame,
     names: &BTreeMap<u32, String>,
+    trusted_detection: Option<f64>,
 ) -> EstimateRecord {
     let (detections, estimate) = (&perceived.detections, &perceived.estimate);
     let objects = estimate
         .estimates
         .iter()
         .zip(instance_numbers(&estimate.estimates))
-        .map(|(e, instance)| ObjectPoseRecord {
-            object_id: e.object_id.0,
-            name: names.get(&e.object_id.0).cloned().unwrap_or_default(),
-            instance,
-            score: e.score,
-            world: PoseRecord::from(&(frame.camera_pose * e.pose)),
-            camera: PoseRecord::from(&e.pose),
+        .map(|(e, instance)| {
+            let detection_score = detections[e.detection].score;
+            ObjectPoseRecord {
+                object_id: e.object_id.0,
+                name: names.get(&e.object_id.0).cloned().unwrap_or_default(),
+                instance,
+                score: e.score,
+                detection_score,
+                confident: e.score >= CONFIDENT_SCORE
+                    && trusted_detection.is_none_or(|t| detection_score >= t),
+                world: PoseRecord::from(&(frame.camera_pose * e.pose)),
+                camera: PoseRecord::from(&e.pose),
+            }
         })
         .collect();
     EstimateRecord {
@@ -242,10 +254,12 @@ fn publish(
             *slot = PoseEstimateV1 {
                 object_id: o.object_id,
                 instance: o.instance,
-                status: if o.score >= CONFIDENT_SCORE {
+                status: if o.confident {
                     pose_status::OK
-                } else {
+                } else if o.score < CONFIDENT_SCORE {
                     pose_status::LOW_CONFIDENCE
+                } else {
+                    pose_status::UNCERTAIN_DETECTION
                 },
                 reserved: 0,
                 score: o.score,

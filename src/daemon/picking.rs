@@ -34,7 +34,7 @@ use crate::pick::{
     AttemptOutcome, Execution, Hands, KnownObject, MotionAudit, ObjectGeometry, PickOptions,
     PickPlan, PlanInput, PlannedOnly, Spot, Step, execute, plan,
 };
-use crate::record::PoseRecord;
+use crate::record::{ObjectPoseRecord, PoseRecord};
 
 /// A re-estimated object of the same id this close to where the named estimate had it is
 /// the same object, m.
@@ -455,7 +455,7 @@ impl Picker<'_> {
         match &parsed.target {
             Target::Listed { estimate, index } => {
                 let o = &estimate.record.objects[*index];
-                if current(estimate) && o.score >= config.min_score {
+                if current(estimate) && pickable(o, config.min_score) {
                     self.used("pick", estimate, true);
                     return Ok((estimate.clone(), vec![*index]));
                 }
@@ -463,7 +463,7 @@ impl Picker<'_> {
                 let view = self.view_for(parsed, Some(&was));
                 let fresh = self.estimate("pick", &view)?;
                 let same = nearest(&fresh, o.object_id, &was).filter(|&(i, d)| {
-                    d <= SAME_OBJECT && fresh.record.objects[i].score >= config.min_score
+                    d <= SAME_OBJECT && pickable(&fresh.record.objects[i], config.min_score)
                 });
                 match same {
                     Some((i, _)) => Ok((fresh, vec![i])),
@@ -814,8 +814,14 @@ fn both(first: Option<String>, then: Option<String>) -> Vec<String> {
     views
 }
 
-/// The objects of `object_id` in `estimate` (only `instance` when given) scoring at least
-/// `min_score`, best first.
+/// Whether a pick may act on `o`: published as confident (a calibrated detector trusted its
+/// detection) and placed with a render agreement of at least `min_score`.
+fn pickable(o: &ObjectPoseRecord, min_score: f64) -> bool {
+    o.confident && o.score >= min_score
+}
+
+/// The objects of `object_id` in `estimate` (only `instance` when given) that are
+/// [`pickable`], best first.
 fn candidates(
     estimate: &RecentEstimate,
     object_id: ObjectId,
@@ -828,7 +834,7 @@ fn candidates(
             let o = &objects[i];
             o.object_id == object_id.0
                 && instance.is_none_or(|k| o.instance == k)
-                && o.score >= min_score
+                && pickable(o, min_score)
         })
         .collect();
     found.sort_by(|&a, &b| objects[b].score.total_cmp(&objects[a].score));

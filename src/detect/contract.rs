@@ -7,7 +7,9 @@
 //! - `physcell.classes`: JSON `[[object_id, "name"], …]`, class 1 (segmenter) or class 0
 //!   (YOLO) first;
 //! - `physcell.input_size`: `"WxH"` of the input tensor;
-//! - `physcell.normalization` (segmenter): JSON [`Normalization`].
+//! - `physcell.normalization` (segmenter): JSON [`Normalization`];
+//! - `physcell.confidence` (optional): JSON [`Confidence`], the score above which the model's
+//!   detections were measured precise enough to act on (`physcell detect calibrate`).
 //!
 //! Models exported by Ultralytics carry `names` (`{0: 'a', 1: 'b'}`) and `imgsz` instead;
 //! they are read as [`YOLO_CONTRACT`] with class `i` = object id `i + 1` (BOP ids start at
@@ -33,6 +35,50 @@ pub const KEY_CLASSES: &str = "physcell.classes";
 pub const KEY_INPUT_SIZE: &str = "physcell.input_size";
 /// Metadata key of the segmenter's input normalisation.
 pub const KEY_NORMALIZATION: &str = "physcell.normalization";
+
+/// Metadata key of the calibrated confidence threshold.
+pub const KEY_CONFIDENCE: &str = "physcell.confidence";
+
+/// What a detection's score means, measured: on `dataset`'s `images`, the detections scored
+/// at least `threshold` were `precision` precise (true at IoU ≥ 0.5) and found `recall` of
+/// the instances at least 10 % visible. `threshold` is the lowest score that reached
+/// `target_precision`: the daemon publishes only detections above it as confident.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Confidence {
+    /// Lowest score a confident detection has.
+    pub threshold: f64,
+    /// Precision asked for.
+    pub target_precision: f64,
+    /// Precision of the detections at or above `threshold`.
+    pub precision: f64,
+    /// Fraction of the instances they found.
+    pub recall: f64,
+    /// The validation set, as given to `detect calibrate`.
+    pub dataset: String,
+    /// Images it holds.
+    pub images: usize,
+}
+
+impl Confidence {
+    /// The model's calibration, when it has one.
+    ///
+    /// # Errors
+    /// A `physcell.confidence` entry that does not parse or whose threshold is not in [0, 1].
+    pub fn from_summary(model: &ModelSummary) -> Result<Option<Self>, String> {
+        let Some(text) = model.metadata.get(KEY_CONFIDENCE) else {
+            return Ok(None);
+        };
+        let confidence: Confidence =
+            serde_json::from_str(text).map_err(|e| format!("{KEY_CONFIDENCE}: {e}"))?;
+        if !(0.0..=1.0).contains(&confidence.threshold) {
+            return Err(format!(
+                "{KEY_CONFIDENCE}: threshold {} is not in [0, 1]",
+                confidence.threshold
+            ));
+        }
+        Ok(Some(confidence))
+    }
+}
 
 /// How the segmenter's input channels are scaled: `(rgb / 255 - mean) / std` per colour,
 /// `(depth_m - depth_mean_m) / depth_std_m` for depth, and 0 where depth is missing. With
@@ -383,5 +429,30 @@ mod tests {
         ))
         .unwrap_err();
         assert!(wrong.contains("3 class rows"), "{wrong}");
+    }
+
+    #[test]
+    fn confidence_is_optional_and_checked() {
+        let none = summary(&[], &[1, 4, 96, 128], &[1, 3, 96, 128]);
+        assert_eq!(Confidence::from_summary(&none).unwrap(), None);
+        let text = r#"{"threshold":0.62,"target_precision":0.9,"precision":0.91,"recall":0.7,"dataset":"val","images":150}"#;
+        let ok = summary(
+            &[(KEY_CONFIDENCE, text)],
+            &[1, 4, 96, 128],
+            &[1, 3, 96, 128],
+        );
+        let c = Confidence::from_summary(&ok).unwrap().unwrap();
+        assert_eq!(c.threshold, 0.62);
+        assert_eq!(c.images, 150);
+        let bad = text.replace("0.62", "1.5");
+        let out = summary(
+            &[(KEY_CONFIDENCE, &bad)],
+            &[1, 4, 96, 128],
+            &[1, 3, 96, 128],
+        );
+        let err = Confidence::from_summary(&out).unwrap_err();
+        assert!(err.contains("1.5") && err.contains(KEY_CONFIDENCE), "{err}");
+        let garbled = summary(&[(KEY_CONFIDENCE, "{")], &[1, 4, 96, 128], &[1, 3, 96, 128]);
+        assert!(Confidence::from_summary(&garbled).is_err());
     }
 }

@@ -97,6 +97,13 @@ pub trait Detector: Send + Sync {
         false
     }
 
+    /// What its scores were measured to mean (a calibrated model's threshold); `None` for a
+    /// detector whose scores nobody measured — the caller then takes every detection as
+    /// confident — and for the ground truth.
+    fn confidence(&self) -> Option<&contract::Confidence> {
+        None
+    }
+
     /// The instances found in `input`, in no particular order.
     ///
     /// # Errors

@@ -8,7 +8,7 @@ use std::sync::Mutex;
 use ort::session::Session;
 use ort::value::Tensor;
 
-use super::contract::Contract;
+use super::contract::{Confidence, Contract};
 use super::segmenter::{SegmenterOptions, input_tensor, instances_from_logits};
 use super::yolo::{YoloOptions, decode, letterbox_input};
 use super::{DetectError, DetectedInstance, Detector, DetectorInput};
@@ -22,6 +22,7 @@ const INTRA_THREADS: usize = 2;
 pub struct OnnxDetector {
     path: PathBuf,
     contract: Contract,
+    confidence: Option<Confidence>,
     backend: &'static BackendKind,
     session: Mutex<Session>,
     input_name: String,
@@ -41,6 +42,7 @@ impl OnnxDetector {
         let fail = |what: String| DetectError::Model(format!("{}: {what}", path.display()));
         let (bytes, summary) = read_model(path).map_err(|e| DetectError::Model(e.to_string()))?;
         let contract = Contract::from_summary(&summary).map_err(fail)?;
+        let confidence = Confidence::from_summary(&summary).map_err(fail)?;
         let backend = backend().map_err(|e| fail(e.to_string()))?;
         let session = Session::builder(&backend.environment)
             .and_then(|b| Ok(b.with_intra_threads(INTRA_THREADS)?))
@@ -50,6 +52,7 @@ impl OnnxDetector {
             path: path.to_owned(),
             input_name: summary.inputs[0].0.clone(),
             contract,
+            confidence,
             backend: &backend.kind,
             session: Mutex::new(session),
             segmenter: SegmenterOptions::default(),
@@ -98,6 +101,10 @@ impl Detector for OnnxDetector {
 
     fn backend(&self) -> Option<&'static str> {
         Some(self.backend.name())
+    }
+
+    fn confidence(&self) -> Option<&Confidence> {
+        self.confidence.as_ref()
     }
 
     fn detect(&self, input: &DetectorInput<'_>) -> Result<Vec<DetectedInstance>, DetectError> {

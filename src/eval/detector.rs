@@ -57,6 +57,8 @@ pub struct EvaluatedImage<'a> {
     pub frame: &'a RgbdFrame,
     /// The detections the protocol kept.
     pub kept: &'a [DetectedInstance],
+    /// Everything the detector reported.
+    pub all: &'a [DetectedInstance],
     /// The ground truth.
     pub truth: &'a ImageGroundTruth,
 }
@@ -138,6 +140,7 @@ pub fn evaluate_split(
                 image: im,
                 frame: &frame,
                 kept: &kept,
+                all: &detections,
                 truth: &truth,
             })
             .map_err(EvaluateError::Callback)?;

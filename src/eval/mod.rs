@@ -9,8 +9,10 @@
 //! - [`report`]: means per category, JSON and the markdown table.
 //! - [`overlay`]: models drawn at the estimated poses over the colour image.
 //! - `run`: all of it over a BOP dataset and a results CSV.
+//! - [`confidence`]: the precision of a detector's scores, and a calibrated threshold.
 
 pub mod average_precision;
+pub mod confidence;
 pub mod detector;
 pub mod draw_detections;
 mod matching;

@@ -169,6 +169,9 @@ pub mod pose_status {
     pub const OK: u32 = 0;
     /// Estimated, with a render agreement below the daemon's confidence threshold.
     pub const LOW_CONFIDENCE: u32 = 1;
+    /// Estimated, from a detection scored below the detector's calibrated threshold
+    /// (`physcell.confidence` in the model): as likely a false object as a real one.
+    pub const UNCERTAIN_DETECTION: u32 = 2;
 }
 
 /// One object instance's pose.

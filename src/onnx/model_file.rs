@@ -158,6 +158,21 @@ pub fn read_float_initializers(bytes: &[u8]) -> Result<Vec<FloatTensor>, String>
         .collect()
 }
 
+/// The model in `bytes` with its metadata entry `key` set to `value` (replacing an entry of
+/// that key, keeping every other entry, the graph and its weights as they are).
+///
+/// # Errors
+/// Bytes that do not decode as an ONNX model.
+pub fn with_metadata(bytes: &[u8], key: &str, value: &str) -> Result<Vec<u8>, String> {
+    let mut model = pb::ModelProto::decode(bytes).map_err(|e| e.to_string())?;
+    model.metadata_props.retain(|e| e.key != key);
+    model.metadata_props.push(pb::StringStringEntryProto {
+        key: key.to_owned(),
+        value: value.to_owned(),
+    });
+    Ok(model.encode_to_vec())
+}
+
 /// Builds an ONNX graph of f32 tensors node by node, in topological order.
 pub struct GraphBuilder {
     graph: pb::GraphProto,
@@ -350,6 +365,29 @@ mod tests {
             vec![("x".to_owned(), vec![Some(1), Some(2), Some(3), Some(3)])]
         );
         assert_eq!(summary.outputs[0].0, "y");
+    }
+
+    #[test]
+    fn metadata_is_set_and_replaced_without_touching_the_graph() {
+        let mut g = GraphBuilder::new("t");
+        let x = g.input("x", &[1, 2]);
+        let w = g.constant("w", &[1, 2], &[0.5, -2.0]);
+        let y = g.node("Mul", &[&x, &w], Vec::new(), None);
+        g.output(&y, "y", &[1, 2]);
+        g.metadata("keep", "1");
+        g.metadata("k", "old");
+        let bytes = g.finish("test");
+        let once = with_metadata(&bytes, "k", "new").unwrap();
+        let twice = with_metadata(&once, "k", "newer").unwrap();
+        let summary = summarize(&twice).unwrap();
+        assert_eq!(summary.metadata.len(), 2);
+        assert_eq!(summary.metadata["k"], "newer");
+        assert_eq!(summary.metadata["keep"], "1");
+        assert_eq!(
+            read_float_initializers(&twice).unwrap(),
+            read_float_initializers(&bytes).unwrap()
+        );
+        assert!(with_metadata(&bytes[..bytes.len() / 2], "k", "v").is_err());
     }
 
     #[test]

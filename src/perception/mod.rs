@@ -8,6 +8,7 @@
 //! | detection | [`crate::detect`] |
 //! | resting surface, segments, hypotheses (Alg. 2) | [`crate::pose`], run by [`pipeline::estimate_image`] |
 //! | scene search (Alg. 3–5) or the single-object baseline | [`crate::search`], run by [`pipeline::estimate_image`] |
+//! | refusing physically impossible estimates (through the surface, off their own points) | [`plausibility`], run by [`pipeline::estimate_image`] |
 //! | several views of a still scene → world poses (self-learning's labels) | [`multiview`] |
 //! | seconds per stage | [`stage_times`] |
 //!
@@ -18,6 +19,7 @@
 pub mod multiview;
 mod perceiver;
 pub mod pipeline;
+pub mod plausibility;
 mod settings;
 pub mod stage_times;
 

@@ -80,6 +80,12 @@ impl Perceiver {
         &self.detector_spec
     }
 
+    /// The lowest detection score the detector's calibration trusts (`None`: uncalibrated,
+    /// every detection trusted).
+    pub fn confident_detection_score(&self) -> Option<f64> {
+        self.detector.confidence().map(|c| c.threshold)
+    }
+
     /// Whether the detector reads the ground truth of annotated images.
     pub fn needs_ground_truth(&self) -> bool {
         self.detector.needs_ground_truth()

@@ -11,6 +11,7 @@ use nalgebra::Isometry3;
 use rayon::prelude::*;
 use thiserror::Error;
 
+use super::plausibility::{PlausibilityLimits, implausibility};
 use super::stage_times::StageTimes;
 use crate::camera::RgbdFrame;
 use crate::detect::DetectedInstance;
@@ -152,6 +153,9 @@ pub struct EstimateOptions {
     /// amount of work, which replay and evaluations need. [`MATCHING_SHARE`] of it goes to the
     /// hypotheses, the rest to the search (see [`SearchOptions::time_budget`]).
     pub budget: Option<Duration>,
+    /// Estimates beyond these limits are dropped as [`DropReason::Implausible`]; `None` keeps
+    /// every estimate. Default: [`PlausibilityLimits::default`].
+    pub plausibility: Option<PlausibilityLimits>,
 }
 
 /// Share of an anytime estimate's budget for the hypotheses of every detection. Each
@@ -175,6 +179,7 @@ impl Default for EstimateOptions {
             search_points: 500,
             peel_boxes: true,
             budget: None,
+            plausibility: Some(PlausibilityLimits::default()),
         }
     }
 }
@@ -289,15 +294,18 @@ pub enum DropReason {
     OutsideFrame,
     /// The search completed no scene of its dependency tree.
     RejectedBySearch,
+    /// Its estimate is physically impossible (see [`super::plausibility`]): not published.
+    Implausible,
 }
 
 impl DropReason {
     /// Every reason, in the order outputs list them.
-    pub const ALL: [DropReason; 4] = [
+    pub const ALL: [DropReason; 5] = [
         DropReason::NoSegment,
         DropReason::NoCandidate,
         DropReason::OutsideFrame,
         DropReason::RejectedBySearch,
+        DropReason::Implausible,
     ];
 
     /// The reason's name in outputs (`estimate --json`, `eval`, the daemon's estimates).
@@ -307,6 +315,7 @@ impl DropReason {
             DropReason::NoCandidate => "no candidate",
             DropReason::OutsideFrame => "outside the frame",
             DropReason::RejectedBySearch => "rejected by search",
+            DropReason::Implausible => "implausible",
         }
     }
 }
@@ -547,6 +556,7 @@ fn estimate_single(
     options: &EstimateOptions,
 ) -> Result<ImageEstimate, PipelineError> {
     let PreparedDetections {
+        objects,
         prepared,
         surface,
         times,
@@ -561,13 +571,34 @@ fn estimate_single(
         match p {
             Ok(Prepared {
                 single: Some((pose, lcp)),
+                segment,
                 ..
-            }) => estimates.push(InstanceEstimate {
-                detection: i,
-                object_id: detections[i].object_id,
-                pose,
-                score: lcp,
-            }),
+            }) => {
+                let o = objects[i];
+                let refused = options.plausibility.as_ref().and_then(|limits| {
+                    implausibility(
+                        &pose,
+                        &o.mesh,
+                        &o.model.index,
+                        &segment.points,
+                        surface.plane.as_ref(),
+                        limits,
+                    )
+                });
+                match refused {
+                    Some(detail) => dropped.push(Dropped {
+                        detection: i,
+                        reason: DropReason::Implausible,
+                        detail,
+                    }),
+                    None => estimates.push(InstanceEstimate {
+                        detection: i,
+                        object_id: detections[i].object_id,
+                        pose,
+                        score: lcp,
+                    }),
+                }
+            }
             Ok(p) => dropped.push(Dropped::new(i, no_candidate(p.cut))),
             Err(why) => dropped.push(Dropped::new(i, why)),
         }
@@ -635,29 +666,48 @@ pub fn estimate_image(
     let mut times = image.times;
     times.polish = found.trees.iter().map(|t| t.polish_seconds).sum();
     times.search = started.elapsed().as_secs_f64() - times.polish;
-    let mut estimates: Vec<InstanceEstimate> = found
-        .estimates
+    let mut dropped = image.dropped.clone();
+    let mut estimates = Vec::new();
+    for e in &found.estimates {
+        let (object, detection) = (&image.objects[e.object], image.detection_of[e.object]);
+        let refused = options.plausibility.as_ref().and_then(|limits| {
+            implausibility(
+                &e.pose,
+                object.mesh,
+                &object.model.index,
+                &object.segment,
+                image.surface.plane.as_ref(),
+                limits,
+            )
+        });
+        match refused {
+            Some(detail) => dropped.push(Dropped {
+                detection,
+                reason: DropReason::Implausible,
+                detail,
+            }),
+            None => estimates.push(InstanceEstimate {
+                detection,
+                object_id: object.object_id,
+                pose: e.pose,
+                score: e.score,
+            }),
+        }
+    }
+    estimates.sort_by_key(|e| e.detection);
+    let unfinished: Vec<Dropped> = image
+        .detection_of
         .iter()
-        .map(|e| InstanceEstimate {
-            detection: image.detection_of[e.object],
-            object_id: image.objects[e.object].object_id,
-            pose: e.pose,
-            score: e.score,
+        .filter(|&&d| {
+            !estimates.iter().any(|e| e.detection == d) && !dropped.iter().any(|x| x.detection == d)
+        })
+        .map(|&d| Dropped {
+            detection: d,
+            reason: DropReason::RejectedBySearch,
+            detail: "no scene of its dependency tree was completed".into(),
         })
         .collect();
-    estimates.sort_by_key(|e| e.detection);
-    let mut dropped = image.dropped.clone();
-    dropped.extend(
-        image
-            .detection_of
-            .iter()
-            .filter(|&&d| !estimates.iter().any(|e| e.detection == d))
-            .map(|&d| Dropped {
-                detection: d,
-                reason: DropReason::RejectedBySearch,
-                detail: "no scene of its dependency tree was completed".into(),
-            }),
-    );
+    dropped.extend(unfinished);
     dropped.sort_by_key(|d| d.detection);
     let candidates = image
         .objects

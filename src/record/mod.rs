@@ -165,6 +165,14 @@ pub struct ObjectPoseRecord {
     pub instance: u32,
     /// Confidence in [0, 1].
     pub score: f64,
+    /// The detector's score of the detection it answers (absent in recordings before it
+    /// existed: 0).
+    #[serde(default)]
+    pub detection_score: f64,
+    /// Published as confident: the render agreement and the detector's calibrated threshold
+    /// both passed (absent in recordings before it existed: false).
+    #[serde(default)]
+    pub confident: bool,
     /// `T_world_object`.
     pub world: PoseRecord,
     /// `T_camera_object`.

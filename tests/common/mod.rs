@@ -410,7 +410,7 @@ pub fn render_views(
 pub fn confident_estimates_near_truth(objects: &[serde_json::Value], found: usize) -> usize {
     let confident_and_real: Vec<&serde_json::Value> = objects
         .iter()
-        .filter(|o| o["score"].as_f64().unwrap() >= physcell::daemon::perception::CONFIDENT_SCORE)
+        .filter(|o| o["confident"].as_bool().unwrap())
         .filter(|o| !o["sim_truth_error"].is_null())
         .collect();
     for o in &confident_and_real {

@@ -88,6 +88,8 @@ pub(crate) fn estimate(frame_id: u64) -> EstimateRecord {
             name: "box".into(),
             instance: 0,
             score: 0.8,
+            detection_score: 0.9,
+            confident: true,
             world: PoseRecord::from(&pose),
             camera: PoseRecord::from(&pose),
         }],
