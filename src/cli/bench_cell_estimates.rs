@@ -6,7 +6,10 @@
 //! a true instance of the same object finds it (one estimate per instance, nearest first), and
 //! a confident estimate that finds nothing is a false object. Reported: the objects at least
 //! [`VISIBLE_ENOUGH`] visible that were found, the false objects per 20 estimates, and the
-//! found objects' pose errors — the figures of the detector issue's daemon target.
+//! found objects' pose errors — the figures of the detector issue's daemon target. The
+//! estimates are also replayed at a sweep of detector thresholds (`by_detection_threshold`:
+//! what a model calibrated at each would have published), to choose a calibration on a
+//! validation run.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -17,6 +20,7 @@ use serde_json::{Value, json};
 
 use physcell::assembly::open_backend;
 use physcell::camera::RgbdFrame;
+use physcell::daemon::perception::CONFIDENT_SCORE;
 use physcell::daemon::{Daemon, DaemonOptions, Shared};
 use physcell::geometry::Mesh;
 use physcell::ipc::ControlClient;
@@ -53,6 +57,8 @@ pub struct CellEstimatesBenchArgs {
 pub const FOUND_WITHIN_M: f64 = 0.05;
 /// The objects the found rate counts: at least this fraction of them visible.
 pub const VISIBLE_ENOUGH: f64 = 0.3;
+/// Detector thresholds the report replays the estimates at (`by_detection_threshold`).
+const SWEPT_THRESHOLDS: [f64; 9] = [0.0, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9];
 
 pub fn cell_estimates(args: &CellEstimatesBenchArgs) -> anyhow::Result<i32> {
     let bar = super::progress::worlds_bar(args.worlds);
@@ -158,31 +164,21 @@ fn judge(
         .ok_or_else(|| anyhow::anyhow!("the cell has no simulator truth to judge against"))?;
     let scene = truth.scene();
     let seen = visibility(shared, &scene.objects, frame, renderer)?;
-    // Nearest pairs first, each true instance and each estimate used once.
     let confident: Vec<&ObjectPoseRecord> = objects.iter().filter(|o| o.confident).collect();
-    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-    for (e, o) in confident.iter().enumerate() {
-        let at = o.world.to_isometry();
-        for (t, s) in seen.iter().enumerate() {
-            let d = (at.translation.vector - s.pose.translation.vector).norm();
-            if s.object_id == o.object_id && d <= FOUND_WITHIN_M {
-                pairs.push((d, e, t));
-            }
-        }
-    }
-    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let (mut estimate_used, mut truth_found) =
-        (vec![false; confident.len()], vec![None; seen.len()]);
-    for (_, e, t) in pairs {
-        if !estimate_used[e] && truth_found[t].is_none() {
-            estimate_used[e] = true;
-            truth_found[t] = Some(e);
-        }
-    }
+    let (estimate_used, truth_found) = pair(&confident, &seen);
+    // The same over every estimate the render agreement alone would publish, with each
+    // one's detection score: what any detector threshold would have published, to choose
+    // one on a validation run (a threshold only removes objects from this set).
+    let placed: Vec<&ObjectPoseRecord> = objects
+        .iter()
+        .filter(|o| o.score >= CONFIDENT_SCORE)
+        .collect();
+    let (placed_used, placed_found) = pair(&placed, &seen);
     let mut truths = Vec::new();
-    for (s, found) in seen.iter().zip(&truth_found) {
+    for (t, (s, found)) in seen.iter().zip(&truth_found).enumerate() {
         let mut entry =
             json!({"object_id": s.object_id, "visible": s.visible, "found": found.is_some()});
+        entry["placed_detection_score"] = json!(placed_found[t].map(|e| placed[e].detection_score));
         if let Some(e) = found {
             let mesh = shared.meshes.get(&s.object_id);
             let symmetries = mesh.map(|m| shape_symmetries(m, 0.002));
@@ -201,12 +197,44 @@ fn judge(
         .filter(|(_, used)| !**used)
         .map(|(o, _)| json!({"name": o.name, "score": o.score, "detection_score": o.detection_score}))
         .collect();
+    let placed_false: Vec<f64> = placed
+        .iter()
+        .zip(&placed_used)
+        .filter(|(_, used)| !**used)
+        .map(|(o, _)| o.detection_score)
+        .collect();
     Ok(json!({
         "published": objects.len(),
         "confident": confident.len(),
         "false_objects": false_objects,
         "truth": truths,
+        "placed_false_detection_scores": placed_false,
     }))
+}
+
+/// `estimates` matched to `seen` (same object, within [`FOUND_WITHIN_M`]), nearest pairs
+/// first, each true instance and each estimate used once: whether each estimate found an
+/// instance, and the estimate that found each instance.
+fn pair(estimates: &[&ObjectPoseRecord], seen: &[Seen]) -> (Vec<bool>, Vec<Option<usize>>) {
+    let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
+    for (e, o) in estimates.iter().enumerate() {
+        let at = o.world.to_isometry();
+        for (t, s) in seen.iter().enumerate() {
+            let d = (at.translation.vector - s.pose.translation.vector).norm();
+            if s.object_id == o.object_id && d <= FOUND_WITHIN_M {
+                pairs.push((d, e, t));
+            }
+        }
+    }
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut used, mut found) = (vec![false; estimates.len()], vec![None; seen.len()]);
+    for (_, e, t) in pairs {
+        if !used[e] && found[t].is_none() {
+            used[e] = true;
+            found[t] = Some(e);
+        }
+    }
+    (used, found)
 }
 
 /// Each true object's visible fraction from `frame`'s camera: its pixels rendered with every
@@ -290,7 +318,34 @@ fn summary(args: &CellEstimatesBenchArgs, detector: Value, estimates: Vec<Value>
         }
     }
     let n = estimates.len();
+    // What each detector threshold would have published (see `judge`).
+    let placed_false: Vec<f64> = estimates
+        .iter()
+        .flat_map(|e| {
+            e["placed_false_detection_scores"]
+                .as_array()
+                .into_iter()
+                .flatten()
+        })
+        .filter_map(Value::as_f64)
+        .collect();
+    let by_threshold: Vec<Value> = SWEPT_THRESHOLDS
+        .iter()
+        .map(|&t| {
+            let found = counted
+                .iter()
+                .filter(|x| x["placed_detection_score"].as_f64().is_some_and(|s| s >= t))
+                .count();
+            let false_objects = placed_false.iter().filter(|&&s| s >= t).count();
+            json!({
+                "threshold": t,
+                "found_rate": if counted.is_empty() { 0.0 } else { found as f64 / counted.len() as f64 },
+                "false_per_20_estimates": if n == 0 { 0.0 } else { 20.0 * false_objects as f64 / n as f64 },
+            })
+        })
+        .collect();
     json!({
+        "by_detection_threshold": by_threshold,
         "cell": args.cell, "detector": detector, "worlds": args.worlds, "first_seed": args.seed,
         "cores": std::thread::available_parallelism().map_or(1, |n| n.get()),
         "estimates": n,

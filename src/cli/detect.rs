@@ -229,6 +229,9 @@ fn eval(args: &DetectEvalArgs) -> anyhow::Result<i32> {
 const CURVE_THRESHOLDS: [f64; 10] = [0.3, 0.4, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95];
 
 fn calibrate(args: &DetectCalibrateArgs) -> anyhow::Result<i32> {
+    if !(args.precision > 0.0 && args.precision <= 1.0) {
+        bail!("--precision {}: must be in (0, 1]", args.precision);
+    }
     let model = args.model.display().to_string();
     let (bytes, _) = read_model(&args.model)?;
     let (detector, data) = open_evaluation(&model, &args.dataset, &args.split)?;

@@ -184,8 +184,7 @@ pub fn estimate_record(
                 instance,
                 score: e.score,
                 detection_score,
-                confident: e.score >= CONFIDENT_SCORE
-                    && trusted_detection.is_none_or(|t| detection_score >= t),
+                confident: is_confident(e.score, detection_score, trusted_detection),
                 world: PoseRecord::from(&(frame.camera_pose * e.pose)),
                 camera: PoseRecord::from(&e.pose),
             }
@@ -227,6 +226,24 @@ pub fn estimate_record(
     }
 }
 
+/// Whether an estimate of render agreement `score` from a detection scored `detection_score`
+/// is published as confident: the agreement reaches [`CONFIDENT_SCORE`] and, when the detector
+/// is calibrated, the detection reaches its threshold `trusted_detection`.
+pub fn is_confident(score: f64, detection_score: f64, trusted_detection: Option<f64>) -> bool {
+    score >= CONFIDENT_SCORE && trusted_detection.is_none_or(|t| detection_score >= t)
+}
+
+/// The [`pose_status`] an object is published with.
+fn status_of(o: &ObjectPoseRecord) -> u32 {
+    if o.confident {
+        pose_status::OK
+    } else if o.score < CONFIDENT_SCORE {
+        pose_status::LOW_CONFIDENCE
+    } else {
+        pose_status::UNCERTAIN_DETECTION
+    }
+}
+
 /// The same numbers as shared-memory layout (not renormalised: clients read exactly what
 /// replies and recordings hold).
 fn transform(p: &PoseRecord) -> TransformV1 {
@@ -254,13 +271,7 @@ fn publish(
             *slot = PoseEstimateV1 {
                 object_id: o.object_id,
                 instance: o.instance,
-                status: if o.confident {
-                    pose_status::OK
-                } else if o.score < CONFIDENT_SCORE {
-                    pose_status::LOW_CONFIDENCE
-                } else {
-                    pose_status::UNCERTAIN_DETECTION
-                },
+                status: status_of(o),
                 reserved: 0,
                 score: o.score,
                 frame_id: record.frame_id,
@@ -272,5 +283,46 @@ fn publish(
             .send_copy(sample)
             .map_err(|e| DaemonError::Perception(format!("publishing poses: {e:?}")))?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use nalgebra::Isometry3;
+
+    use super::*;
+
+    fn object(score: f64, detection_score: f64, trusted: Option<f64>) -> ObjectPoseRecord {
+        let pose = PoseRecord::from(&Isometry3::identity());
+        ObjectPoseRecord {
+            object_id: 1,
+            name: "box".into(),
+            instance: 0,
+            score,
+            detection_score,
+            confident: is_confident(score, detection_score, trusted),
+            world: pose.clone(),
+            camera: pose,
+        }
+    }
+
+    #[test]
+    fn an_uncalibrated_detector_is_trusted_and_a_calibrated_one_only_above_its_threshold() {
+        assert_eq!(status_of(&object(0.8, 0.3, None)), pose_status::OK);
+        assert_eq!(status_of(&object(0.8, 0.7, Some(0.6))), pose_status::OK);
+        assert_eq!(
+            status_of(&object(0.8, 0.5, Some(0.6))),
+            pose_status::UNCERTAIN_DETECTION
+        );
+        // A poor render agreement says so first, whatever the detection.
+        assert_eq!(
+            status_of(&object(0.4, 0.9, Some(0.6))),
+            pose_status::LOW_CONFIDENCE
+        );
+        assert_eq!(
+            status_of(&object(0.4, 0.3, None)),
+            pose_status::LOW_CONFIDENCE
+        );
+        assert!(is_confident(CONFIDENT_SCORE, 0.6, Some(0.6)));
     }
 }

@@ -19,9 +19,11 @@ use crate::pose::plane::Plane;
 /// How far an estimate may be from physically possible.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlausibilityLimits {
-    /// Deepest a model vertex may lie under the resting surface, m. Default 0.015: the
-    /// surface fit and the settle agree to a few millimetres; an estimate through the table
-    /// is off by centimetres.
+    /// Deepest a model vertex may lie under the resting surface, m. Default 0.02: the
+    /// surface fit and the settle agree to a few millimetres and a good estimate is off by
+    /// about a centimetre at most, while an estimate through the table is off by several (on
+    /// a validation set, EXPERIMENTS.md: 1.5 cm refused one good estimate of 90, 1.25 cm off
+    /// and tilted; the refused ones were 1.6–16 cm under).
     pub max_below_surface: f64,
     /// A segment point is explained when the model's surface is this close, as a fraction of
     /// the model's diameter (at least [`MIN_EXPLAIN_DISTANCE`]). Default 0.1.
@@ -37,7 +39,7 @@ pub const MIN_EXPLAIN_DISTANCE: f64 = 0.01;
 impl Default for PlausibilityLimits {
     fn default() -> Self {
         PlausibilityLimits {
-            max_below_surface: 0.015,
+            max_below_surface: 0.02,
             explain_fraction_of_diameter: 0.1,
             min_explained: 0.2,
         }
@@ -136,8 +138,8 @@ mod tests {
         let limits = PlausibilityLimits::default();
         let why = implausibility(&at(0.05, 0.0), &mesh, &model, &top, Some(&plane), &limits);
         assert_eq!(why, None);
-        // 1 cm into the surface is within the fit's error.
-        let why = implausibility(&at(0.04, 0.0), &mesh, &model, &[], Some(&plane), &limits);
+        // 1.5 cm into the surface is within a good estimate's error.
+        let why = implausibility(&at(0.035, 0.0), &mesh, &model, &[], Some(&plane), &limits);
         assert_eq!(why, None);
     }
 

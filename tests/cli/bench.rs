@@ -130,3 +130,47 @@ fn bench_pick_reports_the_answers_and_the_cycle() {
     assert_eq!(counted, picks, "{v}");
     assert!(v["collisions"].as_u64().is_some(), "{v}");
 }
+
+#[test]
+fn bench_cell_estimates_judges_every_view_against_the_truth() {
+    let cell = test_cell("bench-cell-estimates", Some(3.0));
+    let v = bench(&[
+        "cell-estimates",
+        "--cell",
+        cell.path.to_str().unwrap(),
+        "--worlds",
+        "1",
+        "--objects",
+        "2",
+        "--detector",
+        "sim-mask",
+    ]);
+    let estimates = v["per_estimate"].as_array().unwrap();
+    assert_eq!(
+        v["estimates"].as_u64().unwrap() as usize,
+        estimates.len(),
+        "{v}"
+    );
+    assert!(estimates.len() >= 2, "one estimate per view: {v}");
+    // Two objects dropped, each judged from every view.
+    assert!(
+        estimates
+            .iter()
+            .all(|e| e["truth"].as_array().unwrap().len() == 2),
+        "{v}"
+    );
+    let (found, counted) = (
+        v["found"].as_u64().unwrap(),
+        v["objects_counted"].as_u64().unwrap(),
+    );
+    assert!(counted > 0 && found <= counted, "{v}");
+    // The truth's masks are uncalibrated, so every detection is trusted: replayed at
+    // threshold 0 the estimates publish exactly what the daemon did.
+    let at_zero = &v["by_detection_threshold"][0];
+    assert_eq!(at_zero["threshold"], 0.0, "{v}");
+    assert_eq!(at_zero["found_rate"], v["found_rate"], "{v}");
+    assert_eq!(
+        at_zero["false_per_20_estimates"], v["false_per_20_estimates"],
+        "{v}"
+    );
+}

@@ -227,3 +227,91 @@ fn the_shipped_detector_keeps_its_map_on_a_generated_set() {
     eprintln!("shipped detector on the generated set: mAP@0.5 {map:.3}, {v}");
     assert!(map >= 0.9, "mAP@0.5 {map:.3}: {v}");
 }
+
+/// `detect calibrate` on the shipped model over a generated set: the chosen threshold is in
+/// the written model's metadata with the precision the JSON reports (at least the target),
+/// the model it read is untouched, the calibrated model detects exactly as before, and a
+/// target no score reaches or outside (0, 1] is an error that writes nothing.
+#[test]
+fn calibrating_writes_the_threshold_into_a_copy_and_refuses_impossible_targets() {
+    use physcell::detect::contract::{Confidence, KEY_CONFIDENCE};
+    use physcell::onnx::model_file::{read_float_initializers, read_model};
+
+    let dir = tempfile::tempdir().unwrap();
+    let data = crate::common::independent_scenes();
+    let shipped = crate::common::repo().join("sim/detector/segmenter.onnx");
+    let before = std::fs::read(&shipped).unwrap();
+    let out = dir.path().join("calibrated.onnx");
+    let (code, stdout, err) = physcell(&[
+        "detect",
+        "calibrate",
+        "--model",
+        shipped.to_str().unwrap(),
+        "--dataset",
+        data,
+        "--precision",
+        "0.8",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v = json(&stdout);
+    let threshold = v["threshold"].as_f64().unwrap();
+    assert!(v["precision"].as_f64().unwrap() >= 0.8, "{v}");
+    assert_eq!(
+        std::fs::read(&shipped).unwrap(),
+        before,
+        "the input model changed"
+    );
+    let (bytes, summary) = read_model(&out).unwrap();
+    let confidence = Confidence::from_summary(&summary).unwrap().unwrap();
+    assert_eq!(confidence.threshold, threshold);
+    assert_eq!(confidence.target_precision, 0.8);
+    assert_eq!(confidence.precision, v["precision"].as_f64().unwrap());
+    assert_eq!(confidence.images as u64, v["images"].as_u64().unwrap());
+    assert!(summary.metadata.contains_key(KEY_CONFIDENCE));
+    assert_eq!(
+        read_float_initializers(&bytes).unwrap(),
+        read_float_initializers(&before).unwrap()
+    );
+    // Fewer detections pass a higher score.
+    let curve = v["curve"].as_array().unwrap();
+    assert!(
+        curve
+            .windows(2)
+            .all(|w| w[0]["detections"].as_u64() >= w[1]["detections"].as_u64())
+    );
+    let a = detect_eval(data, &["--model", shipped.to_str().unwrap()]);
+    let b = detect_eval(data, &["--model", out.to_str().unwrap()]);
+    assert_eq!(a["map50"], b["map50"]);
+
+    for (precision, message) in [("1.5", "must be in (0, 1]"), ("0", "must be in (0, 1]")] {
+        let refused = dir.path().join(format!("refused-{precision}.onnx"));
+        let (code, _, err) = physcell(&[
+            "detect",
+            "calibrate",
+            "--model",
+            shipped.to_str().unwrap(),
+            "--dataset",
+            data,
+            "--precision",
+            precision,
+            "--out",
+            refused.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains(message), "{err}");
+        assert!(!refused.exists());
+    }
+    let (code, _, err) = physcell(&[
+        "detect",
+        "calibrate",
+        "--model",
+        "gt-bbox",
+        "--dataset",
+        data,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("gt-bbox"), "{err}");
+}
