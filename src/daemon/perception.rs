@@ -301,7 +301,7 @@ mod tests {
             score,
             detection_score,
             confident: is_confident(score, detection_score, trusted),
-            world: pose.clone(),
+            world: pose,
             camera: pose,
         }
     }
