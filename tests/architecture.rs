@@ -27,6 +27,7 @@ const FORBIDDEN: &[(&str, &[&str])] = &[
     ("physics", &["sim"]),
     ("objects", &["physics", "sim", "render"]),
     ("render", &["sim"]),
+    ("calib", &["sim", "daemon", "perception"]),
 ];
 
 /// The foundations and the only modules each may import.
