@@ -9,7 +9,8 @@
 //! found objects' pose errors — the figures of the detector issue's daemon target. The
 //! estimates are also replayed at a sweep of detector thresholds (`by_detection_threshold`:
 //! what a model calibrated at each would have published), to choose a calibration on a
-//! validation run.
+//! validation run; each estimate keeps its render agreement (`placed_score`,
+//! `placed_false_scores`) for the same choice of the daemon's render threshold.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -179,6 +180,7 @@ fn judge(
         let mut entry =
             json!({"object_id": s.object_id, "visible": s.visible, "found": found.is_some()});
         entry["placed_detection_score"] = json!(placed_found[t].map(|e| placed[e].detection_score));
+        entry["placed_score"] = json!(placed_found[t].map(|e| placed[e].score));
         if let Some(e) = found {
             let mesh = shared.meshes.get(&s.object_id);
             let symmetries = mesh.map(|m| shape_symmetries(m, 0.002));
@@ -203,12 +205,19 @@ fn judge(
         .filter(|(_, used)| !**used)
         .map(|(o, _)| o.detection_score)
         .collect();
+    let placed_false_render: Vec<f64> = placed
+        .iter()
+        .zip(&placed_used)
+        .filter(|(_, used)| !**used)
+        .map(|(o, _)| o.score)
+        .collect();
     Ok(json!({
         "published": objects.len(),
         "confident": confident.len(),
         "false_objects": false_objects,
         "truth": truths,
         "placed_false_detection_scores": placed_false,
+        "placed_false_scores": placed_false_render,
     }))
 }
 
