@@ -27,7 +27,7 @@ use physcell::geometry::Mesh;
 use physcell::ipc::ControlClient;
 use physcell::ipc::control::Command;
 use physcell::perception::stage_times::{mean, percentile};
-use physcell::pose::shape_symmetry::{error_up_to, shape_symmetries};
+use physcell::pose::shape_symmetry::{ShapeSymmetries, error_up_to, shape_symmetries};
 use physcell::record::ObjectPoseRecord;
 use physcell::render::{Instance, Renderer};
 
@@ -114,6 +114,7 @@ fn world(
     let client = ControlClient::connect_within(&shared.names, Duration::from_secs(60))?;
     let mut judged = Vec::new();
     let mut renderer = Renderer::new();
+    let mut symmetries = BTreeMap::new();
     for view in &shared.cell.views {
         bar.set_message(format!("world {seed}, view {}", view.name));
         let reply = client.call(
@@ -131,7 +132,13 @@ fn world(
         let id = reply.body["estimate_id"].as_u64().unwrap_or_default();
         let kept = shared.estimates.lock().expect("estimates lock").find(id);
         let kept = kept.ok_or_else(|| anyhow::anyhow!("estimate {id} is no longer kept"))?;
-        let mut one = judge(&shared, &kept.record.objects, &kept.frame, &mut renderer)?;
+        let mut one = judge(
+            &shared,
+            &kept.record.objects,
+            &kept.frame,
+            &mut renderer,
+            &mut symmetries,
+        )?;
         one["world_seed"] = json!(seed);
         one["view"] = json!(view.name);
         one["seconds"] = reply.body["seconds"].clone();
@@ -151,12 +158,14 @@ struct Seen {
 }
 
 /// The truth's objects with their visible fraction from `frame`'s camera, and the estimate's
-/// confident objects matched to them.
+/// confident objects matched to them (each object's shape symmetries computed once, kept in
+/// `symmetries`).
 fn judge(
     shared: &Shared,
     objects: &[ObjectPoseRecord],
     frame: &RgbdFrame,
     renderer: &mut Renderer,
+    symmetries: &mut BTreeMap<u32, ShapeSymmetries>,
 ) -> anyhow::Result<Value> {
     let truth = shared
         .backend
@@ -181,15 +190,15 @@ fn judge(
             json!({"object_id": s.object_id, "visible": s.visible, "found": found.is_some()});
         entry["placed_detection_score"] = json!(placed_found[t].map(|e| placed[e].detection_score));
         entry["placed_score"] = json!(placed_found[t].map(|e| placed[e].score));
-        if let Some(e) = found {
-            let mesh = shared.meshes.get(&s.object_id);
-            let symmetries = mesh.map(|m| shape_symmetries(m, 0.002));
-            if let Some(symmetries) = symmetries {
-                let (rot, trans) =
-                    error_up_to(&confident[*e].world.to_isometry(), &s.pose, &symmetries);
-                entry["rotation_deg"] = json!(rot.to_degrees());
-                entry["translation_mm"] = json!(trans * 1000.0);
-            }
+        if let Some(e) = found
+            && let Some(mesh) = shared.meshes.get(&s.object_id)
+        {
+            let symmetries = symmetries
+                .entry(s.object_id)
+                .or_insert_with(|| shape_symmetries(mesh, 0.002));
+            let (rot, trans) = error_up_to(&confident[*e].world.to_isometry(), &s.pose, symmetries);
+            entry["rotation_deg"] = json!(rot.to_degrees());
+            entry["translation_mm"] = json!(trans * 1000.0);
         }
         truths.push(entry);
     }

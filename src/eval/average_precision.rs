@@ -267,6 +267,39 @@ pub fn mean_ap<'a>(aps: impl IntoIterator<Item = &'a ClassAp>) -> Option<f64> {
     (!defined.is_empty()).then(|| defined.iter().sum::<f64>() / defined.len() as f64)
 }
 
+/// Appends `truth`'s boxes, as image `image`, to each object's list.
+pub fn rank_truths(
+    truths: &mut BTreeMap<ObjectId, Vec<RankedTruth>>,
+    image: usize,
+    truth: &ImageGroundTruth,
+) {
+    for b in &truth.boxes {
+        truths.entry(b.object_id).or_default().push(RankedTruth {
+            image,
+            bbox: b.bbox,
+            ignore: b.ignore,
+        });
+    }
+}
+
+/// Appends `detections`, as image `image`, to each object's list.
+pub fn rank_detections(
+    ranked: &mut BTreeMap<ObjectId, Vec<RankedDetection>>,
+    image: usize,
+    detections: &[DetectedInstance],
+) {
+    for d in detections {
+        ranked
+            .entry(d.object_id)
+            .or_default()
+            .push(RankedDetection {
+                image,
+                score: d.score,
+                bbox: d.bbox.map(i64::from),
+            });
+    }
+}
+
 /// Accumulates images, then scores them ([`DetectionEvaluation::report`]).
 #[derive(Debug, Clone, Default)]
 pub struct DetectionEvaluation {
@@ -304,27 +337,9 @@ impl DetectionEvaluation {
     ) -> Vec<DetectedInstance> {
         let image = self.images;
         self.images += 1;
-        for b in &truth.boxes {
-            self.truths
-                .entry(b.object_id)
-                .or_default()
-                .push(RankedTruth {
-                    image,
-                    bbox: b.bbox,
-                    ignore: b.ignore,
-                });
-        }
+        rank_truths(&mut self.truths, image, truth);
         let kept = most_likely_per_object(detections, &truth.known);
-        for d in &kept {
-            self.detections
-                .entry(d.object_id)
-                .or_default()
-                .push(RankedDetection {
-                    image,
-                    score: d.score,
-                    bbox: d.bbox.map(i64::from),
-                });
-        }
+        rank_detections(&mut self.detections, image, &kept);
         kept
     }
 

@@ -12,6 +12,7 @@ use std::collections::BTreeMap;
 
 use super::average_precision::{
     ApOptions, ImageGroundTruth, Outcome, RankedDetection, RankedTruth, match_detections,
+    rank_detections, rank_truths,
 };
 use crate::detect::DetectedInstance;
 use crate::detect::contract::Confidence;
@@ -80,28 +81,9 @@ impl ScoreSamples {
 
     /// Adds one image: its boxes and everything the detector reported in it.
     pub fn add_image(&mut self, truth: &ImageGroundTruth, detections: &[DetectedInstance]) {
-        let image = self.images;
+        rank_truths(&mut self.truths, self.images, truth);
+        rank_detections(&mut self.detections, self.images, detections);
         self.images += 1;
-        for b in &truth.boxes {
-            self.truths
-                .entry(b.object_id)
-                .or_default()
-                .push(RankedTruth {
-                    image,
-                    bbox: b.bbox,
-                    ignore: b.ignore,
-                });
-        }
-        for d in detections {
-            self.detections
-                .entry(d.object_id)
-                .or_default()
-                .push(RankedDetection {
-                    image,
-                    score: d.score,
-                    bbox: d.bbox.map(i64::from),
-                });
-        }
     }
 
     /// Every counted detection's score and whether it was true, highest score first, and the
