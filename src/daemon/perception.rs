@@ -22,7 +22,12 @@ use crate::record::{
 };
 
 /// Render agreement below which an estimate is published as low confidence.
-pub const CONFIDENT_SCORE: f64 = 0.5;
+///
+/// Chosen on the daemon's validation seeds (`bench cell-estimates --worlds 4 --seed 300`,
+/// EXPERIMENTS.md "Detector: fewer missed and false objects"): the false objects agreed
+/// 0.57–0.69 with their frames while all but one found object agreed ≥ 0.87; 0.7 is the
+/// lowest threshold that published none of them (0.5 published 3 per 20 estimates).
+pub const CONFIDENT_SCORE: f64 = 0.7;
 
 /// The daemon's perception: the perceiver, the object names and the estimate counter.
 pub struct Perception {
