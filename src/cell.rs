@@ -54,6 +54,7 @@ pub struct SolvedView {
 }
 
 /// The cell, ready to plan in.
+#[derive(Clone)]
 pub struct Cell {
     /// The configuration as loaded.
     pub config: CellConfig,

@@ -5,7 +5,7 @@
 //!
 //! | layer | modules |
 //! |---|---|
-//! | foundations | [`geometry`] (poses, meshes, mesh I/O, supports), [`config`] (the cell file, calibration, sensor domains) |
+//! | foundations | [`geometry`] (poses, meshes, mesh I/O, supports), [`config`] (the cell file, calibration, sensor domains), [`stamp`] (UTC stamps for file names) |
 //! | the world's things | [`objects`] (the object library), [`physics`] (rapier world, convex decompositions), [`render`] (CPU renderer) |
 //! | devices | [`robot`] (URDF, kinematics, IK, collision, motion, `Arm`/`Gripper`), [`camera`] (frames, `Camera`), [`cell`] (a loaded, checked cell), [`backend`] (the hardware seam) |
 //! | perception | [`detect`] and [`onnx`] (detectors), [`pose`] (Alg. 2), [`search`] (Alg. 3–5), [`perception`] (the one frame → poses facade; [`perception::multiview`] for several views) |
@@ -44,5 +44,6 @@ pub mod robot;
 pub mod search;
 pub mod selflearn;
 pub mod sim;
+pub mod stamp;
 pub mod thread_priority;
 pub mod train;

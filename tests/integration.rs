@@ -9,6 +9,7 @@
 mod common;
 
 mod architecture;
+mod calib;
 mod cli;
 mod config;
 mod daemon;

@@ -4,8 +4,18 @@
 //! |---|---|---|
 //! | the board | [`target::AprilGrid`] (`load`, `raster`, `pdf`) | its geometry, printable |
 //! | its tags in an image | [`tags::detect_tags`] | ids and rough corners |
+//! | sub-pixel corners | [`corners::refine_tag`] | corners from fitted edge lines |
+//! | the board in a view | [`board::observe_board`] | correspondences and `T_camera_target`, or why the view is refused |
+//! | a planar target's pose | [`pnp::planar_pose`] | homography, then Levenberg–Marquardt |
 //! | AX = XB | [`hand_eye::solve`] | `T_flange_camera`, two closed forms |
+//! | hand-eye and target together | [`refine::refine`] | both by reprojection error, with their spread |
 
+pub mod board;
+pub mod corners;
 pub mod hand_eye;
+pub mod pnp;
+pub mod procedure;
+pub mod refine;
+pub mod result_file;
 pub mod tags;
 pub mod target;

@@ -138,6 +138,10 @@ pub struct PoseFile {
     pub translation: [f64; 3],
     /// Rotation as a quaternion `[w, x, y, z]`; must have unit norm (±1e-3).
     pub rotation_wxyz: [f64; 4],
+    /// How the pose was measured (`physcell calib` writes it: date, views, residuals);
+    /// read back for people and tools, never used to compute.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<toml::Table>,
 }
 
 impl PoseFile {

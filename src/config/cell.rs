@@ -228,6 +228,38 @@ pub struct SimConfig {
     /// Angular damping of objects, 1/s.
     #[serde(default = "default_angular_damping")]
     pub angular_damping: f64,
+    /// The calibration folder whose `hand_eye.toml` and `surface.toml` place the simulated
+    /// camera on the flange and the simulated surface (relative to the cell file; default:
+    /// the cell's own `calibration`). A cell whose own calibration is to be measured points
+    /// this at the folder that stays the simulator's truth.
+    #[serde(default)]
+    pub hardware_calibration: Option<PathBuf>,
+    /// How far the simulated camera and surface are moved from that calibration, so that
+    /// calibrating the cell has an error to find (none by default).
+    #[serde(default)]
+    pub calibration_error: Option<CalibrationError>,
+}
+
+/// `[sim] calibration_error`: a seeded error of given sizes, in random directions, between
+/// the simulated hardware and the calibration it is placed by.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationError {
+    /// The camera's offset on the flange, mm.
+    #[serde(default)]
+    pub hand_eye_mm: f64,
+    /// The camera's rotation on the flange, degrees.
+    #[serde(default)]
+    pub hand_eye_deg: f64,
+    /// The surface's offset along its normal, mm.
+    #[serde(default)]
+    pub surface_height_mm: f64,
+    /// The surface's tilt, degrees.
+    #[serde(default)]
+    pub surface_tilt_deg: f64,
+    /// Draws the directions.
+    #[serde(default)]
+    pub seed: u64,
 }
 
 impl Default for SimConfig {
@@ -239,6 +271,8 @@ impl Default for SimConfig {
             timestep: default_timestep(),
             linear_damping: default_linear_damping(),
             angular_damping: default_angular_damping(),
+            hardware_calibration: None,
+            calibration_error: None,
         }
     }
 }
@@ -392,6 +426,10 @@ pub struct CellConfig {
     pub camera: CameraIntrinsics,
     /// `T_flange_camera` (optical frame), from `calibration/hand_eye.toml`.
     pub hand_eye: Isometry3<f64>,
+    /// Where the simulated camera really is on the flange and the simulated surface really
+    /// lies: `[sim] hardware_calibration`'s files moved by `[sim] calibration_error`; the
+    /// cell's own calibration when neither is set.
+    pub sim_hardware: SimHardware,
     /// Object library folder.
     pub objects_dir: PathBuf,
     /// Simulated world settings, with `camera_domain` resolved.
@@ -482,6 +520,7 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
     let camera = load_camera(&calibration_dir.join("camera.toml"))?;
     let hand_eye = load_pose_file(&calibration_dir.join("hand_eye.toml"))?;
     let surface_pose = load_pose_file(&calibration_dir.join("surface.toml"))?;
+    let sim_hardware = sim_hardware(&path, &mut sim, hand_eye, surface_pose)?;
 
     let mut robot = file.robot;
     robot.urdf = resolve_beside(&path, &robot.urdf);
@@ -503,10 +542,87 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
         calibration_dir,
         camera,
         hand_eye,
+        sim_hardware,
         sim,
         daemon,
         pick: file.pick,
     })
+}
+
+/// The simulated camera's mount and surface pose (see [`CellConfig::sim_hardware`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimHardware {
+    /// `T_flange_camera` of the simulated camera.
+    pub hand_eye: Isometry3<f64>,
+    /// `T_world_surface` of the simulated surface.
+    pub surface_pose: Isometry3<f64>,
+}
+
+fn sim_hardware(
+    path: &Path,
+    sim: &mut SimConfig,
+    hand_eye: Isometry3<f64>,
+    surface_pose: Isometry3<f64>,
+) -> Result<SimHardware, ConfigError> {
+    let mut hardware = SimHardware {
+        hand_eye,
+        surface_pose,
+    };
+    if let Some(dir) = &mut sim.hardware_calibration {
+        *dir = resolve_beside(path, dir);
+        hardware.hand_eye = load_pose_file(&dir.join("hand_eye.toml"))?;
+        hardware.surface_pose = load_pose_file(&dir.join("surface.toml"))?;
+    }
+    if let Some(e) = sim.calibration_error {
+        let c = Checker { path };
+        for (field, v) in [
+            ("sim.calibration_error.hand_eye_mm", e.hand_eye_mm),
+            ("sim.calibration_error.hand_eye_deg", e.hand_eye_deg),
+            ("sim.calibration_error.surface_height_mm", e.surface_height_mm),
+            ("sim.calibration_error.surface_tilt_deg", e.surface_tilt_deg),
+        ] {
+            if !(0.0..=100.0).contains(&c.finite(field, v)?) {
+                return Err(ConfigError::invalid(path, field, v, "must be in [0, 100]"));
+            }
+        }
+        hardware = perturbed(hardware, &e);
+    }
+    Ok(hardware)
+}
+
+/// `hardware` moved by `e`: the camera by `hand_eye_mm` along a random direction (in the
+/// flange frame) and `hand_eye_deg` about a random axis through its centre, the surface by
+/// `surface_height_mm` along its normal and tilted by `surface_tilt_deg` about a random
+/// horizontal axis through its centre.
+fn perturbed(hardware: SimHardware, e: &CalibrationError) -> SimHardware {
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(e.seed);
+    let unit = |rng: &mut rand_chacha::ChaCha8Rng| loop {
+        let v = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        if let Some(u) = v.try_normalize(1e-3).filter(|_| v.norm() <= 1.0) {
+            return u;
+        }
+    };
+    let offset = unit(&mut rng) * (e.hand_eye_mm / 1000.0);
+    let axis = unit(&mut rng);
+    // Turned about the camera's own centre, then shifted: the two sizes are exactly the
+    // translation and the rotation between the files' mount and the simulated one.
+    let turn = UnitQuaternion::from_scaled_axis(axis * e.hand_eye_deg.to_radians());
+    let azimuth = rng.random_range(0.0..std::f64::consts::TAU);
+    let tilt_axis = Vector3::new(azimuth.cos(), azimuth.sin(), 0.0);
+    let surface_error = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, e.surface_height_mm / 1000.0),
+        UnitQuaternion::from_scaled_axis(tilt_axis * e.surface_tilt_deg.to_radians()),
+    );
+    SimHardware {
+        hand_eye: Translation3::from(offset) * hardware.hand_eye * turn,
+        surface_pose: hardware.surface_pose * surface_error,
+    }
 }
 
 fn validate_pick(

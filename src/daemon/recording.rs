@@ -209,7 +209,7 @@ pub fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, 
         shared.recordings_dir.join(format!(
             "{}-{}.mcap",
             shared.cell.config.name,
-            utc_stamp(now / 1_000_000_000)
+            crate::stamp::utc_stamp(now / 1_000_000_000)
         ))
     });
     let path = std::path::absolute(&path).unwrap_or(path);
@@ -234,37 +234,4 @@ pub fn stop_recording(shared: &Shared) -> Result<Value, DaemonError> {
         "recording finished"
     );
     serde_json::to_value(&summary).map_err(|e| DaemonError::Backend(e.to_string()))
-}
-
-/// `YYYYMMDD-HHMMSS` (UTC) of Unix time `secs`, for file names that sort by time.
-pub fn utc_stamp(secs: u64) -> String {
-    let (days, rem) = (secs / 86_400, secs % 86_400);
-    // Civil-from-days (H. Hinnant), for days since 1970-01-01.
-    let z = days as i64 + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!(
-        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
-        rem / 3600,
-        rem % 3600 / 60,
-        rem % 60
-    )
-}
-
-#[cfg(test)]
-mod tests {
-    use super::utc_stamp;
-
-    #[test]
-    fn utc_stamps_match_known_dates() {
-        assert_eq!(utc_stamp(0), "19700101-000000");
-        assert_eq!(utc_stamp(951_782_400), "20000229-000000");
-        assert_eq!(utc_stamp(1_797_206_399), "20261213-235959");
-    }
 }

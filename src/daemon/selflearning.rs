@@ -269,7 +269,7 @@ fn settings(shared: &Shared, request: &SessionRequest) -> Result<SessionSettings
     let out = request.out.clone().unwrap_or_else(|| {
         shared.recordings_dir.join(format!(
             "selflearn-{}",
-            super::recording::utc_stamp(crate::ipc::frames::unix_ns() / 1_000_000_000)
+            crate::stamp::utc_stamp(crate::ipc::frames::unix_ns() / 1_000_000_000)
         ))
     });
     let out = std::path::absolute(&out).unwrap_or(out);

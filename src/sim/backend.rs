@@ -37,8 +37,10 @@ pub struct SimBackend {
     pub meshes: BTreeMap<u32, Arc<Mesh>>,
     /// The world's side of the gripper: what the fingers hold.
     pub hand: Arc<SimHand>,
-    /// How the wrist camera is mounted (for its pose sources).
+    /// How the wrist camera is mounted by the cell's calibration: the pose its frames report.
     mount: CameraMount,
+    /// How the simulated camera is really mounted (`[sim]`): the pose it renders from.
+    hardware_mount: CameraMount,
     /// The camera's intrinsics.
     intrinsics: CameraIntrinsics,
     /// The camera's sensor domain.
@@ -56,8 +58,12 @@ impl SimBackend {
     ///
     /// # Errors
     /// The library, the convex decompositions, the drop or the arm fails.
-    pub fn start(cell: &Cell, objects: usize, seed: u64) -> Result<Self, BackendError> {
+    pub fn start(believed: &Cell, objects: usize, seed: u64) -> Result<Self, BackendError> {
         let backend = |what: &str, e: &dyn std::fmt::Display| BackendError::new(what, e);
+        // The world, the camera and the surface where `[sim]` puts them; the frames report
+        // the pose the cell's own calibration computes.
+        let hardware = believed.hardware();
+        let cell = hardware.as_ref();
         let DroppedObjects {
             library,
             set,
@@ -92,24 +98,29 @@ impl SimBackend {
             meshes,
             hand,
             bodies: set.bodies,
-            mount: cell.camera_mount(),
+            mount: believed.camera_mount(),
+            hardware_mount: cell.camera_mount(),
             intrinsics: cell.config.camera,
             domain: cell.camera_domain.clone(),
         })
     }
 
     /// The wrist camera: renders the world from the arm's live pose in the cell's camera
-    /// domain at `fps`, noise seeded by `seed`.
+    /// domain at `fps`, noise seeded by `seed`; its frames carry the pose the cell's
+    /// calibration computes (FK · the calibrated hand-eye).
     pub fn camera(&self, fps: f64, seed: u64) -> Box<dyn Camera> {
         let arm: Arc<dyn Arm> = self.arm.clone();
-        Box::new(SimCamera::new(
-            self.intrinsics,
-            self.domain.clone(),
-            self.scene.clone(),
-            self.mount.pose_source(arm),
-            seed,
-            fps,
-        ))
+        Box::new(
+            SimCamera::new(
+                self.intrinsics,
+                self.domain.clone(),
+                self.scene.clone(),
+                self.hardware_mount.pose_source(arm.clone()),
+                seed,
+                fps,
+            )
+            .reporting(self.mount.pose_source(arm)),
+        )
     }
 
     /// The ground truth of this world.

@@ -24,6 +24,10 @@ pub struct SimCamera {
     object_of_instance: Vec<u32>,
     scene: Arc<RwLock<SimScene>>,
     pose: PoseSource,
+    /// The pose frames report, when it is not the one rendered from: FK · the cell's
+    /// calibrated hand-eye, as a real cell computes it, while the simulated camera sits where
+    /// `[sim]` puts it.
+    reported: Option<PoseSource>,
     domain: Domain,
     seed: u64,
     next_frame: u64,
@@ -84,6 +88,7 @@ impl SimCamera {
             object_of_instance: Vec::new(),
             scene,
             pose,
+            reported: None,
             domain,
             seed,
             next_frame: 0,
@@ -91,6 +96,13 @@ impl SimCamera {
             view: None,
             geometry: None,
         }
+    }
+
+    /// Frames report `reported`'s pose instead of the one they are rendered from.
+    #[must_use]
+    pub fn reporting(mut self, reported: PoseSource) -> Self {
+        self.reported = Some(reported);
+        self
     }
 
     /// The clean depth (m) and instance ids of the last capture: the simulator's ground truth.
@@ -141,10 +153,14 @@ impl Camera for SimCamera {
         check_buffers(&self.intrinsics, &out)?;
         let camera_pose = (self.pose)()?;
         self.render_clean(&camera_pose)?;
+        let reported = match &mut self.reported {
+            Some(source) => source()?,
+            None => camera_pose,
+        };
         let info = CaptureInfo {
             frame_id: self.next_frame,
             timestamp_ns: self.next_frame * self.frame_period_ns,
-            camera_pose,
+            camera_pose: reported,
         };
         let clean = CleanImages {
             depth: self.renderer.depth(),

@@ -1,6 +1,7 @@
 //! The simulated devices of a loaded cell: its arm at home, its gripper, the objects dropped
 //! on its resting surface, and the tool pose the simulated hand follows.
 
+use std::borrow::Cow;
 use std::sync::Arc;
 
 use crate::cell::Cell;
@@ -35,6 +36,10 @@ pub trait SimCell {
     ) -> Result<Vec<Placement>, ReleaseError>;
     /// Where the tool centre point is, read live from `arm` (FK of the tool link).
     fn tool_pose_source(&self, arm: Arc<dyn Arm>) -> ToolPose;
+    /// The cell the simulator builds its hardware from: the camera mounted and the surface
+    /// placed where `[sim] hardware_calibration` and `calibration_error` say (this cell
+    /// itself when they say nothing).
+    fn hardware(&self) -> Cow<'_, Cell>;
 }
 
 impl SimCell for Cell {
@@ -69,6 +74,18 @@ impl SimCell for Cell {
         };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         random_drop(set, &mut physics, &spec, count, &mut rng)
+    }
+
+    fn hardware(&self) -> Cow<'_, Cell> {
+        let truth = self.config.sim_hardware;
+        if truth.hand_eye == self.config.hand_eye && truth.surface_pose == self.config.surface_pose
+        {
+            return Cow::Borrowed(self);
+        }
+        let mut cell = self.clone();
+        cell.config.hand_eye = truth.hand_eye;
+        cell.config.surface_pose = truth.surface_pose;
+        Cow::Owned(cell)
     }
 
     fn tool_pose_source(&self, arm: Arc<dyn Arm>) -> ToolPose {

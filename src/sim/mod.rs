@@ -12,6 +12,7 @@
 pub mod arm;
 pub mod arrangement;
 pub mod backend;
+pub mod calibration_target;
 mod camera;
 mod cell;
 pub mod dependency;
