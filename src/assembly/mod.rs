@@ -5,6 +5,7 @@
 //! library, the shape-symmetry test and the convex decomposition together. The only place
 //! above [`crate::sim`] that knows which implementations of the hardware traits exist.
 
+pub mod calibration;
 pub mod demo;
 pub mod import;
 pub mod label;

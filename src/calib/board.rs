@@ -74,7 +74,9 @@ pub enum ViewRejected {
         outside: usize,
     },
     /// The board is seen too edge-on.
-    #[error("too oblique: the board is seen {angle_deg:.0}° from its normal (at most {max_deg:.0}°)")]
+    #[error(
+        "too oblique: the board is seen {angle_deg:.0}° from its normal (at most {max_deg:.0}°)"
+    )]
     TooOblique {
         /// The angle.
         angle_deg: f64,

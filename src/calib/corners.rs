@@ -6,10 +6,10 @@
 //! out in a line fit. Straight sides need an undistorted image (the sim camera and any
 //! rectified stream; lens distortion is not modelled here).
 //!
-//! Each sample searches along the side's normal, within 0.6 of a code cell (so the search
-//! never reaches the next edge inside the tag), for the steepest dark-to-bright step going
-//! outwards; the edge is placed at the centroid of the gradient around that peak. The line is the weighted total least squares fit of the
-//! peaks (weights: the gradient), refit once from the refined corners.
+//! Each sample searches along the side's normal, within 0.9 of a code cell across the tag (so
+//! the search never reaches the next rising edge inside it), for the steepest dark-to-bright step going
+//! outwards; the edge is placed at the centroid of the profile's gradient. The line is the weighted total least squares fit of the
+//! edge points (weights: the gradient), refit twice from the refined corners.
 
 use nalgebra::{Matrix2, Vector2};
 
@@ -46,9 +46,10 @@ impl GrayImage<'_> {
 
 /// Search step along the normal, pixels.
 const STEP: f64 = 0.1;
-/// Gradient samples each side of the peak that the edge's centroid takes (1.5 px): a blurred
-/// edge's whole transition, and not the next edge's.
-const CENTROID_HALF_WIDTH: usize = 15;
+/// Line fits per side: each recentres the search profiles on the last fit.
+const ITERATIONS: usize = 3;
+/// The search's reach each way once the profiles are centred on a fit, pixels.
+const CENTRED_REACH: f64 = 1.5;
 /// Edge samples per pixel of side length (at least [`MIN_SAMPLES`]).
 const SAMPLES_PER_PIXEL: f64 = 1.0;
 /// The fewest samples along a side.
@@ -66,17 +67,36 @@ pub struct RefinedTag {
     pub edge_width: f64,
 }
 
-/// Refines `tag`'s corners in `image`; `None` when a side has too few usable edge samples (it
-/// runs out of the image, or is too faint).
+/// How close to the image's border a corner may be, pixels: nearer, part of its edges'
+/// search profiles would fall outside and the corner would be extrapolated, not measured.
+const BORDER: f64 = 4.0;
+
+/// Refines `tag`'s corners in `image`; `None` when a corner is not well inside the image or a
+/// side has too few usable edge samples (too faint, too small).
 pub fn refine_tag(image: &GrayImage<'_>, tag: &TagDetection) -> Option<RefinedTag> {
+    let inside = |c: &[f64; 2]| {
+        c[0] >= BORDER
+            && c[1] >= BORDER
+            && c[0] <= image.width as f64 - 1.0 - BORDER
+            && c[1] <= image.height as f64 - 1.0 - BORDER
+    };
+    if !tag.corners.iter().all(inside) {
+        return None;
+    }
     let mut corners = tag.corners;
+    // Edge widths from the first, widest search: the centred ones see too little of a blurred
+    // edge to measure its width.
     let mut widths = Vec::new();
-    for _ in 0..2 {
-        widths.clear();
+    for iteration in 0..ITERATIONS {
         let mut lines = [Line::default(); 4];
         for (side, line) in lines.iter_mut().enumerate() {
             let (a, b) = (corners[side], corners[(side + 1) % 4]);
-            *line = fit_side(image, a, b, &mut widths)?;
+            // The tag's width across this side (to the opposite side's middle): under
+            // foreshortening it is not this side's length.
+            let (c, d) = (corners[(side + 2) % 4], corners[(side + 3) % 4]);
+            let across = distance_to_line(a, b, [0.5 * (c[0] + d[0]), 0.5 * (c[1] + d[1])]);
+            let first = iteration == 0;
+            *line = fit_side(image, a, b, across, !first, first.then_some(&mut widths))?;
         }
         for (k, corner) in corners.iter_mut().enumerate() {
             // Corner k joins side k−1 (ending at it) and side k (starting at it).
@@ -106,13 +126,30 @@ impl Line {
     }
 }
 
-/// Fits the side from corner `a` to corner `b` (the tag's inside on its left as the detector
-/// orders them — found from the data, not assumed), pushing each sample's edge width.
+/// The distance from `p` to the line through `a` and `b`.
+fn distance_to_line(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> f64 {
+    let (a, b, p) = (Vector2::from(a), Vector2::from(b), Vector2::from(p));
+    let d = b - a;
+    let n = d.norm();
+    if n == 0.0 {
+        return 0.0;
+    }
+    (d.x * (p - a).y - d.y * (p - a).x).abs() / n
+}
+
+/// Fits the side from corner `a` to corner `b` of a tag `across` pixels wide perpendicular
+/// to it (which side is out is found from the data, not assumed), pushing each sample's edge
+/// width to `widths` when given. The first search reaches 0.9 of a code cell each way (inwards, the next
+/// dark-to-bright step is at least two cells in; the bright-to-dark one at one cell adds
+/// nothing, negative steps being ignored); `centred` searches, on a line already fitted,
+/// reach [`CENTRED_REACH`] at most.
 fn fit_side(
     image: &GrayImage<'_>,
     a: [f64; 2],
     b: [f64; 2],
-    widths: &mut Vec<f64>,
+    across: f64,
+    centred: bool,
+    mut widths: Option<&mut Vec<f64>>,
 ) -> Option<Line> {
     let (a, b) = (Vector2::from(a), Vector2::from(b));
     let along = b - a;
@@ -122,7 +159,12 @@ fn fit_side(
     }
     let dir = along / length;
     let normal = Vector2::new(-dir.y, dir.x);
-    let reach = (0.6 * length / TAG_BLACK_CELLS as f64).clamp(1.0, 4.0);
+    let mut reach = (0.9 * across / TAG_BLACK_CELLS as f64).clamp(0.75, 4.0);
+    if centred {
+        // The line is within a fraction of a pixel: the transition (±1 px for a sharp edge)
+        // is all the profile needs, and every sample more only adds noise to the centroid.
+        reach = reach.min(CENTRED_REACH);
+    }
     let count = ((length * SAMPLES_PER_PIXEL) as usize).max(MIN_SAMPLES);
     let steps = (reach / STEP).round() as i32;
     let mut points = Vec::with_capacity(count);
@@ -156,27 +198,17 @@ fn fit_side(
             .map(|w| sign * (w[1] - w[0]) / STEP)
             .collect();
         let peak = g.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        // The middle of the peak's plateau: between two pixel centres a bilinear profile's
-        // gradient is flat, and the window below must sit on the transition's middle.
-        let first = g
-            .iter()
-            .position(|&v| v >= peak * (1.0 - 1e-9))
-            .expect("profiles have at least two samples");
-        let run = g[first..]
-            .iter()
-            .take_while(|&&v| v >= peak * (1.0 - 1e-9))
-            .count();
-        let k = first + run / 2;
         let contrast = sign * (profile[profile.len() - 1] - profile[0]);
         if peak <= 0.0 || contrast < 20.0 {
             continue;
         }
-        // The edge is the centroid of the gradient around its peak, symmetric about it: for
-        // a step seen through any symmetric blur (a pixel's area, a lens) that is the step's
-        // position, where the peak itself is only known to within the samples' spacing.
-        let half = CENTROID_HALF_WIDTH.min(k).min(g.len() - 1 - k);
+        // The edge is the centroid of the gradient over the whole profile: for a step seen
+        // through any symmetric blur (a pixel's area, a lens) that is the step's position when
+        // the profile holds the whole transition, which it does once the side's line is
+        // within a fraction of a pixel — hence the iterations; the peak alone is only known
+        // to within the spacing of the pixels it is interpolated from.
         let (mut mass, mut moment) = (0.0, 0.0);
-        for (j, &gj) in g.iter().enumerate().take(k + half + 1).skip(k - half) {
+        for (j, &gj) in g.iter().enumerate() {
             let w = gj.max(0.0);
             mass += w;
             moment += w * j as f64;
@@ -184,7 +216,9 @@ fn fit_side(
         // Gradient sample j lies between profile samples j and j + 1.
         let s = (moment / mass + 0.5 - f64::from(steps)) * STEP;
         points.push((p + normal * s, peak));
-        widths.push(contrast / peak);
+        if let Some(widths) = widths.as_deref_mut() {
+            widths.push(contrast / peak);
+        }
     }
     if points.len() < MIN_SAMPLES / 2 {
         return None;
@@ -285,9 +319,8 @@ mod tests {
                 hamming: 0,
             };
             let refined = refine_tag(&image, &tag).unwrap();
-            for k in 0..4 {
-                let e = (refined.corners[k][0] - truth[k][0])
-                    .hypot(refined.corners[k][1] - truth[k][1]);
+            for (k, (r, t)) in refined.corners.iter().zip(&truth).enumerate() {
+                let e = (r[0] - t[0]).hypot(r[1] - t[1]);
                 assert!(e < 0.05, "angle {angle}, corner {k}: {e} px");
             }
             assert!(refined.edge_width < 1.6, "{}", refined.edge_width);

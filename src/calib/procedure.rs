@@ -11,7 +11,7 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::board::{BoardView, ViewOptions, ViewRejected, luma, observe_board};
+use super::board::{BoardView, ViewOptions, ViewRejected, depth_scale_ratio, luma, observe_board};
 use super::corners::GrayImage;
 use super::hand_eye::{self, HandEyeError, Method, Station};
 use super::pnp::Intrinsics;
@@ -21,6 +21,10 @@ use crate::camera::Camera;
 use crate::cell::Cell;
 use crate::geometry::look_at;
 use crate::robot::{Arm, IkOptions, IkSolver};
+
+/// How far the board's distance by depth may be from its distance by PnP, as a fraction:
+/// depth noise at 0.6 m is under 1 %, a tag size misread by a millimetre is 3 %.
+pub const MAX_SCALE_ERROR: f64 = 0.03;
 
 /// How the views are chosen. Defaults: 15 views 0.35–0.6 m from the board, 15–40° off its
 /// normal, rolled up to ±30° about the optical axis — rotations about three axes, which AX =
@@ -76,6 +80,20 @@ pub enum RunError {
         /// Why the others were refused.
         reasons: String,
     },
+    /// The board is not the size the target file says.
+    #[error(
+        "the target file's tags are {file_mm:.1} mm, but depth puts the board {ratio:.3}× as far \
+         as its corners at that size do: measure a tag's black square on the print and set \
+         tag_size_m (≈ {measured_mm:.1} mm)"
+    )]
+    TargetSize {
+        /// The file's tag size, mm.
+        file_mm: f64,
+        /// Depth distance over PnP distance.
+        ratio: f64,
+        /// The tag size that would agree with depth, mm.
+        measured_mm: f64,
+    },
     /// The stations do not determine the hand-eye.
     #[error(transparent)]
     Stations(#[from] HandEyeError),
@@ -93,6 +111,9 @@ pub struct Capture {
     pub base_flange: Isometry3<f64>,
     /// The board in the image, or why the view was refused.
     pub view: Result<BoardView, ViewRejected>,
+    /// The board's distance by depth over its distance by PnP (see
+    /// [`super::board::depth_scale_ratio`]); `None` without the board or depth.
+    pub depth_ratio: Option<f64>,
 }
 
 /// A closed-form solution and how far it is from the refined one.
@@ -154,6 +175,17 @@ pub fn calibrate_hand_eye(
             Err(e) => format!("{}: {e}", view.name),
         });
         if let Ok(seen) = &capture.view {
+            // A board printed at another scale than the file says fits PnP as well, only at
+            // another distance: depth tells, before a whole run is spent on it.
+            if let Some(ratio) = capture.depth_ratio
+                && (ratio - 1.0).abs() > MAX_SCALE_ERROR
+            {
+                return Err(RunError::TargetSize {
+                    file_mm: grid.tag_size * 1000.0,
+                    ratio,
+                    measured_mm: grid.tag_size * ratio * 1000.0,
+                });
+            }
             world_target = Some(capture.base_flange * believed * seen.camera_target);
             break;
         }
@@ -271,7 +303,7 @@ fn candidate_view(
     let tilt = lerp(options.tilt_deg, ((i * 7) % 11) as f64 / 10.0).to_radians();
     let distance = lerp(options.distance, ((i * 3) % 5) as f64 / 4.0);
     let roll = options.roll_deg.to_radians()
-        * if i % 2 == 0 { 1.0 } else { -1.0 }
+        * if i.is_multiple_of(2) { 1.0 } else { -1.0 }
         * rng.random_range(0.3..1.0);
     // A frame on the board: z its normal, x any direction across it.
     let across = normal.cross(&Vector3::x()).try_normalize(1e-6)?;
@@ -323,11 +355,27 @@ fn move_and_capture(
         width: frame.intrinsics.width as usize,
         height: frame.intrinsics.height as usize,
     };
+    let view = observe_board(grid, &image, k, &options.view);
+    let (width, height) = (image.width, image.height);
+    let scale = frame.intrinsics.depth_scale / 1000.0;
+    let depth_at = |u: f64, v: f64| {
+        let (x, y) = (u.round(), v.round());
+        if x < 0.0 || y < 0.0 || x >= width as f64 || y >= height as f64 {
+            return None;
+        }
+        let raw = frame.depth[y as usize * width + x as usize];
+        (raw > 0).then(|| f64::from(raw) * scale)
+    };
+    let depth_ratio = view
+        .as_ref()
+        .ok()
+        .and_then(|v| depth_scale_ratio(v, depth_at));
     Ok(Capture {
         base_flange: cell
             .robot
             .link_pose(&cell.full_configuration(&measured), cell.flange),
         joints: measured,
-        view: observe_board(grid, &image, k, &options.view),
+        view,
+        depth_ratio,
     })
 }

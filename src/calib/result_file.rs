@@ -46,8 +46,8 @@ pub fn write_pose_file(
         rotation_wxyz: quat_wxyz(pose),
         provenance: Some(provenance),
     };
-    let body = toml::to_string(&file)
-        .map_err(|e| fail(path, std::io::Error::other(e.to_string())))?;
+    let body =
+        toml::to_string(&file).map_err(|e| fail(path, std::io::Error::other(e.to_string())))?;
     let kept = if path.exists() {
         let stem = path.file_stem().map_or_else(
             || "calibration".into(),

@@ -139,12 +139,20 @@ mod tests {
         let family = Tag36h11::new();
         assert_eq!(family.len(), 587);
         let cells = family.cells(0).unwrap();
-        for i in 0..TAG_CELLS {
-            assert!(!cells[0][i] && !cells[TAG_CELLS - 1][i] && !cells[i][0]);
-        }
-        for i in 1..TAG_CELLS - 1 {
-            assert!(cells[1][i] && cells[TAG_CELLS - 2][i] && cells[i][1] && cells[i][8]);
-        }
+        // The white ring, then the black one, all round.
+        let ring = |d: usize, black: bool| {
+            (d..TAG_CELLS - d).all(|i| {
+                [
+                    cells[d][i],
+                    cells[TAG_CELLS - 1 - d][i],
+                    cells[i][d],
+                    cells[i][TAG_CELLS - 1 - d],
+                ]
+                .iter()
+                .all(|&c| c == black)
+            })
+        };
+        assert!(ring(0, false) && ring(1, true));
         assert!(family.cells(587).is_none());
         assert_ne!(family.cells(1), family.cells(2));
     }

@@ -90,13 +90,13 @@ pub struct AprilGrid {
 }
 
 impl Default for AprilGrid {
-    /// 5 × 6 tags of 35 mm (a 25 × 22 cm board, A4 at 100 %): whole in the sim cell's camera
-    /// from 0.3 m, tags still 24 px wide from 0.9 m.
+    /// 4 × 6 tags of 32 mm (a 259 × 176 mm board: A4 landscape at 100 %): whole in the sim
+    /// cell's camera from 0.3 m, its tags still 22 px wide from 0.9 m.
     fn default() -> Self {
         AprilGrid {
-            rows: 5,
+            rows: 4,
             cols: 6,
-            tag_size: 0.035,
+            tag_size: 0.032,
             spacing_ratio: 0.3,
             first_id: 0,
         }
@@ -328,19 +328,18 @@ impl AprilGrid {
     }
 
     /// A one-page PDF of the board at its true size (vector squares, so any printer draws the
-    /// edges sharp), with a caption naming the geometry; the page is the board plus 15 mm.
+    /// edges sharp), with a caption naming the geometry: an A4 landscape page when the board
+    /// fits on one with 15 mm to spare, else the board plus 15 mm all round.
     pub fn pdf(&self, family: &Tag36h11) -> Vec<u8> {
         const PT_PER_M: f64 = 72.0 / 0.0254;
         const PAGE_MARGIN: f64 = 0.015;
+        const A4_LANDSCAPE: [f64; 2] = [0.297, 0.210];
         let (lo, hi) = self.bounds();
-        let page_w = (hi[0] - lo[0] + 2.0 * PAGE_MARGIN) * PT_PER_M;
-        let page_h = (hi[1] - lo[1] + 2.0 * PAGE_MARGIN) * PT_PER_M;
-        let to_page = |x: f64, y: f64| {
-            (
-                (x - lo[0] + PAGE_MARGIN) * PT_PER_M,
-                (y - lo[1] + PAGE_MARGIN) * PT_PER_M,
-            )
-        };
+        let page = [0, 1].map(|i| (hi[i] - lo[i] + 2.0 * PAGE_MARGIN).max(A4_LANDSCAPE[i]));
+        let (page_w, page_h) = (page[0] * PT_PER_M, page[1] * PT_PER_M);
+        // The board centred on the page.
+        let offset = [0, 1].map(|i| 0.5 * (page[i] - (hi[i] - lo[i])) - lo[i]);
+        let to_page = |x: f64, y: f64| ((x + offset[0]) * PT_PER_M, (y + offset[1]) * PT_PER_M);
         let mut content = String::from("0 g\n");
         for (x, y, side) in self.black_cells(family) {
             let (px, py) = to_page(x, y);
@@ -385,7 +384,7 @@ impl AprilGrid {
         let xref = out.len();
         let mut table = format!("xref\n0 {}\n0000000000 65535 f \n", objects.len() + 1);
         for o in offsets {
-            let _ = write!(table, "{o:010} 00000 n \n");
+            let _ = writeln!(table, "{o:010} 00000 n ");
         }
         let _ = write!(
             table,
@@ -483,7 +482,20 @@ mod tests {
         assert!(text[start..].starts_with("xref"));
         let first: usize = text[start..].lines().nth(3).unwrap()[..10].parse().unwrap();
         assert!(text[first..].starts_with("1 0 obj"));
-        let (lo, hi) = grid.bounds();
+        // The default board fits A4 landscape; a larger one gets a page of its own size.
+        assert!(text.contains(&format!(
+            "/MediaBox [0 0 {:.3} {:.3}]",
+            0.297 * 72.0 / 0.0254,
+            0.210 * 72.0 / 0.0254
+        )));
+        let big = AprilGrid {
+            rows: 6,
+            cols: 8,
+            tag_size: 0.05,
+            ..grid
+        };
+        let text = String::from_utf8(big.pdf(&Tag36h11::new())).unwrap();
+        let (lo, hi) = big.bounds();
         let width_pt = (hi[0] - lo[0] + 0.03) * 72.0 / 0.0254;
         assert!(text.contains(&format!("/MediaBox [0 0 {width_pt:.3}")));
     }

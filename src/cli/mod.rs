@@ -6,6 +6,7 @@ mod bench_cell_estimates;
 mod bench_daemon;
 mod bench_ipc;
 mod bench_pick;
+mod calib;
 mod client;
 mod dataset;
 mod demo;
@@ -48,6 +49,11 @@ enum Command {
         /// Print a JSON summary instead of text.
         #[arg(long)]
         json: bool,
+    },
+    /// Calibrating a cell: the target to print, the camera on the flange (hand-eye).
+    Calib {
+        #[command(subcommand)]
+        command: calib::CalibCommand,
     },
     /// Robot description, kinematics and planning.
     Robot {
@@ -125,6 +131,7 @@ pub fn run(cli: Cli) -> anyhow::Result<i32> {
             recordings,
             json,
         } => demo::run(&cell, recordings.as_deref(), json),
+        Command::Calib { command } => calib::run(command),
         Command::Robot { command } => robot::run(command),
         Command::Objects { command } => objects::run(command),
         Command::Sim { command } => sim::run(command),

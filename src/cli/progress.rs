@@ -23,6 +23,11 @@ pub fn worlds_bar(worlds: usize) -> ProgressBar {
     bar(worlds, "worlds")
 }
 
+/// The same over `views` calibration views.
+pub fn views_bar(views: usize) -> ProgressBar {
+    bar(views, "views")
+}
+
 fn bar(len: usize, unit: &str) -> ProgressBar {
     let bar = ProgressBar::new(len as u64);
     bar.set_style(

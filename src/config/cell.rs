@@ -578,7 +578,10 @@ fn sim_hardware(
         for (field, v) in [
             ("sim.calibration_error.hand_eye_mm", e.hand_eye_mm),
             ("sim.calibration_error.hand_eye_deg", e.hand_eye_deg),
-            ("sim.calibration_error.surface_height_mm", e.surface_height_mm),
+            (
+                "sim.calibration_error.surface_height_mm",
+                e.surface_height_mm,
+            ),
             ("sim.calibration_error.surface_tilt_deg", e.surface_tilt_deg),
         ] {
             if !(0.0..=100.0).contains(&c.finite(field, v)?) {

@@ -8,8 +8,8 @@ use crate::calib::tags::{TAG_BLACK_CELLS, Tag36h11};
 use crate::calib::target::AprilGrid;
 use crate::geometry::mesh::{Mesh, Texture};
 
-/// Texels per code cell of the board's texture: 4.4 mm cells of the default board at 0.3 m
-/// span 9 pixels, so 10 texels keep the texture at least as sharp as the image.
+/// Texels per code cell of the board's texture: the default board's 4 mm cells span 8 pixels
+/// at 0.3 m, so 10 texels keep the texture at least as sharp as the image.
 const TEXELS_PER_CELL: f64 = 10.0;
 /// The print's black and white as albedo (a matte laser print is neither 0 nor 1).
 const INK: u8 = 20;
@@ -55,11 +55,7 @@ pub fn board_mesh(grid: &AprilGrid) -> Mesh {
 
 /// `T_world_target` of a board lying face up on the surface at `T_world_surface`, its centre
 /// at the surface's centre turned by `yaw` (rad) about the surface normal.
-pub fn board_on_surface(
-    grid: &AprilGrid,
-    surface: &Isometry3<f64>,
-    yaw: f64,
-) -> Isometry3<f64> {
+pub fn board_on_surface(grid: &AprilGrid, surface: &Isometry3<f64>, yaw: f64) -> Isometry3<f64> {
     let centre = grid.centre();
     surface
         * Isometry3::new(

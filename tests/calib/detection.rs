@@ -3,7 +3,9 @@
 //! them, its pose by PnP, and the views a calibration must refuse, each with its reason.
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use physcell::calib::board::{BoardView, ViewOptions, ViewRejected, depth_scale_ratio, luma, observe_board};
+use physcell::calib::board::{
+    BoardView, ViewOptions, ViewRejected, depth_scale_ratio, luma, observe_board,
+};
 use physcell::calib::corners::GrayImage;
 use physcell::calib::pnp::{Intrinsics, project};
 use physcell::calib::target::AprilGrid;
@@ -25,7 +27,11 @@ fn real() -> Domain {
 /// normal towards azimuth `azimuth`, rolled by `roll` about its optical axis.
 fn view(grid: &AprilGrid, distance: f64, tilt: f64, azimuth: f64, roll: f64) -> Isometry3<f64> {
     let centre = grid.centre().coords;
-    let dir = Vector3::new(tilt.sin() * azimuth.cos(), tilt.sin() * azimuth.sin(), tilt.cos());
+    let dir = Vector3::new(
+        tilt.sin() * azimuth.cos(),
+        tilt.sin() * azimuth.sin(),
+        tilt.cos(),
+    );
     let eye = centre + dir * distance;
     let target_camera = look_at(eye, centre, Vector3::y()).unwrap()
         * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll);
@@ -47,13 +53,28 @@ fn capture(grid: &AprilGrid, camera_target: &Isometry3<f64>, seed: u64) -> (Vec<
     let lighting = Lighting {
         ambient: [0.45; 3],
         lights: vec![PointLight {
-            position_camera: [lamp.x as f32, lamp.y as f32, lamp.z as f32],
+            position_camera: [lamp.x, lamp.y, lamp.z],
             color: [1.0; 3],
             intensity: 0.6,
         }],
     };
+    // Colour integrated over each pixel's area, as a camera's sensor does (the renderer
+    // samples pixel centres): rendered at 4 × 4 samples a pixel and averaged. Depth and ids
+    // at the camera's own resolution.
+    let mut fine = k;
+    let f = SUPERSAMPLING as f64;
+    (fine.width, fine.height) = (k.width * SUPERSAMPLING, k.height * SUPERSAMPLING);
+    (fine.fx, fine.fy) = (k.fx * f, k.fy * f);
+    // Fine pixel j covers coarse coordinate (j − (f − 1)/2) / f.
+    (fine.cx, fine.cy) = (k.cx * f + (f - 1.0) / 2.0, k.cy * f + (f - 1.0) / 2.0);
     let mut renderer = Renderer::new();
-    renderer.render_rgb(&k, &instances, &lighting, None).unwrap();
+    renderer
+        .render_rgb(&fine, &instances, &lighting, None)
+        .unwrap();
+    let averaged = box_downsample(renderer.rgb().unwrap(), k.width as usize, k.height as usize);
+    renderer
+        .render_rgb(&k, &instances, &lighting, None)
+        .unwrap();
     let n = (k.width * k.height) as usize;
     let (mut raw, mut rgb) = (vec![0u16; n], vec![0u8; 3 * n]);
     apply_sensor_model(
@@ -62,52 +83,111 @@ fn capture(grid: &AprilGrid, camera_target: &Isometry3<f64>, seed: u64) -> (Vec<
         CleanImages {
             depth: renderer.depth(),
             instance: renderer.ids(),
-            rgb: renderer.rgb().unwrap(),
+            rgb: &averaged,
             object_of_instance: &[],
         },
         seed,
         &mut raw,
         &mut rgb,
     );
-    let depth = raw.iter().map(|&d| f64::from(d) * k.depth_scale / 1000.0).collect();
+    let depth = raw
+        .iter()
+        .map(|&d| f64::from(d) * k.depth_scale / 1000.0)
+        .collect();
     (luma(&rgb), depth)
+}
+
+/// Samples per pixel side of the supersampled colour.
+const SUPERSAMPLING: u32 = 4;
+
+/// The mean of each `SUPERSAMPLING²` block of a supersampled RGB8 image.
+fn box_downsample(fine: &[u8], width: usize, height: usize) -> Vec<u8> {
+    let s = SUPERSAMPLING as usize;
+    let mut out = vec![0u8; width * height * 3];
+    for y in 0..height {
+        for x in 0..width {
+            for c in 0..3 {
+                let mut sum = 0u32;
+                for dy in 0..s {
+                    for dx in 0..s {
+                        sum += u32::from(fine[((y * s + dy) * width * s + x * s + dx) * 3 + c]);
+                    }
+                }
+                out[(y * width + x) * 3 + c] = ((sum as f64) / (s * s) as f64).round() as u8;
+            }
+        }
+    }
+    out
 }
 
 fn intrinsics() -> Intrinsics {
     Intrinsics::from(&camera())
 }
 
-fn observe(grid: &AprilGrid, gray: &[u8]) -> Result<BoardView, ViewRejected> {
+fn observe(
+    grid: &AprilGrid,
+    gray: &[u8],
+    options: &ViewOptions,
+) -> Result<BoardView, ViewRejected> {
     let k = camera();
     let image = GrayImage {
         pixels: gray,
         width: k.width as usize,
         height: k.height as usize,
     };
-    observe_board(grid, &image, &intrinsics(), &ViewOptions::default())
+    observe_board(grid, &image, &intrinsics(), options)
 }
 
+/// Every view is measured; the figures asserted are over the views a calibration accepts.
+/// At 70° from 0.9 m a code cell is under a pixel across the tilt and most tags cannot be
+/// decoded: that view is refused as partial (checked below); its corners are printed.
 #[test]
 fn corners_within_a_third_of_a_pixel_from_30_to_70_degrees_and_03_to_09_m() {
     let grid = AprilGrid::default();
     let k = intrinsics();
+    let every_corner = ViewOptions {
+        min_tag_fraction: 0.0,
+        ..ViewOptions::default()
+    };
+    let mut refused = Vec::new();
     let mut worst: f64 = 0.0;
     let mut sum2 = 0.0;
     let mut count = 0;
     for (i, &tilt_deg) in [30.0f64, 45.0, 60.0, 70.0].iter().enumerate() {
         for (j, &distance) in [0.3, 0.6, 0.9].iter().enumerate() {
             let azimuth = 0.7 + 1.3 * (i * 3 + j) as f64;
-            let truth = view(&grid, distance, tilt_deg.to_radians(), azimuth, 0.4 * j as f64);
+            let truth = view(
+                &grid,
+                distance,
+                tilt_deg.to_radians(),
+                azimuth,
+                0.4 * j as f64,
+            );
             let (gray, _) = capture(&grid, &truth, (i * 3 + j) as u64);
-            let seen = observe(&grid, &gray)
+            let accepted = match observe(&grid, &gray, &ViewOptions::default()) {
+                Ok(_) => true,
+                Err(e) => {
+                    refused.push(format!("{tilt_deg}° at {distance} m: {e}"));
+                    false
+                }
+            };
+            let seen = observe(&grid, &gray, &every_corner)
                 .unwrap_or_else(|e| panic!("{tilt_deg}° at {distance} m: {e}"));
+            let mut view_worst: f64 = 0.0;
             for c in &seen.correspondences {
                 let p = project(&k, &(truth * c.target)).unwrap();
                 let e = (p - c.image).norm();
-                worst = worst.max(e);
-                sum2 += e * e;
-                count += 1;
+                view_worst = view_worst.max(e);
+                if accepted {
+                    worst = worst.max(e);
+                    sum2 += e * e;
+                    count += 1;
+                }
             }
+            eprintln!(
+                "{tilt_deg}° at {distance} m: {} tags, worst {view_worst:.3} px",
+                seen.tags.len()
+            );
             let d = seen.camera_target.inverse() * truth;
             assert!(
                 d.translation.vector.norm() < 0.002 && d.rotation.angle() < 0.3f64.to_radians(),
@@ -118,6 +198,125 @@ fn corners_within_a_third_of_a_pixel_from_30_to_70_degrees_and_03_to_09_m() {
         }
     }
     let rms = (sum2 / count as f64).sqrt();
-    eprintln!("{count} corners: rms {rms:.3} px, worst {worst:.3} px");
+    eprintln!(
+        "{count} corners of accepted views: rms {rms:.3} px, worst {worst:.3} px; refused: {refused:?}"
+    );
     assert!(worst <= 0.3, "worst corner {worst:.3} px (rms {rms:.3})");
+    assert!(rms <= 0.1, "rms {rms:.3} px");
+    // Only the views past what the camera resolves are refused, and as partial.
+    assert!(refused.len() <= 2, "{refused:?}");
+    assert!(
+        refused
+            .iter()
+            .all(|r| r.starts_with("70° at 0.9 m") && r.contains("partial")),
+        "{refused:?}"
+    );
+}
+
+/// A separable Gaussian blur of `sigma` pixels: a camera out of focus or shaken.
+fn blurred(gray: &[u8], width: usize, height: usize, sigma: f64) -> Vec<u8> {
+    let radius = (3.0 * sigma).ceil() as isize;
+    let kernel: Vec<f64> = (-radius..=radius)
+        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let total: f64 = kernel.iter().sum();
+    let pass = |src: &[f64], horizontal: bool| -> Vec<f64> {
+        let mut out = vec![0.0; src.len()];
+        for y in 0..height as isize {
+            for x in 0..width as isize {
+                let mut acc = 0.0;
+                for (k, w) in kernel.iter().enumerate() {
+                    let d = k as isize - radius;
+                    let (sx, sy) = if horizontal { (x + d, y) } else { (x, y + d) };
+                    let sx = sx.clamp(0, width as isize - 1) as usize;
+                    let sy = sy.clamp(0, height as isize - 1) as usize;
+                    acc += w * src[sy * width + sx];
+                }
+                out[y as usize * width + x as usize] = acc / total;
+            }
+        }
+        out
+    };
+    let src: Vec<f64> = gray.iter().map(|&g| f64::from(g)).collect();
+    pass(&pass(&src, true), false)
+        .iter()
+        .map(|&v| v.round() as u8)
+        .collect()
+}
+
+#[test]
+fn views_without_the_board_half_out_blurred_or_edge_on_are_refused_with_why() {
+    let grid = AprilGrid::default();
+    let k = camera();
+    let options = ViewOptions::default();
+
+    let refused = |gray: &[u8], options: &ViewOptions| match observe(&grid, gray, options) {
+        Ok(v) => panic!("accepted, {} tags", v.tags.len()),
+        Err(e) => e,
+    };
+    // The board a metre to the side: an image of the table alone.
+    let away = Isometry3::translation(1.0, 0.0, 0.0) * view(&grid, 0.5, 0.3, 1.0, 0.0);
+    let (gray, _) = capture(&grid, &away, 1);
+    let e = refused(&gray, &options);
+    assert!(
+        matches!(e, ViewRejected::NoBoard { other_tags: 0, .. }),
+        "{e}"
+    );
+    assert!(e.to_string().contains("no tag of the board"), "{e}");
+
+    // More than half the board out of the image: moved sideways by 25 cm at 0.4 m.
+    let shifted = Isometry3::translation(0.25, 0.0, 0.0) * view(&grid, 0.4, 0.3, 1.0, 0.0);
+    let (gray, _) = capture(&grid, &shifted, 2);
+    let e = refused(&gray, &options);
+    let ViewRejected::Partial { seen, outside, .. } = e else {
+        panic!("{e}");
+    };
+    assert!(seen < 12 && outside > 0, "{e}");
+    assert!(e.to_string().contains("outside the image"), "{e}");
+
+    // Out of focus.
+    let sharp = view(&grid, 0.5, 0.5, 2.0, 0.2);
+    let (gray, _) = capture(&grid, &sharp, 3);
+    assert!(observe(&grid, &gray, &options).is_ok());
+    let soft = blurred(&gray, k.width as usize, k.height as usize, 2.5);
+    let e = refused(&soft, &options);
+    assert!(matches!(e, ViewRejected::Blurred { .. }), "{e}");
+
+    // Edge-on: accepted at the test's 70°, refused under a stricter limit.
+    let oblique = view(&grid, 0.4, 70f64.to_radians(), 0.5, 0.0);
+    let (gray, _) = capture(&grid, &oblique, 4);
+    let strict = ViewOptions {
+        max_obliquity_deg: 60.0,
+        ..options
+    };
+    let e = refused(&gray, &strict);
+    assert!(
+        matches!(e, ViewRejected::TooOblique { angle_deg, .. } if angle_deg > 65.0),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_target_file_with_the_wrong_tag_size_disagrees_with_depth() {
+    let grid = AprilGrid::default();
+    let truth = view(&grid, 0.5, 0.5, 0.8, 0.3);
+    let (gray, depth) = capture(&grid, &truth, 5);
+    let k = camera();
+    let depth_at = |u: f64, v: f64| {
+        let (x, y) = (u.round() as usize, v.round() as usize);
+        let d = depth[y * k.width as usize + x];
+        (d > 0.0).then_some(d)
+    };
+    let right = observe(&grid, &gray, &ViewOptions::default()).unwrap();
+    let ratio = depth_scale_ratio(&right, depth_at).unwrap();
+    assert!((ratio - 1.0).abs() < 0.01, "{ratio}");
+    // The same print read with a file that says its tags are 20 % smaller: PnP puts the
+    // board 20 % nearer than depth does.
+    let wrong = AprilGrid {
+        tag_size: grid.tag_size * 0.8,
+        ..grid
+    };
+    let seen = observe(&wrong, &gray, &ViewOptions::default()).unwrap();
+    let ratio = depth_scale_ratio(&seen, depth_at).unwrap();
+    assert!((ratio - 1.25).abs() < 0.02, "{ratio}");
 }

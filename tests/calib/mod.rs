@@ -2,3 +2,4 @@
 //! renderer's truth, and the views a calibration refuses.
 
 mod detection;
+mod hand_eye;

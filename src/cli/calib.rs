@@ -1,0 +1,335 @@
+//! `physcell calib`: the calibration target to print, and the hand-eye calibration of a cell.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::{Args, Subcommand};
+use serde_json::{Value, json};
+
+use physcell::assembly::calibration::{PoseError, SimHandEye, sim_hand_eye};
+use physcell::calib::procedure::HandEyeOptions;
+use physcell::calib::result_file::write_pose_file;
+use physcell::calib::tags::Tag36h11;
+use physcell::calib::target::AprilGrid;
+use physcell::cell::Cell;
+use physcell::geometry::mesh::Texture;
+use physcell::geometry::mesh_io::{encode_png, write_atomically};
+use physcell::geometry::quat_wxyz;
+
+#[derive(Debug, Subcommand)]
+pub enum CalibCommand {
+    /// Write the calibration target to print (PDF at true size, or PNG at `--dpi`) and its
+    /// geometry file beside it (`<stem>.toml`, what `--target` reads).
+    Target(TargetArgs),
+    /// Calibrate the camera on the flange: views of the target from well-spread directions,
+    /// AX = XB by two methods, refined by reprojection error; written with its provenance.
+    HandEye(HandEyeArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct TargetArgs {
+    /// The print: `.pdf` (vector, true size) or `.png`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Rows of tags.
+    #[arg(long, default_value_t = AprilGrid::default().rows)]
+    rows: usize,
+    /// Tags per row.
+    #[arg(long, default_value_t = AprilGrid::default().cols)]
+    cols: usize,
+    /// Side of a tag's black square, m.
+    #[arg(long, default_value_t = AprilGrid::default().tag_size)]
+    tag_size: f64,
+    /// Gap between tags as a fraction of the tag size.
+    #[arg(long, default_value_t = AprilGrid::default().spacing_ratio)]
+    spacing: f64,
+    /// The first tag id.
+    #[arg(long, default_value_t = 0)]
+    first_id: usize,
+    /// Resolution of a PNG, dots per inch.
+    #[arg(long, default_value_t = 300.0)]
+    dpi: f64,
+}
+
+#[derive(Debug, Args)]
+pub struct HandEyeArgs {
+    /// Cell description.
+    #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
+    cell: PathBuf,
+    /// Views to capture.
+    #[arg(long, default_value_t = 15)]
+    poses: usize,
+    /// The target's geometry file (`calib target` writes one); default: the built-in board.
+    #[arg(long)]
+    target: Option<PathBuf>,
+    /// Where the result goes (an existing file is kept beside it, time-stamped); without it
+    /// nothing is written.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Seeds the views and the simulated camera's noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// How the board lies on the simulated surface: turned by this much, degrees.
+    #[arg(long, default_value_t = 0.0)]
+    board_yaw: f64,
+    /// The board the simulated world holds, if not the one `--target` describes (a way to
+    /// see what a wrong target file does).
+    #[arg(long)]
+    sim_board: Option<PathBuf>,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(command: CalibCommand) -> anyhow::Result<i32> {
+    match command {
+        CalibCommand::Target(args) => target(&args),
+        CalibCommand::HandEye(args) => hand_eye(&args),
+    }
+}
+
+fn target(args: &TargetArgs) -> anyhow::Result<i32> {
+    let grid = AprilGrid {
+        rows: args.rows,
+        cols: args.cols,
+        tag_size: args.tag_size,
+        spacing_ratio: args.spacing,
+        first_id: args.first_id,
+    }
+    .validated("the command line")?;
+    let family = Tag36h11::new();
+    let extension = args
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let print = match extension.as_deref() {
+        Some("pdf") => grid.pdf(&family),
+        Some("png") => {
+            if !(args.dpi.is_finite() && (30.0..=2400.0).contains(&args.dpi)) {
+                bail!("--dpi {}: must be 30 to 2400", args.dpi);
+            }
+            let (width, height, grey) = grid.raster(&family, args.dpi / 0.0254);
+            encode_png(&Texture {
+                width: width as u32,
+                height: height as u32,
+                rgb: grey.iter().flat_map(|&g| [g; 3]).collect(),
+            })?
+        }
+        _ => bail!(
+            "--out {}: the print is a .pdf or a .png",
+            args.out.display()
+        ),
+    };
+    let geometry = args.out.with_extension("toml");
+    write_atomically(&args.out, |w| w.write_all(&print))
+        .with_context(|| args.out.display().to_string())?;
+    write_atomically(&geometry, |w| w.write_all(grid.to_toml().as_bytes()))
+        .with_context(|| geometry.display().to_string())?;
+    let (lo, hi) = grid.bounds();
+    println!(
+        "{}: {}×{} tag36h11 tags of {:.1} mm (ids {}–{}), board {:.0} × {:.0} mm; geometry in {}",
+        args.out.display(),
+        grid.rows,
+        grid.cols,
+        grid.tag_size * 1000.0,
+        grid.ids().start,
+        grid.ids().end - 1,
+        (hi[0] - lo[0]) * 1000.0,
+        (hi[1] - lo[1]) * 1000.0,
+        geometry.display()
+    );
+    Ok(0)
+}
+
+fn hand_eye(args: &HandEyeArgs) -> anyhow::Result<i32> {
+    let cell = Cell::load(&args.cell)?;
+    if cell.config.daemon.backend != "sim" {
+        bail!(
+            "{}: calibrating runs on the simulated cell only in this build ([daemon] backend = {:?})",
+            args.cell.display(),
+            cell.config.daemon.backend
+        );
+    }
+    let load = |path: &Option<PathBuf>| match path {
+        Some(path) => AprilGrid::load(path),
+        None => Ok(AprilGrid::default()),
+    };
+    let grid = load(&args.target)?;
+    let printed = match &args.sim_board {
+        Some(_) => load(&args.sim_board)?,
+        None => grid,
+    };
+    if args.poses < 3 {
+        bail!(
+            "--poses {}: at least 3 views are needed (two motions)",
+            args.poses
+        );
+    }
+    let options = HandEyeOptions {
+        poses: args.poses,
+        seed: args.seed,
+        ..HandEyeOptions::default()
+    };
+    let bar = super::progress::views_bar(args.poses);
+    let result = sim_hand_eye(
+        &cell,
+        &grid,
+        &printed,
+        args.board_yaw.to_radians(),
+        &options,
+        args.seed,
+        |done, _| bar.set_position(done as u64),
+    )?;
+    bar.finish_and_clear();
+    let report = report(&result);
+    let kept = match &args.out {
+        Some(out) => write_result(out, &result, &args.cell)?,
+        None => None,
+    };
+    if args.json {
+        let mut report = report;
+        report["written"] = json!(args.out);
+        report["previous_kept_as"] = json!(kept);
+        println!("{report}");
+    } else {
+        print_report(&result);
+        if let Some(out) = &args.out {
+            println!("written: {}", out.display());
+        }
+        if let Some(old) = kept {
+            println!("previous file kept as {}", old.display());
+        }
+    }
+    Ok(0)
+}
+
+fn error_json(e: &PoseError) -> Value {
+    json!({"mm": e.translation * 1000.0, "deg": e.rotation.to_degrees()})
+}
+
+fn report(result: &SimHandEye) -> Value {
+    let run = &result.run;
+    let accepted = run.accepted();
+    let views: Vec<Value> = run
+        .captures
+        .iter()
+        .enumerate()
+        .map(|(i, c)| match &c.view {
+            Ok(v) => {
+                let k = accepted.iter().position(|&a| a == i).expect("accepted");
+                json!({"accepted": true, "tags": v.tags.len(), "pnp_rms_px": v.rms_px,
+                       "refined_rms_px": run.refined.view_rms_px[k],
+                       "obliquity_deg": v.obliquity_deg, "edge_width_px": v.edge_width_px})
+            }
+            Err(e) => json!({"accepted": false, "reason": e.to_string()}),
+        })
+        .collect();
+    let x = &run.refined.flange_camera;
+    let t = x.translation.vector;
+    json!({
+        "flange_camera": {"translation": [t.x, t.y, t.z], "rotation_wxyz": quat_wxyz(x)},
+        "rms_px": run.refined.rms_px,
+        "iterations": run.refined.iterations,
+        "spread": {"mm": run.refined.spread.translation_m * 1000.0,
+                   "deg": run.refined.spread.rotation_rad.to_degrees()},
+        "closed_forms": run.closed_forms.iter().map(|c| json!({
+            "method": c.method.name(),
+            "to_refined": {"mm": c.to_refined.0 * 1000.0, "deg": c.to_refined.1.to_degrees()},
+        })).collect::<Vec<_>>(),
+        "views": views,
+        "accepted_views": accepted.len(),
+        "truth": {
+            "before": error_json(&result.before),
+            "after": error_json(&result.after),
+            "target_after": error_json(&result.target_error),
+        },
+    })
+}
+
+fn print_report(result: &SimHandEye) {
+    let run = &result.run;
+    let accepted = run.accepted();
+    println!(
+        "{} views accepted of {} tried",
+        accepted.len(),
+        run.captures.len()
+    );
+    for (i, c) in run.captures.iter().enumerate() {
+        match &c.view {
+            Ok(v) => {
+                let k = accepted.iter().position(|&a| a == i).expect("accepted");
+                println!(
+                    "  view {i:2}: {:2} tags, {:4.1}° oblique, residual {:.3} px",
+                    v.tags.len(),
+                    v.obliquity_deg,
+                    run.refined.view_rms_px[k]
+                );
+            }
+            Err(e) => println!("  view {i:2}: refused: {e}"),
+        }
+    }
+    for c in &run.closed_forms {
+        println!(
+            "  {:12} {:.2} mm, {:.3}° from the refined result",
+            c.method.name(),
+            c.to_refined.0 * 1000.0,
+            c.to_refined.1.to_degrees()
+        );
+    }
+    println!(
+        "refined: rms {:.3} px, spread (1σ) {:.3} mm, {:.4}°",
+        run.refined.rms_px,
+        run.refined.spread.translation_m * 1000.0,
+        run.refined.spread.rotation_rad.to_degrees()
+    );
+    println!(
+        "against the simulator's truth: the cell's file was {:.2} mm, {:.3}° off; the result is {:.3} mm, {:.4}° off",
+        result.before.translation * 1000.0,
+        result.before.rotation.to_degrees(),
+        result.after.translation * 1000.0,
+        result.after.rotation.to_degrees()
+    );
+}
+
+fn write_result(out: &Path, result: &SimHandEye, cell: &Path) -> anyhow::Result<Option<PathBuf>> {
+    let run = &result.run;
+    let mut provenance = toml::Table::new();
+    let mut put = |k: &str, v: toml::Value| {
+        provenance.insert(k.into(), v);
+    };
+    put("command", "physcell calib hand-eye".into());
+    put("cell", cell.display().to_string().into());
+    put(
+        "method",
+        "joint reprojection refinement from park-martin".into(),
+    );
+    put("views", (run.refined.view_rms_px.len() as i64).into());
+    put("rms_px", run.refined.rms_px.into());
+    put(
+        "view_rms_px",
+        toml::Value::Array(run.refined.view_rms_px.iter().map(|&v| v.into()).collect()),
+    );
+    put(
+        "spread_mm",
+        (run.refined.spread.translation_m * 1000.0).into(),
+    );
+    put(
+        "spread_deg",
+        run.refined.spread.rotation_rad.to_degrees().into(),
+    );
+    for c in &run.closed_forms {
+        put(
+            &format!("{}_to_refined_mm", c.method.name().replace('-', "_")),
+            (c.to_refined.0 * 1000.0).into(),
+        );
+    }
+    let comment = "Hand-eye calibration: T_flange_camera, the camera optical frame (x right, y down,\n\
+                   z forward) in the tool flange frame. Written by `physcell calib hand-eye`.";
+    Ok(write_pose_file(
+        out,
+        &run.refined.flange_camera,
+        provenance,
+        comment,
+    )?)
+}

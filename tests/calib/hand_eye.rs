@@ -1,0 +1,155 @@
+//! `physcell calib hand-eye` on a simulated cell whose camera sits 20 mm and 3° from where its
+//! calibration file says (`[sim] calibration_error`): 15 views through the `real` sensor
+//! domain recover the camera's true mount, the result is written atomically with its
+//! provenance and the old file kept; a target file of the wrong size is refused before
+//! anything is written.
+
+use std::path::{Path, PathBuf};
+
+use crate::common::{physcell, repo, test_cell};
+use physcell::config::load_pose_file;
+
+/// A copy of the built-in cell with its own calibration folder (a copy of the shipped one),
+/// its simulated hardware placed by the shipped folder and moved by `error`.
+fn miscalibrated_cell(tag: &str, error: &str) -> (crate::common::TestCell, PathBuf) {
+    let cell = test_cell(tag, None);
+    let dir = cell.path.parent().unwrap().to_path_buf();
+    let calibration = dir.join("calib");
+    std::fs::create_dir_all(&calibration).unwrap();
+    for file in ["camera.toml", "hand_eye.toml", "surface.toml"] {
+        std::fs::copy(
+            repo().join("calib/sim-cell").join(file),
+            calibration.join(file),
+        )
+        .unwrap();
+    }
+    let mut table: toml::Table =
+        toml::from_str(&std::fs::read_to_string(&cell.path).unwrap()).unwrap();
+    table.insert(
+        "calibration".into(),
+        calibration.display().to_string().into(),
+    );
+    let sim = table["sim"].as_table_mut().unwrap();
+    sim.insert(
+        "hardware_calibration".into(),
+        repo().join("calib/sim-cell").display().to_string().into(),
+    );
+    sim.insert(
+        "calibration_error".into(),
+        toml::Value::Table(toml::from_str(error).unwrap()),
+    );
+    std::fs::write(&cell.path, toml::to_string(&table).unwrap()).unwrap();
+    (cell, calibration)
+}
+
+fn arg(p: &Path) -> String {
+    p.display().to_string()
+}
+
+#[test]
+fn a_camera_moved_20_mm_and_3_degrees_on_its_mount_is_found_within_a_millimetre_and_a_tenth_of_a_degree()
+ {
+    let (cell, calibration) = miscalibrated_cell(
+        "calib-he",
+        "hand_eye_mm = 20.0\nhand_eye_deg = 3.0\nseed = 11",
+    );
+    let out = calibration.join("hand_eye.toml");
+    let before = std::fs::read_to_string(&out).unwrap();
+    let (code, stdout, stderr) = physcell(&[
+        "calib",
+        "hand-eye",
+        "--cell",
+        &arg(&cell.path),
+        "--poses",
+        "15",
+        "--out",
+        &arg(&out),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let report: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let truth = &report["truth"];
+    assert!(
+        (truth["before"]["mm"].as_f64().unwrap() - 20.0).abs() < 1e-6,
+        "{truth}"
+    );
+    assert!(
+        (truth["before"]["deg"].as_f64().unwrap() - 3.0).abs() < 1e-6,
+        "{truth}"
+    );
+    assert!(truth["after"]["mm"].as_f64().unwrap() <= 1.0, "{truth}");
+    assert!(truth["after"]["deg"].as_f64().unwrap() <= 0.1, "{truth}");
+    assert_eq!(report["accepted_views"], 15, "{report}");
+    // Both closed forms agree with the refined result to within the targets too.
+    for c in report["closed_forms"].as_array().unwrap() {
+        assert!(c["to_refined"]["mm"].as_f64().unwrap() < 1.0, "{c}");
+    }
+    assert!(report["spread"]["mm"].as_f64().unwrap() > 0.0);
+
+    // The file the cell loads is the result, with its provenance; the old one is kept.
+    let written = load_pose_file(&out).unwrap();
+    let x = &report["flange_camera"]["translation"];
+    assert!((written.translation.vector.x - x[0].as_f64().unwrap()).abs() < 1e-12);
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        text.contains("[provenance]") && text.contains("view_rms_px"),
+        "{text}"
+    );
+    let kept = PathBuf::from(report["previous_kept_as"].as_str().unwrap());
+    assert_eq!(std::fs::read_to_string(kept).unwrap(), before);
+    physcell::cell::Cell::load(&cell.path).unwrap();
+}
+
+#[test]
+fn a_target_file_of_the_wrong_size_is_refused_and_the_calibration_left_alone() {
+    let (cell, calibration) = miscalibrated_cell("calib-size", "hand_eye_mm = 5.0\nseed = 3");
+    let out = calibration.join("hand_eye.toml");
+    let before = std::fs::read(&out).unwrap();
+    // The built-in board on the table, described by a file that says its tags are 25 mm,
+    // not 32.
+    let printed = calibration.join("printed.toml");
+    std::fs::write(
+        &printed,
+        physcell::calib::target::AprilGrid::default().to_toml(),
+    )
+    .unwrap();
+    let target = calibration.join("target.toml");
+    let grid = physcell::calib::target::AprilGrid {
+        tag_size: 0.025,
+        ..Default::default()
+    };
+    std::fs::write(&target, grid.to_toml()).unwrap();
+    let (code, _, stderr) = physcell(&[
+        "calib",
+        "hand-eye",
+        "--cell",
+        &arg(&cell.path),
+        "--target",
+        &arg(&target),
+        "--sim-board",
+        &arg(&printed),
+        "--out",
+        &arg(&out),
+    ]);
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("tag_size_m") && stderr.contains("25.0 mm"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read(&out).unwrap(), before);
+    // The three calibration files and the two boards': nothing else written.
+    assert_eq!(std::fs::read_dir(&calibration).unwrap().count(), 5);
+
+    // A target file that is not one: named.
+    std::fs::write(&target, "kind = \"aprilgrid\"\nrows = 0\n").unwrap();
+    let (code, _, stderr) = physcell(&[
+        "calib",
+        "hand-eye",
+        "--cell",
+        &arg(&cell.path),
+        "--target",
+        &arg(&target),
+    ]);
+    assert_ne!(code, 0);
+    assert!(stderr.contains("target.toml"), "{stderr}");
+}
