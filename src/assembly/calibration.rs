@@ -1,14 +1,17 @@
-//! Calibrating the simulated cell: the board laid on the simulated surface, the simulated arm
-//! and camera driven through the same run a real cell gets ([`crate::calib::procedure`]),
-//! and the result compared with the simulator's truth — the camera's real mount and the
-//! board's real pose, which `[sim] calibration_error` moves away from the cell's files.
+//! Calibrating the simulated cell: the board laid on the simulated surface (or the surface
+//! left empty), the simulated arm and camera driven through the same runs a real cell gets
+//! (hand-eye, surface, check: [`crate::calib`]), and the results compared with the
+//! simulator's truth — the camera's real mount, the surface's and the board's real poses,
+//! which `[sim] calibration_error` moves away from the cell's files.
 
 use std::sync::Arc;
 
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Vector3};
 
 use super::{JobError, at};
+use crate::calib::check::{CheckRun, check_calibration};
 use crate::calib::procedure::{HandEyeOptions, HandEyeRun, calibrate_hand_eye};
+use crate::calib::surface::{SurfaceOptions, SurfaceRun, measure_surface};
 use crate::calib::target::AprilGrid;
 use crate::cell::Cell;
 use crate::sim::SimCell;
@@ -52,6 +55,101 @@ pub struct SimHandEye {
     pub target_error: PoseError,
 }
 
+/// The simulated cell with nothing on its surface but, when given, a board lying at its
+/// centre turned by `yaw`; with the board's true `T_world_target`.
+fn start_with_board(
+    cell: &Cell,
+    board: Option<(&AprilGrid, f64)>,
+    seed: u64,
+) -> Result<(SimBackend, Option<Isometry3<f64>>), JobError> {
+    let backend = SimBackend::start(cell, 0, seed).map_err(at("the simulated cell"))?;
+    let Some((grid, yaw)) = board else {
+        return Ok((backend, None));
+    };
+    let pose = board_on_surface(grid, &cell.hardware().config.surface_pose, yaw);
+    backend
+        .scene
+        .write()
+        .unwrap_or_else(|e| e.into_inner())
+        .supports
+        .push((Arc::new(board_mesh(grid)), pose));
+    Ok((backend, Some(pose)))
+}
+
+/// Measures `cell`'s resting surface from `views` on its simulated hardware (an empty
+/// surface); with the result's error against the simulated surface, before and after.
+///
+/// # Errors
+/// The simulated cell does not start, or the measurement fails.
+pub fn sim_surface(
+    cell: &Cell,
+    views: &[String],
+    options: &SurfaceOptions,
+    seed: u64,
+) -> Result<SimSurface, JobError> {
+    let (backend, _) = start_with_board(cell, None, seed)?;
+    let mut camera = backend.camera(cell.config.daemon.frame_rate_hz, seed);
+    let run = measure_surface(cell, backend.arm.as_ref(), camera.as_mut(), views, options)
+        .map_err(at("surface calibration"))?;
+    let truth = cell.hardware().config.surface_pose;
+    Ok(SimSurface {
+        before: SurfaceError::between(&cell.config.surface_pose, &truth),
+        after: SurfaceError::between(&run.surface_pose, &truth),
+        run,
+    })
+}
+
+/// How far a surface pose is from the truth where it matters: height along the true normal
+/// at the true centre, and tilt.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SurfaceError {
+    /// Height, m.
+    pub height: f64,
+    /// Tilt, rad.
+    pub tilt: f64,
+}
+
+impl SurfaceError {
+    /// The error of `estimate` against `truth`.
+    pub fn between(estimate: &Isometry3<f64>, truth: &Isometry3<f64>) -> Self {
+        let n = estimate.rotation * Vector3::z();
+        let t = truth.rotation * Vector3::z();
+        // The estimate's plane at the true centre.
+        let gap = n.dot(&(truth.translation.vector - estimate.translation.vector));
+        SurfaceError {
+            height: gap.abs(),
+            tilt: n.angle(&t),
+        }
+    }
+}
+
+/// A surface measurement of the simulated cell with its truth.
+#[derive(Debug, Clone)]
+pub struct SimSurface {
+    /// The run.
+    pub run: SurfaceRun,
+    /// The cell's surface file against the simulated surface.
+    pub before: SurfaceError,
+    /// The result against it.
+    pub after: SurfaceError,
+}
+
+/// Checks `cell`'s calibration from `views` with `grid`'s board on its simulated surface.
+///
+/// # Errors
+/// The simulated cell does not start, or the check fails.
+pub fn sim_check(
+    cell: &Cell,
+    grid: &AprilGrid,
+    views: &[String],
+    seed: u64,
+) -> Result<CheckRun, JobError> {
+    let (backend, _) = start_with_board(cell, Some((grid, 0.0)), seed)?;
+    let mut camera = backend.camera(cell.config.daemon.frame_rate_hz, seed);
+    check_calibration(cell, backend.arm.as_ref(), camera.as_mut(), grid, views)
+        .map_err(at("calibration check"))
+}
+
 /// Calibrates `cell`'s hand-eye on its simulated hardware: an empty surface with the board
 /// `printed` lying at its centre turned by `yaw` (rad), described to the calibration by
 /// `grid` (the target file: the same board, unless a test hands it a wrong one); camera noise
@@ -68,15 +166,9 @@ pub fn sim_hand_eye(
     seed: u64,
     progress: impl FnMut(usize, usize),
 ) -> Result<SimHandEye, JobError> {
-    let backend = SimBackend::start(cell, 0, seed).map_err(at("the simulated cell"))?;
+    let (backend, true_target) = start_with_board(cell, Some((printed, yaw)), seed)?;
     let hardware = cell.hardware();
-    let true_target = board_on_surface(printed, &hardware.config.surface_pose, yaw);
-    backend
-        .scene
-        .write()
-        .unwrap_or_else(|e| e.into_inner())
-        .supports
-        .push((Arc::new(board_mesh(printed)), true_target));
+    let true_target = true_target.expect("a board was laid");
     let mut camera = backend.camera(cell.config.daemon.frame_rate_hz, seed);
     let run = calibrate_hand_eye(
         cell,

@@ -9,13 +9,21 @@
 //! | a planar target's pose | [`pnp::planar_pose`] | homography, then Levenberg–Marquardt |
 //! | AX = XB | [`hand_eye::solve`] | `T_flange_camera`, two closed forms |
 //! | hand-eye and target together | [`refine::refine`] | both by reprojection error, with their spread |
+//! | a calibration run on a cell | [`procedure::calibrate_hand_eye`] | views planned, captured, solved |
+//! | a plane in depth | [`plane::fit_plane`] | RANSAC, then least squares on the inliers |
+//! | the resting surface | [`surface::measure_surface`] | `T_world_surface` from views that agree |
+//! | has the cell drifted? | [`check::check_calibration`] | how far apart views put the board's corners |
+//! | writing a result | [`result_file::write_pose_file`] | atomically, with provenance, the old file kept |
 
 pub mod board;
+pub mod check;
 pub mod corners;
 pub mod hand_eye;
+pub mod plane;
 pub mod pnp;
 pub mod procedure;
 pub mod refine;
 pub mod result_file;
+pub mod surface;
 pub mod tags;
 pub mod target;

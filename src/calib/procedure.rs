@@ -320,7 +320,7 @@ fn candidate_view(
 }
 
 /// Moves the arm to `joints` (collision-checked, jerk-limited) and waits for it to rest.
-fn move_to(cell: &Cell, arm: &dyn Arm, joints: &[f64]) -> Result<(), RunError> {
+pub(super) fn move_to(cell: &Cell, arm: &dyn Arm, joints: &[f64]) -> Result<(), RunError> {
     let here = arm.state().positions().to_vec();
     let mut planner = cell.planner();
     let trajectory = cell
@@ -335,7 +335,7 @@ fn move_to(cell: &Cell, arm: &dyn Arm, joints: &[f64]) -> Result<(), RunError> {
 }
 
 /// Moves to `joints`, captures a frame and looks for the board in it.
-fn move_and_capture(
+pub(super) fn move_and_capture(
     cell: &Cell,
     arm: &dyn Arm,
     camera: &mut dyn Camera,

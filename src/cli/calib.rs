@@ -1,4 +1,5 @@
-//! `physcell calib`: the calibration target to print, and the hand-eye calibration of a cell.
+//! `physcell calib`: the calibration target to print, and a cell's hand-eye, resting surface
+//! and drift check.
 
 use std::path::{Path, PathBuf};
 
@@ -6,9 +7,12 @@ use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
 use serde_json::{Value, json};
 
-use physcell::assembly::calibration::{PoseError, SimHandEye, sim_hand_eye};
+use physcell::assembly::calibration::{
+    PoseError, SimHandEye, sim_check, sim_hand_eye, sim_surface,
+};
 use physcell::calib::procedure::HandEyeOptions;
 use physcell::calib::result_file::write_pose_file;
+use physcell::calib::surface::SurfaceOptions;
 use physcell::calib::tags::Tag36h11;
 use physcell::calib::target::AprilGrid;
 use physcell::cell::Cell;
@@ -24,6 +28,50 @@ pub enum CalibCommand {
     /// Calibrate the camera on the flange: views of the target from well-spread directions,
     /// AX = XB by two methods, refined by reprojection error; written with its provenance.
     HandEye(HandEyeArgs),
+    /// Measure the resting surface from depth (RANSAC, then least squares) at the cell's
+    /// views, which must agree; written as `surface.toml` with its provenance.
+    Surface(SurfaceArgs),
+    /// Has the cell drifted? The target seen from a few views with the current calibration:
+    /// how far apart the views put its corners, mm.
+    Check(CheckArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct SurfaceArgs {
+    /// Cell description.
+    #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
+    cell: PathBuf,
+    /// Views to measure from (repeat; default: every view of the cell).
+    #[arg(long)]
+    view: Vec<String>,
+    /// Where the result goes (an existing file is kept beside it, time-stamped).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Seeds the simulated camera's noise and the plane search.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
+pub struct CheckArgs {
+    /// Cell description.
+    #[arg(long, env = "PHYSCELL_CELL", default_value = "sim/cell.toml")]
+    cell: PathBuf,
+    /// The target's geometry file; default: the built-in board.
+    #[arg(long)]
+    target: Option<PathBuf>,
+    /// Views to check from (repeat; default: every view of the cell).
+    #[arg(long)]
+    view: Vec<String>,
+    /// Seeds the simulated camera's noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -85,7 +133,156 @@ pub fn run(command: CalibCommand) -> anyhow::Result<i32> {
     match command {
         CalibCommand::Target(args) => target(&args),
         CalibCommand::HandEye(args) => hand_eye(&args),
+        CalibCommand::Surface(args) => surface(&args),
+        CalibCommand::Check(args) => check(&args),
     }
+}
+
+/// The cell, refused unless it runs on the simulator (the only backend this build has).
+fn sim_cell(path: &Path) -> anyhow::Result<Cell> {
+    let cell = Cell::load(path)?;
+    if cell.config.daemon.backend != "sim" {
+        bail!(
+            "{}: calibrating runs on the simulated cell only in this build ([daemon] backend = {:?})",
+            path.display(),
+            cell.config.daemon.backend
+        );
+    }
+    Ok(cell)
+}
+
+fn surface(args: &SurfaceArgs) -> anyhow::Result<i32> {
+    let cell = sim_cell(&args.cell)?;
+    let mut options = SurfaceOptions::default();
+    options.plane.seed = args.seed;
+    let result = sim_surface(&cell, &args.view, &options, args.seed)?;
+    let run = &result.run;
+    let kept = match &args.out {
+        Some(out) => {
+            let mut provenance = toml::Table::new();
+            provenance.insert("command".into(), "physcell calib surface".into());
+            provenance.insert("cell".into(), args.cell.display().to_string().into());
+            provenance.insert(
+                "views".into(),
+                toml::Value::Array(run.views.iter().map(|v| v.name.clone().into()).collect()),
+            );
+            provenance.insert(
+                "view_offsets_mm".into(),
+                toml::Value::Array(
+                    run.views
+                        .iter()
+                        .map(|v| (v.offset_from_combined * 1000.0).into())
+                        .collect(),
+                ),
+            );
+            provenance.insert(
+                "inlier_rms_mm".into(),
+                toml::Value::Array(run.views.iter().map(|v| (v.rms * 1000.0).into()).collect()),
+            );
+            let comment = "Resting surface: T_world_surface, its top centre (z up, out of the surface).\n\
+                           Written by `physcell calib surface`.";
+            write_pose_file(out, &run.surface_pose, provenance, comment)?
+        }
+        None => None,
+    };
+    let views: Vec<Value> = run
+        .views
+        .iter()
+        .map(|v| {
+            json!({"view": v.name, "inliers": v.inliers, "rms_mm": v.rms * 1000.0,
+                   "offset_mm": v.offset_from_combined * 1000.0,
+                   "tilt_deg": v.tilt_from_combined.to_degrees()})
+        })
+        .collect();
+    if args.json {
+        let t = run.surface_pose.translation.vector;
+        println!(
+            "{}",
+            json!({
+                "surface": {"translation": [t.x, t.y, t.z], "rotation_wxyz": quat_wxyz(&run.surface_pose)},
+                "height_change_mm": run.height_change * 1000.0,
+                "tilt_change_deg": run.tilt_change.to_degrees(),
+                "views": views,
+                "truth": {
+                    "before": {"mm": result.before.height * 1000.0, "deg": result.before.tilt.to_degrees()},
+                    "after": {"mm": result.after.height * 1000.0, "deg": result.after.tilt.to_degrees()},
+                },
+                "written": args.out,
+                "previous_kept_as": kept,
+            })
+        );
+    } else {
+        for v in &run.views {
+            println!(
+                "  {:8} {:6} points, rms {:.2} mm, {:+.3} mm and {:.4}° from the combined plane",
+                v.name,
+                v.inliers,
+                v.rms * 1000.0,
+                v.offset_from_combined * 1000.0,
+                v.tilt_from_combined.to_degrees()
+            );
+        }
+        println!(
+            "surface moved {:+.2} mm along its normal, tilted {:.3}°",
+            run.height_change * 1000.0,
+            run.tilt_change.to_degrees()
+        );
+        println!(
+            "against the simulator's truth: the cell's file was {:.2} mm, {:.3}° off; the result is {:.3} mm, {:.4}° off",
+            result.before.height * 1000.0,
+            result.before.tilt.to_degrees(),
+            result.after.height * 1000.0,
+            result.after.tilt.to_degrees()
+        );
+        if let Some(out) = &args.out {
+            println!("written: {}", out.display());
+        }
+        if let Some(old) = kept {
+            println!("previous file kept as {}", old.display());
+        }
+    }
+    Ok(0)
+}
+
+fn check(args: &CheckArgs) -> anyhow::Result<i32> {
+    let cell = sim_cell(&args.cell)?;
+    let grid = match &args.target {
+        Some(path) => AprilGrid::load(path)?,
+        None => AprilGrid::default(),
+    };
+    let run = sim_check(&cell, &grid, &args.view, args.seed)?;
+    if args.json {
+        let views: Vec<Value> = run
+            .views
+            .iter()
+            .map(|v| match &v.seen {
+                Ok(tags) => json!({"view": v.name, "tags": tags, "rms_mm": v.rms * 1000.0, "max_mm": v.max * 1000.0}),
+                Err(e) => json!({"view": v.name, "refused": e.to_string()}),
+            })
+            .collect();
+        println!(
+            "{}",
+            json!({"rms_mm": run.rms * 1000.0, "max_mm": run.max * 1000.0, "views": views})
+        );
+    } else {
+        for v in &run.views {
+            match &v.seen {
+                Ok(tags) => println!(
+                    "  {:8} {tags:2} tags: corners {:.2} mm rms, {:.2} mm at most from the views' mean",
+                    v.name,
+                    v.rms * 1000.0,
+                    v.max * 1000.0
+                ),
+                Err(e) => println!("  {:8} refused: {e}", v.name),
+            }
+        }
+        println!(
+            "the views put the board's corners {:.2} mm apart (rms), {:.2} mm at most",
+            run.rms * 1000.0,
+            run.max * 1000.0
+        );
+    }
+    Ok(0)
 }
 
 fn target(args: &TargetArgs) -> anyhow::Result<i32> {
@@ -143,14 +340,7 @@ fn target(args: &TargetArgs) -> anyhow::Result<i32> {
 }
 
 fn hand_eye(args: &HandEyeArgs) -> anyhow::Result<i32> {
-    let cell = Cell::load(&args.cell)?;
-    if cell.config.daemon.backend != "sim" {
-        bail!(
-            "{}: calibrating runs on the simulated cell only in this build ([daemon] backend = {:?})",
-            args.cell.display(),
-            cell.config.daemon.backend
-        );
-    }
+    let cell = sim_cell(&args.cell)?;
     let load = |path: &Option<PathBuf>| match path {
         Some(path) => AprilGrid::load(path),
         None => Ok(AprilGrid::default()),

@@ -1,8 +1,9 @@
-//! `physcell calib hand-eye` on a simulated cell whose camera sits 20 mm and 3° from where its
-//! calibration file says (`[sim] calibration_error`): 15 views through the `real` sensor
-//! domain recover the camera's true mount, the result is written atomically with its
-//! provenance and the old file kept; a target file of the wrong size is refused before
-//! anything is written.
+//! `physcell calib` on a simulated cell whose camera sits 20 mm and 3° from where its
+//! calibration file says and whose table is 5 mm and 1° off (`[sim] calibration_error`): the
+//! check shows the drift, 15 views through the `real` sensor domain recover the camera's true
+//! mount, the surface is then measured from depth, and the check shows the drift gone; each
+//! result is written atomically with its provenance and the old file kept. A target file of
+//! the wrong size is refused before anything is written.
 
 use std::path::{Path, PathBuf};
 
@@ -47,12 +48,29 @@ fn arg(p: &Path) -> String {
 }
 
 #[test]
-fn a_camera_moved_20_mm_and_3_degrees_on_its_mount_is_found_within_a_millimetre_and_a_tenth_of_a_degree()
- {
+fn a_camera_moved_20_mm_and_3_degrees_and_a_table_5_mm_and_1_degree_are_found_within_the_targets() {
     let (cell, calibration) = miscalibrated_cell(
         "calib-he",
-        "hand_eye_mm = 20.0\nhand_eye_deg = 3.0\nseed = 11",
+        "hand_eye_mm = 20.0\nhand_eye_deg = 3.0\nsurface_height_mm = 5.0\nsurface_tilt_deg = 1.0\nseed = 11",
     );
+    let check = || {
+        let (code, stdout, stderr) =
+            physcell(&["calib", "check", "--cell", &arg(&cell.path), "--json"]);
+        assert_eq!(code, 0, "{stderr}");
+        serde_json::from_str::<serde_json::Value>(&stdout).unwrap()["rms_mm"]
+            .as_f64()
+            .unwrap()
+    };
+    let drifted = check();
+    assert!(drifted > 5.0, "{drifted} mm");
+    // The surface cannot be measured through a wrong hand-eye: the views disagree.
+    let (code, _, stderr) = physcell(&["calib", "surface", "--cell", &arg(&cell.path)]);
+    assert_ne!(code, 0);
+    assert!(
+        stderr.contains("views disagree") && stderr.contains("hand-eye"),
+        "{stderr}"
+    );
+
     let out = calibration.join("hand_eye.toml");
     let before = std::fs::read_to_string(&out).unwrap();
     let (code, stdout, stderr) = physcell(&[
@@ -98,6 +116,31 @@ fn a_camera_moved_20_mm_and_3_degrees_on_its_mount_is_found_within_a_millimetre_
     let kept = PathBuf::from(report["previous_kept_as"].as_str().unwrap());
     assert_eq!(std::fs::read_to_string(kept).unwrap(), before);
     physcell::cell::Cell::load(&cell.path).unwrap();
+
+    // Then the surface, through the new hand-eye.
+    let surface = calibration.join("surface.toml");
+    let (code, stdout, stderr) = physcell(&[
+        "calib",
+        "surface",
+        "--cell",
+        &arg(&cell.path),
+        "--out",
+        &arg(&surface),
+        "--json",
+    ]);
+    assert_eq!(code, 0, "{stderr}");
+    let report: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    let truth = &report["truth"];
+    assert!(
+        (truth["before"]["mm"].as_f64().unwrap() - 5.0).abs() < 0.1,
+        "{truth}"
+    );
+    assert!(truth["after"]["mm"].as_f64().unwrap() <= 1.0, "{truth}");
+    assert!(truth["after"]["deg"].as_f64().unwrap() <= 0.1, "{truth}");
+    load_pose_file(&surface).unwrap();
+
+    let calibrated = check();
+    assert!(calibrated < 1.0, "{calibrated} mm (was {drifted})");
 }
 
 #[test]
