@@ -11,7 +11,7 @@
 //! | perception | [`detect`] and [`onnx`] (detectors), [`pose`] (Alg. 2), [`search`] (Alg. 3–5), [`perception`] (the one frame → poses facade; [`perception::multiview`] for several views) |
 //! | data | [`dataset`] (BOP I/O, generation, split estimates), [`eval`] (scoring poses and detectors), [`train`] (the segmenter) |
 //! | the simulator | [`sim`] (world, arm, gripper, camera, sensor model, `SimBackend`) — nothing above it imports it but [`assembly`] |
-//! | the cell at work | [`calib`] (hand-eye from target views), [`pick`] (pick-and-place), [`selflearn`] (Alg. 6), [`ipc`] (shared memory), [`record`] (MCAP), [`daemon`] (physcelld) |
+//! | the cell at work | [`calib`] (the target, hand-eye, surface and drift check), [`pick`] (pick-and-place), [`selflearn`] (Alg. 6), [`ipc`] (shared memory), [`record`] (MCAP), [`daemon`] (physcelld) |
 //! | assembly | [`assembly`]: the backend a cell file names, and the jobs on the simulated cell (the demo, one graded labeling round) |
 //!
 //! How a frame becomes poses: a [`camera::Camera`] delivers an [`camera::RgbdFrame`];

@@ -3,8 +3,9 @@
 //! scene they form ([`scene`]), the simulated arm, gripper and the hand that carries objects
 //! ([`arm`], `gripper`, `hand`), the simulated camera with its sensor domains
 //! (`camera`, `sensor`; the domain files it reads are [`crate::config::domain`]), the detector that reads the simulator's instance masks
-//! ([`mask_detector`]), the backend that assembles them into a cell ([`backend`]), and a cell's
-//! dropped objects and one camera frame of them ([`snapshot`]).
+//! ([`mask_detector`]), the backend that assembles them into a cell ([`backend`]), a cell's
+//! dropped objects and one camera frame of them ([`snapshot`]), and the calibration board as
+//! the world holds it ([`calibration_target`]).
 //!
 //! Nothing outside `sim/` depends on it but the places where a simulated cell is chosen: the
 //! binaries, dataset generation and the tests.
