@@ -95,6 +95,7 @@ pub fn sim_surface(
     Ok(SimSurface {
         before: SurfaceError::between(&cell.config.surface_pose, &truth),
         after: SurfaceError::between(&run.surface_pose, &truth),
+        truth,
         run,
     })
 }
@@ -132,6 +133,8 @@ pub struct SimSurface {
     pub before: SurfaceError,
     /// The result against it.
     pub after: SurfaceError,
+    /// The simulated surface's `T_world_surface`.
+    pub truth: Isometry3<f64>,
 }
 
 /// Checks `cell`'s calibration from `views` with `grid`'s board on its simulated surface.

@@ -114,6 +114,11 @@ pub struct Capture {
     /// The board's distance by depth over its distance by PnP (see
     /// [`super::board::depth_scale_ratio`]); `None` without the board or depth.
     pub depth_ratio: Option<f64>,
+    /// The grey image the board was looked for in, row-major, `size` = (width, height): for
+    /// the overlays people check a run by.
+    pub gray: Vec<u8>,
+    /// Its size, pixels.
+    pub size: (usize, usize),
 }
 
 /// A closed-form solution and how far it is from the refined one.
@@ -377,5 +382,7 @@ pub(super) fn move_and_capture(
         joints: measured,
         view,
         depth_ratio,
+        gray,
+        size: (width, height),
     })
 }

@@ -124,6 +124,10 @@ pub struct HandEyeArgs {
     /// see what a wrong target file does).
     #[arg(long)]
     sim_board: Option<PathBuf>,
+    /// Write each view as `view-NN.png` here: the detected corners in green, where the
+    /// result puts them in red (a refused view framed in red).
+    #[arg(long)]
+    images: Option<PathBuf>,
     /// Print the report as JSON.
     #[arg(long)]
     json: bool,
@@ -195,15 +199,15 @@ fn surface(args: &SurfaceArgs) -> anyhow::Result<i32> {
         })
         .collect();
     if args.json {
-        let t = run.surface_pose.translation.vector;
         println!(
             "{}",
             json!({
-                "surface": {"translation": [t.x, t.y, t.z], "rotation_wxyz": quat_wxyz(&run.surface_pose)},
+                "surface": pose_json(&run.surface_pose),
                 "height_change_mm": run.height_change * 1000.0,
                 "tilt_change_deg": run.tilt_change.to_degrees(),
                 "views": views,
                 "truth": {
+                    "surface": pose_json(&result.truth),
                     "before": {"mm": result.before.height * 1000.0, "deg": result.before.tilt.to_degrees()},
                     "after": {"mm": result.after.height * 1000.0, "deg": result.after.tilt.to_degrees()},
                 },
@@ -372,6 +376,9 @@ fn hand_eye(args: &HandEyeArgs) -> anyhow::Result<i32> {
         |done, _| bar.set_position(done as u64),
     )?;
     bar.finish_and_clear();
+    if let Some(dir) = &args.images {
+        write_overlays(dir, &cell, &result)?;
+    }
     let report = report(&result);
     let kept = match &args.out {
         Some(out) => write_result(out, &result, &args.cell)?,
@@ -392,6 +399,72 @@ fn hand_eye(args: &HandEyeArgs) -> anyhow::Result<i32> {
         }
     }
     Ok(0)
+}
+
+/// `view-NN.png` for each capture: the grey image, detected corners as green crosses, the
+/// corners where the refined hand-eye and board pose put them as red dots; a refused view
+/// framed in red.
+fn write_overlays(dir: &Path, cell: &Cell, result: &SimHandEye) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| dir.display().to_string())?;
+    let run = &result.run;
+    let k = physcell::calib::pnp::Intrinsics::from(&cell.config.camera);
+    for (i, capture) in run.captures.iter().enumerate() {
+        let (w, h) = capture.size;
+        let mut rgb: Vec<u8> = capture.gray.iter().flat_map(|&g| [g; 3]).collect();
+        let mut put = |x: i64, y: i64, c: [u8; 3]| {
+            if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+                let o = 3 * (y as usize * w + x as usize);
+                rgb[o..o + 3].copy_from_slice(&c);
+            }
+        };
+        match &capture.view {
+            Ok(view) => {
+                let camera_target = (capture.base_flange * run.refined.flange_camera).inverse()
+                    * run.refined.base_target;
+                for c in &view.correspondences {
+                    let (x, y) = (c.image.x.round() as i64, c.image.y.round() as i64);
+                    for d in -3..=3 {
+                        put(x + d, y, [0, 220, 0]);
+                        put(x, y + d, [0, 220, 0]);
+                    }
+                    if let Some(p) = physcell::calib::pnp::project(&k, &(camera_target * c.target)) {
+                        let (x, y) = (p.x.round() as i64, p.y.round() as i64);
+                        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                            put(x + dx, y + dy, [230, 0, 0]);
+                        }
+                    }
+                }
+            }
+            Err(_) => {
+                for x in 0..w as i64 {
+                    for t in 0..4 {
+                        put(x, t, [230, 0, 0]);
+                        put(x, h as i64 - 1 - t, [230, 0, 0]);
+                    }
+                }
+                for y in 0..h as i64 {
+                    for t in 0..4 {
+                        put(t, y, [230, 0, 0]);
+                        put(w as i64 - 1 - t, y, [230, 0, 0]);
+                    }
+                }
+            }
+        }
+        let png = encode_png(&Texture {
+            width: w as u32,
+            height: h as u32,
+            rgb,
+        })?;
+        let path = dir.join(format!("view-{i:02}.png"));
+        write_atomically(&path, |out| out.write_all(&png))
+            .with_context(|| path.display().to_string())?;
+    }
+    Ok(())
+}
+
+fn pose_json(p: &nalgebra::Isometry3<f64>) -> Value {
+    let t = p.translation.vector;
+    json!({"translation": [t.x, t.y, t.z], "rotation_wxyz": quat_wxyz(p)})
 }
 
 fn error_json(e: &PoseError) -> Value {
@@ -415,10 +488,8 @@ fn report(result: &SimHandEye) -> Value {
             Err(e) => json!({"accepted": false, "reason": e.to_string()}),
         })
         .collect();
-    let x = &run.refined.flange_camera;
-    let t = x.translation.vector;
     json!({
-        "flange_camera": {"translation": [t.x, t.y, t.z], "rotation_wxyz": quat_wxyz(x)},
+        "flange_camera": pose_json(&run.refined.flange_camera),
         "rms_px": run.refined.rms_px,
         "iterations": run.refined.iterations,
         "spread": {"mm": run.refined.spread.translation_m * 1000.0,
@@ -430,6 +501,7 @@ fn report(result: &SimHandEye) -> Value {
         "views": views,
         "accepted_views": accepted.len(),
         "truth": {
+            "flange_camera": pose_json(&result.true_hand_eye),
             "before": error_json(&result.before),
             "after": error_json(&result.after),
             "target_after": error_json(&result.target_error),
