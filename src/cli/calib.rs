@@ -427,7 +427,8 @@ fn write_overlays(dir: &Path, cell: &Cell, result: &SimHandEye) -> anyhow::Resul
                         put(x + d, y, [0, 220, 0]);
                         put(x, y + d, [0, 220, 0]);
                     }
-                    if let Some(p) = physcell::calib::pnp::project(&k, &(camera_target * c.target)) {
+                    if let Some(p) = physcell::calib::pnp::project(&k, &(camera_target * c.target))
+                    {
                         let (x, y) = (p.x.round() as i64, p.y.round() as i64);
                         for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
                             put(x + dx, y + dy, [230, 0, 0]);
