@@ -1,11 +1,12 @@
-//! Wall-clock stamps for the names and provenance of files the cell writes (recordings,
-//! retrained models, calibration results), without a date library.
+//! Wall-clock stamps: the Unix time frames and poses carry, and the UTC stamps in the names
+//! and provenance of files the cell writes (recordings, retrained models, calibration
+//! results), without a date library.
 
-/// Seconds since the Unix epoch, now.
-pub fn unix_secs() -> u64 {
+/// Nanoseconds since the Unix epoch, now (the stamp of frames, poses and recordings).
+pub fn unix_ns() -> u64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs())
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// `YYYYMMDD-HHMMSS` (UTC) of Unix time `secs`, for file names that sort by time.

@@ -55,10 +55,7 @@ pub fn run_demo(cell_path: &Path, recordings: Option<&Path>) -> Result<Value, Jo
             .plan_move(&mut planner, &here, &view.joints)
             .map_err(at(moving()))?;
         let duration = trajectory.duration();
-        arm.execute(trajectory).map_err(at(moving()))?;
-        let state = arm
-            .wait_until_at_rest(Duration::from_secs_f64(duration * 2.0 + 2.0))
-            .map_err(at(moving()))?;
+        let state = arm.follow(trajectory).map_err(at(moving()))?;
         let camera = cell.camera_pose(state.positions());
         let (dp, dr) = pose_error(&camera, &view.camera_pose);
         let t = camera.translation.vector;

@@ -10,7 +10,7 @@ use nalgebra::{Point3, Vector3};
 
 use super::board::ViewRejected;
 use super::pnp::Intrinsics;
-use super::procedure::{HandEyeOptions, RunError, move_and_capture};
+use super::procedure::{HandEyeOptions, RunError, move_and_capture, move_to, named_views};
 use super::target::AprilGrid;
 use crate::camera::Camera;
 use crate::cell::Cell;
@@ -54,17 +54,7 @@ pub fn check_calibration(
 ) -> Result<CheckRun, RunError> {
     let k = Intrinsics::from(&cell.config.camera);
     let options = HandEyeOptions::default();
-    let chosen: Vec<&crate::cell::SolvedView> = if views.is_empty() {
-        cell.views.iter().collect()
-    } else {
-        views
-            .iter()
-            .map(|n| {
-                cell.view(n)
-                    .ok_or_else(|| RunError::Device(format!("no view {n:?} in the cell")))
-            })
-            .collect::<Result<_, _>>()?
-    };
+    let chosen = named_views(cell, views)?;
     // Each view's corners in the world frame, keyed by (tag, corner).
     let mut seen = Vec::new();
     for view in &chosen {
@@ -89,7 +79,7 @@ pub fn check_calibration(
             world_corners,
         ));
     }
-    move_to_home(cell, arm)?;
+    move_to(cell, arm, &cell.home)?;
     let accepted = seen.iter().filter(|(_, s, _)| s.is_ok()).count();
     if accepted < 2 {
         let why: Vec<String> = seen
@@ -143,8 +133,4 @@ pub fn check_calibration(
         rms: (total2 / count.max(1) as f64).sqrt(),
         max: worst,
     })
-}
-
-fn move_to_home(cell: &Cell, arm: &dyn Arm) -> Result<(), RunError> {
-    super::procedure::move_to(cell, arm, &cell.home)
 }

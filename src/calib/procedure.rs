@@ -5,8 +5,6 @@
 //! It drives the cell through the [`Arm`] and [`Camera`] traits only, so the same run
 //! calibrates the simulated cell and a real one.
 
-use std::time::Duration;
-
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -237,7 +235,7 @@ pub fn calibrate_hand_eye(
         captures.push(capture);
     }
     let good: Vec<&Capture> = captures.iter().filter(|c| c.view.is_ok()).collect();
-    if good.len() < 3 || good.len() < options.poses.min(3) {
+    if good.len() < 3 {
         let reasons: Vec<String> = captures
             .iter()
             .filter_map(|c| c.view.as_ref().err().map(ToString::to_string))
@@ -324,6 +322,30 @@ fn candidate_view(
     Some(pose * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll))
 }
 
+/// The cell's views named `names`, in that order; every view when `names` is empty.
+///
+/// # Errors
+/// A name the cell has no view of (the error lists the views it has).
+pub(super) fn named_views<'a>(
+    cell: &'a Cell,
+    names: &[String],
+) -> Result<Vec<&'a crate::cell::SolvedView>, RunError> {
+    if names.is_empty() {
+        return Ok(cell.views.iter().collect());
+    }
+    names
+        .iter()
+        .map(|name| {
+            cell.view(name).ok_or_else(|| {
+                RunError::Device(format!(
+                    "no view {name:?}; the cell has {:?}",
+                    cell.views.iter().map(|v| &v.name).collect::<Vec<_>>()
+                ))
+            })
+        })
+        .collect()
+}
+
 /// Moves the arm to `joints` (collision-checked, jerk-limited) and waits for it to rest.
 pub(super) fn move_to(cell: &Cell, arm: &dyn Arm, joints: &[f64]) -> Result<(), RunError> {
     let here = arm.state().positions().to_vec();
@@ -331,10 +353,7 @@ pub(super) fn move_to(cell: &Cell, arm: &dyn Arm, joints: &[f64]) -> Result<(), 
     let trajectory = cell
         .plan_move(&mut planner, &here, joints)
         .map_err(|e| RunError::Device(format!("plan: {e}")))?;
-    let duration = trajectory.duration();
-    arm.execute(trajectory)
-        .map_err(|e| RunError::Device(format!("arm: {e}")))?;
-    arm.wait_until_at_rest(Duration::from_secs_f64(duration * 2.0 + 2.0))
+    arm.follow(trajectory)
         .map_err(|e| RunError::Device(format!("arm: {e}")))?;
     Ok(())
 }

@@ -9,7 +9,7 @@ use nalgebra::Isometry3;
 use crate::config::PoseFile;
 use crate::geometry::mesh_io::write_atomically;
 use crate::geometry::quat_wxyz;
-use crate::stamp::{unix_secs, utc_stamp};
+use crate::stamp::{unix_ns, utc_stamp};
 
 /// Writing failed; nothing under the real name changed.
 #[derive(Debug, thiserror::Error)]
@@ -38,7 +38,7 @@ pub fn write_pose_file(
         path: path.to_path_buf(),
         source,
     };
-    let stamp = utc_stamp(unix_secs());
+    let stamp = utc_stamp(unix_ns() / 1_000_000_000);
     provenance.insert("date_utc".into(), toml::Value::String(stamp.clone()));
     let t = pose.translation.vector;
     let file = PoseFile {

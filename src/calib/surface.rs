@@ -7,7 +7,7 @@
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 use super::plane::{Plane, PlaneOptions, fit_plane, least_squares};
-use super::procedure::{RunError, move_to};
+use super::procedure::{RunError, move_to, named_views};
 use crate::camera::Camera;
 use crate::cell::Cell;
 use crate::robot::Arm;
@@ -122,21 +122,7 @@ pub fn measure_surface(
     let old = cell.config.surface_pose;
     let up = old.rotation * Vector3::z();
     let extent = cell.config.surface.extent;
-    let chosen: Vec<&crate::cell::SolvedView> = if views.is_empty() {
-        cell.views.iter().collect()
-    } else {
-        views
-            .iter()
-            .map(|name| {
-                cell.view(name).ok_or_else(|| {
-                    RunError::Device(format!(
-                        "no view {name:?}; the cell has {:?}",
-                        cell.views.iter().map(|v| &v.name).collect::<Vec<_>>()
-                    ))
-                })
-            })
-            .collect::<Result<_, _>>()?
-    };
+    let chosen = named_views(cell, views)?;
     let mut per_view = Vec::new();
     let mut all_inliers: Vec<Point3<f64>> = Vec::new();
     for view in &chosen {

@@ -238,12 +238,7 @@ fn surface(args: &SurfaceArgs) -> anyhow::Result<i32> {
             result.after.height * 1000.0,
             result.after.tilt.to_degrees()
         );
-        if let Some(out) = &args.out {
-            println!("written: {}", out.display());
-        }
-        if let Some(old) = kept {
-            println!("previous file kept as {}", old.display());
-        }
+        print_written(args.out.as_deref(), kept.as_deref());
     }
     Ok(0)
 }
@@ -391,12 +386,7 @@ fn hand_eye(args: &HandEyeArgs) -> anyhow::Result<i32> {
         println!("{report}");
     } else {
         print_report(&result);
-        if let Some(out) = &args.out {
-            println!("written: {}", out.display());
-        }
-        if let Some(old) = kept {
-            println!("previous file kept as {}", old.display());
-        }
+        print_written(args.out.as_deref(), kept.as_deref());
     }
     Ok(0)
 }
@@ -461,6 +451,16 @@ fn write_overlays(dir: &Path, cell: &Cell, result: &SimHandEye) -> anyhow::Resul
             .with_context(|| path.display().to_string())?;
     }
     Ok(())
+}
+
+/// Where a result went and where the file it replaced was kept.
+fn print_written(out: Option<&Path>, kept: Option<&Path>) {
+    if let Some(out) = out {
+        println!("written: {}", out.display());
+    }
+    if let Some(old) = kept {
+        println!("previous file kept as {}", old.display());
+    }
 }
 
 fn pose_json(p: &nalgebra::Isometry3<f64>) -> Value {

@@ -30,10 +30,8 @@ pub fn move_to_view(shared: &Shared, name: &str) -> Result<Value, DaemonError> {
         .plan_move(&mut planner, &here, &view.joints)
         .map_err(|e| DaemonError::Refused(format!("moving to {name:?}: {e}")))?;
     let duration = trajectory.duration();
-    arm.execute(trajectory)
-        .map_err(|e| DaemonError::Backend(format!("arm: {e}")))?;
     let state = arm
-        .wait_until_at_rest(Duration::from_secs_f64(duration * 2.0 + 2.0))
+        .follow(trajectory)
         .map_err(|e| DaemonError::Backend(format!("arm: {e}")))?;
     let camera = cell.camera_pose(state.positions());
     let t = camera.translation.vector;

@@ -6,8 +6,6 @@
 //! frame slots are first written), but once enough slots have been used a file system too small
 //! for it kills the daemon with SIGBUS, so the publisher checks the free space first.
 
-use std::time::{SystemTime, UNIX_EPOCH};
-
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -17,12 +15,7 @@ use super::Ipc;
 use super::layout::FrameHeaderV1;
 use super::services::{IpcError, limits, rgbd_service, service_error};
 
-/// Nanoseconds since the Unix epoch, now.
-pub fn unix_ns() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
-}
+pub use crate::stamp::unix_ns;
 
 /// The planes of a loaned frame, for the camera to fill.
 pub struct FramePlanes<'a> {

@@ -181,11 +181,8 @@ impl Runner<'_, '_> {
     }
 }
 
-/// Executes `trajectory` and waits until the arm is at rest (twice its duration at most).
+/// Follows `trajectory` to rest ([`Arm::follow`]).
 fn move_along(arm: &dyn Arm, trajectory: &JointTrajectory) -> Result<(), String> {
-    let duration = trajectory.duration();
-    arm.execute(trajectory.clone()).map_err(|e| e.to_string())?;
-    arm.wait_until_at_rest(Duration::from_secs_f64(duration * 2.0 + 2.0))
-        .map_err(|e| e.to_string())?;
+    arm.follow(trajectory.clone()).map_err(|e| e.to_string())?;
     Ok(())
 }

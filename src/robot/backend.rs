@@ -180,6 +180,14 @@ pub trait Arm: Send + Sync {
         None
     }
 
+    /// Follows `trajectory` to its end: executes it and waits until the arm is at rest, for
+    /// at most twice its duration and 2 s more (a stop or a fault ends the wait early).
+    fn follow(&self, trajectory: JointTrajectory) -> Result<ArmState, ArmError> {
+        let timeout = Duration::from_secs_f64(trajectory.duration() * 2.0 + 2.0);
+        self.execute(trajectory)?;
+        self.wait_until_at_rest(timeout)
+    }
+
     /// Waits until the arm is at rest.
     fn wait_until_at_rest(&self, timeout: Duration) -> Result<ArmState, ArmError> {
         let start = Instant::now();

@@ -4,7 +4,6 @@
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
 
 use super::labeling::{
     LabelingOptions, Rivals, SelfLabel, best_explained, depth_agreement_over, project_labels,
@@ -145,10 +144,7 @@ pub fn label_round(
         let trajectory = cell
             .plan_move(&mut planner, &here, &view.joints)
             .map_err(|e| fail(e.to_string()))?;
-        let duration = trajectory.duration();
-        arm.execute(trajectory).map_err(|e| fail(e.to_string()))?;
-        arm.wait_until_at_rest(Duration::from_secs_f64(duration * 2.0 + 2.0))
-            .map_err(|e| fail(e.to_string()))?;
+        arm.follow(trajectory).map_err(|e| fail(e.to_string()))?;
         let frame = camera.capture().map_err(|e| RoundError::Capture {
             view: view.name.clone(),
             reason: e.to_string(),
