@@ -4,39 +4,19 @@
 //! simulator's truth — the camera's real mount, the surface's and the board's real poses,
 //! which `[sim] calibration_error` moves away from the cell's files.
 
-use std::sync::Arc;
+use std::borrow::Cow;
 
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::Isometry3;
 
 use super::{JobError, at};
 use crate::calib::check::{CheckRun, check_calibration};
 use crate::calib::procedure::{HandEyeOptions, HandEyeRun, calibrate_hand_eye};
+use crate::calib::report::Distance;
 use crate::calib::surface::{SurfaceOptions, SurfaceRun, measure_surface};
 use crate::calib::target::AprilGrid;
 use crate::cell::Cell;
 use crate::sim::SimCell;
 use crate::sim::backend::SimBackend;
-use crate::sim::calibration_target::{board_mesh, board_on_surface};
-
-/// How far a calibration is from the truth.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PoseError {
-    /// Translation, m.
-    pub translation: f64,
-    /// Rotation, rad.
-    pub rotation: f64,
-}
-
-impl PoseError {
-    /// The error of `estimate` against `truth`.
-    pub fn between(estimate: &Isometry3<f64>, truth: &Isometry3<f64>) -> Self {
-        let d = truth.inverse() * estimate;
-        PoseError {
-            translation: d.translation.vector.norm(),
-            rotation: d.rotation.angle(),
-        }
-    }
-}
 
 /// A calibration of the simulated cell with its truth.
 #[derive(Debug, Clone)]
@@ -46,34 +26,30 @@ pub struct SimHandEye {
     /// The simulated camera's real `T_flange_camera`.
     pub true_hand_eye: Isometry3<f64>,
     /// The cell's calibration file against the truth, before.
-    pub before: PoseError,
+    pub before: Distance,
     /// The refined result against the truth.
-    pub after: PoseError,
+    pub after: Distance,
     /// The board's real `T_world_target`.
     pub true_target: Isometry3<f64>,
     /// The refined board pose against the truth.
-    pub target_error: PoseError,
+    pub target_error: Distance,
 }
 
 /// The simulated cell with nothing on its surface but, when given, a board lying at its
-/// centre turned by `yaw`; with the board's true `T_world_target`.
+/// centre turned by `yaw` (in place of any the cell file lays); with the board's true
+/// `T_world_target`.
 fn start_with_board(
     cell: &Cell,
     board: Option<(&AprilGrid, f64)>,
     seed: u64,
 ) -> Result<(SimBackend, Option<Isometry3<f64>>), JobError> {
-    let backend = SimBackend::start(cell, 0, seed).map_err(at("the simulated cell"))?;
-    let Some((grid, yaw)) = board else {
-        return Ok((backend, None));
-    };
-    let pose = board_on_surface(grid, &cell.hardware().config.surface_pose, yaw);
-    backend
-        .scene
-        .write()
-        .unwrap_or_else(|e| e.into_inner())
-        .supports
-        .push((Arc::new(board_mesh(grid)), pose));
-    Ok((backend, Some(pose)))
+    let mut cell = Cow::Borrowed(cell);
+    if cell.config.sim.calibration_board.is_some() {
+        cell.to_mut().config.sim.calibration_board = None;
+    }
+    let backend = SimBackend::start(&cell, 0, seed).map_err(at("the simulated cell"))?;
+    let pose = board.map(|(grid, yaw)| backend.lay_board(grid, yaw));
+    Ok((backend, pose))
 }
 
 /// Measures `cell`'s resting surface from `views` on its simulated hardware (an empty
@@ -93,35 +69,11 @@ pub fn sim_surface(
         .map_err(at("surface calibration"))?;
     let truth = cell.hardware().config.surface_pose;
     Ok(SimSurface {
-        before: SurfaceError::between(&cell.config.surface_pose, &truth),
-        after: SurfaceError::between(&run.surface_pose, &truth),
+        before: Distance::between_surfaces(&cell.config.surface_pose, &truth),
+        after: Distance::between_surfaces(&run.surface_pose, &truth),
         truth,
         run,
     })
-}
-
-/// How far a surface pose is from the truth where it matters: height along the true normal
-/// at the true centre, and tilt.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SurfaceError {
-    /// Height, m.
-    pub height: f64,
-    /// Tilt, rad.
-    pub tilt: f64,
-}
-
-impl SurfaceError {
-    /// The error of `estimate` against `truth`.
-    pub fn between(estimate: &Isometry3<f64>, truth: &Isometry3<f64>) -> Self {
-        let n = estimate.rotation * Vector3::z();
-        let t = truth.rotation * Vector3::z();
-        // The estimate's plane at the true centre.
-        let gap = n.dot(&(truth.translation.vector - estimate.translation.vector));
-        SurfaceError {
-            height: gap.abs(),
-            tilt: n.angle(&t),
-        }
-    }
 }
 
 /// A surface measurement of the simulated cell with its truth.
@@ -130,9 +82,9 @@ pub struct SimSurface {
     /// The run.
     pub run: SurfaceRun,
     /// The cell's surface file against the simulated surface.
-    pub before: SurfaceError,
+    pub before: Distance,
     /// The result against it.
-    pub after: SurfaceError,
+    pub after: Distance,
     /// The simulated surface's `T_world_surface`.
     pub truth: Isometry3<f64>,
 }
@@ -184,9 +136,9 @@ pub fn sim_hand_eye(
     .map_err(at("hand-eye calibration"))?;
     let true_hand_eye = hardware.config.hand_eye;
     Ok(SimHandEye {
-        before: PoseError::between(&cell.config.hand_eye, &true_hand_eye),
-        after: PoseError::between(&run.refined.flange_camera, &true_hand_eye),
-        target_error: PoseError::between(&run.refined.base_target, &true_target),
+        before: Distance::between(&cell.config.hand_eye, &true_hand_eye),
+        after: Distance::between(&run.refined.flange_camera, &true_hand_eye),
+        target_error: Distance::between(&run.refined.base_target, &true_target),
         true_hand_eye,
         true_target,
         run,

@@ -14,6 +14,7 @@
 //! | the resting surface | [`surface::measure_surface`] | `T_world_surface` from views that agree |
 //! | has the cell drifted? | [`check::check_calibration`] | how far apart views put the board's corners |
 //! | writing a result | [`result_file::write_pose_file`] | atomically, with provenance, the old file kept |
+//! | what a run reports | [`report::HandEyeReport`], [`report::SurfaceReport`], [`report::CheckReport`] | JSON, printed lines, the file's provenance |
 
 pub mod board;
 pub mod check;
@@ -23,6 +24,7 @@ pub mod plane;
 pub mod pnp;
 pub mod procedure;
 pub mod refine;
+pub mod report;
 pub mod result_file;
 pub mod surface;
 pub mod tags;

@@ -358,6 +358,17 @@ pub(super) fn move_to(cell: &Cell, arm: &dyn Arm, joints: &[f64]) -> Result<(), 
     Ok(())
 }
 
+/// The arm's measured joints and `T_base_flange` there (FK): where a frame captured now was
+/// taken from. Calibration computes the camera's pose from these and the hand-eye it is
+/// given, never from what the camera's frames report (which is the calibration in use).
+pub(super) fn flange_at_rest(cell: &Cell, arm: &dyn Arm) -> (Vec<f64>, Isometry3<f64>) {
+    let measured = arm.state().positions().to_vec();
+    let pose = cell
+        .robot
+        .link_pose(&cell.full_configuration(&measured), cell.flange);
+    (measured, pose)
+}
+
 /// Moves to `joints`, captures a frame and looks for the board in it.
 pub(super) fn move_and_capture(
     cell: &Cell,
@@ -369,7 +380,7 @@ pub(super) fn move_and_capture(
     options: &HandEyeOptions,
 ) -> Result<Capture, RunError> {
     move_to(cell, arm, joints)?;
-    let measured = arm.state().positions().to_vec();
+    let (measured, base_flange) = flange_at_rest(cell, arm);
     let frame = camera
         .capture()
         .map_err(|e| RunError::Device(format!("camera: {e}")))?;
@@ -395,9 +406,7 @@ pub(super) fn move_and_capture(
         .ok()
         .and_then(|v| depth_scale_ratio(v, depth_at));
     Ok(Capture {
-        base_flange: cell
-            .robot
-            .link_pose(&cell.full_configuration(&measured), cell.flange),
+        base_flange,
         joints: measured,
         view,
         depth_ratio,

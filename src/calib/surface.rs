@@ -7,7 +7,7 @@
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 use super::plane::{Plane, PlaneOptions, fit_plane, least_squares};
-use super::procedure::{RunError, move_to, named_views};
+use super::procedure::{RunError, flange_at_rest, move_to, named_views};
 use crate::camera::Camera;
 use crate::cell::Cell;
 use crate::robot::Arm;
@@ -127,6 +127,7 @@ pub fn measure_surface(
     let mut all_inliers: Vec<Point3<f64>> = Vec::new();
     for view in &chosen {
         move_to(cell, arm, &view.joints)?;
+        let camera_pose = flange_at_rest(cell, arm).1 * cell.config.hand_eye;
         let frame = camera
             .capture()
             .map_err(|e| RunError::Device(format!("camera: {e}")))?;
@@ -141,7 +142,7 @@ pub fn measure_surface(
                 }
                 let z = f64::from(raw) * k.depth_scale / 1000.0;
                 let (x, y) = k.pixel_ray(u as f64, v as f64);
-                let world = frame.camera_pose * Point3::new(x * z, y * z, z);
+                let world = camera_pose * Point3::new(x * z, y * z, z);
                 let local = to_surface * world;
                 if local.x.abs() <= extent[0] / 2.0
                     && local.y.abs() <= extent[1] / 2.0

@@ -5,20 +5,19 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
-use serde_json::{Value, json};
+use serde_json::json;
 
-use physcell::assembly::calibration::{
-    PoseError, SimHandEye, sim_check, sim_hand_eye, sim_surface,
-};
+use physcell::assembly::calibration::{SimHandEye, sim_check, sim_hand_eye, sim_surface};
 use physcell::calib::procedure::HandEyeOptions;
-use physcell::calib::result_file::write_pose_file;
+use physcell::calib::report::{
+    AgainstTruth, CheckReport, HandEyeReport, PoseReport, SurfaceReport,
+};
 use physcell::calib::surface::SurfaceOptions;
 use physcell::calib::tags::Tag36h11;
 use physcell::calib::target::AprilGrid;
 use physcell::cell::Cell;
 use physcell::geometry::mesh::Texture;
 use physcell::geometry::mesh_io::{encode_png, write_atomically};
-use physcell::geometry::quat_wxyz;
 
 #[derive(Debug, Subcommand)]
 pub enum CalibCommand {
@@ -160,84 +159,30 @@ fn surface(args: &SurfaceArgs) -> anyhow::Result<i32> {
     let mut options = SurfaceOptions::default();
     options.plane.seed = args.seed;
     let result = sim_surface(&cell, &args.view, &options, args.seed)?;
-    let run = &result.run;
+    let report = SurfaceReport::of(&result.run);
     let kept = match &args.out {
-        Some(out) => {
-            let mut provenance = toml::Table::new();
-            provenance.insert("command".into(), "physcell calib surface".into());
-            provenance.insert("cell".into(), args.cell.display().to_string().into());
-            provenance.insert(
-                "views".into(),
-                toml::Value::Array(run.views.iter().map(|v| v.name.clone().into()).collect()),
-            );
-            provenance.insert(
-                "view_offsets_mm".into(),
-                toml::Value::Array(
-                    run.views
-                        .iter()
-                        .map(|v| (v.offset_from_combined * 1000.0).into())
-                        .collect(),
-                ),
-            );
-            provenance.insert(
-                "inlier_rms_mm".into(),
-                toml::Value::Array(run.views.iter().map(|v| (v.rms * 1000.0).into()).collect()),
-            );
-            let comment = "Resting surface: T_world_surface, its top centre (z up, out of the surface).\n\
-                           Written by `physcell calib surface`.";
-            write_pose_file(out, &run.surface_pose, provenance, comment)?
-        }
+        Some(out) => report.write(
+            out,
+            &result.run.surface_pose,
+            "physcell calib surface",
+            &args.cell,
+        )?,
         None => None,
     };
-    let views: Vec<Value> = run
-        .views
-        .iter()
-        .map(|v| {
-            json!({"view": v.name, "inliers": v.inliers, "rms_mm": v.rms * 1000.0,
-                   "offset_mm": v.offset_from_combined * 1000.0,
-                   "tilt_deg": v.tilt_from_combined.to_degrees()})
-        })
-        .collect();
+    let (before, after) = (result.before, result.after);
     if args.json {
-        println!(
-            "{}",
-            json!({
-                "surface": pose_json(&run.surface_pose),
-                "height_change_mm": run.height_change * 1000.0,
-                "tilt_change_deg": run.tilt_change.to_degrees(),
-                "views": views,
-                "truth": {
-                    "surface": pose_json(&result.truth),
-                    "before": {"mm": result.before.height * 1000.0, "deg": result.before.tilt.to_degrees()},
-                    "after": {"mm": result.after.height * 1000.0, "deg": result.after.tilt.to_degrees()},
-                },
-                "written": args.out,
-                "previous_kept_as": kept,
-            })
-        );
+        let mut json = serde_json::to_value(&report)?;
+        json["truth"] = json!({
+            "surface": PoseReport::from(&result.truth),
+            "before": before,
+            "after": after,
+        });
+        json["written"] = json!(args.out);
+        json["previous_kept_as"] = json!(kept);
+        println!("{json}");
     } else {
-        for v in &run.views {
-            println!(
-                "  {:8} {:6} points, rms {:.2} mm, {:+.3} mm and {:.4}° from the combined plane",
-                v.name,
-                v.inliers,
-                v.rms * 1000.0,
-                v.offset_from_combined * 1000.0,
-                v.tilt_from_combined.to_degrees()
-            );
-        }
-        println!(
-            "surface moved {:+.2} mm along its normal, tilted {:.3}°",
-            run.height_change * 1000.0,
-            run.tilt_change.to_degrees()
-        );
-        println!(
-            "against the simulator's truth: the cell's file was {:.2} mm, {:.3}° off; the result is {:.3} mm, {:.4}° off",
-            result.before.height * 1000.0,
-            result.before.tilt.to_degrees(),
-            result.after.height * 1000.0,
-            result.after.tilt.to_degrees()
-        );
+        println!("{report}");
+        println!("{}", AgainstTruth { before, after });
         print_written(args.out.as_deref(), kept.as_deref());
     }
     Ok(0)
@@ -249,37 +194,11 @@ fn check(args: &CheckArgs) -> anyhow::Result<i32> {
         Some(path) => AprilGrid::load(path)?,
         None => AprilGrid::default(),
     };
-    let run = sim_check(&cell, &grid, &args.view, args.seed)?;
+    let report = CheckReport::of(&sim_check(&cell, &grid, &args.view, args.seed)?);
     if args.json {
-        let views: Vec<Value> = run
-            .views
-            .iter()
-            .map(|v| match &v.seen {
-                Ok(tags) => json!({"view": v.name, "tags": tags, "rms_mm": v.rms * 1000.0, "max_mm": v.max * 1000.0}),
-                Err(e) => json!({"view": v.name, "refused": e.to_string()}),
-            })
-            .collect();
-        println!(
-            "{}",
-            json!({"rms_mm": run.rms * 1000.0, "max_mm": run.max * 1000.0, "views": views})
-        );
+        println!("{}", serde_json::to_value(&report)?);
     } else {
-        for v in &run.views {
-            match &v.seen {
-                Ok(tags) => println!(
-                    "  {:8} {tags:2} tags: corners {:.2} mm rms, {:.2} mm at most from the views' mean",
-                    v.name,
-                    v.rms * 1000.0,
-                    v.max * 1000.0
-                ),
-                Err(e) => println!("  {:8} refused: {e}", v.name),
-            }
-        }
-        println!(
-            "the views put the board's corners {:.2} mm apart (rms), {:.2} mm at most",
-            run.rms * 1000.0,
-            run.max * 1000.0
-        );
+        println!("{report}");
     }
     Ok(0)
 }
@@ -374,18 +293,31 @@ fn hand_eye(args: &HandEyeArgs) -> anyhow::Result<i32> {
     if let Some(dir) = &args.images {
         write_overlays(dir, &cell, &result)?;
     }
-    let report = report(&result);
+    let report = HandEyeReport::of(&result.run);
     let kept = match &args.out {
-        Some(out) => write_result(out, &result, &args.cell)?,
+        Some(out) => report.write(
+            out,
+            &result.run.refined.flange_camera,
+            "physcell calib hand-eye",
+            &args.cell,
+        )?,
         None => None,
     };
+    let (before, after) = (result.before, result.after);
     if args.json {
-        let mut report = report;
-        report["written"] = json!(args.out);
-        report["previous_kept_as"] = json!(kept);
-        println!("{report}");
+        let mut json = serde_json::to_value(&report)?;
+        json["truth"] = json!({
+            "flange_camera": PoseReport::from(&result.true_hand_eye),
+            "before": before,
+            "after": after,
+            "target_after": result.target_error,
+        });
+        json["written"] = json!(args.out);
+        json["previous_kept_as"] = json!(kept);
+        println!("{json}");
     } else {
-        print_report(&result);
+        println!("{report}");
+        println!("{}", AgainstTruth { before, after });
         print_written(args.out.as_deref(), kept.as_deref());
     }
     Ok(0)
@@ -461,138 +393,4 @@ fn print_written(out: Option<&Path>, kept: Option<&Path>) {
     if let Some(old) = kept {
         println!("previous file kept as {}", old.display());
     }
-}
-
-fn pose_json(p: &nalgebra::Isometry3<f64>) -> Value {
-    let t = p.translation.vector;
-    json!({"translation": [t.x, t.y, t.z], "rotation_wxyz": quat_wxyz(p)})
-}
-
-fn error_json(e: &PoseError) -> Value {
-    json!({"mm": e.translation * 1000.0, "deg": e.rotation.to_degrees()})
-}
-
-fn report(result: &SimHandEye) -> Value {
-    let run = &result.run;
-    let accepted = run.accepted();
-    let views: Vec<Value> = run
-        .captures
-        .iter()
-        .enumerate()
-        .map(|(i, c)| match &c.view {
-            Ok(v) => {
-                let k = accepted.iter().position(|&a| a == i).expect("accepted");
-                json!({"accepted": true, "tags": v.tags.len(), "pnp_rms_px": v.rms_px,
-                       "refined_rms_px": run.refined.view_rms_px[k],
-                       "obliquity_deg": v.obliquity_deg, "edge_width_px": v.edge_width_px})
-            }
-            Err(e) => json!({"accepted": false, "reason": e.to_string()}),
-        })
-        .collect();
-    json!({
-        "flange_camera": pose_json(&run.refined.flange_camera),
-        "rms_px": run.refined.rms_px,
-        "iterations": run.refined.iterations,
-        "spread": {"mm": run.refined.spread.translation_m * 1000.0,
-                   "deg": run.refined.spread.rotation_rad.to_degrees()},
-        "closed_forms": run.closed_forms.iter().map(|c| json!({
-            "method": c.method.name(),
-            "to_refined": {"mm": c.to_refined.0 * 1000.0, "deg": c.to_refined.1.to_degrees()},
-        })).collect::<Vec<_>>(),
-        "views": views,
-        "accepted_views": accepted.len(),
-        "truth": {
-            "flange_camera": pose_json(&result.true_hand_eye),
-            "before": error_json(&result.before),
-            "after": error_json(&result.after),
-            "target_after": error_json(&result.target_error),
-        },
-    })
-}
-
-fn print_report(result: &SimHandEye) {
-    let run = &result.run;
-    let accepted = run.accepted();
-    println!(
-        "{} views accepted of {} tried",
-        accepted.len(),
-        run.captures.len()
-    );
-    for (i, c) in run.captures.iter().enumerate() {
-        match &c.view {
-            Ok(v) => {
-                let k = accepted.iter().position(|&a| a == i).expect("accepted");
-                println!(
-                    "  view {i:2}: {:2} tags, {:4.1}° oblique, residual {:.3} px",
-                    v.tags.len(),
-                    v.obliquity_deg,
-                    run.refined.view_rms_px[k]
-                );
-            }
-            Err(e) => println!("  view {i:2}: refused: {e}"),
-        }
-    }
-    for c in &run.closed_forms {
-        println!(
-            "  {:12} {:.2} mm, {:.3}° from the refined result",
-            c.method.name(),
-            c.to_refined.0 * 1000.0,
-            c.to_refined.1.to_degrees()
-        );
-    }
-    println!(
-        "refined: rms {:.3} px, spread (1σ) {:.3} mm, {:.4}°",
-        run.refined.rms_px,
-        run.refined.spread.translation_m * 1000.0,
-        run.refined.spread.rotation_rad.to_degrees()
-    );
-    println!(
-        "against the simulator's truth: the cell's file was {:.2} mm, {:.3}° off; the result is {:.3} mm, {:.4}° off",
-        result.before.translation * 1000.0,
-        result.before.rotation.to_degrees(),
-        result.after.translation * 1000.0,
-        result.after.rotation.to_degrees()
-    );
-}
-
-fn write_result(out: &Path, result: &SimHandEye, cell: &Path) -> anyhow::Result<Option<PathBuf>> {
-    let run = &result.run;
-    let mut provenance = toml::Table::new();
-    let mut put = |k: &str, v: toml::Value| {
-        provenance.insert(k.into(), v);
-    };
-    put("command", "physcell calib hand-eye".into());
-    put("cell", cell.display().to_string().into());
-    put(
-        "method",
-        "joint reprojection refinement from park-martin".into(),
-    );
-    put("views", (run.refined.view_rms_px.len() as i64).into());
-    put("rms_px", run.refined.rms_px.into());
-    put(
-        "view_rms_px",
-        toml::Value::Array(run.refined.view_rms_px.iter().map(|&v| v.into()).collect()),
-    );
-    put(
-        "spread_mm",
-        (run.refined.spread.translation_m * 1000.0).into(),
-    );
-    put(
-        "spread_deg",
-        run.refined.spread.rotation_rad.to_degrees().into(),
-    );
-    for c in &run.closed_forms {
-        put(
-            &format!("{}_to_refined_mm", c.method.name().replace('-', "_")),
-            (c.to_refined.0 * 1000.0).into(),
-        );
-    }
-    let comment = "Hand-eye calibration: T_flange_camera, the camera optical frame (x right, y down,\n\
-                   z forward) in the tool flange frame. Written by `physcell calib hand-eye`.";
-    Ok(write_pose_file(
-        out,
-        &run.refined.flange_camera,
-        provenance,
-        comment,
-    )?)
 }

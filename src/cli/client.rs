@@ -7,6 +7,8 @@ use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
 use serde_json::json;
 
+use physcell::calib::report::{AgainstTruth, CheckReport, HandEyeReport, SurfaceReport};
+
 use physcell::ipc::control::{Command, Reply};
 use physcell::ipc::frames::{FrameSubscriber, unix_ns};
 use physcell::ipc::layout::PoseArrayV1;
@@ -101,8 +103,31 @@ enum ClientCommand {
         #[arg(long)]
         view: Option<String>,
     },
-    /// Stop the arm now and end the pick or self-learning in progress (the gripper keeps
-    /// what it holds).
+    /// Calibrate the running cell (see the README's "Calibrating a cell"): the hand-eye,
+    /// the resting surface, or the drift check, on the daemon's own arm and camera.
+    Calib {
+        /// `hand-eye`, `surface` or `check`.
+        #[arg(value_parser = ["hand-eye", "surface", "check"])]
+        run: String,
+        /// Hand-eye: views to capture.
+        #[arg(long)]
+        poses: Option<usize>,
+        /// Hand-eye and check: the target's geometry file (default: the built-in board).
+        #[arg(long)]
+        target: Option<PathBuf>,
+        /// Surface and check: views to look from (repeat; default: every view of the cell).
+        #[arg(long)]
+        view: Vec<String>,
+        /// Seeds the views' directions and the plane search (default: the cell's seed).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Hand-eye and surface: where the result goes (an existing file is kept beside it,
+        /// time-stamped); without it nothing is written.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Stop the arm now and end the pick, calibration or self-learning in progress (the
+    /// gripper keeps what it holds).
     Stop,
     /// Simulated cells only: make the gripper slip, to try how a client copes.
     SimSlip {
@@ -166,16 +191,25 @@ pub fn run(args: ClientArgs) -> anyhow::Result<i32> {
                 "object": object, "instance": instance, "estimate": estimate, "index": index,
                 "place": place, "at": at, "view": view,
             });
-            // Absent options are left out, not sent as nulls.
-            let request: serde_json::Map<String, serde_json::Value> = request
-                .as_object()
-                .into_iter()
-                .flatten()
-                .filter(|(_, v)| !v.is_null())
-                .map(|(k, v)| (k.clone(), v.clone()))
-                .collect();
             Command::Pick {
-                request: serde_json::Value::Object(request).to_string(),
+                request: without_nulls(request).to_string(),
+            }
+        }
+        ClientCommand::Calib {
+            run,
+            poses,
+            target,
+            view,
+            seed,
+            out,
+        } => {
+            let request = json!({
+                "run": run, "poses": poses, "seed": seed,
+                "target": target.map(|p| absolute(&p)), "out": out.map(|p| absolute(&p)),
+                "views": view,
+            });
+            Command::Calibrate {
+                request: without_nulls(request).to_string(),
             }
         }
         ClientCommand::Stop => Command::Stop,
@@ -191,6 +225,18 @@ pub fn run(args: ClientArgs) -> anyhow::Result<i32> {
     Ok(if reply.ok { 0 } else { 1 })
 }
 
+/// A request with its absent options left out, not sent as nulls.
+fn without_nulls(request: serde_json::Value) -> serde_json::Value {
+    let fields: serde_json::Map<String, serde_json::Value> = request
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter(|(_, v)| !v.is_null())
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    serde_json::Value::Object(fields)
+}
+
 /// `x,y` or `x,y,yaw` as numbers.
 fn parse_at(text: &str) -> anyhow::Result<Vec<f64>> {
     let values = text
@@ -204,7 +250,7 @@ fn parse_at(text: &str) -> anyhow::Result<Vec<f64>> {
     Ok(values)
 }
 
-/// The daemon may run in another folder: recording paths are made absolute here.
+/// The daemon may run in another folder: the paths a request names are made absolute here.
 fn absolute(path: &std::path::Path) -> PathBuf {
     std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
 }
@@ -259,7 +305,42 @@ fn print_reply(command: &Command, reply: &Reply, json_out: bool) {
                 );
             }
         }
+        Command::Calibrate { request } => print_calibration(request, b),
         _ => println!("{}", serde_json::to_string_pretty(b).unwrap_or_default()),
+    }
+}
+
+/// A calibration's answer in the words `physcell calib` prints.
+fn print_calibration(request: &str, answer: &serde_json::Value) {
+    let run = serde_json::from_str::<serde_json::Value>(request).unwrap_or_default()["run"]
+        .as_str()
+        .unwrap_or_default()
+        .to_owned();
+    let report = match run.as_str() {
+        "hand-eye" => {
+            serde_json::from_value::<HandEyeReport>(answer.clone()).map(|r| r.to_string())
+        }
+        "surface" => serde_json::from_value::<SurfaceReport>(answer.clone()).map(|r| r.to_string()),
+        _ => serde_json::from_value::<CheckReport>(answer.clone()).map(|r| r.to_string()),
+    };
+    match report {
+        Ok(text) => println!("{text}"),
+        Err(_) => println!(
+            "{}",
+            serde_json::to_string_pretty(answer).unwrap_or_default()
+        ),
+    }
+    if let Ok(truth) = serde_json::from_value::<AgainstTruth>(answer["truth"].clone()) {
+        println!("{truth}");
+    }
+    if let Some(out) = answer["written"].as_str() {
+        println!("written: {out}");
+        if let Some(old) = answer["previous_kept_as"].as_str() {
+            println!("previous file kept as {old}");
+        }
+        if let Some(note) = answer["in_use"].as_str() {
+            println!("{note}");
+        }
     }
 }
 

@@ -238,6 +238,25 @@ pub struct SimConfig {
     /// calibrating the cell has an error to find (none by default).
     #[serde(default)]
     pub calibration_error: Option<CalibrationError>,
+    /// A calibration board lying on the simulated surface, so that a running daemon can be
+    /// calibrated (`physcell client calib`; `physcell calib` lays its own): `{}` lays the
+    /// built-in board at the surface's centre. Objects dropped with it do not rest on it:
+    /// calibrate an empty surface (`[daemon] sim_objects = 0`).
+    #[serde(default)]
+    pub calibration_board: Option<SimBoard>,
+}
+
+/// `[sim] calibration_board`: which board lies on the simulated surface, and how.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimBoard {
+    /// Its geometry file (`physcell calib target` writes one; relative to the cell file);
+    /// default: the built-in board.
+    #[serde(default)]
+    pub target: Option<PathBuf>,
+    /// Turned about the surface's normal, degrees.
+    #[serde(default)]
+    pub yaw_deg: f64,
 }
 
 /// `[sim] calibration_error`: a seeded error of given sizes, in random directions, between
@@ -273,6 +292,7 @@ impl Default for SimConfig {
             angular_damping: default_angular_damping(),
             hardware_calibration: None,
             calibration_error: None,
+            calibration_board: None,
         }
     }
 }
@@ -512,6 +532,7 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
     let mut sim = file.sim;
     sim.camera_domain = resolve_beside(&path, &sim.camera_domain);
     sim.training_domain = resolve_beside(&path, &sim.training_domain);
+    validate_sim_board(&c, &mut sim)?;
 
     let daemon = validate_daemon(&path, file.daemon)?;
     validate_pick(&c, &file.pick, &file.viewpoints)?;
@@ -547,6 +568,27 @@ pub fn load_cell_config(path: &Path) -> Result<CellConfig, ConfigError> {
         daemon,
         pick: file.pick,
     })
+}
+
+/// Resolves `[sim] calibration_board`'s target file, refusing one that is not there (the
+/// simulated cell reads it when it starts; the configuration does not know the format).
+fn validate_sim_board(c: &Checker, sim: &mut SimConfig) -> Result<(), ConfigError> {
+    let Some(board) = &mut sim.calibration_board else {
+        return Ok(());
+    };
+    c.finite("sim.calibration_board.yaw_deg", board.yaw_deg)?;
+    if let Some(target) = &mut board.target {
+        *target = resolve_beside(c.path, target);
+        if !target.is_file() {
+            return Err(ConfigError::invalid(
+                c.path,
+                "sim.calibration_board.target",
+                target.display(),
+                "no such file (`physcell calib target --out board.pdf` writes board.toml)",
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// The simulated camera's mount and surface pose (see [`CellConfig::sim_hardware`]).

@@ -16,7 +16,8 @@ mod supports;
 pub use calib::{CameraIntrinsics, Distortion, PoseFile, load_camera, load_pose_file};
 pub use cell::{
     CellConfig, DaemonConfig, MotionConfig, ObstacleConfig, PerJoint, PickConfig, PlacementConfig,
-    RobotConfig, SimConfig, SurfaceConfig, SurfaceKind, ViewpointConfig, load_cell_config,
+    RobotConfig, SimBoard, SimConfig, SurfaceConfig, SurfaceKind, ViewpointConfig,
+    load_cell_config,
 };
 pub use domain::Domain;
 pub use error::ConfigError;

@@ -13,7 +13,7 @@ use super::perception::Perception;
 use super::recording::{start_recording, stop_recording};
 use super::sensing::{estimate_now, move_to_view};
 use super::server::Job;
-use super::{DaemonError, Shared, lock, picking, selflearning, status};
+use super::{DaemonError, Shared, calibration, lock, picking, selflearning, status};
 use crate::backend::Slip;
 use crate::ipc::control::{Command, Reply};
 
@@ -89,6 +89,7 @@ impl Runner {
             Command::OpenGripper | Command::CloseGripper => Some("gripper"),
             Command::StartSelfLearning { .. } => Some("start self-learning"),
             Command::Pick { .. } => Some("pick"),
+            Command::Calibrate { .. } => Some("calib"),
             _ => None,
         };
         if let Some(what) = moves {
@@ -120,6 +121,10 @@ impl Runner {
                 let perception = self.perception.clone();
                 blocking(move || picking::pick(&shared, &perception, &request)).await
             }
+            Command::Calibrate { request } => {
+                let _motion = self.motion.lock().await;
+                blocking(move || calibration::calibrate(&shared, &request)).await
+            }
             Command::Stop => Ok(stop(&shared)),
             Command::SimSlip { when } => sim_slip(&shared, &when),
             Command::StartRecording { path } => {
@@ -149,8 +154,8 @@ async fn blocking(
         .map_err(|e| DaemonError::Backend(format!("the job panicked: {e}")))?
 }
 
-/// Ends what moves the arm: the pick in progress stops after the motion in progress, a
-/// self-learning session at its next step, and the arm stops now. The gripper is not
+/// Ends what moves the arm: the pick or calibration in progress stops at the motion in
+/// progress, a self-learning session at its next step, and the arm stops now. The gripper is not
 /// touched: it keeps holding what it holds.
 fn stop(shared: &Shared) -> Value {
     shared.stops.fetch_add(1, Ordering::AcqRel);

@@ -18,6 +18,7 @@
 //! the blocking pool, so status requests are answered while an estimate runs. A failed job
 //! is answered with an error and logged; the daemon keeps serving.
 
+mod calibration;
 pub mod capture;
 mod jobs;
 mod joints;
@@ -216,6 +217,8 @@ pub struct Shared {
     pub stops: AtomicU64,
     /// The pick in progress, for the status.
     pub pick: Mutex<Option<picking::PickProgress>>,
+    /// The calibration run in progress, for the status.
+    calibration: Mutex<Option<Arc<Mutex<calibration::CalibrationProgress>>>>,
 }
 
 impl Shared {
@@ -461,6 +464,7 @@ impl Daemon {
             scene_generation: AtomicU64::new(0),
             stops: AtomicU64::new(0),
             pick: Mutex::new(None),
+            calibration: Mutex::new(None),
             cell,
         });
         let threads = vec![

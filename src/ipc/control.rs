@@ -34,6 +34,9 @@ pub mod kind {
     pub const STOP: u32 = 11;
     /// Simulated cells only: make the gripper slip (text: `next-grasp` or `now`).
     pub const SIM_SLIP: u32 = 12;
+    /// Calibrate the cell: hand-eye, surface or drift check (text: the request JSON, see
+    /// the README).
+    pub const CALIBRATE: u32 = 13;
 }
 
 /// A control request.
@@ -81,6 +84,11 @@ pub enum Command {
         /// `next-grasp` or `now`.
         when: String,
     },
+    /// See [`kind::CALIBRATE`].
+    Calibrate {
+        /// The request as JSON.
+        request: String,
+    },
 }
 
 /// Why a request could not be decoded.
@@ -117,6 +125,7 @@ impl Command {
             Command::Pick { .. } => kind::PICK,
             Command::Stop => kind::STOP,
             Command::SimSlip { .. } => kind::SIM_SLIP,
+            Command::Calibrate { .. } => kind::CALIBRATE,
         }
     }
 
@@ -128,6 +137,7 @@ impl Command {
             Command::StartSelfLearning { settings } => settings.as_deref(),
             Command::Pick { request } => Some(request),
             Command::SimSlip { when } => Some(when),
+            Command::Calibrate { request } => Some(request),
             _ => None,
         }
     }
@@ -179,6 +189,9 @@ impl Command {
             },
             kind::STOP => Command::Stop,
             kind::SIM_SLIP => Command::SimSlip { when: required()? },
+            kind::CALIBRATE => Command::Calibrate {
+                request: required()?,
+            },
             other => return Err(BadRequest::UnknownKind(other)),
         })
     }
@@ -286,6 +299,9 @@ mod tests {
             Command::Stop,
             Command::SimSlip {
                 when: "next-grasp".into(),
+            },
+            Command::Calibrate {
+                request: r#"{"run": "hand-eye", "poses": 15}"#.into(),
             },
         ];
         for c in commands {

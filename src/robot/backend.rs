@@ -136,6 +136,11 @@ pub enum ArmError {
     /// The backend is gone (its control loop ended).
     #[error("the arm backend has shut down")]
     Disconnected,
+    /// A stop request ended the motion, or came before it: the arm is not where the motion
+    /// was going. (A plain [`Arm`] stops and reports `Stopped`; wrappers that know of the
+    /// request, such as the daemon's jobs, say so with this.)
+    #[error("stopped by a stop request")]
+    Interrupted,
 }
 
 /// Control-loop timing: how far each wake-up period deviated from the nominal period.

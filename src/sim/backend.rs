@@ -6,6 +6,9 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
 use std::time::Duration;
 
+use nalgebra::Isometry3;
+
+use super::calibration_target::{board_mesh, board_on_surface};
 use super::hand::{FingerGeometry, SimHand, follow_in_background};
 use super::mask_detector::{SIM_MASK, SIM_MASK_MIN_PIXELS, SimMaskDetector};
 use super::scene::{SimScene, WorldLighting};
@@ -14,6 +17,7 @@ use super::{SimArm, SimCamera, SimCell, SimGripper, drop::sim_scene};
 use crate::backend::{
     Backend, BackendError, CameraSource, GroundTruth, Slip, TrueObject, TrueScene,
 };
+use crate::calib::target::AprilGrid;
 use crate::camera::Camera;
 use crate::cell::{CameraMount, Cell};
 use crate::config::{CameraIntrinsics, Domain};
@@ -45,6 +49,8 @@ pub struct SimBackend {
     intrinsics: CameraIntrinsics,
     /// The camera's sensor domain.
     domain: Domain,
+    /// Where the simulated surface really is.
+    surface_pose: Isometry3<f64>,
     /// Physical bodies (convex decompositions) by object id.
     pub bodies: BTreeMap<ObjectId, PhysicsBody>,
 }
@@ -90,7 +96,7 @@ impl SimBackend {
         ));
         follow_in_background(&hand, HAND_PERIOD);
         gripper.set_contact(hand.clone());
-        Ok(SimBackend {
+        let sim = SimBackend {
             arm,
             gripper: Arc::new(gripper),
             scene,
@@ -102,7 +108,31 @@ impl SimBackend {
             hardware_mount: cell.camera_mount(),
             intrinsics: cell.config.camera,
             domain: cell.camera_domain.clone(),
-        })
+            surface_pose: cell.config.surface_pose,
+        };
+        if let Some(board) = &cell.config.sim.calibration_board {
+            let grid = match &board.target {
+                Some(path) => {
+                    AprilGrid::load(path).map_err(|e| backend("[sim] calibration_board", &e))?
+                }
+                None => AprilGrid::default(),
+            };
+            sim.lay_board(&grid, board.yaw_deg.to_radians());
+        }
+        Ok(sim)
+    }
+
+    /// Lays `grid`'s board on the simulated surface at its centre, turned by `yaw` (rad);
+    /// its true `T_world_target`. The camera sees it; physics does not (it is 3 mm thick and
+    /// meant for an empty surface).
+    pub fn lay_board(&self, grid: &AprilGrid, yaw: f64) -> Isometry3<f64> {
+        let pose = board_on_surface(grid, &self.surface_pose, yaw);
+        self.scene
+            .write()
+            .unwrap_or_else(|e| e.into_inner())
+            .supports
+            .push((Arc::new(board_mesh(grid)), pose));
+        pose
     }
 
     /// The wrist camera: renders the world from the arm's live pose in the cell's camera

@@ -7,41 +7,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::common::{physcell, repo, test_cell};
+use super::miscalibrated_cell;
+use crate::common::physcell;
 use physcell::config::load_pose_file;
-
-/// A copy of the built-in cell with its own calibration folder (a copy of the shipped one),
-/// its simulated hardware placed by the shipped folder and moved by `error`.
-fn miscalibrated_cell(tag: &str, error: &str) -> (crate::common::TestCell, PathBuf) {
-    let cell = test_cell(tag, None);
-    let dir = cell.path.parent().unwrap().to_path_buf();
-    let calibration = dir.join("calib");
-    std::fs::create_dir_all(&calibration).unwrap();
-    for file in ["camera.toml", "hand_eye.toml", "surface.toml"] {
-        std::fs::copy(
-            repo().join("calib/sim-cell").join(file),
-            calibration.join(file),
-        )
-        .unwrap();
-    }
-    let mut table: toml::Table =
-        toml::from_str(&std::fs::read_to_string(&cell.path).unwrap()).unwrap();
-    table.insert(
-        "calibration".into(),
-        calibration.display().to_string().into(),
-    );
-    let sim = table["sim"].as_table_mut().unwrap();
-    sim.insert(
-        "hardware_calibration".into(),
-        repo().join("calib/sim-cell").display().to_string().into(),
-    );
-    sim.insert(
-        "calibration_error".into(),
-        toml::Value::Table(toml::from_str(error).unwrap()),
-    );
-    std::fs::write(&cell.path, toml::to_string(&table).unwrap()).unwrap();
-    (cell, calibration)
-}
 
 fn arg(p: &Path) -> String {
     p.display().to_string()
@@ -51,6 +19,7 @@ fn arg(p: &Path) -> String {
 fn a_camera_moved_20_mm_and_3_degrees_and_a_table_5_mm_and_1_degree_are_found_within_the_targets() {
     let (cell, calibration) = miscalibrated_cell(
         "calib-he",
+        None,
         "hand_eye_mm = 20.0\nhand_eye_deg = 3.0\nsurface_height_mm = 5.0\nsurface_tilt_deg = 1.0\nseed = 11",
     );
     let check = || {
@@ -145,7 +114,7 @@ fn a_camera_moved_20_mm_and_3_degrees_and_a_table_5_mm_and_1_degree_are_found_wi
 
 #[test]
 fn a_target_file_of_the_wrong_size_is_refused_and_the_calibration_left_alone() {
-    let (cell, calibration) = miscalibrated_cell("calib-size", "hand_eye_mm = 5.0\nseed = 3");
+    let (cell, calibration) = miscalibrated_cell("calib-size", None, "hand_eye_mm = 5.0\nseed = 3");
     let out = calibration.join("hand_eye.toml");
     let before = std::fs::read(&out).unwrap();
     // The built-in board on the table, described by a file that says its tags are 25 mm,
