@@ -35,6 +35,14 @@ struct Args {
     /// publishes the best scene found within this many seconds.
     #[arg(long, value_name = "SECONDS")]
     estimate_budget: Option<f64>,
+    /// Objects dropped on a simulated cell's surface at start, overriding the cell's
+    /// `[daemon] sim_objects`.
+    #[arg(long)]
+    sim_objects: Option<usize>,
+    /// Lay the built-in calibration board on a simulated cell's surface (as `[sim]
+    /// calibration_board = {}`), to calibrate it with `physcell client calib`.
+    #[arg(long)]
+    sim_board: bool,
 }
 
 /// As in `physcell`: freed memory is kept for reuse (renders and estimates allocate and
@@ -92,6 +100,8 @@ fn run(args: Args) -> anyhow::Result<()> {
             budget_expansions: args.budget_expansions,
             recordings: args.recordings,
             estimate_budget_s: args.estimate_budget,
+            sim_objects: args.sim_objects,
+            sim_board: args.sim_board,
             ..DaemonOptions::new(args.config.clone())
         };
         let daemon = tokio::task::spawn_blocking(move || Daemon::start(&options, open_backend))

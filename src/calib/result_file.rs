@@ -21,6 +21,29 @@ pub struct WriteError {
     pub source: std::io::Error,
 }
 
+/// Refuses, before a run that takes minutes, a result path that cannot be written: its
+/// folder missing, or the path a folder.
+///
+/// # Errors
+/// What is wrong with `path`.
+pub fn check_destination(path: &Path) -> Result<(), WriteError> {
+    let folder = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let fail = |what: &str| WriteError {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(what.to_owned()),
+    };
+    if !folder.is_dir() {
+        return Err(fail("its folder does not exist; create it first"));
+    }
+    if path.is_dir() {
+        return Err(fail("is a folder; give the file to write"));
+    }
+    Ok(())
+}
+
 /// Writes `pose` with `provenance` (a `date` is added) to `path`. An existing file is first
 /// copied to `<stem>.<YYYYMMDD-HHMMSS>.toml` beside it; the new one then replaces it by a
 /// rename, so a crash leaves either the old file or the new one, never a torn one. Returns
@@ -66,4 +89,23 @@ pub fn write_pose_file(
         .collect();
     write_atomically(path, |w| w.write_all(text.as_bytes())).map_err(|e| fail(path, e))?;
     Ok(kept)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_destination_in_a_missing_folder_or_on_a_folder_is_refused_before_the_run() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(check_destination(&dir.path().join("hand_eye.toml")).is_ok());
+        let missing = check_destination(&dir.path().join("nope/hand_eye.toml")).unwrap_err();
+        assert!(
+            missing.to_string().contains("nope/hand_eye.toml")
+                && missing.to_string().contains("folder does not exist"),
+            "{missing}"
+        );
+        let folder = check_destination(dir.path()).unwrap_err();
+        assert!(folder.to_string().contains("is a folder"), "{folder}");
+    }
 }

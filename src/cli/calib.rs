@@ -12,6 +12,7 @@ use physcell::calib::procedure::HandEyeOptions;
 use physcell::calib::report::{
     AgainstTruth, CheckReport, HandEyeReport, PoseReport, SurfaceReport,
 };
+use physcell::calib::result_file::check_destination;
 use physcell::calib::surface::SurfaceOptions;
 use physcell::calib::tags::Tag36h11;
 use physcell::calib::target::AprilGrid;
@@ -156,6 +157,9 @@ fn sim_cell(path: &Path) -> anyhow::Result<Cell> {
 
 fn surface(args: &SurfaceArgs) -> anyhow::Result<i32> {
     let cell = sim_cell(&args.cell)?;
+    if let Some(out) = &args.out {
+        check_destination(out).context("--out")?;
+    }
     let mut options = SurfaceOptions::default();
     options.plane.seed = args.seed;
     let result = sim_surface(&cell, &args.view, &options, args.seed)?;
@@ -268,6 +272,9 @@ fn hand_eye(args: &HandEyeArgs) -> anyhow::Result<i32> {
         Some(_) => load(&args.sim_board)?,
         None => grid,
     };
+    if let Some(out) = &args.out {
+        check_destination(out).context("--out")?;
+    }
     if args.poses < 3 {
         bail!(
             "--poses {}: at least 3 views are needed (two motions)",

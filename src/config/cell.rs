@@ -247,7 +247,7 @@ pub struct SimConfig {
 }
 
 /// `[sim] calibration_board`: which board lies on the simulated surface, and how.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimBoard {
     /// Its geometry file (`physcell calib target` writes one; relative to the cell file);

@@ -19,6 +19,7 @@ use super::{DaemonError, Shared, lock};
 use crate::calib::check::check_calibration;
 use crate::calib::procedure::{HandEyeOptions, calibrate_hand_eye};
 use crate::calib::report::{CheckReport, Distance, HandEyeReport, PoseReport, SurfaceReport};
+use crate::calib::result_file::check_destination;
 use crate::calib::surface::{SurfaceOptions, measure_surface};
 use crate::calib::target::AprilGrid;
 use crate::cell::Cell;
@@ -107,6 +108,10 @@ pub fn calibrate(shared: &Arc<Shared>, request: &str) -> Result<Value, DaemonErr
             "calib request: poses {}: at least 3 views are needed (two motions)",
             request.poses
         )));
+    }
+    if let Some(out) = &request.out {
+        check_destination(out)
+            .map_err(|e| DaemonError::Refused(format!("calib request: out {e}")))?;
     }
     let grid = match &request.target {
         Some(path) => AprilGrid::load(path).map_err(|e| DaemonError::Refused(e.to_string()))?,

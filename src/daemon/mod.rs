@@ -130,6 +130,9 @@ pub struct DaemonOptions {
     pub seed: Option<u64>,
     /// Overrides the cell's `[daemon] estimate_budget_s` (the anytime mode), s.
     pub estimate_budget_s: Option<f64>,
+    /// Lays the built-in calibration board on a simulated cell's surface when the cell file
+    /// lays none (as `[sim] calibration_board = {}`).
+    pub sim_board: bool,
 }
 
 impl DaemonOptions {
@@ -144,6 +147,7 @@ impl DaemonOptions {
             sim_objects: None,
             seed: None,
             estimate_budget_s: None,
+            sim_board: false,
         }
     }
 }
@@ -376,7 +380,10 @@ impl Daemon {
         options: &DaemonOptions,
         open_backend: impl FnOnce(&Cell, &DaemonConfig) -> Result<Backend, BackendError>,
     ) -> Result<Daemon, DaemonError> {
-        let cell = Cell::load(&options.cell)?;
+        let mut cell = Cell::load(&options.cell)?;
+        if options.sim_board && cell.config.sim.calibration_board.is_none() {
+            cell.config.sim.calibration_board = Some(crate::config::SimBoard::default());
+        }
         for w in &cell.urdf.warnings {
             tracing::warn!("{w}");
         }

@@ -31,8 +31,7 @@ fn calibrate(client: &ControlClient, request: Value) -> Reply {
 }
 
 fn number(v: &Value) -> f64 {
-    v.as_f64()
-        .unwrap_or_else(|| panic!("{v} is not a number"))
+    v.as_f64().unwrap_or_else(|| panic!("{v} is not a number"))
 }
 
 /// Starts a hand-eye run on a client of its own and stops it once a view is accepted.
@@ -100,6 +99,10 @@ fn a_running_daemon_is_calibrated_by_requests_and_a_stopped_run_writes_nothing()
         (json!({"run": "hand-eye", "poses": 2}), "at least 3"),
         (json!({"run": "wobble"}), "unknown variant"),
         (json!({"run": "surface", "out": "surface.toml"}), "absolute"),
+        (
+            json!({"run": "hand-eye", "out": "/nonexistent/hand_eye.toml"}),
+            "folder does not exist",
+        ),
         (json!({"run": "check", "views": ["nowhere"]}), "nowhere"),
     ] {
         let reply = calibrate(&client, request.clone());
@@ -128,11 +131,17 @@ fn a_running_daemon_is_calibrated_by_requests_and_a_stopped_run_writes_nothing()
     assert!(hand_eye.ok, "{:#}", hand_eye.body);
     let body = &hand_eye.body;
     let truth = &body["truth"];
-    assert!((number(&truth["before"]["mm"]) - 20.0).abs() < 1e-6, "{truth}");
+    assert!(
+        (number(&truth["before"]["mm"]) - 20.0).abs() < 1e-6,
+        "{truth}"
+    );
     assert!(number(&truth["after"]["mm"]) <= 1.0, "{truth}");
     assert!(number(&truth["after"]["deg"]) <= 0.1, "{truth}");
     assert_eq!(body["accepted_views"], 10, "{body:#}");
-    assert!(body["in_use"].as_str().unwrap().contains("restart"), "{body:#}");
+    assert!(
+        body["in_use"].as_str().unwrap().contains("restart"),
+        "{body:#}"
+    );
     let kept = body["previous_kept_as"].as_str().unwrap();
     assert_eq!(std::fs::read(kept).unwrap(), before);
     let text = std::fs::read_to_string(&out).unwrap();
@@ -146,7 +155,10 @@ fn a_running_daemon_is_calibrated_by_requests_and_a_stopped_run_writes_nothing()
     let reply = calibrate(&client, json!({"run": "surface", "out": surface}));
     assert!(reply.ok, "{:#}", reply.body);
     let truth = &reply.body["truth"];
-    assert!((number(&truth["before"]["mm"]) - 5.0).abs() < 0.1, "{truth}");
+    assert!(
+        (number(&truth["before"]["mm"]) - 5.0).abs() < 0.1,
+        "{truth}"
+    );
     assert!(number(&truth["after"]["mm"]) <= 1.0, "{truth}");
     assert!(number(&truth["after"]["deg"]) <= 0.1, "{truth}");
 
@@ -154,5 +166,5 @@ fn a_running_daemon_is_calibrated_by_requests_and_a_stopped_run_writes_nothing()
     assert!(calibrated < 1.0, "{calibrated} mm (was {drifted})");
     let status = client.call(&Command::Status, CALL).unwrap().body;
     assert_eq!(status["calibration"], Value::Null, "{status:#}");
-    assert_eq!(status["jobs"]["failed"], 5, "{status:#}");
+    assert_eq!(status["jobs"]["failed"], 6, "{status:#}");
 }

@@ -295,3 +295,28 @@ fn bin_and_shelf_surfaces_load_and_need_a_wall_height() {
         "sim/cell.toml: surface.wall_height = 0.1: only bins and shelves have walls",
     );
 }
+
+#[test]
+fn a_simulated_calibration_board_names_its_missing_target_file() {
+    let c = CellCopy::new();
+    c.edit(
+        "sim/cell.toml",
+        "angular_damping = 0.5\n",
+        "angular_damping = 0.5\ncalibration_board = { target = \"board.toml\", yaw_deg = 30.0 }\n",
+    );
+    let error = c.error();
+    assert!(
+        error.contains("sim.calibration_board.target") && error.contains("sim/board.toml"),
+        "{error}"
+    );
+    // Beside the cell file, it loads.
+    std::fs::write(
+        c.dir.path().join("sim/board.toml"),
+        physcell::calib::target::AprilGrid::default().to_toml(),
+    )
+    .unwrap();
+    let cell = Cell::load(&c.cell_path()).unwrap();
+    let board = cell.config.sim.calibration_board.unwrap();
+    assert_eq!(board.yaw_deg, 30.0);
+    assert!(board.target.unwrap().is_absolute());
+}
