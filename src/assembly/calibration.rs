@@ -52,21 +52,30 @@ fn start_with_board(
     Ok((backend, pose))
 }
 
-/// Measures `cell`'s resting surface from `views` on its simulated hardware (an empty
-/// surface); with the result's error against the simulated surface, before and after.
+/// Measures `cell`'s resting surface from `views` on its simulated hardware, with `grid`'s
+/// board still lying at its centre as a hand-eye run leaves it (the run leaves it out of the
+/// fit); with the result's error against the simulated surface, before and after.
 ///
 /// # Errors
 /// The simulated cell does not start, or the measurement fails.
 pub fn sim_surface(
     cell: &Cell,
+    grid: &AprilGrid,
     views: &[String],
     options: &SurfaceOptions,
     seed: u64,
 ) -> Result<SimSurface, JobError> {
-    let (backend, _) = start_with_board(cell, None, seed)?;
+    let (backend, _) = start_with_board(cell, Some((grid, 0.0)), seed)?;
     let mut camera = backend.camera(cell.config.daemon.frame_rate_hz, seed);
-    let run = measure_surface(cell, backend.arm.as_ref(), camera.as_mut(), views, options)
-        .map_err(at("surface calibration"))?;
+    let run = measure_surface(
+        cell,
+        backend.arm.as_ref(),
+        camera.as_mut(),
+        grid,
+        views,
+        options,
+    )
+    .map_err(at("surface calibration"))?;
     let truth = cell.hardware().config.surface_pose;
     Ok(SimSurface {
         before: Distance::between_surfaces(&cell.config.surface_pose, &truth),

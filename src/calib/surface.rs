@@ -6,9 +6,13 @@
 
 use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
+use super::board::{ViewOptions, luma, observe_board};
+use super::corners::GrayImage;
 use super::plane::{Plane, PlaneOptions, fit_plane, least_squares};
+use super::pnp::Intrinsics;
 use super::procedure::{RunError, flange_at_rest, move_to, named_views};
-use crate::camera::Camera;
+use super::target::AprilGrid;
+use crate::camera::{Camera, RgbdFrame};
 use crate::cell::Cell;
 use crate::robot::Arm;
 
@@ -108,7 +112,14 @@ pub enum SurfaceError {
     },
 }
 
+/// How far past its printed extent the board's footprint is left out of the fit, m: the paper
+/// or plate it is printed on, and the depth edge around it.
+const BOARD_CLEARANCE: f64 = 0.03;
+
 /// Measures the surface from `views` (names of the cell's views; all of them when empty).
+/// `grid`'s board, where a view sees it, is left out of the fit with [`BOARD_CLEARANCE`]
+/// around it: it lies on the surface after a hand-eye run, and a board 3 mm thick over a
+/// tenth of the table lifts the plane by half a millimetre (measured: 0.59 mm).
 ///
 /// # Errors
 /// See [`SurfaceError`].
@@ -116,6 +127,7 @@ pub fn measure_surface(
     cell: &Cell,
     arm: &dyn Arm,
     camera: &mut dyn Camera,
+    grid: &AprilGrid,
     views: &[String],
     options: &SurfaceOptions,
 ) -> Result<SurfaceRun, SurfaceError> {
@@ -133,6 +145,7 @@ pub fn measure_surface(
             .map_err(|e| RunError::Device(format!("camera: {e}")))?;
         let k = frame.intrinsics;
         let to_surface = old.inverse();
+        let on_board = board_footprint(grid, &frame);
         let mut points = Vec::new();
         for v in (0..k.height as usize).step_by(options.stride) {
             for u in (0..k.width as usize).step_by(options.stride) {
@@ -142,7 +155,11 @@ pub fn measure_surface(
                 }
                 let z = f64::from(raw) * k.depth_scale / 1000.0;
                 let (x, y) = k.pixel_ray(u as f64, v as f64);
-                let world = camera_pose * Point3::new(x * z, y * z, z);
+                let in_camera = Point3::new(x * z, y * z, z);
+                if on_board(&in_camera) {
+                    continue;
+                }
+                let world = camera_pose * in_camera;
                 let local = to_surface * world;
                 if local.x.abs() <= extent[0] / 2.0
                     && local.y.abs() <= extent[1] / 2.0
@@ -208,6 +225,37 @@ pub fn measure_surface(
         tilt_change: up.angle(&combined.normal),
         surface_pose,
     })
+}
+
+/// Whether a point (camera frame) lies on `grid`'s board or within [`BOARD_CLEARANCE`] of it,
+/// as `frame` sees the board; never, where it does not. Any tag of the board places it: the
+/// views a hand-eye run would refuse (partial, oblique, soft) still say where it lies.
+fn board_footprint(grid: &AprilGrid, frame: &RgbdFrame) -> impl Fn(&Point3<f64>) -> bool {
+    let gray = luma(&frame.rgb);
+    let image = GrayImage {
+        pixels: &gray,
+        width: frame.intrinsics.width as usize,
+        height: frame.intrinsics.height as usize,
+    };
+    let lenient = ViewOptions {
+        min_tag_fraction: 0.0,
+        max_edge_width_px: f64::INFINITY,
+        max_obliquity_deg: 90.0,
+    };
+    let k = Intrinsics::from(&frame.intrinsics);
+    let target_camera = observe_board(grid, &image, &k, &lenient)
+        .ok()
+        .map(|view| view.camera_target.inverse());
+    let (lo, hi) = grid.bounds();
+    move |p: &Point3<f64>| {
+        target_camera.is_some_and(|to_target| {
+            let q = to_target * p;
+            q.x >= lo[0] - BOARD_CLEARANCE
+                && q.x <= hi[0] + BOARD_CLEARANCE
+                && q.y >= lo[1] - BOARD_CLEARANCE
+                && q.y <= hi[1] + BOARD_CLEARANCE
+        })
+    }
 }
 
 /// `pose` moved onto `plane`: its origin along the plane's normal, its z axis the normal, its

@@ -44,6 +44,10 @@ pub struct SurfaceArgs {
     /// Views to measure from (repeat; default: every view of the cell).
     #[arg(long)]
     view: Vec<String>,
+    /// The target's geometry file: the board left out of the fit where a view sees it (it
+    /// lies on the surface after a hand-eye run); default: the built-in board.
+    #[arg(long)]
+    target: Option<PathBuf>,
     /// Where the result goes (an existing file is kept beside it, time-stamped).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -155,6 +159,14 @@ fn sim_cell(path: &Path) -> anyhow::Result<Cell> {
     Ok(cell)
 }
 
+/// The board `path` describes; the built-in one without it.
+fn target_grid(path: &Option<PathBuf>) -> anyhow::Result<AprilGrid> {
+    Ok(match path {
+        Some(path) => AprilGrid::load(path)?,
+        None => AprilGrid::default(),
+    })
+}
+
 fn surface(args: &SurfaceArgs) -> anyhow::Result<i32> {
     let cell = sim_cell(&args.cell)?;
     if let Some(out) = &args.out {
@@ -162,7 +174,13 @@ fn surface(args: &SurfaceArgs) -> anyhow::Result<i32> {
     }
     let mut options = SurfaceOptions::default();
     options.plane.seed = args.seed;
-    let result = sim_surface(&cell, &args.view, &options, args.seed)?;
+    let result = sim_surface(
+        &cell,
+        &target_grid(&args.target)?,
+        &args.view,
+        &options,
+        args.seed,
+    )?;
     let report = SurfaceReport::of(&result.run);
     let kept = match &args.out {
         Some(out) => report.write(
@@ -194,10 +212,7 @@ fn surface(args: &SurfaceArgs) -> anyhow::Result<i32> {
 
 fn check(args: &CheckArgs) -> anyhow::Result<i32> {
     let cell = sim_cell(&args.cell)?;
-    let grid = match &args.target {
-        Some(path) => AprilGrid::load(path)?,
-        None => AprilGrid::default(),
-    };
+    let grid = target_grid(&args.target)?;
     let report = CheckReport::of(&sim_check(&cell, &grid, &args.view, args.seed)?);
     if args.json {
         println!("{}", serde_json::to_value(&report)?);
@@ -263,13 +278,9 @@ fn target(args: &TargetArgs) -> anyhow::Result<i32> {
 
 fn hand_eye(args: &HandEyeArgs) -> anyhow::Result<i32> {
     let cell = sim_cell(&args.cell)?;
-    let load = |path: &Option<PathBuf>| match path {
-        Some(path) => AprilGrid::load(path),
-        None => Ok(AprilGrid::default()),
-    };
-    let grid = load(&args.target)?;
+    let grid = target_grid(&args.target)?;
     let printed = match &args.sim_board {
-        Some(_) => load(&args.sim_board)?,
+        Some(_) => target_grid(&args.sim_board)?,
         None => grid,
     };
     if let Some(out) = &args.out {

@@ -56,8 +56,9 @@ pub struct CalibrationRequest {
     /// Hand-eye: views to capture. Default 15.
     #[serde(default = "default_poses")]
     pub poses: usize,
-    /// Hand-eye and check: the target's geometry file (absolute; the daemon may run in
-    /// another folder). Default: the built-in board.
+    /// The target's geometry file (absolute; the daemon may run in another folder): the
+    /// board hand-eye and check look at, and surface leaves out of its fit. Default: the
+    /// built-in board.
     pub target: Option<PathBuf>,
     /// Surface and check: the cell's views to look from. Default: every view.
     #[serde(default)]
@@ -207,7 +208,14 @@ pub fn calibrate(shared: &Arc<Shared>, request: &str) -> Result<Value, DaemonErr
         CalibrationRun::Surface => {
             let mut options = SurfaceOptions::default();
             options.plane.seed = seed;
-            let run = measure_surface(&cell, &arm, camera.as_mut(), &request.views, &options);
+            let run = measure_surface(
+                &cell,
+                &arm,
+                camera.as_mut(),
+                &grid,
+                &request.views,
+                &options,
+            );
             run.map_err(|e| failed(&e)).and_then(|run| {
                 let report = SurfaceReport::of(&run);
                 let pose = run.surface_pose;

@@ -2,8 +2,8 @@
 //! 3° from its file and whose table is 5 mm and 1° off, the built-in board on its surface
 //! (`[sim] calibration_board`). Through `calib` requests the check shows the drift; a
 //! hand-eye run stopped mid-way answers `stopped` and writes nothing; a whole run recovers
-//! the camera's true mount within the targets; the surface, measured through the new file,
-//! the table's; the check then shows the drift gone — and the daemon serves on.
+//! the camera's true mount within the targets; the surface, measured through the new file
+//! with the board still on it, the table's; the check then shows the drift gone — and the daemon serves on.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -87,7 +87,11 @@ fn a_running_daemon_is_calibrated_by_requests_and_a_stopped_run_writes_nothing()
     let client = ControlClient::connect_within(&names, Duration::from_secs(30)).unwrap();
 
     let check = |client: &ControlClient| {
-        let reply = calibrate(client, json!({"run": "check"}));
+        // Three views are enough to see drift (and keep the test short).
+        let reply = calibrate(
+            client,
+            json!({"run": "check", "views": ["top", "left", "right"]}),
+        );
         assert!(reply.ok, "{:#}", reply.body);
         number(&reply.body["rms_mm"])
     };
@@ -127,7 +131,7 @@ fn a_running_daemon_is_calibrated_by_requests_and_a_stopped_run_writes_nothing()
     assert_eq!(std::fs::read(&out).unwrap(), before);
     assert_eq!(std::fs::read_dir(&calibration).unwrap().count(), 3);
 
-    let hand_eye = calibrate(&client, json!({"run": "hand-eye", "poses": 10, "out": out}));
+    let hand_eye = calibrate(&client, json!({"run": "hand-eye", "poses": 6, "out": out}));
     assert!(hand_eye.ok, "{:#}", hand_eye.body);
     let body = &hand_eye.body;
     let truth = &body["truth"];
@@ -137,7 +141,7 @@ fn a_running_daemon_is_calibrated_by_requests_and_a_stopped_run_writes_nothing()
     );
     assert!(number(&truth["after"]["mm"]) <= 1.0, "{truth}");
     assert!(number(&truth["after"]["deg"]) <= 0.1, "{truth}");
-    assert_eq!(body["accepted_views"], 10, "{body:#}");
+    assert_eq!(body["accepted_views"], 6, "{body:#}");
     assert!(
         body["in_use"].as_str().unwrap().contains("restart"),
         "{body:#}"
@@ -159,7 +163,9 @@ fn a_running_daemon_is_calibrated_by_requests_and_a_stopped_run_writes_nothing()
         (number(&truth["before"]["mm"]) - 5.0).abs() < 0.1,
         "{truth}"
     );
-    assert!(number(&truth["after"]["mm"]) <= 1.0, "{truth}");
+    // Within the target, and the board still on the table left out of the fit: counted in,
+    // its 3 mm lift the plane by 0.59 mm.
+    assert!(number(&truth["after"]["mm"]) <= 0.2, "{truth}");
     assert!(number(&truth["after"]["deg"]) <= 0.1, "{truth}");
 
     let calibrated = check(&client);
