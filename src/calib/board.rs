@@ -8,6 +8,7 @@ use super::corners::{GrayImage, RefinedTag, refine_tag};
 use super::pnp::{Correspondence, Intrinsics, PnpError, planar_pose, project};
 use super::tags::detect_tags;
 use super::target::AprilGrid;
+use crate::config::CameraIntrinsics;
 
 /// When a view is good enough to calibrate from. The defaults keep every view of the tests'
 /// range (boards tilted 30–70° at 0.3–0.9 m) and refuse what would bias a calibration.
@@ -113,16 +114,21 @@ pub struct BoardView {
     pub edge_width_px: f64,
 }
 
-/// Finds the board of `grid` in `image` (undistorted, intrinsics `k`) and checks the view.
+/// Finds the board of `grid` in `image`, taken by `camera`, and checks the view. The corners
+/// are found in the image as it is and then undistorted by the camera's lens model: the
+/// correspondences, the pose and everything after are in the rectified pinhole camera.
+/// (Each side's edge is fitted as a straight line in the raw image; over a tag a few
+/// centimetres across a lens bends it by a small fraction of a pixel.)
 ///
 /// # Errors
 /// See [`ViewRejected`].
 pub fn observe_board(
     grid: &AprilGrid,
     image: &GrayImage<'_>,
-    k: &Intrinsics,
+    camera: &CameraIntrinsics,
     options: &ViewOptions,
 ) -> Result<BoardView, ViewRejected> {
+    let k = &Intrinsics::from(camera);
     let detections = detect_tags(image.pixels, image.width, image.height);
     let ids = grid.ids();
     let other_tags = detections.iter().filter(|d| !ids.contains(&d.id)).count();
@@ -154,9 +160,12 @@ pub fn observe_board(
         .iter()
         .flat_map(|t| {
             let corners = grid.corners(t.id).expect("the board's own id");
-            (0..4).map(move |c| Correspondence {
-                target: corners[c],
-                image: Point2::new(t.corners[c][0], t.corners[c][1]),
+            (0..4).map(move |c| {
+                let (u, v) = camera.undistort_pixel(t.corners[c][0], t.corners[c][1]);
+                Correspondence {
+                    target: corners[c],
+                    image: Point2::new(u, v),
+                }
             })
         })
         .collect();

@@ -9,7 +9,6 @@ use std::collections::BTreeMap;
 use nalgebra::{Point3, Vector3};
 
 use super::board::ViewRejected;
-use super::pnp::Intrinsics;
 use super::procedure::{HandEyeOptions, RunError, move_and_capture, move_to, named_views};
 use super::target::AprilGrid;
 use crate::camera::Camera;
@@ -52,13 +51,12 @@ pub fn check_calibration(
     grid: &AprilGrid,
     views: &[String],
 ) -> Result<CheckRun, RunError> {
-    let k = Intrinsics::from(&cell.config.camera);
     let options = HandEyeOptions::default();
     let chosen = named_views(cell, views)?;
     // Each view's corners in the world frame, keyed by (tag, corner).
     let mut seen = Vec::new();
     for view in &chosen {
-        let capture = move_and_capture(cell, arm, camera, grid, &view.joints, &k, &options)?;
+        let capture = move_and_capture(cell, arm, camera, grid, &view.joints, &options)?;
         let world_corners: BTreeMap<(usize, usize), Point3<f64>> = match &capture.view {
             Ok(board) => {
                 let to_world = capture.base_flange * cell.config.hand_eye * board.camera_target;

@@ -3,8 +3,10 @@
 //!
 //! Why not the detector's corners: AprilTag 3's edge refinement gets within a few tenths of a
 //! pixel; calibration wants better, and a side spans 20–200 edge samples whose errors average
-//! out in a line fit. Straight sides need an undistorted image (the sim camera and any
-//! rectified stream; lens distortion is not modelled here).
+//! out in a line fit. The sides are fitted straight in the image as it is: over a tag a few
+//! centimetres across a lens bends them by a small fraction of a pixel, and the corners are
+//! undistorted afterwards ([`super::board::observe_board`]; measured through a D435-like lens:
+//! 0.06 px worst, 3.3 px with the lens ignored).
 //!
 //! Each sample searches along the side's normal, within 0.9 of a code cell across the tag (so
 //! the search never reaches the next rising edge inside it), for the steepest dark-to-bright step going

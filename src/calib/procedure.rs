@@ -172,7 +172,7 @@ pub fn calibrate_hand_eye(
     let mut world_target = None;
     let mut tried_views = Vec::new();
     for view in &cell.views {
-        let capture = move_and_capture(cell, arm, camera, grid, &view.joints, &k, options)?;
+        let capture = move_and_capture(cell, arm, camera, grid, &view.joints, options)?;
         tried_views.push(match &capture.view {
             Ok(_) => format!("{}: seen", view.name),
             Err(e) => format!("{}: {e}", view.name),
@@ -222,7 +222,7 @@ pub fn calibrate_hand_eye(
             continue;
         }
         let joints = cell.arm_joints(&solution.q);
-        let capture = match move_and_capture(cell, arm, camera, grid, &joints, &k, options) {
+        let capture = match move_and_capture(cell, arm, camera, grid, &joints, options) {
             Ok(c) => c,
             // An unplannable move skips the view; a device failure ends the run.
             Err(RunError::Device(e)) if e.starts_with("plan:") => continue,
@@ -376,7 +376,6 @@ pub(super) fn move_and_capture(
     camera: &mut dyn Camera,
     grid: &AprilGrid,
     joints: &[f64],
-    k: &Intrinsics,
     options: &HandEyeOptions,
 ) -> Result<Capture, RunError> {
     move_to(cell, arm, joints)?;
@@ -390,7 +389,7 @@ pub(super) fn move_and_capture(
         width: frame.intrinsics.width as usize,
         height: frame.intrinsics.height as usize,
     };
-    let view = observe_board(grid, &image, k, &options.view);
+    let view = observe_board(grid, &image, &cell.config.camera, &options.view);
     let (width, height) = (image.width, image.height);
     let scale = frame.intrinsics.depth_scale / 1000.0;
     let depth_at = |u: f64, v: f64| {

@@ -9,7 +9,6 @@ use nalgebra::{Isometry3, Point3, Rotation3, Translation3, UnitQuaternion, Vecto
 use super::board::{ViewOptions, luma, observe_board};
 use super::corners::GrayImage;
 use super::plane::{Plane, PlaneOptions, fit_plane, least_squares};
-use super::pnp::Intrinsics;
 use super::procedure::{RunError, flange_at_rest, move_to, named_views};
 use super::target::AprilGrid;
 use crate::camera::{Camera, RgbdFrame};
@@ -154,7 +153,8 @@ pub fn measure_surface(
                     continue;
                 }
                 let z = f64::from(raw) * k.depth_scale / 1000.0;
-                let (x, y) = k.pixel_ray(u as f64, v as f64);
+                let (u, v) = k.undistort_pixel(u as f64, v as f64);
+                let (x, y) = k.pixel_ray(u, v);
                 let in_camera = Point3::new(x * z, y * z, z);
                 if on_board(&in_camera) {
                     continue;
@@ -242,8 +242,7 @@ fn board_footprint(grid: &AprilGrid, frame: &RgbdFrame) -> impl Fn(&Point3<f64>)
         max_edge_width_px: f64::INFINITY,
         max_obliquity_deg: 90.0,
     };
-    let k = Intrinsics::from(&frame.intrinsics);
-    let target_camera = observe_board(grid, &image, &k, &lenient)
+    let target_camera = observe_board(grid, &image, &frame.intrinsics, &lenient)
         .ok()
         .map(|view| view.camera_target.inverse());
     let (lo, hi) = grid.bounds();

@@ -16,6 +16,40 @@ pub struct Distortion {
     pub coefficients: [f64; 5],
 }
 
+impl Distortion {
+    /// No distortion: the images are rectified.
+    pub fn is_none(&self) -> bool {
+        self.coefficients.iter().all(|&c| c == 0.0)
+    }
+
+    /// Where the lens puts normalised image coordinates `(x, y)` (z = 1): OpenCV's plumb bob.
+    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3] = self.coefficients;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        (
+            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+        )
+    }
+
+    /// The normalised coordinates the lens moved to `(xd, yd)`: [`Self::distort`] inverted by
+    /// fixed-point iteration, as OpenCV's `undistortPoints` does (a camera's lens moves a point
+    /// by a few percent, where it converges to 1e-12 in under 20 steps).
+    pub fn undistort(&self, xd: f64, yd: f64) -> (f64, f64) {
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..50 {
+            let (dx, dy) = self.distort(x, y);
+            let (ex, ey) = (dx - xd, dy - yd);
+            if ex.hypot(ey) < 1e-14 {
+                break;
+            }
+            (x, y) = (x - ex, y - ey);
+        }
+        (x, y)
+    }
+}
+
 /// Pinhole camera intrinsics and depth encoding, as in `calib/<cell>/camera.toml`.
 ///
 /// The one intrinsics type: calibration, frames, the renderer and every estimator use it, with
@@ -43,6 +77,18 @@ pub struct CameraIntrinsics {
 }
 
 impl CameraIntrinsics {
+    /// Where a rectified image of this camera would show what pixel `(u, v)` of its raw
+    /// image shows: the pixel undistorted (itself when the camera has no distortion).
+    pub fn undistort_pixel(&self, u: f64, v: f64) -> (f64, f64) {
+        if self.distortion.is_none() {
+            return (u, v);
+        }
+        let (x, y) = self
+            .distortion
+            .undistort((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        (self.fx * x + self.cx, self.fy * y + self.cy)
+    }
+
     /// An undistorted camera of `width × height` px with focal lengths `[fx, fy]` and principal
     /// point `[cx, cy]` (px), depth stored in millimetres (`depth_scale` 1).
     #[must_use]
@@ -174,4 +220,30 @@ impl PoseFile {
 pub fn load_pose_file(path: &Path) -> Result<Isometry3<f64>, ConfigError> {
     let pose: PoseFile = read_toml(path)?;
     pose.to_isometry(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn undistorting_inverts_the_plumb_bob_model_across_the_image() {
+        // A RealSense D435's colour lens, roughly.
+        let lens = Distortion {
+            coefficients: [0.13, -0.26, 0.0012, -0.0007, 0.1],
+        };
+        for i in 0..=10 {
+            for j in 0..=10 {
+                // Normalised coordinates of a 640 × 480 image at f = 615 px, corners included.
+                let (x, y) = (-0.52 + 0.104 * i as f64, -0.39 + 0.078 * j as f64);
+                let (xd, yd) = lens.distort(x, y);
+                let (xu, yu) = lens.undistort(xd, yd);
+                assert!((xu - x).hypot(yu - y) < 1e-12, "({x}, {y}) -> ({xu}, {yu})");
+            }
+        }
+        // At the image corner the lens moves a point by pixels, not a rounding error.
+        let (xd, yd) = lens.distort(-0.52, -0.39);
+        assert!((xd + 0.52).hypot(yd + 0.39) * 615.0 > 5.0);
+        assert!(Distortion::default().is_none() && !lens.is_none());
+    }
 }

@@ -135,7 +135,67 @@ fn observe(
         width: k.width as usize,
         height: k.height as usize,
     };
-    observe_board(grid, &image, &intrinsics(), options)
+    observe_board(grid, &image, &k, options)
+}
+
+/// What a camera with `lens` delivers of the scene a rectified camera saw as `rectified`
+/// (grey, same size): each raw pixel shows what the rectified image shows where the lens
+/// model undistorts it to (bilinear).
+fn through_lens(rectified: &[u8], lens: &CameraIntrinsics) -> Vec<u8> {
+    let (w, h) = (lens.width as usize, lens.height as usize);
+    let at = |x: usize, y: usize| f64::from(rectified[y.min(h - 1) * w + x.min(w - 1)]);
+    let mut raw = vec![0u8; w * h];
+    for v in 0..h {
+        for u in 0..w {
+            let (x, y) = lens.undistort_pixel(u as f64, v as f64);
+            let (x, y) = (x.clamp(0.0, (w - 1) as f64), y.clamp(0.0, (h - 1) as f64));
+            let (x0, y0) = (x.floor() as usize, y.floor() as usize);
+            let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+            let value = at(x0, y0) * (1.0 - fx) * (1.0 - fy)
+                + at(x0 + 1, y0) * fx * (1.0 - fy)
+                + at(x0, y0 + 1) * (1.0 - fx) * fy
+                + at(x0 + 1, y0 + 1) * fx * fy;
+            raw[v * w + u] = value.round() as u8;
+        }
+    }
+    raw
+}
+
+/// A lens like a RealSense D435's colour camera's: the board seen through it is where the
+/// rectified camera sees it once the corners are undistorted — and pixels off if they are not.
+#[test]
+fn corners_seen_through_a_distorting_lens_are_undistorted_to_the_pinhole_truth() {
+    let grid = AprilGrid::default();
+    let truth = view(&grid, 0.4, 35f64.to_radians(), 2.0, 0.3);
+    let (rectified, _) = capture(&grid, &truth, 7);
+    let mut lens = camera();
+    lens.distortion.coefficients = [0.13, -0.26, 0.0012, -0.0007, 0.1];
+    let raw = through_lens(&rectified, &lens);
+    let image = GrayImage {
+        pixels: &raw,
+        width: lens.width as usize,
+        height: lens.height as usize,
+    };
+    let every_corner = ViewOptions {
+        min_tag_fraction: 0.0,
+        ..ViewOptions::default()
+    };
+    let k = intrinsics();
+    let worst = |camera: &CameraIntrinsics| {
+        let seen = observe_board(&grid, &image, camera, &every_corner).unwrap();
+        assert!(seen.tags.len() >= 20, "{} tags", seen.tags.len());
+        seen.correspondences
+            .iter()
+            .map(|c| (project(&k, &(truth * c.target)).unwrap() - c.image).norm())
+            .fold(0.0, f64::max)
+    };
+    let undistorted = worst(&lens);
+    let ignored = worst(&camera());
+    eprintln!(
+        "worst corner: {undistorted:.3} px undistorted, {ignored:.3} px with the lens ignored"
+    );
+    assert!(undistorted <= 0.3, "{undistorted:.3} px");
+    assert!(ignored > 1.0, "{ignored:.3} px");
 }
 
 /// Every view is measured; the figures asserted are over the views a calibration accepts.
