@@ -353,6 +353,20 @@ pub struct DaemonConfig {
     /// mode, a fixed amount of work per estimate, which replay reproduces exactly.
     #[serde(default)]
     pub estimate_budget_s: Option<f64>,
+    /// The Foxglove WebSocket server (`host:port`; `"off"` for none). Default
+    /// `127.0.0.1:8765`: loopback, so that another host sees the cell only when its file says
+    /// so. Port 0 takes a free one (the status says which).
+    #[serde(default = "default_live_view")]
+    pub live_view: String,
+}
+
+impl DaemonConfig {
+    /// The live view's address; `None` when it is off. (Validated at load.)
+    pub fn live_view_address(&self) -> Option<std::net::SocketAddr> {
+        (self.live_view != "off")
+            .then(|| self.live_view.parse().ok())
+            .flatten()
+    }
 }
 
 impl Default for DaemonConfig {
@@ -367,10 +381,14 @@ impl Default for DaemonConfig {
             seed: 0,
             record_joint_rate_hz: default_record_joint_rate(),
             estimate_budget_s: None,
+            live_view: default_live_view(),
         }
     }
 }
 
+fn default_live_view() -> String {
+    "127.0.0.1:8765".into()
+}
 fn default_backend() -> String {
     "sim".into()
 }
@@ -745,6 +763,14 @@ fn validate_daemon(path: &Path, mut d: DaemonConfig) -> Result<DaemonConfig, Con
         ));
     }
     d.recordings = resolve_beside(path, &d.recordings);
+    if d.live_view != "off" && d.live_view.parse::<std::net::SocketAddr>().is_err() {
+        return Err(ConfigError::invalid(
+            path,
+            "daemon.live_view",
+            &d.live_view,
+            "give host:port with a numeric host (\"127.0.0.1:8765\", \"0.0.0.0:8765\") or \"off\"",
+        ));
+    }
     Ok(d)
 }
 

@@ -45,7 +45,7 @@ pub fn spawn(
                         shared.published(id);
                         if let Some(frame) = copy {
                             let frame = Arc::new(frame);
-                            if shared.is_recording() {
+                            if shared.is_observed() {
                                 shared.record(RecordItem::Frame(unix_ns(), frame.clone()));
                             }
                             shared.set_latest(frame, captured);

@@ -78,7 +78,7 @@ pub fn spawn(
                         }
                     }
                 }
-                if sequence.is_multiple_of(record_every) && shared.is_recording() {
+                if sequence.is_multiple_of(record_every) && shared.is_observed() {
                     let q = cell.full_configuration(state.positions());
                     let links = cell
                         .robot

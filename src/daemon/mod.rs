@@ -22,6 +22,7 @@ mod calibration;
 pub mod capture;
 mod jobs;
 mod joints;
+pub mod live_view;
 pub mod lock;
 pub mod perception;
 mod picking;
@@ -223,6 +224,12 @@ pub struct Shared {
     pub pick: Mutex<Option<picking::PickProgress>>,
     /// The calibration run in progress, for the status.
     calibration: Mutex<Option<Arc<Mutex<calibration::CalibrationProgress>>>>,
+    /// The Foxglove live view, when `[daemon] live_view` has one and it started.
+    pub live: Option<live_view::LiveView>,
+    /// Why the live view did not start, for the status.
+    live_error: Option<String>,
+    /// The robot's URDF as its file holds it (for viewers' `/robot_description`).
+    pub robot_description: String,
 }
 
 impl Shared {
@@ -234,7 +241,7 @@ impl Shared {
     /// Whether the capture should copy its frame out of shared memory: only while an
     /// estimate waits for one or a recording runs (a copy is 1.5 MB at 30 Hz).
     pub fn frame_wanted(&self) -> bool {
-        self.waiters.load(Ordering::Acquire) > 0 || self.is_recording()
+        self.waiters.load(Ordering::Acquire) > 0 || self.is_observed()
     }
 
     /// Stores `frame`, captured at `captured`, as the latest and wakes those waiting for one.
@@ -282,8 +289,11 @@ impl Shared {
         }
     }
 
-    /// Offers an item to the recording in progress (no-op when none).
+    /// Offers an item to the live view's viewers and the recording in progress.
     pub fn record(&self, item: recording::RecordItem) {
+        if let Some(live) = self.live.as_ref().filter(|l| l.has_viewers()) {
+            live.offer(&item);
+        }
         if let Some(r) = lock(&self.recording).as_ref() {
             r.offer(item);
         }
@@ -292,6 +302,25 @@ impl Shared {
     /// True while a recording is in progress.
     pub fn is_recording(&self) -> bool {
         lock(&self.recording).is_some()
+    }
+
+    /// True while something takes the items [`Shared::record`] is offered: a recording,
+    /// or a viewer of the live view.
+    pub fn is_observed(&self) -> bool {
+        self.is_recording()
+            || self
+                .live
+                .as_ref()
+                .is_some_and(live_view::LiveView::has_viewers)
+    }
+
+    /// The live view for the status: where, and how many viewers (`null` when off).
+    pub fn live_view_status(&self) -> serde_json::Value {
+        match (&self.live, &self.live_error) {
+            (Some(live), _) => serde_json::json!({"port": live.port(), "viewers": live.viewers()}),
+            (None, Some(error)) => serde_json::json!({"error": error}),
+            (None, None) => serde_json::Value::Null,
+        }
     }
 
     /// Notes that objects may have moved: earlier estimates no longer describe the scene.
@@ -448,6 +477,29 @@ impl Daemon {
             .recordings
             .clone()
             .unwrap_or(config.recordings.clone());
+        // The cell runs without its live view rather than not at all: a port taken by
+        // another program is a warning (and the status says why).
+        let (live, live_error) = match config.live_view_address() {
+            None => (None, None),
+            Some(address) => {
+                match live_view::LiveView::start(address, &cell.config.name, &config.camera_id) {
+                    Ok(live) => {
+                        tracing::info!(
+                            "live view (Foxglove WebSocket) on {}:{}",
+                            address.ip(),
+                            live.port()
+                        );
+                        (Some(live), None)
+                    }
+                    Err(e) => {
+                        tracing::warn!("{e}; running without it");
+                        (None, Some(e.to_string()))
+                    }
+                }
+            }
+        };
+        let robot_description =
+            std::fs::read_to_string(&cell.config.robot.urdf).unwrap_or_default();
         let shared = Arc::new(Shared {
             names,
             camera_id: config.camera_id.clone(),
@@ -472,9 +524,12 @@ impl Daemon {
             stops: AtomicU64::new(0),
             pick: Mutex::new(None),
             calibration: Mutex::new(None),
+            live,
+            live_error,
+            robot_description,
             cell,
         });
-        let threads = vec![
+        let mut threads = vec![
             (
                 "capture",
                 capture::spawn(shared.clone(), camera, frames, config.frame_rate_hz)?,
@@ -484,6 +539,9 @@ impl Daemon {
                 joints::spawn(shared.clone(), joint_publisher, config.record_joint_rate_hz)?,
             ),
         ];
+        if let Some(thread) = live_view::spawn(shared.clone())? {
+            threads.push(("live-view", thread));
+        }
         tracing::info!(
             cell = %shared.cell.config.name,
             detector = %shared.session.detector,

@@ -28,7 +28,8 @@ use crate::record::{
 /// Items queued: about 2 s of 30 Hz frames, with joint states and estimates between them.
 const QUEUE: usize = 256;
 
-/// What the recording thread writes.
+/// What the recording thread writes (and the live view shows).
+#[derive(Clone)]
 pub enum RecordItem {
     /// A captured frame and when (ns since the Unix epoch).
     Frame(u64, Arc<RgbdFrame>),

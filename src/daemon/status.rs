@@ -109,6 +109,7 @@ pub fn status(shared: &Shared) -> Value {
         "self_learning": super::selflearning::status(shared),
         "pick": lock(&shared.pick).as_ref().map(|p| p.status()),
         "calibration": super::calibration::status(shared),
+        "live_view": shared.live_view_status(),
         "jobs": {"done": h.jobs_done.load(Ordering::Relaxed), "failed": h.jobs_failed.load(Ordering::Relaxed)},
         "views": shared.cell.views.iter().map(|v| v.name.clone()).collect::<Vec<_>>(),
     })

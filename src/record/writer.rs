@@ -77,7 +77,8 @@ pub struct Recorder {
     stats: RecordStats,
 }
 
-fn timestamp(unix_ns: u64) -> Option<Timestamp> {
+/// A Foxglove timestamp of `unix_ns`.
+pub(crate) fn timestamp(unix_ns: u64) -> Option<Timestamp> {
     Some(Timestamp::new(
         (unix_ns / 1_000_000_000) as u32,
         (unix_ns % 1_000_000_000) as u32,
@@ -270,19 +271,7 @@ impl Recorder {
         let depth_bytes: Vec<u8> = frame.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
         let depth = image("16UC1", k.width * 2, Bytes::from(depth_bytes));
         self.write_foxglove(&topic::camera(camera, "depth"), unix_ns, &depth)?;
-        let calibration = CameraCalibration {
-            timestamp: timestamp(unix_ns),
-            frame_id: optical.clone(),
-            width: k.width,
-            height: k.height,
-            distortion_model: "plumb_bob".into(),
-            d: k.distortion.coefficients.to_vec(),
-            k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
-            r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            p: vec![
-                k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
-            ],
-        };
+        let calibration = camera_calibration(unix_ns, &optical, k);
         self.write_foxglove(&topic::camera(camera, "calibration"), unix_ns, &calibration)?;
         let tf = FrameTransforms {
             transforms: vec![frame_transform(
@@ -404,8 +393,34 @@ impl Recorder {
     }
 }
 
+/// `k` as Foxglove's camera calibration of frame `frame_id`.
+pub(crate) fn camera_calibration(
+    unix_ns: u64,
+    frame_id: &str,
+    k: &crate::config::CameraIntrinsics,
+) -> CameraCalibration {
+    CameraCalibration {
+        timestamp: timestamp(unix_ns),
+        frame_id: frame_id.to_owned(),
+        width: k.width,
+        height: k.height,
+        distortion_model: "plumb_bob".into(),
+        d: k.distortion.coefficients.to_vec(),
+        k: vec![k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
+        r: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: vec![
+            k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
+    }
+}
+
 /// The mesh as a triangle list at `pose` in the world frame, coloured by its base colour.
-fn scene_entity(unix_ns: u64, id: &str, pose: &Isometry3<f64>, mesh: &Mesh) -> SceneEntity {
+pub(crate) fn scene_entity(
+    unix_ns: u64,
+    id: &str,
+    pose: &Isometry3<f64>,
+    mesh: &Mesh,
+) -> SceneEntity {
     let (position, orientation) = foxglove_pose(pose);
     let [r, g, b] = mesh.base_color.map(|c| f64::from(c) / 255.0);
     SceneEntity {
@@ -435,7 +450,7 @@ fn scene_entity(unix_ns: u64, id: &str, pose: &Isometry3<f64>, mesh: &Mesh) -> S
 }
 
 /// Each detection's box as a closed outline with its object id and score.
-fn detection_annotations(unix_ns: u64, estimate: &EstimateRecord) -> ImageAnnotations {
+pub(crate) fn detection_annotations(unix_ns: u64, estimate: &EstimateRecord) -> ImageAnnotations {
     let green = Color {
         r: 0.1,
         g: 0.9,

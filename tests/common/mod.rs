@@ -357,6 +357,8 @@ pub fn test_cell(tag: &str, frame_rate_hz: Option<f64>) -> TestCell {
         format!("onnx:{}", beside("detector/segmenter.onnx")).into(),
     );
     d.insert("recordings".into(), recordings.display().to_string().into());
+    // A free port each: tests run daemons side by side.
+    d.insert("live_view".into(), "127.0.0.1:0".into());
     if let Some(rate) = frame_rate_hz {
         d.insert("frame_rate_hz".into(), rate.into());
     }

@@ -2,5 +2,6 @@
 //! wrappers (`src/daemon`).
 
 mod backend;
+mod live_view;
 mod pick;
 mod process;
