@@ -1,5 +1,5 @@
 //! The joint-state thread: publishes the arm at the control rate, and feeds the recording
-//! at its (lower) joint rate with every link's pose for `/tf`.
+//! and the live view at the (lower) joint rate with the URDF's tree of links for `/tf`.
 
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -12,6 +12,7 @@ use crate::ipc::frames::unix_ns;
 use crate::ipc::layout::{JointStatesV1, MAX_JOINTS};
 use crate::ipc::services::SamplePublisher;
 use crate::record::JointStatesRecord;
+use crate::record::writer::WORLD_FRAME;
 use crate::robot::ArmStatus;
 
 fn status_code(s: ArmStatus) -> u32 {
@@ -80,13 +81,7 @@ pub fn spawn(
                 }
                 if sequence.is_multiple_of(record_every) && shared.is_observed() {
                     let q = cell.full_configuration(state.positions());
-                    let links = cell
-                        .robot
-                        .link_poses(&q)
-                        .into_iter()
-                        .zip(&cell.robot.links)
-                        .map(|(pose, link)| (link.name.clone(), pose))
-                        .collect();
+                    let links = link_tree(&cell.robot, &q);
                     let record = JointStatesRecord {
                         names: names.clone(),
                         positions: state.positions().to_vec(),
@@ -100,4 +95,29 @@ pub fn spawn(
             }
         })
         .map_err(|e| DaemonError::Backend(format!("joint-state thread: {e}")))
+}
+
+/// The URDF's tree at joint positions `q`: `(parent, child, T_parent_child)` for every link,
+/// the root's parent the world frame (which the robot's base is placed in), as `/tf` has it.
+pub fn link_tree(
+    robot: &crate::robot::RobotModel,
+    q: &[f64],
+) -> Vec<(String, String, nalgebra::Isometry3<f64>)> {
+    let poses = robot.link_poses(q);
+    robot
+        .links
+        .iter()
+        .zip(&poses)
+        .map(|(link, pose)| match &link.joint {
+            None => (WORLD_FRAME.to_owned(), link.name.clone(), *pose),
+            Some(joint) => {
+                let parent = joint.parent.0 as usize;
+                (
+                    robot.links[parent].name.clone(),
+                    link.name.clone(),
+                    poses[parent].inverse() * pose,
+                )
+            }
+        })
+        .collect()
 }

@@ -30,7 +30,7 @@ use super::recording::RecordItem;
 use super::{DaemonError, Shared, lock, status};
 use crate::record::writer::{
     WORLD_FRAME, camera_calibration, camera_frame, detection_annotations, frame_transform,
-    object_frame, scene_entity, timestamp,
+    link_transforms, object_frame, scene_entity, timestamp,
 };
 use crate::record::{EstimateRecord, topic};
 
@@ -45,8 +45,6 @@ const BACKLOG: usize = 64;
 /// subscribed since (the protocol has no latched topics).
 const REPEAT: Duration = Duration::from_secs(1);
 
-/// The robot description's topic.
-pub const ROBOT_DESCRIPTION: &str = "/robot_description";
 /// The daemon's status topic.
 pub const STATUS: &str = "/physcell/status";
 
@@ -113,7 +111,7 @@ impl LiveView {
             poses: json(topic::POSES, "physcell.PoseEstimates")?,
             pick: json(topic::PICK, "physcell.Pick")?,
             // Foxglove's 3D panel reads a URDF from a `std_msgs/String`-shaped message.
-            description: json(ROBOT_DESCRIPTION, "std_msgs/msg/String")?,
+            description: json(topic::ROBOT_DESCRIPTION, "std_msgs/msg/String")?,
             status: json(STATUS, "physcell.Status")?,
         };
         let server = WebSocketServer::new()
@@ -279,7 +277,7 @@ impl Publisher<'_> {
                 Self::json(&c.joint_states, &joints);
                 if c.tf.has_sinks() {
                     c.tf.log(&FrameTransforms {
-                        transforms: link_tree(t, cell, &links),
+                        transforms: link_transforms(t, &links),
                     });
                 }
             }
@@ -330,26 +328,6 @@ fn depth_mm(raw: u16, depth_scale: f64) -> u16 {
     (f64::from(raw) * depth_scale)
         .round()
         .min(f64::from(u16::MAX)) as u16
-}
-
-/// The URDF's tree at the links' world poses `links` (the robot's links in order): world →
-/// the root, then each link in its parent's frame.
-fn link_tree(
-    t: u64,
-    cell: &crate::cell::Cell,
-    links: &[(String, nalgebra::Isometry3<f64>)],
-) -> Vec<foxglove::messages::FrameTransform> {
-    links
-        .iter()
-        .zip(&cell.robot.links)
-        .map(|((name, pose), link)| match &link.joint {
-            None => frame_transform(t, WORLD_FRAME, name, pose),
-            Some(joint) => {
-                let (parent, parent_pose) = &links[joint.parent.0 as usize];
-                frame_transform(t, parent, name, &(parent_pose.inverse() * pose))
-            }
-        })
-        .collect()
 }
 
 #[cfg(test)]

@@ -33,8 +33,12 @@ const QUEUE: usize = 256;
 pub enum RecordItem {
     /// A captured frame and when (ns since the Unix epoch).
     Frame(u64, Arc<RgbdFrame>),
-    /// Joint states and link poses.
-    Joints(u64, JointStatesRecord, Vec<(String, Isometry3<f64>)>),
+    /// Joint states and the links' tree: `(parent, child, T_parent_child)`.
+    Joints(
+        u64,
+        JointStatesRecord,
+        Vec<(String, String, Isometry3<f64>)>,
+    ),
     /// A scene estimate.
     Estimate(u64, EstimateRecord),
     /// A pick's answer.
@@ -83,8 +87,9 @@ impl ActiveRecording {
         path: &Path,
         session: &SessionInfo,
         meshes: BTreeMap<u32, Arc<Mesh>>,
+        robot_description: &str,
     ) -> Result<Self, DaemonError> {
-        Self::start_with_queue(path, session, meshes, QUEUE)
+        Self::start_with_queue(path, session, meshes, robot_description, QUEUE)
     }
 
     /// [`ActiveRecording::start`] with a queue of `queue` items (at least 1) instead of the
@@ -96,6 +101,7 @@ impl ActiveRecording {
         path: &Path,
         session: &SessionInfo,
         meshes: BTreeMap<u32, Arc<Mesh>>,
+        robot_description: &str,
         queue: usize,
     ) -> Result<Self, DaemonError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -105,6 +111,9 @@ impl ActiveRecording {
             })?;
         }
         let mut recorder = Recorder::create(path, session, &RecorderOptions::default())?;
+        if !robot_description.is_empty() {
+            recorder.robot_description(unix_ns(), robot_description)?;
+        }
         let camera = session.cameras.first().cloned().unwrap_or_default();
         let (sender, receiver) = sync_channel::<RecordItem>(queue.max(1));
         let thread = std::thread::Builder::new()
@@ -216,7 +225,12 @@ pub fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, 
     let path = std::path::absolute(&path).unwrap_or(path);
     let mut session = shared.session.clone();
     session.start_unix_ns = now;
-    let recording = ActiveRecording::start(&path, &session, shared.meshes.clone())?;
+    let recording = ActiveRecording::start(
+        &path,
+        &session,
+        shared.meshes.clone(),
+        &shared.robot_description,
+    )?;
     tracing::info!(path = %path.display(), "recording started");
     *slot = Some(recording);
     Ok(json!({"path": path.display().to_string()}))

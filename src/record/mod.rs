@@ -7,7 +7,8 @@
 //! | `/camera/<id>/depth` | `foxglove.RawImage` (`16UC1`, units of `depth_scale_mm`) | every captured frame |
 //! | `/camera/<id>/calibration` | `foxglove.CameraCalibration` | with every frame |
 //! | `/camera/<id>/frame` | JSON `physcell.Frame` | frame id, camera pose, depth scale (what replay needs) |
-//! | `/tf` | `foxglove.FrameTransforms` | world → each robot link and the camera; world → each estimated object |
+//! | `/robot_description` | JSON `std_msgs/msg/String` | once, after the session: the robot's URDF |
+//! | `/tf` | `foxglove.FrameTransforms` | the URDF's tree (world → root, each joint's parent → child); world → the camera and each estimated object |
 //! | `/joint_states` | JSON `physcell.JointStates` | the arm at the recorder's joint rate |
 //! | `/camera/<id>/detections` | `foxglove.ImageAnnotations` | detector boxes on the estimated frame |
 //! | `/poses` | JSON `physcell.PoseEstimates` | each scene estimate, full precision |
@@ -46,6 +47,8 @@ pub mod topic {
     pub const SCENE: &str = "/scene";
     /// The daemon's picks.
     pub const PICK: &str = "/physcell/pick";
+    /// The robot's URDF.
+    pub const ROBOT_DESCRIPTION: &str = "/robot_description";
 
     /// `/camera/<id>/<what>`.
     pub fn camera(camera: &str, what: &str) -> String {

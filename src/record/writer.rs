@@ -298,7 +298,9 @@ impl Recorder {
         Ok(())
     }
 
-    /// Records the arm: its joints on `/joint_states` and every link's pose on `/tf`.
+    /// Records the arm: its joints on `/joint_states` and its links' tree on `/tf`
+    /// (`(parent, child, T_parent_child)`: the URDF's joints at their positions, the root's
+    /// parent the world).
     ///
     /// # Errors
     /// Writing failed.
@@ -306,18 +308,29 @@ impl Recorder {
         &mut self,
         unix_ns: u64,
         states: &JointStatesRecord,
-        links: &[(String, Isometry3<f64>)],
+        tree: &[(String, String, Isometry3<f64>)],
     ) -> Result<(), RecordError> {
         self.write_json(topic::JOINT_STATES, "physcell.JointStates", unix_ns, states)?;
         let tf = FrameTransforms {
-            transforms: links
-                .iter()
-                .map(|(name, pose)| frame_transform(unix_ns, WORLD_FRAME, name, pose))
-                .collect(),
+            transforms: link_transforms(unix_ns, tree),
         };
         self.write_foxglove(topic::TF, unix_ns, &tf)?;
         self.stats.joint_states += 1;
         Ok(())
+    }
+
+    /// Records the robot's URDF on `/robot_description` (`{"data": URDF}`, the shape of ROS's
+    /// `std_msgs/msg/String`, which Foxglove's 3D panel draws the arm from).
+    ///
+    /// # Errors
+    /// Writing failed.
+    pub fn robot_description(&mut self, unix_ns: u64, urdf: &str) -> Result<(), RecordError> {
+        self.write_json(
+            topic::ROBOT_DESCRIPTION,
+            "std_msgs/msg/String",
+            unix_ns,
+            &serde_json::json!({ "data": urdf }),
+        )
     }
 
     /// Records a pick's answer on `/physcell/pick` (the daemon's reply document, so that a
@@ -391,6 +404,16 @@ impl Recorder {
             .map_err(|e| mcap_error(&self.path, e))?;
         Ok(self.stats)
     }
+}
+
+/// A links' tree `(parent, child, T_parent_child)` as `/tf` transforms.
+pub(crate) fn link_transforms(
+    unix_ns: u64,
+    tree: &[(String, String, Isometry3<f64>)],
+) -> Vec<FrameTransform> {
+    tree.iter()
+        .map(|(parent, child, pose)| frame_transform(unix_ns, parent, child, pose))
+        .collect()
 }
 
 /// `k` as Foxglove's camera calibration of frame `frame_id`.

@@ -100,6 +100,7 @@ pub(crate) fn estimate(frame_id: u64) -> EstimateRecord {
 pub(crate) fn write(path: &std::path::Path, frames: u64, options: &RecorderOptions) -> RecordStats {
     let mut r = Recorder::create(path, &session(), options).unwrap();
     let t0 = session().start_unix_ns;
+    r.robot_description(t0, "<robot name=\"r\"/>").unwrap();
     for k in 0..frames {
         let t = t0 + k * 33_333_333;
         r.frame("wrist", t, &frame(k)).unwrap();
@@ -109,8 +110,12 @@ pub(crate) fn write(path: &std::path::Path, frames: u64, options: &RecorderOptio
             velocities: vec![0.0, 0.0],
             gripper_width: 0.08,
         };
-        r.joint_states(t + 1, &joints, &[("base".into(), Isometry3::identity())])
-            .unwrap();
+        r.joint_states(
+            t + 1,
+            &joints,
+            &[("world".into(), "base".into(), Isometry3::identity())],
+        )
+        .unwrap();
         if k == 2 {
             r.estimate(t + 2, &estimate(2), |_| None).unwrap();
         }
@@ -165,6 +170,7 @@ fn a_recording_reads_back_through_the_mcap_crate_with_foxglove_schemas() {
         ("/poses", "physcell.PoseEstimates", "json"),
         ("/joint_states", "physcell.JointStates", "json"),
         ("/physcell/session", "physcell.Session", "json"),
+        ("/robot_description", "std_msgs/msg/String", "json"),
     ];
     for (topic, schema, encoding) in expect {
         assert_eq!(
@@ -261,7 +267,7 @@ fn a_recording_that_falls_behind_counts_every_frame_it_drops() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("behind.mcap");
     let recording =
-        ActiveRecording::start_with_queue(&path, &session(), Default::default(), 1).unwrap();
+        ActiveRecording::start_with_queue(&path, &session(), Default::default(), "", 1).unwrap();
     let offered = 300;
     let t0 = session().start_unix_ns;
     let frames: Vec<Arc<RgbdFrame>> = (0..offered).map(|k| Arc::new(frame(k))).collect();
