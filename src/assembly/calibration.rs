@@ -14,6 +14,7 @@ use crate::calib::procedure::{HandEyeOptions, HandEyeRun, calibrate_hand_eye};
 use crate::calib::report::Distance;
 use crate::calib::surface::{SurfaceOptions, SurfaceRun, measure_surface};
 use crate::calib::target::AprilGrid;
+use crate::camera::Camera;
 use crate::cell::Cell;
 use crate::sim::SimCell;
 use crate::sim::backend::SimBackend;
@@ -35,21 +36,35 @@ pub struct SimHandEye {
     pub target_error: Distance,
 }
 
-/// The simulated cell with nothing on its surface but, when given, a board lying at its
-/// centre turned by `yaw` (in place of any the cell file lays); with the board's true
-/// `T_world_target`.
+/// A simulated cell with the board on its surface.
+struct WithBoard {
+    backend: SimBackend,
+    /// Its wrist camera.
+    camera: Box<dyn Camera>,
+    /// The board's true `T_world_target`.
+    board: Isometry3<f64>,
+}
+
+/// The simulated cell with nothing on its surface but `grid`'s board lying at its centre
+/// turned by `yaw` (in place of any the cell file lays), camera noise from `seed`.
 fn start_with_board(
     cell: &Cell,
-    board: Option<(&AprilGrid, f64)>,
+    grid: &AprilGrid,
+    yaw: f64,
     seed: u64,
-) -> Result<(SimBackend, Option<Isometry3<f64>>), JobError> {
+) -> Result<WithBoard, JobError> {
     let mut cell = Cow::Borrowed(cell);
     if cell.config.sim.calibration_board.is_some() {
         cell.to_mut().config.sim.calibration_board = None;
     }
     let backend = SimBackend::start(&cell, 0, seed).map_err(at("the simulated cell"))?;
-    let pose = board.map(|(grid, yaw)| backend.lay_board(grid, yaw));
-    Ok((backend, pose))
+    let board = backend.lay_board(grid, yaw);
+    let camera = backend.camera(cell.config.daemon.frame_rate_hz, seed);
+    Ok(WithBoard {
+        backend,
+        camera,
+        board,
+    })
 }
 
 /// Measures `cell`'s resting surface from `views` on its simulated hardware, with `grid`'s
@@ -65,8 +80,11 @@ pub fn sim_surface(
     options: &SurfaceOptions,
     seed: u64,
 ) -> Result<SimSurface, JobError> {
-    let (backend, _) = start_with_board(cell, Some((grid, 0.0)), seed)?;
-    let mut camera = backend.camera(cell.config.daemon.frame_rate_hz, seed);
+    let WithBoard {
+        backend,
+        mut camera,
+        ..
+    } = start_with_board(cell, grid, 0.0, seed)?;
     let run = measure_surface(
         cell,
         backend.arm.as_ref(),
@@ -108,8 +126,11 @@ pub fn sim_check(
     views: &[String],
     seed: u64,
 ) -> Result<CheckRun, JobError> {
-    let (backend, _) = start_with_board(cell, Some((grid, 0.0)), seed)?;
-    let mut camera = backend.camera(cell.config.daemon.frame_rate_hz, seed);
+    let WithBoard {
+        backend,
+        mut camera,
+        ..
+    } = start_with_board(cell, grid, 0.0, seed)?;
     check_calibration(cell, backend.arm.as_ref(), camera.as_mut(), grid, views)
         .map_err(at("calibration check"))
 }
@@ -130,10 +151,12 @@ pub fn sim_hand_eye(
     seed: u64,
     progress: impl FnMut(usize, usize),
 ) -> Result<SimHandEye, JobError> {
-    let (backend, true_target) = start_with_board(cell, Some((printed, yaw)), seed)?;
+    let WithBoard {
+        backend,
+        mut camera,
+        board: true_target,
+    } = start_with_board(cell, printed, yaw, seed)?;
     let hardware = cell.hardware();
-    let true_target = true_target.expect("a board was laid");
-    let mut camera = backend.camera(cell.config.daemon.frame_rate_hz, seed);
     let run = calibrate_hand_eye(
         cell,
         backend.arm.as_ref(),

@@ -196,18 +196,18 @@ impl HandEyeReport {
         }
     }
 
-    /// Writes `pose` (the run's result) to `out` with this report as its provenance;
-    /// `command` and `cell` say what made it. Returns where the replaced file was kept.
+    /// Writes `pose` (the run's result) to `out`, when given, with this report as its
+    /// provenance; `command` and `cell` say what made it.
     ///
     /// # Errors
     /// See [`write_pose_file`].
     pub fn write(
         &self,
-        out: &Path,
+        out: Option<&Path>,
         pose: &Isometry3<f64>,
         command: &str,
         cell: &Path,
-    ) -> Result<Option<PathBuf>, WriteError> {
+    ) -> Result<Written, WriteError> {
         let mut provenance = origin(command, cell);
         let mut put = |k: &str, v: toml::Value| {
             provenance.insert(k.into(), v);
@@ -233,7 +233,7 @@ impl HandEyeReport {
         let comment = "Hand-eye calibration: T_flange_camera, the camera optical frame (x right, \
                        y down,\nz forward) in the tool flange frame. Written by `physcell calib \
                        hand-eye`.";
-        write_pose_file(out, pose, provenance, comment)
+        Written::to(out, |out| write_pose_file(out, pose, provenance, comment))
     }
 }
 
@@ -321,18 +321,18 @@ impl SurfaceReport {
         }
     }
 
-    /// Writes `pose` (the run's result) to `out` with this report as its provenance; see
-    /// [`HandEyeReport::write`].
+    /// Writes `pose` (the run's result) to `out`, when given, with this report as its
+    /// provenance; see [`HandEyeReport::write`].
     ///
     /// # Errors
     /// See [`write_pose_file`].
     pub fn write(
         &self,
-        out: &Path,
+        out: Option<&Path>,
         pose: &Isometry3<f64>,
         command: &str,
         cell: &Path,
-    ) -> Result<Option<PathBuf>, WriteError> {
+    ) -> Result<Written, WriteError> {
         let mut provenance = origin(command, cell);
         provenance.insert(
             "views".into(),
@@ -348,7 +348,7 @@ impl SurfaceReport {
         );
         let comment = "Resting surface: T_world_surface, its top centre (z up, out of the \
                        surface).\nWritten by `physcell calib surface`.";
-        write_pose_file(out, pose, provenance, comment)
+        Written::to(out, |out| write_pose_file(out, pose, provenance, comment))
     }
 }
 
@@ -450,6 +450,61 @@ impl fmt::Display for CheckReport {
             self.rms_mm, self.max_mm
         )
     }
+}
+
+/// Where a run's result went: nowhere unless it was asked to.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Written {
+    /// The result file.
+    pub written: Option<PathBuf>,
+    /// Where the file it replaced was kept.
+    pub previous_kept_as: Option<PathBuf>,
+}
+
+impl Written {
+    fn to(
+        out: Option<&Path>,
+        write: impl FnOnce(&Path) -> Result<Option<PathBuf>, WriteError>,
+    ) -> Result<Self, WriteError> {
+        let Some(out) = out else {
+            return Ok(Written::default());
+        };
+        Ok(Written {
+            previous_kept_as: write(out)?,
+            written: Some(out.to_path_buf()),
+        })
+    }
+}
+
+impl fmt::Display for Written {
+    /// Nothing when nothing was written.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if let Some(out) = &self.written {
+            write!(f, "written: {}", out.display())?;
+        }
+        if let Some(old) = &self.previous_kept_as {
+            write!(f, "\nprevious file kept as {}", old.display())?;
+        }
+        Ok(())
+    }
+}
+
+/// A run's answer as JSON — what `physcell calib … --json` prints and a daemon's `calib`
+/// request answers: the report's fields, `truth` where the simulator knows it, and where the
+/// result went.
+pub fn answer(
+    report: &impl Serialize,
+    truth: Option<serde_json::Value>,
+    written: &Written,
+) -> serde_json::Value {
+    // The reports are plain numbers, strings and lists: they always serialise.
+    let mut answer = serde_json::to_value(report).expect("a report serialises");
+    if let Some(truth) = truth {
+        answer["truth"] = truth;
+    }
+    answer["written"] = serde_json::json!(written.written);
+    answer["previous_kept_as"] = serde_json::json!(written.previous_kept_as);
+    answer
 }
 
 /// The provenance every result starts with: what made it, on which cell.

@@ -10,7 +10,7 @@ use serde_json::json;
 use physcell::assembly::calibration::{SimHandEye, sim_check, sim_hand_eye, sim_surface};
 use physcell::calib::procedure::HandEyeOptions;
 use physcell::calib::report::{
-    AgainstTruth, CheckReport, HandEyeReport, PoseReport, SurfaceReport,
+    AgainstTruth, CheckReport, HandEyeReport, PoseReport, SurfaceReport, Written, answer,
 };
 use physcell::calib::result_file::check_destination;
 use physcell::calib::surface::SurfaceOptions;
@@ -182,31 +182,22 @@ fn surface(args: &SurfaceArgs) -> anyhow::Result<i32> {
         args.seed,
     )?;
     let report = SurfaceReport::of(&result.run);
-    let kept = match &args.out {
-        Some(out) => report.write(
-            out,
-            &result.run.surface_pose,
-            "physcell calib surface",
-            &args.cell,
-        )?,
-        None => None,
+    let written = report.write(
+        args.out.as_deref(),
+        &result.run.surface_pose,
+        "physcell calib surface",
+        &args.cell,
+    )?;
+    let truth = json!({
+        "surface": PoseReport::from(&result.truth),
+        "before": result.before,
+        "after": result.after,
+    });
+    let against = AgainstTruth {
+        before: result.before,
+        after: result.after,
     };
-    let (before, after) = (result.before, result.after);
-    if args.json {
-        let mut json = serde_json::to_value(&report)?;
-        json["truth"] = json!({
-            "surface": PoseReport::from(&result.truth),
-            "before": before,
-            "after": after,
-        });
-        json["written"] = json!(args.out);
-        json["previous_kept_as"] = json!(kept);
-        println!("{json}");
-    } else {
-        println!("{report}");
-        println!("{}", AgainstTruth { before, after });
-        print_written(args.out.as_deref(), kept.as_deref());
-    }
+    print_result(&report, truth, &against, &written, args.json);
     Ok(0)
 }
 
@@ -312,32 +303,23 @@ fn hand_eye(args: &HandEyeArgs) -> anyhow::Result<i32> {
         write_overlays(dir, &cell, &result)?;
     }
     let report = HandEyeReport::of(&result.run);
-    let kept = match &args.out {
-        Some(out) => report.write(
-            out,
-            &result.run.refined.flange_camera,
-            "physcell calib hand-eye",
-            &args.cell,
-        )?,
-        None => None,
+    let written = report.write(
+        args.out.as_deref(),
+        &result.run.refined.flange_camera,
+        "physcell calib hand-eye",
+        &args.cell,
+    )?;
+    let truth = json!({
+        "flange_camera": PoseReport::from(&result.true_hand_eye),
+        "before": result.before,
+        "after": result.after,
+        "target_after": result.target_error,
+    });
+    let against = AgainstTruth {
+        before: result.before,
+        after: result.after,
     };
-    let (before, after) = (result.before, result.after);
-    if args.json {
-        let mut json = serde_json::to_value(&report)?;
-        json["truth"] = json!({
-            "flange_camera": PoseReport::from(&result.true_hand_eye),
-            "before": before,
-            "after": after,
-            "target_after": result.target_error,
-        });
-        json["written"] = json!(args.out);
-        json["previous_kept_as"] = json!(kept);
-        println!("{json}");
-    } else {
-        println!("{report}");
-        println!("{}", AgainstTruth { before, after });
-        print_written(args.out.as_deref(), kept.as_deref());
-    }
+    print_result(&report, truth, &against, &written, args.json);
     Ok(0)
 }
 
@@ -403,12 +385,20 @@ fn write_overlays(dir: &Path, cell: &Cell, result: &SimHandEye) -> anyhow::Resul
     Ok(())
 }
 
-/// Where a result went and where the file it replaced was kept.
-fn print_written(out: Option<&Path>, kept: Option<&Path>) {
-    if let Some(out) = out {
-        println!("written: {}", out.display());
+/// A run's result: as JSON with the simulator's `truth` and where it went, or as lines.
+fn print_result(
+    report: &(impl serde::Serialize + std::fmt::Display),
+    truth: serde_json::Value,
+    against: &AgainstTruth,
+    written: &Written,
+    json_out: bool,
+) {
+    if json_out {
+        println!("{}", answer(report, Some(truth), written));
+        return;
     }
-    if let Some(old) = kept {
-        println!("previous file kept as {}", old.display());
+    println!("{report}\n{against}");
+    if written.written.is_some() {
+        println!("{written}");
     }
 }

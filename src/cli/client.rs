@@ -7,7 +7,7 @@ use anyhow::{Context, bail};
 use clap::{Args, Subcommand};
 use serde_json::json;
 
-use physcell::calib::report::{AgainstTruth, CheckReport, HandEyeReport, SurfaceReport};
+use physcell::calib::report::{AgainstTruth, CheckReport, HandEyeReport, SurfaceReport, Written};
 
 use physcell::ipc::control::{Command, Reply};
 use physcell::ipc::frames::{FrameSubscriber, unix_ns};
@@ -333,11 +333,10 @@ fn print_calibration(request: &str, answer: &serde_json::Value) {
     if let Ok(truth) = serde_json::from_value::<AgainstTruth>(answer["truth"].clone()) {
         println!("{truth}");
     }
-    if let Some(out) = answer["written"].as_str() {
-        println!("written: {out}");
-        if let Some(old) = answer["previous_kept_as"].as_str() {
-            println!("previous file kept as {old}");
-        }
+    if let Ok(written) = serde_json::from_value::<Written>(answer.clone())
+        && written.written.is_some()
+    {
+        println!("{written}");
         if let Some(note) = answer["in_use"].as_str() {
             println!("{note}");
         }

@@ -8,7 +8,7 @@
 //! only where the request says (`out`). The daemon's estimates and frames keep the
 //! calibration it started with: restart it to use a new file (the answer says so).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
@@ -18,7 +18,9 @@ use serde_json::{Value, json};
 use super::{DaemonError, Shared, lock};
 use crate::calib::check::check_calibration;
 use crate::calib::procedure::{HandEyeOptions, calibrate_hand_eye};
-use crate::calib::report::{CheckReport, Distance, HandEyeReport, PoseReport, SurfaceReport};
+use crate::calib::report::{
+    CheckReport, Distance, HandEyeReport, PoseReport, SurfaceReport, Written, answer,
+};
 use crate::calib::result_file::check_destination;
 use crate::calib::surface::{SurfaceOptions, measure_surface};
 use crate::calib::target::AprilGrid;
@@ -155,25 +157,9 @@ pub fn calibrate(shared: &Arc<Shared>, request: &str) -> Result<Value, DaemonErr
         .truth
         .is_some()
         .then_some(shared.cell.config.sim_hardware);
-    let written = |out: &Option<PathBuf>,
-                   write: &dyn Fn(
-        &Path,
-    ) -> Result<
-        Option<PathBuf>,
-        crate::calib::result_file::WriteError,
-    >|
-     -> Result<Value, DaemonError> {
-        let Some(out) = out else {
-            return Ok(json!({"written": null}));
-        };
-        let kept = write(out).map_err(|e| DaemonError::Refused(e.to_string()))?;
-        Ok(json!({
-            "written": out,
-            "previous_kept_as": kept,
-            "in_use": "physcelld estimates with the calibration it started with: restart it to use this file",
-        }))
-    };
     let command = format!("physcell client calib {}", request.run.name());
+    let out = request.out.as_deref();
+    let refused = |e: crate::calib::result_file::WriteError| DaemonError::Refused(e.to_string());
     let result = match request.run {
         CalibrationRun::HandEye => {
             let options = HandEyeOptions {
@@ -181,60 +167,59 @@ pub fn calibrate(shared: &Arc<Shared>, request: &str) -> Result<Value, DaemonErr
                 seed,
                 ..HandEyeOptions::default()
             };
-            let run =
-                calibrate_hand_eye(&cell, &arm, camera.as_mut(), &grid, &options, |done, _| {
-                    lock(&progress).views_accepted = done;
-                });
-            run.map_err(|e| failed(&e)).and_then(|run| {
+            calibrate_hand_eye(&cell, &arm, camera.as_mut(), &grid, &options, |done, _| {
+                lock(&progress).views_accepted = done;
+            })
+            .map_err(|e| failed(&e))
+            .and_then(|run| {
                 let report = HandEyeReport::of(&run);
                 let pose = run.refined.flange_camera;
-                let mut answer = serde_json::to_value(&report).map_err(internal)?;
-                if let Some(truth) = truth {
-                    answer["truth"] = json!({
-                        "flange_camera": PoseReport::from(&truth.hand_eye),
-                        "before": Distance::between(&cell.config.hand_eye, &truth.hand_eye),
-                        "after": Distance::between(&pose, &truth.hand_eye),
-                    });
-                }
-                merge(
-                    &mut answer,
-                    written(&request.out, &|out| {
-                        report.write(out, &pose, &command, &cell_path)
-                    })?,
-                );
-                Ok(answer)
+                let written = report
+                    .write(out, &pose, &command, &cell_path)
+                    .map_err(refused)?;
+                let truth = truth.map(|t| {
+                    json!({
+                        "flange_camera": PoseReport::from(&t.hand_eye),
+                        "before": Distance::between(&cell.config.hand_eye, &t.hand_eye),
+                        "after": Distance::between(&pose, &t.hand_eye),
+                    })
+                });
+                Ok(in_use(answer(&report, truth, &written), &written))
             })
         }
         CalibrationRun::Surface => {
             let mut options = SurfaceOptions::default();
             options.plane.seed = seed;
-            let run = measure_surface(
+            measure_surface(
                 &cell,
                 &arm,
                 camera.as_mut(),
                 &grid,
                 &request.views,
                 &options,
-            );
-            run.map_err(|e| failed(&e)).and_then(|run| {
+            )
+            .map_err(|e| failed(&e))
+            .and_then(|run| {
                 let report = SurfaceReport::of(&run);
                 let pose = run.surface_pose;
-                let mut answer = serde_json::to_value(&report).map_err(internal)?;
-                if let Some(truth) = truth {
-                    answer["truth"] = json!({
-                        "surface": PoseReport::from(&truth.surface_pose),
-                        "before": Distance::between_surfaces(&cell.config.surface_pose, &truth.surface_pose),
-                        "after": Distance::between_surfaces(&pose, &truth.surface_pose),
-                    });
-                }
-                merge(&mut answer, written(&request.out, &|out| report.write(out, &pose, &command, &cell_path))?);
-                Ok(answer)
+                let written = report
+                    .write(out, &pose, &command, &cell_path)
+                    .map_err(refused)?;
+                let truth = truth.map(|t| {
+                    let was = &cell.config.surface_pose;
+                    json!({
+                        "surface": PoseReport::from(&t.surface_pose),
+                        "before": Distance::between_surfaces(was, &t.surface_pose),
+                        "after": Distance::between_surfaces(&pose, &t.surface_pose),
+                    })
+                });
+                Ok(in_use(answer(&report, truth, &written), &written))
             })
         }
         CalibrationRun::Check => {
             check_calibration(&cell, &arm, camera.as_mut(), &grid, &request.views)
                 .map_err(|e| failed(&e))
-                .and_then(|run| serde_json::to_value(CheckReport::of(&run)).map_err(internal))
+                .map(|run| json!(CheckReport::of(&run)))
         }
     };
     *lock(&shared.calibration) = None;
@@ -248,15 +233,14 @@ pub fn status(shared: &Shared) -> Value {
         .map_or(Value::Null, |p| json!(&*lock(p)))
 }
 
-fn internal(e: serde_json::Error) -> DaemonError {
-    DaemonError::Backend(format!("calib report: {e}"))
-}
-
-/// Adds `extra`'s fields to `answer`.
-fn merge(answer: &mut Value, extra: Value) {
-    if let (Some(a), Value::Object(e)) = (answer.as_object_mut(), extra) {
-        a.extend(e);
+/// `answer` with, when a file was written, the note that the daemon does not use it yet.
+fn in_use(mut answer: Value, written: &Written) -> Value {
+    if written.written.is_some() {
+        answer["in_use"] = json!(
+            "physcelld estimates with the calibration it started with: restart it to use this file"
+        );
     }
+    answer
 }
 
 /// The daemon's arm as a calibration run drives it: once a `stop` request has come (the

@@ -19,7 +19,6 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use foxglove::bytes::Bytes;
 use foxglove::messages::{
     CameraCalibration, FrameTransforms, ImageAnnotations, RawImage, SceneUpdate,
 };
@@ -29,8 +28,8 @@ use serde::Serialize;
 use super::recording::RecordItem;
 use super::{DaemonError, Shared, lock, status};
 use crate::record::writer::{
-    WORLD_FRAME, camera_calibration, camera_frame, detection_annotations, frame_transform,
-    link_transforms, object_frame, scene_entity, timestamp,
+    camera_calibration, camera_frame, depth_image, estimate_messages, frame_transform,
+    link_transforms, rgb_image,
 };
 use crate::record::{EstimateRecord, topic};
 
@@ -241,30 +240,13 @@ impl Publisher<'_> {
             RecordItem::Frame(t, frame) => {
                 let k = &frame.intrinsics;
                 let optical = camera_frame(&self.shared.camera_id);
-                let image = |encoding: &str, step: u32, data: Bytes| RawImage {
-                    timestamp: timestamp(t),
-                    frame_id: optical.clone(),
-                    width: k.width,
-                    height: k.height,
-                    encoding: encoding.into(),
-                    step,
-                    data,
-                };
                 if c.rgb.has_sinks() {
-                    c.rgb.log(&image(
-                        "rgb8",
-                        k.width * 3,
-                        Bytes::copy_from_slice(&frame.rgb),
-                    ));
+                    c.rgb.log(&rgb_image(t, &optical, &frame));
                 }
                 if c.depth.has_sinks() {
-                    let millimetres: Vec<u8> = frame
-                        .depth
-                        .iter()
-                        .flat_map(|&d| depth_mm(d, k.depth_scale).to_le_bytes())
-                        .collect();
-                    c.depth
-                        .log(&image("16UC1", k.width * 2, Bytes::from(millimetres)));
+                    c.depth.log(&depth_image(t, &optical, &frame, |d| {
+                        depth_mm(d, k.depth_scale)
+                    }));
                 }
                 c.calibration.log(&camera_calibration(t, &optical, k));
                 // The camera on the flange, as the cell's hand-eye puts it.
@@ -289,37 +271,12 @@ impl Publisher<'_> {
     fn estimate(&mut self, t: u64, estimate: &EstimateRecord) {
         let c = self.channels;
         Self::json(&c.poses, estimate);
-        let objects: Vec<_> = estimate
-            .objects
-            .iter()
-            .map(|o| {
-                (
-                    object_frame(o.object_id, o.instance),
-                    o.world.to_isometry(),
-                    o.object_id,
-                )
-            })
-            .collect();
-        c.tf.log(&FrameTransforms {
-            transforms: objects
-                .iter()
-                .map(|(name, pose, _)| frame_transform(t, WORLD_FRAME, name, pose))
-                .collect(),
+        let (tf, scene, detections) = estimate_messages(t, estimate, |id| {
+            self.shared.meshes.get(&id).map(AsRef::as_ref)
         });
-        if c.scene.has_sinks() {
-            let entities = objects
-                .iter()
-                .filter_map(|(name, pose, id)| {
-                    let mesh = self.shared.meshes.get(id)?;
-                    Some(scene_entity(t, name, pose, mesh))
-                })
-                .collect();
-            c.scene.log(&SceneUpdate {
-                deletions: Vec::new(),
-                entities,
-            });
-        }
-        c.detections.log(&detection_annotations(t, estimate));
+        c.tf.log(&tf);
+        c.scene.log(&scene);
+        c.detections.log(&detections);
     }
 }
 

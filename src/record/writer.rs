@@ -257,19 +257,9 @@ impl Recorder {
     ) -> Result<(), RecordError> {
         let k = &frame.intrinsics;
         let optical = camera_frame(camera);
-        let image = |encoding: &str, step: u32, data: Bytes| RawImage {
-            timestamp: timestamp(unix_ns),
-            frame_id: optical.clone(),
-            width: k.width,
-            height: k.height,
-            encoding: encoding.to_string(),
-            step,
-            data,
-        };
-        let rgb = image("rgb8", k.width * 3, Bytes::copy_from_slice(&frame.rgb));
+        let rgb = rgb_image(unix_ns, &optical, frame);
         self.write_foxglove(&topic::camera(camera, "rgb"), unix_ns, &rgb)?;
-        let depth_bytes: Vec<u8> = frame.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
-        let depth = image("16UC1", k.width * 2, Bytes::from(depth_bytes));
+        let depth = depth_image(unix_ns, &optical, frame, |d| d);
         self.write_foxglove(&topic::camera(camera, "depth"), unix_ns, &depth)?;
         let calibration = camera_calibration(unix_ns, &optical, k);
         self.write_foxglove(&topic::camera(camera, "calibration"), unix_ns, &calibration)?;
@@ -354,37 +344,9 @@ impl Recorder {
         mesh: impl Fn(u32) -> Option<&'m Mesh>,
     ) -> Result<(), RecordError> {
         self.write_json(topic::POSES, "physcell.PoseEstimates", unix_ns, estimate)?;
-        let poses: Vec<(String, Isometry3<f64>, u32)> = estimate
-            .objects
-            .iter()
-            .map(|o| {
-                (
-                    object_frame(o.object_id, o.instance),
-                    o.world.to_isometry(),
-                    o.object_id,
-                )
-            })
-            .collect();
-        let tf = FrameTransforms {
-            transforms: poses
-                .iter()
-                .map(|(name, pose, _)| frame_transform(unix_ns, WORLD_FRAME, name, pose))
-                .collect(),
-        };
+        let (tf, update, annotations) = estimate_messages(unix_ns, estimate, mesh);
         self.write_foxglove(topic::TF, unix_ns, &tf)?;
-        let entities = poses
-            .iter()
-            .filter_map(|(name, pose, id)| {
-                let m = mesh(*id)?;
-                Some(scene_entity(unix_ns, name, pose, m))
-            })
-            .collect();
-        let update = SceneUpdate {
-            deletions: Vec::new(),
-            entities,
-        };
         self.write_foxglove(topic::SCENE, unix_ns, &update)?;
-        let annotations = detection_annotations(unix_ns, estimate);
         self.write_foxglove(
             &topic::camera(&estimate.camera, "detections"),
             unix_ns,
@@ -403,6 +365,79 @@ impl Recorder {
             .finish()
             .map_err(|e| mcap_error(&self.path, e))?;
         Ok(self.stats)
+    }
+}
+
+/// A scene estimate's Foxglove messages: the objects' frames on `/tf`, their meshes (`mesh`
+/// of each object id) at the estimated poses, and the detections on the image.
+pub(crate) fn estimate_messages<'m>(
+    unix_ns: u64,
+    estimate: &EstimateRecord,
+    mesh: impl Fn(u32) -> Option<&'m Mesh>,
+) -> (FrameTransforms, SceneUpdate, ImageAnnotations) {
+    let poses: Vec<(String, Isometry3<f64>, u32)> = estimate
+        .objects
+        .iter()
+        .map(|o| {
+            (
+                object_frame(o.object_id, o.instance),
+                o.world.to_isometry(),
+                o.object_id,
+            )
+        })
+        .collect();
+    let tf = FrameTransforms {
+        transforms: poses
+            .iter()
+            .map(|(name, pose, _)| frame_transform(unix_ns, WORLD_FRAME, name, pose))
+            .collect(),
+    };
+    let update = SceneUpdate {
+        deletions: Vec::new(),
+        entities: poses
+            .iter()
+            .filter_map(|(name, pose, id)| Some(scene_entity(unix_ns, name, pose, mesh(*id)?)))
+            .collect(),
+    };
+    (tf, update, detection_annotations(unix_ns, estimate))
+}
+
+/// `frame`'s colour as an `rgb8` image of frame `frame_id`.
+pub(crate) fn rgb_image(unix_ns: u64, frame_id: &str, frame: &RgbdFrame) -> RawImage {
+    let k = &frame.intrinsics;
+    RawImage {
+        timestamp: timestamp(unix_ns),
+        frame_id: frame_id.to_owned(),
+        width: k.width,
+        height: k.height,
+        encoding: "rgb8".into(),
+        step: k.width * 3,
+        data: Bytes::copy_from_slice(&frame.rgb),
+    }
+}
+
+/// `frame`'s depth as a `16UC1` image of frame `frame_id`, each value mapped by `unit` from
+/// the camera's units (the recording keeps them, for replay; the live view gives
+/// millimetres).
+pub(crate) fn depth_image(
+    unix_ns: u64,
+    frame_id: &str,
+    frame: &RgbdFrame,
+    unit: impl Fn(u16) -> u16,
+) -> RawImage {
+    let k = &frame.intrinsics;
+    RawImage {
+        timestamp: timestamp(unix_ns),
+        frame_id: frame_id.to_owned(),
+        width: k.width,
+        height: k.height,
+        encoding: "16UC1".into(),
+        step: k.width * 2,
+        data: frame
+            .depth
+            .iter()
+            .flat_map(|&d| unit(d).to_le_bytes())
+            .collect(),
     }
 }
 
@@ -438,12 +473,7 @@ pub(crate) fn camera_calibration(
 }
 
 /// The mesh as a triangle list at `pose` in the world frame, coloured by its base colour.
-pub(crate) fn scene_entity(
-    unix_ns: u64,
-    id: &str,
-    pose: &Isometry3<f64>,
-    mesh: &Mesh,
-) -> SceneEntity {
+fn scene_entity(unix_ns: u64, id: &str, pose: &Isometry3<f64>, mesh: &Mesh) -> SceneEntity {
     let (position, orientation) = foxglove_pose(pose);
     let [r, g, b] = mesh.base_color.map(|c| f64::from(c) / 255.0);
     SceneEntity {
@@ -473,7 +503,7 @@ pub(crate) fn scene_entity(
 }
 
 /// Each detection's box as a closed outline with its object id and score.
-pub(crate) fn detection_annotations(unix_ns: u64, estimate: &EstimateRecord) -> ImageAnnotations {
+fn detection_annotations(unix_ns: u64, estimate: &EstimateRecord) -> ImageAnnotations {
     let green = Color {
         r: 0.1,
         g: 0.9,

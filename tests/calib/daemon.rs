@@ -8,8 +8,7 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use physcell::assembly::open_backend;
-use physcell::daemon::{Daemon, DaemonOptions};
+use physcell::daemon::DaemonOptions;
 use physcell::ipc::ServiceNames;
 use physcell::ipc::control::{Command, Reply};
 use physcell::ipc::services::ControlClient;
@@ -79,12 +78,8 @@ fn a_running_daemon_is_calibrated_by_requests_and_a_stopped_run_writes_nothing()
         seed: Some(5),
         ..DaemonOptions::new(cell.path.clone())
     };
-    let daemon = Daemon::start(&options, open_backend)
-        .unwrap()
-        .serve_in_background()
-        .unwrap();
+    let (daemon, client) = crate::common::serve_daemon(&options);
     let names = daemon.shared.names.clone();
-    let client = ControlClient::connect_within(&names, Duration::from_secs(30)).unwrap();
 
     let check = |client: &ControlClient| {
         // Three views are enough to see drift (and keep the test short).

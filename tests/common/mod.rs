@@ -475,3 +475,44 @@ pub fn independent_scenes_in(dir: &Path) -> String {
     assert_eq!(code, 0, "{err}");
     out
 }
+
+/// A daemon on `options`' cell with the sim backend, served on a thread of the test, and a
+/// control client connected to it.
+pub fn serve_daemon(
+    options: &physcell::daemon::DaemonOptions,
+) -> (
+    physcell::daemon::BackgroundDaemon,
+    physcell::ipc::services::ControlClient,
+) {
+    let daemon = physcell::daemon::Daemon::start(options, physcell::assembly::open_backend)
+        .unwrap()
+        .serve_in_background()
+        .unwrap();
+    let client = physcell::ipc::services::ControlClient::connect_within(
+        &daemon.shared.names,
+        std::time::Duration::from_secs(30),
+    )
+    .unwrap();
+    (daemon, client)
+}
+
+/// The Python interpreter that can `import {modules}` (e.g. `"iceoryx2, mcap"`), if there is
+/// one: `PHYSCELL_PYTHON`, else `python3`. `.ci/run` installs the packages and sets
+/// `PHYSCELL_PYTHON`, and then they must be there; without it a test skips what needs them.
+pub fn python_with(modules: &str) -> Option<String> {
+    let python = std::env::var("PHYSCELL_PYTHON").ok();
+    let candidate = python.clone().unwrap_or_else(|| "python3".into());
+    let available = std::process::Command::new(&candidate)
+        .args(["-c", &format!("import {modules}")])
+        .status()
+        .is_ok_and(|s| s.success());
+    if available {
+        return Some(candidate);
+    }
+    assert!(
+        python.is_none(),
+        "PHYSCELL_PYTHON={candidate} cannot import {modules}"
+    );
+    eprintln!("skipping what needs Python's {modules}: {candidate} lacks them");
+    None
+}

@@ -7,36 +7,15 @@
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use crate::common::{repo, test_cell};
-use physcell::assembly::open_backend;
-use physcell::daemon::{Daemon, DaemonOptions};
+use crate::common::{python_with, repo, serve_daemon, test_cell};
+use physcell::daemon::DaemonOptions;
 use physcell::ipc::control::Command as Request;
 use physcell::ipc::services::ControlClient;
 use serde_json::Value;
 
-/// The Python interpreter with `websockets` and `protobuf`; `.ci/run` installs them and sets
-/// `PHYSCELL_PYTHON`, and then they must be there.
-fn python_with_websockets() -> Option<String> {
-    let python = std::env::var("PHYSCELL_PYTHON").ok();
-    let candidate = python.clone().unwrap_or_else(|| "python3".into());
-    let available = Command::new(&candidate)
-        .args(["-c", "import websockets, google.protobuf"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if available {
-        return Some(candidate);
-    }
-    assert!(
-        python.is_none(),
-        "PHYSCELL_PYTHON={candidate} lacks the websockets or protobuf package"
-    );
-    eprintln!("skipping the live view: {candidate} lacks websockets or protobuf");
-    None
-}
-
 #[test]
 fn a_foxglove_viewer_decodes_images_transforms_and_objects_beside_a_stalled_one() {
-    let Some(python) = python_with_websockets() else {
+    let Some(python) = python_with("websockets, google.protobuf") else {
         return;
     };
     let cell = test_cell("live", Some(10.0));
@@ -46,12 +25,7 @@ fn a_foxglove_viewer_decodes_images_transforms_and_objects_beside_a_stalled_one(
         detector: Some("sim-mask".into()),
         ..DaemonOptions::new(cell.path.clone())
     };
-    let daemon = Daemon::start(&options, open_backend)
-        .unwrap()
-        .serve_in_background()
-        .unwrap();
-    let client =
-        ControlClient::connect_within(&daemon.shared.names, Duration::from_secs(30)).unwrap();
+    let (daemon, client) = serve_daemon(&options);
     let status = |client: &ControlClient| {
         client
             .call(&Request::Status, Duration::from_secs(30))

@@ -9,8 +9,7 @@
 use std::time::{Duration, Instant};
 
 use crate::common::test_cell;
-use physcell::assembly::open_backend;
-use physcell::daemon::{Daemon, DaemonOptions};
+use physcell::daemon::DaemonOptions;
 use physcell::ipc::ServiceNames;
 use physcell::ipc::control::{Command, Reply};
 use physcell::ipc::services::ControlClient;
@@ -80,12 +79,8 @@ fn a_scripted_session_of_picks_answers_each_with_its_reason() {
         detector: Some("sim-mask".into()),
         ..DaemonOptions::new(cell.path.clone())
     };
-    let daemon = Daemon::start(&options, open_backend)
-        .unwrap()
-        .serve_in_background()
-        .unwrap();
+    let (daemon, client) = crate::common::serve_daemon(&options);
     let names = daemon.shared.names.clone();
-    let client = ControlClient::connect_within(&names, Duration::from_secs(30)).unwrap();
     let recording = cell.recordings.join("picks.mcap");
     let started = call(
         &client,

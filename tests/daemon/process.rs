@@ -121,26 +121,6 @@ fn client(cell: &Path, args: &[&str]) -> (i32, Value, String) {
     )
 }
 
-/// The Python interpreter with the PyPI `iceoryx2` and `mcap` packages, if there is one;
-/// `.ci/run` installs them and sets `PHYSCELL_PYTHON`, and then they must be there.
-fn python_with_clients() -> Option<String> {
-    let python = std::env::var("PHYSCELL_PYTHON").ok();
-    let candidate = python.clone().unwrap_or_else(|| "python3".into());
-    let available = Command::new(&candidate)
-        .args(["-c", "import iceoryx2, mcap"])
-        .status()
-        .is_ok_and(|s| s.success());
-    if available {
-        return Some(candidate);
-    }
-    assert!(
-        python.is_none(),
-        "PHYSCELL_PYTHON={candidate} lacks the iceoryx2 or mcap package"
-    );
-    eprintln!("skipping the Python clients: {candidate} lacks iceoryx2 or mcap");
-    None
-}
-
 fn poses_of(v: &Value) -> Vec<Value> {
     v["poses"].as_array().cloned().unwrap_or_default()
 }
@@ -247,7 +227,7 @@ fn the_daemon_serves_clients_records_replays_and_restarts() {
         "camera stalled after a subscriber died: {before} → {after} in 60 s"
     );
 
-    let python = python_with_clients();
+    let python = crate::common::python_with("iceoryx2, mcap");
     if let Some(python) = &python {
         let out = run(
             python,
