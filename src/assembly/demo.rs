@@ -92,7 +92,7 @@ fn run_daemon(
         Ok(reply.body)
     };
     let view = daemon.shared.cell.views[0].name.clone();
-    call(Command::StartRecording { path: None })?;
+    call(Command::StartRecording { request: None })?;
     let estimate = call(Command::Estimate { view: Some(view) })?;
     let recording = call(Command::StopRecording)?;
     let status = call(Command::Status)?;

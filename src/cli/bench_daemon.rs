@@ -102,7 +102,7 @@ fn measure(args: &DaemonBenchArgs, recording: &std::path::Path) -> anyhow::Resul
     })?;
     if args.record == Toggle::On {
         call(Command::StartRecording {
-            path: Some(std::path::absolute(recording)?.display().to_string()),
+            request: Some(std::path::absolute(recording)?.display().to_string()),
         })?;
     }
     let stop = Arc::new(AtomicBool::new(false));

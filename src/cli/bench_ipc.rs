@@ -150,7 +150,7 @@ pub fn record(
     let frames_before = shared.health.frames.load(Ordering::Relaxed);
     let started = client.call(
         &Command::StartRecording {
-            path: Some(std::path::absolute(out)?.display().to_string()),
+            request: Some(std::path::absolute(out)?.display().to_string()),
         },
         timeout,
     )?;

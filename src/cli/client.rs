@@ -62,6 +62,13 @@ enum ClientCommand {
         /// Where to record (start; default: a new file in the daemon's recording folder).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// How messages are encoded (start; default the cell's `[daemon] recording_profile`):
+        /// `physcell` (Foxglove's schemas) or `ros2` (CDR, for `ros2 bag`).
+        #[arg(long, value_parser = ["physcell", "ros2"])]
+        profile: Option<String>,
+        /// How images are stored (start; default the cell's `[daemon] recording_images`).
+        #[arg(long, value_parser = ["raw", "png", "jpeg"])]
+        images: Option<String>,
     },
     /// Start or stop a self-learning session (see the README's "Self-learning").
     Selflearn {
@@ -169,9 +176,18 @@ pub fn run(args: ClientArgs) -> anyhow::Result<i32> {
         ClientCommand::Move { view } => Command::MoveToView { view },
         ClientCommand::Gripper { action } if action == "open" => Command::OpenGripper,
         ClientCommand::Gripper { .. } => Command::CloseGripper,
-        ClientCommand::Record { action, out } if action == "start" => Command::StartRecording {
-            path: out.map(|p| absolute(&p).display().to_string()),
-        },
+        ClientCommand::Record {
+            action,
+            out,
+            profile,
+            images,
+        } if action == "start" => {
+            let path = out.map(|p| absolute(&p).display().to_string());
+            let request = serde_json::json!({ "path": path, "profile": profile, "images": images });
+            Command::StartRecording {
+                request: Some(request.to_string()),
+            }
+        }
         ClientCommand::Record { .. } => Command::StopRecording,
         ClientCommand::Selflearn { action, settings } if action == "start" => {
             Command::StartSelfLearning { settings }

@@ -358,6 +358,18 @@ pub struct DaemonConfig {
     /// so. Port 0 takes a free one (the status says which).
     #[serde(default = "default_live_view")]
     pub live_view: String,
+    /// How recordings encode their messages: `physcell` (Foxglove's schemas; the default) or
+    /// `ros2` (ROS 2 messages in CDR, for `ros2 bag` and ROS 2 bag libraries). A `record
+    /// start` request may choose otherwise.
+    #[serde(default)]
+    pub recording_profile: crate::record::Profile,
+    /// How recordings store images: `raw` (exact; the default), `png` (lossless colour) or
+    /// `jpeg` (the smallest); depth is a millimetre PNG when compressed.
+    #[serde(default)]
+    pub recording_images: crate::record::ImageStorage,
+    /// JPEG quality (1–100) of `jpeg` recordings.
+    #[serde(default = "default_jpeg_quality")]
+    pub recording_jpeg_quality: u8,
 }
 
 impl DaemonConfig {
@@ -382,8 +394,15 @@ impl Default for DaemonConfig {
             record_joint_rate_hz: default_record_joint_rate(),
             estimate_budget_s: None,
             live_view: default_live_view(),
+            recording_profile: Default::default(),
+            recording_images: Default::default(),
+            recording_jpeg_quality: default_jpeg_quality(),
         }
     }
+}
+
+fn default_jpeg_quality() -> u8 {
+    90
 }
 
 fn default_live_view() -> String {
@@ -769,6 +788,14 @@ fn validate_daemon(path: &Path, mut d: DaemonConfig) -> Result<DaemonConfig, Con
             "daemon.live_view",
             &d.live_view,
             "give host:port with a numeric host (\"127.0.0.1:8765\", \"0.0.0.0:8765\") or \"off\"",
+        ));
+    }
+    if !(1..=100).contains(&d.recording_jpeg_quality) {
+        return Err(ConfigError::invalid(
+            path,
+            "daemon.recording_jpeg_quality",
+            d.recording_jpeg_quality,
+            "must be 1 to 100",
         ));
     }
     Ok(d)

@@ -2,7 +2,6 @@
 //! anything slow (motion, estimates, starting and finishing recordings) runs on the
 //! blocking pool, and jobs that move the arm take the motion lock so they run one at a time.
 
-use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -10,7 +9,7 @@ use std::time::{Duration, Instant};
 use serde_json::{Value, json};
 
 use super::perception::Perception;
-use super::recording::{start_recording, stop_recording};
+use super::recording::{RecordRequest, start_recording, stop_recording};
 use super::sensing::{estimate_now, move_to_view};
 use super::server::Job;
 use super::{DaemonError, Shared, calibration, lock, picking, selflearning, status};
@@ -127,8 +126,11 @@ impl Runner {
             }
             Command::Stop => Ok(stop(&shared)),
             Command::SimSlip { when } => sim_slip(&shared, &when),
-            Command::StartRecording { path } => {
-                blocking(move || start_recording(&shared, path.map(PathBuf::from))).await
+            Command::StartRecording { request } => {
+                blocking(move || {
+                    start_recording(&shared, RecordRequest::parse(request.as_deref())?)
+                })
+                .await
             }
             Command::StopRecording => blocking(move || stop_recording(&shared)).await,
             Command::StartSelfLearning { settings } => {

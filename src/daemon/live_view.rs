@@ -28,10 +28,10 @@ use serde::Serialize;
 use super::recording::RecordItem;
 use super::{DaemonError, Shared, lock, status};
 use crate::record::writer::{
-    camera_calibration, camera_frame, depth_image, estimate_messages, frame_transform,
-    link_transforms, rgb_image,
+    camera_calibration, camera_frame, estimate_messages, foxglove_image, frame_transform,
+    link_transforms,
 };
-use crate::record::{EstimateRecord, topic};
+use crate::record::{EstimateRecord, images, topic};
 
 /// Items waiting for the live thread: a few frames' worth. A full queue drops the item.
 const QUEUE: usize = 16;
@@ -241,12 +241,12 @@ impl Publisher<'_> {
                 let k = &frame.intrinsics;
                 let optical = camera_frame(&self.shared.camera_id);
                 if c.rgb.has_sinks() {
-                    c.rgb.log(&rgb_image(t, &optical, &frame));
+                    c.rgb
+                        .log(&foxglove_image(t, &optical, images::colour_raw(&frame)));
                 }
                 if c.depth.has_sinks() {
-                    c.depth.log(&depth_image(t, &optical, &frame, |d| {
-                        depth_mm(d, k.depth_scale)
-                    }));
+                    let depth = images::depth_millimetres(&frame);
+                    c.depth.log(&foxglove_image(t, &optical, depth));
                 }
                 c.calibration.log(&camera_calibration(t, &optical, k));
                 // The camera on the flange, as the cell's hand-eye puts it.
@@ -277,26 +277,5 @@ impl Publisher<'_> {
         c.tf.log(&tf);
         c.scene.log(&scene);
         c.detections.log(&detections);
-    }
-}
-
-/// Depth in the camera's units as REP 118's `16UC1` millimetres (0 stays "no reading").
-fn depth_mm(raw: u16, depth_scale: f64) -> u16 {
-    (f64::from(raw) * depth_scale)
-        .round()
-        .min(f64::from(u16::MAX)) as u16
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn depth_in_tenths_of_a_millimetre_becomes_millimetres() {
-        assert_eq!(depth_mm(6123, 0.1), 612);
-        assert_eq!(depth_mm(6125, 0.1), 613);
-        assert_eq!(depth_mm(0, 0.1), 0);
-        assert_eq!(depth_mm(700, 1.0), 700);
-        assert_eq!(depth_mm(u16::MAX, 10.0), u16::MAX);
     }
 }

@@ -13,7 +13,7 @@ use std::thread::JoinHandle;
 use std::time::Instant;
 
 use nalgebra::Isometry3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 
 use super::{DaemonError, Shared, lock};
@@ -22,7 +22,8 @@ use crate::geometry::Mesh;
 use crate::ipc::frames::unix_ns;
 use crate::record::writer::RecordStats;
 use crate::record::{
-    EstimateRecord, JointStatesRecord, RecordError, Recorder, RecorderOptions, SessionInfo,
+    EstimateRecord, ImageStorage, JointStatesRecord, Profile, RecordError, Recorder,
+    RecorderOptions, SessionInfo,
 };
 
 /// Items queued: about 2 s of 30 Hz frames, with joint states and estimates between them.
@@ -88,8 +89,9 @@ impl ActiveRecording {
         session: &SessionInfo,
         meshes: BTreeMap<u32, Arc<Mesh>>,
         robot_description: &str,
+        options: &RecorderOptions,
     ) -> Result<Self, DaemonError> {
-        Self::start_with_queue(path, session, meshes, robot_description, QUEUE)
+        Self::start_with_queue(path, session, meshes, robot_description, options, QUEUE)
     }
 
     /// [`ActiveRecording::start`] with a queue of `queue` items (at least 1) instead of the
@@ -102,6 +104,7 @@ impl ActiveRecording {
         session: &SessionInfo,
         meshes: BTreeMap<u32, Arc<Mesh>>,
         robot_description: &str,
+        options: &RecorderOptions,
         queue: usize,
     ) -> Result<Self, DaemonError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -110,7 +113,7 @@ impl ActiveRecording {
                 source,
             })?;
         }
-        let mut recorder = Recorder::create(path, session, &RecorderOptions::default())?;
+        let mut recorder = Recorder::create(path, session, options)?;
         if !robot_description.is_empty() {
             recorder.robot_description(unix_ns(), robot_description)?;
         }
@@ -205,8 +208,39 @@ impl ActiveRecording {
     }
 }
 
-/// Starts the daemon's recording to `path` (default: a time-stamped file in the recordings folder).
-pub fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, DaemonError> {
+/// What a `record start` request asks for (its text: a path, or this as JSON); what it
+/// leaves out comes from the cell's `[daemon]` section.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordRequest {
+    /// The file; default a time-stamped one in the recordings folder.
+    pub path: Option<PathBuf>,
+    /// `physcell` or `ros2`.
+    pub profile: Option<Profile>,
+    /// `raw`, `png` or `jpeg`.
+    pub images: Option<ImageStorage>,
+}
+
+impl RecordRequest {
+    /// Reads a request's text.
+    ///
+    /// # Errors
+    /// JSON that is not a request.
+    pub fn parse(text: Option<&str>) -> Result<Self, DaemonError> {
+        match text {
+            None => Ok(RecordRequest::default()),
+            Some(json) if json.trim_start().starts_with('{') => serde_json::from_str(json)
+                .map_err(|e| DaemonError::Refused(format!("record request: {e}"))),
+            Some(path) => Ok(RecordRequest {
+                path: Some(path.into()),
+                ..RecordRequest::default()
+            }),
+        }
+    }
+}
+
+/// Starts the daemon's recording as `request` asks (see [`RecordRequest`]).
+pub fn start_recording(shared: &Shared, request: RecordRequest) -> Result<Value, DaemonError> {
     let mut slot = lock(&shared.recording);
     if let Some(r) = slot.as_ref() {
         return Err(DaemonError::Refused(format!(
@@ -215,7 +249,7 @@ pub fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, 
         )));
     }
     let now = unix_ns();
-    let path = path.unwrap_or_else(|| {
+    let path = request.path.unwrap_or_else(|| {
         shared.recordings_dir.join(format!(
             "{}-{}.mcap",
             shared.cell.config.name,
@@ -225,15 +259,32 @@ pub fn start_recording(shared: &Shared, path: Option<PathBuf>) -> Result<Value, 
     let path = std::path::absolute(&path).unwrap_or(path);
     let mut session = shared.session.clone();
     session.start_unix_ns = now;
+    let daemon = &shared.cell.config.daemon;
+    let options = RecorderOptions {
+        profile: request.profile.unwrap_or(daemon.recording_profile),
+        images: request.images.unwrap_or(daemon.recording_images),
+        jpeg_quality: daemon.recording_jpeg_quality,
+        ..RecorderOptions::default()
+    };
     let recording = ActiveRecording::start(
         &path,
         &session,
         shared.meshes.clone(),
         &shared.robot_description,
+        &options,
     )?;
-    tracing::info!(path = %path.display(), "recording started");
+    tracing::info!(
+        path = %path.display(),
+        profile = options.profile.name(),
+        images = options.images.name(),
+        "recording started"
+    );
     *slot = Some(recording);
-    Ok(json!({"path": path.display().to_string()}))
+    Ok(json!({
+        "path": path.display().to_string(),
+        "profile": options.profile,
+        "images": options.images,
+    }))
 }
 
 /// Finishes the daemon's recording in progress.

@@ -465,7 +465,15 @@ impl SessionCell for DaemonSessionCell {
             let path = dir.join(format!("round-{round:03}.mcap"));
             if let Err(e) = std::fs::create_dir_all(dir)
                 .map_err(|e| DaemonError::Backend(format!("{}: {e}", dir.display())))
-                .and_then(|()| super::recording::start_recording(&self.shared, Some(path)))
+                .and_then(|()| {
+                    super::recording::start_recording(
+                        &self.shared,
+                        super::recording::RecordRequest {
+                            path: Some(path),
+                            ..Default::default()
+                        },
+                    )
+                })
             {
                 tracing::warn!("recording round {round}: {e}");
             }

@@ -19,7 +19,8 @@ pub mod kind {
     pub const OPEN_GRIPPER: u32 = 4;
     /// Close the gripper (stops on an object).
     pub const CLOSE_GRIPPER: u32 = 5;
-    /// Start recording (text: optional MCAP path; default in the daemon's recording folder).
+    /// Start recording (text: optional MCAP path, or JSON `{"path", "profile": "physcell" |
+    /// "ros2", "images": "raw" | "png" | "jpeg"}`; defaults from the cell's `[daemon]`).
     pub const START_RECORDING: u32 = 6;
     /// Stop recording and finish the file.
     pub const STOP_RECORDING: u32 = 7;
@@ -60,8 +61,9 @@ pub enum Command {
     CloseGripper,
     /// See [`kind::START_RECORDING`].
     StartRecording {
-        /// Where; `None` for a new file in the recording folder.
-        path: Option<String>,
+        /// The MCAP path, or JSON `{"path", "profile", "images"}` (each optional); `None`
+        /// for a new file in the recording folder as the cell file says.
+        request: Option<String>,
     },
     /// See [`kind::STOP_RECORDING`].
     StopRecording,
@@ -133,7 +135,7 @@ impl Command {
         match self {
             Command::Estimate { view } => view.as_deref(),
             Command::MoveToView { view } => Some(view),
-            Command::StartRecording { path } => path.as_deref(),
+            Command::StartRecording { request } => request.as_deref(),
             Command::StartSelfLearning { settings } => settings.as_deref(),
             Command::Pick { request } => Some(request),
             Command::SimSlip { when } => Some(when),
@@ -178,7 +180,9 @@ impl Command {
             kind::MOVE_TO_VIEW => Command::MoveToView { view: required()? },
             kind::OPEN_GRIPPER => Command::OpenGripper,
             kind::CLOSE_GRIPPER => Command::CloseGripper,
-            kind::START_RECORDING => Command::StartRecording { path: optional() },
+            kind::START_RECORDING => Command::StartRecording {
+                request: optional(),
+            },
             kind::STOP_RECORDING => Command::StopRecording,
             kind::START_SELF_LEARNING => Command::StartSelfLearning {
                 settings: optional(),
@@ -283,9 +287,9 @@ mod tests {
             },
             Command::OpenGripper,
             Command::CloseGripper,
-            Command::StartRecording { path: None },
+            Command::StartRecording { request: None },
             Command::StartRecording {
-                path: Some("/tmp/ä.mcap".into()),
+                request: Some("/tmp/ä.mcap".into()),
             },
             Command::StopRecording,
             Command::StartSelfLearning { settings: None },

@@ -1,25 +1,35 @@
-//! Session recordings in MCAP with Foxglove's schemas, and reading them back.
+//! Session recordings in MCAP, and reading them back, in two profiles: `physcell`
+//! (Foxglove's protobuf schemas and JSON) and `ros2` (`ros2msg` schemas and CDR, which
+//! `ros2 bag` and ROS 2 bag libraries read).
 //!
-//! | topic | schema | what |
-//! |---|---|---|
-//! | `/physcell/session` | JSON `physcell.Session` | once, first: cell, seed, detector, search settings |
-//! | `/camera/<id>/rgb` | `foxglove.RawImage` (`rgb8`) | every captured frame |
-//! | `/camera/<id>/depth` | `foxglove.RawImage` (`16UC1`, units of `depth_scale_mm`) | every captured frame |
-//! | `/camera/<id>/calibration` | `foxglove.CameraCalibration` | with every frame |
-//! | `/camera/<id>/frame` | JSON `physcell.Frame` | frame id, camera pose, depth scale (what replay needs) |
-//! | `/robot_description` | JSON `std_msgs/msg/String` | once, after the session: the robot's URDF |
-//! | `/tf` | `foxglove.FrameTransforms` | the URDF's tree (world → root, each joint's parent → child); world → the camera and each estimated object |
-//! | `/joint_states` | JSON `physcell.JointStates` | the arm at the recorder's joint rate |
-//! | `/camera/<id>/detections` | `foxglove.ImageAnnotations` | detector boxes on the estimated frame |
-//! | `/poses` | JSON `physcell.PoseEstimates` | each scene estimate, full precision |
-//! | `/scene` | `foxglove.SceneUpdate` | object meshes at the estimated poses |
-//! | `/physcell/pick` | JSON `physcell.Pick` | each `pick` request's answer: phases, grasp, poses |
+//! | topic | `physcell` profile | `ros2` profile | what |
+//! |---|---|---|---|
+//! | `/physcell/session` | JSON `physcell.Session` | `std_msgs/msg/String` (the JSON) | once, first: cell, seed, detector, search settings |
+//! | `/robot_description` | JSON `std_msgs/msg/String` | `std_msgs/msg/String` | once, after the session: the robot's URDF |
+//! | `/camera/<id>/rgb` | `foxglove.RawImage` | `sensor_msgs/msg/Image` | `rgb8`, every frame (raw images) |
+//! | `/camera/<id>/rgb/compressed` | `foxglove.CompressedImage` | `sensor_msgs/msg/CompressedImage` | PNG or JPEG, every frame (compressed images) |
+//! | `/camera/<id>/depth` | `foxglove.RawImage` | `sensor_msgs/msg/Image` | `16UC1` mm or `32FC1` m (REP 118), every frame (raw images) |
+//! | `/camera/<id>/depth/compressed` | `foxglove.CompressedImage` | `sensor_msgs/msg/CompressedImage` | 16-bit PNG, mm, every frame (compressed images) |
+//! | `/camera/<id>/calibration` | `foxglove.CameraCalibration` | `sensor_msgs/msg/CameraInfo` | with every frame |
+//! | `/camera/<id>/frame` | JSON `physcell.Frame` | `std_msgs/msg/String` (the JSON) | frame id, camera pose, depth scale (what replay needs) |
+//! | `/tf` | `foxglove.FrameTransforms` | `tf2_msgs/msg/TFMessage` | the URDF's tree (world → root, each joint's parent → child); world → the camera and each estimated object |
+//! | `/joint_states` | JSON `physcell.JointStates` | `sensor_msgs/msg/JointState` (the gripper's opening as joint `gripper_width`) | the arm at the recorder's joint rate |
+//! | `/camera/<id>/detections` | `foxglove.ImageAnnotations` | — | detector boxes on the estimated frame |
+//! | `/poses` | JSON `physcell.PoseEstimates` | `geometry_msgs/msg/PoseArray` | each scene estimate (world frame) |
+//! | `/physcell/estimates` | — | `std_msgs/msg/String` (JSON `physcell.PoseEstimates`) | each scene estimate, full precision |
+//! | `/objects` | — | `vision_msgs/msg/Detection3DArray` | each estimate: object names, scores, poses and boxes |
+//! | `/scene` | `foxglove.SceneUpdate` | — | object meshes at the estimated poses |
+//! | `/physcell/pick` | JSON `physcell.Pick` | `std_msgs/msg/String` (the JSON) | each `pick` request's answer: phases, grasp, poses |
 //!
 //! Files are chunked and zstd-compressed: a recording cut short by a crash reads back up to
 //! its last complete chunk ([`reader::Recording`] reports it as truncated). The MCAP header's
-//! profile is `physcell`, which is how replay tells a physcell recording from another file.
+//! profile and the first message on `/physcell/session` are how replay tells a physcell
+//! recording from another file.
 
+mod cdr;
+pub mod images;
 pub mod reader;
+pub mod ros2;
 pub mod writer;
 
 use std::collections::BTreeMap;
@@ -27,11 +37,38 @@ use std::collections::BTreeMap;
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
+pub use images::ImageStorage;
 pub use reader::{RecordedFrame, Recording};
 pub use writer::{Recorder, RecorderOptions};
 
-/// The MCAP profile of physcell recordings.
-pub const PROFILE: &str = "physcell";
+/// How a recording encodes its messages (`[daemon] recording_profile`), named by the MCAP
+/// header's profile.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Profile {
+    /// Foxglove's protobuf schemas, physcell's records as JSON.
+    #[default]
+    Physcell,
+    /// ROS 2 messages in CDR; physcell's records as JSON in `std_msgs/msg/String`.
+    Ros2,
+}
+
+impl Profile {
+    /// The MCAP profile name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Profile::Physcell => "physcell",
+            Profile::Ros2 => "ros2",
+        }
+    }
+
+    /// Parses a name of [`Profile::name`].
+    pub fn parse(name: &str) -> Option<Self> {
+        [Profile::Physcell, Profile::Ros2]
+            .into_iter()
+            .find(|p| p.name() == name)
+    }
+}
 
 /// Topic names.
 pub mod topic {
@@ -41,8 +78,12 @@ pub mod topic {
     pub const TF: &str = "/tf";
     /// Joint states.
     pub const JOINT_STATES: &str = "/joint_states";
-    /// Scene estimates.
+    /// Scene estimates (`physcell`: the records; `ros2`: a pose array).
     pub const POSES: &str = "/poses";
+    /// Scene estimate records in the `ros2` profile.
+    pub const ESTIMATES: &str = "/physcell/estimates";
+    /// Estimated objects as 3D detections (`ros2`).
+    pub const OBJECTS: &str = "/objects";
     /// Object meshes at the estimates.
     pub const SCENE: &str = "/scene";
     /// The daemon's picks.
@@ -256,6 +297,10 @@ pub struct FrameRecord {
     pub camera_pose: PoseRecord,
     /// Millimetres per depth unit.
     pub depth_scale_mm: f64,
+    /// The depth image holds ROS units (REP 118: `16UC1` mm, `32FC1` m, PNG mm); absent in
+    /// recordings from before them, whose `16UC1` held the camera's units.
+    #[serde(default)]
+    pub depth_in_ros_units: bool,
 }
 
 /// A joint-state sample on `/joint_states`.

@@ -7,13 +7,20 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-use foxglove::messages::{CameraCalibration, RawImage};
+use foxglove::messages::{CameraCalibration, CompressedImage, RawImage};
 use mcap::read::Options;
+use mcap::sans_io::{LinearReaderOptions, MessageReadEvent, MessageReader};
 use prost::Message as _;
 
-use super::{EstimateRecord, FrameRecord, PROFILE, RecordError, SessionInfo, topic};
+use super::images::{self, StoredImage};
+use super::{EstimateRecord, FrameRecord, Profile, RecordError, SessionInfo, ros2, topic};
 use crate::camera::RgbdFrame;
 use crate::config::{CameraIntrinsics, Distortion};
+
+/// The longest record read: physcell writes 4 MiB chunks (more only for a message larger
+/// than that, a frame of a very large camera at most). A damaged length would otherwise be
+/// allocated before it is read.
+const MAX_RECORD_BYTES: usize = 1 << 30;
 
 /// The MCAP magic every file starts with.
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
@@ -24,6 +31,8 @@ pub struct Recording {
     data: memmap2::Mmap,
     /// How the file ends, once a scan has read it through (a cut file is scanned once).
     truncation: std::sync::OnceLock<Option<String>>,
+    /// How its messages are encoded.
+    pub profile: Profile,
     /// Its first message.
     pub session: SessionInfo,
 }
@@ -66,16 +75,17 @@ impl Recording {
         let mut records =
             mcap::read::LinearReader::new_with_options(&data, Options::IgnoreEndMagic.into())
                 .map_err(|e| not_ours(format!("unreadable MCAP: {e}")))?;
-        match records.next() {
-            Some(Ok(mcap::records::Record::Header(h))) if h.profile == PROFILE => {}
+        let profile = match records.next() {
             Some(Ok(mcap::records::Record::Header(h))) => {
-                return Err(not_ours(format!(
-                    "its MCAP profile is {:?} (library {:?}), not {PROFILE:?}",
-                    h.profile, h.library
-                )));
+                Profile::parse(&h.profile).ok_or_else(|| {
+                    not_ours(format!(
+                        "its MCAP profile is {:?} (library {:?}), not \"physcell\" or \"ros2\"",
+                        h.profile, h.library
+                    ))
+                })?
             }
             _ => return Err(not_ours("it has no MCAP header record".into())),
-        }
+        };
         let first = stream(&data)
             .next()
             .ok_or_else(|| not_ours("it holds no messages".into()))?
@@ -92,6 +102,7 @@ impl Recording {
             path: path.to_path_buf(),
             data,
             truncation: std::sync::OnceLock::new(),
+            profile,
             session,
         })
     }
@@ -164,11 +175,15 @@ impl Recording {
     /// The scene estimates, in order.
     ///
     /// # Errors
-    /// A `/poses` message that does not decode.
+    /// An estimate message that does not decode.
     pub fn estimates(&self) -> Result<Vec<EstimateRecord>, RecordError> {
+        let estimates = match self.profile {
+            Profile::Physcell => topic::POSES,
+            Profile::Ros2 => topic::ESTIMATES,
+        };
         let mut out = Vec::new();
         self.scan(|m| {
-            if m.channel.topic == topic::POSES {
+            if m.channel.topic == estimates {
                 out.push(self.json(&m)?);
             }
             Ok(())
@@ -191,7 +206,8 @@ impl Recording {
         Ok(out)
     }
 
-    /// The frames of `camera` whose ids are in `wanted` (all when `None`), in order.
+    /// The frames of `camera` whose ids are in `wanted` (all when `None`), in order, with
+    /// raw or compressed images.
     ///
     /// # Errors
     /// A frame's messages that do not decode or do not fit together.
@@ -200,76 +216,74 @@ impl Recording {
         camera: &str,
         wanted: Option<&BTreeSet<u64>>,
     ) -> Result<Vec<RecordedFrame>, RecordError> {
-        let (rgb_topic, depth_topic) =
-            (topic::camera(camera, "rgb"), topic::camera(camera, "depth"));
-        let calibration_topic = topic::camera(camera, "calibration");
+        let (rgb, depth) = (topic::camera(camera, "rgb"), topic::camera(camera, "depth"));
+        let parts = [
+            rgb.clone(),
+            format!("{rgb}/compressed"),
+            depth.clone(),
+            format!("{depth}/compressed"),
+            topic::camera(camera, "calibration"),
+        ];
         let frame_topic = topic::camera(camera, "frame");
-        let mut latest: [Option<mcap::Message<'static>>; 3] = [None, None, None];
+        let mut latest: [Option<mcap::Message<'static>>; 5] = Default::default();
         let mut out = Vec::new();
         self.scan(|m| {
-            let slot = match m.channel.topic.as_str() {
-                t if t == rgb_topic => 0,
-                t if t == depth_topic => 1,
-                t if t == calibration_topic => 2,
-                t if t == frame_topic => {
-                    let record: FrameRecord = self.json(&m)?;
-                    if wanted.is_none_or(|w| w.contains(&record.frame_id)) {
-                        out.push(self.assemble(camera, &m, &record, &latest)?);
-                    }
-                    return Ok(());
+            if m.channel.topic == frame_topic {
+                let record: FrameRecord = self.json(&m)?;
+                if wanted.is_none_or(|w| w.contains(&record.frame_id)) {
+                    out.push(self.assemble(camera, &m, &record, &latest)?);
                 }
-                _ => return Ok(()),
-            };
-            latest[slot] = Some(m);
+            } else if let Some(slot) = parts.iter().position(|t| *t == m.channel.topic) {
+                latest[slot] = Some(m);
+            }
             Ok(())
         })?;
         Ok(out)
     }
 
-    /// A frame from its `/frame` record and the latest colour, depth and calibration, which
-    /// must carry the same log time.
+    /// A frame from its `/frame` record and the latest colour, depth (raw or compressed)
+    /// and calibration, which must carry the same log time.
     fn assemble(
         &self,
         camera: &str,
         frame_message: &mcap::Message<'_>,
         record: &FrameRecord,
-        latest: &[Option<mcap::Message<'static>>; 3],
+        latest: &[Option<mcap::Message<'static>>; 5],
     ) -> Result<RecordedFrame, RecordError> {
-        let part = |i: usize, what: &str| {
+        let at_its_time = |i: usize| {
             latest[i]
                 .as_ref()
                 .filter(|m| m.log_time == frame_message.log_time)
-                .ok_or_else(|| self.bad(frame_message, format!("no {what} message at its time")))
         };
-        let rgb_message = part(0, "rgb")?;
-        let depth_message = part(1, "depth")?;
-        let calibration_message = part(2, "calibration")?;
-        let rgb = RawImage::decode(&rgb_message.data[..]).map_err(|e| self.bad(rgb_message, e))?;
-        let depth =
-            RawImage::decode(&depth_message.data[..]).map_err(|e| self.bad(depth_message, e))?;
-        let calibration = CameraCalibration::decode(&calibration_message.data[..])
-            .map_err(|e| self.bad(calibration_message, e))?;
-        let (w, h) = (calibration.width, calibration.height);
-        let n = w as usize * h as usize;
-        let shapes_fit = rgb.encoding == "rgb8"
-            && depth.encoding == "16UC1"
-            && (rgb.width, rgb.height, depth.width, depth.height) == (w, h, w, h)
-            && rgb.data.len() == n * 3
-            && depth.data.len() == n * 2
-            && calibration.k.len() == 9
-            && calibration.d.len() == 5;
-        if !shapes_fit {
+        let missing =
+            |what: &str| self.bad(frame_message, format!("no {what} message at its time"));
+        let rgb = at_its_time(0)
+            .or(at_its_time(1))
+            .ok_or_else(|| missing("rgb"))?;
+        let depth = at_its_time(2)
+            .or(at_its_time(3))
+            .ok_or_else(|| missing("depth"))?;
+        let calibration = at_its_time(4).ok_or_else(|| missing("calibration"))?;
+        let (w, h, k, d) = self.calibration(calibration)?;
+        let (k, d): (&[f64], &[f64]) = (&k, &d);
+        if k.len() != 9 || d.len() != 5 {
             return Err(self.bad(
-                frame_message,
-                format!(
-                    "images ({} {}×{}, {} {}×{}) do not match the calibration ({w}×{h})",
-                    rgb.encoding, rgb.width, rgb.height, depth.encoding, depth.width, depth.height
-                ),
+                calibration,
+                format!("k has {} values and d {} (want 9 and 5)", k.len(), d.len()),
             ));
         }
-        let k = &calibration.k;
+        let rgb_pixels =
+            images::decode_colour(&self.image(rgb)?, w, h).map_err(|e| self.bad(rgb, e))?;
+        let depth_pixels = images::decode_depth(
+            &self.image(depth)?,
+            w,
+            h,
+            record.depth_scale_mm,
+            record.depth_in_ros_units,
+        )
+        .map_err(|e| self.bad(depth, e))?;
         let mut coefficients = [0.0; 5];
-        coefficients.copy_from_slice(&calibration.d);
+        coefficients.copy_from_slice(d);
         let intrinsics = CameraIntrinsics {
             width: w,
             height: h,
@@ -288,28 +302,90 @@ impl Recording {
                 timestamp_ns: record.capture_ns,
                 intrinsics,
                 camera_pose: record.camera_pose.to_isometry(),
-                rgb: rgb.data.to_vec(),
-                depth: depth
-                    .data
-                    .chunks_exact(2)
-                    .map(|b| u16::from_le_bytes([b[0], b[1]]))
-                    .collect(),
+                rgb: rgb_pixels,
+                depth: depth_pixels,
             },
         })
     }
+
+    /// An image message of either profile, raw or compressed, by its schema.
+    fn image(&self, m: &mcap::Message<'_>) -> Result<StoredImage, RecordError> {
+        let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+        match schema {
+            "foxglove.RawImage" => RawImage::decode(&m.data[..])
+                .map(|i| StoredImage::Raw {
+                    width: i.width,
+                    height: i.height,
+                    encoding: i.encoding,
+                    data: i.data.to_vec(),
+                })
+                .map_err(|e| self.bad(m, e)),
+            "foxglove.CompressedImage" => CompressedImage::decode(&m.data[..])
+                .map(|i| StoredImage::Compressed {
+                    format: i.format,
+                    data: i.data.to_vec(),
+                })
+                .map_err(|e| self.bad(m, e)),
+            "sensor_msgs/msg/Image" => ros2::decode_image(&m.data).map_err(|e| self.bad(m, e)),
+            "sensor_msgs/msg/CompressedImage" => {
+                ros2::decode_compressed_image(&m.data).map_err(|e| self.bad(m, e))
+            }
+            other => Err(self.bad(m, format!("schema {other:?} is not an image"))),
+        }
+    }
+
+    /// A calibration message of either profile: size, `k` and `d`.
+    fn calibration(
+        &self,
+        m: &mcap::Message<'_>,
+    ) -> Result<(u32, u32, Vec<f64>, Vec<f64>), RecordError> {
+        match self.profile {
+            Profile::Physcell => CameraCalibration::decode(&m.data[..])
+                .map(|c| (c.width, c.height, c.k, c.d))
+                .map_err(|e| self.bad(m, e)),
+            Profile::Ros2 => ros2::decode_camera_info(&m.data).map_err(|e| self.bad(m, e)),
+        }
+    }
 }
 
-/// Streams the messages of `data` from the start (its magic already checked).
-fn stream(data: &[u8]) -> mcap::MessageStream<'_> {
-    mcap::MessageStream::new_with_options(data, Options::IgnoreEndMagic.into())
-        .expect("the magic was checked at open")
+/// Streams the messages of `data` from the start (its magic already checked) to its data
+/// end, or to where a cut or damaged file stops (an error then).
+fn stream(
+    data: &[u8],
+) -> impl Iterator<Item = Result<mcap::Message<'static>, mcap::McapError>> + '_ {
+    let options = LinearReaderOptions::default()
+        .with_skip_end_magic(true)
+        .with_record_length_limit(MAX_RECORD_BYTES);
+    let mut reader = MessageReader::new_with_options(options);
+    let mut at = 0;
+    std::iter::from_fn(move || {
+        loop {
+            match reader.next_event()? {
+                Ok(MessageReadEvent::ReadRequest(n)) => {
+                    let n = n.min(data.len() - at);
+                    reader.insert(n).copy_from_slice(&data[at..at + n]);
+                    reader.notify_read(n);
+                    at += n;
+                }
+                Ok(MessageReadEvent::Message(m)) => return Some(Ok(m)),
+                Err(e) => return Some(Err(e)),
+            }
+        }
+    })
 }
 
+/// One of physcell's own records: JSON, or (`ros2` profile) JSON in a `std_msgs/msg/String`.
 fn json_of<T: serde::de::DeserializeOwned>(
     path: &Path,
     m: &mcap::Message<'_>,
 ) -> Result<T, RecordError> {
-    serde_json::from_slice(&m.data).map_err(|e| bad_message(path, m, e))
+    let parsed = if m.channel.message_encoding == "cdr" {
+        let text = ros2::decode_string(&m.data).map_err(|e| bad_message(path, m, e))?;
+        serde_json::from_str(&text)
+    } else {
+        serde_json::from_slice(&m.data)
+    };
+    parsed.map_err(|e| bad_message(path, m, e))
 }
 
 fn bad_message(path: &Path, m: &mcap::Message<'_>, reason: impl std::fmt::Display) -> RecordError {

@@ -8,19 +8,21 @@ use std::path::{Path, PathBuf};
 use foxglove::Encode;
 use foxglove::bytes::Bytes;
 use foxglove::messages::{
-    CameraCalibration, Color, FrameTransform, FrameTransforms, ImageAnnotations, Point2, Point3,
-    PointsAnnotation, Pose, Quaternion, RawImage, SceneEntity, SceneUpdate, TextAnnotation,
-    Timestamp, TriangleListPrimitive, Vector3,
+    CameraCalibration, Color, CompressedImage, FrameTransform, FrameTransforms, ImageAnnotations,
+    Point2, Point3, PointsAnnotation, Pose, Quaternion, RawImage, SceneEntity, SceneUpdate,
+    TextAnnotation, Timestamp, TriangleListPrimitive, Vector3,
 };
 use nalgebra::Isometry3;
 use serde::Serialize;
 
+use super::images::{self, ImageStorage, RawPixels};
 use super::{
-    EstimateRecord, FrameRecord, JointStatesRecord, PROFILE, PoseRecord, RecordError, SessionInfo,
-    topic,
+    EstimateRecord, FrameRecord, JointStatesRecord, PoseRecord, Profile, RecordError, SessionInfo,
+    ros2, topic,
 };
 use crate::camera::RgbdFrame;
 use crate::geometry::Mesh;
+use crate::geometry::mesh_ops::MeshOps;
 
 /// How the file is written.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,6 +32,12 @@ pub struct RecorderOptions {
     pub chunk_bytes: u64,
     /// zstd level. Default 1: 30 Hz RGB-D is ~45 MB/s, and level 1 keeps up on one core.
     pub zstd_level: u32,
+    /// How messages are encoded.
+    pub profile: Profile,
+    /// How images are stored.
+    pub images: ImageStorage,
+    /// JPEG quality (1–100) of `jpeg` images.
+    pub jpeg_quality: u8,
 }
 
 impl Default for RecorderOptions {
@@ -37,6 +45,9 @@ impl Default for RecorderOptions {
         RecorderOptions {
             chunk_bytes: 4 << 20,
             zstd_level: 1,
+            profile: Profile::Physcell,
+            images: ImageStorage::Raw,
+            jpeg_quality: 90,
         }
     }
 }
@@ -71,6 +82,7 @@ pub fn object_frame(object_id: u32, instance: u32) -> String {
 pub struct Recorder {
     path: PathBuf,
     writer: mcap::Writer<BufWriter<File>>,
+    options: RecorderOptions,
     channels: HashMap<String, u16>,
     sequences: HashMap<u16, u32>,
     buffer: Vec<u8>,
@@ -117,6 +129,9 @@ pub fn frame_transform(
     }
 }
 
+/// A channel's schema: name, encoding and text.
+type Schema = (String, &'static str, Vec<u8>);
+
 impl Recorder {
     /// Creates `path` (replacing a file there) and writes the session description first.
     ///
@@ -132,7 +147,7 @@ impl Recorder {
             source,
         })?;
         let writer = mcap::WriteOptions::new()
-            .profile(PROFILE)
+            .profile(options.profile.name())
             .library(format!("physcell {}", env!("CARGO_PKG_VERSION")))
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(options.zstd_level)
@@ -142,12 +157,13 @@ impl Recorder {
         let mut recorder = Recorder {
             path: path.to_path_buf(),
             writer,
+            options: options.clone(),
             channels: HashMap::new(),
             sequences: HashMap::new(),
             buffer: Vec::new(),
             stats: RecordStats::default(),
         };
-        recorder.write_json(
+        recorder.write_document(
             topic::SESSION,
             "physcell.Session",
             session.start_unix_ns,
@@ -166,20 +182,21 @@ impl Recorder {
         self.stats
     }
 
+    /// The channel of `topic`, added with `schema()` and `encoding` the first time.
     fn channel(
         &mut self,
         topic: &str,
-        schema: (&str, &str, &[u8]),
+        schema: impl FnOnce() -> Schema,
         encoding: &str,
     ) -> Result<u16, RecordError> {
         if let Some(&id) = self.channels.get(topic) {
             return Ok(id);
         }
-        let (name, schema_encoding, data) = schema;
+        let (name, schema_encoding, data) = schema();
         let path = self.path.clone();
         let schema_id = self
             .writer
-            .add_schema(name, schema_encoding, data)
+            .add_schema(&name, schema_encoding, &data)
             .map_err(|e| mcap_error(&path, e))?;
         let id = self
             .writer
@@ -212,10 +229,12 @@ impl Recorder {
         unix_ns: u64,
         message: &T,
     ) -> Result<(), RecordError> {
-        let schema = T::get_schema().expect("Foxglove messages have schemas");
         let channel = self.channel(
             topic,
-            (&schema.name, &schema.encoding, &schema.data),
+            || {
+                let schema = T::get_schema().expect("Foxglove messages have schemas");
+                (schema.name, "protobuf", schema.data.into_owned())
+            },
             &T::get_message_encoding(),
         )?;
         self.buffer.clear();
@@ -225,30 +244,123 @@ impl Recorder {
         self.write_message(channel, unix_ns)
     }
 
-    /// Writes a JSON message on `topic` with a JSON schema titled `schema_name`.
-    fn write_json<T: Serialize>(
+    /// Writes a ROS 2 message (`bytes`, CDR) of type `ty` on `topic`.
+    fn write_ros2(
+        &mut self,
+        topic: &str,
+        ty: fn() -> ros2::Ros2Type,
+        unix_ns: u64,
+        bytes: Vec<u8>,
+    ) -> Result<(), RecordError> {
+        let channel = self.channel(
+            topic,
+            || {
+                let t = ty();
+                (t.name.to_string(), "ros2msg", t.definition.into_bytes())
+            },
+            "cdr",
+        )?;
+        self.buffer = bytes;
+        self.write_message(channel, unix_ns)
+    }
+
+    /// Writes one of physcell's own records on `topic`: JSON with a JSON schema titled
+    /// `schema_name`, or in the `ros2` profile that JSON as a `std_msgs/msg/String`.
+    fn write_document<T: Serialize>(
         &mut self,
         topic: &str,
         schema_name: &str,
         unix_ns: u64,
         message: &T,
     ) -> Result<(), RecordError> {
-        let schema = format!(r#"{{"title":"{schema_name}","type":"object"}}"#);
+        let json = serde_json::to_string(message).map_err(|e| mcap_error(&self.path, e))?;
+        if self.options.profile == Profile::Ros2 {
+            return self.write_ros2(topic, ros2::string_type, unix_ns, ros2::string(&json));
+        }
         let channel = self.channel(
             topic,
-            (schema_name, "jsonschema", schema.as_bytes()),
+            || {
+                let schema = format!(r#"{{"title":"{schema_name}","type":"object"}}"#);
+                (schema_name.to_string(), "jsonschema", schema.into_bytes())
+            },
             "json",
         )?;
-        self.buffer.clear();
-        serde_json::to_writer(&mut self.buffer, message).map_err(|e| mcap_error(&self.path, e))?;
+        self.buffer = json.into_bytes();
         self.write_message(channel, unix_ns)
+    }
+
+    /// Writes an uncompressed image on `topic`.
+    fn write_image(
+        &mut self,
+        topic: &str,
+        unix_ns: u64,
+        frame_id: &str,
+        pixels: RawPixels,
+    ) -> Result<(), RecordError> {
+        match self.options.profile {
+            Profile::Physcell => {
+                self.write_foxglove(topic, unix_ns, &foxglove_image(unix_ns, frame_id, pixels))
+            }
+            Profile::Ros2 => {
+                let bytes = ros2::image(unix_ns, frame_id, &pixels);
+                self.write_ros2(topic, ros2::image_type, unix_ns, bytes)
+            }
+        }
+    }
+
+    /// Writes a compressed image (`format`: `png`, `jpeg`) on `topic`.
+    fn write_compressed(
+        &mut self,
+        topic: &str,
+        unix_ns: u64,
+        frame_id: &str,
+        (format, data): (&str, Vec<u8>),
+    ) -> Result<(), RecordError> {
+        match self.options.profile {
+            Profile::Physcell => {
+                let image = CompressedImage {
+                    timestamp: timestamp(unix_ns),
+                    frame_id: frame_id.to_owned(),
+                    data: Bytes::from(data),
+                    format: format.to_owned(),
+                };
+                self.write_foxglove(topic, unix_ns, &image)
+            }
+            Profile::Ros2 => {
+                let bytes = ros2::compressed_image(unix_ns, frame_id, format, &data);
+                self.write_ros2(topic, ros2::compressed_image_type, unix_ns, bytes)
+            }
+        }
+    }
+
+    /// Writes transforms `(parent, child, T_parent_child)` on `/tf`.
+    fn write_tf(
+        &mut self,
+        unix_ns: u64,
+        transforms: &[(&str, &str, Isometry3<f64>)],
+    ) -> Result<(), RecordError> {
+        match self.options.profile {
+            Profile::Physcell => {
+                let tf = FrameTransforms {
+                    transforms: transforms
+                        .iter()
+                        .map(|(parent, child, t)| frame_transform(unix_ns, parent, child, t))
+                        .collect(),
+                };
+                self.write_foxglove(topic::TF, unix_ns, &tf)
+            }
+            Profile::Ros2 => {
+                let bytes = ros2::tf_message(unix_ns, transforms);
+                self.write_ros2(topic::TF, ros2::tf_message_type, unix_ns, bytes)
+            }
+        }
     }
 
     /// Records a frame of camera `camera`: colour, depth, calibration, its pose on `/tf`
     /// and what replay needs on `/camera/<id>/frame`.
     ///
     /// # Errors
-    /// Writing failed.
+    /// Writing or compressing failed.
     pub fn frame(
         &mut self,
         camera: &str,
@@ -257,28 +369,42 @@ impl Recorder {
     ) -> Result<(), RecordError> {
         let k = &frame.intrinsics;
         let optical = camera_frame(camera);
-        let rgb = rgb_image(unix_ns, &optical, frame);
-        self.write_foxglove(&topic::camera(camera, "rgb"), unix_ns, &rgb)?;
-        let depth = depth_image(unix_ns, &optical, frame, |d| d);
-        self.write_foxglove(&topic::camera(camera, "depth"), unix_ns, &depth)?;
-        let calibration = camera_calibration(unix_ns, &optical, k);
-        self.write_foxglove(&topic::camera(camera, "calibration"), unix_ns, &calibration)?;
-        let tf = FrameTransforms {
-            transforms: vec![frame_transform(
-                unix_ns,
-                WORLD_FRAME,
-                &optical,
-                &frame.camera_pose,
-            )],
-        };
-        self.write_foxglove(topic::TF, unix_ns, &tf)?;
+        let (rgb, depth) = (topic::camera(camera, "rgb"), topic::camera(camera, "depth"));
+        match self.options.images {
+            ImageStorage::Raw => {
+                self.write_image(&rgb, unix_ns, &optical, images::colour_raw(frame))?;
+                self.write_image(&depth, unix_ns, &optical, images::depth_raw(frame))?;
+            }
+            storage => {
+                let compress_error = |reason| mcap_error(&self.path, reason);
+                let colour = images::colour_compressed(frame, storage, self.options.jpeg_quality)
+                    .map_err(compress_error)?;
+                let depth_png = images::depth_png(frame).map_err(compress_error)?;
+                self.write_compressed(&format!("{rgb}/compressed"), unix_ns, &optical, colour)?;
+                let depth_topic = format!("{depth}/compressed");
+                self.write_compressed(&depth_topic, unix_ns, &optical, ("png", depth_png))?;
+            }
+        }
+        let calibration_topic = topic::camera(camera, "calibration");
+        match self.options.profile {
+            Profile::Physcell => {
+                let calibration = camera_calibration(unix_ns, &optical, k);
+                self.write_foxglove(&calibration_topic, unix_ns, &calibration)?;
+            }
+            Profile::Ros2 => {
+                let info = ros2::camera_info(unix_ns, &optical, k);
+                self.write_ros2(&calibration_topic, ros2::camera_info_type, unix_ns, info)?;
+            }
+        }
+        self.write_tf(unix_ns, &[(WORLD_FRAME, &optical, frame.camera_pose)])?;
         let record = FrameRecord {
             frame_id: frame.frame_id,
             capture_ns: frame.timestamp_ns,
             camera_pose: PoseRecord::from(&frame.camera_pose),
             depth_scale_mm: k.depth_scale,
+            depth_in_ros_units: true,
         };
-        self.write_json(
+        self.write_document(
             &topic::camera(camera, "frame"),
             "physcell.Frame",
             unix_ns,
@@ -300,27 +426,49 @@ impl Recorder {
         states: &JointStatesRecord,
         tree: &[(String, String, Isometry3<f64>)],
     ) -> Result<(), RecordError> {
-        self.write_json(topic::JOINT_STATES, "physcell.JointStates", unix_ns, states)?;
-        let tf = FrameTransforms {
-            transforms: link_transforms(unix_ns, tree),
-        };
-        self.write_foxglove(topic::TF, unix_ns, &tf)?;
+        match self.options.profile {
+            Profile::Physcell => {
+                self.write_document(topic::JOINT_STATES, "physcell.JointStates", unix_ns, states)?
+            }
+            Profile::Ros2 => {
+                let mut names = states.names.clone();
+                names.push("gripper_width".into());
+                let mut positions = states.positions.clone();
+                positions.push(states.gripper_width);
+                let mut velocities = states.velocities.clone();
+                velocities.push(0.0);
+                let bytes = ros2::joint_state(unix_ns, &names, &positions, &velocities);
+                self.write_ros2(topic::JOINT_STATES, ros2::joint_state_type, unix_ns, bytes)?
+            }
+        }
+        let tree: Vec<(&str, &str, Isometry3<f64>)> = tree
+            .iter()
+            .map(|(parent, child, t)| (parent.as_str(), child.as_str(), *t))
+            .collect();
+        self.write_tf(unix_ns, &tree)?;
         self.stats.joint_states += 1;
         Ok(())
     }
 
-    /// Records the robot's URDF on `/robot_description` (`{"data": URDF}`, the shape of ROS's
-    /// `std_msgs/msg/String`, which Foxglove's 3D panel draws the arm from).
+    /// Records the robot's URDF on `/robot_description` (ROS's `std_msgs/msg/String`, as
+    /// JSON `{"data": URDF}` in the `physcell` profile), which Foxglove's 3D panel draws the
+    /// arm from.
     ///
     /// # Errors
     /// Writing failed.
     pub fn robot_description(&mut self, unix_ns: u64, urdf: &str) -> Result<(), RecordError> {
-        self.write_json(
-            topic::ROBOT_DESCRIPTION,
-            "std_msgs/msg/String",
-            unix_ns,
-            &serde_json::json!({ "data": urdf }),
-        )
+        match self.options.profile {
+            Profile::Physcell => self.write_document(
+                topic::ROBOT_DESCRIPTION,
+                "std_msgs/msg/String",
+                unix_ns,
+                &serde_json::json!({ "data": urdf }),
+            ),
+            Profile::Ros2 => {
+                let bytes = ros2::string(urdf);
+                self.write_ros2(topic::ROBOT_DESCRIPTION, ros2::string_type, unix_ns, bytes)
+            }
+        }
     }
 
     /// Records a pick's answer on `/physcell/pick` (the daemon's reply document, so that a
@@ -329,11 +477,12 @@ impl Recorder {
     /// # Errors
     /// Writing failed.
     pub fn pick(&mut self, unix_ns: u64, pick: &serde_json::Value) -> Result<(), RecordError> {
-        self.write_json(topic::PICK, "physcell.Pick", unix_ns, pick)
+        self.write_document(topic::PICK, "physcell.Pick", unix_ns, pick)
     }
 
-    /// Records a scene estimate: `/poses`, the objects on `/tf` and `/scene` (with `mesh` of
-    /// each object id), and the detections on the camera image.
+    /// Records a scene estimate: the record, the objects on `/tf`, and (`physcell`) their
+    /// meshes on `/scene` (`mesh` of each object id) and the detections on the camera image,
+    /// or (`ros2`) a pose array and 3D detections with the meshes' boxes.
     ///
     /// # Errors
     /// Writing failed.
@@ -343,15 +492,67 @@ impl Recorder {
         estimate: &EstimateRecord,
         mesh: impl Fn(u32) -> Option<&'m Mesh>,
     ) -> Result<(), RecordError> {
-        self.write_json(topic::POSES, "physcell.PoseEstimates", unix_ns, estimate)?;
-        let (tf, update, annotations) = estimate_messages(unix_ns, estimate, mesh);
-        self.write_foxglove(topic::TF, unix_ns, &tf)?;
-        self.write_foxglove(topic::SCENE, unix_ns, &update)?;
-        self.write_foxglove(
-            &topic::camera(&estimate.camera, "detections"),
-            unix_ns,
-            &annotations,
-        )?;
+        match self.options.profile {
+            Profile::Physcell => {
+                self.write_document(topic::POSES, "physcell.PoseEstimates", unix_ns, estimate)?;
+                let (tf, update, annotations) = estimate_messages(unix_ns, estimate, mesh);
+                self.write_foxglove(topic::TF, unix_ns, &tf)?;
+                self.write_foxglove(topic::SCENE, unix_ns, &update)?;
+                self.write_foxglove(
+                    &topic::camera(&estimate.camera, "detections"),
+                    unix_ns,
+                    &annotations,
+                )?;
+            }
+            Profile::Ros2 => {
+                self.write_document(
+                    topic::ESTIMATES,
+                    "physcell.PoseEstimates",
+                    unix_ns,
+                    estimate,
+                )?;
+                let objects: Vec<(String, Isometry3<f64>)> = estimate
+                    .objects
+                    .iter()
+                    .map(|o| (object_frame(o.object_id, o.instance), o.world.to_isometry()))
+                    .collect();
+                let tf: Vec<(&str, &str, Isometry3<f64>)> = objects
+                    .iter()
+                    .map(|(name, pose)| (WORLD_FRAME, name.as_str(), *pose))
+                    .collect();
+                self.write_tf(unix_ns, &tf)?;
+                let poses: Vec<Isometry3<f64>> = objects.iter().map(|(_, p)| *p).collect();
+                let bytes = ros2::pose_array(unix_ns, WORLD_FRAME, &poses);
+                self.write_ros2(topic::POSES, ros2::pose_array_type, unix_ns, bytes)?;
+                let detections: Vec<ros2::Detection3D> = estimate
+                    .objects
+                    .iter()
+                    .zip(objects)
+                    .map(|(o, (id, pose))| {
+                        let bounds = mesh(o.object_id).and_then(|m| m.bounds());
+                        let (center, size) = bounds
+                            .map_or((nalgebra::Vector3::zeros(), [0.0; 3]), |b| {
+                                (b.center().coords, b.extents().into())
+                            });
+                        ros2::Detection3D {
+                            class_id: o.name.clone(),
+                            score: o.score,
+                            pose,
+                            box_center: pose * nalgebra::Translation3::from(center),
+                            size,
+                            id,
+                        }
+                    })
+                    .collect();
+                let bytes = ros2::detection_3d_array(unix_ns, WORLD_FRAME, &detections);
+                self.write_ros2(
+                    topic::OBJECTS,
+                    ros2::detection_3d_array_type,
+                    unix_ns,
+                    bytes,
+                )?;
+            }
+        }
         self.stats.estimates += 1;
         Ok(())
     }
@@ -402,42 +603,16 @@ pub(crate) fn estimate_messages<'m>(
     (tf, update, detection_annotations(unix_ns, estimate))
 }
 
-/// `frame`'s colour as an `rgb8` image of frame `frame_id`.
-pub(crate) fn rgb_image(unix_ns: u64, frame_id: &str, frame: &RgbdFrame) -> RawImage {
-    let k = &frame.intrinsics;
+/// `pixels` as a Foxglove raw image of frame `frame_id`.
+pub(crate) fn foxglove_image(unix_ns: u64, frame_id: &str, pixels: RawPixels) -> RawImage {
     RawImage {
         timestamp: timestamp(unix_ns),
         frame_id: frame_id.to_owned(),
-        width: k.width,
-        height: k.height,
-        encoding: "rgb8".into(),
-        step: k.width * 3,
-        data: Bytes::copy_from_slice(&frame.rgb),
-    }
-}
-
-/// `frame`'s depth as a `16UC1` image of frame `frame_id`, each value mapped by `unit` from
-/// the camera's units (the recording keeps them, for replay; the live view gives
-/// millimetres).
-pub(crate) fn depth_image(
-    unix_ns: u64,
-    frame_id: &str,
-    frame: &RgbdFrame,
-    unit: impl Fn(u16) -> u16,
-) -> RawImage {
-    let k = &frame.intrinsics;
-    RawImage {
-        timestamp: timestamp(unix_ns),
-        frame_id: frame_id.to_owned(),
-        width: k.width,
-        height: k.height,
-        encoding: "16UC1".into(),
-        step: k.width * 2,
-        data: frame
-            .depth
-            .iter()
-            .flat_map(|&d| unit(d).to_le_bytes())
-            .collect(),
+        width: pixels.width,
+        height: pixels.height,
+        encoding: pixels.encoding.into(),
+        step: pixels.step,
+        data: Bytes::from(pixels.data),
     }
 }
 

@@ -85,7 +85,7 @@ fn a_scripted_session_of_picks_answers_each_with_its_reason() {
     let started = call(
         &client,
         Command::StartRecording {
-            path: Some(recording.display().to_string()),
+            request: Some(recording.display().to_string()),
         },
     );
     assert!(started.ok, "{:#}", started.body);

@@ -188,7 +188,7 @@ fn the_readme_lists_the_request_kinds_the_daemon_decodes() {
         (
             kind::START_RECORDING,
             "start recording",
-            Command::StartRecording { path: None },
+            Command::StartRecording { request: None },
         ),
         (
             kind::STOP_RECORDING,
