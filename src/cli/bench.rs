@@ -48,6 +48,12 @@ pub enum BenchCommand {
         /// The recording.
         #[arg(long)]
         out: PathBuf,
+        /// `physcell` or `ros2` (default: the cell's `[daemon] recording_profile`).
+        #[arg(long, value_parser = ["physcell", "ros2"])]
+        profile: Option<String>,
+        /// `raw`, `png` or `jpeg` (default: the cell's `[daemon] recording_images`).
+        #[arg(long, value_parser = ["raw", "png", "jpeg"])]
+        images: Option<String>,
         /// Print JSON.
         #[arg(long)]
         json: bool,
@@ -129,8 +135,17 @@ pub fn run(command: BenchCommand) -> anyhow::Result<i32> {
             seconds,
             estimate_every,
             out,
+            profile,
+            images,
             json,
-        } => super::bench_ipc::record(&cell, seconds, estimate_every, &out, json),
+        } => {
+            let request = serde_json::json!({
+                "path": std::path::absolute(&out)?,
+                "profile": profile,
+                "images": images,
+            });
+            super::bench_ipc::record(&cell, seconds, estimate_every, &request, json)
+        }
         BenchCommand::Estimate {
             scenes,
             method,

@@ -199,7 +199,7 @@ fn measure(args: &DaemonBenchArgs, recording: &std::path::Path) -> anyhow::Resul
 /// CPU seconds (user + system) of this process' threads, summed by thread name: the
 /// daemon names its threads (`capture`, `recorder`, `joint-states`, …), rayon's are
 /// `rayon-…`-less numbered workers, grouped under their common name.
-fn thread_cpu_seconds() -> BTreeMap<String, f64> {
+pub(crate) fn thread_cpu_seconds() -> BTreeMap<String, f64> {
     let ticks = clock_ticks_per_second();
     let mut by_name = BTreeMap::new();
     let Ok(tasks) = std::fs::read_dir("/proc/self/task") else {

@@ -132,14 +132,15 @@ pub fn ipc(samples: usize, json_out: bool) -> anyhow::Result<i32> {
     Ok(0)
 }
 
-/// Runs a daemon on `cell` in this process, records for `seconds` while estimating every
-/// `estimate_every` seconds, and reports what the recording holds against what the camera
-/// published.
+/// Runs a daemon on `cell` in this process, records for `seconds` as `request` asks (a
+/// `record start` request) while estimating every `estimate_every` seconds, and reports what
+/// the recording holds against what the camera published, its size per frame and the
+/// recorder thread's CPU.
 pub fn record(
     cell: &Path,
     seconds: f64,
     estimate_every: f64,
-    out: &Path,
+    request: &serde_json::Value,
     json_out: bool,
 ) -> anyhow::Result<i32> {
     let daemon = Daemon::start(&DaemonOptions::new(cell.to_path_buf()), open_backend)?
@@ -150,7 +151,7 @@ pub fn record(
     let frames_before = shared.health.frames.load(Ordering::Relaxed);
     let started = client.call(
         &Command::StartRecording {
-            request: Some(std::path::absolute(out)?.display().to_string()),
+            request: Some(request.to_string()),
         },
         timeout,
     )?;
@@ -170,12 +171,22 @@ pub fn record(
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    // The recorder thread's CPU, read while it runs (its entry goes when it ends).
+    let recorder_cpu_s = super::bench_daemon::thread_cpu_seconds()
+        .get("recorder")
+        .copied()
+        .unwrap_or(0.0);
     let summary = client.call(&Command::StopRecording, timeout)?;
     let frames_published = shared.health.frames.load(Ordering::Relaxed) - frames_before;
     anyhow::ensure!(summary.ok, "stop recording: {}", summary.body);
     daemon.stop()?;
     let s = &summary.body;
+    let frames = s["stats"]["frames"].as_f64().unwrap_or(0.0).max(1.0);
+    let recorded_s = s["seconds"].as_f64().unwrap_or(1.0);
     let report = json!({
+        "profile": started.body["profile"], "images": started.body["images"],
+        "bytes_per_frame": s["bytes"].as_f64().unwrap_or(0.0) / frames,
+        "recorder_cpu_s": recorder_cpu_s, "recorder_cpu_share": recorder_cpu_s / recorded_s,
         "seconds": s["seconds"], "frames_recorded": s["stats"]["frames"],
         "frames_published": frames_published, "dropped_frames": s["dropped_frames"],
         "dropped_other": s["dropped_other"], "joint_states": s["stats"]["joint_states"],
@@ -187,8 +198,10 @@ pub fn record(
         println!("{report}");
     } else {
         println!(
-            "recorded {:.1} s: {} frames ({:.1} Hz; {} published), {} dropped, {} joint-state samples, {} estimates, {:.0} MB → {}",
+            "recorded {:.1} s ({} profile, {} images): {} frames ({:.1} Hz; {} published), {} dropped, {} joint-state samples, {} estimates, {:.0} MB ({:.0} kB a frame; recorder {:.0} % of a core) → {}",
             report["seconds"].as_f64().unwrap_or(0.0),
+            report["profile"].as_str().unwrap_or("?"),
+            report["images"].as_str().unwrap_or("?"),
             report["frames_recorded"],
             report["frame_rate_hz"].as_f64().unwrap_or(0.0),
             frames_published,
@@ -196,6 +209,8 @@ pub fn record(
             report["joint_states"],
             report["estimates"],
             report["bytes"].as_f64().unwrap_or(0.0) / 1e6,
+            report["bytes_per_frame"].as_f64().unwrap_or(0.0) / 1e3,
+            100.0 * report["recorder_cpu_share"].as_f64().unwrap_or(0.0),
             report["path"].as_str().unwrap_or("?"),
         );
     }

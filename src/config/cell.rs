@@ -402,7 +402,7 @@ impl Default for DaemonConfig {
 }
 
 fn default_jpeg_quality() -> u8 {
-    90
+    85
 }
 
 fn default_live_view() -> String {

@@ -14,7 +14,6 @@
 
 use std::io::Cursor;
 
-use image::codecs::jpeg::JpegEncoder;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder, ImageFormat};
 use serde::{Deserialize, Serialize};
@@ -143,12 +142,29 @@ pub fn colour_compressed(
     let mut out = Vec::with_capacity(frame.rgb.len() / 4);
     match storage {
         ImageStorage::Raw => return Err("raw images are not compressed".into()),
-        ImageStorage::Png => png(&mut out)
-            .write_image(&frame.rgb, k.width, k.height, ExtendedColorType::Rgb8)
-            .map(|()| "png"),
-        ImageStorage::Jpeg => JpegEncoder::new_with_quality(&mut out, jpeg_quality)
-            .write_image(&frame.rgb, k.width, k.height, ExtendedColorType::Rgb8)
-            .map(|()| "jpeg"),
+        ImageStorage::Png => {
+            PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Sub)
+                .write_image(&frame.rgb, k.width, k.height, ExtendedColorType::Rgb8)
+                .map(|()| "png")
+                .map_err(|e| e.to_string())
+        }
+        ImageStorage::Jpeg => {
+            let (width, height) = (u16::try_from(k.width), u16::try_from(k.height));
+            let (Ok(width), Ok(height)) = (width, height) else {
+                return Err(format!(
+                    "JPEG holds at most 65535×65535, not {}×{}",
+                    k.width, k.height
+                ));
+            };
+            // 4:2:0, as cameras and ROS's image_transport encode: a third smaller than 4:4:4
+            // at the same quality, and about 5 ms a 640×480 frame.
+            let mut encoder = jpeg_encoder::Encoder::new(&mut out, jpeg_quality);
+            encoder.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_0);
+            encoder
+                .encode(&frame.rgb, width, height, jpeg_encoder::ColorType::Rgb)
+                .map(|()| "jpeg")
+                .map_err(|e| e.to_string())
+        }
     }
     .map(|format| (format, out))
     .map_err(|e| format!("compressing colour: {e}"))
@@ -183,16 +199,13 @@ pub fn depth_png(frame: &RgbdFrame) -> Result<Vec<u8>, String> {
     // The encoder takes 16-bit samples in native order (and stores them big-endian).
     let samples: Vec<u8> = millimetres(frame).flat_map(u16::to_ne_bytes).collect();
     let mut out = Vec::with_capacity(samples.len() / 3);
-    png(&mut out)
+    // Measured on the simulated camera's noisy depth (BENCHMARKS, "Recording with compressed
+    // images"): deflate level 2 unfiltered is 200 kB in 9 ms; the fast mode 250 kB in 3 ms,
+    // level 3 187 kB in 19 ms. Filters lose on noise: most of the high bytes repeat as they are.
+    PngEncoder::new_with_quality(&mut out, CompressionType::Level(2), FilterType::NoFilter)
         .write_image(&samples, k.width, k.height, ExtendedColorType::L16)
         .map_err(|e| format!("compressing depth: {e}"))?;
     Ok(out)
-}
-
-/// The fast PNG settings: at 30 Hz the recorder has ~15 ms a frame for both images on one
-/// core, and the `Sub` filter is most of what an adaptive one gains on camera images.
-fn png(out: &mut Vec<u8>) -> PngEncoder<&mut Vec<u8>> {
-    PngEncoder::new_with_quality(out, CompressionType::Fast, FilterType::Sub)
 }
 
 /// The colour of a `width`×`height` frame as `rgb8` bytes.

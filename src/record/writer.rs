@@ -47,7 +47,7 @@ impl Default for RecorderOptions {
             zstd_level: 1,
             profile: Profile::Physcell,
             images: ImageStorage::Raw,
-            jpeg_quality: 90,
+            jpeg_quality: 85,
         }
     }
 }

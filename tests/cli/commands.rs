@@ -825,7 +825,7 @@ fn objects_import_checks_units_finds_symmetries_and_the_library_loads_it() {
 /// none.
 #[test]
 fn replay_exits_1_when_a_recorded_estimate_is_not_reproduced() {
-    use physcell::record::{Recorder, RecorderOptions, SessionInfo};
+    use physcell::record::{Profile, Recorder, RecorderOptions, SessionInfo};
     let cell = physcell::cell::Cell::load(&repo().join("sim/cell.toml")).unwrap();
     let camera = cell.config.camera;
     let n = (camera.width * camera.height) as usize;
@@ -844,19 +844,26 @@ fn replay_exits_1_when_a_recorded_estimate_is_not_reproduced() {
         ..crate::ipc::record::session()
     };
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("claimed.mcap");
-    let mut recorder = Recorder::create(&path, &session, &RecorderOptions::default()).unwrap();
-    let t = session.start_unix_ns;
-    recorder.frame("wrist", t, &frame).unwrap();
-    recorder
-        .estimate(t + 1, &crate::ipc::record::estimate(7), |_| None)
-        .unwrap();
-    recorder.finish().unwrap();
+    // Replay reads both profiles.
+    for profile in [Profile::Physcell, Profile::Ros2] {
+        let path = dir.path().join(format!("claimed-{}.mcap", profile.name()));
+        let options = RecorderOptions {
+            profile,
+            ..RecorderOptions::default()
+        };
+        let mut recorder = Recorder::create(&path, &session, &options).unwrap();
+        let t = session.start_unix_ns;
+        recorder.frame("wrist", t, &frame).unwrap();
+        recorder
+            .estimate(t + 1, &crate::ipc::record::estimate(7), |_| None)
+            .unwrap();
+        recorder.finish().unwrap();
 
-    let (code, out, err) = physcell(&["replay", path.to_str().unwrap(), "--json"]);
-    assert_eq!(code, 1, "{out}{err}");
-    let replay: Value = serde_json::from_str(&out).unwrap();
-    assert_eq!(replay["estimates"], 1, "{replay}");
-    assert_eq!(replay["reproduced"], 0, "{replay}");
-    assert!(replay["rows"][0]["why"].is_string(), "{replay}");
+        let (code, out, err) = physcell(&["replay", path.to_str().unwrap(), "--json"]);
+        assert_eq!(code, 1, "{out}{err}");
+        let replay: Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(replay["estimates"], 1, "{replay}");
+        assert_eq!(replay["reproduced"], 0, "{replay}");
+        assert!(replay["rows"][0]["why"].is_string(), "{replay}");
+    }
 }

@@ -116,11 +116,29 @@ fn wrong_types_and_missing_keys_are_parse_errors() {
         "{}",
         c.error()
     );
+    let c = CellCopy::new();
+    c.edit(
+        "sim/cell.toml",
+        "recording_profile = \"physcell\"",
+        "recording_profile = \"ros1\"",
+    );
+    assert!(
+        c.error()
+            .contains("unknown variant `ros1`, expected `physcell` or `ros2`"),
+        "{}",
+        c.error()
+    );
 }
 
 #[test]
 fn out_of_range_values_are_named() {
-    let cases: [(&str, &str, &str, &str); 10] = [
+    let cases: [(&str, &str, &str, &str); 11] = [
+        (
+            "sim/cell.toml",
+            "record_joint_rate_hz = 50.0",
+            "record_joint_rate_hz = 50.0\nrecording_jpeg_quality = 0",
+            "sim/cell.toml: daemon.recording_jpeg_quality = 0: must be 1 to 100",
+        ),
         (
             "sim/cell.toml",
             "record_joint_rate_hz = 50.0",

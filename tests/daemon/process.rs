@@ -302,6 +302,58 @@ print(counts[("/camera/wrist/rgb", "foxglove.RawImage")],
         );
     }
 
+    // A ROS 2 bag with compressed images, as a client asks for one: two independent ROS 2
+    // readers open it, and its depth reads in millimetres as physcell's reader gives it.
+    let bag = cell.recordings.join("session-ros2.mcap");
+    let args = ["record", "start", "--out", bag.to_str().unwrap()];
+    let (code, started, err) = client(
+        &cell.path,
+        &[&args[..], &["--profile", "ros2", "--images", "png"]].concat(),
+    );
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(
+        (&started["profile"], &started["images"]),
+        (&"ros2".into(), &"png".into())
+    );
+    std::thread::sleep(Duration::from_millis(1000));
+    let (code, summary, err) = client(&cell.path, &["record", "stop"]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        summary["stats"]["frames"].as_u64().unwrap() > 0,
+        "{summary}"
+    );
+    assert_eq!(summary["dropped_frames"], 0, "{summary}");
+    let first = physcell::record::Recording::open(&bag)
+        .unwrap()
+        .frames("wrist", None)
+        .unwrap()
+        .remove(0)
+        .frame;
+    if crate::common::python_with("rosbags, mcap_ros2, PIL").is_some() {
+        let python = python.as_ref().expect("the same interpreter");
+        let out = run(
+            python,
+            &["tests/ipc/read_ros2_recording.py", bag.to_str().unwrap()],
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let report: Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(report["rosbags"]["counts"], report["mcap_ros2"]["counts"]);
+        assert_eq!(report["depth"]["topic"], "/camera/wrist/depth/compressed");
+        let mm: Vec<f64> = serde_json::from_value(report["depth"]["mm"].clone()).unwrap();
+        assert_eq!(mm.len(), first.depth.len());
+        for (got, raw) in mm.iter().zip(&first.depth) {
+            let want = f64::from(*raw) * first.intrinsics.depth_scale;
+            assert!(
+                (got - want).abs() <= 0.5,
+                "{got} mm read, {want} mm recorded"
+            );
+        }
+    }
+
     // A second daemon on the same cell is refused, naming the first.
     let second = run(
         env!("CARGO_BIN_EXE_physcelld"),
