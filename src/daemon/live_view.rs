@@ -28,7 +28,7 @@ use serde::Serialize;
 use super::recording::RecordItem;
 use super::{DaemonError, Shared, lock, status};
 use crate::record::writer::{
-    camera_calibration, camera_frame, estimate_messages, foxglove_image, frame_transform,
+    ObjectFrames, camera_calibration, camera_frame, estimate_messages, foxglove_image,
     link_transforms,
 };
 use crate::record::{EstimateRecord, images, topic};
@@ -183,6 +183,7 @@ pub fn spawn(shared: Arc<Shared>) -> Result<Option<JoinHandle<()>>, DaemonError>
             let mut publisher = Publisher {
                 shared: &shared,
                 channels: &channels,
+                object_frames: ObjectFrames::default(),
             };
             let mut repeated = Instant::now() - REPEAT;
             while !shared.stop.load(std::sync::atomic::Ordering::Acquire) {
@@ -205,6 +206,8 @@ pub fn spawn(shared: Arc<Shared>) -> Result<Option<JoinHandle<()>>, DaemonError>
 struct Publisher<'a> {
     shared: &'a Shared,
     channels: &'a Channels,
+    /// The latest estimate's objects, hung from the camera at each frame.
+    object_frames: ObjectFrames,
 }
 
 #[derive(Serialize)]
@@ -251,8 +254,11 @@ impl Publisher<'_> {
                 c.calibration.log(&camera_calibration(t, &optical, k));
                 // The camera on the flange, as the cell's hand-eye puts it.
                 let flange = &cell.robot.links[cell.flange.0 as usize].name;
+                let mut tf = vec![(flange.clone(), optical, cell.config.hand_eye)];
+                let camera = &self.shared.camera_id;
+                tf.extend(self.object_frames.camera_moved(camera, frame.camera_pose));
                 c.tf.log(&FrameTransforms {
-                    transforms: vec![frame_transform(t, flange, &optical, &cell.config.hand_eye)],
+                    transforms: link_transforms(t, &tf),
                 });
             }
             RecordItem::Joints(t, joints, links) => {
@@ -271,10 +277,13 @@ impl Publisher<'_> {
     fn estimate(&mut self, t: u64, estimate: &EstimateRecord) {
         let c = self.channels;
         Self::json(&c.poses, estimate);
-        let (tf, scene, detections) = estimate_messages(t, estimate, |id| {
+        let tf = self.object_frames.estimated(estimate);
+        c.tf.log(&FrameTransforms {
+            transforms: link_transforms(t, &tf),
+        });
+        let (scene, detections) = estimate_messages(t, estimate, |id| {
             self.shared.meshes.get(&id).map(AsRef::as_ref)
         });
-        c.tf.log(&tf);
         c.scene.log(&scene);
         c.detections.log(&detections);
     }

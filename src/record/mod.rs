@@ -12,7 +12,7 @@
 //! | `/camera/<id>/depth/compressed` | `foxglove.CompressedImage` | `sensor_msgs/msg/CompressedImage` | 16-bit PNG, mm, every frame (compressed images) |
 //! | `/camera/<id>/calibration` | `foxglove.CameraCalibration` | `sensor_msgs/msg/CameraInfo` | with every frame |
 //! | `/camera/<id>/frame` | JSON `physcell.Frame` | `std_msgs/msg/String` (the JSON) | frame id, camera pose, depth scale (what replay needs) |
-//! | `/tf` | `foxglove.FrameTransforms` | `tf2_msgs/msg/TFMessage` | the URDF's tree (world → root, each joint's parent → child); world → the camera and each estimated object |
+//! | `/tf` | `foxglove.FrameTransforms` | `tf2_msgs/msg/TFMessage` | the URDF's tree (world → root, each joint's parent → child); world → the camera at each frame; the camera → each object of the latest estimate, re-sent with every frame |
 //! | `/joint_states` | JSON `physcell.JointStates` | `sensor_msgs/msg/JointState` (the gripper's opening as joint `gripper_width`) | the arm at the recorder's joint rate |
 //! | `/camera/<id>/detections` | `foxglove.ImageAnnotations` | — | detector boxes on the estimated frame |
 //! | `/poses` | JSON `physcell.PoseEstimates` | `geometry_msgs/msg/PoseArray` | each scene estimate (world frame) |

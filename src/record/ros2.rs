@@ -255,7 +255,7 @@ pub fn joint_state(
 }
 
 /// A `tf2_msgs/msg/TFMessage` of `(parent, child, T_parent_child)`.
-pub fn tf_message(unix_ns: u64, transforms: &[(&str, &str, Isometry3<f64>)]) -> Vec<u8> {
+pub fn tf_message(unix_ns: u64, transforms: &[(String, String, Isometry3<f64>)]) -> Vec<u8> {
     let mut w = CdrWriter::new();
     w.count(transforms.len());
     for (parent, child, t) in transforms {

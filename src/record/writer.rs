@@ -78,11 +78,64 @@ pub fn object_frame(object_id: u32, instance: u32) -> String {
     format!("object_{object_id}_{instance}")
 }
 
+/// A `/tf` transform: `(parent, child, T_parent_child)`.
+pub type Transform = (String, String, Isometry3<f64>);
+
+/// The latest estimate's objects on `/tf`, as ROS hangs detections: each object's frame under
+/// the camera that saw it (camera → object), re-published with every frame of that camera
+/// so that the object stays where it was estimated while the camera moves on.
+#[derive(Debug, Default)]
+pub struct ObjectFrames {
+    /// `T_world_camera` of each camera's latest frame.
+    cameras: HashMap<String, Isometry3<f64>>,
+    /// The latest estimate's objects: camera id, frame, `T_world_object`.
+    objects: Vec<(String, String, Isometry3<f64>)>,
+}
+
+impl ObjectFrames {
+    /// A frame of `camera` at `T_world_camera` `pose`: its objects' transforms from there.
+    pub fn camera_moved(&mut self, camera: &str, pose: Isometry3<f64>) -> Vec<Transform> {
+        self.cameras.insert(camera.to_owned(), pose);
+        self.objects
+            .iter()
+            .filter(|(c, _, _)| c == camera)
+            .map(|(_, object, world)| {
+                (camera_frame(camera), object.clone(), pose.inverse() * world)
+            })
+            .collect()
+    }
+
+    /// A new estimate replaces the objects: their transforms from their camera's latest
+    /// frame (the estimate's own `T_camera_object` before any frame).
+    pub fn estimated(&mut self, estimate: &EstimateRecord) -> Vec<Transform> {
+        let camera = &estimate.camera;
+        let at = self.cameras.get(camera).copied();
+        self.objects = estimate
+            .objects
+            .iter()
+            .map(|o| {
+                let frame = object_frame(o.object_id, o.instance);
+                (camera.clone(), frame, o.world.to_isometry())
+            })
+            .collect();
+        estimate
+            .objects
+            .iter()
+            .zip(&self.objects)
+            .map(|(o, (_, frame, world))| {
+                let t = at.map_or_else(|| o.camera.to_isometry(), |c| c.inverse() * world);
+                (camera_frame(camera), frame.clone(), t)
+            })
+            .collect()
+    }
+}
+
 /// Writes one recording.
 pub struct Recorder {
     path: PathBuf,
     writer: mcap::Writer<BufWriter<File>>,
     options: RecorderOptions,
+    object_frames: ObjectFrames,
     channels: HashMap<String, u16>,
     sequences: HashMap<u16, u32>,
     buffer: Vec<u8>,
@@ -158,6 +211,7 @@ impl Recorder {
             path: path.to_path_buf(),
             writer,
             options: options.clone(),
+            object_frames: ObjectFrames::default(),
             channels: HashMap::new(),
             sequences: HashMap::new(),
             buffer: Vec::new(),
@@ -333,19 +387,12 @@ impl Recorder {
         }
     }
 
-    /// Writes transforms `(parent, child, T_parent_child)` on `/tf`.
-    fn write_tf(
-        &mut self,
-        unix_ns: u64,
-        transforms: &[(&str, &str, Isometry3<f64>)],
-    ) -> Result<(), RecordError> {
+    /// Writes transforms on `/tf`.
+    fn write_tf(&mut self, unix_ns: u64, transforms: &[Transform]) -> Result<(), RecordError> {
         match self.options.profile {
             Profile::Physcell => {
                 let tf = FrameTransforms {
-                    transforms: transforms
-                        .iter()
-                        .map(|(parent, child, t)| frame_transform(unix_ns, parent, child, t))
-                        .collect(),
+                    transforms: link_transforms(unix_ns, transforms),
                 };
                 self.write_foxglove(topic::TF, unix_ns, &tf)
             }
@@ -396,7 +443,9 @@ impl Recorder {
                 self.write_ros2(&calibration_topic, ros2::camera_info_type, unix_ns, info)?;
             }
         }
-        self.write_tf(unix_ns, &[(WORLD_FRAME, &optical, frame.camera_pose)])?;
+        let mut tf = vec![(WORLD_FRAME.to_owned(), optical, frame.camera_pose)];
+        tf.extend(self.object_frames.camera_moved(camera, frame.camera_pose));
+        self.write_tf(unix_ns, &tf)?;
         let record = FrameRecord {
             frame_id: frame.frame_id,
             capture_ns: frame.timestamp_ns,
@@ -424,7 +473,7 @@ impl Recorder {
         &mut self,
         unix_ns: u64,
         states: &JointStatesRecord,
-        tree: &[(String, String, Isometry3<f64>)],
+        tree: &[Transform],
     ) -> Result<(), RecordError> {
         match self.options.profile {
             Profile::Physcell => {
@@ -441,11 +490,7 @@ impl Recorder {
                 self.write_ros2(topic::JOINT_STATES, ros2::joint_state_type, unix_ns, bytes)?
             }
         }
-        let tree: Vec<(&str, &str, Isometry3<f64>)> = tree
-            .iter()
-            .map(|(parent, child, t)| (parent.as_str(), child.as_str(), *t))
-            .collect();
-        self.write_tf(unix_ns, &tree)?;
+        self.write_tf(unix_ns, tree)?;
         self.stats.joint_states += 1;
         Ok(())
     }
@@ -480,7 +525,8 @@ impl Recorder {
         self.write_document(topic::PICK, "physcell.Pick", unix_ns, pick)
     }
 
-    /// Records a scene estimate: the record, the objects on `/tf`, and (`physcell`) their
+    /// Records a scene estimate: the record, the objects on `/tf` (camera → object, see
+    /// [`ObjectFrames`]), and (`physcell`) their
     /// meshes on `/scene` (`mesh` of each object id) and the detections on the camera image,
     /// or (`ros2`) a pose array and 3D detections with the meshes' boxes.
     ///
@@ -492,11 +538,12 @@ impl Recorder {
         estimate: &EstimateRecord,
         mesh: impl Fn(u32) -> Option<&'m Mesh>,
     ) -> Result<(), RecordError> {
+        let tf = self.object_frames.estimated(estimate);
         match self.options.profile {
             Profile::Physcell => {
                 self.write_document(topic::POSES, "physcell.PoseEstimates", unix_ns, estimate)?;
-                let (tf, update, annotations) = estimate_messages(unix_ns, estimate, mesh);
-                self.write_foxglove(topic::TF, unix_ns, &tf)?;
+                self.write_tf(unix_ns, &tf)?;
+                let (update, annotations) = estimate_messages(unix_ns, estimate, mesh);
                 self.write_foxglove(topic::SCENE, unix_ns, &update)?;
                 self.write_foxglove(
                     &topic::camera(&estimate.camera, "detections"),
@@ -515,10 +562,6 @@ impl Recorder {
                     .objects
                     .iter()
                     .map(|o| (object_frame(o.object_id, o.instance), o.world.to_isometry()))
-                    .collect();
-                let tf: Vec<(&str, &str, Isometry3<f64>)> = objects
-                    .iter()
-                    .map(|(name, pose)| (WORLD_FRAME, name.as_str(), *pose))
                     .collect();
                 self.write_tf(unix_ns, &tf)?;
                 let poses: Vec<Isometry3<f64>> = objects.iter().map(|(_, p)| *p).collect();
@@ -569,38 +612,30 @@ impl Recorder {
     }
 }
 
-/// A scene estimate's Foxglove messages: the objects' frames on `/tf`, their meshes (`mesh`
-/// of each object id) at the estimated poses, and the detections on the image.
+/// A scene estimate's Foxglove messages: the objects' meshes (`mesh` of each object id) at
+/// the estimated poses in the world, and the detections on the image.
 pub(crate) fn estimate_messages<'m>(
     unix_ns: u64,
     estimate: &EstimateRecord,
     mesh: impl Fn(u32) -> Option<&'m Mesh>,
-) -> (FrameTransforms, SceneUpdate, ImageAnnotations) {
-    let poses: Vec<(String, Isometry3<f64>, u32)> = estimate
-        .objects
-        .iter()
-        .map(|o| {
-            (
-                object_frame(o.object_id, o.instance),
-                o.world.to_isometry(),
-                o.object_id,
-            )
-        })
-        .collect();
-    let tf = FrameTransforms {
-        transforms: poses
-            .iter()
-            .map(|(name, pose, _)| frame_transform(unix_ns, WORLD_FRAME, name, pose))
-            .collect(),
-    };
+) -> (SceneUpdate, ImageAnnotations) {
     let update = SceneUpdate {
         deletions: Vec::new(),
-        entities: poses
+        entities: estimate
+            .objects
             .iter()
-            .filter_map(|(name, pose, id)| Some(scene_entity(unix_ns, name, pose, mesh(*id)?)))
+            .filter_map(|o| {
+                let name = object_frame(o.object_id, o.instance);
+                Some(scene_entity(
+                    unix_ns,
+                    &name,
+                    &o.world.to_isometry(),
+                    mesh(o.object_id)?,
+                ))
+            })
             .collect(),
     };
-    (tf, update, detection_annotations(unix_ns, estimate))
+    (update, detection_annotations(unix_ns, estimate))
 }
 
 /// `pixels` as a Foxglove raw image of frame `frame_id`.
@@ -616,11 +651,8 @@ pub(crate) fn foxglove_image(unix_ns: u64, frame_id: &str, pixels: RawPixels) ->
     }
 }
 
-/// A links' tree `(parent, child, T_parent_child)` as `/tf` transforms.
-pub(crate) fn link_transforms(
-    unix_ns: u64,
-    tree: &[(String, String, Isometry3<f64>)],
-) -> Vec<FrameTransform> {
+/// Transforms as Foxglove's.
+pub(crate) fn link_transforms(unix_ns: u64, tree: &[Transform]) -> Vec<FrameTransform> {
     tree.iter()
         .map(|(parent, child, pose)| frame_transform(unix_ns, parent, child, pose))
         .collect()
@@ -717,5 +749,75 @@ fn mcap_error(path: &Path, e: impl std::fmt::Display) -> RecordError {
     RecordError::Mcap {
         path: path.display().to_string(),
         reason: e.to_string(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::ObjectPoseRecord;
+    use nalgebra::Vector3 as V;
+
+    #[test]
+    fn objects_hang_from_the_camera_and_stay_put_in_the_world_as_it_moves() {
+        let world_object = Isometry3::new(V::new(0.6, 0.1, 0.02), V::new(0.0, 0.0, 0.7));
+        let seen_from = Isometry3::new(V::new(0.5, 0.0, 0.6), V::new(3.0, 0.1, 0.0));
+        let estimate = EstimateRecord {
+            estimate_id: 1,
+            camera: "wrist".into(),
+            frame_id: 4,
+            seconds: 0.5,
+            detections: Vec::new(),
+            objects: vec![ObjectPoseRecord {
+                object_id: 3,
+                name: "box".into(),
+                instance: 1,
+                score: 0.9,
+                detection_score: 0.9,
+                confident: true,
+                world: PoseRecord::from(&world_object),
+                camera: PoseRecord::from(&(seen_from.inverse() * world_object)),
+            }],
+            dropped: Vec::new(),
+            stages: Default::default(),
+            budget_cuts: Default::default(),
+        };
+        let mut frames = ObjectFrames::default();
+        // Before any frame: the estimate's own camera → object.
+        let first = frames.estimated(&estimate);
+        assert_eq!(first[0].0, "camera_wrist");
+        assert_eq!(first[0].1, "object_3_1");
+        assert!(
+            (seen_from * first[0].2)
+                .translation
+                .vector
+                .metric_distance(&world_object.translation.vector)
+                < 1e-12
+        );
+        // The camera moves: the object's frame under it keeps the object where it was.
+        let moved = Isometry3::new(V::new(0.2, -0.3, 0.5), V::new(2.5, 0.0, 0.4));
+        let after = frames.camera_moved("wrist", moved);
+        let world = moved * after[0].2;
+        assert!(
+            world
+                .translation
+                .vector
+                .metric_distance(&world_object.translation.vector)
+                < 1e-12
+        );
+        assert!(world.rotation.angle_to(&world_object.rotation) < 1e-12);
+        assert!(
+            frames.camera_moved("other", moved).is_empty(),
+            "another camera saw nothing"
+        );
+        // A later estimate from the moved camera uses its pose.
+        let again = frames.estimated(&estimate);
+        assert!(
+            (moved * again[0].2)
+                .translation
+                .vector
+                .metric_distance(&world_object.translation.vector)
+                < 1e-12
+        );
     }
 }

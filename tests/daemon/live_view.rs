@@ -93,7 +93,8 @@ fn a_foxglove_viewer_decodes_images_transforms_and_objects_beside_a_stalled_one(
         (centre_mm - truth_mm).abs() < 15.0 && truth_mm > 200.0,
         "viewer {centre_mm} mm, frame {truth_mm} mm"
     );
-    // The URDF's tree: world → base, each joint, flange → the calibrated camera.
+    // The URDF's tree: world → base, each joint, flange → the calibrated camera, and the
+    // estimated objects under the camera.
     let edges: Vec<(String, String)> = report["/tf"]["edges"]
         .as_array()
         .unwrap()
@@ -114,7 +115,7 @@ fn a_foxglove_viewer_decodes_images_transforms_and_objects_beside_a_stalled_one(
     assert!(
         edges
             .iter()
-            .any(|(p, c)| p == "world" && c.starts_with("object_")),
+            .any(|(p, c)| p == "camera_wrist" && c.starts_with("object_")),
         "{edges:?}"
     );
     assert!(

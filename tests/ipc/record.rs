@@ -244,27 +244,33 @@ fn a_recording_reads_back_through_the_mcap_crate_with_foxglove_schemas() {
 #[test]
 fn a_recording_cut_by_a_crash_reads_up_to_its_last_chunk() {
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("cut.mcap");
-    // Small chunks: about one frame each.
-    let options = RecorderOptions {
-        chunk_bytes: 16 << 10,
-        ..RecorderOptions::default()
-    };
-    write(&path, 12, &options);
-    let full = std::fs::read(&path).unwrap();
-    let cut = dir.path().join("cut-short.mcap");
-    std::fs::write(&cut, &full[..full.len() * 6 / 10]).unwrap();
-    let recording = Recording::open(&cut).unwrap();
-    assert!(recording.truncated().is_some(), "the cut is reported");
-    let frames = recording.frames("wrist", None).unwrap();
-    assert!(
-        (3..12).contains(&frames.len()),
-        "{} frames survive the cut",
-        frames.len()
-    );
-    for (k, f) in frames.iter().enumerate() {
-        assert_eq!(f.frame.frame_id, k as u64);
-        assert_eq!(f.frame.depth, frame(k as u64).depth, "frame {k} intact");
+    for profile in [Profile::Physcell, Profile::Ros2] {
+        let path = dir.path().join(format!("cut-{}.mcap", profile.name()));
+        // Small chunks: about one frame each.
+        let options = RecorderOptions {
+            chunk_bytes: 16 << 10,
+            profile,
+            ..RecorderOptions::default()
+        };
+        write(&path, 12, &options);
+        let full = std::fs::read(&path).unwrap();
+        let cut = dir
+            .path()
+            .join(format!("cut-short-{}.mcap", profile.name()));
+        std::fs::write(&cut, &full[..full.len() * 6 / 10]).unwrap();
+        let recording = Recording::open(&cut).unwrap();
+        assert!(recording.truncated().is_some(), "the cut is reported");
+        let frames = recording.frames("wrist", None).unwrap();
+        assert!(
+            (3..12).contains(&frames.len()),
+            "{}: {} frames survive the cut",
+            profile.name(),
+            frames.len()
+        );
+        for (k, f) in frames.iter().enumerate() {
+            assert_eq!(f.frame.frame_id, k as u64);
+            assert_eq!(f.frame.depth, frame(k as u64).depth, "frame {k} intact");
+        }
     }
 }
 
