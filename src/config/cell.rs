@@ -362,11 +362,11 @@ pub struct DaemonConfig {
     /// `ros2` (ROS 2 messages in CDR, for `ros2 bag` and ROS 2 bag libraries). A `record
     /// start` request may choose otherwise.
     #[serde(default)]
-    pub recording_profile: crate::record::Profile,
+    pub recording_profile: super::recording::Profile,
     /// How recordings store images: `raw` (exact; the default), `png` (lossless colour) or
     /// `jpeg` (the smallest); depth is a millimetre PNG when compressed.
     #[serde(default)]
-    pub recording_images: crate::record::ImageStorage,
+    pub recording_images: super::recording::ImageStorage,
     /// JPEG quality (1–100) of `jpeg` recordings.
     #[serde(default = "default_jpeg_quality")]
     pub recording_jpeg_quality: u8,

@@ -11,6 +11,7 @@ mod cell;
 pub mod domain;
 pub(crate) mod error;
 mod paths;
+pub mod recording;
 mod supports;
 
 pub use calib::{CameraIntrinsics, Distortion, PoseFile, load_camera, load_pose_file};

@@ -14,42 +14,10 @@
 
 use std::io::Cursor;
 
+use crate::camera::RgbdFrame;
+use crate::config::recording::ImageStorage;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder, ImageFormat};
-use serde::{Deserialize, Serialize};
-
-use crate::camera::RgbdFrame;
-
-/// How colour and depth are stored (`[daemon] recording_images`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ImageStorage {
-    /// Uncompressed: exact, ~1.5 MB a 640×480 frame before zstd.
-    #[default]
-    Raw,
-    /// PNG colour and depth: lossless colour.
-    Png,
-    /// JPEG colour, PNG depth: the smallest.
-    Jpeg,
-}
-
-impl ImageStorage {
-    /// The name in cell files and requests.
-    pub fn name(self) -> &'static str {
-        match self {
-            ImageStorage::Raw => "raw",
-            ImageStorage::Png => "png",
-            ImageStorage::Jpeg => "jpeg",
-        }
-    }
-
-    /// Parses a name of [`ImageStorage::name`].
-    pub fn parse(name: &str) -> Option<Self> {
-        [ImageStorage::Raw, ImageStorage::Png, ImageStorage::Jpeg]
-            .into_iter()
-            .find(|s| s.name() == name)
-    }
-}
 
 /// An uncompressed image as ROS and Foxglove describe one.
 #[derive(Debug, Clone, PartialEq)]

@@ -37,38 +37,9 @@ use std::collections::BTreeMap;
 use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 
-pub use images::ImageStorage;
+pub use crate::config::recording::{ImageStorage, Profile};
 pub use reader::{RecordedFrame, Recording};
 pub use writer::{Recorder, RecorderOptions};
-
-/// How a recording encodes its messages (`[daemon] recording_profile`), named by the MCAP
-/// header's profile.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Profile {
-    /// Foxglove's protobuf schemas, physcell's records as JSON.
-    #[default]
-    Physcell,
-    /// ROS 2 messages in CDR; physcell's records as JSON in `std_msgs/msg/String`.
-    Ros2,
-}
-
-impl Profile {
-    /// The MCAP profile name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Profile::Physcell => "physcell",
-            Profile::Ros2 => "ros2",
-        }
-    }
-
-    /// Parses a name of [`Profile::name`].
-    pub fn parse(name: &str) -> Option<Self> {
-        [Profile::Physcell, Profile::Ros2]
-            .into_iter()
-            .find(|p| p.name() == name)
-    }
-}
 
 /// Topic names.
 pub mod topic {

@@ -15,7 +15,8 @@ use foxglove::messages::{
 use nalgebra::Isometry3;
 use serde::Serialize;
 
-use super::images::{self, ImageStorage, RawPixels};
+use super::ImageStorage;
+use super::images::{self, RawPixels};
 use super::{
     EstimateRecord, FrameRecord, JointStatesRecord, PoseRecord, Profile, RecordError, SessionInfo,
     ros2, topic,
