@@ -5,7 +5,8 @@ protobuf schemas the server advertises (as Foxglove does).
 
     python examples/foxglove_viewer.py --url ws://127.0.0.1:8765 --seconds 5 [--stalled 1]
 
-Subscribes to the camera's colour and depth, the TF tree, the robot description, the joint
+Subscribes to the camera's colour and depth (raw, and compressed: JPEG and millimetre PNG, decoded
+when Pillow is installed), the TF tree, the robot description, the joint
 states, the scene and the status, and prints one JSON document: for each topic, how many
 messages came and how long after subscribing the first did, and what the messages held (image
 sizes and encodings, depth at the image centre in mm, the TF frames, the scene's entities).
@@ -17,6 +18,7 @@ daemon must keep serving this one and its camera must keep its rate.
 import argparse
 import asyncio
 import base64
+import io
 import json
 import struct
 import sys
@@ -78,7 +80,17 @@ async def stall(url, topics):
 
 
 def summarise(topic, decoded, summary):
-    if topic.endswith("/rgb") or topic.endswith("/depth"):
+    if topic.endswith("/compressed"):
+        summary.update(format=decoded.format, bytes=len(decoded.data), frame_id=decoded.frame_id)
+        try:  # decoded too where Pillow is installed
+            from PIL import Image
+        except ImportError:
+            return
+        image = Image.open(io.BytesIO(decoded.data))
+        summary.update(width=image.width, height=image.height, mode=image.mode)
+        if "/depth" in topic:
+            summary["centre_mm"] = image.getpixel((image.width // 2, image.height // 2))
+    elif topic.endswith("/rgb") or topic.endswith("/depth"):
         summary.update(width=decoded.width, height=decoded.height, encoding=decoded.encoding,
                        frame_id=decoded.frame_id)
         if decoded.encoding == "16UC1":
@@ -97,7 +109,8 @@ def summarise(topic, decoded, summary):
 
 async def view(args):
     topics = [f"/camera/{args.camera}/rgb", f"/camera/{args.camera}/depth", "/tf",
-              "/robot_description", "/joint_states", "/scene", "/physcell/status"]
+              "/robot_description", "/joint_states", "/scene", "/physcell/status",
+              f"/camera/{args.camera}/rgb/compressed", f"/camera/{args.camera}/depth/compressed"]
     stalled = [await stall(args.url, topics[:2]) for _ in range(args.stalled)]
     ws = await websockets.connect(args.url, subprotocols=[SUBPROTOCOL], max_size=None)
     channels = await advertised(ws, topics, time.monotonic() + 10)

@@ -20,7 +20,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use foxglove::messages::{
-    CameraCalibration, FrameTransforms, ImageAnnotations, RawImage, SceneUpdate,
+    CameraCalibration, CompressedImage, FrameTransforms, ImageAnnotations, RawImage, SceneUpdate,
 };
 use foxglove::{Channel, Context, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
 use serde::Serialize;
@@ -28,10 +28,10 @@ use serde::Serialize;
 use super::recording::RecordItem;
 use super::{DaemonError, Shared, lock, status};
 use crate::record::writer::{
-    ObjectFrames, camera_calibration, camera_frame, estimate_messages, foxglove_image,
-    link_transforms,
+    ObjectFrames, camera_calibration, camera_frame, compressed_image, estimate_messages,
+    foxglove_image, link_transforms,
 };
-use crate::record::{EstimateRecord, images, topic};
+use crate::record::{EstimateRecord, ImageStorage, images, topic};
 
 /// Items waiting for the live thread: a few frames' worth. A full queue drops the item.
 const QUEUE: usize = 16;
@@ -62,6 +62,10 @@ pub struct LiveView {
 struct Channels {
     rgb: Channel<RawImage>,
     depth: Channel<RawImage>,
+    /// JPEG colour and millimetre PNG depth, for viewers on another host (a 640×480 pair is
+    /// ~0.26 MB instead of 1.5 MB); encoded only while one is subscribed.
+    rgb_compressed: Channel<CompressedImage>,
+    depth_compressed: Channel<CompressedImage>,
     calibration: Channel<CameraCalibration>,
     tf: Channel<FrameTransforms>,
     detections: Channel<ImageAnnotations>,
@@ -102,6 +106,8 @@ impl LiveView {
         let channels = Channels {
             rgb: typed("rgb").build(),
             depth: typed("depth").build(),
+            rgb_compressed: typed("rgb/compressed").build(),
+            depth_compressed: typed("depth/compressed").build(),
             calibration: typed("calibration").build(),
             detections: typed("detections").build(),
             tf: context.channel_builder(topic::TF).build(),
@@ -250,6 +256,20 @@ impl Publisher<'_> {
                 if c.depth.has_sinks() {
                     let depth = images::depth_millimetres(&frame);
                     c.depth.log(&foxglove_image(t, &optical, depth));
+                }
+                let quality = cell.config.daemon.recording_jpeg_quality;
+                if c.rgb_compressed.has_sinks()
+                    && let Ok((format, data)) =
+                        images::colour_compressed(&frame, ImageStorage::Jpeg, quality)
+                {
+                    c.rgb_compressed
+                        .log(&compressed_image(t, &optical, format, data));
+                }
+                if c.depth_compressed.has_sinks()
+                    && let Ok(data) = images::depth_png(&frame)
+                {
+                    c.depth_compressed
+                        .log(&compressed_image(t, &optical, "png", data));
                 }
                 c.calibration.log(&camera_calibration(t, &optical, k));
                 // The camera on the flange, as the cell's hand-eye puts it.

@@ -373,12 +373,7 @@ impl Recorder {
     ) -> Result<(), RecordError> {
         match self.options.profile {
             Profile::Physcell => {
-                let image = CompressedImage {
-                    timestamp: timestamp(unix_ns),
-                    frame_id: frame_id.to_owned(),
-                    data: Bytes::from(data),
-                    format: format.to_owned(),
-                };
+                let image = compressed_image(unix_ns, frame_id, format, data);
                 self.write_foxglove(topic, unix_ns, &image)
             }
             Profile::Ros2 => {
@@ -637,6 +632,21 @@ pub(crate) fn estimate_messages<'m>(
             .collect(),
     };
     (update, detection_annotations(unix_ns, estimate))
+}
+
+/// A compressed file (`format`: `png`, `jpeg`) as a Foxglove image of frame `frame_id`.
+pub(crate) fn compressed_image(
+    unix_ns: u64,
+    frame_id: &str,
+    format: &str,
+    data: Vec<u8>,
+) -> CompressedImage {
+    CompressedImage {
+        timestamp: timestamp(unix_ns),
+        frame_id: frame_id.to_owned(),
+        data: Bytes::from(data),
+        format: format.to_owned(),
+    }
 }
 
 /// `pixels` as a Foxglove raw image of frame `frame_id`.

@@ -15,7 +15,7 @@ use serde_json::Value;
 
 #[test]
 fn a_foxglove_viewer_decodes_images_transforms_and_objects_beside_a_stalled_one() {
-    let Some(python) = python_with("websockets, google.protobuf") else {
+    let Some(python) = python_with("websockets, google.protobuf, PIL") else {
         return;
     };
     let cell = test_cell("live", Some(10.0));
@@ -92,6 +92,25 @@ fn a_foxglove_viewer_decodes_images_transforms_and_objects_beside_a_stalled_one(
     assert!(
         (centre_mm - truth_mm).abs() < 15.0 && truth_mm > 200.0,
         "viewer {centre_mm} mm, frame {truth_mm} mm"
+    );
+    // The compressed pair for remote viewers: JPEG colour, millimetre PNG depth.
+    let jpeg = &report["/camera/wrist/rgb/compressed"];
+    assert_eq!(
+        (&jpeg["format"], &jpeg["width"]),
+        (&"jpeg".into(), &640.into()),
+        "{report:#}"
+    );
+    assert!(jpeg["bytes"].as_u64().unwrap() < 200_000, "{report:#}");
+    let png = &report["/camera/wrist/depth/compressed"];
+    assert_eq!(
+        (&png["format"], &png["height"]),
+        (&"png".into(), &480.into()),
+        "{report:#}"
+    );
+    let png_mm = png["centre_mm"].as_f64().unwrap();
+    assert!(
+        (png_mm - truth_mm).abs() < 15.0,
+        "compressed depth {png_mm} mm, frame {truth_mm} mm"
     );
     // The URDF's tree: world → base, each joint, flange → the calibrated camera, and the
     // estimated objects under the camera.
