@@ -29,7 +29,7 @@ use super::recording::RecordItem;
 use super::{DaemonError, Shared, lock, status};
 use crate::record::writer::{
     ObjectFrames, camera_calibration, camera_frame, compressed_image, estimate_messages,
-    foxglove_image, link_transforms,
+    foxglove_image, foxglove_transforms,
 };
 use crate::record::{EstimateRecord, ImageStorage, images, topic};
 
@@ -278,14 +278,14 @@ impl Publisher<'_> {
                 let camera = &self.shared.camera_id;
                 tf.extend(self.object_frames.camera_moved(camera, frame.camera_pose));
                 c.tf.log(&FrameTransforms {
-                    transforms: link_transforms(t, &tf),
+                    transforms: foxglove_transforms(t, &tf),
                 });
             }
             RecordItem::Joints(t, joints, links) => {
                 Self::json(&c.joint_states, &joints);
                 if c.tf.has_sinks() {
                     c.tf.log(&FrameTransforms {
-                        transforms: link_transforms(t, &links),
+                        transforms: foxglove_transforms(t, &links),
                     });
                 }
             }
@@ -299,7 +299,7 @@ impl Publisher<'_> {
         Self::json(&c.poses, estimate);
         let tf = self.object_frames.estimated(estimate);
         c.tf.log(&FrameTransforms {
-            transforms: link_transforms(t, &tf),
+            transforms: foxglove_transforms(t, &tf),
         });
         let (scene, detections) = estimate_messages(t, estimate, |id| {
             self.shared.meshes.get(&id).map(AsRef::as_ref)

@@ -12,6 +12,7 @@
 //! rounded to the millimetre every ROS tool reads 16-bit depth in. Only `raw` replays a
 //! sub-millimetre camera exactly.
 
+use std::borrow::Cow;
 use std::io::Cursor;
 
 use crate::camera::RgbdFrame;
@@ -19,9 +20,10 @@ use crate::config::recording::ImageStorage;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder, ImageFormat};
 
-/// An uncompressed image as ROS and Foxglove describe one.
+/// An uncompressed image as ROS and Foxglove describe one; its pixels borrowed from the
+/// frame where they need no conversion (colour), so that a message copies them once.
 #[derive(Debug, Clone, PartialEq)]
-pub struct RawPixels {
+pub struct RawPixels<'a> {
     /// Columns.
     pub width: u32,
     /// Rows.
@@ -31,7 +33,7 @@ pub struct RawPixels {
     /// Bytes per row.
     pub step: u32,
     /// Little-endian pixels, row-major.
-    pub data: Vec<u8>,
+    pub data: Cow<'a, [u8]>,
 }
 
 /// An image as a message carried it, whatever the message's schema family.
@@ -58,21 +60,21 @@ pub enum StoredImage {
 }
 
 /// `frame`'s colour, uncompressed.
-pub fn colour_raw(frame: &RgbdFrame) -> RawPixels {
+pub fn colour_raw(frame: &RgbdFrame) -> RawPixels<'_> {
     let k = &frame.intrinsics;
     RawPixels {
         width: k.width,
         height: k.height,
         encoding: "rgb8",
         step: k.width * 3,
-        data: frame.rgb.clone(),
+        data: Cow::Borrowed(&frame.rgb),
     }
 }
 
 /// `frame`'s depth, uncompressed in ROS units: `16UC1` millimetres when the camera measures
 /// in millimetres, else `32FC1` metres (exact for any 16-bit camera unit: an `f32` holds
 /// 65 535 steps with room to spare). No return stays 0.
-pub fn depth_raw(frame: &RgbdFrame) -> RawPixels {
+pub fn depth_raw(frame: &RgbdFrame) -> RawPixels<'static> {
     let k = &frame.intrinsics;
     if k.depth_scale == 1.0 {
         return RawPixels {
@@ -80,7 +82,7 @@ pub fn depth_raw(frame: &RgbdFrame) -> RawPixels {
             height: k.height,
             encoding: "16UC1",
             step: k.width * 2,
-            data: frame.depth.iter().flat_map(|d| d.to_le_bytes()).collect(),
+            data: Cow::Owned(frame.depth.iter().flat_map(|d| d.to_le_bytes()).collect()),
         };
     }
     let metres_per_unit = k.depth_scale / 1000.0;
@@ -89,11 +91,13 @@ pub fn depth_raw(frame: &RgbdFrame) -> RawPixels {
         height: k.height,
         encoding: "32FC1",
         step: k.width * 4,
-        data: frame
-            .depth
-            .iter()
-            .flat_map(|&d| ((f64::from(d) * metres_per_unit) as f32).to_le_bytes())
-            .collect(),
+        data: Cow::Owned(
+            frame
+                .depth
+                .iter()
+                .flat_map(|&d| ((f64::from(d) * metres_per_unit) as f32).to_le_bytes())
+                .collect(),
+        ),
     }
 }
 
@@ -139,14 +143,14 @@ pub fn colour_compressed(
 }
 
 /// `frame`'s depth as `16UC1` millimetres, rounded (0 = no return): what a viewer shows.
-pub fn depth_millimetres(frame: &RgbdFrame) -> RawPixels {
+pub fn depth_millimetres(frame: &RgbdFrame) -> RawPixels<'static> {
     let k = &frame.intrinsics;
     RawPixels {
         width: k.width,
         height: k.height,
         encoding: "16UC1",
         step: k.width * 2,
-        data: millimetres(frame).flat_map(u16::to_le_bytes).collect(),
+        data: Cow::Owned(millimetres(frame).flat_map(u16::to_le_bytes).collect()),
     }
 }
 
@@ -181,7 +185,7 @@ pub fn depth_png(frame: &RgbdFrame) -> Result<Vec<u8>, String> {
 /// # Errors
 /// An encoding other than `rgb8`, a compressed file that does not decode, or a size that
 /// is not the frame's.
-pub fn decode_colour(image: &StoredImage, width: u32, height: u32) -> Result<Vec<u8>, String> {
+pub fn decode_colour(image: StoredImage, width: u32, height: u32) -> Result<Vec<u8>, String> {
     let n = width as usize * height as usize;
     match image {
         StoredImage::Raw {
@@ -190,24 +194,17 @@ pub fn decode_colour(image: &StoredImage, width: u32, height: u32) -> Result<Vec
             encoding,
             data,
         } => {
-            if encoding != "rgb8" || (*w, *h) != (width, height) || data.len() != n * 3 {
+            if encoding != "rgb8" || (w, h) != (width, height) || data.len() != n * 3 {
                 return Err(format!(
                     "colour is {encoding} {w}×{h} ({} bytes), not rgb8 {width}×{height}",
                     data.len()
                 ));
             }
-            Ok(data.clone())
+            Ok(data)
         }
         StoredImage::Compressed { format, data } => {
-            let decoded = decode_file(format, data)?.to_rgb8();
-            if decoded.dimensions() != (width, height) {
-                return Err(format!(
-                    "colour {format} is {}×{}, not {width}×{height}",
-                    decoded.width(),
-                    decoded.height()
-                ));
-            }
-            Ok(decoded.into_raw())
+            let decoded = decode_file("colour", &format, &data, (width, height))?;
+            Ok(decoded.into_rgb8().into_raw())
         }
     }
 }
@@ -220,7 +217,7 @@ pub fn decode_colour(image: &StoredImage, width: u32, height: u32) -> Result<Vec
 /// An unknown encoding, a compressed file that is not 16-bit greyscale, or a size that is
 /// not the frame's.
 pub fn decode_depth(
-    image: &StoredImage,
+    image: StoredImage,
     width: u32,
     height: u32,
     depth_scale_mm: f64,
@@ -244,7 +241,7 @@ pub fn decode_depth(
                 "32FC1" => 4,
                 other => return Err(format!("depth encoding {other:?} is not 16UC1 or 32FC1")),
             };
-            if (*w, *h) != (width, height) || data.len() != n * bytes {
+            if (w, h) != (width, height) || data.len() != n * bytes {
                 return Err(format!(
                     "depth is {encoding} {w}×{h} ({} bytes), not {width}×{height}",
                     data.len()
@@ -273,7 +270,7 @@ pub fn decode_depth(
             })
         }
         StoredImage::Compressed { format, data } => {
-            let decoded = match decode_file(format, data)? {
+            let decoded = match decode_file("depth", &format, &data, (width, height))? {
                 image::DynamicImage::ImageLuma16(d) => d,
                 other => {
                     return Err(format!(
@@ -282,13 +279,6 @@ pub fn decode_depth(
                     ));
                 }
             };
-            if decoded.dimensions() != (width, height) {
-                return Err(format!(
-                    "depth {format} is {}×{}, not {width}×{height}",
-                    decoded.width(),
-                    decoded.height()
-                ));
-            }
             Ok(decoded
                 .into_raw()
                 .into_iter()
@@ -298,15 +288,31 @@ pub fn decode_depth(
     }
 }
 
-fn decode_file(format: &str, data: &[u8]) -> Result<image::DynamicImage, String> {
+/// The `what` image (`colour`, `depth`) of a compressed file, which must be `size`.
+fn decode_file(
+    what: &str,
+    format: &str,
+    data: &[u8],
+    size: (u32, u32),
+) -> Result<image::DynamicImage, String> {
     let kind = match format {
         "png" => ImageFormat::Png,
         "jpeg" | "jpg" => ImageFormat::Jpeg,
-        other => return Err(format!("image format {other:?} is not png or jpeg")),
+        other => return Err(format!("{what} format {other:?} is not png or jpeg")),
     };
-    image::ImageReader::with_format(Cursor::new(data), kind)
+    let decoded = image::ImageReader::with_format(Cursor::new(data), kind)
         .decode()
-        .map_err(|e| format!("{format} image: {e}"))
+        .map_err(|e| format!("{what} {format} image: {e}"))?;
+    if (decoded.width(), decoded.height()) != size {
+        return Err(format!(
+            "{what} {format} is {}×{}, not {}×{}",
+            decoded.width(),
+            decoded.height(),
+            size.0,
+            size.1
+        ));
+    }
+    Ok(decoded)
 }
 
 #[cfg(test)]
@@ -341,7 +347,7 @@ mod tests {
             width: p.width,
             height: p.height,
             encoding: p.encoding.into(),
-            data: p.data,
+            data: p.data.into_owned(),
         }
     }
 
@@ -351,7 +357,7 @@ mod tests {
             let f = frame(scale);
             let raw = depth_raw(&f);
             assert_eq!(raw.encoding, encoding);
-            let back = decode_depth(&stored(raw), 8, 6, scale, true).unwrap();
+            let back = decode_depth(stored(raw), 8, 6, scale, true).unwrap();
             assert_eq!(back, f.depth, "depth scale {scale}");
         }
         let f = frame(0.1);
@@ -367,13 +373,13 @@ mod tests {
             format: "png".into(),
             data: depth_png(&f).unwrap(),
         };
-        assert_eq!(decode_depth(&png, 8, 6, 1.0, true).unwrap(), f.depth);
+        assert_eq!(decode_depth(png, 8, 6, 1.0, true).unwrap(), f.depth);
         let fine = frame(0.1);
         let png = StoredImage::Compressed {
             format: "png".into(),
             data: depth_png(&fine).unwrap(),
         };
-        let back = decode_depth(&png, 8, 6, 0.1, true).unwrap();
+        let back = decode_depth(png.clone(), 8, 6, 0.1, true).unwrap();
         for (b, d) in back.iter().zip(&fine.depth) {
             assert!((f64::from(*b) - f64::from(*d)).abs() <= 5.0, "{b} vs {d}");
         }
@@ -397,15 +403,18 @@ mod tests {
             format: format.into(),
             data,
         };
-        assert_eq!(decode_colour(&png, 8, 6).unwrap(), f.rgb);
+        assert_eq!(decode_colour(png, 8, 6).unwrap(), f.rgb);
         let (format, data) = colour_compressed(&f, ImageStorage::Jpeg, 90).unwrap();
         assert_eq!(format, "jpeg");
         let jpeg = StoredImage::Compressed {
             format: format.into(),
             data,
         };
-        assert_eq!(decode_colour(&jpeg, 8, 6).unwrap().len(), f.rgb.len());
-        assert!(decode_colour(&jpeg, 6, 8).is_err());
+        assert_eq!(
+            decode_colour(jpeg.clone(), 8, 6).unwrap().len(),
+            f.rgb.len()
+        );
+        assert!(decode_colour(jpeg, 6, 8).is_err());
     }
 
     #[test]
@@ -416,7 +425,7 @@ mod tests {
             encoding: "bgr8".into(),
             data: vec![0; 144],
         };
-        assert!(decode_colour(&wrong, 8, 6).unwrap_err().contains("bgr8"));
+        assert!(decode_colour(wrong, 8, 6).unwrap_err().contains("bgr8"));
         let short = StoredImage::Raw {
             width: 8,
             height: 6,
@@ -424,7 +433,7 @@ mod tests {
             data: vec![0; 10],
         };
         assert!(
-            decode_depth(&short, 8, 6, 1.0, true)
+            decode_depth(short, 8, 6, 1.0, true)
                 .unwrap_err()
                 .contains("10 bytes")
         );
@@ -432,7 +441,7 @@ mod tests {
             format: "png".into(),
             data: depth_png(&frame(1.0)).unwrap()[..40].to_vec(),
         };
-        assert!(decode_depth(&truncated, 8, 6, 1.0, true).is_err());
+        assert!(decode_depth(truncated, 8, 6, 1.0, true).is_err());
         assert!(ImageStorage::parse("webp").is_none());
         assert_eq!(ImageStorage::parse("jpeg"), Some(ImageStorage::Jpeg));
     }

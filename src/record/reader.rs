@@ -273,9 +273,9 @@ impl Recording {
             ));
         }
         let rgb_pixels =
-            images::decode_colour(&self.image(rgb)?, w, h).map_err(|e| self.bad(rgb, e))?;
+            images::decode_colour(self.image(rgb)?, w, h).map_err(|e| self.bad(rgb, e))?;
         let depth_pixels = images::decode_depth(
-            &self.image(depth)?,
+            self.image(depth)?,
             w,
             h,
             record.depth_scale_mm,

@@ -195,7 +195,7 @@ pub fn string(data: &str) -> Vec<u8> {
 }
 
 /// A `sensor_msgs/msg/Image`.
-pub fn image(unix_ns: u64, frame_id: &str, pixels: &RawPixels) -> Vec<u8> {
+pub fn image(unix_ns: u64, frame_id: &str, pixels: &RawPixels<'_>) -> Vec<u8> {
     let mut w = CdrWriter::new();
     header(&mut w, unix_ns, frame_id);
     w.u32(pixels.height)
@@ -422,7 +422,7 @@ mod tests {
             height: 1,
             encoding: "16UC1",
             step: 4,
-            data: vec![1, 2, 3, 4],
+            data: vec![1, 2, 3, 4].into(),
         };
         let back = decode_image(&image(5_000_000_007, "camera_wrist", &pixels)).unwrap();
         assert_eq!(

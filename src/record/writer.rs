@@ -350,7 +350,7 @@ impl Recorder {
         topic: &str,
         unix_ns: u64,
         frame_id: &str,
-        pixels: RawPixels,
+        pixels: RawPixels<'_>,
     ) -> Result<(), RecordError> {
         match self.options.profile {
             Profile::Physcell => {
@@ -388,7 +388,7 @@ impl Recorder {
         match self.options.profile {
             Profile::Physcell => {
                 let tf = FrameTransforms {
-                    transforms: link_transforms(unix_ns, transforms),
+                    transforms: foxglove_transforms(unix_ns, transforms),
                 };
                 self.write_foxglove(topic::TF, unix_ns, &tf)
             }
@@ -650,7 +650,7 @@ pub(crate) fn compressed_image(
 }
 
 /// `pixels` as a Foxglove raw image of frame `frame_id`.
-pub(crate) fn foxglove_image(unix_ns: u64, frame_id: &str, pixels: RawPixels) -> RawImage {
+pub(crate) fn foxglove_image(unix_ns: u64, frame_id: &str, pixels: RawPixels<'_>) -> RawImage {
     RawImage {
         timestamp: timestamp(unix_ns),
         frame_id: frame_id.to_owned(),
@@ -658,12 +658,12 @@ pub(crate) fn foxglove_image(unix_ns: u64, frame_id: &str, pixels: RawPixels) ->
         height: pixels.height,
         encoding: pixels.encoding.into(),
         step: pixels.step,
-        data: Bytes::from(pixels.data),
+        data: Bytes::from(pixels.data.into_owned()),
     }
 }
 
-/// Transforms as Foxglove's.
-pub(crate) fn link_transforms(unix_ns: u64, tree: &[Transform]) -> Vec<FrameTransform> {
+/// `/tf` transforms as Foxglove's.
+pub(crate) fn foxglove_transforms(unix_ns: u64, tree: &[Transform]) -> Vec<FrameTransform> {
     tree.iter()
         .map(|(parent, child, pose)| frame_transform(unix_ns, parent, child, pose))
         .collect()
