@@ -317,13 +317,13 @@ impl Recording {
                     width: i.width,
                     height: i.height,
                     encoding: i.encoding,
-                    data: i.data.to_vec(),
+                    data: i.data.into(),
                 })
                 .map_err(|e| self.bad(m, e)),
             "foxglove.CompressedImage" => CompressedImage::decode(&m.data[..])
                 .map(|i| StoredImage::Compressed {
                     format: i.format,
-                    data: i.data.to_vec(),
+                    data: i.data.into(),
                 })
                 .map_err(|e| self.bad(m, e)),
             "sensor_msgs/msg/Image" => ros2::decode_image(&m.data).map_err(|e| self.bad(m, e)),
@@ -334,16 +334,20 @@ impl Recording {
         }
     }
 
-    /// A calibration message of either profile: size, `k` and `d`.
+    /// A calibration message of either profile, by its schema: size, `k` and `d`.
     fn calibration(
         &self,
         m: &mcap::Message<'_>,
     ) -> Result<(u32, u32, Vec<f64>, Vec<f64>), RecordError> {
-        match self.profile {
-            Profile::Physcell => CameraCalibration::decode(&m.data[..])
+        let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+        match schema {
+            "foxglove.CameraCalibration" => CameraCalibration::decode(&m.data[..])
                 .map(|c| (c.width, c.height, c.k, c.d))
                 .map_err(|e| self.bad(m, e)),
-            Profile::Ros2 => ros2::decode_camera_info(&m.data).map_err(|e| self.bad(m, e)),
+            "sensor_msgs/msg/CameraInfo" => {
+                ros2::decode_camera_info(&m.data).map_err(|e| self.bad(m, e))
+            }
+            other => Err(self.bad(m, format!("schema {other:?} is not a calibration"))),
         }
     }
 }
